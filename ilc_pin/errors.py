@@ -1,0 +1,90 @@
+"""Exceptions raised by ilc-pin.
+
+Every error derives from :class:`IlcPinError` and its message says what was
+wrong, what would have been valid, and how to fix it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+
+class IlcPinError(Exception):
+    """Root of every exception raised by ilc-pin."""
+
+
+class URDFError(IlcPinError):
+    """A URDF file is missing, malformed, or describes something we cannot load.
+
+    Attributes:
+        path: The URDF file (or ``"<string>"``).
+        line: Line of the problem in the file, when the parser reported one.
+        reason: What went wrong.
+    """
+
+    def __init__(self, path: str, reason: str, line: int | None = None):
+        self.path = str(path)
+        self.line = line
+        self.reason = reason
+        where = f"{self.path}:{line}" if line is not None else self.path
+        super().__init__(f"{where}: {reason}")
+
+
+class RobotNotFound(IlcPinError):
+    """An ``example-robot-data`` robot name that matches no shipped URDF."""
+
+    def __init__(self, name: str, available: Iterable[str]):
+        self.name = name
+        self.available = sorted(available)
+        super().__init__(
+            f"no robot named {name!r} in example-robot-data; "
+            f"available: {', '.join(self.available)}. "
+            "Pass a URDF path with Arm.from_urdf() for any other arm."
+        )
+
+
+class FrameNotFound(IlcPinError):
+    """A frame name that the model does not have."""
+
+    def __init__(self, name: str, available: Iterable[str]):
+        self.name = name
+        self.available = list(available)
+        super().__init__(
+            f"frame {name!r} not found in the model; valid frames: {', '.join(self.available)}"
+        )
+
+
+class JointNotFound(IlcPinError):
+    """A joint name that the model does not have."""
+
+    def __init__(self, name: str, available: Iterable[str]):
+        self.name = name
+        self.available = list(available)
+        super().__init__(
+            f"joint {name!r} not found in the model; valid joints: {', '.join(self.available)}"
+        )
+
+
+class UnsupportedJoint(IlcPinError):
+    """A joint on the kinematic chain that ilc-pin cannot model."""
+
+    def __init__(self, name: str, kind: str):
+        self.name = name
+        self.kind = kind
+        super().__init__(
+            f"joint {name!r} on the chain to the end effector is a {kind}; ilc-pin supports "
+            "revolute, continuous and prismatic joints (any axis). Lock it with "
+            f"lock=[{name!r}] or change its type in the URDF."
+        )
+
+
+class TaskError(IlcPinError):
+    """A task space that does not fit the arm (unknown name, too many dimensions)."""
+
+
+class ParameterError(IlcPinError):
+    """Inertial parameters of the wrong shape or not physically consistent."""
+
+
+class SingularConfiguration(IlcPinError):
+    """A configuration where a square task Jacobian cannot be inverted."""
