@@ -6,6 +6,7 @@ wrong, what would have been valid, and how to fix it.
 
 from __future__ import annotations
 
+import difflib
 from collections.abc import Iterable
 
 
@@ -36,10 +37,12 @@ class RobotNotFound(IlcPinError):
     def __init__(self, name: str, available: Iterable[str]):
         self.name = name
         self.available = sorted(available)
+        close = difflib.get_close_matches(name, self.available, n=3)
+        hint = f"did you mean {' or '.join(repr(c) for c in close)}? " if close else ""
         super().__init__(
-            f"no robot named {name!r} in example-robot-data; "
+            f"no shipped or example-robot-data robot named {name!r}; {hint}"
             f"available: {', '.join(self.available)}. "
-            "Pass a URDF path with Arm.from_urdf() for any other arm."
+            "Pass a URDF path (Arm.from_urdf) for any other arm."
         )
 
 

@@ -304,15 +304,25 @@ class Arm:
         Raises:
             RobotNotFound: With the list of names that exist.
         """
-        options = {"lock": lock, "lock_configuration": lock_configuration, "gravity": gravity}
+        package_dirs: list[Path] = []
         if name in shipped_robot_names():
-            return cls.from_urdf(shipped_urdf(name), ee_frame, task, **options)
-        index = example_robot_index()
-        if name not in index:
-            raise RobotNotFound(name, [*shipped_robot_names(), *index])
-        share = example_robot_data_share()
-        dirs = [share] if share is not None else []
-        return cls.from_urdf(index[name], ee_frame, task, package_dirs=dirs, **options)
+            path = shipped_urdf(name)
+        else:
+            index = example_robot_index()
+            if name not in index:
+                raise RobotNotFound(name, [*shipped_robot_names(), *index])
+            path = index[name]
+            share = example_robot_data_share()
+            package_dirs = [share] if share is not None else []
+        return cls.from_urdf(
+            path,
+            ee_frame,
+            task,
+            package_dirs=package_dirs,
+            lock=lock,
+            lock_configuration=lock_configuration,
+            gravity=gravity,
+        )
 
     @classmethod
     def load(
@@ -360,7 +370,9 @@ class Arm:
     @property
     def joint_kinds(self) -> list[str]:
         """``"revolute"`` or ``"prismatic"`` for each joint."""
-        return [SUPPORTED_JOINTS[self.model.joints[j].shortname()] for j in range(1, self.model.njoints)]
+        return [
+            SUPPORTED_JOINTS[self.model.joints[j].shortname()] for j in range(1, self.model.njoints)
+        ]
 
     @property
     def frame_names(self) -> list[str]:
@@ -579,7 +591,10 @@ class Arm:
         )
 
     def operational_space(
-        self, q: np.ndarray, v: np.ndarray, singular_threshold: float = 1e-6,
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        singular_threshold: float = 1e-6,
         max_damping: float = 1e-3,
     ) -> OperationalSpace:
         """Operational-space dynamics at ``(q, q̇)``; see :class:`OperationalSpace`.

@@ -74,7 +74,9 @@ def model_fingerprint(model: pin.Model, ee_frame_id: int, task: str) -> str:
     Inertias are left out: the regressors do not depend on them.
     """
     h = hashlib.sha256()
-    h.update(f"ilc-pin-symbolic-{SYMBOLIC_VERSION}|casadi-{ca.__version__}|{task}|".encode())
+    h.update(
+        f"ilc-pin-symbolic-{SYMBOLIC_VERSION}|casadi-{ca.CasadiMeta.version()}|{task}|".encode()
+    )
     for j in range(1, model.njoints):
         joint = model.joints[j]
         h.update(f"{model.parents[j]}|{joint.shortname()}|".encode())
@@ -259,7 +261,9 @@ class SymbolicArm:
                 R, p = placements[k]
                 Rf = ca.mtimes(R, f_lin)
                 forces[parent - 1][0] = forces[parent - 1][0] + Rf
-                forces[parent - 1][1] = forces[parent - 1][1] + ca.mtimes(R, f_ang) + ca.cross(p, Rf)
+                forces[parent - 1][1] = (
+                    forces[parent - 1][1] + ca.mtimes(R, f_ang) + ca.cross(p, Rf)
+                )
         return ca.vertcat(*tau)
 
     def kinetic_energy(self, placements: list[tuple[ca.SX, ca.SX]], v: ca.SX) -> ca.SX:
@@ -365,8 +369,11 @@ def build_functions(arm_model: pin.Model, ee_frame_id: int, task: str) -> dict[s
     dense = ca.densify
     return {
         "slotine_li": ca.Function(
-            "slotine_li", [q, v, vr, ar], [dense(ca.jacobian(tau_sl, sym.pi))],
-            ["q", "v", "vr", "ar"], ["Y"],
+            "slotine_li",
+            [q, v, vr, ar],
+            [dense(ca.jacobian(tau_sl, sym.pi))],
+            ["q", "v", "vr", "ar"],
+            ["Y"],
         ),
         "momentum": ca.Function(
             "momentum", [q, v], [dense(ca.jacobian(tau_p, sym.pi))], ["q", "v"], ["Y_p"]
@@ -382,9 +389,7 @@ def build_functions(arm_model: pin.Model, ee_frame_id: int, task: str) -> dict[s
     }
 
 
-def build_task_regressor(
-    functions: dict[str, ca.Function], n: int, m: int
-) -> ca.Function:
+def build_task_regressor(functions: dict[str, ca.Function], n: int, m: int) -> ca.Function:
     """``Y_x(q, v, a, b) = J⁻ᵀ Y(q, v, J⁻¹ b, J⁻¹(a − J̇ J⁻¹ b))`` for square ``J``.
 
     With ``v_r = J⁻¹ b`` and ``a_r = J⁻¹(a − J̇ v_r)``:
@@ -417,7 +422,10 @@ def base_functions(
 
 
 def sample_base_parameters(
-    functions: dict[str, ca.Function], lower: np.ndarray, upper: np.ndarray, n_params: int,
+    functions: dict[str, ca.Function],
+    lower: np.ndarray,
+    upper: np.ndarray,
+    n_params: int,
     seed: int = 0,
 ) -> BaseParameters:
     """Base parameters from the Slotine–Li regressor at random generic states."""
@@ -535,8 +543,10 @@ class Regressors:
             for k, f in functions.items():
                 _atomic_save(f, folder / f"{k}.casadi")
             with tempfile.NamedTemporaryFile(dir=folder, suffix=".npz", delete=False) as tmp:
-                np.savez(tmp, **{k: getattr(base, k) for k in
-                                 ("independent", "dependent", "beta", "matrix")})
+                np.savez(
+                    tmp,
+                    **{k: getattr(base, k) for k in ("independent", "dependent", "beta", "matrix")},
+                )
             os.replace(tmp.name, base_file)
             built = True
         used = "vm"
@@ -550,8 +560,14 @@ class Regressors:
                     raise
                 warnings.warn(f"{e}; using CasADi's virtual machine", stacklevel=2)
         return cls(
-            functions, base, n=arm.nv, task_dim=arm.task_dim, backend=used,
-            seconds=time.perf_counter() - start, from_cache=not built, folder=folder,
+            functions,
+            base,
+            n=arm.nv,
+            task_dim=arm.task_dim,
+            backend=used,
+            seconds=time.perf_counter() - start,
+            from_cache=not built,
+            folder=folder,
         )
 
     def function(self, name: str) -> ca.Function:
@@ -573,7 +589,12 @@ class Regressors:
         try:
             f = ca.Function.load(str(path))
         except RuntimeError:
-            f = build_task_regressor(self._functions, self.n, self.task_dim)
+            # compose the symbolic (serialised) functions, never the compiled ones
+            parts = {
+                k: ca.Function.load(str(self.folder / f"{k}.casadi"))
+                for k in ("slotine_li", "task_jacobian", "task_jacobian_dot")
+            }
+            f = build_task_regressor(parts, self.n, self.task_dim)
             _atomic_save(f, path)
         if self.backend == "compiled":
             f = _load_compiled({"task": f}, self.folder, "task")[0]["task"]
@@ -587,7 +608,9 @@ class Regressors:
 
     # ------------------------------------------------------------- regressors
 
-    def slotine_li(self, q: np.ndarray, v: np.ndarray, vr: np.ndarray, ar: np.ndarray) -> np.ndarray:
+    def slotine_li(
+        self, q: np.ndarray, v: np.ndarray, vr: np.ndarray, ar: np.ndarray
+    ) -> np.ndarray:
         """``Y`` with ``Y π = M(q) a_r + C(q, v) v_r + G(q)``, shape (n, p)."""
         return self._call("slotine_li", q, v, vr, ar)
 
@@ -652,13 +675,14 @@ class Evaluator:
         self._output = np.zeros((cols, rows))  # CasADi stores column-major
         self._buffer, self._evaluate = f.buffer()
         for i, a in enumerate(self._inputs):
-            self._buffer.set_arg(i, memoryview(a))
-        self._buffer.set_res(0, memoryview(self._output))
+            self._buffer.set_arg(i, memoryview(a))  # type: ignore[call-arg, arg-type]
+        self._buffer.set_res(0, memoryview(self._output))  # type: ignore[call-arg, arg-type]
 
     def __call__(self, *args: np.ndarray) -> np.ndarray:
+        """Evaluate at NumPy arguments; returns a vector or a matrix (rows, cols)."""
         if len(args) != len(self._inputs):
             raise IlcPinError(f"{self.name} takes {len(self._inputs)} arguments, got {len(args)}")
-        for i, (a, target) in enumerate(zip(args, self._inputs)):
+        for i, (a, target) in enumerate(zip(args, self._inputs, strict=True)):
             a = np.asarray(a, dtype=float).ravel()
             if a.shape != target.shape:
                 raise IlcPinError(

@@ -1,0 +1,69 @@
+"""Shared fixtures: the arms every test runs on, and a fresh regressor cache per session."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import ilc_pin
+
+TEST_URDF = Path(__file__).parent / "urdf"
+PAPER_GRAVITY = (0.0, -9.81, 0.0)  # the paper's arm moves in a vertical plane
+
+
+@pytest.fixture(scope="session", autouse=True)
+def fresh_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Build every regressor from scratch once per test session."""
+    folder = tmp_path_factory.mktemp("ilc-pin-cache")
+    previous = os.environ.get("ILC_PIN_CACHE")
+    os.environ["ILC_PIN_CACHE"] = str(folder)
+    yield folder
+    if previous is None:
+        os.environ.pop("ILC_PIN_CACHE")
+    else:
+        os.environ["ILC_PIN_CACHE"] = previous
+
+
+def load_arm(key: str) -> ilc_pin.Arm:
+    """One of the arms the tests cover, by key."""
+    if key == "two_link":
+        return ilc_pin.Arm.from_robot("two_link_planar", "ee", "xy", gravity=PAPER_GRAVITY)
+    if key == "panda":
+        return ilc_pin.Arm.from_robot("panda", "panda_hand", "xyz")
+    if key == "ur5":
+        return ilc_pin.Arm.from_robot("ur5", "tool0", "pose")
+    if key == "prismatic_rpy":
+        return ilc_pin.Arm.from_urdf(
+            TEST_URDF / "prismatic_rpy.urdf", "tool", "xyz", gravity=(1.2, -0.7, -9.6)
+        )
+    raise KeyError(key)
+
+
+ARMS = ["two_link", "panda", "ur5", "prismatic_rpy"]
+
+
+@pytest.fixture(scope="session", params=ARMS)
+def arm(request: pytest.FixtureRequest) -> ilc_pin.Arm:
+    return load_arm(request.param)
+
+
+@pytest.fixture(scope="session")
+def two_link() -> ilc_pin.Arm:
+    return load_arm("two_link")
+
+
+def random_states(arm: ilc_pin.Arm, count: int = 20, seed: int = 7):
+    """``count`` random (q, v, w, a) tuples within the joint limits."""
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        q = arm.random_configuration(rng)
+        v, w, a = rng.normal(size=(3, arm.nv))
+        yield q, v, w, a
+
+
+def relative_error(a: np.ndarray, b: np.ndarray) -> float:
+    """``max |a − b| / max(1, max |b|)``."""
+    return float(np.abs(np.asarray(a) - np.asarray(b)).max() / max(1.0, np.abs(b).max()))
