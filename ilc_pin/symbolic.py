@@ -483,6 +483,7 @@ class Regressors:
     def __init__(
         self,
         functions: dict[str, ca.Function],
+        symbolic: dict[str, ca.Function],
         base: BaseParameters,
         *,
         n: int,
@@ -493,6 +494,7 @@ class Regressors:
         folder: Path,
     ):
         self._functions = functions
+        self._symbolic = symbolic
         self.base = base
         self.n = n
         self.task_dim = task_dim
@@ -549,6 +551,7 @@ class Regressors:
                 )
             os.replace(tmp.name, base_file)
             built = True
+        symbolic = dict(functions)
         used = "vm"
         if backend != "vm":
             try:
@@ -561,6 +564,7 @@ class Regressors:
                 warnings.warn(f"{e}; using CasADi's virtual machine", stacklevel=2)
         return cls(
             functions,
+            symbolic,
             base,
             n=arm.nv,
             task_dim=arm.task_dim,
@@ -589,12 +593,8 @@ class Regressors:
         try:
             f = ca.Function.load(str(path))
         except RuntimeError:
-            # compose the symbolic (serialised) functions, never the compiled ones
-            parts = {
-                k: ca.Function.load(str(self.folder / f"{k}.casadi"))
-                for k in ("slotine_li", "task_jacobian", "task_jacobian_dot")
-            }
-            f = build_task_regressor(parts, self.n, self.task_dim)
+            # compose the symbolic functions: compiled ones cannot take SX arguments
+            f = build_task_regressor(self._symbolic, self.n, self.task_dim)
             _atomic_save(f, path)
         if self.backend == "compiled":
             f = _load_compiled({"task": f}, self.folder, "task")[0]["task"]
