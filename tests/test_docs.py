@@ -1,0 +1,45 @@
+"""Every README snippet and every example runs."""
+
+from __future__ import annotations
+
+import re
+import runpy
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def python_blocks() -> list[str]:
+    text = (ROOT / "README.md").read_text()
+    return re.findall(r"```python\n(.*?)```", text, flags=re.S)
+
+
+def test_readme_python_snippets_run(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(ROOT)
+    namespace: dict = {}
+    blocks = python_blocks()
+    assert len(blocks) >= 3
+    for block in blocks:  # snippets build on each other, as a reader runs them
+        exec(compile(block, "README.md", "exec"), namespace)
+
+
+def test_readme_shell_commands_run() -> None:
+    text = (ROOT / "README.md").read_text()
+    block = re.search(r"## Command line\n\n```sh\n(.*?)```", text, flags=re.S)
+    assert block is not None
+    for line in block.group(1).splitlines()[:2]:  # the third names a user's own file
+        args = line.split()[1:]
+        result = subprocess.run(
+            [sys.executable, "-m", "ilc_pin.cli", *args], capture_output=True, text=True
+        )
+        assert result.returncode == 0, result.stderr
+
+
+def test_your_arm_example() -> None:
+    module = runpy.run_path(str(ROOT / "examples" / "your_arm_regressors.py"))
+    assert module["main"]("two_link_planar", "ee", "xy") < 1e-9
+    assert module["main"]() < 1e-9
