@@ -40,9 +40,10 @@ import subprocess
 import tempfile
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
@@ -576,11 +577,42 @@ class Regressors:
 
     def function(self, name: str) -> ca.Function:
         """The CasADi function ``name`` (``"slotine_li"``, ``"momentum_base"``, ``"task"``...)."""
-        if name == "task" and name not in self._functions:
-            self._functions["task"] = self._task_function()
+        if name == "task":
+            return self._task_function()
         if name not in self._functions:
             raise IlcPinError(f"no function {name!r}; available: {', '.join(self._functions)}")
         return self._functions[name]
+
+    def symbolic_function(self, name: str) -> ca.Function:
+        """The symbolic (``SX``) version of function ``name``, to call with ``SX`` arguments.
+
+        Compiled functions cannot be composed symbolically; these can, and are
+        inlined into the expression they are called in.
+        """
+        if name not in self._symbolic:
+            raise IlcPinError(f"no function {name!r}; available: {', '.join(self._symbolic)}")
+        return self._symbolic[name]
+
+    def derived_function(self, name: str, build: Callable[[], ca.Function]) -> ca.Function:
+        """A function composed from these regressors, cached and compiled beside them.
+
+        Args:
+            name: Cache name; include a version in it when ``build`` changes.
+            build: Builds the symbolic function (called only on a cache miss).
+        """
+        if name in self._functions:
+            return self._functions[name]
+        path = self.folder / f"{name}.casadi"
+        try:
+            f = ca.Function.load(str(path))
+        except RuntimeError:
+            f = build()
+            _atomic_save(f, path)
+        self._symbolic[name] = f
+        if self.backend == "compiled":
+            f = _load_compiled({name: f}, self.folder, name)[0][name]
+        self._functions[name] = f
+        return f
 
     def _task_function(self) -> ca.Function:
         if self.task_dim != self.n:
@@ -589,16 +621,9 @@ class Regressors:
                 f"joints and a {self.task_dim}-dimensional task. Use the joint-space "
                 "Slotine–Li regressor for redundant arms."
             )
-        path = self.folder / "task.casadi"
-        try:
-            f = ca.Function.load(str(path))
-        except RuntimeError:
-            # compose the symbolic functions: compiled ones cannot take SX arguments
-            f = build_task_regressor(self._symbolic, self.n, self.task_dim)
-            _atomic_save(f, path)
-        if self.backend == "compiled":
-            f = _load_compiled({"task": f}, self.folder, "task")[0]["task"]
-        return f
+        return self.derived_function(
+            "task", lambda: build_task_regressor(self._symbolic, self.n, self.task_dim)
+        )
 
     def _call(self, name: str, *args: np.ndarray) -> np.ndarray:
         evaluator = self._evaluators.get(name)
@@ -660,37 +685,46 @@ class Evaluator:
 
     ``Function.__call__`` converts every argument to a ``DM`` and back, which
     costs tens of microseconds; a function buffer reads and writes NumPy
-    memory directly. Results are copies, safe to keep.
+    memory directly. Results are copies, safe to keep: a vector for a
+    column output, a (rows, cols) matrix otherwise, and a tuple of those for
+    a function with several outputs.
 
     Args:
-        f: A function with dense vector inputs and one dense output.
+        f: A function with dense inputs and dense outputs.
     """
 
     def __init__(self, f: ca.Function):
         self.name = f.name()
-        self._shapes = [f.size_in(i) for i in range(f.n_in())]
-        self._inputs = [np.zeros(rows * cols) for rows, cols in self._shapes]
-        rows, cols = f.size_out(0)
-        self._vector = cols == 1
-        self._output = np.zeros((cols, rows))  # CasADi stores column-major
+        self._inputs = [np.zeros(f.numel_in(i)) for i in range(f.n_in())]
+        self._outputs: list[np.ndarray] = []
+        self._vector: list[bool] = []
+        for i in range(f.n_out()):
+            rows, cols = f.size_out(i)
+            self._outputs.append(np.zeros((cols, rows)))  # CasADi stores column-major
+            self._vector.append(cols == 1)
         self._buffer, self._evaluate = f.buffer()
         for i, a in enumerate(self._inputs):
             self._buffer.set_arg(i, memoryview(a))  # type: ignore[call-arg, arg-type]
-        self._buffer.set_res(0, memoryview(self._output))  # type: ignore[call-arg, arg-type]
+        for i, out in enumerate(self._outputs):
+            self._buffer.set_res(i, memoryview(out))  # type: ignore[call-arg, arg-type]
 
-    def __call__(self, *args: np.ndarray) -> np.ndarray:
-        """Evaluate at NumPy arguments; returns a vector or a matrix (rows, cols)."""
+    def __call__(self, *args: np.ndarray) -> Any:
+        """Evaluate at NumPy arguments (flattened column-major, as CasADi reads them)."""
         if len(args) != len(self._inputs):
             raise IlcPinError(f"{self.name} takes {len(self._inputs)} arguments, got {len(args)}")
         for i, (a, target) in enumerate(zip(args, self._inputs, strict=True)):
-            a = np.asarray(a, dtype=float).ravel()
+            a = np.asarray(a, dtype=float).ravel(order="F")
             if a.shape != target.shape:
                 raise IlcPinError(
                     f"{self.name}: argument {i} must have {target.size} entries, got {a.size}"
                 )
             target[:] = a
         self._evaluate()
-        return self._output[0].copy() if self._vector else self._output.T.copy()
+        results = [
+            out[0].copy() if vector else out.T.copy()
+            for out, vector in zip(self._outputs, self._vector, strict=True)
+        ]
+        return results[0] if len(results) == 1 else tuple(results)
 
 
 def _atomic_save(f: ca.Function, path: Path) -> None:
@@ -712,6 +746,6 @@ def _load_compiled(
     if compiled_now:
         _compile(functions, folder, name)
     try:
-        return {k: ca.external(k, str(so)) for k in functions}, compiled_now
+        return {k: ca.external(f.name(), str(so)) for k, f in functions.items()}, compiled_now
     except RuntimeError as e:
         raise IlcPinError(f"could not load compiled regressors {so}: {e}") from e

@@ -1,0 +1,62 @@
+"""The cost ``V`` of a trial (paper eq. 7): tracking error plus interaction force.
+
+``V = ∫_{t₀}^{t_f} (x − x_t)ᵀ Q (x − x_t) + f_extᵀ R f_ext dt``, integrated by
+the trapezoidal rule over the recorded samples.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .impedance import as_matrix
+
+
+@dataclass(frozen=True)
+class CostParts:
+    """``V`` and its two parts.
+
+    Attributes:
+        tracking: ``∫ (x − x_t)ᵀ Q (x − x_t) dt``.
+        force: ``∫ f_extᵀ R f_ext dt``.
+    """
+
+    tracking: float
+    force: float
+
+    @property
+    def total(self) -> float:
+        """``V = tracking + force``."""
+        return self.tracking + self.force
+
+
+@dataclass(frozen=True)
+class Cost:
+    """The weights ``Q``, ``R`` of eq. (7), scalars or matrices.
+
+    Attributes:
+        Q: Tracking weight, scalar, (m,) diagonal or (m, m).
+        R: Force weight, scalar, (m,) diagonal or (m, m).
+    """
+
+    Q: float | np.ndarray = 1.0
+    R: float | np.ndarray = 1.0
+
+    def evaluate(
+        self, t: np.ndarray, x: np.ndarray, x_t: np.ndarray, f_ext: np.ndarray
+    ) -> CostParts:
+        """``V`` of sampled signals.
+
+        Args:
+            t: Sample times [s], shape (K,).
+            x: Task positions, shape (K, m).
+            x_t: Task trajectory, shape (K, m).
+            f_ext: Interaction forces [N], shape (K, m).
+        """
+        m = x.shape[1]
+        Q, R = as_matrix(self.Q, m, "Q"), as_matrix(self.R, m, "R")
+        e = x - x_t
+        tracking = np.einsum("ki,ij,kj->k", e, Q, e)
+        force = np.einsum("ki,ij,kj->k", f_ext, R, f_ext)
+        return CostParts(float(np.trapezoid(tracking, t)), float(np.trapezoid(force, t)))

@@ -1,0 +1,258 @@
+"""Environments: the task-space force ``f = force(x, ẋ, t)`` on the end effector.
+
+Every environment acts on the position part of the task coordinates: the
+first ``dim`` entries of ``x`` (2 for a planar field, 3 in space). The force
+has the shape of ``x``; entries beyond ``dim`` (a pose task's orientation) are
+zero. Positions are in the task frame of the simulation (the paper uses the
+end-effector position at ``q(0)`` as origin).
+
+A :class:`ForceSensor` turns the true force into the measured one (bias and
+seeded Gaussian noise); the plant always feels the true force.
+"""
+
+from __future__ import annotations
+
+import inspect
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from .errors import IlcPinError
+
+
+class Environment(ABC):
+    """A task-space force field ``f(x, ẋ, t)`` acting on the first ``dim`` coordinates."""
+
+    dim: int
+
+    @abstractmethod
+    def position_force(self, p: np.ndarray, pdot: np.ndarray, t: float) -> np.ndarray:
+        """Force on the position ``p`` (shape (dim,)) moving at ``ṗ`` [N], shape (dim,)."""
+
+    def force(self, x: np.ndarray, xdot: np.ndarray, t: float) -> np.ndarray:
+        """Task-space force at ``(x, ẋ, t)`` [N], shape of ``x``."""
+        if len(x) < self.dim:
+            raise IlcPinError(
+                f"{type(self).__name__} acts in {self.dim} dimensions but the task has "
+                f"only {len(x)}; use a {len(x)}-dimensional environment"
+            )
+        f = np.zeros(len(x))
+        f[: self.dim] = self.position_force(x[: self.dim], xdot[: self.dim], t)
+        return f
+
+
+class NoEnvironment(Environment):
+    """Free space: no force."""
+
+    def __init__(self, dim: int = 2):
+        self.dim = dim
+
+    def position_force(self, p: np.ndarray, pdot: np.ndarray, t: float) -> np.ndarray:
+        """Zero."""
+        return np.zeros(self.dim)
+
+
+class DivergentField(Environment):
+    """The paper's divergent force field (eq. 45), a disc in 2D or a ball in 3D.
+
+    ``f = K_s (r₀ − r) n̂`` for ``r ≤ r₀``, else 0, where ``r = |p − c|`` and
+    ``n̂ = (p − c) / r`` points from the centre outwards. At the centre itself
+    ``n̂`` is undefined and the force is taken as 0.
+
+    Args:
+        center: Centre ``c`` [m], shape (2,) or (3,).
+        radius: Radius ``r₀`` [m].
+        stiffness: ``K_s`` [N/m].
+    """
+
+    def __init__(self, center: Sequence[float], radius: float, stiffness: float):
+        self.center = np.asarray(center, dtype=float)
+        self.dim = len(self.center)
+        if self.dim not in (2, 3) or radius <= 0 or stiffness < 0:
+            raise IlcPinError(
+                f"DivergentField needs a 2D or 3D centre, radius > 0 and stiffness >= 0; got "
+                f"centre {self.center.tolist()}, radius {radius}, stiffness {stiffness}"
+            )
+        self.radius = float(radius)
+        self.stiffness = float(stiffness)
+
+    def position_force(self, p: np.ndarray, pdot: np.ndarray, t: float) -> np.ndarray:
+        """``K_s (r₀ − r) n̂`` inside the field (eq. 45)."""
+        d = p - self.center
+        r = float(np.linalg.norm(d))
+        if r > self.radius or r == 0.0:
+            return np.zeros(self.dim)
+        return self.stiffness * (self.radius - r) * d / r
+
+
+class Wall(Environment):
+    """A one-sided wall (half-space) with stiffness and damping.
+
+    With ``n̂`` the unit normal pointing out of the wall into free space and
+    the penetration ``d = (p₀ − p)·n̂``, the force is
+    ``max(0, K d − D ṗ·n̂) n̂`` when ``d > 0``: it pushes, never pulls.
+
+    Args:
+        point: A point ``p₀`` on the wall surface [m].
+        normal: Outward normal (normalised here).
+        stiffness: ``K`` [N/m].
+        damping: ``D`` [N·s/m].
+    """
+
+    def __init__(
+        self,
+        point: Sequence[float],
+        normal: Sequence[float],
+        stiffness: float,
+        damping: float = 0.0,
+    ):
+        self.point = np.asarray(point, dtype=float)
+        normal_array = np.asarray(normal, dtype=float)
+        self.dim = len(self.point)
+        norm = np.linalg.norm(normal_array)
+        if normal_array.shape != self.point.shape or norm == 0:
+            raise IlcPinError(
+                f"Wall needs a non-zero normal of the point's dimension {self.dim}; "
+                f"got {normal_array.tolist()}"
+            )
+        if stiffness < 0 or damping < 0:
+            raise IlcPinError(
+                f"Wall stiffness and damping must be >= 0, got {stiffness}, {damping}"
+            )
+        self.normal = normal_array / norm
+        self.stiffness = float(stiffness)
+        self.damping = float(damping)
+
+    def penetration(self, p: np.ndarray) -> float:
+        """Depth ``d`` of ``p`` behind the surface [m] (negative in free space)."""
+        return float((self.point - p) @ self.normal)
+
+    def position_force(self, p: np.ndarray, pdot: np.ndarray, t: float) -> np.ndarray:
+        """``max(0, K d − D ṗ·n̂) n̂`` in contact, else 0."""
+        d = self.penetration(p)
+        if d <= 0:
+            return np.zeros(self.dim)
+        push = max(0.0, self.stiffness * d - self.damping * float(pdot @ self.normal))
+        return push * self.normal
+
+
+class SoftBody(Environment):
+    """A soft box (Kelvin–Voigt material), like the toy of the paper's experiment.
+
+    Inside the box ``[lower, upper]`` the body pushes the end effector out
+    through the nearest face: with ``d`` the depth below that face and
+    ``n̂`` its outward normal, ``f = max(0, K d − D ṗ·n̂) n̂``.
+
+    Args:
+        lower: Lower corner [m], shape (2,) or (3,).
+        upper: Upper corner [m].
+        stiffness: ``K`` [N/m].
+        damping: ``D`` [N·s/m].
+    """
+
+    def __init__(
+        self,
+        lower: Sequence[float],
+        upper: Sequence[float],
+        stiffness: float,
+        damping: float = 0.0,
+    ):
+        self.lower = np.asarray(lower, dtype=float)
+        self.upper = np.asarray(upper, dtype=float)
+        self.dim = len(self.lower)
+        if self.upper.shape != self.lower.shape or np.any(self.upper <= self.lower):
+            raise IlcPinError(
+                f"SoftBody needs upper > lower on every axis; got lower {self.lower.tolist()}, "
+                f"upper {self.upper.tolist()}"
+            )
+        if stiffness < 0 or damping < 0:
+            raise IlcPinError(
+                f"SoftBody stiffness and damping must be >= 0, got {stiffness}, {damping}"
+            )
+        self.stiffness = float(stiffness)
+        self.damping = float(damping)
+
+    def position_force(self, p: np.ndarray, pdot: np.ndarray, t: float) -> np.ndarray:
+        """Kelvin–Voigt push through the nearest face, 0 outside the box."""
+        if np.any(p <= self.lower) or np.any(p >= self.upper):
+            return np.zeros(self.dim)
+        depths = np.concatenate([p - self.lower, self.upper - p])
+        face = int(np.argmin(depths))
+        axis = face % self.dim
+        normal = np.zeros(self.dim)
+        normal[axis] = -1.0 if face < self.dim else 1.0
+        push = max(0.0, self.stiffness * depths[face] - self.damping * float(pdot @ normal))
+        return push * normal
+
+
+class CallableEnvironment(Environment):
+    """Any user function ``f(x, xdot, t) -> force`` as an environment.
+
+    The function receives the full task vectors and returns a force of the
+    task's dimension; it is checked on first use.
+
+    Args:
+        function: ``f(x, xdot, t)`` returning an array of the shape of ``x``.
+        dim: Task dimension it is meant for.
+    """
+
+    def __init__(self, function: Callable[[np.ndarray, np.ndarray, float], np.ndarray], dim: int):
+        try:
+            inspect.signature(function).bind(np.zeros(dim), np.zeros(dim), 0.0)
+        except TypeError as e:
+            raise IlcPinError(
+                f"an environment callable must accept (x, xdot, t); {function!r} does not: {e}"
+            ) from e
+        self.function = function
+        self.dim = dim
+
+    def position_force(self, p: np.ndarray, pdot: np.ndarray, t: float) -> np.ndarray:
+        """The user's force, shape-checked."""
+        f = np.asarray(self.function(p, pdot, t), dtype=float)
+        if f.shape != (self.dim,):
+            raise IlcPinError(
+                f"environment callable returned shape {f.shape}, expected ({self.dim},)"
+            )
+        return f
+
+
+def as_environment(env: Environment | Callable | None, dim: int) -> Environment:
+    """An :class:`Environment` from an environment, a callable or None (free space)."""
+    if env is None:
+        return NoEnvironment(dim)
+    if isinstance(env, Environment):
+        return env
+    if callable(env):
+        return CallableEnvironment(env, dim)
+    raise IlcPinError(f"expected an Environment, a callable f(x, xdot, t) or None; got {env!r}")
+
+
+class ForceSensor:
+    """Measured force = true force + bias + Gaussian noise (seeded).
+
+    Args:
+        noise_std: Standard deviation of the noise per axis [N].
+        bias: Constant bias, scalar or per axis [N].
+        seed: Seed of the noise generator; :meth:`reset` restarts it.
+    """
+
+    def __init__(
+        self, noise_std: float = 0.0, bias: float | Sequence[float] = 0.0, seed: int | None = 0
+    ):
+        if noise_std < 0:
+            raise IlcPinError(f"noise_std must be >= 0, got {noise_std}")
+        self.noise_std = float(noise_std)
+        self.bias = np.asarray(bias, dtype=float)
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self) -> None:
+        """Restart the noise sequence, so that a trial is reproducible."""
+        self.rng = np.random.default_rng(self.seed)
+
+    def measure(self, f: np.ndarray) -> np.ndarray:
+        """The sensor's reading of the true force ``f``."""
+        if self.noise_std == 0.0:
+            return f + self.bias
+        return f + self.bias + self.noise_std * self.rng.standard_normal(len(f))

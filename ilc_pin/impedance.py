@@ -1,0 +1,172 @@
+"""Target impedance model (paper eq. 6) and its factorisation into Ξ, Ω (DESIGN item 1).
+
+The target model is ``M_D ẍ + C_D ẋ + G_D (x − x_r) = f_ext``. With
+``C' = M_D⁻¹ C_D``, ``G' = M_D⁻¹ G_D``, ``F' = M_D⁻¹`` (eq. 15) and
+positive-definite ``Ξ, Ω`` such that ``Ξ + Ω = C'`` and ``Ξ Ω = G'``, the
+impedance error ``e = ẍ + C'ẋ + G'(x − x_r) − F' f_ext`` equals
+``ε̇ + Ω ε`` (eq. 19) for
+
+* the auxiliary filter ``ẋ_a = −Ω x_a + G' x_r + F' f_ext`` (the paper's
+  eq. 16 writes Ξ here: a typo, see DESIGN item 2), and
+* ``ε = ẋ + Ξ x − x_a`` (eq. 18), whose reference velocity is
+  ``x_e = x_a − Ξ x`` with ``ẋ_e = ẋ_a − Ξ ẋ``.
+
+The factors exist when ``C'`` and ``G'`` are simultaneously diagonalisable
+with real eigenvectors (diagonal gains, or the same rotation of diagonal
+gains): on each eigen-axis Ξ and Ω are the two roots of ``s² − c s + g = 0``,
+real and positive iff ``c > 0``, ``g > 0`` and ``c² ≥ 4 g``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import IlcPinError
+
+
+class UnstableGains(IlcPinError):
+    """Impedance gains with no real positive factorisation ``Ξ + Ω = C'``, ``ΞΩ = G'``."""
+
+
+def as_matrix(value: float | np.ndarray, dim: int, name: str) -> np.ndarray:
+    """A scalar, a diagonal (dim,) or a (dim, dim) matrix as a (dim, dim) matrix."""
+    array = np.asarray(value, dtype=float)
+    if array.ndim == 0:
+        return float(array) * np.eye(dim)
+    if array.shape == (dim,):
+        return np.diag(array)
+    if array.shape == (dim, dim):
+        return array.copy()
+    raise IlcPinError(
+        f"{name} must be a scalar, a ({dim},) diagonal or a ({dim}, {dim}) matrix; "
+        f"got shape {array.shape}"
+    )
+
+
+@dataclass(frozen=True)
+class TargetImpedance:
+    """The target model ``M_D ẍ + C_D ẋ + G_D (x − x_r) = f_ext`` (eq. 6) and its factors.
+
+    Build with :meth:`create`. All matrices are (m, m).
+
+    Attributes:
+        M_D: Desired inertia [kg].
+        C_D: Desired damping [N·s/m].
+        G_D: Desired stiffness [N/m].
+        C_prime: ``M_D⁻¹ C_D`` [1/s].
+        G_prime: ``M_D⁻¹ G_D`` [1/s²].
+        F_prime: ``M_D⁻¹`` [1/kg].
+        Xi: Factor Ξ of eq. (16–18) [1/s].
+        Omega: Factor Ω of eq. (16–19) [1/s].
+    """
+
+    M_D: np.ndarray
+    C_D: np.ndarray
+    G_D: np.ndarray
+    C_prime: np.ndarray
+    G_prime: np.ndarray
+    F_prime: np.ndarray
+    Xi: np.ndarray
+    Omega: np.ndarray
+
+    @property
+    def dim(self) -> int:
+        """Task dimension ``m``."""
+        return len(self.M_D)
+
+    @classmethod
+    def create(
+        cls,
+        M_D: float | np.ndarray,
+        C_D: float | np.ndarray,
+        G_D: float | np.ndarray,
+        dim: int,
+        xi: str = "larger",
+    ) -> TargetImpedance:
+        """Target impedance with gains given as scalars, diagonals or matrices.
+
+        Args:
+            M_D: Desired inertia, positive definite.
+            C_D: Desired damping.
+            G_D: Desired stiffness.
+            dim: Task dimension ``m``.
+            xi: Which root of ``s² − c s + g`` becomes Ξ on each axis:
+                ``"larger"`` (the paper's simulation: Ξ = 3, Ω = 2 for
+                M_D = 0.1, C_D = 0.5, G_D = 0.6) or ``"smaller"`` (its
+                experiment: Ξ = 5, Ω = 6 for M_D = 1, C_D = 11, G_D = 30).
+
+        Raises:
+            UnstableGains: If the gains have no real positive factorisation,
+                naming the axis and why.
+        """
+        M = as_matrix(M_D, dim, "M_D")
+        C = as_matrix(C_D, dim, "C_D")
+        G = as_matrix(G_D, dim, "G_D")
+        if xi not in ("larger", "smaller"):
+            raise IlcPinError(f"xi must be 'larger' or 'smaller', got {xi!r}")
+        if not np.allclose(M, M.T) or np.linalg.eigvalsh(M)[0] <= 0:
+            raise UnstableGains(f"M_D must be symmetric positive definite, got {M.tolist()}")
+        F = np.linalg.inv(M)
+        Cp, Gp = F @ C, F @ G
+        Xi, Omega = factorise(Cp, Gp, larger_xi=(xi == "larger"))
+        return cls(M, C, G, Cp, Gp, F, Xi, Omega)
+
+    def acceleration(
+        self, x: np.ndarray, xdot: np.ndarray, x_r: np.ndarray, f_ext: np.ndarray
+    ) -> np.ndarray:
+        """``ẍ`` of the target model, ``F' f_ext − C' ẋ − G' (x − x_r)``, shape (m,)."""
+        return self.F_prime @ f_ext - self.C_prime @ xdot - self.G_prime @ (x - x_r)
+
+
+def factorise(
+    C_prime: np.ndarray, G_prime: np.ndarray, larger_xi: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
+    """Positive-definite Ξ, Ω with ``Ξ + Ω = C'`` and ``Ξ Ω = G'``.
+
+    Args:
+        C_prime: ``M_D⁻¹ C_D``, shape (m, m).
+        G_prime: ``M_D⁻¹ G_D``, shape (m, m).
+        larger_xi: Give Ξ the larger root on each axis.
+
+    Raises:
+        UnstableGains: ``C'`` and ``G'`` not simultaneously diagonalisable, or
+            an axis where the roots are complex or not positive.
+    """
+    m = len(C_prime)
+    if np.allclose(C_prime, np.diag(np.diag(C_prime))) and np.allclose(
+        G_prime, np.diag(np.diag(G_prime))
+    ):
+        V = np.eye(m)
+    else:
+        # a generic combination has the common eigenvectors, if there are any
+        _, V = np.linalg.eig(C_prime + 0.6180339887 * G_prime)
+        if np.iscomplexobj(V) and np.abs(V.imag).max() > 1e-12:
+            raise UnstableGains("C' and G' have complex eigenvectors: no real Ξ, Ω")
+        V = np.real(V)
+    Vinv = np.linalg.inv(V)
+    c_diag, g_diag = Vinv @ C_prime @ V, Vinv @ G_prime @ V
+    for name, D in (("C'", c_diag), ("G'", g_diag)):
+        if not np.allclose(D, np.diag(np.diag(D)), atol=1e-9 * max(1.0, np.abs(D).max())):
+            raise UnstableGains(
+                f"M_D⁻¹C_D and M_D⁻¹G_D are not simultaneously diagonalisable ({name} is not "
+                "diagonal in the common basis): no Ξ, Ω with Ξ + Ω = C', ΞΩ = G'. Use diagonal "
+                "gains, or the same rotation of diagonal gains."
+            )
+    xi, omega = np.empty(m), np.empty(m)
+    for axis, (c, g) in enumerate(zip(np.diag(c_diag), np.diag(g_diag), strict=True)):
+        if c <= 0 or g <= 0:
+            raise UnstableGains(
+                f"axis {axis}: C' = {c:g}, G' = {g:g}; both must be positive for positive Ξ, Ω"
+            )
+        disc = c * c - 4 * g
+        if disc < -1e-12 * c * c:
+            raise UnstableGains(
+                f"axis {axis}: C_D² < 4 M_D G_D (C'² = {c * c:g} < 4 G' = {4 * g:g}): no real "
+                "Ξ, Ω; raise the damping C_D or lower the stiffness G_D"
+            )
+        root = np.sqrt(max(disc, 0.0))
+        big, small = 0.5 * (c + root), 0.5 * (c - root)
+        xi[axis], omega[axis] = (big, small) if larger_xi else (small, big)
+    return V @ np.diag(xi) @ Vinv, V @ np.diag(omega) @ Vinv

@@ -1,0 +1,417 @@
+"""The simulated plant: one trial of the true arm under the controller, or of the ideal impedance.
+
+The **arm plant** integrates the true URDF model (Pinocchio's ABA with the
+arm's own inertial parameters) under ``τ + Jᵀ f_ext`` with RK4, at
+``substeps`` steps per control period; the controller runs at its own rate
+with the torque held in between (zero-order hold) and sees only ``q, q̇``,
+the measured force and the reference. The **ideal plant** integrates the
+target impedance itself (eq. 6) with the environment: what a perfect
+controller would produce.
+
+A trial that produces NaN, leaves the joint limits or meets a singularity
+stops early and comes back marked failed, with the record up to that point;
+the controller's estimate is restored to its value at the start of the
+trial, so nothing of a failed trial leaks into the next one.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from .controller import AdaptiveImpedanceController
+from .cost import Cost, CostParts
+from .environment import Environment, ForceSensor
+from .errors import IlcPinError
+from .impedance import TargetImpedance
+from .robot import Arm
+
+Trajectory = Callable[[float], np.ndarray]
+"""A task-space trajectory: time [s] → position, shape (m,)."""
+
+
+@dataclass
+class Rollout:
+    """Everything one trial produced, sampled at the control rate.
+
+    Arrays have ``K`` rows (samples). Joint-space arrays of an ideal-plant
+    trial have zero columns.
+
+    Attributes:
+        t: Sample times [s], (K,).
+        x, xdot: Task position [m] and velocity [m/s], (K, m).
+        x_r: Reference of the target impedance, (K, m).
+        x_t: Task trajectory to track (zeros if none was given), (K, m).
+        f_ext: True interaction force [N], (K, m).
+        f_measured: Force the controller saw [N], (K, m).
+        q, dq: Joint positions and velocities, (K, n).
+        tau: Joint torques applied (after saturation) [N·m], (K, n).
+        eps: Impedance error ε, (K, m).
+        psi: Base-parameter estimate Ψ̂_b, (K, r).
+        saturated: Whether the torque hit an effort limit, (K,).
+        lyapunov: ``[½ sᵀ M s, ½ Ψ̃ᵀ Γ Ψ̃]`` with the true M and Ψ, (K, 2).
+        plant: ``"arm"`` or ``"ideal"``.
+        status: ``"ok"`` or ``"failed"``.
+        reason: Why a failed trial stopped.
+        T_e: Excitation time of this trial [s], or NaN.
+        meta: JSON-serialisable metadata.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    xdot: np.ndarray
+    x_r: np.ndarray
+    x_t: np.ndarray
+    f_ext: np.ndarray
+    f_measured: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    tau: np.ndarray
+    eps: np.ndarray
+    psi: np.ndarray
+    saturated: np.ndarray
+    lyapunov: np.ndarray
+    plant: str = "arm"
+    status: str = "ok"
+    reason: str = ""
+    T_e: float = float("nan")
+    meta: dict = field(default_factory=dict)
+
+    _SCALARS = ("plant", "status", "reason", "T_e", "meta")
+
+    @property
+    def failed(self) -> bool:
+        """True if the trial stopped early."""
+        return self.status != "ok"
+
+    def cost(self, cost: Cost) -> CostParts:
+        """``V`` of this trial (eq. 7) and its parts."""
+        return cost.evaluate(self.t, self.x, self.x_t, self.f_ext)
+
+    def save(self, path: str | Path) -> Path:
+        """Write the rollout to a compressed ``.npz`` file; returns its path."""
+        path = Path(path)
+        arrays = {
+            f.name: getattr(self, f.name) for f in fields(self) if f.name not in self._SCALARS
+        }
+        header = {k: getattr(self, k) for k in self._SCALARS}
+        np.savez_compressed(path, header=np.array(json.dumps(header)), **arrays)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> Rollout:
+        """Read a rollout written by :meth:`save`."""
+        try:
+            with np.load(path) as data:
+                header = json.loads(str(data["header"]))
+                arrays = {k: data[k] for k in data.files if k != "header"}
+        except (OSError, KeyError, ValueError) as e:
+            raise IlcPinError(f"{path}: not a rollout file written by Rollout.save ({e})") from e
+        return cls(**arrays, **header)
+
+
+class _Log:
+    """Rows of a rollout, appended tick by tick."""
+
+    def __init__(self) -> None:
+        self.rows: dict[str, list] = {}
+
+    def add(self, **values: object) -> None:
+        for k, v in values.items():
+            self.rows.setdefault(k, []).append(v)
+
+    def array(self, key: str, width: int) -> np.ndarray:
+        rows = self.rows.get(key, [])
+        return np.array(rows, dtype=float).reshape(len(rows), width)
+
+
+def simulate(
+    arm: Arm,
+    controller: AdaptiveImpedanceController,
+    environment: Environment,
+    reference: Trajectory,
+    duration: float,
+    q0: np.ndarray,
+    dq0: np.ndarray | None = None,
+    *,
+    task: Trajectory | None = None,
+    sensor: ForceSensor | None = None,
+    substeps: int = 4,
+    keep_estimate: bool = True,
+    manipulability_threshold: float = 1e-4,
+    record_lyapunov: bool = True,
+) -> Rollout:
+    """One trial of the true arm under the adaptive impedance controller.
+
+    Args:
+        arm: The plant: the true arm (its inertial parameters are the truth).
+        controller: The controller (its own estimate, carried over between
+            trials unless ``keep_estimate`` is False).
+        environment: Force field on the end effector, in task coordinates
+            relative to ``controller.origin``.
+        reference: ``x_r(t)`` for the target impedance.
+        duration: Trial length [s].
+        q0: Initial joint positions, shape (n,).
+        dq0: Initial joint velocities (default zero).
+        task: ``x_t(t)``, recorded for the cost (default: zeros).
+        sensor: Force sensor between the environment and the controller
+            (default: perfect).
+        substeps: RK4 steps of the plant per control period.
+        keep_estimate: Carry the controller's estimate over from the last trial.
+        manipulability_threshold: ``√det(J Jᵀ)`` below which the trial fails
+            as singular.
+        record_lyapunov: Record ``L`` (costs one CRBA per tick).
+
+    Returns:
+        The trial's :class:`Rollout`.
+    """
+    n, m = arm.nv, arm.task_dim
+    if controller.n != n or controller.m != m:
+        raise IlcPinError(
+            f"controller is for n = {controller.n}, m = {controller.m}; the arm has "
+            f"n = {n}, m = {m}"
+        )
+    q = np.array(q0, dtype=float)
+    dq = np.zeros(n) if dq0 is None else np.array(dq0, dtype=float)
+    sensor = sensor or ForceSensor()
+    sensor.reset()
+    origin = controller.origin
+    dt = controller.dt
+    h = dt / substeps
+    steps = int(round(duration / dt))
+    lower, upper = arm.lower_limit, arm.upper_limit
+    psi_true = controller.reg.base.project(arm.inertial_parameters())
+    Gamma = controller.adaptation
+    snapshot = controller.snapshot()
+    controller.reset(q, dq, 0.0, keep_estimate=keep_estimate)
+    log = _Log()
+
+    def interaction(q_: np.ndarray, dq_: np.ndarray, t_: float) -> tuple[np.ndarray, ...]:
+        J = arm.task_jacobian(q_)
+        x = arm.task_position(q_) - origin
+        xdot = J @ dq_
+        return x, xdot, environment.force(x, xdot, t_), J
+
+    def external_torque(q_: np.ndarray, dq_: np.ndarray, t_: float) -> np.ndarray:
+        _, _, f, J = interaction(q_, dq_, t_)
+        return J.T @ f
+
+    status, reason = "ok", ""
+    for k in range(steps + 1):
+        t = k * dt
+        x, xdot, f, J = interaction(q, dq, t)
+        f_meas = sensor.measure(f)
+        x_r = np.asarray(reference(t), dtype=float)
+        tau = controller.step(t, q, dq, f_meas, x_r)
+        lyap = [np.nan, np.nan]
+        if record_lyapunov:
+            s = controller.s
+            e = controller.psi - psi_true
+            lyap = [0.5 * s @ arm.mass_matrix(q) @ s, 0.5 * e @ (e / Gamma)]
+        log.add(
+            t=t,
+            x=x,
+            xdot=xdot,
+            x_r=x_r,
+            f=f,
+            f_meas=f_meas,
+            q=q.copy(),
+            dq=dq.copy(),
+            tau=tau,
+            eps=controller.eps,
+            psi=controller.psi.copy(),
+            saturated=controller.saturated,
+            lyapunov=lyap,
+            x_t=np.zeros(m) if task is None else np.asarray(task(t), dtype=float),
+        )
+        problem = _check(arm, q, dq, tau, J, lower, upper, manipulability_threshold)
+        if problem:
+            status, reason = "failed", f"t = {t:.3f} s: {problem}"
+            break
+        if k == steps:
+            break
+        for i in range(substeps):  # τ held over the control period
+            q, dq = plant_step(arm, q, dq, tau, t + i * h, h, external_torque)
+    if status == "failed":
+        controller.restore(snapshot)
+    excitation = controller.excitation
+    return Rollout(
+        t=np.array(log.rows["t"]),
+        x=log.array("x", m),
+        xdot=log.array("xdot", m),
+        x_r=log.array("x_r", m),
+        x_t=log.array("x_t", m),
+        f_ext=log.array("f", m),
+        f_measured=log.array("f_meas", m),
+        q=log.array("q", n),
+        dq=log.array("dq", n),
+        tau=log.array("tau", n),
+        eps=log.array("eps", m),
+        psi=log.array("psi", controller.r),
+        saturated=np.array(log.rows["saturated"], dtype=bool),
+        lyapunov=log.array("lyapunov", 2),
+        plant="arm",
+        status=status,
+        reason=reason,
+        T_e=excitation.T_e if excitation is not None and status == "ok" else float("nan"),
+        meta={
+            "arm": arm.name,
+            "ee_frame": arm.ee_frame,
+            "task": arm.task,
+            "dt": dt,
+            "substeps": substeps,
+        },
+    )
+
+
+def plant_step(
+    arm: Arm,
+    q: np.ndarray,
+    dq: np.ndarray,
+    tau: np.ndarray,
+    t: float,
+    h: float,
+    external_torque: Callable[[np.ndarray, np.ndarray, float], np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One RK4 step of the true arm, ``M q̈ + C q̇ + G = τ + τ_ext(q, q̇, t)``, by Pinocchio's ABA.
+
+    Args:
+        arm: The arm (true parameters).
+        q: Joint positions at ``t``, shape (n,).
+        dq: Joint velocities at ``t``, shape (n,).
+        tau: Joint torques, held over the step, shape (n,).
+        t: Time [s].
+        h: Step [s].
+        external_torque: ``τ_ext(q, q̇, t)``, e.g. ``Jᵀ f_ext``; default none.
+
+    Returns:
+        ``(q, q̇)`` at ``t + h``.
+    """
+
+    def accel(q_: np.ndarray, v_: np.ndarray, t_: float) -> np.ndarray:
+        total = tau if external_torque is None else tau + external_torque(q_, v_, t_)
+        return arm.forward_dynamics(q_, v_, total)
+
+    a1 = accel(q, dq, t)
+    q2, v2 = q + 0.5 * h * dq, dq + 0.5 * h * a1
+    a2 = accel(q2, v2, t + 0.5 * h)
+    q3, v3 = q + 0.5 * h * v2, dq + 0.5 * h * a2
+    a3 = accel(q3, v3, t + 0.5 * h)
+    q4, v4 = q + h * v3, dq + h * a3
+    a4 = accel(q4, v4, t + h)
+    return q + h / 6 * (dq + 2 * v2 + 2 * v3 + v4), dq + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+
+
+def _check(
+    arm: Arm,
+    q: np.ndarray,
+    dq: np.ndarray,
+    tau: np.ndarray,
+    J: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    manipulability_threshold: float,
+) -> str:
+    """Why the trial must stop at this state, or ``""``."""
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq)) and np.all(np.isfinite(tau))):
+        return "the state or the torque is not finite (NaN or inf)"
+    outside = np.flatnonzero((q < lower) | (q > upper))
+    if outside.size:
+        j = int(outside[0])
+        return (
+            f"joint {arm.joint_names[j]!r} left its limits: q = {q[j]:.4f} not in "
+            f"[{lower[j]:.4f}, {upper[j]:.4f}]"
+        )
+    w = float(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
+    if w < manipulability_threshold:
+        return f"singular configuration: manipulability √det(J Jᵀ) = {w:.2e}"
+    return ""
+
+
+def simulate_ideal(
+    impedance: TargetImpedance,
+    environment: Environment,
+    reference: Trajectory,
+    duration: float,
+    x0: np.ndarray,
+    xdot0: np.ndarray | None = None,
+    *,
+    dt: float = 1e-3,
+    substeps: int = 4,
+    task: Trajectory | None = None,
+) -> Rollout:
+    """The target impedance (eq. 6) integrated directly with the environment.
+
+    Args:
+        impedance: The target model.
+        environment: Force field, in the same task coordinates.
+        reference: ``x_r(t)``.
+        duration: Trial length [s].
+        x0: Initial task position, shape (m,).
+        xdot0: Initial task velocity (default zero).
+        dt: Sampling period of the record [s].
+        substeps: RK4 steps per sample.
+        task: ``x_t(t)``, recorded for the cost.
+    """
+    m = impedance.dim
+    x = np.array(x0, dtype=float)
+    v = np.zeros(m) if xdot0 is None else np.array(xdot0, dtype=float)
+    h = dt / substeps
+    steps = int(round(duration / dt))
+
+    def accel(x_: np.ndarray, v_: np.ndarray, t_: float) -> np.ndarray:
+        f = environment.force(x_, v_, t_)
+        return impedance.acceleration(x_, v_, np.asarray(reference(t_), dtype=float), f)
+
+    log = _Log()
+    status, reason = "ok", ""
+    for k in range(steps + 1):
+        t = k * dt
+        f = environment.force(x, v, t)
+        log.add(
+            t=t,
+            x=x.copy(),
+            xdot=v.copy(),
+            x_r=np.asarray(reference(t), dtype=float),
+            f=f,
+            x_t=np.zeros(m) if task is None else np.asarray(task(t), dtype=float),
+        )
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(v))):
+            status, reason = "failed", f"t = {t:.3f} s: the state is not finite"
+            break
+        if k == steps:
+            break
+        for i in range(substeps):
+            ts = t + i * h
+            a1 = accel(x, v, ts)
+            a2 = accel(x + 0.5 * h * v, v + 0.5 * h * a1, ts + 0.5 * h)
+            a3 = accel(x + 0.5 * h * (v + 0.5 * h * a1), v + 0.5 * h * a2, ts + 0.5 * h)
+            a4 = accel(x + h * (v + 0.5 * h * a2), v + h * a3, ts + h)
+            x = x + h * v + h * h / 6 * (a1 + a2 + a3)
+            v = v + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+    K = len(log.rows["t"])
+    empty = np.zeros((K, 0))
+    return Rollout(
+        t=np.array(log.rows["t"]),
+        x=log.array("x", m),
+        xdot=log.array("xdot", m),
+        x_r=log.array("x_r", m),
+        x_t=log.array("x_t", m),
+        f_ext=log.array("f", m),
+        f_measured=log.array("f", m),
+        q=empty,
+        dq=empty,
+        tau=empty,
+        eps=np.zeros((K, m)),
+        psi=empty,
+        saturated=np.zeros(K, dtype=bool),
+        lyapunov=np.full((K, 2), np.nan),
+        plant="ideal",
+        status=status,
+        reason=reason,
+        meta={"dt": dt, "substeps": substeps},
+    )
