@@ -199,7 +199,12 @@ class CallableEnvironment(Environment):
 
     def __init__(self, function: Callable[[np.ndarray, np.ndarray, float], np.ndarray], dim: int):
         try:
-            inspect.signature(function).bind(np.zeros(dim), np.zeros(dim), 0.0)
+            signature = inspect.signature(function)
+        except ValueError:  # built-in or compiled callables may have none: checked on use
+            signature = None
+        try:
+            if signature is not None:
+                signature.bind(np.zeros(dim), np.zeros(dim), 0.0)
         except TypeError as e:
             raise IlcPinError(
                 f"an environment callable must accept (x, xdot, t); {function!r} does not: {e}"

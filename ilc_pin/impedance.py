@@ -135,25 +135,18 @@ def factorise(
             an axis where the roots are complex or not positive.
     """
     m = len(C_prime)
-    if np.allclose(C_prime, np.diag(np.diag(C_prime))) and np.allclose(
+    diagonal = np.allclose(C_prime, np.diag(np.diag(C_prime))) and np.allclose(
         G_prime, np.diag(np.diag(G_prime))
-    ):
-        V = np.eye(m)
-    else:
-        # a generic combination has the common eigenvectors, if there are any
-        _, V = np.linalg.eig(C_prime + 0.6180339887 * G_prime)
-        if np.iscomplexobj(V) and np.abs(V.imag).max() > 1e-12:
-            raise UnstableGains("C' and G' have complex eigenvectors: no real Ξ, Ω")
-        V = np.real(V)
+    )
+    V = np.eye(m) if diagonal else _common_eigenvectors(C_prime, G_prime)
+    if V is None:
+        raise UnstableGains(
+            "M_D⁻¹C_D and M_D⁻¹G_D are not simultaneously diagonalisable with real "
+            "eigenvectors: no Ξ, Ω with Ξ + Ω = C', ΞΩ = G'. Use diagonal gains, or the "
+            "same rotation of diagonal gains."
+        )
     Vinv = np.linalg.inv(V)
     c_diag, g_diag = Vinv @ C_prime @ V, Vinv @ G_prime @ V
-    for name, D in (("C'", c_diag), ("G'", g_diag)):
-        if not np.allclose(D, np.diag(np.diag(D)), atol=1e-9 * max(1.0, np.abs(D).max())):
-            raise UnstableGains(
-                f"M_D⁻¹C_D and M_D⁻¹G_D are not simultaneously diagonalisable ({name} is not "
-                "diagonal in the common basis): no Ξ, Ω with Ξ + Ω = C', ΞΩ = G'. Use diagonal "
-                "gains, or the same rotation of diagonal gains."
-            )
     xi, omega = np.empty(m), np.empty(m)
     for axis, (c, g) in enumerate(zip(np.diag(c_diag), np.diag(g_diag), strict=True)):
         if c <= 0 or g <= 0:
@@ -170,3 +163,24 @@ def factorise(
         big, small = 0.5 * (c + root), 0.5 * (c - root)
         xi[axis], omega[axis] = (big, small) if larger_xi else (small, big)
     return V @ np.diag(xi) @ Vinv, V @ np.diag(omega) @ Vinv
+
+
+def _common_eigenvectors(A: np.ndarray, B: np.ndarray) -> np.ndarray | None:
+    """Real eigenvectors shared by ``A`` and ``B``, or None if there are none.
+
+    The eigenvectors of a generic combination ``A + c B`` are the common ones;
+    a combination whose eigenvalues happen to tie gives an arbitrary basis of
+    the tied space, so several coefficients are tried.
+    """
+    for c in (0.6180339887, 1.4142135624, 0.2718281828, 3.1415926536):
+        values, V = np.linalg.eig(A + c * B)
+        if np.abs(np.imag(values)).max() > 1e-12 or np.abs(np.imag(V)).max() > 1e-12:
+            continue
+        V = np.real(V)
+        Vinv = np.linalg.inv(V)
+        if all(
+            np.allclose(D, np.diag(np.diag(D)), atol=1e-9 * max(1.0, np.abs(D).max()))
+            for D in (Vinv @ A @ V, Vinv @ B @ V)
+        ):
+            return V
+    return None

@@ -494,6 +494,16 @@ class Arm:
             return np.array(oMf.translation)
         return np.concatenate([oMf.translation, pin.log3(oMf.rotation)])
 
+    def task_position_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(x, J)`` at ``q`` from one forward-kinematics pass; see :meth:`task_jacobian`."""
+        J = self.task_jacobian(q)  # leaves the frame placement in self.data
+        oMf = self.data.oMf[self.ee_frame_id]
+        if self.task == "xy":
+            return np.array(oMf.translation[:2]), J
+        if self.task == "xyz":
+            return np.array(oMf.translation), J
+        return np.concatenate([oMf.translation, pin.log3(oMf.rotation)]), J
+
     def task_jacobian(self, q: np.ndarray) -> np.ndarray:
         """Task Jacobian ``J = ∂φ/∂q``, shape (m, n).
 

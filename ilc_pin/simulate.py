@@ -191,8 +191,8 @@ def simulate(
     log = _Log()
 
     def interaction(q_: np.ndarray, dq_: np.ndarray, t_: float) -> tuple[np.ndarray, ...]:
-        J = arm.task_jacobian(q_)
-        x = arm.task_position(q_) - origin
+        x, J = arm.task_position_and_jacobian(q_)
+        x = x - origin
         xdot = J @ dq_
         return x, xdot, environment.force(x, xdot, t_), J
 

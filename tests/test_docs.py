@@ -18,8 +18,9 @@ def python_blocks() -> list[str]:
     return re.findall(r"```python\n(.*?)```", text, flags=re.S)
 
 
-def test_readme_python_snippets_run(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.chdir(ROOT)
+def test_readme_python_snippets_run(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    (tmp_path / "urdf").symlink_to(ROOT / "urdf")  # snippets name repository paths
+    monkeypatch.chdir(tmp_path)  # and write files where the reader runs them
     namespace: dict = {}
     blocks = python_blocks()
     assert len(blocks) >= 3

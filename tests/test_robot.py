@@ -203,6 +203,13 @@ def test_task_jacobian_dot_by_finite_differences(arm: ilc_pin.Arm) -> None:
         assert relative_error(arm.task_jacobian_dot(q, v), fd) < 1e-6
 
 
+def test_position_and_jacobian_in_one_pass(arm: ilc_pin.Arm) -> None:
+    for q, _, _, _ in random_states(arm, count=5):
+        x, J = arm.task_position_and_jacobian(q)
+        assert np.array_equal(x, arm.task_position(q))
+        assert np.array_equal(J, arm.task_jacobian(q))
+
+
 def test_pose_task_is_position_and_log3() -> None:
     arm = load_arm("ur5")
     q = np.array([0.3, -1.0, 1.2, -0.5, 0.8, 0.1])

@@ -1,0 +1,86 @@
+"""The simulated plant: energy conservation, RK4 accuracy, and the Rollout record."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from conftest import load_arm
+
+import ilc_pin
+from ilc_pin.controller import AdaptiveImpedanceController, ControllerGains
+from ilc_pin.environment import DivergentField, ForceSensor
+from ilc_pin.impedance import TargetImpedance
+from ilc_pin.simulate import Rollout, plant_step, simulate
+
+
+def energy(arm: ilc_pin.Arm, q: np.ndarray, dq: np.ndarray) -> float:
+    """Kinetic + potential energy by Pinocchio's own energy routines."""
+    T = pin.computeKineticEnergy(arm.model, arm.data, q, dq)
+    U = pin.computePotentialEnergy(arm.model, arm.data, q)
+    return float(T + U)
+
+
+@pytest.mark.parametrize("key", ["two_link", "panda"])
+def test_plant_conserves_energy_without_torque(key: str) -> None:
+    """Zero torque, no damping, no environment: |ΔE| / E_scale < 1e-8 over 2 s.
+
+    The step is the simulator's default (1 kHz control, 4 RK4 substeps: 0.25 ms).
+    """
+    arm = load_arm(key)
+    rng = np.random.default_rng(2)
+    q = arm.random_configuration(rng) * 0.5
+    dq = rng.normal(size=arm.nv)
+    E0 = energy(arm, q, dq)
+    scale = pin.computeKineticEnergy(arm.model, arm.data, q, dq) + abs(E0)
+    zero = np.zeros(arm.nv)
+    drift = 0.0
+    h = 0.25e-3
+    for k in range(8000):
+        q, dq = plant_step(arm, q, dq, zero, k * h, h)
+        drift = max(drift, abs(energy(arm, q, dq) - E0) / scale)
+    assert drift < 1e-8
+
+
+def test_plant_step_is_fourth_order(two_link) -> None:
+    """Halving h divides the one-second error by about 2⁴ (against a very fine solution)."""
+    q0, dq0 = np.array([0.3, -0.8]), np.array([1.0, -0.5])
+    tau = np.array([5.0, -2.0])
+
+    def run(h: float) -> np.ndarray:
+        q, dq = q0, dq0
+        for k in range(int(round(1.0 / h))):
+            q, dq = plant_step(two_link, q, dq, tau, k * h, h)
+        return np.concatenate([q, dq])
+
+    exact = run(1e-4)
+    e1, e2 = np.abs(run(0.02) - exact).max(), np.abs(run(0.01) - exact).max()
+    assert 10 < e1 / e2 < 22
+
+
+def test_rollout_saves_and_loads(tmp_path, two_link) -> None:
+    imp = TargetImpedance.create(0.1, 0.5, 0.6, 2)
+    q0 = np.array([np.pi / 3, -2 * np.pi / 3])
+    ctrl = AdaptiveImpedanceController(
+        two_link,
+        imp,
+        two_link.estimated_parameters(0.8),
+        ControllerGains(adaptation=10.0),
+        origin=two_link.task_position(q0),
+    )
+    env = DivergentField([-0.1, 0.25], 0.3, 100.0)
+
+    def task(t: float) -> np.ndarray:
+        return t**2 / 16 * np.array([0.0, 0.5])
+
+    sensor = ForceSensor(noise_std=0.05, bias=0.1, seed=3)
+    run = simulate(two_link, ctrl, env, task, 0.5, q0, task=task, sensor=sensor)
+    path = run.save(tmp_path / "trial.npz")
+    back = Rollout.load(path)
+    for name in ("t", "x", "q", "tau", "eps", "psi", "f_ext", "f_measured", "lyapunov"):
+        assert np.array_equal(getattr(back, name), getattr(run, name)), name
+    assert back.status == run.status and back.meta == run.meta and back.plant == "arm"
+    # the controller saw the sensor's reading, the plant felt the true force
+    assert np.allclose((run.f_measured - run.f_ext).mean(axis=0), 0.1, atol=0.01)
+    with pytest.raises(ilc_pin.IlcPinError, match="not a rollout file"):
+        Rollout.load(tmp_path / "missing.npz")
