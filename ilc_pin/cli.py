@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -65,6 +66,116 @@ def _info(args: argparse.Namespace) -> int:
     return 0 if residual < 1e-9 else 1
 
 
+def _progress(total: int):
+    """A tqdm bar over trials that shows V and θ of the last one."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, unit="trial", dynamic_ncols=True)
+
+    def on_trial(index: int, outcome) -> None:
+        theta = np.array2string(outcome.theta, precision=3, separator=", ")
+        value = f"{outcome.value:.4g}" if outcome.feasible else "failed"
+        bar.set_postfix_str(f"V={value} θ={theta}")
+        bar.update(1)
+
+    return bar, on_trial
+
+
+def _scenario_from_args(args: argparse.Namespace):
+    from .config import Scenario
+
+    scenario = Scenario.load(args.config or args.scenario)
+    overrides = {
+        "learning.trials": args.trials,
+        "learning.learner": args.learner,
+        "learning.plant": args.plant,
+        "arm.urdf": args.urdf,
+        "arm.ee_frame": args.ee_frame,
+        "arm.task": args.task,
+    }
+    return scenario.with_overrides(**overrides)
+
+
+def _default_folder(name: str) -> Path:
+    folder = Path("results") / name
+    k = 2
+    while (folder / "summary.json").exists():
+        folder = Path("results") / f"{name}-{k}"
+        k += 1
+    return folder
+
+
+def _run(args: argparse.Namespace) -> int:
+    from .runner import run
+
+    if args.resume:
+        import json
+
+        from .config import Scenario
+
+        summary = json.loads((Path(args.resume) / "summary.json").read_text())
+        scenario = Scenario.from_dict(summary["config"])
+        folder = Path(args.resume)
+    else:
+        scenario = _scenario_from_args(args)
+        folder = Path(args.out) if args.out else _default_folder(scenario.name)
+    trials = int(scenario.learning["trials"])
+    print(
+        f"scenario {scenario.name}: {scenario.learning['learner']} learner, "
+        f"{trials} trials on the {scenario.learning['plant']} plant → {folder}"
+    )
+    bar, on_trial = _progress(trials)
+    try:
+        result = run(scenario, folder, resume=bool(args.resume), on_trial=on_trial)
+    finally:
+        bar.close()
+    print(f"{'trial':>5}  {'status':<7} {'V':>10} {'tracking':>10} {'force':>10}  θ")
+    for row in result.summary["trials"]:
+        V = "" if row["V"] is None else f"{row['V']:.5g}"
+        tr = "" if row["tracking"] is None else f"{row['tracking']:.4g}"
+        fo = "" if row["force"] is None else f"{row['force']:.4g}"
+        theta = ", ".join(f"{v:.4f}" for v in row["theta"])
+        print(f"{row['trial'] + 1:>5}  {row['status']:<7} {V:>10} {tr:>10} {fo:>10}  [{theta}]")
+    best = result.summary["best"]
+    if best is None:
+        print("no trial succeeded")
+        return 1
+    print(f"best: trial {best['trial'] + 1}, V = {best['V']:.5g}, θ = {best['theta']}")
+    print(
+        f"results in {folder}/ (summary.json, trials/, trajectories.png, force.png, learning.png)"
+    )
+    return 0
+
+
+def _scenarios(args: argparse.Namespace) -> int:
+    from .config import load_scenario, scenario_names
+
+    for name in scenario_names():
+        print(f"{name:<20} {load_scenario(name).get('description', '')}")
+    return 0
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from .report import reproduce
+
+    bar = tqdm(unit="trial", dynamic_ncols=True)
+
+    def on_trial(label: str, index: int, outcome) -> None:
+        value = f"{outcome.value:.4g}" if outcome.feasible else "failed"
+        bar.set_postfix_str(f"{label} trial {index + 1}: V={value}")
+        bar.update(1)
+
+    try:
+        path = reproduce(args.out, trials=args.trials, plant=args.plant, on_trial=on_trial)
+    finally:
+        bar.close()
+    print(path.read_text())
+    print(f"report written to {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``ilc-pin``."""
     parser = argparse.ArgumentParser(
@@ -86,6 +197,35 @@ def build_parser() -> argparse.ArgumentParser:
     )
     info.add_argument("--backend", choices=["auto", "compiled", "vm"], default="auto")
     info.set_defaults(handler=_info)
+
+    run = sub.add_parser(
+        "run", help="learn a reference trial after trial (default: paper-s1-ks100)"
+    )
+    run.add_argument(
+        "scenario",
+        nargs="?",
+        default="paper-s1-ks100",
+        help="shipped scenario name (see `ilc-pin scenarios`)",
+    )
+    run.add_argument("--config", help="a scenario TOML file instead of a shipped name")
+    run.add_argument("--urdf", help="replace the scenario's arm by this URDF")
+    run.add_argument("--ee-frame", help="end-effector frame of the arm")
+    run.add_argument("--task", choices=list(TASK_DIMENSIONS), help="task space of the arm")
+    run.add_argument("--trials", type=int, help="trial budget")
+    run.add_argument("--learner", choices=["paper", "broyden"], help="learning law")
+    run.add_argument("--plant", choices=["arm", "ideal"], help="true arm or ideal impedance")
+    run.add_argument("--out", help="results folder (default: results/SCENARIO)")
+    run.add_argument("--resume", metavar="DIR", help="continue the run in DIR")
+    run.set_defaults(handler=_run)
+
+    scenarios = sub.add_parser("scenarios", help="list the shipped scenarios")
+    scenarios.set_defaults(handler=_scenarios)
+
+    reproduce = sub.add_parser("reproduce", help="the paper's five cases, both learners, a report")
+    reproduce.add_argument("--out", default="results/reproduce", help="output folder")
+    reproduce.add_argument("--trials", type=int, help="trial budget per run")
+    reproduce.add_argument("--plant", choices=["arm", "ideal"], help="plant for every run")
+    reproduce.set_defaults(handler=_reproduce)
     return parser
 
 

@@ -54,9 +54,26 @@ class Cost:
             x_t: Task trajectory, shape (K, m).
             f_ext: Interaction forces [N], shape (K, m).
         """
-        m = x.shape[1]
+        tracking, force = self.evaluate_batch(t, x[:, None, :], x_t, f_ext[:, None, :])
+        return CostParts(float(tracking[0]), float(force[0]))
+
+    def evaluate_batch(
+        self, t: np.ndarray, x: np.ndarray, x_t: np.ndarray, f_ext: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The two parts of ``V`` for a batch of P trials sampled at common times.
+
+        Args:
+            t: Sample times [s], shape (K,).
+            x: Task positions, shape (K, P, m).
+            x_t: Task trajectory, shape (K, m).
+            f_ext: Interaction forces [N], shape (K, P, m).
+
+        Returns:
+            ``(tracking, force)``, each of shape (P,).
+        """
+        m = x.shape[-1]
         Q, R = as_matrix(self.Q, m, "Q"), as_matrix(self.R, m, "R")
-        e = x - x_t
-        tracking = np.einsum("ki,ij,kj->k", e, Q, e)
-        force = np.einsum("ki,ij,kj->k", f_ext, R, f_ext)
-        return CostParts(float(np.trapezoid(tracking, t)), float(np.trapezoid(force, t)))
+        e = x - x_t[:, None, :]
+        tracking = np.einsum("kpi,ij,kpj->kp", e, Q, e)
+        force = np.einsum("kpi,ij,kpj->kp", f_ext, R, f_ext)
+        return np.trapezoid(tracking, t, axis=0), np.trapezoid(force, t, axis=0)

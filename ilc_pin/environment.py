@@ -3,8 +3,10 @@
 Every environment acts on the position part of the task coordinates: the
 first ``dim`` entries of ``x`` (2 for a planar field, 3 in space). The force
 has the shape of ``x``; entries beyond ``dim`` (a pose task's orientation) are
-zero. Positions are in the task frame of the simulation (the paper uses the
-end-effector position at ``q(0)`` as origin).
+zero. The built-in environments also take batches, ``x`` of shape (..., m),
+so that many trials of the ideal plant run at once. Positions are in the
+task frame of the simulation (the paper uses the end-effector position at
+``q(0)`` as origin).
 
 A :class:`ForceSensor` turns the true force into the measured one (bias and
 seeded Gaussian noise); the plant always feels the true force.
@@ -28,17 +30,20 @@ class Environment(ABC):
 
     @abstractmethod
     def position_force(self, p: np.ndarray, pdot: np.ndarray, t: float) -> np.ndarray:
-        """Force on the position ``p`` (shape (dim,)) moving at ``ṗ`` [N], shape (dim,)."""
+        """Force on positions ``p`` (shape (..., dim)) moving at ``ṗ`` [N], shape of ``p``."""
 
     def force(self, x: np.ndarray, xdot: np.ndarray, t: float) -> np.ndarray:
-        """Task-space force at ``(x, ẋ, t)`` [N], shape of ``x``."""
-        if len(x) < self.dim:
+        """Task-space force at ``(x, ẋ, t)`` [N], shape of ``x`` ((m,) or a batch (..., m))."""
+        x = np.asarray(x, dtype=float)
+        if x.shape[-1] < self.dim:
             raise IlcPinError(
                 f"{type(self).__name__} acts in {self.dim} dimensions but the task has "
-                f"only {len(x)}; use a {len(x)}-dimensional environment"
+                f"only {x.shape[-1]}; use a {x.shape[-1]}-dimensional environment"
             )
-        f = np.zeros(len(x))
-        f[: self.dim] = self.position_force(x[: self.dim], xdot[: self.dim], t)
+        f = np.zeros(x.shape)
+        f[..., : self.dim] = self.position_force(
+            x[..., : self.dim], np.asarray(xdot, dtype=float)[..., : self.dim], t
+        )
         return f
 
 
@@ -50,7 +55,7 @@ class NoEnvironment(Environment):
 
     def position_force(self, p: np.ndarray, pdot: np.ndarray, t: float) -> np.ndarray:
         """Zero."""
-        return np.zeros(self.dim)
+        return np.zeros(p.shape)
 
 
 class DivergentField(Environment):
@@ -80,10 +85,9 @@ class DivergentField(Environment):
     def position_force(self, p: np.ndarray, pdot: np.ndarray, t: float) -> np.ndarray:
         """``K_s (r₀ − r) n̂`` inside the field (eq. 45)."""
         d = p - self.center
-        r = float(np.linalg.norm(d))
-        if r > self.radius or r == 0.0:
-            return np.zeros(self.dim)
-        return self.stiffness * (self.radius - r) * d / r
+        r = np.linalg.norm(d, axis=-1, keepdims=True)
+        inside = (r <= self.radius) & (r > 0.0)
+        return np.where(inside, self.stiffness * (self.radius - r) * d / np.where(r > 0, r, 1), 0.0)
 
 
 class Wall(Environment):
@@ -124,17 +128,15 @@ class Wall(Environment):
         self.stiffness = float(stiffness)
         self.damping = float(damping)
 
-    def penetration(self, p: np.ndarray) -> float:
-        """Depth ``d`` of ``p`` behind the surface [m] (negative in free space)."""
-        return float((self.point - p) @ self.normal)
+    def penetration(self, p: np.ndarray) -> np.ndarray:
+        """Depth ``d`` of ``p`` behind the surface [m] (negative in free space), shape (...)."""
+        return (self.point - p) @ self.normal
 
     def position_force(self, p: np.ndarray, pdot: np.ndarray, t: float) -> np.ndarray:
         """``max(0, K d − D ṗ·n̂) n̂`` in contact, else 0."""
         d = self.penetration(p)
-        if d <= 0:
-            return np.zeros(self.dim)
-        push = max(0.0, self.stiffness * d - self.damping * float(pdot @ self.normal))
-        return push * self.normal
+        push = np.maximum(0.0, self.stiffness * d - self.damping * (pdot @ self.normal))
+        return np.where(d > 0, push, 0.0)[..., None] * self.normal
 
 
 class SoftBody(Environment):
@@ -175,15 +177,14 @@ class SoftBody(Environment):
 
     def position_force(self, p: np.ndarray, pdot: np.ndarray, t: float) -> np.ndarray:
         """Kelvin–Voigt push through the nearest face, 0 outside the box."""
-        if np.any(p <= self.lower) or np.any(p >= self.upper):
-            return np.zeros(self.dim)
-        depths = np.concatenate([p - self.lower, self.upper - p])
-        face = int(np.argmin(depths))
-        axis = face % self.dim
-        normal = np.zeros(self.dim)
-        normal[axis] = -1.0 if face < self.dim else 1.0
-        push = max(0.0, self.stiffness * depths[face] - self.damping * float(pdot @ normal))
-        return push * normal
+        inside = np.all(p > self.lower, axis=-1) & np.all(p < self.upper, axis=-1)
+        depths = np.concatenate([p - self.lower, self.upper - p], axis=-1)  # (..., 2 dim)
+        face = np.argmin(depths, axis=-1)
+        depth = np.take_along_axis(depths, face[..., None], axis=-1)[..., 0]
+        normals = np.concatenate([-np.eye(self.dim), np.eye(self.dim)])  # outward, per face
+        normal = normals[face]
+        push = np.maximum(0.0, self.stiffness * depth - self.damping * np.sum(pdot * normal, -1))
+        return np.where(inside, push, 0.0)[..., None] * normal
 
 
 class CallableEnvironment(Environment):
@@ -213,7 +214,11 @@ class CallableEnvironment(Environment):
         self.dim = dim
 
     def position_force(self, p: np.ndarray, pdot: np.ndarray, t: float) -> np.ndarray:
-        """The user's force, shape-checked."""
+        """The user's force, shape-checked (a batch is evaluated one row at a time)."""
+        if p.ndim > 1:
+            flat_p, flat_v = p.reshape(-1, self.dim), pdot.reshape(-1, self.dim)
+            rows = [self.position_force(a, b, t) for a, b in zip(flat_p, flat_v, strict=True)]
+            return np.array(rows).reshape(p.shape)
         f = np.asarray(self.function(p, pdot, t), dtype=float)
         if f.shape != (self.dim,):
             raise IlcPinError(
@@ -260,4 +265,4 @@ class ForceSensor:
         """The sensor's reading of the true force ``f``."""
         if self.noise_std == 0.0:
             return f + self.bias
-        return f + self.bias + self.noise_std * self.rng.standard_normal(len(f))
+        return f + self.bias + self.noise_std * self.rng.standard_normal(np.shape(f))

@@ -54,10 +54,12 @@ class Rollout:
         psi: Base-parameter estimate Ψ̂_b, (K, r).
         saturated: Whether the torque hit an effort limit, (K,).
         lyapunov: ``[½ sᵀ M s, ½ Ψ̃ᵀ Γ Ψ̃]`` with the true M and Ψ, (K, 2).
+        Q_e, r_e: The controller's frozen excitation data at the end, (r, r)
+            and (r,), or empty before excitation.
         plant: ``"arm"`` or ``"ideal"``.
         status: ``"ok"`` or ``"failed"``.
         reason: Why a failed trial stopped.
-        T_e: Excitation time of this trial [s], or NaN.
+        T_e: Excitation time [s] (in the trial that reached it), or NaN.
         meta: JSON-serialisable metadata.
     """
 
@@ -75,6 +77,8 @@ class Rollout:
     psi: np.ndarray
     saturated: np.ndarray
     lyapunov: np.ndarray
+    Q_e: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    r_e: np.ndarray = field(default_factory=lambda: np.zeros(0))
     plant: str = "arm"
     status: str = "ok"
     reason: str = ""
@@ -238,7 +242,7 @@ def simulate(
             q, dq = plant_step(arm, q, dq, tau, t + i * h, h, external_torque)
     if status == "failed":
         controller.restore(snapshot)
-    excitation = controller.excitation
+    excitation = controller.excitation if status == "ok" else None
     return Rollout(
         t=np.array(log.rows["t"]),
         x=log.array("x", m),
@@ -257,7 +261,9 @@ def simulate(
         plant="arm",
         status=status,
         reason=reason,
-        T_e=excitation.T_e if excitation is not None and status == "ok" else float("nan"),
+        Q_e=excitation.Q_e if excitation is not None else np.zeros((0, 0)),
+        r_e=excitation.r_e if excitation is not None else np.zeros(0),
+        T_e=excitation.T_e if excitation is not None else float("nan"),
         meta={
             "arm": arm.name,
             "ee_frame": arm.ee_frame,
@@ -332,6 +338,78 @@ def _check(
     return ""
 
 
+def integrate_ideal(
+    impedance: TargetImpedance,
+    environment: Environment,
+    reference: Callable[[np.ndarray], np.ndarray],
+    duration: float,
+    x0: np.ndarray,
+    xdot0: np.ndarray | None = None,
+    *,
+    dt: float = 1e-3,
+    substeps: int = 4,
+) -> tuple[np.ndarray, ...]:
+    """Integrate the target impedance (eq. 6) with RK4, for one trial or a batch.
+
+    Args:
+        impedance: The target model.
+        environment: Force field, in the same task coordinates.
+        reference: Vectorised ``x_r``: sample times (N,) → (N, m), or (N, P, m)
+            for a batch of P trials.
+        duration: Trial length [s].
+        x0: Initial position, shape (m,) or (P, m).
+        xdot0: Initial velocity (default zero), shape of ``x0``.
+        dt: Sampling period of the record [s].
+        substeps: RK4 steps per sample.
+
+    Returns:
+        ``(t, x, xdot, x_r, f_ext)`` with ``t`` of shape (K,) and the others
+        (K, *x0.shape).
+    """
+    x = np.array(x0, dtype=float)
+    v = np.zeros_like(x) if xdot0 is None else np.array(xdot0, dtype=float)
+    h = dt / substeps
+    steps = int(round(duration / dt))
+    # x_r at every half step of the fine grid, computed once
+    table = np.broadcast_to(
+        np.asarray(reference(0.5 * h * np.arange(2 * steps * substeps + 1)), dtype=float),
+        (2 * steps * substeps + 1, *x.shape),
+    )
+    M_inv, C, G = impedance.F_prime, impedance.C_D, impedance.G_D
+
+    def accel(x_: np.ndarray, v_: np.ndarray, half_step: int) -> np.ndarray:
+        f = environment.force(x_, v_, 0.5 * h * half_step)
+        return (f - v_ @ C.T - (x_ - table[half_step]) @ G.T) @ M_inv.T  # eq. (6) for ẍ
+
+    record: dict[str, list] = {"x": [], "v": [], "f": []}
+    for k in range(steps + 1):
+        record["x"].append(x)
+        record["v"].append(v)
+        record["f"].append(environment.force(x, v, k * dt))
+        if k == steps or not (np.all(np.isfinite(x)) and np.all(np.isfinite(v))):
+            break
+        for i in range(substeps):
+            n = 2 * (k * substeps + i)
+            a1 = accel(x, v, n)
+            a2 = accel(x + 0.5 * h * v, v + 0.5 * h * a1, n + 1)
+            a3 = accel(x + 0.5 * h * (v + 0.5 * h * a1), v + 0.5 * h * a2, n + 1)
+            a4 = accel(x + h * (v + 0.5 * h * a2), v + h * a3, n + 2)
+            x = x + h * v + h * h / 6 * (a1 + a2 + a3)
+            v = v + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+    K = len(record["x"])
+    times = dt * np.arange(K)
+    x_r = table[:: 2 * substeps][:K]
+    return (times, *(np.array(record[k]) for k in ("x", "v")), np.array(x_r), np.array(record["f"]))
+
+
+def vectorised(trajectory: Trajectory) -> Callable[[np.ndarray], np.ndarray]:
+    """A trajectory as a function of an array of times: its own ``sample`` if it has one."""
+    sample = getattr(trajectory, "sample", None)
+    if callable(sample):
+        return sample
+    return lambda times: np.array([trajectory(t) for t in times])
+
+
 def simulate_ideal(
     impedance: TargetImpedance,
     environment: Environment,
@@ -346,6 +424,8 @@ def simulate_ideal(
 ) -> Rollout:
     """The target impedance (eq. 6) integrated directly with the environment.
 
+    What a perfect controller would produce; see :func:`integrate_ideal`.
+
     Args:
         impedance: The target model.
         environment: Force field, in the same task coordinates.
@@ -358,51 +438,27 @@ def simulate_ideal(
         task: ``x_t(t)``, recorded for the cost.
     """
     m = impedance.dim
-    x = np.array(x0, dtype=float)
-    v = np.zeros(m) if xdot0 is None else np.array(xdot0, dtype=float)
-    h = dt / substeps
-    steps = int(round(duration / dt))
-
-    def accel(x_: np.ndarray, v_: np.ndarray, t_: float) -> np.ndarray:
-        f = environment.force(x_, v_, t_)
-        return impedance.acceleration(x_, v_, np.asarray(reference(t_), dtype=float), f)
-
-    log = _Log()
-    status, reason = "ok", ""
-    for k in range(steps + 1):
-        t = k * dt
-        f = environment.force(x, v, t)
-        log.add(
-            t=t,
-            x=x.copy(),
-            xdot=v.copy(),
-            x_r=np.asarray(reference(t), dtype=float),
-            f=f,
-            x_t=np.zeros(m) if task is None else np.asarray(task(t), dtype=float),
-        )
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(v))):
-            status, reason = "failed", f"t = {t:.3f} s: the state is not finite"
-            break
-        if k == steps:
-            break
-        for i in range(substeps):
-            ts = t + i * h
-            a1 = accel(x, v, ts)
-            a2 = accel(x + 0.5 * h * v, v + 0.5 * h * a1, ts + 0.5 * h)
-            a3 = accel(x + 0.5 * h * (v + 0.5 * h * a1), v + 0.5 * h * a2, ts + 0.5 * h)
-            a4 = accel(x + h * (v + 0.5 * h * a2), v + h * a3, ts + h)
-            x = x + h * v + h * h / 6 * (a1 + a2 + a3)
-            v = v + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
-    K = len(log.rows["t"])
+    t, x, v, x_r, f = integrate_ideal(
+        impedance,
+        environment,
+        vectorised(reference),
+        duration,
+        x0,
+        xdot0,
+        dt=dt,
+        substeps=substeps,
+    )
+    K = len(t)
+    finite = bool(np.all(np.isfinite(x[-1])) and np.all(np.isfinite(v[-1])))
     empty = np.zeros((K, 0))
     return Rollout(
-        t=np.array(log.rows["t"]),
-        x=log.array("x", m),
-        xdot=log.array("xdot", m),
-        x_r=log.array("x_r", m),
-        x_t=log.array("x_t", m),
-        f_ext=log.array("f", m),
-        f_measured=log.array("f", m),
+        t=t,
+        x=x,
+        xdot=v,
+        x_r=x_r,
+        x_t=np.zeros((K, m)) if task is None else vectorised(task)(t),
+        f_ext=f,
+        f_measured=f,
         q=empty,
         dq=empty,
         tau=empty,
@@ -411,7 +467,7 @@ def simulate_ideal(
         saturated=np.zeros(K, dtype=bool),
         lyapunov=np.full((K, 2), np.nan),
         plant="ideal",
-        status=status,
-        reason=reason,
+        status="ok" if finite else "failed",
+        reason="" if finite else f"t = {t[-1]:.3f} s: the state is not finite",
         meta={"dt": dt, "substeps": substeps},
     )

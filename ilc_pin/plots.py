@@ -1,0 +1,130 @@
+"""The paper's figures for a results folder (matplotlib, imported only when plotting).
+
+* ``trajectories.png`` (paper Fig. 2): the end-effector path of every trial
+  over the environment, coloured by trial, with the task trajectory;
+* ``force.png`` (Fig. 3): interaction-force magnitude over time, per trial;
+* ``learning.png`` (Fig. 4): V and its parts, and θ, against the trial number.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .config import Setup
+from .environment import DivergentField, SoftBody, Wall
+from .errors import IlcPinError
+from .learning import LearningHistory
+
+
+def _pyplot():
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError as e:  # pragma: no cover - matplotlib is a dependency
+        raise IlcPinError("plots need matplotlib: pip install matplotlib") from e
+    return plt
+
+
+def write_figures(folder: Path, setup: Setup, history: LearningHistory) -> list[Path]:
+    """Write the three figures into ``folder``; returns their paths."""
+    plt = _pyplot()
+    rollouts = [o.rollout for o in history.outcomes if o.rollout is not None]
+    colours = plt.cm.Reds(np.linspace(0.25, 1.0, max(len(rollouts), 1)))
+    paths = []
+
+    fig, ax = plt.subplots(figsize=(6.4, 6.0))
+    _draw_environment(ax, setup)
+    task = setup.task.sample(np.linspace(0, setup.task.duration, 200))
+    for rollout, colour in zip(rollouts, colours, strict=False):
+        style = ":" if rollout.failed else "-"
+        ax.plot(rollout.x[:, 0], rollout.x[:, 1], style, color=colour, lw=1.2)
+    ax.plot(task[:, 0], task[:, 1], "-.", color="purple", lw=2, label="task $x_t$")
+    sm = plt.cm.ScalarMappable(cmap="Reds", norm=plt.Normalize(1, max(len(rollouts), 1)))
+    fig.colorbar(sm, ax=ax, label="trial")
+    ax.set(xlabel="x [m]", ylabel="y [m]", title=f"{setup.scenario.name}: end-effector paths")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.legend(loc="best")
+    paths.append(_save(fig, folder / "trajectories.png"))
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for rollout, colour in zip(rollouts, colours, strict=False):
+        ax.plot(rollout.t, np.linalg.norm(rollout.f_ext, axis=1), color=colour, lw=1.0)
+    ax.set(xlabel="t [s]", ylabel="|f_ext| [N]", title="interaction force per trial")
+    fig.colorbar(sm, ax=ax, label="trial")
+    paths.append(_save(fig, folder / "force.png"))
+
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(6.4, 6.0), sharex=True)
+    trials = np.arange(1, len(history.outcomes) + 1)
+    values = history.values
+    ok = np.isfinite(values)
+    top.semilogy(trials[ok], values[ok], "o-", label="V")
+    top.semilogy(trials, history.best_so_far, "k--", lw=1, label="best so far")
+    tracking = [o.cost.tracking if o.cost else np.nan for o in history.outcomes]
+    force = [o.cost.force if o.cost else np.nan for o in history.outcomes]
+    top.semilogy(trials, tracking, ".:", label="tracking part")
+    top.semilogy(trials, force, ".:", label="force part")
+    if (~ok).any():
+        top.plot(
+            trials[~ok],
+            np.full((~ok).sum(), np.nanmax(values[ok]) if ok.any() else 1.0),
+            "rx",
+            label="failed trial",
+        )
+    top.set(ylabel="V", title="cost and reference parameters per trial")
+    top.legend(fontsize=8)
+    thetas = history.thetas
+    for j in range(thetas.shape[1]):
+        bottom.plot(trials, thetas[:, j], "o-", ms=3, label=f"θ[{j}]")
+    bottom.set(xlabel="trial", ylabel="θ")
+    bottom.legend(fontsize=8)
+    paths.append(_save(fig, folder / "learning.png"))
+    return paths
+
+
+def _draw_environment(ax, setup: Setup) -> None:
+    env = setup.environment
+    if isinstance(env, DivergentField):
+        c, r0 = env.center[:2], env.radius
+        angle = np.linspace(0, 2 * np.pi, 200)
+        ax.plot(
+            c[0] + r0 * np.cos(angle),
+            c[1] + r0 * np.sin(angle),
+            "b--",
+            lw=1,
+            label="field boundary",
+        )
+        g = np.linspace(-1, 1, 9) * r0
+        X, Y = np.meshgrid(c[0] + g, c[1] + g)
+        points = np.stack([X, Y], axis=-1)
+        if env.dim == 3:
+            points = np.concatenate([points, np.full((*X.shape, 1), env.center[2])], -1)
+        F = env.position_force(points, np.zeros_like(points), 0.0)
+        ax.quiver(X, Y, F[..., 0], F[..., 1], color="green", alpha=0.6, width=0.003)
+    elif isinstance(env, Wall):
+        p, n = env.point[:2], env.normal[:2]
+        tangent = np.array([-n[1], n[0]])
+        ends = np.array([p - 0.2 * tangent, p + 0.2 * tangent])
+        ax.plot(ends[:, 0], ends[:, 1], "b-", lw=3, alpha=0.5, label="wall")
+    elif isinstance(env, SoftBody):
+        lo, hi = env.lower[:2], env.upper[:2]
+        ax.fill(
+            [lo[0], hi[0], hi[0], lo[0]],
+            [lo[1], lo[1], hi[1], hi[1]],
+            color="blue",
+            alpha=0.15,
+            label="soft body",
+        )
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    fig.clf()
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return path

@@ -1,0 +1,138 @@
+"""``ilc-pin reproduce``: the paper's five simulation cases, both learners, one report.
+
+For every case and learner it runs the scenario on the chosen plant and
+records the best trial's V, its RMS distance from the task, its peak force
+and the trials used; then it checks the paper's qualitative claims one by one
+and writes ``report.md``, saying plainly where a claim fails.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .config import Scenario
+from .learning import TrialOutcome
+from .runner import run
+
+CASES = (
+    "paper-s1-ks10",
+    "paper-s1-ks100",
+    "paper-s1-ks500",
+    "paper-s2-q100-r1",
+    "paper-s2-q1-r100",
+)
+LEARNERS = ("paper", "broyden")
+
+
+@dataclass
+class CaseResult:
+    """The best trial of one case and learner."""
+
+    case: str
+    learner: str
+    first_V: float
+    best_V: float
+    rms_distance: float
+    peak_force: float
+    trials_used: int
+    best_trial: int
+
+    @property
+    def decreased(self) -> bool:
+        """V fell from the first feasible trial to the best one."""
+        return self.best_V < self.first_V
+
+
+def reproduce(
+    folder: str | Path,
+    trials: int | None = None,
+    plant: str | None = None,
+    on_trial: Callable[[str, int, TrialOutcome], None] | None = None,
+) -> Path:
+    """Run every case with both learners and write ``folder/report.md``; returns its path."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    results: list[CaseResult] = []
+    for case in CASES:
+        for learner in LEARNERS:
+            scenario = Scenario.load(case).with_overrides(
+                **{"learning.learner": learner, "learning.trials": trials, "learning.plant": plant}
+            )
+            label = f"{case}/{learner}"
+
+            def callback(i: int, o: TrialOutcome, label: str = label) -> None:
+                if on_trial is not None:
+                    on_trial(label, i, o)
+
+            out = folder / case / learner
+            result = run(scenario, out, resume=(out / "summary.json").exists(), on_trial=callback)
+            results.append(_summarise(case, learner, result.history.outcomes))
+    path = folder / "report.md"
+    path.write_text(_markdown(results, trials, plant))
+    return path
+
+
+def _summarise(case: str, learner: str, outcomes: list[TrialOutcome]) -> CaseResult:
+    feasible = [(i, o) for i, o in enumerate(outcomes) if o.feasible]
+    if not feasible:
+        nan = float("nan")
+        return CaseResult(case, learner, nan, nan, nan, nan, len(outcomes), -1)
+    best_index, best = min(feasible, key=lambda item: item[1].value)
+    rollout = best.rollout
+    assert rollout is not None
+    distance = float(np.sqrt(np.mean(np.sum((rollout.x - rollout.x_t) ** 2, axis=1))))
+    peak = float(np.linalg.norm(rollout.f_ext, axis=1).max())
+    return CaseResult(
+        case, learner, feasible[0][1].value, best.value, distance, peak, len(outcomes), best_index
+    )
+
+
+def _claims(results: list[CaseResult]) -> list[str]:
+    lines = []
+    by = {(r.case, r.learner): r for r in results}
+    for learner in LEARNERS:
+        rows = [by[(c, learner)] for c in CASES]
+        falls = [r.case for r in rows if not r.decreased]
+        lines.append(
+            f"- **V decreases over trials** ({learner}): "
+            + ("holds in all five cases." if not falls else f"FAILS in {', '.join(falls)}.")
+        )
+        d10, d100, d500 = (by[(c, learner)].rms_distance for c in CASES[:3])
+        ordered = d10 < d100 < d500
+        lines.append(
+            f"- **Stiffer K_s ends farther from the task** ({learner}): RMS distance "
+            f"{d10:.4f} (K_s = 10) < {d100:.4f} (100) < {d500:.4f} (500) m: "
+            + ("holds." if ordered else "FAILS: the distances are not in that order.")
+        )
+        q100, r100 = by[("paper-s2-q100-r1", learner)], by[("paper-s2-q1-r100", learner)]
+        holds = r100.rms_distance > q100.rms_distance
+        lines.append(
+            f"- **(Q = 1, R = 100) ends farther than (Q = 100, R = 1)** ({learner}): "
+            f"{r100.rms_distance:.4f} vs {q100.rms_distance:.4f} m: "
+            + ("holds." if holds else "FAILS.")
+        )
+    return lines
+
+
+def _markdown(results: list[CaseResult], trials: int | None, plant: str | None) -> str:
+    header = [
+        "# ilc-pin: the paper's simulation cases",
+        "",
+        f"Plant: {plant or 'as in each scenario (arm)'}; trials per run: "
+        f"{trials or 'as in each scenario'}. Each row is the best trial of one run.",
+        "",
+        "| case | learner | first V | best V | RMS distance from task [m] | peak force [N] "
+        "| best trial | trials used |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    rows = [
+        f"| {r.case} | {r.learner} | {r.first_V:.4f} | {r.best_V:.4f} | {r.rms_distance:.4f} "
+        f"| {r.peak_force:.3f} | {r.best_trial + 1} | {r.trials_used} |"
+        for r in results
+    ]
+    claims = ["", "## The paper's claims, checked", "", *_claims(results), ""]
+    return "\n".join(header + rows + claims)

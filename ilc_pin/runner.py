@@ -1,0 +1,255 @@
+"""A learning run of a scenario: trials on the chosen plant, saved trial by trial.
+
+Results folder::
+
+    summary.json        config, versions, every trial's V and parts, θ, status, best
+    trials/NNN.npz      each trial's Rollout
+    *.png               the paper's figures (see :mod:`ilc_pin.plots`)
+
+The summary is rewritten after every trial, so a killed run keeps every
+finished trial. ``resume`` replays the finished trials into a fresh learner
+and controller (both are deterministic: the same outcomes give the same next
+θ) and continues where the run stopped, so the final summary equals that of
+an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pinocchio as pin
+
+from . import __version__
+from .config import ConfigError, Scenario, Setup
+from .controller import AdaptiveImpedanceController, Excitation
+from .learning import (
+    BroydenLearner,
+    Learner,
+    LearningHistory,
+    PaperLearner,
+    TrialOutcome,
+    learn,
+    residual_vector,
+)
+from .simulate import Rollout, simulate, simulate_ideal
+
+
+def make_learner(setup: Setup) -> Learner:
+    """The scenario's learner, starting at θ₀."""
+    options = setup.scenario.learning
+    neutral = setup.neutral_theta()
+    if options["learner"] == "paper":
+        return PaperLearner(
+            setup.theta0,
+            sigma0=options.get("sigma0", 0.05),
+            kappa=options.get("kappa", 0.5),
+            safeguard=options.get("safeguard", False),
+            neutral=neutral,
+        )
+    return BroydenLearner(setup.theta0, difference=options.get("difference", 1e-2), neutral=neutral)
+
+
+class TrialRunner:
+    """Runs trials of a scenario on its plant; the controller's estimate carries over.
+
+    Args:
+        setup: The built scenario.
+        plant: ``"arm"`` (the true arm under the adaptive controller) or
+            ``"ideal"`` (the target impedance itself).
+    """
+
+    def __init__(self, setup: Setup, plant: str):
+        self.setup = setup
+        self.plant = plant
+        self.controller: AdaptiveImpedanceController | None = (
+            setup.controller() if plant == "arm" else None
+        )
+
+    def __call__(self, theta: np.ndarray) -> TrialOutcome:
+        """One trial at θ."""
+        s = self.setup
+        reference = s.reference.at(theta)
+        duration = s.task.duration
+        if self.controller is None:
+            rollout = simulate_ideal(
+                s.impedance,
+                s.environment,
+                reference,
+                duration,
+                np.zeros(s.arm.task_dim),
+                task=s.task,
+            )
+        else:
+            rollout = simulate(
+                s.arm,
+                self.controller,
+                s.environment,
+                reference,
+                duration,
+                s.q0,
+                task=s.task,
+                sensor=s.sensor,
+                record_lyapunov=False,
+            )
+        rollout.meta.update(theta=[float(v) for v in theta])
+        return self.outcome(theta, rollout)
+
+    def outcome(self, theta: np.ndarray, rollout: Rollout) -> TrialOutcome:
+        """The learner's view of a finished trial."""
+        if rollout.failed:
+            return TrialOutcome(np.array(theta, dtype=float), None, None, rollout)
+        cost = self.setup.cost
+        return TrialOutcome(
+            np.array(theta, dtype=float),
+            rollout.cost(cost),
+            residual_vector(rollout, cost),
+            rollout,
+        )
+
+    def restore_after(self, rollout: Rollout) -> None:
+        """Put the controller in the state it had after a finished trial (for resuming)."""
+        if self.controller is None or rollout.failed:
+            return  # a failed trial leaves the estimate as it was
+        excitation = None
+        if rollout.Q_e.size:
+            excitation = Excitation(rollout.T_e, rollout.Q_e, rollout.r_e)
+        self.controller.restore((rollout.psi[-1].copy(), excitation))
+
+
+@dataclass
+class RunResult:
+    """What :func:`run` returns."""
+
+    folder: Path
+    history: LearningHistory
+    summary: dict
+
+
+def versions() -> dict[str, str]:
+    """Versions of ilc-pin and the libraries it stands on."""
+    return {
+        "ilc_pin": __version__,
+        "pinocchio": pin.__version__,
+        "casadi": ca.CasadiMeta.version(),
+        "numpy": np.__version__,
+        "python": platform.python_version(),
+    }
+
+
+def run(
+    scenario: Scenario,
+    folder: str | Path,
+    resume: bool = False,
+    on_trial: Callable[[int, TrialOutcome], None] | None = None,
+    plots: bool = True,
+) -> RunResult:
+    """Run (or resume) a scenario's learning, writing the results folder trial by trial.
+
+    Args:
+        scenario: The scenario.
+        folder: Results folder (created).
+        resume: Continue the run already in ``folder``.
+        on_trial: Called after every trial (e.g. a progress bar), also for
+            trials replayed from disk.
+        plots: Write the PNG figures at the end.
+    """
+    folder = Path(folder)
+    trials_dir = folder / "trials"
+    summary_path = folder / "summary.json"
+    done: list[Path] = []
+    if resume:
+        if not summary_path.is_file():
+            raise ConfigError(f"{folder}: nothing to resume (no summary.json)")
+        previous = json.loads(summary_path.read_text())
+        if previous["config"] != scenario.data:
+            raise ConfigError(
+                f"{folder} was made with another configuration; resume it with the same "
+                "scenario and options, or choose a new --out folder"
+            )
+        done = sorted(trials_dir.glob("*.npz"))
+    elif summary_path.exists():
+        raise ConfigError(
+            f"{folder} already holds a run; use --resume {folder} to continue it or choose "
+            "another --out folder"
+        )
+    trials_dir.mkdir(parents=True, exist_ok=True)
+    setup = scenario.build()
+    options = scenario.learning
+    runner = TrialRunner(setup, options["plant"])
+    learner = make_learner(setup)
+    replay = [Rollout.load(p) for p in done]
+
+    def evaluate(theta: np.ndarray) -> TrialOutcome:
+        index = len(outcomes)
+        if index < len(replay):
+            rollout = replay[index]
+            recorded = np.array(rollout.meta["theta"])
+            if not np.allclose(recorded, theta, rtol=0, atol=1e-12):
+                raise ConfigError(
+                    f"{folder}: trial {index} was run at θ = {recorded.tolist()} but the "
+                    f"learner now proposes {theta.tolist()}; the folder does not belong to "
+                    "this run"
+                )
+            runner.restore_after(rollout)
+            outcome = runner.outcome(theta, rollout)
+        else:
+            outcome = runner(theta)
+            assert outcome.rollout is not None
+            outcome.rollout.save(trials_dir / f"{index:03d}.npz")
+        outcomes.append(outcome)
+        write_summary(summary_path, scenario, outcomes)
+        return outcome
+
+    outcomes: list[TrialOutcome] = []
+    history = learn(learner, evaluate, int(options["trials"]), on_trial=on_trial)
+    summary = write_summary(summary_path, scenario, outcomes, finished=True)
+    if plots:
+        from .plots import write_figures
+
+        write_figures(folder, setup, history)
+    return RunResult(folder, history, summary)
+
+
+def write_summary(
+    path: Path, scenario: Scenario, outcomes: list[TrialOutcome], finished: bool = False
+) -> dict:
+    """Write ``summary.json`` for the trials so far; returns it."""
+    trials = []
+    best_value = float("inf")
+    best_index = None
+    for i, o in enumerate(outcomes):
+        if o.feasible and o.value < best_value:
+            best_value, best_index = o.value, i
+        trials.append(
+            {
+                "trial": i,
+                "theta": [float(v) for v in o.theta],
+                "status": "ok" if o.feasible else "failed",
+                "reason": o.rollout.reason if o.rollout is not None else "",
+                "V": o.value if o.feasible else None,
+                "tracking": o.cost.tracking if o.cost else None,
+                "force": o.cost.force if o.cost else None,
+                "best_V_so_far": best_value if best_index is not None else None,
+            }
+        )
+    summary = {
+        "scenario": scenario.name,
+        "config": scenario.data,
+        "versions": versions(),
+        "finished": finished,
+        "trials_used": len(outcomes),
+        "trials": trials,
+        "best": None
+        if best_index is None
+        else {"trial": best_index, "theta": trials[best_index]["theta"], "V": best_value},
+    }
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(summary, indent=2))
+    tmp.replace(path)
+    return summary
