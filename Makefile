@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/ilc-pin info two_link_planar --ee-frame ee --task xy --gravity 0 -9.81 0
+	$(BIN)/ilc-pin run
 
 lint: $(STAMP)
 	$(BIN)/ruff check ilc_pin tests bench examples

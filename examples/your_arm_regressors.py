@@ -23,9 +23,7 @@ def main(robot: str = "panda", ee_frame: str = "panda_hand", task: str = "xyz") 
     v, vr, ar = rng.normal(size=(3, arm.nv))
     # Y π = M ar + C(q, v) vr + G, against Pinocchio's numerics
     tau_symbolic = reg.slotine_li(q, v, vr, ar) @ pi
-    tau_pinocchio = (
-        arm.mass_matrix(q) @ ar + arm.coriolis_matrix(q, v) @ vr + arm.gravity_torque(q)
-    )
+    tau_pinocchio = arm.mass_matrix(q) @ ar + arm.coriolis_matrix(q, v) @ vr + arm.gravity_torque(q)
     error = float(np.abs(tau_symbolic - tau_pinocchio).max())
     print(f"{arm}: {reg.n_params} parameters, {reg.n_base} base, max |Y π − τ| = {error:.1e}")
     return error

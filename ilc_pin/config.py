@@ -338,12 +338,5 @@ class Setup:
         )
 
     def neutral_theta(self) -> np.ndarray:
-        """θ whose reference is closest to the task trajectory (least squares over time).
-
-        Learners back off towards it after failures. For the paper's eq. (42)
-        it is θ = 0, the reference that equals the task (eq. 43).
-        """
-        t = np.linspace(0.0, self.task.duration, 201)
-        B = self.reference.basis(t).reshape(-1, self.reference.n_params)
-        rhs = (self.task.sample(t) - self.reference.offset(t)).ravel()
-        return np.linalg.lstsq(B, rhs, rcond=None)[0]
+        """θ whose reference is closest to the task (learners back off towards it)."""
+        return self.reference.fit(self.task)

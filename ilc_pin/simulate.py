@@ -25,7 +25,7 @@ import numpy as np
 
 from .controller import AdaptiveImpedanceController
 from .cost import Cost, CostParts
-from .environment import Environment, ForceSensor
+from .environment import Environment, ForceSensor, as_environment
 from .errors import IlcPinError
 from .impedance import TargetImpedance
 from .robot import Arm
@@ -136,7 +136,7 @@ class _Log:
 def simulate(
     arm: Arm,
     controller: AdaptiveImpedanceController,
-    environment: Environment,
+    environment: Environment | Callable | None,
     reference: Trajectory,
     duration: float,
     q0: np.ndarray,
@@ -156,7 +156,8 @@ def simulate(
         controller: The controller (its own estimate, carried over between
             trials unless ``keep_estimate`` is False).
         environment: Force field on the end effector, in task coordinates
-            relative to ``controller.origin``.
+            relative to ``controller.origin``: an Environment, a callable
+            ``f(x, xdot, t)``, or None for free space.
         reference: ``x_r(t)`` for the target impedance.
         duration: Trial length [s].
         q0: Initial joint positions, shape (n,).
@@ -179,6 +180,7 @@ def simulate(
             f"controller is for n = {controller.n}, m = {controller.m}; the arm has "
             f"n = {n}, m = {m}"
         )
+    environment = as_environment(environment, m)
     q = np.array(q0, dtype=float)
     dq = np.zeros(n) if dq0 is None else np.array(dq0, dtype=float)
     sensor = sensor or ForceSensor()
@@ -412,7 +414,7 @@ def vectorised(trajectory: Trajectory) -> Callable[[np.ndarray], np.ndarray]:
 
 def simulate_ideal(
     impedance: TargetImpedance,
-    environment: Environment,
+    environment: Environment | Callable | None,
     reference: Trajectory,
     duration: float,
     x0: np.ndarray,
@@ -440,7 +442,7 @@ def simulate_ideal(
     m = impedance.dim
     t, x, v, x_r, f = integrate_ideal(
         impedance,
-        environment,
+        as_environment(environment, m),
         vectorised(reference),
         duration,
         x0,

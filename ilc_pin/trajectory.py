@@ -58,6 +58,16 @@ class Reference(ABC):
             return a + B @ theta
         return a[:, None, :] + np.einsum("kmp,bp->kbm", B, theta)
 
+    def fit(self, trajectory: PointToPoint, samples: int = 201) -> np.ndarray:
+        """θ whose reference is closest to ``trajectory`` in least squares over time.
+
+        For the paper's eq. (42) this is θ = 0, the reference equal to the task.
+        """
+        t = np.linspace(0.0, self.duration, samples)
+        B = self.basis(t).reshape(-1, self.n_params)
+        rhs = (trajectory.sample(t) - self.offset(t)).ravel()
+        return np.linalg.lstsq(B, rhs, rcond=None)[0]
+
     def at(self, theta: np.ndarray) -> FixedReference:
         """``x_r(·; θ)`` as a trajectory (a function of time), for the simulators."""
         return FixedReference(self, np.asarray(theta, dtype=float))
