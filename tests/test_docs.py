@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -32,7 +33,7 @@ def test_readme_shell_commands_run() -> None:
     text = (ROOT / "README.md").read_text()
     block = re.search(r"## Command line\n\n```sh\n(.*?)```", text, flags=re.S)
     assert block is not None
-    for line in block.group(1).splitlines()[:2]:  # the third names a user's own file
+    for line in block.group(1).splitlines()[:2]:  # the others name files or run long
         args = line.split()[1:]
         result = subprocess.run(
             [sys.executable, "-m", "ilc_pin.cli", *args], capture_output=True, text=True
@@ -44,3 +45,13 @@ def test_your_arm_example() -> None:
     module = runpy.run_path(str(ROOT / "examples" / "your_arm_regressors.py"))
     assert module["main"]("two_link_planar", "ee", "xy") < 1e-9
     assert module["main"]() < 1e-9
+
+
+def test_examples_run_in_short_mode(tmp_path: Path) -> None:
+    examples = ROOT / "examples"
+    s1 = runpy.run_path(str(examples / "paper_scenario1.py"))
+    assert s1["main"](trials=4, plant="ideal", out=str(tmp_path / "s1")) < 1.0  # V(θ₀) ≈ 14
+    panda = runpy.run_path(str(examples / "panda_wall.py"))
+    assert np.isfinite(panda["main"](trials=2, out=str(tmp_path / "panda")))
+    own = runpy.run_path(str(examples / "your_own_arm.py"))
+    assert own["main"](trials=3) < 1.0

@@ -1,0 +1,132 @@
+"""Learners: the paper's law (eq. 12, Remark 2), the Broyden learner, and failed trials."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ilc_pin.cost import Cost, CostParts
+from ilc_pin.environment import DivergentField
+from ilc_pin.impedance import TargetImpedance
+from ilc_pin.learning import (
+    BroydenLearner,
+    PaperLearner,
+    TrialOutcome,
+    learn,
+    residual_vector,
+)
+from ilc_pin.simulate import simulate_ideal
+from ilc_pin.trajectory import Bezier, PointToPoint
+
+
+def quadratic_trial(theta: np.ndarray, centre: float = 2.0, floor: float = 1.0) -> TrialOutcome:
+    """V(θ) = |θ − c|² + V* with residuals ρ = [θ − c, √V*], so |ρ|² = V."""
+    residual = np.concatenate([theta - centre, [np.sqrt(floor)]])
+    return TrialOutcome(theta.copy(), CostParts(float(residual @ residual), 0.0), residual)
+
+
+def test_paper_law_is_not_monotone_near_a_positive_optimum() -> None:
+    """θ⁺ = θ − σV aims at V = 0; with V* = 1 > 0 it overshoots and V rises again."""
+    learner = PaperLearner(np.array([0.0]), sigma0=0.05, kappa=0.5)
+    history = learn(learner, quadratic_trial, 30)
+    accepted = [learner.history[0].value]
+    values = history.values
+    assert values.min() < 1.05  # it gets near the optimum V* = 1 ...
+    # ... but the iterate it keeps does not stay there: V of consecutive kept points rises
+    kept = [min(values[i : i + 2]) for i in range(1, len(values) - 1, 2)]
+    accepted.extend(kept)
+    assert np.any(np.diff(accepted) > 1e-3)
+
+
+def test_paper_law_with_safeguard_never_keeps_a_worse_point() -> None:
+    learner = PaperLearner(np.array([0.0]), sigma0=0.05, kappa=0.5, safeguard=True)
+    learn(learner, quadratic_trial, 30)
+    assert learner.current is not None
+    assert learner.current.value == pytest.approx(learner.best.value)
+    assert learner.best.value < 1.05
+
+
+def test_paper_law_backs_off_from_failed_trials() -> None:
+    """Trials with θ > 3 fail; the learner backs off and its slope stays finite."""
+
+    def trial(theta: np.ndarray) -> TrialOutcome:
+        if theta[0] > 3.0:
+            return TrialOutcome(theta.copy(), None)
+        return quadratic_trial(theta, centre=2.9)
+
+    learner = PaperLearner(np.array([5.0]), sigma0=0.3)
+    history = learn(learner, trial, 16)
+    assert not history.outcomes[0].feasible and history.outcomes[1].theta[0] == 2.5
+    assert all(s is None or np.isfinite(s) for s in learner.slope)
+    assert history.best is not None and history.best.theta[0] <= 3.0
+
+
+def test_broyden_solves_a_linear_least_squares_problem_in_four_trials() -> None:
+    """θ₀, two difference probes, one Gauss–Newton step: the exact minimiser of |Aθ − b|²."""
+    rng = np.random.default_rng(0)
+    A, b = rng.normal(size=(30, 2)), rng.normal(size=30)
+    best = np.linalg.lstsq(A, b, rcond=None)[0]
+
+    def trial(theta: np.ndarray) -> TrialOutcome:
+        r = A @ theta - b
+        return TrialOutcome(theta.copy(), CostParts(float(r @ r), 0.0), r)
+
+    learner = BroydenLearner(np.array([3.0, -2.0]), radius=100.0)
+    history = learn(learner, trial, 4)
+    assert np.allclose(history.outcomes[3].theta, best, atol=1e-8)
+
+
+def test_broyden_failed_trial_shrinks_region_and_leaves_jacobian_alone() -> None:
+    calls = []
+
+    def trial(theta: np.ndarray) -> TrialOutcome:
+        calls.append(theta.copy())
+        if len(calls) == 4:  # the first Gauss–Newton step fails
+            return TrialOutcome(theta.copy(), None)
+        return quadratic_trial(theta)
+
+    learner = BroydenLearner(np.array([0.0, 0.0]), radius=10.0)
+    learn(learner, trial, 3)
+    J = learner.jacobian.copy()
+    learn(learner, trial, 1)
+    assert np.array_equal(learner.jacobian, J)
+    assert learner.radius < 0.25 * np.linalg.norm(calls[3] - calls[0]) + 1e-12
+
+
+@pytest.mark.parametrize("theta0", [[0.0, 0.0], [5.0, 3.0]])
+def test_broyden_lowers_v_on_the_paper_case_and_never_accepts_worse(theta0) -> None:
+    """Scenario 1 (K_s = 100) on the ideal plant: accepted V falls monotonically."""
+    impedance = TargetImpedance.create(0.1, 0.5, 0.6, 2)
+    field = DivergentField([-0.1, 0.25], 0.3, 100.0)
+    reference = Bezier([0, 0], [0, 0.5], 2, 4.0)
+    task = PointToPoint([0, 0], [0, 0.5], 4.0)
+    cost = Cost(1.0, 1.0)
+
+    def trial(theta: np.ndarray) -> TrialOutcome:
+        rollout = simulate_ideal(
+            impedance, field, reference.at(theta), 4.0, np.zeros(2), task=task, substeps=1
+        )
+        return TrialOutcome(theta.copy(), rollout.cost(cost), residual_vector(rollout, cost))
+
+    learner = BroydenLearner(np.array(theta0))
+    history = learn(learner, trial, 10)
+    kept = history.best_so_far
+    assert np.all(np.diff(kept) <= 0)
+    assert kept[-1] < 0.5 * history.values[0] or kept[-1] < 0.42
+    assert learner.current is not None and learner.current.value == kept[-1]
+
+
+def test_residual_vector_squares_to_v() -> None:
+    impedance = TargetImpedance.create(0.1, 0.5, 0.6, 2)
+    rollout = simulate_ideal(
+        impedance,
+        DivergentField([-0.1, 0.25], 0.3, 100.0),
+        Bezier([0, 0], [0, 0.5], 2, 4.0).at(np.array([0.3, 0.2])),
+        4.0,
+        np.zeros(2),
+        task=PointToPoint([0, 0], [0, 0.5], 4.0),
+        substeps=1,
+    )
+    cost = Cost(Q=np.array([[2.0, 0.3], [0.3, 1.0]]), R=0.5)
+    r = residual_vector(rollout, cost)
+    assert r @ r == pytest.approx(rollout.cost(cost).total, rel=1e-12)

@@ -1,0 +1,139 @@
+"""Scenario runs: results folders, the CLI, and resuming a killed run."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ilc_pin.cli import main
+from ilc_pin.config import ConfigError, Scenario, scenario_names
+from ilc_pin.runner import run
+from ilc_pin.simulate import Rollout
+
+PAPER_CASES = [
+    "paper-s1-ks10",
+    "paper-s1-ks100",
+    "paper-s1-ks500",
+    "paper-s2-q100-r1",
+    "paper-s2-q1-r100",
+]
+
+
+def test_shipped_scenarios_load_and_build() -> None:
+    assert set(scenario_names()) == {*PAPER_CASES, "paper-experiment", "panda-wall"}
+    for name in scenario_names():
+        setup = Scenario.load(name).build()
+        assert setup.reference.n_params == len(setup.theta0)
+    s1 = Scenario.load("paper-s1-ks100").build()
+    assert np.allclose(s1.theta0, [5, 3]) and np.allclose(s1.neutral_theta(), 0, atol=1e-12)
+    assert np.allclose(s1.impedance.Xi, 3 * np.eye(2)) and np.allclose(
+        s1.impedance.Omega, 2 * np.eye(2)
+    )
+    q100 = Scenario.load("paper-s2-q100-r1").build()
+    assert q100.cost.Q == 100.0 and q100.cost.R == 1.0
+
+
+def test_bad_scenarios_are_explained(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="no scenario named 'nope'.*paper-s1-ks100"):
+        Scenario.load("nope")
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[learning]\nlerner = "paper"\n')
+    with pytest.raises(ConfigError, match=r"unknown keys \['lerner'\]"):
+        Scenario.load(bad)
+    bad.write_text("[learning\n")
+    with pytest.raises(ConfigError, match="malformed TOML"):
+        Scenario.load(bad)
+    with pytest.raises(ConfigError, match="unknown learner 'sgd'"):
+        Scenario.load("paper-s1-ks100").with_overrides(**{"learning.learner": "sgd"})
+
+
+def test_run_writes_results_folder(tmp_path: Path) -> None:
+    scenario = Scenario.load("paper-s1-ks100").with_overrides(
+        **{"learning.plant": "ideal", "learning.trials": 4}
+    )
+    result = run(scenario, tmp_path / "out")
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["finished"] and summary["trials_used"] == 4
+    assert summary["config"]["environment"]["stiffness"] == 100.0
+    assert {"ilc_pin", "pinocchio", "casadi"} <= set(summary["versions"])
+    files = sorted((tmp_path / "out" / "trials").glob("*.npz"))
+    assert len(files) == 4
+    first = Rollout.load(files[0])
+    assert first.meta["theta"] == [5.0, 3.0] and first.plant == "ideal"
+    V = [row["V"] for row in summary["trials"]]
+    assert V[0] == pytest.approx(first.cost(scenario.build().cost).total)
+    assert summary["best"]["V"] == min(V)
+    for name in ("trajectories.png", "force.png", "learning.png"):
+        assert (tmp_path / "out" / name).stat().st_size > 10_000
+    assert result.history.best_so_far[-1] == min(V)
+    with pytest.raises(ConfigError, match="already holds a run"):
+        run(scenario, tmp_path / "out")
+
+
+def test_cli_scenarios_and_run(tmp_path: Path, capsys) -> None:
+    assert main(["scenarios"]) == 0
+    assert "paper-s1-ks500" in capsys.readouterr().out
+    code = main(
+        [
+            "run",
+            "paper-s1-ks10",
+            "--plant",
+            "ideal",
+            "--trials",
+            "3",
+            "--learner",
+            "paper",
+            "--out",
+            str(tmp_path / "cli"),
+        ]
+    )
+    out = capsys.readouterr().out
+    assert code == 0 and "best: trial" in out and "paper learner, 3 trials" in out
+
+
+def _command(out: Path, resume: bool = False) -> list[str]:
+    base = [sys.executable, "-m", "ilc_pin.cli", "run"]
+    if resume:
+        return [*base, "--resume", str(out)]
+    return [*base, "--config", str(out.parent / "resume.toml"), "--out", str(out)]
+
+
+def test_killed_run_resumes_to_the_same_summary(tmp_path: Path) -> None:
+    """SIGKILL in the middle of a trial, then --resume: same summary as an unbroken run."""
+    data = (
+        Scenario.load("paper-s1-ks100")
+        .with_overrides(**{"learning.trials": 4, "reference.theta0": [0.6, 0.4]})
+        .data
+    )
+    lines = []
+    for section, values in data.items():
+        if isinstance(values, dict):
+            lines.append(f"[{section}]")
+            lines.extend(f"{k} = {json.dumps(v)}" for k, v in values.items())
+        else:
+            lines.insert(0, f"{section} = {json.dumps(values)}")
+    (tmp_path / "resume.toml").write_text("\n".join(lines) + "\n")
+    whole, broken = tmp_path / "whole", tmp_path / "broken"
+    subprocess.run(_command(whole), check=True, capture_output=True, timeout=600)
+    process = subprocess.Popen(
+        _command(broken), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    deadline = time.time() + 300
+    while not (broken / "trials" / "001.npz").exists() and time.time() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)  # well inside trial 3
+    process.send_signal(signal.SIGKILL)
+    process.wait(timeout=60)
+    partial = json.loads((broken / "summary.json").read_text())
+    assert not partial["finished"] and 2 <= partial["trials_used"] < 4
+    subprocess.run(_command(broken, resume=True), check=True, capture_output=True, timeout=600)
+    a = json.loads((whole / "summary.json").read_text())
+    b = json.loads((broken / "summary.json").read_text())
+    assert b["finished"] and a["trials"] == b["trials"] and a["best"] == b["best"]
