@@ -120,10 +120,7 @@ class Wall(Environment):
                 f"Wall needs a non-zero normal of the point's dimension {self.dim}; "
                 f"got {normal_array.tolist()}"
             )
-        if stiffness < 0 or damping < 0:
-            raise IlcPinError(
-                f"Wall stiffness and damping must be >= 0, got {stiffness}, {damping}"
-            )
+        _check_material("Wall", stiffness, damping)
         self.normal = normal_array / norm
         self.stiffness = float(stiffness)
         self.damping = float(damping)
@@ -168,10 +165,7 @@ class SoftBody(Environment):
                 f"SoftBody needs upper > lower on every axis; got lower {self.lower.tolist()}, "
                 f"upper {self.upper.tolist()}"
             )
-        if stiffness < 0 or damping < 0:
-            raise IlcPinError(
-                f"SoftBody stiffness and damping must be >= 0, got {stiffness}, {damping}"
-            )
+        _check_material("SoftBody", stiffness, damping)
         self.stiffness = float(stiffness)
         self.damping = float(damping)
 
@@ -225,6 +219,11 @@ class CallableEnvironment(Environment):
                 f"environment callable returned shape {f.shape}, expected ({self.dim},)"
             )
         return f
+
+
+def _check_material(kind: str, stiffness: float, damping: float) -> None:
+    if stiffness < 0 or damping < 0:
+        raise IlcPinError(f"{kind} stiffness and damping must be >= 0, got {stiffness}, {damping}")
 
 
 def as_environment(env: Environment | Callable | None, dim: int) -> Environment:

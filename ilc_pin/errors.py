@@ -87,7 +87,3 @@ class TaskError(IlcPinError):
 
 class ParameterError(IlcPinError):
     """Inertial parameters of the wrong shape or not physically consistent."""
-
-
-class SingularConfiguration(IlcPinError):
-    """A configuration where a square task Jacobian cannot be inverted."""
