@@ -208,24 +208,26 @@ class PaperLearner(Learner):
 
 
 class BroydenLearner(Learner):
-    """Trust-region Gauss–Newton on the residuals of V, with a Broyden-updated Jacobian.
+    """Trust-region quasi-Newton on V, fed by the residuals of every trial.
 
     ``V(θ) = |ρ(θ)|²`` with ``ρ`` the sampled, weighted tracking error and
     force of a trial (:func:`residual_vector`). A trial returns that whole
-    residual vector, thousands of numbers, not only V, and a Gauss–Newton step
-    uses all of them: it knows *how* the arm missed the task and how hard it
-    pressed, so one step goes most of the way to the optimum of a
-    near-quadratic V, where a gradient method on V alone crawls.
+    residual vector, thousands of numbers, not only V. With the residual
+    Jacobian ``J = ∂ρ/∂θ`` the gradient is ``g = 2 Jᵀ ρ`` and the Gauss–Newton
+    curvature ``2 JᵀJ``: from far away one such step lands near the optimum
+    of a nearly quadratic V, where a gradient law on V alone crawls.
 
-    The Jacobian ``∂ρ/∂θ`` comes from forward differences at the start (one
-    batch of ``n_θ`` trials, which can run in parallel) and is then corrected
-    along every step taken (Broyden's rank-one update), so later steps cost
-    one trial each. After two rejected steps in a row it is rebuilt by
-    differences at the current θ.
-
-    Steps are bounded by a trust region and only improvements are accepted:
-    the accepted V never increases. A failed trial shrinks the region and is
-    kept out of the Jacobian.
+    * ``J`` comes from forward differences at the start (one batch of
+      ``n_θ`` trials, which can run in parallel) and is corrected along every
+      step taken (Broyden's rank-one update), so later steps cost one trial.
+    * The model Hessian starts as ``2 JᵀJ`` and is corrected by BFGS from the
+      change of ``g`` along each step. Near the optimum the residuals are not
+      small (V* > 0) and ``2 JᵀJ`` overstates the curvature along the valley
+      the optimum lies in; the secant correction lets the steps lengthen.
+    * Steps are bounded by a trust region and only improvements are
+      accepted, so the accepted V never increases. A failed trial shrinks the
+      region and is kept out of every update. Two rejections in a row rebuild
+      ``J`` and the Hessian by differences at the current θ.
 
     Args:
         theta0: Initial θ.
@@ -233,8 +235,7 @@ class BroydenLearner(Learner):
             ``max(1, |θ₀ − neutral|)``.
         difference: Relative forward-difference step, ``h_j = difference ·
             max(1, |θ_j|)``.
-        tolerance: Converged when the trust region is below this radius, or
-            a step promises less than this fraction of V.
+        tolerance: Converged when the trust region is smaller than this.
         neutral: θ to back off towards when no feasible point is known.
     """
 
@@ -252,10 +253,15 @@ class BroydenLearner(Learner):
         self.difference = difference
         self.tolerance = tolerance
         self.jacobian: np.ndarray | None = None
+        self.hessian: np.ndarray | None = None
         self.current: TrialOutcome | None = None
         self.rejections = 0
         self._predicted = 0.0
         self._probing = False
+
+    def _gradient(self, outcome: TrialOutcome) -> np.ndarray:
+        assert self.jacobian is not None and outcome.residual is not None
+        return 2.0 * self.jacobian.T @ outcome.residual
 
     def propose(self) -> np.ndarray:
         """θ₀ (or a backed-off θ); the difference probes; then one trust-region step."""
@@ -265,31 +271,24 @@ class BroydenLearner(Learner):
         theta = self.current.theta
         if self.jacobian is None:
             self._probing = True
-            return theta + np.diag(self._steps(theta))
+            return theta + np.diag(self.difference * np.maximum(1.0, np.abs(theta)))
         self._probing = False
         return (theta + self._step())[None, :]
 
-    def _steps(self, theta: np.ndarray) -> np.ndarray:
-        return self.difference * np.maximum(1.0, np.abs(theta))
-
     def _step(self) -> np.ndarray:
-        """Minimise ``|ρ + J Δ|²`` subject to ``|Δ| ≤ radius`` (Levenberg–Marquardt)."""
-        assert self.current is not None and self.current.residual is not None
-        assert self.jacobian is not None
-        J, r = self.jacobian, self.current.residual
-        JtJ, Jtr = J.T @ J, J.T @ r
-        eye = np.eye(len(Jtr))
-        scale = max(float(np.trace(JtJ)) / len(Jtr), 1e-12)
-        mu = 0.0
-        for _ in range(80):
-            try:
-                step = -np.linalg.solve(JtJ + mu * eye, Jtr)
-            except np.linalg.LinAlgError:
-                step = np.full(len(Jtr), np.inf)
-            if np.all(np.isfinite(step)) and np.linalg.norm(step) <= self.radius * (1 + 1e-9):
+        """Minimise ``gᵀΔ + ½ ΔᵀHΔ`` subject to ``|Δ| ≤ radius`` (Levenberg–Marquardt)."""
+        assert self.current is not None and self.hessian is not None
+        g, H = self._gradient(self.current), self.hessian
+        eye = np.eye(len(g))
+        lowest = float(np.linalg.eigvalsh(H)[0])
+        scale = max(float(np.trace(np.abs(H))) / len(g), 1e-12)
+        mu = max(0.0, -lowest + 1e-9 * scale)
+        for _ in range(100):
+            step = -np.linalg.solve(H + mu * eye, g)
+            if np.linalg.norm(step) <= self.radius * (1 + 1e-9):
                 break
-            mu = scale * 1e-8 if mu == 0 else mu * 4
-        self._predicted = float(max(r @ r - np.sum((r + J @ step) ** 2), 0.0))
+            mu = max(mu * 4, scale * 1e-8)
+        self._predicted = float(max(-(g @ step + 0.5 * step @ H @ step), 0.0))
         return step
 
     def _update(self, outcomes: list[TrialOutcome]) -> None:
@@ -308,9 +307,11 @@ class BroydenLearner(Learner):
             self._rejected()
             return
         assert self.current.residual is not None and self.jacobian is not None
+        g_old = self._gradient(self.current)
         if length > 0:
             change = outcome.residual - self.current.residual
             self.jacobian += np.outer(change - self.jacobian @ step, step) / (step @ step)
+            self._bfgs(step, self._gradient(outcome) - g_old)
         actual = self.current.value - outcome.value
         if actual <= 0:
             self.radius = 0.5 * length
@@ -324,14 +325,24 @@ class BroydenLearner(Learner):
             self.radius = 0.5 * length
         self.current = outcome
 
+    def _bfgs(self, s: np.ndarray, y: np.ndarray) -> None:
+        """Secant correction of the model Hessian along the step ``s``."""
+        assert self.hessian is not None
+        H = self.hessian
+        Hs = H @ s
+        sHs, ys = float(s @ Hs), float(y @ s)
+        if sHs <= 0 or ys <= 1e-12 * np.linalg.norm(y) * np.linalg.norm(s):
+            return  # no positive curvature along s: keep the model
+        self.hessian = H - np.outer(Hs, Hs) / sHs + np.outer(y, y) / ys
+
     def _rejected(self) -> None:
         self.rejections += 1
         if self.rejections >= 2:
-            self.jacobian = None  # rebuild it by differences at the current θ
+            self.jacobian = None  # rebuild by differences at the current θ
             self.rejections = 0
 
     def _difference_jacobian(self, outcomes: list[TrialOutcome]) -> None:
-        """Forward differences; a probe that is better than θ becomes the current θ."""
+        """Forward differences; a probe better than θ becomes the current θ."""
         assert self.current is not None and self.current.residual is not None
         r0 = self.current.residual
         columns = []
@@ -342,18 +353,17 @@ class BroydenLearner(Learner):
             else:
                 columns.append(np.zeros_like(r0))  # an infeasible probe tells nothing
         self.jacobian = np.column_stack(columns)
+        self.hessian = 2.0 * self.jacobian.T @ self.jacobian
         better = [o for o in outcomes if o.feasible and o.value < self.current.value]
         if better:
             self.current = min(better, key=lambda o: o.value)
 
     @property
     def converged(self) -> bool:
-        """True once the region or the promised reduction is below ``tolerance``."""
-        if self.current is None or self.jacobian is None:
-            return False
-        tiny_region = self.radius < self.tolerance
-        tiny_promise = self._predicted < self.tolerance * self.current.value and not self._probing
-        return tiny_region or (tiny_promise and self.rejections == 0 and self._predicted > 0)
+        """True once the trust region is smaller than ``tolerance``."""
+        return self.current is not None and self.jacobian is not None and (
+            self.radius < self.tolerance
+        )
 
 
 @dataclass
