@@ -713,6 +713,9 @@ class Evaluator:
         if len(args) != len(self._inputs):
             raise IlcPinError(f"{self.name} takes {len(self._inputs)} arguments, got {len(args)}")
         for i, (a, target) in enumerate(zip(args, self._inputs, strict=True)):
+            if type(a) is np.ndarray and a.shape == target.shape:
+                target[:] = a  # the common case, without conversions
+                continue
             a = np.asarray(a, dtype=float).ravel(order="F")
             if a.shape != target.shape:
                 raise IlcPinError(
