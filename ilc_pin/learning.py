@@ -228,6 +228,9 @@ class BroydenLearner(Learner):
       accepted, so the accepted V never increases. A failed trial shrinks the
       region and is kept out of every update. Two rejections in a row rebuild
       ``J`` and the Hessian by differences at the current θ.
+    * On the arm the plant changes from trial to trial (the controller keeps
+      adapting its estimate), so an old V can be stale: with ``refresh`` a
+      rebuild also runs the current θ again and compares against that.
 
     Args:
         theta0: Initial θ.
@@ -237,6 +240,8 @@ class BroydenLearner(Learner):
             max(1, |θ_j|)``.
         tolerance: Converged when the trust region is smaller than this.
         neutral: θ to back off towards when no feasible point is known.
+        refresh: Run the current θ again with every rebuild (for plants that
+            drift between trials).
     """
 
     def __init__(
@@ -246,6 +251,7 @@ class BroydenLearner(Learner):
         difference: float = 1e-2,
         tolerance: float = 1e-4,
         neutral: np.ndarray | None = None,
+        refresh: bool = False,
     ):
         super().__init__(theta0, neutral)
         distance = float(np.linalg.norm(self.theta0 - self.neutral))
@@ -256,8 +262,10 @@ class BroydenLearner(Learner):
         self.hessian: np.ndarray | None = None
         self.current: TrialOutcome | None = None
         self.rejections = 0
+        self.refresh = refresh
         self._predicted = 0.0
         self._probing = False
+        self._stale = False
 
     def _gradient(self, outcome: TrialOutcome) -> np.ndarray:
         assert self.jacobian is not None and outcome.residual is not None
@@ -271,7 +279,8 @@ class BroydenLearner(Learner):
         theta = self.current.theta
         if self.jacobian is None:
             self._probing = True
-            return theta + np.diag(self.difference * np.maximum(1.0, np.abs(theta)))
+            probes = theta + np.diag(self.difference * np.maximum(1.0, np.abs(theta)))
+            return np.vstack([theta, probes]) if self._stale else probes
         self._probing = False
         return (theta + self._step())[None, :]
 
@@ -340,10 +349,17 @@ class BroydenLearner(Learner):
         if self.rejections >= 2:
             self.jacobian = None  # rebuild by differences at the current θ
             self.rejections = 0
+            self._stale = self.refresh
 
     def _difference_jacobian(self, outcomes: list[TrialOutcome]) -> None:
         """Forward differences; a probe better than θ becomes the current θ."""
-        assert self.current is not None and self.current.residual is not None
+        assert self.current is not None
+        if self._stale:
+            again, *outcomes = outcomes
+            self._stale = False
+            if again.feasible:
+                self.current = again  # the same θ, measured on today's plant
+        assert self.current.residual is not None
         r0 = self.current.residual
         columns = []
         for j, outcome in enumerate(outcomes):
@@ -361,8 +377,10 @@ class BroydenLearner(Learner):
     @property
     def converged(self) -> bool:
         """True once the trust region is smaller than ``tolerance``."""
-        return self.current is not None and self.jacobian is not None and (
-            self.radius < self.tolerance
+        return (
+            self.current is not None
+            and self.jacobian is not None
+            and (self.radius < self.tolerance)
         )
 
 

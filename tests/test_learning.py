@@ -130,3 +130,20 @@ def test_residual_vector_squares_to_v() -> None:
     cost = Cost(Q=np.array([[2.0, 0.3], [0.3, 1.0]]), R=0.5)
     r = residual_vector(rollout, cost)
     assert r @ r == pytest.approx(rollout.cost(cost).total, rel=1e-12)
+
+
+def test_broyden_refresh_remeasures_a_stale_incumbent() -> None:
+    """A plant whose V drifts up after the first trial: a refresh re-runs the current θ."""
+    count = []
+
+    def drifting(theta: np.ndarray) -> TrialOutcome:
+        count.append(1)
+        offset = 0.0 if len(count) == 1 else 5.0  # the first trial was lucky
+        return quadratic_trial(theta, floor=1.0 + offset)
+
+    learner = BroydenLearner(np.array([0.0, 0.0]), radius=0.01, refresh=True)
+    history = learn(learner, drifting, 12)
+    thetas = history.thetas
+    repeats = [i for i in range(1, len(thetas)) if np.array_equal(thetas[i], learner.theta0)]
+    assert repeats  # θ₀ was run again once the steps kept failing against the lucky V
+    assert learner.current.value > 5.0  # the incumbent's V is today's, not the lucky one
