@@ -52,7 +52,12 @@ def make_learner(setup: Setup) -> Learner:
             safeguard=options.get("safeguard", False),
             neutral=neutral,
         )
-    return BroydenLearner(setup.theta0, difference=options.get("difference", 1e-2), neutral=neutral)
+    return BroydenLearner(
+        setup.theta0,
+        difference=options.get("difference", 1e-2),
+        neutral=neutral,
+        refresh=options["plant"] == "arm",  # the adapting controller makes V drift
+    )
 
 
 class TrialRunner:
