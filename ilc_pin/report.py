@@ -35,6 +35,8 @@ class CaseResult:
     case: str
     learner: str
     first_V: float
+    adapted_V: float
+    best_adapted_V: float
     best_V: float
     rms_distance: float
     peak_force: float
@@ -43,8 +45,13 @@ class CaseResult:
 
     @property
     def decreased(self) -> bool:
-        """V fell from the first feasible trial to the best one."""
-        return self.best_V < self.first_V
+        """The best V on the adapted arm fell below the first V measured on it.
+
+        The first feasible trial runs with the initial estimate (failed trials
+        leave it untouched), so on the arm its V belongs to another plant;
+        the second feasible trial is the first one on the adapted arm.
+        """
+        return self.best_adapted_V < self.adapted_V
 
 
 def reproduce(
@@ -52,6 +59,7 @@ def reproduce(
     trials: int | None = None,
     plant: str | None = None,
     on_trial: Callable[[str, int, TrialOutcome], None] | None = None,
+    plots: bool = True,
 ) -> Path:
     """Run every case with both learners and write ``folder/report.md``; returns its path."""
     folder = Path(folder)
@@ -69,7 +77,8 @@ def reproduce(
                     on_trial(label, i, o)
 
             out = folder / case / learner
-            result = run(scenario, out, resume=(out / "summary.json").exists(), on_trial=callback)
+            resume = (out / "summary.json").exists()
+            result = run(scenario, out, resume=resume, on_trial=callback, plots=plots)
             results.append(_summarise(case, learner, result.history.outcomes))
     path = folder / "report.md"
     path.write_text(_markdown(results, trials, plant))
@@ -80,14 +89,29 @@ def _summarise(case: str, learner: str, outcomes: list[TrialOutcome]) -> CaseRes
     feasible = [(i, o) for i, o in enumerate(outcomes) if o.feasible]
     if not feasible:
         nan = float("nan")
-        return CaseResult(case, learner, nan, nan, nan, nan, len(outcomes), -1)
-    best_index, best = min(feasible, key=lambda item: item[1].value)
-    rollout = best.rollout
+        return CaseResult(case, learner, nan, nan, nan, nan, nan, nan, len(outcomes), -1)
+    best = min((o for _, o in feasible), key=lambda o: o.value)
+    # distance and force of the best trial on the adapted arm (see CaseResult.decreased)
+    adapted_index, adapted_best = min(feasible[1:] or feasible, key=lambda item: item[1].value)
+    rollout = adapted_best.rollout
     assert rollout is not None
     distance = float(np.sqrt(np.mean(np.sum((rollout.x - rollout.x_t) ** 2, axis=1))))
     peak = float(np.linalg.norm(rollout.f_ext, axis=1).max())
+    nan = float("nan")
+    adapted = feasible[1][1].value if len(feasible) > 1 else nan
+    best_adapted = min((o.value for _, o in feasible[1:]), default=nan)
+    first = feasible[0][1].value
     return CaseResult(
-        case, learner, feasible[0][1].value, best.value, distance, peak, len(outcomes), best_index
+        case,
+        learner,
+        first,
+        adapted,
+        best_adapted,
+        best.value,
+        distance,
+        peak,
+        len(outcomes),
+        adapted_index,
     )
 
 
@@ -123,14 +147,20 @@ def _markdown(results: list[CaseResult], trials: int | None, plant: str | None) 
         "# ilc-pin: the paper's simulation cases",
         "",
         f"Plant: {plant or 'as in each scenario (arm)'}; trials per run: "
-        f"{trials or 'as in each scenario'}. Each row is the best trial of one run.",
+        f"{trials or 'as in each scenario'}. Each row is the best trial of one run. "
+        "'first V' is the first feasible trial, run with the controller's initial estimate; "
+        "'first adapted V' the next one, the first on the adapted arm; the decrease claim "
+        "compares the best adapted V against it. Distance, force and trial number are those "
+        "of the best adapted trial.",
         "",
-        "| case | learner | first V | best V | RMS distance from task [m] | peak force [N] "
-        "| best trial | trials used |",
-        "|---|---|---|---|---|---|---|---|",
+        "| case | learner | first V | first adapted V | best adapted V | best V "
+        "| RMS distance from task [m] | peak force [N] | best adapted trial | trials used |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     rows = [
-        f"| {r.case} | {r.learner} | {r.first_V:.4f} | {r.best_V:.4f} | {r.rms_distance:.4f} "
+        f"| {r.case} | {r.learner} | {r.first_V:.4f} | {r.adapted_V:.4f} "
+        f"| {r.best_adapted_V:.4f} | {r.best_V:.4f} "
+        f"| {r.rms_distance:.4f} "
         f"| {r.peak_force:.3f} | {r.best_trial + 1} | {r.trials_used} |"
         for r in results
     ]

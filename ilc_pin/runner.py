@@ -89,6 +89,7 @@ class TrialRunner:
                 duration,
                 np.zeros(s.arm.task_dim),
                 task=s.task,
+                substeps=int(s.scenario.learning.get("substeps", 1)),
             )
         else:
             rollout = simulate(

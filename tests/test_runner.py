@@ -137,3 +137,24 @@ def test_killed_run_resumes_to_the_same_summary(tmp_path: Path) -> None:
     a = json.loads((whole / "summary.json").read_text())
     b = json.loads((broken / "summary.json").read_text())
     assert b["finished"] and a["trials"] == b["trials"] and a["best"] == b["best"]
+
+
+def test_reproduce_writes_a_report_that_checks_the_claims(tmp_path: Path) -> None:
+    from ilc_pin.report import reproduce
+
+    path = reproduce(tmp_path / "repro", trials=3, plant="ideal", plots=False)
+    text = path.read_text()
+    assert text.count("| paper-s") == 10  # five cases × two learners
+    for claim in (
+        "V decreases over trials",
+        "Stiffer K_s ends farther",
+        "(Q = 1, R = 100) ends farther",
+    ):
+        assert text.count(claim) == 2
+        assert all(
+            ("holds" in line or "FAILS" in line) for line in text.splitlines() if claim in line
+        )
+    # the initial force burst K_s (r₀ − |c|) is θ-independent: it is each run's peak force
+    centre = np.array([-0.1, 0.25])
+    burst = 100.0 * (0.3 - np.linalg.norm(centre))
+    assert f"| {burst:.3f} |" in text
