@@ -15,11 +15,11 @@ Run: ``python bench/bench_controller.py [--repeats N]``.
 from __future__ import annotations
 
 import argparse
-import statistics
 import time
 
 import numpy as np
 import pinocchio as pin
+from timing import median_iqr, per_call_us
 
 import ilc_pin
 from ilc_pin.controller import AdaptiveImpedanceController, ControllerGains
@@ -41,11 +41,6 @@ CASES = {
 }
 
 
-def median_iqr(samples: list[float]) -> tuple[float, float]:
-    q1, _, q3 = statistics.quantiles(samples, n=4)
-    return statistics.median(samples), q3 - q1
-
-
 def bench(name: str, case: dict, repeats: int) -> None:
     arm = ilc_pin.Arm.from_robot(name, **case["load"])
     q0 = np.array(case["q0"], dtype=float)
@@ -63,20 +58,14 @@ def bench(name: str, case: dict, repeats: int) -> None:
 
     ctrl.reset(q0, np.zeros(arm.nv))
     f, dq = np.zeros(arm.task_dim), np.zeros(arm.nv)
-    ticks = []
-    t = 0.0
-    for _ in range(repeats):
-        start = time.perf_counter()
-        for _ in range(200):
-            t += ctrl.dt
-            ctrl.step(t, q0, dq, f, reference(t))
-        ticks.append((time.perf_counter() - start) / 200 * 1e6)
-    aba = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        for _ in range(200):
-            pin.aba(arm.model, arm.data, q0, dq, dq)
-        aba.append((time.perf_counter() - start) / 200 * 1e6)
+    clock = [0.0]
+
+    def tick() -> None:
+        clock[0] += ctrl.dt
+        ctrl.step(clock[0], q0, dq, f, reference(clock[0]))
+
+    ticks = per_call_us(tick, repeats)
+    aba = per_call_us(lambda: pin.aba(arm.model, arm.data, q0, dq, dq), repeats)
     steps = []
     for _ in range(max(3, repeats // 6)):
         start = time.perf_counter()
@@ -89,12 +78,11 @@ def bench(name: str, case: dict, repeats: int) -> None:
         f"{ctrl.reg.backend} backend"
     )
     print(f"{'':<34}{'median µs':>12}{'IQR µs':>10}")
-    for label, samples in (
+    for label, (med, iqr) in (
         ("controller tick", ticks),
-        ("closed-loop step (tick + 4 RK4)", steps),
+        ("closed-loop step (tick + 4 RK4)", median_iqr(steps)),
         ("pin.aba (one call)", aba),
     ):
-        med, iqr = median_iqr(samples)
         print(f"{label:<34}{med:12.1f}{iqr:10.1f}")
 
 

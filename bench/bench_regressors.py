@@ -15,13 +15,11 @@ Run: ``python bench/bench_regressors.py [--repeats N]``.
 from __future__ import annotations
 
 import argparse
-import statistics
 import tempfile
-import time
-from collections.abc import Callable
 
 import numpy as np
 import pinocchio as pin
+from timing import per_call_us
 
 import ilc_pin
 
@@ -29,19 +27,6 @@ ARMS = {
     "two_link_planar": dict(ee_frame="ee", task="xy", gravity=(0.0, -9.81, 0.0)),
     "panda": dict(ee_frame="panda_hand", task="xyz"),
 }
-
-
-def per_call_us(f: Callable[[], object], repeats: int, inner: int = 200) -> tuple[float, float]:
-    """Median and interquartile range of one call [µs] over ``repeats`` batches."""
-    f()
-    samples = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        for _ in range(inner):
-            f()
-        samples.append((time.perf_counter() - start) / inner * 1e6)
-    q1, _, q3 = statistics.quantiles(samples, n=4)
-    return statistics.median(samples), q3 - q1
 
 
 def bench_arm(name: str, options: dict, repeats: int) -> None:
