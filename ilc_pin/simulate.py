@@ -304,14 +304,29 @@ def plant_step(
         total = tau if external_torque is None else tau + external_torque(q_, v_, t_)
         return arm.forward_dynamics(q_, v_, total)
 
-    a1 = accel(q, dq, t)
-    q2, v2 = q + 0.5 * h * dq, dq + 0.5 * h * a1
-    a2 = accel(q2, v2, t + 0.5 * h)
-    q3, v3 = q + 0.5 * h * v2, dq + 0.5 * h * a2
-    a3 = accel(q3, v3, t + 0.5 * h)
-    q4, v4 = q + h * v3, dq + h * a3
-    a4 = accel(q4, v4, t + h)
-    return q + h / 6 * (dq + 2 * v2 + 2 * v3 + v4), dq + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+    return rk4_step(accel, q, dq, t, h)
+
+
+def rk4_step(
+    accel: Callable[[np.ndarray, np.ndarray, float], np.ndarray],
+    x: np.ndarray,
+    v: np.ndarray,
+    t: float,
+    h: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One classical RK4 step of the second-order system ``ẍ = accel(x, ẋ, t)``.
+
+    Returns:
+        ``(x, ẋ)`` at ``t + h``.
+    """
+    a1 = accel(x, v, t)
+    x2, v2 = x + 0.5 * h * v, v + 0.5 * h * a1
+    a2 = accel(x2, v2, t + 0.5 * h)
+    x3, v3 = x + 0.5 * h * v2, v + 0.5 * h * a2
+    a3 = accel(x3, v3, t + 0.5 * h)
+    x4, v4 = x + h * v3, v + h * a3
+    a4 = accel(x4, v4, t + h)
+    return x + h / 6 * (v + 2 * v2 + 2 * v3 + v4), v + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
 
 
 def _check(
@@ -379,9 +394,10 @@ def integrate_ideal(
     )
     M_inv, C, G = impedance.F_prime, impedance.C_D, impedance.G_D
 
-    def accel(x_: np.ndarray, v_: np.ndarray, half_step: int) -> np.ndarray:
-        f = environment.force(x_, v_, 0.5 * h * half_step)
-        return (f - v_ @ C.T - (x_ - table[half_step]) @ G.T) @ M_inv.T  # eq. (6) for ẍ
+    def accel(x_: np.ndarray, v_: np.ndarray, t_: float) -> np.ndarray:
+        x_r = table[int(round(t_ / (0.5 * h)))]  # RK4 evaluates at half steps only
+        f = environment.force(x_, v_, t_)
+        return (f - v_ @ C.T - (x_ - x_r) @ G.T) @ M_inv.T  # eq. (6) solved for ẍ
 
     record: dict[str, list] = {"x": [], "v": [], "f": []}
     for k in range(steps + 1):
@@ -391,13 +407,7 @@ def integrate_ideal(
         if k == steps or not (np.all(np.isfinite(x)) and np.all(np.isfinite(v))):
             break
         for i in range(substeps):
-            n = 2 * (k * substeps + i)
-            a1 = accel(x, v, n)
-            a2 = accel(x + 0.5 * h * v, v + 0.5 * h * a1, n + 1)
-            a3 = accel(x + 0.5 * h * (v + 0.5 * h * a1), v + 0.5 * h * a2, n + 1)
-            a4 = accel(x + h * (v + 0.5 * h * a2), v + h * a3, n + 2)
-            x = x + h * v + h * h / 6 * (a1 + a2 + a3)
-            v = v + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+            x, v = rk4_step(accel, x, v, (k * substeps + i) * h, h)
     K = len(record["x"])
     times = dt * np.arange(K)
     x_r = table[:: 2 * substeps][:K]
