@@ -423,7 +423,7 @@ class AdaptiveImpedanceController:
         if t >= self._next_check:
             self._next_check = t + self.gains.excitation_check_period
             Q = self._window.Q
-            if np.linalg.eigvalsh(0.5 * (Q + Q.T))[0] >= self.gains.excitation_threshold:
+            if _lambda_min(Q) >= self.gains.excitation_threshold:
                 self.excitation = Excitation(t - self._t0, Q.copy(), self._window.r.copy())
                 self._implicit = None
 
@@ -437,5 +437,9 @@ class AdaptiveImpedanceController:
     @property
     def excitation_level(self) -> float:
         """``λ_min(Q)`` of the current window (of ``Q_e`` once frozen)."""
-        Q = self._window.Q if self.excitation is None else self.excitation.Q_e
-        return float(np.linalg.eigvalsh(0.5 * (Q + Q.T))[0])
+        return _lambda_min(self._window.Q if self.excitation is None else self.excitation.Q_e)
+
+
+def _lambda_min(Q: np.ndarray) -> float:
+    """Smallest eigenvalue of the (symmetrised) window integral ``Q`` of eq. (33)."""
+    return float(np.linalg.eigvalsh(0.5 * (Q + Q.T))[0])

@@ -185,6 +185,12 @@ def test_composite_learning_converges_and_needs_the_prediction_error(
         if K2 > 0:
             at_excitation = error[int(run.T_e / ctrl.dt)]
             assert at_excitation > 0.3  # the gradient term alone had not found Ψ by T_e
+            # readable state: λ_min(Q_e) passed the threshold, and e_p = Q_e Ψ̂ − r_e is
+            # Q_e Ψ̃ up to the filters' discretisation, so it shrank with Ψ̃
+            assert ctrl.excitation_level >= ctrl.gains.excitation_threshold
+            Q_e = ctrl.excitation.Q_e
+            start = Q_e @ (run.psi[0] - psi_true)
+            assert np.linalg.norm(ctrl.prediction_error) < 0.1 * np.linalg.norm(start)
     assert errors[1.0] < 0.05
     assert errors[0.0] > 0.3
 
