@@ -421,7 +421,6 @@ def learn(
     evaluate: Callable[[np.ndarray], TrialOutcome],
     trials: int,
     on_trial: Callable[[int, TrialOutcome], None] | None = None,
-    evaluate_many: Callable[[np.ndarray], list[TrialOutcome]] | None = None,
 ) -> LearningHistory:
     """Run ``learner`` for at most ``trials`` trials (fewer once it has converged).
 
@@ -430,17 +429,12 @@ def learn(
         evaluate: Runs one trial at θ.
         trials: Trial budget.
         on_trial: Called after each trial with its index and outcome.
-        evaluate_many: Runs a batch of trials (e.g. in parallel); default
-            ``evaluate`` one by one.
     """
     history = LearningHistory()
     while len(history.outcomes) < trials and not learner.converged:
         proposal = learner.propose()
         batch = proposal[: trials - len(history.outcomes)]
-        if evaluate_many is not None:
-            outcomes = evaluate_many(batch)
-        else:
-            outcomes = [evaluate(theta) for theta in batch]
+        outcomes = [evaluate(theta) for theta in batch]
         for outcome in outcomes:
             history.outcomes.append(outcome)
             if on_trial is not None:
