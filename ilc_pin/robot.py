@@ -487,7 +487,10 @@ class Arm:
 
     def task_position(self, q: np.ndarray) -> np.ndarray:
         """Task coordinates ``x = φ(q)``, shape (m,) [m] (and [rad] for orientation)."""
-        oMf = self._kinematics(np.asarray(q, dtype=float))
+        return self._task_coordinates(self._kinematics(np.asarray(q, dtype=float)))
+
+    def _task_coordinates(self, oMf: pin.SE3) -> np.ndarray:
+        """The task's coordinates of a world placement of the end-effector frame."""
         if self.task == "xy":
             return np.array(oMf.translation[:2])
         if self.task == "xyz":
@@ -497,12 +500,7 @@ class Arm:
     def task_position_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(x, J)`` at ``q`` from one forward-kinematics pass; see :meth:`task_jacobian`."""
         J = self.task_jacobian(q)  # leaves the frame placement in self.data
-        oMf = self.data.oMf[self.ee_frame_id]
-        if self.task == "xy":
-            return np.array(oMf.translation[:2]), J
-        if self.task == "xyz":
-            return np.array(oMf.translation), J
-        return np.concatenate([oMf.translation, pin.log3(oMf.rotation)]), J
+        return self._task_coordinates(self.data.oMf[self.ee_frame_id]), J
 
     def task_jacobian(self, q: np.ndarray) -> np.ndarray:
         """Task Jacobian ``J = ∂φ/∂q``, shape (m, n).
