@@ -222,6 +222,22 @@ def run(
     return RunResult(folder, history, summary)
 
 
+def load_results(folder: str | Path) -> tuple[Scenario, dict, list[Rollout]]:
+    """Read a results folder: its scenario, ``summary.json`` and every saved trial.
+
+    Raises:
+        ConfigError: The folder holds no run.
+    """
+    folder = Path(folder)
+    summary_path = folder / "summary.json"
+    if not summary_path.is_file():
+        raise ConfigError(f"{folder}: not a results folder (no summary.json); make one with ilc-pin run")
+    summary = json.loads(summary_path.read_text())
+    scenario = Scenario.from_dict(summary["config"])
+    rollouts = [Rollout.load(p) for p in sorted((folder / "trials").glob("*.npz"))]
+    return scenario, summary, rollouts
+
+
 def write_summary(
     path: Path, scenario: Scenario, outcomes: list[TrialOutcome], finished: bool = False
 ) -> dict:
