@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -125,10 +127,19 @@ def _run(args: argparse.Namespace) -> int:
         f"{trials} trials on the {scenario.learning['plant']} plant → {folder}"
     )
     bar, on_trial = _progress(trials)
-    try:
-        result = run(scenario, folder, resume=bool(args.resume), on_trial=on_trial)
-    finally:
-        bar.close()
+    with contextlib.ExitStack() as stack:
+        if args.view:
+            on_trial = _live_view(stack, scenario, trials, on_trial)
+        try:
+            result = run(
+                scenario,
+                folder,
+                resume=bool(args.resume),
+                on_trial=on_trial,
+                viewer=not args.no_viewer_html,
+            )
+        finally:
+            bar.close()
     print(f"{'trial':>5}  {'status':<7} {'V':>10} {'tracking':>10} {'force':>10}  θ")
     for row in result.summary["trials"]:
         V = "" if row["V"] is None else f"{row['V']:.5g}"
@@ -141,9 +152,57 @@ def _run(args: argparse.Namespace) -> int:
         print("no trial succeeded")
         return 1
     print(f"best: trial {best['trial'] + 1}, V = {best['V']:.5g}, θ = {best['theta']}")
+    viewer = "" if args.no_viewer_html else ", viewer.html"
     print(
-        f"results in {folder}/ (summary.json, trials/, trajectories.png, force.png, learning.png)"
+        f"results in {folder}/ (summary.json, trials/, trajectories.png, force.png, "
+        f"learning.png{viewer})"
     )
+    return 0
+
+
+def _live_view(stack: contextlib.ExitStack, scenario, trials: int, on_trial):
+    """Start a Meshcat server; every finished trial is drawn and animated there."""
+    from .viz import RunScene, meshcat_server
+
+    vis = stack.enter_context(meshcat_server())
+    scene = RunScene(scenario.build(), vis)
+    print(f"viewer: open {vis.url()} in a browser")
+
+    def show(index: int, outcome) -> None:
+        if outcome.rollout is not None:
+            scene.add_trial(index, outcome.rollout, trials)
+            scene.animate(outcome.rollout)
+        on_trial(index, outcome)
+
+    return show
+
+
+def _view(args: argparse.Namespace) -> int:
+    from .runner import load_results
+    from .viz import RunScene, meshcat_server, pick_trial, write_html
+
+    scenario, summary, rollouts = load_results(args.run_dir)
+    if not rollouts:
+        print(f"ilc-pin: error: {args.run_dir} has no finished trial to show", file=sys.stderr)
+        return 2
+    setup = scenario.build()
+    trial = None if args.trial is None else args.trial - 1  # the run's table counts from 1
+    if args.html:
+        path = write_html(setup, rollouts, args.html, trial)
+        print(f"wrote {path} (open it in a browser; no server needed)")
+        return 0
+    chosen = pick_trial(setup, rollouts, trial)
+    with meshcat_server() as vis:
+        scene = RunScene(setup, vis)
+        for i, rollout in enumerate(rollouts):
+            scene.add_trial(i, rollout, len(rollouts))
+        scene.animate(rollouts[chosen])
+        print(f"viewer: open {vis.url()} in a browser (trial {chosen + 1} animated); Ctrl-C ends")
+        try:
+            while True:
+                time.sleep(3600)
+        except KeyboardInterrupt:
+            pass
     return 0
 
 
@@ -216,7 +275,21 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--plant", choices=["arm", "ideal"], help="true arm or ideal impedance")
     run.add_argument("--out", help="results folder (default: results/SCENARIO)")
     run.add_argument("--resume", metavar="DIR", help="continue the run in DIR")
+    run.add_argument("--view", action="store_true", help="animate each trial in a Meshcat viewer")
+    run.add_argument(
+        "--no-viewer-html", action="store_true", help="do not write viewer.html into the results"
+    )
     run.set_defaults(handler=_run)
+
+    view = sub.add_parser("view", help="replay a results folder in Meshcat, or write an HTML file")
+    view.add_argument("run_dir", help="results folder of ilc-pin run")
+    view.add_argument(
+        "--trial",
+        type=int,
+        help="trial to animate, as numbered in the run's table (default: the best)",
+    )
+    view.add_argument("--html", metavar="OUT", help="write a self-contained HTML file and exit")
+    view.set_defaults(handler=_view)
 
     scenarios = sub.add_parser("scenarios", help="list the shipped scenarios")
     scenarios.set_defaults(handler=_scenarios)

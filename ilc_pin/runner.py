@@ -5,6 +5,7 @@ Results folder::
     summary.json        config, versions, every trial's V and parts, θ, status, best
     trials/NNN.npz      each trial's Rollout
     *.png               the paper's figures (see :mod:`ilc_pin.plots`)
+    viewer.html         a 3D replay that opens in a browser without a server
 
 The summary is rewritten after every trial, so a killed run keeps every
 finished trial. ``resume`` replays the finished trials into a fresh learner
@@ -154,6 +155,7 @@ def run(
     resume: bool = False,
     on_trial: Callable[[int, TrialOutcome], None] | None = None,
     plots: bool = True,
+    viewer: bool = True,
 ) -> RunResult:
     """Run (or resume) a scenario's learning, writing the results folder trial by trial.
 
@@ -164,6 +166,7 @@ def run(
         on_trial: Called after every trial (e.g. a progress bar), also for
             trials replayed from disk.
         plots: Write the PNG figures at the end.
+        viewer: Write ``viewer.html`` (a Meshcat replay, see :mod:`ilc_pin.viz`) at the end.
     """
     folder = Path(folder)
     trials_dir = folder / "trials"
@@ -219,6 +222,12 @@ def run(
         from .plots import write_figures
 
         write_figures(folder, setup, history)
+    if viewer:
+        from .viz import write_html
+
+        write_html(
+            setup, [o.rollout for o in outcomes if o.rollout is not None], folder / "viewer.html"
+        )
     return RunResult(folder, history, summary)
 
 
@@ -231,7 +240,9 @@ def load_results(folder: str | Path) -> tuple[Scenario, dict, list[Rollout]]:
     folder = Path(folder)
     summary_path = folder / "summary.json"
     if not summary_path.is_file():
-        raise ConfigError(f"{folder}: not a results folder (no summary.json); make one with ilc-pin run")
+        raise ConfigError(
+            f"{folder}: not a results folder (no summary.json); make one with ilc-pin run"
+        )
     summary = json.loads(summary_path.read_text())
     scenario = Scenario.from_dict(summary["config"])
     rollouts = [Rollout.load(p) for p in sorted((folder / "trials").glob("*.npz"))]

@@ -96,9 +96,7 @@ class ArmGeometry:
         self._chain_index = []  # (index in arm q, index in model q)
         for jid in range(1, arm.model.njoints):
             target = self.model.getJointId(arm.model.names[jid])
-            self._chain_index.append(
-                (arm.model.joints[jid].idx_q, self.model.joints[target].idx_q)
-            )
+            self._chain_index.append((arm.model.joints[jid].idx_q, self.model.joints[target].idx_q))
         for name, value in arm.locked_joints.items():
             if np.isfinite(value) and self.model.existJointName(name):
                 self._q[self.model.joints[self.model.getJointId(name)].idx_q] = value
@@ -264,7 +262,9 @@ class RunScene:
     def _line(self, path: str, x: np.ndarray, color: int, linewidth: float = 2.0) -> None:
         points = self.world(x)
         self.vis[path].set_object(
-            mg.Line(mg.PointsGeometry(points.T), mg.LineBasicMaterial(color=color, linewidth=linewidth))
+            mg.Line(
+                mg.PointsGeometry(points.T), mg.LineBasicMaterial(color=color, linewidth=linewidth)
+            )
         )
 
     def _place_camera(self) -> None:
@@ -346,7 +346,9 @@ class RunScene:
         self.vis.set_animation(animation, play=play, repetitions=1 if play else 0)
         return animation
 
-    def _arrow(self, q: np.ndarray, force: np.ndarray | None, x: np.ndarray | None = None) -> np.ndarray:
+    def _arrow(
+        self, q: np.ndarray, force: np.ndarray | None, x: np.ndarray | None = None
+    ) -> np.ndarray:
         """Transform of the force arrow (a unit cylinder along y) at the end effector."""
         tip = self.arm.frame_placement(q).translation if x is None else self.world(x)
         f = np.zeros(3)
@@ -365,11 +367,13 @@ class RunScene:
 
 
 def _force_scale(rollouts: Sequence[Rollout]) -> float:
-    peak = max((float(np.max(np.linalg.norm(r.f_ext, axis=1), initial=0.0)) for r in rollouts))
+    peak = max(float(np.max(np.linalg.norm(r.f_ext, axis=1), initial=0.0)) for r in rollouts)
     return FORCE_ARROW_LENGTH / peak if peak > 0 else 0.0
 
 
-def write_html(setup: Setup, rollouts: Sequence[Rollout], path: str | Path, trial: int | None = None) -> Path:
+def write_html(
+    setup: Setup, rollouts: Sequence[Rollout], path: str | Path, trial: int | None = None
+) -> Path:
     """Write a self-contained HTML replay of a run (no server needed to open it).
 
     Args:
@@ -398,7 +402,7 @@ def pick_trial(setup: Setup, rollouts: Sequence[Rollout], trial: int | None) -> 
     """The trial to animate: ``trial`` if given, else the lowest-V feasible one."""
     if trial is not None:
         if not -len(rollouts) <= trial < len(rollouts):
-            raise ViewerError(f"no trial {trial}: the run has trials 0 to {len(rollouts) - 1}")
+            raise ViewerError(f"no trial {trial + 1}: the run has trials 1 to {len(rollouts)}")
         return trial % len(rollouts)
     values = [r.cost(setup.cost).total if not r.failed else np.inf for r in rollouts]
     return int(np.argmin(values)) if np.isfinite(min(values)) else len(rollouts) - 1

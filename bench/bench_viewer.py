@@ -1,0 +1,48 @@
+"""What the live viewer (`ilc-pin run --view`) adds to each trial, beside the trial itself.
+
+For the paper's two-link arm and the Panda: the cost of drawing a finished
+trial (its path and reference) and recording and sending its animation, the
+cost of writing ``viewer.html``, and the trial's own simulation time in the
+same run, with the ratio viewer / trial.
+"""
+
+from __future__ import annotations
+
+import time
+
+from timing import median_iqr
+
+from ilc_pin.config import Scenario
+from ilc_pin.runner import TrialRunner
+from ilc_pin.viz import RunScene, meshcat_server, write_html
+
+
+def main() -> None:
+    print(f"{'scenario':<16} {'trial [s]':>10} {'view/trial [ms]':>16} {'ratio':>7} {'html [s]':>9}")
+    for name in ("paper-s1-ks100", "panda-wall"):
+        setup = Scenario.load(name).build()
+        runner = TrialRunner(setup, "arm")
+        start = time.perf_counter()
+        rollout = runner(setup.theta0).rollout
+        trial_seconds = time.perf_counter() - start
+        assert rollout is not None
+        with meshcat_server() as vis:
+            scene = RunScene(setup, vis)
+            samples = []
+            for i in range(7):
+                start = time.perf_counter()
+                scene.add_trial(i, rollout, 7)
+                scene.animate(rollout)
+                samples.append(time.perf_counter() - start)
+        view, spread = median_iqr(samples)
+        start = time.perf_counter()
+        write_html(setup, [rollout] * 5, "/tmp/ilc-pin-bench-viewer.html")
+        html = time.perf_counter() - start
+        print(
+            f"{name:<16} {trial_seconds:>10.2f} {1e3 * view:>9.1f} ± {1e3 * spread:<4.1f} "
+            f"{view / trial_seconds:>7.1%} {html:>9.2f}"
+        )
+
+
+if __name__ == "__main__":
+    main()
