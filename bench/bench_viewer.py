@@ -18,7 +18,9 @@ from ilc_pin.viz import RunScene, meshcat_server, write_html
 
 
 def main() -> None:
-    print(f"{'scenario':<16} {'trial [s]':>10} {'view/trial [ms]':>16} {'ratio':>7} {'html [s]':>9}")
+    print(
+        f"{'scenario':<16} {'trial [s]':>10} {'view/trial [ms]':>16} {'ratio':>7} {'html [s]':>9}"
+    )
     for name in ("paper-s1-ks100", "panda-wall"):
         setup = Scenario.load(name).build()
         runner = TrialRunner(setup, "arm")

@@ -1,0 +1,87 @@
+"""Trial efficiency of the learners against a dense grid search, on the ideal plant.
+
+For each of the paper's five simulation cases: the best V of a grid over θ
+(spacing 0.025 on [−1, 1]², the same plant and sampling the learners see),
+then the best V each learner reaches within 10 trials from θ₀ = [5, 3] and
+from θ₀ = [0, 0], as a gap to the grid best, and the trial at which it first
+came within 1 %. The target of issue 4 is a gap ≤ 1 % for every row.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ilc_pin.config import Scenario
+from ilc_pin.learning import learn
+from ilc_pin.runner import TrialRunner, make_learner
+from ilc_pin.simulate import integrate_ideal
+
+CASES = (
+    "paper-s1-ks10",
+    "paper-s1-ks100",
+    "paper-s1-ks500",
+    "paper-s2-q100-r1",
+    "paper-s2-q1-r100",
+)
+TRIALS = 10
+
+
+def grid_best(name: str, spacing: float = 0.025, chunk: int = 600) -> tuple[float, np.ndarray]:
+    """Lowest V over the grid, and its θ."""
+    setup = Scenario.load(name).with_overrides(**{"learning.plant": "ideal"}).build()
+    axis = np.arange(-1.0, 1.0 + 1e-9, spacing)
+    thetas = np.array(np.meshgrid(axis, axis, indexing="ij")).reshape(2, -1).T
+    values = []
+    for start in range(0, len(thetas), chunk):
+        batch = thetas[start : start + chunk]
+        t, x, _, _, f = integrate_ideal(
+            setup.impedance,
+            setup.environment,
+            lambda times, b=batch: setup.reference.sample(times, b),
+            setup.task.duration,
+            np.zeros((len(batch), 2)),
+            dt=1e-3,
+            substeps=int(setup.scenario.learning.get("substeps", 1)),
+        )
+        tracking, force = setup.cost.evaluate_batch(t, x, setup.task.sample(t), f)
+        values.append(tracking + force)
+    V = np.concatenate(values)
+    k = int(np.nanargmin(V))
+    return float(V[k]), thetas[k]
+
+
+def learner_run(name: str, learner: str, theta0: list[float]) -> np.ndarray:
+    """Best V so far after each trial."""
+    scenario = Scenario.load(name).with_overrides(
+        **{"learning.plant": "ideal", "learning.learner": learner, "reference.theta0": theta0}
+    )
+    setup = scenario.build()
+    history = learn(make_learner(setup), TrialRunner(setup, "ideal"), TRIALS)
+    return history.best_so_far
+
+
+def main() -> None:
+    print(f"{'case':<18} {'grid best V':>12} {'at θ':>16}  learner   from [5, 3]       from [0, 0]")
+    for name in CASES:
+        start = time.perf_counter()
+        best, theta = grid_best(name)
+        grid_seconds = time.perf_counter() - start
+        for learner in ("broyden", "paper"):
+            cells = []
+            for theta0 in ([5.0, 3.0], [0.0, 0.0]):
+                so_far = learner_run(name, learner, theta0)
+                gap = so_far[-1] / best - 1
+                hits = np.flatnonzero(so_far <= 1.01 * best)
+                hit = f"trial {hits[0] + 1}" if hits.size else "never"
+                cells.append(f"{gap:+7.2%} ({hit:>8})")
+            label = f"{name:<18} {best:>12.5f} {np.array2string(theta, precision=3):>16}"
+            print(
+                f"{label if learner == 'broyden' else ' ' * 48}  {learner:<8} " + "  ".join(cells)
+            )
+        print(f"{'':<18} (grid of {81 * 81} θ in {grid_seconds:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
