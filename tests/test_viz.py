@@ -12,12 +12,15 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 import pytest
 from PIL import Image
 
+from ilc_pin import Arm
 from ilc_pin.config import Scenario
+from ilc_pin.robot import shipped_urdf
 from ilc_pin.runner import load_results, run
-from ilc_pin.viz import RunScene, meshcat_server
+from ilc_pin.viz import ArmGeometry, RunScene, meshcat_server
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
@@ -149,3 +152,29 @@ def test_core_library_does_not_import_meshcat() -> None:
         [__import__("sys").executable, "-c", code], capture_output=True, text=True, check=True
     )
     assert out.stdout.strip() == "False"
+
+
+def test_missing_mesh_warns_and_draws_a_skeleton_on_the_true_joint_positions(
+    tmp_path: Path,
+) -> None:
+    text = shipped_urdf("two_link_planar").read_text()
+    box = '<geometry><box size="0.50 0.04 0.04"/></geometry>'
+    assert box in text
+    urdf = tmp_path / "missing_mesh.urdf"
+    urdf.write_text(
+        text.replace(box, '<geometry><mesh filename="package://nowhere/l1.stl"/></geometry>')
+    )
+    arm = Arm.from_urdf(urdf, "ee", "xy")
+    with pytest.warns(UserWarning, match="could not be found.*skeleton"):
+        geometry = ArmGeometry(arm)
+    assert geometry.skeleton
+    q = np.array([0.7, -1.1])
+    placed = dict(geometry.placements(q))
+    # joint spheres sit at the joint origins; each link cylinder is centred between joints
+    elbow = arm.model.createData()
+    pin.forwardKinematics(arm.model, elbow, q)
+    tip = arm.frame_placement(q).translation
+    assert np.allclose(placed["joint2"][:3, 3], elbow.oMi[2].translation, atol=1e-12)
+    assert np.allclose(placed["link2"][:3, 3], 0.5 * (elbow.oMi[2].translation + tip), atol=1e-12)
+    # the shipped arm's own primitives are used when they load
+    assert not ArmGeometry(Arm.from_robot("two_link_planar", "ee", "xy")).skeleton
