@@ -168,6 +168,8 @@ class Arm:
         ee_frame: End-effector frame name.
         task: Task-space name, one of :data:`TASK_DIMENSIONS`.
         source: URDF file the arm came from.
+        urdf_text: The URDF text its model was built from (continuous joints
+            rewritten), for whoever needs the rest of the file, e.g. visuals.
         package_dirs: Folders that ``package://`` mesh URIs resolve against.
         locked_joints: Names of the joints locked away, with their values.
         converted_continuous: Continuous joints turned into revolute ones.
@@ -180,6 +182,7 @@ class Arm:
         task: str,
         *,
         source: Path | None = None,
+        urdf_text: str | None = None,
         package_dirs: Sequence[Path] = (),
         locked_joints: Mapping[str, float] | None = None,
         converted_continuous: Sequence[str] = (),
@@ -209,6 +212,7 @@ class Arm:
         self.ee_frame_id = model.getFrameId(ee_frame)
         self.task = task
         self.source = source
+        self.urdf_text = urdf_text
         self.package_dirs = tuple(Path(p) for p in package_dirs)
         self.locked_joints = dict(locked_joints or {})
         self.converted_continuous = tuple(converted_continuous)
@@ -274,6 +278,7 @@ class Arm:
             ee_frame,
             task,
             source=path,
+            urdf_text=text,
             package_dirs=dirs or [path.parent],
             locked_joints=locked,
             converted_continuous=converted,

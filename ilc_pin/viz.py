@@ -43,7 +43,7 @@ from pinocchio.visualize import MeshcatVisualizer
 from .config import Setup
 from .environment import DivergentField, Environment, SoftBody, Wall
 from .errors import IlcPinError
-from .robot import Arm, _continuous_to_revolute
+from .robot import Arm
 from .simulate import Rollout
 
 FRAME_RATE = 30  # animation frames per second of trial time
@@ -103,9 +103,9 @@ class ArmGeometry:
 
     @staticmethod
     def _urdf_visuals(arm: Arm) -> tuple[pin.Model, pin.GeometryModel] | None:
-        if arm.source is None:
+        if arm.urdf_text is None:
             return None
-        text, _ = _continuous_to_revolute(arm.source.read_text(encoding="utf-8"), str(arm.source))
+        text = arm.urdf_text
         full = pin.buildModelFromXML(text)
         dirs = [str(p) for p in arm.package_dirs]
         try:
