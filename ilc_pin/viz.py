@@ -47,7 +47,7 @@ from .robot import Arm
 from .simulate import Rollout
 
 FRAME_RATE = 30  # animation frames per second of trial time
-FORCE_ARROW_LENGTH = 0.15  # [m] drawn for the largest force of the shown trials
+FORCE_ARROW_LENGTH = 0.15  # [m] drawn for the largest force of the animated trial
 
 
 class ViewerError(IlcPinError):
@@ -179,7 +179,6 @@ class RunScene:
         placement = self.arm.frame_placement(setup.q0)
         self.origin = np.array(placement.translation)  # world position of task x = 0
         self.dim = min(self.arm.task_dim, 3)
-        self._trials = 0
         self._force_scale: float | None = None
         self._draw_arm()
         self._draw_environment(setup.environment)
@@ -329,9 +328,10 @@ class RunScene:
         self._line(f"trials/{index:03d}/path", rollout.x, rgb, 3.0)
         self._line(f"trials/{index:03d}/reference", rollout.x_r, 0x999999, 1.0)
 
-    def animate(self, rollout: Rollout, play: bool = True) -> Animation:
-        """Record (and send) an animation of one trial: arm motion and force arrow."""
-        self._force_scale = _force_scale([rollout])
+    def animate(self, rollout: Rollout) -> Animation:
+        """Record an animation of one trial (arm motion and force arrow) and play it once."""
+        peak = float(np.max(np.linalg.norm(rollout.f_ext, axis=1), initial=0.0))
+        self._force_scale = FORCE_ARROW_LENGTH / peak if peak > 0 else 0.0
         animation = Animation(default_framerate=FRAME_RATE)
         times = np.arange(0.0, rollout.t[-1] + 1e-9, 1.0 / FRAME_RATE)
         rows = np.searchsorted(rollout.t, times).clip(0, len(rollout.t) - 1)
@@ -343,7 +343,7 @@ class RunScene:
                     for name, T in self.geometry.placements(q):
                         f["arm/visuals"][name].set_transform(T)
                 f["force"].set_transform(self._arrow(q, rollout.f_ext[k], rollout.x[k]))
-        self.vis.set_animation(animation, play=play, repetitions=1 if play else 0)
+        self.vis.set_animation(animation, play=True, repetitions=1)
         return animation
 
     def _arrow(
@@ -364,11 +364,6 @@ class RunScene:
         T[:3, :3] = pin.Quaternion.FromTwoVectors(np.array([0.0, 1.0, 0.0]), direction).matrix()
         T[:3, 3] = tip + 0.5 * length * direction
         return T @ np.diag([1.0, length, 1.0, 1.0])
-
-
-def _force_scale(rollouts: Sequence[Rollout]) -> float:
-    peak = max(float(np.max(np.linalg.norm(r.f_ext, axis=1), initial=0.0)) for r in rollouts)
-    return FORCE_ARROW_LENGTH / peak if peak > 0 else 0.0
 
 
 def write_html(
@@ -401,8 +396,8 @@ def write_html(
 def pick_trial(setup: Setup, rollouts: Sequence[Rollout], trial: int | None) -> int:
     """The trial to animate: ``trial`` if given, else the lowest-V feasible one."""
     if trial is not None:
-        if not -len(rollouts) <= trial < len(rollouts):
+        if not 0 <= trial < len(rollouts):
             raise ViewerError(f"no trial {trial + 1}: the run has trials 1 to {len(rollouts)}")
-        return trial % len(rollouts)
+        return trial
     values = [r.cost(setup.cost).total if not r.failed else np.inf for r in rollouts]
     return int(np.argmin(values)) if np.isfinite(min(values)) else len(rollouts) - 1

@@ -144,6 +144,7 @@ def test_view_command_writes_html_from_an_existing_folder(paper_run: Path, tmp_p
     assert out.stat().st_size > 100_000
     assert sorted(p.stat().st_mtime_ns for p in (paper_run / "trials").iterdir()) == before
     assert main(["view", str(paper_run), "--trial", "9", "--html", str(out)]) == 2
+    assert main(["view", str(paper_run), "--trial", "0", "--html", str(out)]) == 2
 
 
 def test_core_library_does_not_import_meshcat() -> None:
