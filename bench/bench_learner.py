@@ -63,12 +63,15 @@ def learner_run(name: str, learner: str, theta0: list[float]) -> np.ndarray:
 
 
 def main() -> None:
-    print(f"{'case':<18} {'grid best V':>12} {'at θ':>16}  learner   from [5, 3]       from [0, 0]")
+    print(
+        f"{'case':<18} {'grid best V':>12} {'at θ':>16}  {'learner':<12} "
+        f"{'from [5, 3]':<20} from [0, 0]"
+    )
     for name in CASES:
         start = time.perf_counter()
         best, theta = grid_best(name)
         grid_seconds = time.perf_counter() - start
-        for learner in ("broyden", "paper"):
+        for learner in ("trust-region", "paper"):
             cells = []
             for theta0 in ([5.0, 3.0], [0.0, 0.0]):
                 so_far = learner_run(name, learner, theta0)
@@ -78,7 +81,8 @@ def main() -> None:
                 cells.append(f"{gap:+7.2%} ({hit:>8})")
             label = f"{name:<18} {best:>12.5f} {np.array2string(theta, precision=3):>16}"
             print(
-                f"{label if learner == 'broyden' else ' ' * 48}  {learner:<8} " + "  ".join(cells)
+                f"{label if learner == 'trust-region' else ' ' * 48}  {learner:<12} "
+                + "  ".join(cells)
             )
         print(f"{'':<18} (grid of {81 * 81} θ in {grid_seconds:.0f} s)")
 

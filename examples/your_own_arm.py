@@ -17,7 +17,7 @@ import ilc_pin
 from ilc_pin.controller import AdaptiveImpedanceController, ControllerGains
 from ilc_pin.cost import Cost
 from ilc_pin.impedance import TargetImpedance
-from ilc_pin.learning import BroydenLearner, TrialOutcome, learn, residual_vector
+from ilc_pin.learning import TrialOutcome, TrustRegionLearner, learn, residual_vector
 from ilc_pin.simulate import simulate
 from ilc_pin.trajectory import Bezier, PointToPoint
 
@@ -62,7 +62,7 @@ def main(urdf: str | None = None, ee_frame: str = "ee", trials: int = 6) -> floa
         return TrialOutcome(theta, rollout.cost(cost), residual_vector(rollout, cost), rollout)
 
     theta0 = reference.fit(task)  # start from the control points that reproduce the task
-    history = learn(BroydenLearner(theta0), trial, trials)
+    history = learn(TrustRegionLearner(theta0), trial, trials)
     for i, outcome in enumerate(history.outcomes):
         print(f"trial {i + 1}: V = {outcome.value:.5f}")
     return float(history.best_so_far[-1])

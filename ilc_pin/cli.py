@@ -271,7 +271,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--ee-frame", help="end-effector frame of the arm")
     run.add_argument("--task", choices=list(TASK_DIMENSIONS), help="task space of the arm")
     run.add_argument("--trials", type=int, help="trial budget")
-    run.add_argument("--learner", choices=["paper", "broyden"], help="learning law")
+    run.add_argument("--learner", choices=["paper", "trust-region"], help="learning law")
     run.add_argument("--plant", choices=["arm", "ideal"], help="true arm or ideal impedance")
     run.add_argument("--out", help="results folder (default: results/SCENARIO)")
     run.add_argument("--resume", metavar="DIR", help="continue the run in DIR")

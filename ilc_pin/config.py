@@ -187,11 +187,13 @@ class Scenario:
     def learning(self) -> dict[str, Any]:
         """The learning section with defaults filled in."""
         section = dict(_section(self.data, "learning", required=False))
-        section.setdefault("learner", "broyden")
+        section.setdefault("learner", "trust-region")
         section.setdefault("trials", 20)
         section.setdefault("plant", "arm")
-        if section["learner"] not in ("paper", "broyden"):
-            raise ConfigError(f"unknown learner {section['learner']!r}; use 'paper' or 'broyden'")
+        if section["learner"] not in ("paper", "trust-region"):
+            raise ConfigError(
+                f"unknown learner {section['learner']!r}; use 'paper' or 'trust-region'"
+            )
         if section["plant"] not in ("arm", "ideal"):
             raise ConfigError(f"unknown plant {section['plant']!r}; use 'arm' or 'ideal'")
         if int(section["trials"]) < 1:

@@ -10,9 +10,9 @@ Two learners:
 
 * :class:`PaperLearner`, the law ``θ⁺ = θ − σ V(θ)`` of eq. (12) with the
   learning-rate choice of Remark 2;
-* :class:`BroydenLearner`, a trust-region Gauss–Newton method on the
-  residuals of ``V`` whose Jacobian starts from the target impedance model
-  and is refined by Broyden updates from the trials themselves.
+* :class:`TrustRegionLearner`, Gauss–Newton steps (from the target
+  impedance model, then from finite differences) followed by a trust region
+  on a quadratic model of ``V`` fitted to the trials themselves.
 """
 
 from __future__ import annotations
@@ -207,159 +207,182 @@ class PaperLearner(Learner):
         self.coordinate = (j + 1) % len(self.theta0)
 
 
-class BroydenLearner(Learner):
-    """Trust-region quasi-Newton on V, fed by the residuals of every trial.
+class TrustRegionLearner(Learner):
+    """Trust region on a quadratic model of V fitted to the trials themselves.
 
-    ``V(θ) = |ρ(θ)|²`` with ``ρ`` the sampled, weighted tracking error and
-    force of a trial (:func:`residual_vector`). A trial returns that whole
-    residual vector, thousands of numbers, not only V. With the residual
-    Jacobian ``J = ∂ρ/∂θ`` the gradient is ``g = 2 Jᵀ ρ`` and the Gauss–Newton
-    curvature ``2 JᵀJ``: from far away one such step lands near the optimum
-    of a nearly quadratic V, where a gradient law on V alone crawls.
+    Gauss–Newton on the residuals ``ρ`` of V (``V = |ρ|²``) is the natural
+    model, and from far away one GN step lands well. Near the optimum of the
+    paper's cases it is the wrong model: the interaction force makes ``ρ``
+    strongly nonlinear in θ, V falls almost linearly towards its kinked
+    minimum, and ``2JᵀJ`` overstates the curvature many times over (from
+    θ = [0, 0] at K_s = 500 the GN step is 0.014 long; the optimum is 0.52
+    away). So GN only opens, and a model of V itself does the rest:
 
-    * ``J`` comes from forward differences at the start (one batch of
-      ``n_θ`` trials, which can run in parallel) and is corrected along every
-      step taken (Broyden's rank-one update), so later steps cost one trial.
-    * The model Hessian starts as ``2 JᵀJ`` and is corrected by BFGS from the
-      change of ``g`` along each step. Near the optimum the residuals are not
-      small (V* > 0) and ``2 JᵀJ`` overstates the curvature along the valley
-      the optimum lies in; the secant correction lets the steps lengthen.
-    * Steps are bounded by a trust region and only improvements are
-      accepted, so the accepted V never increases. A failed trial shrinks the
-      region and is kept out of every update. Two rejections in a row rebuild
-      ``J`` and the Hessian by differences at the current θ.
-    * On the arm the plant changes from trial to trial (the controller keeps
-      adapting its estimate), so an old V can be stale: with ``refresh`` a
-      rebuild also runs the current θ again and compares against that.
+    1. θ₀ (backing off towards ``neutral`` while trials fail).
+    2. With ``free_space`` (the residuals the known target impedance would
+       give with no environment, affine in θ, computed without any trial):
+       one GN step with that model's Jacobian. From a θ₀ far from the task
+       this one trial lands next to the reference that reproduces the task.
+    3. Forward-difference probes (``n_θ`` trials, which can run in
+       parallel) give the residual Jacobian ``J``; one GN step follows.
+    4. Then, one trial per iteration: fit ``m(d) = V_c + gᵀd + ½ dᵀHd``
+       around the incumbent by least squares to the values of the
+       ``fit_points`` nearest trials (rejected ones included: they carry
+       information), with ``H`` pulled towards ``2 J_freeᵀ J_free`` (or 0)
+       with the weight of a fraction of one trial; minimise it within
+       ``|d| ≤ Δ``; accept the trial only if V falls; adjust Δ by the ratio
+       of actual to predicted decrease.
+
+    The accepted V never increases. A failed trial shrinks Δ and never
+    enters the model. On a plant that drifts between trials (the arm under
+    an adapting controller) an old V can be stale: with ``refresh``, two
+    rejections in a row run the incumbent again, and its new V replaces the
+    old one.
 
     Args:
         theta0: Initial θ.
-        radius: Initial trust-region radius (θ units); default
-            ``max(1, |θ₀ − neutral|)``.
+        free_space: ``θ ↦ ρ`` of the target impedance without environment
+            (see :func:`ilc_pin.runner.free_space_residuals`), or None.
+        radius: Trust-region radius Δ after the Gauss–Newton steps (θ units).
         difference: Relative forward-difference step, ``h_j = difference ·
             max(1, |θ_j|)``.
-        tolerance: Converged when the trust region is smaller than this.
+        fit_points: Trials the model is fitted to (nearest first).
+        prior_weight: Weight of the Hessian prior, in trials.
+        tolerance: Converged when Δ is smaller than this.
         neutral: θ to back off towards when no feasible point is known.
-        refresh: Run the current θ again with every rebuild (for plants that
-            drift between trials).
+        refresh: Re-run the incumbent after two rejections in a row.
     """
 
     def __init__(
         self,
         theta0: np.ndarray,
-        radius: float | None = None,
+        free_space: Callable[[np.ndarray], np.ndarray] | None = None,
+        radius: float = 0.2,
         difference: float = 1e-2,
+        fit_points: int = 6,
+        prior_weight: float = 0.3,
         tolerance: float = 1e-4,
         neutral: np.ndarray | None = None,
         refresh: bool = False,
     ):
         super().__init__(theta0, neutral)
-        distance = float(np.linalg.norm(self.theta0 - self.neutral))
-        self.radius = float(radius) if radius else max(1.0, distance)
+        self.free_space = free_space
+        self.initial_radius = float(radius)
+        self.radius = float(radius)
         self.difference = difference
+        self.fit_points = fit_points
+        self.prior_weight = prior_weight
         self.tolerance = tolerance
-        self.jacobian: np.ndarray | None = None
-        self.hessian: np.ndarray | None = None
-        self.current: TrialOutcome | None = None
-        self.rejections = 0
         self.refresh = refresh
+        self.current: TrialOutcome | None = None
+        self.points: list[TrialOutcome] = []  # feasible trials, for the model
+        self.jacobian: np.ndarray | None = None
+        self.prior_hessian = np.zeros((len(self.theta0), len(self.theta0)))
+        self.stage = "start"  # start → free-space → probe → gauss-newton → model (⇄ refresh)
+        self.rejections = 0
         self._predicted = 0.0
-        self._probing = False
-        self._stale = False
-
-    def _gradient(self, outcome: TrialOutcome) -> np.ndarray:
-        assert self.jacobian is not None and outcome.residual is not None
-        return 2.0 * self.jacobian.T @ outcome.residual
 
     def propose(self) -> np.ndarray:
-        """θ₀ (or a backed-off θ); the difference probes; then one trust-region step."""
+        """The next trial(s): see the stages in the class docstring."""
         if self.current is None:
             start = self.theta0 if not self.history else self.backed_off(self.history[-1].theta)
             return start[None, :]
         theta = self.current.theta
-        if self.jacobian is None:
-            self._probing = True
-            probes = theta + np.diag(self.difference * np.maximum(1.0, np.abs(theta)))
-            return np.vstack([theta, probes]) if self._stale else probes
-        self._probing = False
-        return (theta + self._step())[None, :]
-
-    def _step(self) -> np.ndarray:
-        """Minimise ``gᵀΔ + ½ ΔᵀHΔ`` subject to ``|Δ| ≤ radius`` (Levenberg–Marquardt)."""
-        assert self.current is not None and self.hessian is not None
-        g, H = self._gradient(self.current), self.hessian
-        eye = np.eye(len(g))
-        lowest = float(np.linalg.eigvalsh(H)[0])
-        scale = max(float(np.trace(np.abs(H))) / len(g), 1e-12)
-        mu = max(0.0, -lowest + 1e-9 * scale)
-        for _ in range(100):
-            step = -np.linalg.solve(H + mu * eye, g)
-            if np.linalg.norm(step) <= self.radius * (1 + 1e-9):
-                break
-            mu = max(mu * 4, scale * 1e-8)
+        assert self.current.residual is not None
+        if self.stage == "free-space":
+            assert self.free_space is not None
+            rho0 = self.free_space(np.zeros_like(theta))
+            J_free = np.column_stack([self.free_space(e) - rho0 for e in np.eye(len(theta))])
+            self.prior_hessian = 2.0 * J_free.T @ J_free
+            return (theta + _gauss_newton(J_free, self.current.residual))[None, :]
+        if self.stage == "probe":
+            return theta + np.diag(self.difference * np.maximum(1.0, np.abs(theta)))
+        if self.stage == "gauss-newton":
+            assert self.jacobian is not None
+            return (theta + _gauss_newton(self.jacobian, self.current.residual))[None, :]
+        if self.stage == "refresh":
+            return theta[None, :]
+        g, H = self._model()
+        step = _trust_region_step(g, H, self.radius)
         self._predicted = float(max(-(g @ step + 0.5 * step @ H @ step), 0.0))
-        return step
+        return (theta + step)[None, :]
+
+    def _model(self) -> tuple[np.ndarray, np.ndarray]:
+        """Gradient and Hessian of the quadratic fitted to the nearest trials."""
+        assert self.current is not None
+        c, n = self.current, len(self.current.theta)
+        others = sorted(
+            (p for p in self.points if p is not c),
+            key=lambda p: float(np.linalg.norm(p.theta - c.theta)),
+        )[: self.fit_points]
+        upper = np.triu_indices(n)
+        rows, values = [], []
+        for p in others:
+            d = p.theta - c.theta
+            quadratic = np.outer(d, d)[upper] * np.where(upper[0] == upper[1], 0.5, 1.0)
+            w = 1.0 / max(float(np.linalg.norm(d)) / self.radius, 1.0)  # far points count less
+            rows.append(w * np.concatenate([d, quadratic]))
+            values.append(w * (p.value - c.value))
+        # the prior: H ≈ H₀, weighted like a fraction of one trial at distance Δ
+        weight = self.prior_weight * self.radius**2
+        for k in range(len(upper[0])):
+            row = np.zeros(n + len(upper[0]))
+            row[n + k] = weight
+            rows.append(row)
+            values.append(weight * self.prior_hessian[upper[0][k], upper[1][k]])
+        coefficients = np.linalg.lstsq(np.array(rows), np.array(values), rcond=None)[0]
+        H = np.zeros((n, n))
+        H[upper] = coefficients[n:]
+        H = H + np.triu(H, 1).T
+        return coefficients[:n], H
 
     def _update(self, outcomes: list[TrialOutcome]) -> None:
+        self.points.extend(o for o in outcomes if o.feasible and o.residual is not None)
         if self.current is None:
             if outcomes[0].feasible:
                 self.current = outcomes[0]
+                self.stage = "free-space" if self.free_space is not None else "probe"
             return
-        if self._probing:
+        if self.stage == "probe":
             self._difference_jacobian(outcomes)
+            self.stage = "gauss-newton"
             return
         (outcome,) = outcomes
+        if self.stage == "refresh":
+            if outcome.feasible:
+                self.current = outcome  # the same θ, measured on today's plant
+            self.stage = "model"
+            return
         step = outcome.theta - self.current.theta
         length = float(np.linalg.norm(step))
-        if not outcome.feasible or outcome.residual is None:
-            self.radius = 0.25 * max(length, 1e-12)  # infeasible: back off, learn nothing
-            self._rejected()
+        improved = outcome.feasible and outcome.value < self.current.value
+        if self.stage in ("free-space", "gauss-newton"):
+            self.stage = "probe" if self.stage == "free-space" else "model"
+            if improved:
+                self.current = outcome
             return
-        assert self.current.residual is not None and self.jacobian is not None
-        g_old = self._gradient(self.current)
-        if length > 0:
-            change = outcome.residual - self.current.residual
-            self.jacobian += np.outer(change - self.jacobian @ step, step) / (step @ step)
-            self._bfgs(step, self._gradient(outcome) - g_old)
+        if not outcome.feasible:
+            self.radius = 0.25 * length  # infeasible: back off, learn nothing
+            return
         actual = self.current.value - outcome.value
-        if actual <= 0:
-            self.radius = 0.5 * length
-            self._rejected()
-            return
-        self.rejections = 0
-        ratio = actual / self._predicted if self._predicted > 0 else 1.0
-        if ratio > 0.75 and length > 0.8 * self.radius:
-            self.radius *= 2.0
-        elif ratio < 0.25:
-            self.radius = 0.5 * length
-        self.current = outcome
-
-    def _bfgs(self, s: np.ndarray, y: np.ndarray) -> None:
-        """Secant correction of the model Hessian along the step ``s``."""
-        assert self.hessian is not None
-        H = self.hessian
-        Hs = H @ s
-        sHs, ys = float(s @ Hs), float(y @ s)
-        if sHs <= 0 or ys <= 1e-12 * np.linalg.norm(y) * np.linalg.norm(s):
-            return  # no positive curvature along s: keep the model
-        self.hessian = H - np.outer(Hs, Hs) / sHs + np.outer(y, y) / ys
-
-    def _rejected(self) -> None:
-        self.rejections += 1
-        if self.rejections >= 2:
-            self.jacobian = None  # rebuild by differences at the current θ
+        ratio = actual / self._predicted if self._predicted > 0 else 0.0
+        if improved:
             self.rejections = 0
-            self._stale = self.refresh
+            self.current = outcome
+            if ratio > 0.75 and length > 0.8 * self.radius:
+                self.radius *= 2.0
+            elif ratio < 0.25:
+                self.radius = 0.5 * min(self.radius, max(length, 0.5 * self.radius))
+            return
+        self.radius = 0.5 * min(self.radius, max(length, 0.5 * self.radius))
+        self.rejections += 1
+        if self.refresh and self.rejections >= 2:
+            self.rejections = 0
+            self.stage = "refresh"
 
     def _difference_jacobian(self, outcomes: list[TrialOutcome]) -> None:
         """Forward differences; a probe better than θ becomes the current θ."""
-        assert self.current is not None
-        if self._stale:
-            again, *outcomes = outcomes
-            self._stale = False
-            if again.feasible:
-                self.current = again  # the same θ, measured on today's plant
-        assert self.current.residual is not None
+        assert self.current is not None and self.current.residual is not None
         r0 = self.current.residual
         columns = []
         for j, outcome in enumerate(outcomes):
@@ -369,7 +392,6 @@ class BroydenLearner(Learner):
             else:
                 columns.append(np.zeros_like(r0))  # an infeasible probe tells nothing
         self.jacobian = np.column_stack(columns)
-        self.hessian = 2.0 * self.jacobian.T @ self.jacobian
         better = [o for o in outcomes if o.feasible and o.value < self.current.value]
         if better:
             self.current = min(better, key=lambda o: o.value)
@@ -377,11 +399,36 @@ class BroydenLearner(Learner):
     @property
     def converged(self) -> bool:
         """True once the trust region is smaller than ``tolerance``."""
-        return (
-            self.current is not None
-            and self.jacobian is not None
-            and (self.radius < self.tolerance)
-        )
+        return self.stage == "model" and self.radius < self.tolerance
+
+
+def _gauss_newton(J: np.ndarray, residual: np.ndarray) -> np.ndarray:
+    """The step minimising ``|ρ + J d|``."""
+    return -np.linalg.lstsq(J, residual, rcond=None)[0]
+
+
+def _trust_region_step(g: np.ndarray, H: np.ndarray, radius: float) -> np.ndarray:
+    """Minimise ``gᵀd + ½ dᵀHd`` subject to ``|d| ≤ radius`` (Moré–Sorensen by bisection)."""
+    eigenvalues, U = np.linalg.eigh(H)
+    g_rotated = U.T @ g
+
+    def step(mu: float) -> np.ndarray:
+        return -U @ (g_rotated / (eigenvalues + mu))
+
+    if eigenvalues[0] > 0 and np.linalg.norm(step(0.0)) <= radius:
+        return step(0.0)  # the model's minimiser lies inside
+    low = max(0.0, -eigenvalues[0]) + 1e-15 * max(1.0, abs(eigenvalues[-1]))
+    high = low + 1.0
+    while np.linalg.norm(step(high)) > radius:
+        high = low + 2.0 * (high - low)
+    for _ in range(100):
+        mid = 0.5 * (low + high)
+        if np.linalg.norm(step(mid)) > radius:
+            low = mid
+        else:
+            high = mid
+    d = step(high)
+    return d * min(1.0, radius / max(float(np.linalg.norm(d)), 1e-300))
 
 
 @dataclass

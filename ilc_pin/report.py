@@ -25,7 +25,7 @@ CASES = (
     "paper-s2-q100-r1",
     "paper-s2-q1-r100",
 )
-LEARNERS = ("paper", "broyden")
+LEARNERS = ("paper", "trust-region")
 
 
 @dataclass

@@ -29,12 +29,13 @@ import pinocchio as pin
 from . import __version__
 from .config import ConfigError, Scenario, Setup
 from .controller import AdaptiveImpedanceController, Excitation
+from .environment import NoEnvironment
 from .learning import (
-    BroydenLearner,
     Learner,
     LearningHistory,
     PaperLearner,
     TrialOutcome,
+    TrustRegionLearner,
     learn,
     residual_vector,
 )
@@ -53,12 +54,40 @@ def make_learner(setup: Setup) -> Learner:
             safeguard=options.get("safeguard", False),
             neutral=neutral,
         )
-    return BroydenLearner(
+    return TrustRegionLearner(
         setup.theta0,
+        free_space=free_space_residuals(setup),
         difference=options.get("difference", 1e-2),
         neutral=neutral,
         refresh=options["plant"] == "arm",  # the adapting controller makes V drift
     )
+
+
+def free_space_residuals(setup: Setup) -> Callable[[np.ndarray], np.ndarray]:
+    """``θ ↦ ρ`` of the target impedance with no environment: the learner's model of the plant.
+
+    It needs no trial: only the known target impedance, reference, task and cost.
+    Sampled like the scenario's trials (the ideal plant at 1 kHz, the arm at
+    the control rate), so that its residuals line up with theirs.
+    """
+    m = setup.arm.task_dim
+    arm = setup.scenario.learning["plant"] == "arm"
+    dt = 1.0 / setup.gains.rate if arm else 1e-3
+
+    def residuals(theta: np.ndarray) -> np.ndarray:
+        rollout = simulate_ideal(
+            setup.impedance,
+            NoEnvironment(m),
+            setup.reference.at(theta),
+            setup.task.duration,
+            np.zeros(m),
+            dt=dt,
+            task=setup.task,
+            substeps=int(setup.scenario.learning.get("substeps", 1)),
+        )
+        return residual_vector(rollout, setup.cost)
+
+    return residuals
 
 
 class TrialRunner:

@@ -1,4 +1,4 @@
-"""Learners: the paper's law (eq. 12, Remark 2), the Broyden learner, and failed trials."""
+"""Learners: the paper's law (eq. 12, Remark 2), the trust-region learner, and failed trials."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ from ilc_pin.cost import Cost, CostParts
 from ilc_pin.environment import DivergentField
 from ilc_pin.impedance import TargetImpedance
 from ilc_pin.learning import (
-    BroydenLearner,
     PaperLearner,
     TrialOutcome,
+    TrustRegionLearner,
     learn,
     residual_vector,
 )
@@ -61,7 +61,7 @@ def test_paper_law_backs_off_from_failed_trials() -> None:
     assert history.best is not None and history.best.theta[0] <= 3.0
 
 
-def test_broyden_solves_a_linear_least_squares_problem_in_four_trials() -> None:
+def test_trust_region_solves_a_linear_least_squares_problem_in_four_trials() -> None:
     """θ₀, two difference probes, one Gauss–Newton step: the exact minimiser of |Aθ − b|²."""
     rng = np.random.default_rng(0)
     A, b = rng.normal(size=(30, 2)), rng.normal(size=30)
@@ -71,30 +71,53 @@ def test_broyden_solves_a_linear_least_squares_problem_in_four_trials() -> None:
         r = A @ theta - b
         return TrialOutcome(theta.copy(), CostParts(float(r @ r), 0.0), r)
 
-    learner = BroydenLearner(np.array([3.0, -2.0]), radius=100.0)
+    learner = TrustRegionLearner(np.array([3.0, -2.0]))
     history = learn(learner, trial, 4)
     assert np.allclose(history.outcomes[3].theta, best, atol=1e-8)
 
 
-def test_broyden_failed_trial_shrinks_region_and_leaves_jacobian_alone() -> None:
+def test_trust_region_failed_trial_shrinks_region_and_stays_out_of_the_model() -> None:
     calls = []
 
     def trial(theta: np.ndarray) -> TrialOutcome:
         calls.append(theta.copy())
-        if len(calls) == 4:  # the first Gauss–Newton step fails
+        if len(calls) == 5:  # the first model step fails
             return TrialOutcome(theta.copy(), None)
-        return quadratic_trial(theta)
+        return quadratic_trial(theta, centre=2.0)
 
-    learner = BroydenLearner(np.array([0.0, 0.0]), radius=10.0)
-    learn(learner, trial, 3)
-    J = learner.jacobian.copy()
+    learner = TrustRegionLearner(np.array([0.0, 0.0]), radius=0.5)
+    learn(learner, trial, 4)  # θ₀, two probes, the Gauss–Newton step
+    assert learner.stage == "model"
+    incumbent, points = learner.current, len(learner.points)
     learn(learner, trial, 1)
-    assert np.array_equal(learner.jacobian, J)
-    assert learner.radius < 0.25 * np.linalg.norm(calls[3] - calls[0]) + 1e-12
+    assert not learner.history[-1].feasible
+    assert len(learner.points) == points and learner.current is incumbent
+    assert learner.radius == pytest.approx(0.25 * np.linalg.norm(calls[4] - incumbent.theta))
+
+
+def test_trust_region_model_recovers_a_quadratic_exactly() -> None:
+    """Six trials of a quadratic V determine g and H; the model reproduces them."""
+    A = np.array([[3.0, 1.0], [1.0, 2.0]])
+    centre = np.array([0.4, -0.2])
+
+    def trial(theta: np.ndarray) -> TrialOutcome:
+        d = theta - centre
+        residual = np.concatenate([np.linalg.cholesky(A).T @ d, [1.0]])
+        return TrialOutcome(theta.copy(), CostParts(float(residual @ residual), 0.0), residual)
+
+    learner = TrustRegionLearner(np.array([0.0, 0.0]), prior_weight=0.0)
+    learner.tell([trial(np.zeros(2))])
+    learner.tell([trial(np.array(t)) for t in ([0.1, 0.0], [0.0, 0.1])])  # the probes
+    for t in ([0.2, 0.1], [-0.1, 0.2], [0.15, -0.1], [0.05, 0.05]):
+        learner.points.append(trial(np.array(t)))
+    g, H = learner._model()
+    x = learner.current.theta
+    assert np.allclose(H, 2 * A, atol=1e-9)
+    assert np.allclose(g, 2 * A @ (x - centre), atol=1e-9)
 
 
 @pytest.mark.parametrize("theta0", [[0.0, 0.0], [5.0, 3.0]])
-def test_broyden_lowers_v_on_the_paper_case_and_never_accepts_worse(theta0) -> None:
+def test_trust_region_lowers_v_on_the_paper_case_and_never_accepts_worse(theta0) -> None:
     """Scenario 1 (K_s = 100) on the ideal plant: accepted V falls monotonically."""
     impedance = TargetImpedance.create(0.1, 0.5, 0.6, 2)
     field = DivergentField([-0.1, 0.25], 0.3, 100.0)
@@ -108,7 +131,7 @@ def test_broyden_lowers_v_on_the_paper_case_and_never_accepts_worse(theta0) -> N
         )
         return TrialOutcome(theta.copy(), rollout.cost(cost), residual_vector(rollout, cost))
 
-    learner = BroydenLearner(np.array(theta0))
+    learner = TrustRegionLearner(np.array(theta0))
     history = learn(learner, trial, 10)
     kept = history.best_so_far
     assert np.all(np.diff(kept) <= 0)
@@ -132,7 +155,7 @@ def test_residual_vector_squares_to_v() -> None:
     assert r @ r == pytest.approx(rollout.cost(cost).total, rel=1e-12)
 
 
-def test_broyden_refresh_remeasures_a_stale_incumbent() -> None:
+def test_trust_region_refresh_remeasures_a_stale_incumbent() -> None:
     """A plant whose V drifts up after the first trial: a refresh re-runs the current θ."""
     count = []
 
@@ -141,7 +164,7 @@ def test_broyden_refresh_remeasures_a_stale_incumbent() -> None:
         offset = 0.0 if len(count) == 1 else 5.0  # the first trial was lucky
         return quadratic_trial(theta, floor=1.0 + offset)
 
-    learner = BroydenLearner(np.array([0.0, 0.0]), radius=0.01, refresh=True)
+    learner = TrustRegionLearner(np.array([0.0, 0.0]), radius=0.01, refresh=True)
     history = learn(learner, drifting, 12)
     thetas = history.thetas
     repeats = [i for i in range(1, len(thetas)) if np.array_equal(thetas[i], learner.theta0)]
