@@ -15,16 +15,10 @@ import numpy as np
 
 from ilc_pin.config import Scenario
 from ilc_pin.learning import learn
+from ilc_pin.report import CASES, LEARNERS
 from ilc_pin.runner import TrialRunner, make_learner
 from ilc_pin.simulate import integrate_ideal
 
-CASES = (
-    "paper-s1-ks10",
-    "paper-s1-ks100",
-    "paper-s1-ks500",
-    "paper-s2-q100-r1",
-    "paper-s2-q1-r100",
-)
 TRIALS = 10
 
 
@@ -71,7 +65,7 @@ def main() -> None:
         start = time.perf_counter()
         best, theta = grid_best(name)
         grid_seconds = time.perf_counter() - start
-        for learner in ("trust-region", "paper"):
+        for row, learner in enumerate(LEARNERS):
             cells = []
             for theta0 in ([5.0, 3.0], [0.0, 0.0]):
                 so_far = learner_run(name, learner, theta0)
@@ -80,10 +74,7 @@ def main() -> None:
                 hit = f"trial {hits[0] + 1}" if hits.size else "never"
                 cells.append(f"{gap:+7.2%} ({hit:>8})")
             label = f"{name:<18} {best:>12.5f} {np.array2string(theta, precision=3):>16}"
-            print(
-                f"{label if learner == 'trust-region' else ' ' * 48}  {learner:<12} "
-                + "  ".join(cells)
-            )
+            print(f"{label if row == 0 else ' ' * 48}  {learner:<12} " + "  ".join(cells))
         print(f"{'':<18} (grid of {81 * 81} θ in {grid_seconds:.0f} s)")
 
 

@@ -29,7 +29,7 @@ import pinocchio as pin
 from . import __version__
 from .config import ConfigError, Scenario, Setup
 from .controller import AdaptiveImpedanceController, Excitation
-from .environment import NoEnvironment
+from .environment import Environment, NoEnvironment
 from .learning import (
     Learner,
     LearningHistory,
@@ -70,24 +70,29 @@ def free_space_residuals(setup: Setup) -> Callable[[np.ndarray], np.ndarray]:
     Sampled like the scenario's trials (the ideal plant at 1 kHz, the arm at
     the control rate), so that its residuals line up with theirs.
     """
-    m = setup.arm.task_dim
     arm = setup.scenario.learning["plant"] == "arm"
     dt = 1.0 / setup.gains.rate if arm else 1e-3
+    free = NoEnvironment(setup.arm.task_dim)
 
     def residuals(theta: np.ndarray) -> np.ndarray:
-        rollout = simulate_ideal(
-            setup.impedance,
-            NoEnvironment(m),
-            setup.reference.at(theta),
-            setup.task.duration,
-            np.zeros(m),
-            dt=dt,
-            task=setup.task,
-            substeps=int(setup.scenario.learning.get("substeps", 1)),
-        )
-        return residual_vector(rollout, setup.cost)
+        return residual_vector(ideal_rollout(setup, free, theta, dt), setup.cost)
 
     return residuals
+
+
+def ideal_rollout(setup: Setup, environment: Environment, theta: np.ndarray, dt: float) -> Rollout:
+    """One trial at θ on the ideal plant (the target impedance) in ``environment``."""
+    m = setup.arm.task_dim
+    return simulate_ideal(
+        setup.impedance,
+        environment,
+        setup.reference.at(theta),
+        setup.task.duration,
+        np.zeros(m),
+        dt=dt,
+        task=setup.task,
+        substeps=int(setup.scenario.learning.get("substeps", 1)),
+    )
 
 
 class TrialRunner:
@@ -109,25 +114,15 @@ class TrialRunner:
     def __call__(self, theta: np.ndarray) -> TrialOutcome:
         """One trial at θ."""
         s = self.setup
-        reference = s.reference.at(theta)
-        duration = s.task.duration
         if self.controller is None:
-            rollout = simulate_ideal(
-                s.impedance,
-                s.environment,
-                reference,
-                duration,
-                np.zeros(s.arm.task_dim),
-                task=s.task,
-                substeps=int(s.scenario.learning.get("substeps", 1)),
-            )
+            rollout = ideal_rollout(s, s.environment, theta, dt=1e-3)
         else:
             rollout = simulate(
                 s.arm,
                 self.controller,
                 s.environment,
-                reference,
-                duration,
+                s.reference.at(theta),
+                s.task.duration,
                 s.q0,
                 task=s.task,
                 sensor=s.sensor,
