@@ -207,11 +207,58 @@ def _view(args: argparse.Namespace) -> int:
 
 
 def _scenarios(args: argparse.Namespace) -> int:
-    from .config import load_scenario, scenario_names
+    from .config import load_scenario, read_toml, scenario_names
+    from .sweep import SWEEP_DIR, sweep_names
 
     for name in scenario_names():
         print(f"{name:<20} {load_scenario(name).get('description', '')}")
+    print("\nsweeps (ilc-pin sweep NAME):")
+    for name in sweep_names():
+        print(f"{name:<20} {read_toml(SWEEP_DIR / f'{name}.toml').get('description', '')}")
     return 0
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from .sweep import Sweep, run_sweep
+
+    sweep = Sweep.load(args.sweep)
+    folder = Path(args.out or f"results/sweep-{sweep.name}")
+    bars: list[tqdm] = []
+
+    def on_start(finished: int, total: int) -> None:
+        if finished:
+            print(f"{finished} of {total} runs already finished in {folder}; not redone")
+        bars.append(tqdm(total=total, initial=finished, unit="run", dynamic_ncols=True))
+
+    def on_run(row: dict) -> None:
+        outcome = f"V={row['V']:.4g}" if row["success"] else f"FAILED: {row['error']}"
+        bars[0].set_postfix_str(f"{row['folder']}: {outcome}")
+        bars[0].update(1)
+
+    try:
+        result = run_sweep(
+            sweep,
+            folder,
+            backend=args.backend,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            plots=not args.no_plots,
+            viewer=not args.no_viewer_html,
+            on_run=on_run,
+            on_start=on_start,
+        )
+    finally:
+        for bar in bars:
+            bar.close()
+    print(
+        f"{len(result.rows)} runs ({result.skipped} already finished), "
+        f"{len(result.failed)} failed; table in {folder / 'sweep.csv'}"
+    )
+    for row in result.failed:
+        print(f"  failed: {row['folder']}: {row['error']}")
+    return 1 if result.failed else 0
 
 
 def _reproduce(args: argparse.Namespace) -> int:
@@ -299,6 +346,22 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument("--trials", type=int, help="trial budget per run")
     reproduce.add_argument("--plant", choices=["arm", "ideal"], help="plant for every run")
     reproduce.set_defaults(handler=_reproduce)
+
+    sweep = sub.add_parser(
+        "sweep", help="many runs over scenario keys, on local cores or a Dask cluster"
+    )
+    sweep.add_argument("sweep", help="shipped sweep name (see `ilc-pin scenarios`) or TOML file")
+    sweep.add_argument("--out", help="output folder (default: results/sweep-NAME)")
+    sweep.add_argument("--backend", choices=["local", "dask"], default="local")
+    sweep.add_argument(
+        "--scheduler", help="address of a running Dask scheduler (default: start a LocalCluster)"
+    )
+    sweep.add_argument(
+        "--workers", type=int, help="processes or LocalCluster workers (default: the cores)"
+    )
+    sweep.add_argument("--no-plots", action="store_true", help="skip every PNG figure")
+    sweep.add_argument("--no-viewer-html", action="store_true", help="skip each run's viewer.html")
+    sweep.set_defaults(handler=_sweep)
     return parser
 
 

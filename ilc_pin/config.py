@@ -59,12 +59,17 @@ def load_scenario(name_or_path: str | Path) -> dict[str, Any]:
             )
     if not path.is_file():
         raise ConfigError(f"{path}: no such scenario file")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"{path}: malformed TOML: {e}") from e
+    data = read_toml(path)
     data.setdefault("name", path.stem)
     return data
+
+
+def read_toml(path: Path) -> dict[str, Any]:
+    """The table of a TOML file; a syntax error is a :class:`ConfigError` naming the file."""
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: malformed TOML: {e}") from e
 
 
 def _section(data: dict, key: str, required: bool = True) -> dict:
@@ -86,7 +91,8 @@ def _take(section: dict, key: str, name: str, default: Any = None) -> Any:
     return default
 
 
-_KNOWN = {
+# Every scenario section and the keys it may hold; anything else is refused.
+KNOWN_KEYS: dict[str, set[str]] = {
     "arm": {
         "robot",
         "urdf",
@@ -160,15 +166,15 @@ class Scenario:
     def from_dict(cls, data: dict[str, Any]) -> Scenario:
         """Check a scenario dictionary: every section and key must be known."""
         data = copy.deepcopy(data)
-        for section, keys in _KNOWN.items():
+        for section, keys in KNOWN_KEYS.items():
             unknown = set(data.get(section, {}) or {}) - keys
             if unknown:
                 raise ConfigError(
                     f"[{section}] has unknown keys {sorted(unknown)}; known: {sorted(keys)}"
                 )
-        extra = set(data) - set(_KNOWN) - {"name", "description"}
+        extra = set(data) - set(KNOWN_KEYS) - {"name", "description"}
         if extra:
-            raise ConfigError(f"unknown sections {sorted(extra)}; known: {sorted(_KNOWN)}")
+            raise ConfigError(f"unknown sections {sorted(extra)}; known: {sorted(KNOWN_KEYS)}")
         scenario = cls(str(data.get("name", "scenario")), data)
         scenario.learning  # noqa: B018 - validates the learning section early
         return scenario

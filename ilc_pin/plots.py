@@ -4,11 +4,16 @@
   over the environment, coloured by trial, with the task trajectory;
 * ``force.png`` (Fig. 3): interaction-force magnitude over time, per trial;
 * ``learning.png`` (Fig. 4): V and its parts, and θ, against the trial number.
+
+and, for a sweep, ``sweep.png``: best V and RMS distance from the task
+against each swept key (:func:`sweep_figure`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -16,6 +21,9 @@ from .config import Setup
 from .environment import DivergentField, SoftBody, Wall
 from .errors import IlcPinError
 from .learning import LearningHistory
+
+if TYPE_CHECKING:
+    from .sweep import Sweep
 
 
 def _pyplot():
@@ -128,3 +136,47 @@ def _save(fig, path: Path) -> Path:
 
     plt.close(fig)
     return path
+
+
+def sweep_figure(path: Path, sweep: Sweep, rows: Sequence[dict[str, Any]]) -> Path | None:
+    """Best V and RMS distance from the task against each numeric swept key.
+
+    One line per combination of the other swept keys; runs that differ only
+    in ``seed`` are averaged, with their range as error bars. Failed runs are
+    left out. Returns None when no key takes two numeric values.
+    """
+    ok = [r for r in rows if r["success"]]
+    keys = [
+        k
+        for k in sweep.keys
+        if k != "seed" and len({r[k] for r in ok if isinstance(r[k], (int, float))}) >= 2
+    ]
+    if not keys:
+        return None
+    plt = _pyplot()
+    fig, axes = plt.subplots(len(keys), 2, figsize=(10.0, 3.4 * len(keys)), squeeze=False)
+    for (ax_v, ax_d), key in zip(axes, keys, strict=True):
+        fixed = set(sweep.zipped) if key in sweep.zipped else {key}
+        others = [k for k in sweep.keys if k not in fixed and k != "seed"]
+        groups: dict[tuple, list[dict[str, Any]]] = {}
+        for r in ok:
+            groups.setdefault(tuple(str(r[k]) for k in others), []).append(r)
+        for label, members in groups.items():
+            xs = sorted({float(r[key]) for r in members})
+            name = ", ".join(f"{k}={v}" for k, v in zip(others, label, strict=True)) or None
+            for ax, metric in ((ax_v, "V"), (ax_d, "rms_distance")):
+                ys = [[float(r[metric]) for r in members if float(r[key]) == x] for x in xs]
+                mean = np.array([np.mean(y) for y in ys])
+                spread = np.array([[mean[i] - min(y), max(y) - mean[i]] for i, y in enumerate(ys)])
+                ax.errorbar(xs, mean, yerr=spread.T, marker="o", capsize=3, label=name)
+        values = [float(r[key]) for r in ok]
+        for ax, ylabel in ((ax_v, "best V"), (ax_d, "RMS distance from task [m]")):
+            if min(values) > 0 and max(values) >= 20 * min(values):
+                ax.set_xscale("log")
+            ax.set_xlabel(key)
+            ax.set_ylabel(ylabel)
+            ax.grid(True, alpha=0.3)
+        if len(groups) > 1 and len(groups) <= 10:
+            ax_v.legend(fontsize=7)
+    fig.suptitle(f"sweep {sweep.name}: {len(ok)} of {len(rows)} runs succeeded")
+    return _save(fig, path)
