@@ -108,14 +108,12 @@ def _default_folder(name: str) -> Path:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .runner import run
+    from .runner import read_summary, run
 
     if args.resume:
-        import json
-
         from .config import Scenario
 
-        summary = json.loads((Path(args.resume) / "summary.json").read_text())
+        summary = read_summary(args.resume)
         scenario = Scenario.from_dict(summary["config"])
         folder = Path(args.resume)
     else:
@@ -126,10 +124,11 @@ def _run(args: argparse.Namespace) -> int:
         f"scenario {scenario.name}: {scenario.learning['learner']} learner, "
         f"{trials} trials on the {scenario.learning['plant']} plant → {folder}"
     )
+    setup = scenario.build()  # a bad scenario is one error line, before any progress bar
     bar, on_trial = _progress(trials)
     with contextlib.ExitStack() as stack:
         if args.view:
-            on_trial = _live_view(stack, scenario, trials, on_trial)
+            on_trial = _live_view(stack, setup, trials, on_trial)
         try:
             result = run(
                 scenario,
@@ -137,16 +136,25 @@ def _run(args: argparse.Namespace) -> int:
                 resume=bool(args.resume),
                 on_trial=on_trial,
                 viewer=not args.no_viewer_html,
+                setup=setup,
             )
         finally:
             bar.close()
-    print(f"{'trial':>5}  {'status':<7} {'V':>10} {'tracking':>10} {'force':>10}  θ")
+    print(
+        f"{'trial':>5}  {'status':<8} {'V':>10} {'tracking':>10} {'force':>10} {'saturated':>9}  θ"
+    )
     for row in result.summary["trials"]:
         V = "" if row["V"] is None else f"{row['V']:.5g}"
         tr = "" if row["tracking"] is None else f"{row['tracking']:.4g}"
         fo = "" if row["force"] is None else f"{row['force']:.4g}"
         theta = ", ".join(f"{v:.4f}" for v in row["theta"])
-        print(f"{row['trial'] + 1:>5}  {row['status']:<7} {V:>10} {tr:>10} {fo:>10}  [{theta}]")
+        print(
+            f"{row['trial'] + 1:>5}  {row['status']:<8} {V:>10} {tr:>10} {fo:>10} "
+            f"{row['saturated_samples']:>9}  [{theta}]"
+        )
+    for row in result.summary["trials"]:
+        if row["status"] != "ok":
+            print(f"trial {row['trial'] + 1} {row['status']}: {row['reason']}")
     best = result.summary["best"]
     if best is None:
         print("no trial succeeded")
@@ -160,12 +168,12 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _live_view(stack: contextlib.ExitStack, scenario, trials: int, on_trial):
+def _live_view(stack: contextlib.ExitStack, setup, trials: int, on_trial):
     """Start a Meshcat server; every finished trial is drawn and animated there."""
     from .viz import RunScene, meshcat_server
 
     vis = stack.enter_context(meshcat_server())
-    scene = RunScene(scenario.build(), vis)
+    scene = RunScene(setup, vis)
     print(f"viewer: open {vis.url()} in a browser")
 
     def show(index: int, outcome) -> None:
@@ -288,6 +296,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="ilc-pin",
         description="Adaptive impedance control with reference-trajectory learning.",
     )
+    parser.add_argument("--debug", action="store_true", help="show the full traceback of an error")
     sub = parser.add_subparsers(dest="command", required=True)
     info = sub.add_parser("info", help="describe an arm and self-check its regressors")
     info.add_argument("robot", help="URDF path, or a robot name (two_link_planar, panda, ur5...)")
@@ -370,9 +379,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.handler(args))
+    except KeyboardInterrupt:
+        if args.debug:
+            raise
+        print(
+            "ilc-pin: interrupted (finished trials are kept; --resume continues)", file=sys.stderr
+        )
+        return 130
     except IlcPinError as e:
+        if args.debug:
+            raise
         print(f"ilc-pin: error: {e}", file=sys.stderr)
         return 2
+    except Exception as e:  # noqa: BLE001 - a bug of ours: one line, the traceback on --debug
+        if args.debug:
+            raise
+        print(
+            f"ilc-pin: internal error: {type(e).__name__}: {e} (this is a bug in ilc-pin; "
+            "rerun with --debug for the traceback and report it)",
+            file=sys.stderr,
+        )
+        return 3
 
 
 if __name__ == "__main__":

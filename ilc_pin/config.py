@@ -15,6 +15,7 @@ metres from the start point.
 from __future__ import annotations
 
 import copy
+import difflib
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -91,58 +92,150 @@ def _take(section: dict, key: str, name: str, default: Any = None) -> Any:
     return default
 
 
-# Every scenario section and the keys it may hold; anything else is refused.
-KNOWN_KEYS: dict[str, set[str]] = {
+# Every scenario section, the keys it may hold and the kind of value each
+# takes; anything else is refused (see _check_value for the kinds).
+KNOWN_KEYS: dict[str, dict[str, str]] = {
     "arm": {
-        "robot",
-        "urdf",
-        "ee_frame",
-        "task",
-        "gravity",
-        "q0",
-        "estimate_scale",
-        "estimate_spread",
-        "estimate_seed",
-        "lock",
+        "robot": "text",
+        "urdf": "text",
+        "ee_frame": "text",
+        "task": "text",
+        "gravity": "vector",
+        "q0": "vector",
+        "estimate_scale": "number",
+        "estimate_spread": "number",
+        "estimate_seed": "integer",
+        "lock": "text list",
     },
-    "impedance": {"M_D", "C_D", "G_D", "xi"},
+    "impedance": {"M_D": "matrix", "C_D": "matrix", "G_D": "matrix", "xi": "text"},
     "controller": {
-        "K1",
-        "K2",
-        "adaptation",
-        "null_damping",
-        "posture_gain",
-        "alpha",
-        "window",
-        "excitation_threshold",
-        "rate",
+        "K1": "matrix",
+        "K2": "number",
+        "adaptation": "vector",
+        "null_damping": "number",
+        "posture_gain": "number",
+        "alpha": "number",
+        "window": "number",
+        "excitation_threshold": "number",
+        "rate": "number",
+        "estimate_radius": "number",
     },
     "environment": {
-        "type",
-        "center",
-        "radius",
-        "stiffness",
-        "point",
-        "normal",
-        "damping",
-        "lower",
-        "upper",
+        "type": "text",
+        "center": "vector",
+        "radius": "number",
+        "stiffness": "number",
+        "point": "vector",
+        "normal": "vector",
+        "damping": "number",
+        "lower": "vector",
+        "upper": "vector",
     },
-    "sensor": {"noise_std", "bias", "seed"},
-    "task_trajectory": {"start", "end", "duration", "profile"},
-    "reference": {"type", "degree", "theta0", "base", "direction"},
-    "cost": {"Q", "R"},
+    "sensor": {"noise_std": "number", "bias": "vector", "seed": "integer"},
+    "plant": {"mass_scale": "number", "friction": "vector"},
+    "task_trajectory": {
+        "start": "vector",
+        "end": "vector",
+        "duration": "number",
+        "profile": "text",
+    },
+    "reference": {
+        "type": "text",
+        "degree": "integer",
+        "theta0": "vector",
+        "base": "vector",
+        "direction": "vector",
+    },
+    "cost": {"Q": "matrix", "R": "matrix"},
     "learning": {
-        "learner",
-        "trials",
-        "plant",
-        "sigma0",
-        "kappa",
-        "safeguard",
-        "difference",
-        "substeps",
+        "learner": "text",
+        "trials": "integer",
+        "plant": "text",
+        "sigma0": "number",
+        "kappa": "number",
+        "safeguard": "bool",
+        "difference": "number",
+        "substeps": "integer",
     },
 }
+
+_KIND_NAMES = {
+    "text": "a string",
+    "text list": "a list of strings",
+    "bool": "true or false",
+    "integer": "an integer",
+    "number": "a finite number",
+    "vector": "a finite number or a list of finite numbers",
+    "matrix": "a finite number, a list of them (a diagonal) or a square list of lists",
+}
+
+
+def _is_number(value: Any) -> bool:
+    return (
+        isinstance(value, (int, float)) and not isinstance(value, bool) and bool(np.isfinite(value))
+    )
+
+
+def _is_vector(value: Any) -> bool:
+    return _is_number(value) or (
+        isinstance(value, list) and len(value) > 0 and all(_is_number(v) for v in value)
+    )
+
+
+def _is_square(value: Any) -> bool:
+    return (
+        isinstance(value, list)
+        and len(value) > 0
+        and all(
+            isinstance(r, list) and len(r) == len(value) and all(_is_number(v) for v in r)
+            for r in value
+        )
+    )
+
+
+_KIND_CHECKS = {
+    "text": lambda v: isinstance(v, str),
+    "text list": lambda v: isinstance(v, list) and all(isinstance(x, str) for x in v),
+    "bool": lambda v: isinstance(v, bool),
+    "integer": lambda v: isinstance(v, int) and not isinstance(v, bool),
+    "number": _is_number,
+    "vector": _is_vector,
+    "matrix": lambda v: _is_vector(v) or _is_square(v),
+}
+
+
+def _check_value(where: str, value: Any, kind: str) -> None:
+    """Refuse a value that is not of ``kind`` (one of ``_KIND_NAMES``)."""
+    if not _KIND_CHECKS[kind](value):
+        raise ConfigError(f"{where} must be {_KIND_NAMES[kind]}, got {value!r}")
+
+
+def _check_keys(data: dict[str, Any]) -> None:
+    """Every section and key known, every value of the right kind; suggest the nearest key."""
+    extra = set(data) - set(KNOWN_KEYS) - {"name", "description"}
+    for section in sorted(extra):
+        near = difflib.get_close_matches(section, list(KNOWN_KEYS), n=1)
+        hint = f"did you mean [{near[0]}]? " if near else ""
+        raise ConfigError(
+            f"unknown section [{section}]; {hint}known sections: {', '.join(KNOWN_KEYS)}"
+        )
+    for key in ("name", "description"):
+        if key in data:
+            _check_value(key, data[key], "text")
+    for section, kinds in KNOWN_KEYS.items():
+        if section not in data:
+            continue
+        table = data[section]
+        if not isinstance(table, dict):
+            raise ConfigError(f"[{section}] must be a table, got {table!r}")
+        for key in sorted(set(table) - set(kinds)):
+            near = difflib.get_close_matches(key, list(kinds), n=1)
+            hint = f"did you mean {near[0]!r}? " if near else ""
+            raise ConfigError(
+                f"[{section}] has an unknown key {key!r}; {hint}known: {', '.join(sorted(kinds))}"
+            )
+        for key, value in table.items():
+            _check_value(f"[{section}] {key}", value, kinds[key])
 
 
 @dataclass
@@ -165,16 +258,10 @@ class Scenario:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Scenario:
         """Check a scenario dictionary: every section and key must be known."""
+        if not isinstance(data, dict):
+            raise ConfigError(f"a scenario must be a table of sections, got {data!r}")
         data = copy.deepcopy(data)
-        for section, keys in KNOWN_KEYS.items():
-            unknown = set(data.get(section, {}) or {}) - keys
-            if unknown:
-                raise ConfigError(
-                    f"[{section}] has unknown keys {sorted(unknown)}; known: {sorted(keys)}"
-                )
-        extra = set(data) - set(KNOWN_KEYS) - {"name", "description"}
-        if extra:
-            raise ConfigError(f"unknown sections {sorted(extra)}; known: {sorted(KNOWN_KEYS)}")
+        _check_keys(data)
         scenario = cls(str(data.get("name", "scenario")), data)
         scenario.learning  # noqa: B018 - validates the learning section early
         return scenario
@@ -241,14 +328,34 @@ class Scenario:
             _take(traj, "duration", "task_trajectory"),
             traj.get("profile", "quadratic"),
         )
+        if gains.rate * task_trajectory.duration < 10:
+            raise ConfigError(
+                f"[controller] rate = {gains.rate:g} Hz gives fewer than 10 control ticks in "
+                f"the {task_trajectory.duration:g} s trial; raise the rate (1000 Hz is usual)"
+            )
         reference, theta0 = _reference(_section(self.data, "reference"), task_trajectory)
         cost_section = _section(self.data, "cost", required=False)
         cost = Cost(cost_section.get("Q", 1.0), cost_section.get("R", 1.0))
+        cost.matrices(m)  # refuse weights that are not positive definite now, not at trial end
         estimate = arm.estimated_parameters(
             scale=arm_section.get("estimate_scale", 1.0),
             spread=arm_section.get("estimate_spread", 0.0),
             seed=arm_section.get("estimate_seed", 0),
         )
+        plant_section = _section(self.data, "plant", required=False)
+        true_arm = arm
+        if "mass_scale" in plant_section:  # the true arm differs from the URDF the controller knows
+            true_arm = arm.with_parameters(
+                arm.estimated_parameters(scale=plant_section["mass_scale"])
+            )
+        friction = np.asarray(plant_section.get("friction", 0.0), dtype=float)
+        if friction.ndim == 0:
+            friction = np.full(arm.nv, float(friction))
+        if friction.shape != (arm.nv,) or np.any(friction < 0):
+            raise ConfigError(
+                f"[plant] friction must be one number or {arm.nv} numbers, all >= 0; "
+                f"got {friction.tolist()}"
+            )
         return Setup(
             scenario=self,
             arm=arm,
@@ -262,6 +369,8 @@ class Scenario:
             theta0=theta0,
             cost=cost,
             initial_estimate=estimate,
+            true_arm=true_arm,
+            friction=friction,
         )
 
 
@@ -319,7 +428,13 @@ def _reference(section: dict, task: PointToPoint) -> tuple[Reference, np.ndarray
 
 @dataclass
 class Setup:
-    """Everything a scenario builds (see :meth:`Scenario.build`)."""
+    """Everything a scenario builds (see :meth:`Scenario.build`).
+
+    ``arm`` is the model the controller is given (kinematics, regressor
+    structure, effort limits, and its initial estimate); ``true_arm`` and
+    ``friction`` (viscous, per joint [N·m·s/rad]) are the plant's, which may
+    differ from it (``[plant]`` section): the controller never sees them.
+    """
 
     scenario: Scenario
     arm: Arm
@@ -333,6 +448,8 @@ class Setup:
     theta0: np.ndarray
     cost: Cost
     initial_estimate: np.ndarray
+    true_arm: Arm
+    friction: np.ndarray
 
     @property
     def origin(self) -> np.ndarray:

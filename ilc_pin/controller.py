@@ -41,7 +41,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import IlcPinError, ParameterError
-from .impedance import TargetImpedance, as_matrix
+from .impedance import TargetImpedance, as_matrix, positive_definite
 from .robot import Arm
 from .symbolic import Evaluator, Regressors
 
@@ -68,6 +68,12 @@ class ControllerGains:
             ``λ_min(Q) ≥ λ̄``.
         excitation_check_period: How often ``λ_min(Q)`` is computed [s].
         rate: Control rate [Hz] (the plant holds each torque for ``1 / rate``).
+        estimate_radius: ``ρ`` of the set the estimate is kept in,
+            ``(Ψ̂ − Ψ̂₀)ᵀ Γ (Ψ̂ − Ψ̂₀) ≤ ρ² γ̄`` (``γ̄`` the mean of Γ's
+            diagonal, so for a scalar Γ it is the ball ``|Ψ̂ − Ψ̂₀| ≤ ρ``);
+            None means ``100 · max(|Ψ̂₀|, 1)``: a guard against divergence,
+            not a prior. See
+            :meth:`AdaptiveImpedanceController.project`.
     """
 
     K1: float | np.ndarray = 1.0
@@ -80,6 +86,36 @@ class ControllerGains:
     excitation_threshold: float = 1e-2
     excitation_check_period: float = 0.02
     rate: float = 1000.0
+    estimate_radius: float | None = None
+
+    def __post_init__(self) -> None:
+        positive = {
+            "rate": self.rate,
+            "alpha": self.alpha,
+            "window": self.window,
+            "excitation_check_period": self.excitation_check_period,
+            "estimate_radius": 1.0 if self.estimate_radius is None else self.estimate_radius,
+        }
+        for name, value in positive.items():
+            if not value > 0:
+                raise IlcPinError(f"controller {name} must be positive, got {value}")
+        non_negative = {
+            "K2": self.K2,
+            "posture_gain": self.posture_gain,
+            "null_damping": self.null_damping or 0.0,
+            "excitation_threshold": self.excitation_threshold,
+        }
+        for name, value in non_negative.items():
+            if not value >= 0:
+                raise IlcPinError(f"controller {name} must be >= 0, got {value}")
+        if not np.all(np.asarray(self.adaptation, dtype=float) > 0):
+            raise IlcPinError(
+                f"controller adaptation (Γ⁻¹) must be positive, got {self.adaptation}: "
+                "a non-positive rate makes the estimate diverge"
+            )
+        K1 = np.asarray(self.K1, dtype=float)
+        if not np.all(np.isfinite(K1)) or (K1.ndim < 2 and np.any(K1 <= 0)):
+            raise IlcPinError(f"controller K1 must be positive definite, got {self.K1}")
 
 
 def build_tick(reg: Regressors, n: int, m: int) -> ca.Function:
@@ -189,6 +225,12 @@ class AdaptiveImpedanceController:
         tick_function: The CasADi function of one tick (see :func:`build_tick`).
         gain_vector: Its ``gains`` input for this controller.
         saturated: Whether the last torque hit an effort limit.
+        sensor_fault: Whether the last force sample was not finite (NaN or
+            inf). The controller then uses the last finite force (zero before
+            the first), so the torque stays a feedback of ``q, q̇``, and the
+            estimate does not learn from that sample.
+        projected: Ticks of this trial at which :meth:`project` pulled the
+            estimate back.
         excitation: The frozen excitation data, or None before ``T_e``.
     """
 
@@ -208,10 +250,6 @@ class AdaptiveImpedanceController:
                 f"the impedance is {impedance.dim}-dimensional but the arm's task "
                 f"{arm.task!r} has {arm.task_dim} dimensions"
             )
-        if g.rate <= 0 or g.alpha <= 0 or g.window <= 0:
-            raise IlcPinError(
-                f"rate, alpha and window must be positive; got {g.rate}, {g.alpha}, {g.window}"
-            )
         self.n, self.m = arm.nv, arm.task_dim
         self.reg = regressors or arm.regressors()
         self.r = self.reg.n_base
@@ -221,6 +259,10 @@ class AdaptiveImpedanceController:
         self.effort_limit = np.where(arm.effort_limit > 0, arm.effort_limit, np.inf)
         self.psi_initial = self._as_base(initial_parameters)
         self.adaptation = self._adaptation_vector(g.adaptation)
+        radius = g.estimate_radius
+        if radius is None:
+            radius = 100.0 * max(float(np.linalg.norm(self.psi_initial)), 1.0)
+        self.estimate_radius = float(radius)
         K_N = g.null_damping if g.null_damping is not None else (1.0 if arm.is_redundant else 0.0)
         self.gain_vector = np.concatenate(
             [
@@ -228,7 +270,7 @@ class AdaptiveImpedanceController:
                 impedance.Omega.ravel(order="F"),
                 impedance.G_prime.ravel(order="F"),
                 impedance.F_prime.ravel(order="F"),
-                as_matrix(g.K1, self.m, "K1").ravel(order="F"),
+                positive_definite(g.K1, self.m, "K1").ravel(order="F"),
                 as_matrix(K_N, self.n, "null_damping").ravel(order="F"),
                 [g.posture_gain],
             ]
@@ -311,6 +353,9 @@ class AdaptiveImpedanceController:
         self.tau = np.zeros(self.n)
         self.tau_unsaturated = np.zeros(self.n)
         self.saturated = False
+        self.sensor_fault = False
+        self.projected = 0
+        self._last_force = np.zeros(self.m)
         self._t = float(t)
         self._t0 = float(t)
         self._x_a_input = self.impedance.Omega @ self.x_a  # ẋ_a = 0 until the first tick
@@ -356,14 +401,30 @@ class AdaptiveImpedanceController:
         self.x_a = np.real(V @ (decay * Vinv_x + (1 - decay) / omega * Vinv_u))
         rhs = self.psi + dt * self._psi_rate
         if self.excitation is None or self.gains.K2 == 0:
-            self.psi = rhs
+            self.psi = self.project(rhs)
             return
         if self._implicit is None or self._implicit[0] != dt:
             gain = self.gains.K2 * self.adaptation[:, None]
             A = np.eye(self.r) + dt * gain * self.excitation.Q_e
             self._implicit = (dt, np.linalg.inv(A), dt * gain[:, 0] * self.excitation.r_e)
         _, A_inv, b = self._implicit
-        self.psi = A_inv @ (rhs + b)
+        self.psi = self.project(A_inv @ (rhs + b))
+
+    def project(self, psi: np.ndarray) -> np.ndarray:
+        """``Ψ̂`` brought back into the set ``(Ψ̂ − Ψ̂₀)ᵀ Γ (Ψ̂ − Ψ̂₀) ≤ ρ² γ̄``.
+
+        The set is a Γ-ellipsoid, so this is the projection in the Γ metric
+        (a radial pull towards Ψ̂₀). A projection onto a convex set is
+        non-expansive in its metric: when the true Ψ is in the set, it never
+        increases ``Ψ̃ᵀ Γ Ψ̃``, so the Lyapunov argument of eq. (36–37) still
+        holds, and a diverging adaptation (noise, too large Γ⁻¹) stays bounded.
+        """
+        d = psi - self.psi_initial
+        size = float(np.sqrt(d @ (d / self.adaptation) / np.mean(1.0 / self.adaptation)))
+        if size <= self.estimate_radius:
+            return psi
+        self.projected += 1
+        return self.psi_initial + d * (self.estimate_radius / size)
 
     def step(
         self, t: float, q: np.ndarray, dq: np.ndarray, f_ext: np.ndarray, x_r: np.ndarray
@@ -386,13 +447,18 @@ class AdaptiveImpedanceController:
         if dt > 0:
             self._propagate(dt)
         f_ext = np.asarray(f_ext, dtype=float)
+        self.sensor_fault = not bool(np.all(np.isfinite(f_ext)))
+        if self.sensor_fault:  # hold the last finite force; the estimate skips this sample
+            f_ext = self._last_force
+        self._last_force = f_ext
         x_r = np.asarray(x_r, dtype=float)
         tau, eps, s, _, Y, Y_p, Y_b, J, x, dx, _, _ = self._tick(
             q, dq, f_ext, x_r, self.x_a, self.origin, self.psi, self.q_rest, self.gain_vector
         )
         tau_ext = J.T @ f_ext
         self._update_regression(t, dt, Y_p, Y_b, tau_ext)
-        self._psi_rate = -self.adaptation * (Y.T @ s)  # eq. (34) without K₂ e_p: see _propagate
+        # eq. (34) without K₂ e_p (see _propagate)
+        self._psi_rate = np.zeros(self.r) if self.sensor_fault else -self.adaptation * (Y.T @ s)
         self._x_a_input = self.impedance.G_prime @ x_r + self.impedance.F_prime @ f_ext
         tau_sat = np.clip(tau, -self.effort_limit, self.effort_limit)
         self.saturated = bool(np.any(tau_sat != tau))

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .impedance import as_matrix
+from .impedance import positive_definite
 
 
 @dataclass(frozen=True)
@@ -43,6 +43,14 @@ class Cost:
     Q: float | np.ndarray = 1.0
     R: float | np.ndarray = 1.0
 
+    def matrices(self, m: int) -> tuple[np.ndarray, np.ndarray]:
+        """``Q`` and ``R`` as (m, m) matrices.
+
+        Raises:
+            IlcPinError: A weight of the wrong shape or not symmetric positive definite.
+        """
+        return positive_definite(self.Q, m, "Q"), positive_definite(self.R, m, "R")
+
     def evaluate(
         self, t: np.ndarray, x: np.ndarray, x_t: np.ndarray, f_ext: np.ndarray
     ) -> CostParts:
@@ -71,8 +79,7 @@ class Cost:
         Returns:
             ``(tracking, force)``, each of shape (P,).
         """
-        m = x.shape[-1]
-        Q, R = as_matrix(self.Q, m, "Q"), as_matrix(self.R, m, "R")
+        Q, R = self.matrices(x.shape[-1])
         e = x - x_t[:, None, :]
         tracking = np.einsum("kpi,ij,kpj->kp", e, Q, e)
         force = np.einsum("kpi,ij,kpj->kp", f_ext, R, f_ext)

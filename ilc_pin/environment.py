@@ -15,6 +15,7 @@ seeded Gaussian noise); the plant always feels the true force.
 from __future__ import annotations
 
 import inspect
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 
@@ -40,6 +41,8 @@ class Environment(ABC):
                 f"{type(self).__name__} acts in {self.dim} dimensions but the task has "
                 f"only {x.shape[-1]}; use a {x.shape[-1]}-dimensional environment"
             )
+        if x.shape == (self.dim,):  # the common case: no padding needed
+            return self.position_force(x, np.asarray(xdot, dtype=float), t)
         f = np.zeros(x.shape)
         f[..., : self.dim] = self.position_force(
             x[..., : self.dim], np.asarray(xdot, dtype=float)[..., : self.dim], t
@@ -85,6 +88,11 @@ class DivergentField(Environment):
     def position_force(self, p: np.ndarray, pdot: np.ndarray, t: float) -> np.ndarray:
         """``K_s (r₀ − r) n̂`` inside the field (eq. 45)."""
         d = p - self.center
+        if d.ndim == 1:  # one point, the plant's inner loop: scalar arithmetic
+            r = math.sqrt(float(d @ d))
+            if 0.0 < r <= self.radius:
+                return (self.stiffness * (self.radius - r) / r) * d
+            return np.zeros_like(d)
         r = np.linalg.norm(d, axis=-1, keepdims=True)
         inside = (r <= self.radius) & (r > 0.0)
         return np.where(inside, self.stiffness * (self.radius - r) * d / np.where(r > 0, r, 1), 0.0)

@@ -45,6 +45,17 @@ def as_matrix(value: float | np.ndarray, dim: int, name: str) -> np.ndarray:
     )
 
 
+def positive_definite(value: float | np.ndarray, dim: int, name: str) -> np.ndarray:
+    """:func:`as_matrix`, refused unless symmetric positive definite."""
+    matrix = as_matrix(value, dim, name)
+    if not (np.allclose(matrix, matrix.T) and np.linalg.eigvalsh(matrix)[0] > 0):
+        raise IlcPinError(
+            f"{name} must be symmetric positive definite (all eigenvalues > 0), got "
+            f"{matrix.tolist()}; use a positive scalar or diagonal"
+        )
+    return matrix
+
+
 @dataclass(frozen=True)
 class TargetImpedance:
     """The target model ``M_D ẍ + C_D ẋ + G_D (x − x_r) = f_ext`` (eq. 6) and its factors.
@@ -107,7 +118,9 @@ class TargetImpedance:
         if xi not in ("larger", "smaller"):
             raise IlcPinError(f"xi must be 'larger' or 'smaller', got {xi!r}")
         if not np.allclose(M, M.T) or np.linalg.eigvalsh(M)[0] <= 0:
-            raise UnstableGains(f"M_D must be symmetric positive definite, got {M.tolist()}")
+            raise UnstableGains(
+                f"M_D must be symmetric positive definite (all eigenvalues > 0), got {M.tolist()}"
+            )
         F = np.linalg.inv(M)
         Cp, Gp = F @ C, F @ G
         Xi, Omega = factorise(Cp, Gp, larger_xi=(xi == "larger"))

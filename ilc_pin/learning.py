@@ -25,7 +25,6 @@ import numpy as np
 
 from .cost import Cost, CostParts
 from .errors import IlcPinError
-from .impedance import as_matrix
 from .simulate import Rollout
 
 
@@ -63,10 +62,9 @@ def residual_vector(rollout: Rollout, cost: Cost) -> np.ndarray:
     ``ρ = [√w_k Lᵀ_Q (x_k − x_t,k); √w_k Lᵀ_R f_k]`` with ``Q = L_Q L_Qᵀ``,
     ``R = L_R L_Rᵀ`` and ``w_k`` the trapezoidal weights of the sample times.
     """
-    m = rollout.x.shape[1]
+    Q, R = cost.matrices(rollout.x.shape[1])
     w = _trapezoid_weights(rollout.t)
-    L_Q = np.linalg.cholesky(as_matrix(cost.Q, m, "Q"))
-    L_R = np.linalg.cholesky(as_matrix(cost.R, m, "R"))
+    L_Q, L_R = np.linalg.cholesky(Q), np.linalg.cholesky(R)
     sw = np.sqrt(w)[:, None]
     return np.concatenate(
         [(sw * ((rollout.x - rollout.x_t) @ L_Q)).ravel(), (sw * (rollout.f_ext @ L_R)).ravel()]

@@ -41,6 +41,9 @@ from .learning import (
 )
 from .simulate import Rollout, simulate, simulate_ideal
 
+RESULTS_FORMAT = 2
+"""Version of the results folder layout, bumped whenever an older reader would misread it."""
+
 
 def make_learner(setup: Setup) -> Learner:
     """The scenario's learner, starting at θ₀."""
@@ -118,7 +121,7 @@ class TrialRunner:
             rollout = ideal_rollout(s, s.environment, theta, dt=1e-3)
         else:
             rollout = simulate(
-                s.arm,
+                s.true_arm,
                 self.controller,
                 s.environment,
                 s.reference.at(theta),
@@ -127,6 +130,7 @@ class TrialRunner:
                 task=s.task,
                 sensor=s.sensor,
                 record_lyapunov=False,
+                friction=s.friction,
             )
         rollout.meta.update(theta=[float(v) for v in theta])
         return self.outcome(theta, rollout)
@@ -180,6 +184,7 @@ def run(
     on_trial: Callable[[int, TrialOutcome], None] | None = None,
     plots: bool = True,
     viewer: bool = True,
+    setup: Setup | None = None,
 ) -> RunResult:
     """Run (or resume) a scenario's learning, writing the results folder trial by trial.
 
@@ -191,6 +196,7 @@ def run(
             trials replayed from disk.
         plots: Write the PNG figures at the end.
         viewer: Write ``viewer.html`` (a Meshcat replay, see :mod:`ilc_pin.viz`) at the end.
+        setup: ``scenario.build()``, if the caller has already built it.
     """
     folder = Path(folder)
     trials_dir = folder / "trials"
@@ -199,7 +205,7 @@ def run(
     if resume:
         if not summary_path.is_file():
             raise ConfigError(f"{folder}: nothing to resume (no summary.json)")
-        previous = json.loads(summary_path.read_text())
+        previous = read_summary(folder)
         if previous["config"] != scenario.data:
             raise ConfigError(
                 f"{folder} was made with another configuration; resume it with the same "
@@ -211,8 +217,8 @@ def run(
             f"{folder} already holds a run; use --resume {folder} to continue it or choose "
             "another --out folder"
         )
+    setup = setup or scenario.build()
     trials_dir.mkdir(parents=True, exist_ok=True)
-    setup = scenario.build()
     options = scenario.learning
     runner = TrialRunner(setup, options["plant"])
     learner = make_learner(setup)
@@ -262,15 +268,36 @@ def load_results(folder: str | Path) -> tuple[Scenario, dict, list[Rollout]]:
         ConfigError: The folder holds no run.
     """
     folder = Path(folder)
-    summary_path = folder / "summary.json"
-    if not summary_path.is_file():
-        raise ConfigError(
-            f"{folder}: not a results folder (no summary.json); make one with ilc-pin run"
-        )
-    summary = json.loads(summary_path.read_text())
+    summary = read_summary(folder)
     scenario = Scenario.from_dict(summary["config"])
     rollouts = [Rollout.load(p) for p in sorted((folder / "trials").glob("*.npz"))]
     return scenario, summary, rollouts
+
+
+def read_summary(folder: str | Path) -> dict:
+    """``summary.json`` of a results folder, refused unless this version can read the folder.
+
+    Raises:
+        ConfigError: No summary, an unreadable one, or one of another results format.
+    """
+    path = Path(folder) / "summary.json"
+    if not path.is_file():
+        raise ConfigError(
+            f"{folder}: not a results folder (no summary.json); make one with ilc-pin run"
+        )
+    try:
+        summary = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ConfigError(f"{path}: not a readable summary ({e}); rerun into a new folder") from e
+    found = summary.get("format") if isinstance(summary, dict) else None
+    if found != RESULTS_FORMAT:
+        made_by = summary.get("versions", {}).get("ilc_pin", "?") if found is not None else "?"
+        raise ConfigError(
+            f"{folder} was written in results format {found} (ilc-pin {made_by}); this "
+            f"ilc-pin {__version__} reads format {RESULTS_FORMAT} only. Rerun the scenario "
+            "into a new folder: its trials cannot be read safely"
+        )
+    return summary
 
 
 def write_summary(
@@ -287,8 +314,10 @@ def write_summary(
             {
                 "trial": i,
                 "theta": [float(v) for v in o.theta],
-                "status": "ok" if o.feasible else "failed",
+                "status": o.rollout.status if o.rollout is not None else "failed",
                 "reason": o.rollout.reason if o.rollout is not None else "",
+                "saturated_samples": int(o.rollout.saturated.sum()) if o.rollout else 0,
+                "sensor_faults": int(o.rollout.sensor_fault.sum()) if o.rollout else 0,
                 "V": o.value if o.feasible else None,
                 "tracking": o.cost.tracking if o.cost else None,
                 "force": o.cost.force if o.cost else None,
@@ -296,6 +325,7 @@ def write_summary(
             }
         )
     summary = {
+        "format": RESULTS_FORMAT,
         "scenario": scenario.name,
         "config": scenario.data,
         "versions": versions(),

@@ -17,6 +17,7 @@ trial, so nothing of a failed trial leaks into the next one.
 from __future__ import annotations
 
 import json
+import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -53,12 +54,16 @@ class Rollout:
         eps: Impedance error ε, (K, m).
         psi: Base-parameter estimate Ψ̂_b, (K, r).
         saturated: Whether the torque hit an effort limit, (K,).
+        sensor_fault: Whether the force sensor gave a non-finite sample, (K,).
         lyapunov: ``[½ sᵀ M s, ½ Ψ̃ᵀ Γ Ψ̃]`` with the true M and Ψ, (K, 2).
         Q_e, r_e: The controller's frozen excitation data at the end, (r, r)
             and (r,), or empty before excitation.
         plant: ``"arm"`` or ``"ideal"``.
-        status: ``"ok"`` or ``"failed"``.
-        reason: Why a failed trial stopped.
+        status: ``"ok"``; ``"failed"`` (it stopped early); or ``"degraded"``
+            (it ran to its end, but the force sensor gave non-finite samples
+            or the estimate hit its bound). Only ``"ok"`` trials count for
+            learning.
+        reason: Why a trial failed or is degraded.
         T_e: Excitation time [s] (in the trial that reached it), or NaN.
         meta: JSON-serialisable metadata.
     """
@@ -77,6 +82,7 @@ class Rollout:
     psi: np.ndarray
     saturated: np.ndarray
     lyapunov: np.ndarray
+    sensor_fault: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     Q_e: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     r_e: np.ndarray = field(default_factory=lambda: np.zeros(0))
     plant: str = "arm"
@@ -89,7 +95,7 @@ class Rollout:
 
     @property
     def failed(self) -> bool:
-        """True if the trial stopped early."""
+        """True if the trial does not count: it stopped early or is degraded."""
         return self.status != "ok"
 
     def cost(self, cost: Cost) -> CostParts:
@@ -103,7 +109,10 @@ class Rollout:
             f.name: getattr(self, f.name) for f in fields(self) if f.name not in self._SCALARS
         }
         header = {k: getattr(self, k) for k in self._SCALARS}
-        np.savez_compressed(path, header=np.array(json.dumps(header)), **arrays)
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "wb") as f:  # written whole, then renamed: a kill leaves no half file
+            np.savez_compressed(f, header=np.array(json.dumps(header)), **arrays)
+        tmp.replace(path)
         return path
 
     @classmethod
@@ -113,9 +122,14 @@ class Rollout:
             with np.load(path) as data:
                 header = json.loads(str(data["header"]))
                 arrays = {k: data[k] for k in data.files if k != "header"}
-        except (OSError, KeyError, ValueError) as e:
+        except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as e:
             raise IlcPinError(f"{path}: not a rollout file written by Rollout.save ({e})") from e
-        return cls(**arrays, **header)
+        try:
+            return cls(**arrays, **header)
+        except TypeError as e:
+            raise IlcPinError(
+                f"{path}: a rollout of another ilc-pin version ({e}); rerun the trial"
+            ) from e
 
 
 class _Log:
@@ -148,6 +162,7 @@ def simulate(
     keep_estimate: bool = True,
     manipulability_threshold: float = 1e-4,
     record_lyapunov: bool = True,
+    friction: np.ndarray | float = 0.0,
 ) -> Rollout:
     """One trial of the true arm under the adaptive impedance controller.
 
@@ -170,6 +185,8 @@ def simulate(
         manipulability_threshold: ``√det(J Jᵀ)`` below which the trial fails
             as singular.
         record_lyapunov: Record ``L`` (costs one CRBA per tick).
+        friction: Viscous joint friction of the plant, ``τ_f = −b ⊙ q̇``
+            [N·m·s/rad], scalar or (n,); the controller does not model it.
 
     Returns:
         The trial's :class:`Rollout`.
@@ -202,9 +219,11 @@ def simulate(
         xdot = J @ dq_
         return x, xdot, environment.force(x, xdot, t_), J
 
+    b = np.broadcast_to(np.asarray(friction, dtype=float), (n,))
+
     def external_torque(q_: np.ndarray, dq_: np.ndarray, t_: float) -> np.ndarray:
         _, _, f, J = interaction(q_, dq_, t_)
-        return J.T @ f
+        return J.T @ f - b * dq_
 
     status, reason = "ok", ""
     for k in range(steps + 1):
@@ -231,6 +250,7 @@ def simulate(
             eps=controller.eps,
             psi=controller.psi.copy(),
             saturated=controller.saturated,
+            sensor_fault=controller.sensor_fault,
             lyapunov=lyap,
             x_t=np.zeros(m) if task is None else np.asarray(task(t), dtype=float),
         )
@@ -242,8 +262,25 @@ def simulate(
             break
         for i in range(substeps):  # τ held over the control period
             q, dq = plant_step(arm, q, dq, tau, t + i * h, h, external_torque)
-    if status == "failed":
-        controller.restore(snapshot)
+    faults = np.array(log.rows["sensor_fault"], dtype=bool)
+    if status == "ok":
+        problems = []
+        if faults.any():
+            first = float(np.array(log.rows["t"])[faults][0])
+            problems.append(
+                f"the force sensor gave {int(faults.sum())} non-finite samples "
+                f"(first at t = {first:.3f} s)"
+            )
+        if controller.projected:
+            problems.append(
+                f"the estimate reached its bound (estimate_radius = "
+                f"{controller.estimate_radius:.4g}) at {controller.projected} ticks: the "
+                "adaptation diverged"
+            )
+        if problems:
+            status, reason = "degraded", "; ".join(problems)
+    if status != "ok":
+        controller.restore(snapshot)  # nothing of a trial that does not count leaks out
     excitation = controller.excitation if status == "ok" else None
     return Rollout(
         t=np.array(log.rows["t"]),
@@ -259,6 +296,7 @@ def simulate(
         eps=log.array("eps", m),
         psi=log.array("psi", controller.r),
         saturated=np.array(log.rows["saturated"], dtype=bool),
+        sensor_fault=faults,
         lyapunov=log.array("lyapunov", 2),
         plant="arm",
         status=status,
@@ -272,6 +310,7 @@ def simulate(
             "task": arm.task,
             "dt": dt,
             "substeps": substeps,
+            "projected": controller.projected,
         },
     )
 
@@ -477,6 +516,7 @@ def simulate_ideal(
         eps=np.zeros((K, m)),
         psi=empty,
         saturated=np.zeros(K, dtype=bool),
+        sensor_fault=np.zeros(K, dtype=bool),
         lyapunov=np.full((K, 2), np.nan),
         plant="ideal",
         status="ok" if finite else "failed",

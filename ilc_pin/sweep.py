@@ -56,7 +56,7 @@ from typing import Any
 import numpy as np
 
 from .config import KNOWN_KEYS, SCENARIO_DIR, ConfigError, Scenario, load_scenario, read_toml
-from .runner import run
+from .runner import read_summary, run
 from .simulate import Rollout
 
 SWEEP_DIR = SCENARIO_DIR.parent / "sweeps"
@@ -293,7 +293,7 @@ def read_run(folder: Path) -> dict[str, Any]:
     ``rms_distance`` is the RMS of ``|x − x_t|`` over the best trial,
     ``peak_force`` the largest ``|f_ext|`` in it.
     """
-    summary = json.loads((folder / "summary.json").read_text())
+    summary = read_summary(folder)
     best = summary["best"]
     if best is None:
         return {
@@ -388,10 +388,10 @@ def _claim(folder: Path, sweep: Sweep) -> None:
 
 
 def _finished(folder: Path, scenario: Scenario) -> bool:
-    summary_path = folder / "summary.json"
-    if not summary_path.is_file():
-        return False
-    summary = json.loads(summary_path.read_text())
+    try:
+        summary = read_summary(folder)
+    except ConfigError:
+        return False  # missing, or unreadable: running it will say which
     return bool(summary.get("finished")) and summary.get("config") == json.loads(
         json.dumps(scenario.data)
     )

@@ -259,8 +259,14 @@ def test_saturation_is_applied_and_recorded(paper_impedance) -> None:
 
 
 def test_failed_trial_keeps_partial_record_and_restores_estimate(two_link, paper_impedance):
-    """A reference far out of reach (θ₀ = [5, 3] of the paper) fails; nothing leaks."""
-    ctrl = two_link_controller(two_link, paper_impedance, scale=0.5, adaptation=10.0)
+    """A reference far out of reach (θ₀ = [5, 3] of the paper) fails; nothing leaks.
+
+    With the estimate unbounded the arm leaves its joint limits; with the
+    default bound it runs to the end, degraded because the estimate hit the bound.
+    """
+    ctrl = two_link_controller(
+        two_link, paper_impedance, scale=0.5, adaptation=10.0, estimate_radius=1e12
+    )
 
     def out_of_reach(t: float) -> np.ndarray:
         return (t / 2 - t**2 / 8) * np.array([5.0, 3.0]) + paper_task(t)  # eq. (42)
@@ -272,3 +278,7 @@ def test_failed_trial_keeps_partial_record_and_restores_estimate(two_link, paper
     assert np.array_equal(ctrl.psi, before) and np.all(np.isfinite(ctrl.psi))
     good = simulate(two_link, ctrl, NoEnvironment(2), paper_task, 1.0, Q0)
     assert not good.failed and np.all(np.isfinite(good.psi))
+    bounded = two_link_controller(two_link, paper_impedance, scale=0.5, adaptation=10.0)
+    run = simulate(two_link, bounded, NoEnvironment(2), out_of_reach, 4.0, Q0)
+    assert run.status == "degraded" and "the adaptation diverged" in run.reason
+    assert len(run.t) == 4001 and np.array_equal(bounded.psi, bounded.psi_initial)

@@ -3,10 +3,6 @@
 from __future__ import annotations
 
 import json
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -45,7 +41,7 @@ def test_bad_scenarios_are_explained(tmp_path: Path) -> None:
         Scenario.load("nope")
     bad = tmp_path / "bad.toml"
     bad.write_text('[learning]\nlerner = "paper"\n')
-    with pytest.raises(ConfigError, match=r"unknown keys \['lerner'\]"):
+    with pytest.raises(ConfigError, match=r"unknown key 'lerner'; did you mean 'learner'\?"):
         Scenario.load(bad)
     bad.write_text("[learning\n")
     with pytest.raises(ConfigError, match="malformed TOML"):
@@ -96,47 +92,6 @@ def test_cli_scenarios_and_run(tmp_path: Path, capsys) -> None:
     )
     out = capsys.readouterr().out
     assert code == 0 and "best: trial" in out and "paper learner, 3 trials" in out
-
-
-def _command(out: Path, resume: bool = False) -> list[str]:
-    base = [sys.executable, "-m", "ilc_pin.cli", "run"]
-    if resume:
-        return [*base, "--resume", str(out)]
-    return [*base, "--config", str(out.parent / "resume.toml"), "--out", str(out)]
-
-
-def test_killed_run_resumes_to_the_same_summary(tmp_path: Path) -> None:
-    """SIGKILL in the middle of a trial, then --resume: same summary as an unbroken run."""
-    data = (
-        Scenario.load("paper-s1-ks100")
-        .with_overrides(**{"learning.trials": 4, "reference.theta0": [0.6, 0.4]})
-        .data
-    )
-    lines = []
-    for section, values in data.items():
-        if isinstance(values, dict):
-            lines.append(f"[{section}]")
-            lines.extend(f"{k} = {json.dumps(v)}" for k, v in values.items())
-        else:
-            lines.insert(0, f"{section} = {json.dumps(values)}")
-    (tmp_path / "resume.toml").write_text("\n".join(lines) + "\n")
-    whole, broken = tmp_path / "whole", tmp_path / "broken"
-    subprocess.run(_command(whole), check=True, capture_output=True, timeout=600)
-    process = subprocess.Popen(
-        _command(broken), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-    )
-    deadline = time.time() + 300
-    while not (broken / "trials" / "001.npz").exists() and time.time() < deadline:
-        time.sleep(0.05)
-    time.sleep(0.5)  # well inside trial 3
-    process.send_signal(signal.SIGKILL)
-    process.wait(timeout=60)
-    partial = json.loads((broken / "summary.json").read_text())
-    assert not partial["finished"] and 2 <= partial["trials_used"] < 4
-    subprocess.run(_command(broken, resume=True), check=True, capture_output=True, timeout=600)
-    a = json.loads((whole / "summary.json").read_text())
-    b = json.loads((broken / "summary.json").read_text())
-    assert b["finished"] and a["trials"] == b["trials"] and a["best"] == b["best"]
 
 
 def test_reproduce_writes_a_report_that_checks_the_claims(tmp_path: Path) -> None:

@@ -254,3 +254,30 @@ def test_the_readme_sweep_file_is_a_valid_sweep() -> None:
     sweep = Sweep.from_dict({"name": "readme", **tomllib.loads(block.group(1))})
     assert len(sweep.points()) == 5 * 4 * 3
     assert sweep.base.learning["trials"] == 10
+
+
+def test_cli_on_a_running_dask_scheduler(local_sweep, small_file: Path, tmp_path: Path) -> None:
+    """``--scheduler ADDRESS``: the runs go to a cluster that was already up."""
+    from distributed import LocalCluster
+
+    whole, _ = local_sweep
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        code = main(
+            [
+                "sweep",
+                str(small_file),
+                "--out",
+                str(tmp_path / "out"),
+                "--backend",
+                "dask",
+                "--scheduler",
+                cluster.scheduler_address,
+                "--no-plots",
+                "--no-viewer-html",
+            ]
+        )
+        assert code == 0
+        assert len(cluster.scheduler.workers) == 2  # the cluster outlives the sweep
+    assert read_csv(tmp_path / "out" / "sweep.csv") == read_csv(whole / "sweep.csv")
