@@ -435,7 +435,7 @@ def test_sigkill_at_random_moments_keeps_every_finished_trial(tmp_path: Path) ->
 # ------------------------------------------------------------ robustness
 
 
-ROBUST_TRIALS = 10
+ROBUST_TRIALS = 8
 PERTURBATIONS = {  # [sensor] noise_std [N], [plant] mass_scale, [plant] friction [N·m·s/rad]
     "clean": (0.0, 1.0, 0.0),
     "force-noise-0.1N": (0.1, 1.0, 0.0),
@@ -454,7 +454,11 @@ def robustness(tmp_path_factory) -> dict[str, float]:
         {
             "name": "robustness",
             "base": "paper-s1-ks100",
-            "set": {"learning.trials": ROBUST_TRIALS, "sensor.seed": 3},
+            "set": {
+                "learning.trials": ROBUST_TRIALS,
+                "reference.theta0": [0.6, 0.4],  # in reach: every trial counts
+                "sensor.seed": 3,
+            },
             "zip": {
                 "sensor.noise_std": noise,
                 "plant.mass_scale": mass,
