@@ -121,8 +121,16 @@ class TargetImpedance:
             raise UnstableGains(
                 f"M_D must be symmetric positive definite (all eigenvalues > 0), got {M.tolist()}"
             )
+        eigenvalues = np.linalg.eigvalsh(M)
+        if eigenvalues[0] < 1e-9 * eigenvalues[-1]:
+            raise UnstableGains(
+                f"M_D is nearly singular (eigenvalues {eigenvalues.tolist()}); give every axis "
+                "a desired inertia of a similar size"
+            )
         F = np.linalg.inv(M)
         Cp, Gp = F @ C, F @ G
+        if not (np.all(np.isfinite(Cp)) and np.all(np.isfinite(Gp))):
+            raise UnstableGains("M_D⁻¹ C_D or M_D⁻¹ G_D overflows; choose gains of moderate size")
         Xi, Omega = factorise(Cp, Gp, larger_xi=(xi == "larger"))
         return cls(M, C, G, Cp, Gp, F, Xi, Omega)
 

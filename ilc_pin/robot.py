@@ -264,7 +264,12 @@ class Arm:
             full = pin.buildModelFromXML(text)
         except (RuntimeError, ValueError) as e:
             raise URDFError(str(path), f"Pinocchio could not build a model: {e}") from e
-        full.gravity = pin.Motion(np.asarray(gravity, dtype=float), np.zeros(3))
+        g = np.asarray(gravity, dtype=float)
+        if g.shape != (3,) or not np.all(np.isfinite(g)):
+            raise ParameterError(
+                f"gravity must be 3 finite numbers [m/s²] in the world frame, got {g.tolist()}"
+            )
+        full.gravity = pin.Motion(g, np.zeros(3))
         frames = [f.name for f in full.frames]
         if ee_frame is None:
             ee_frame = frames[-1]

@@ -101,11 +101,15 @@ def test_bad_gains_are_refused_when_the_scenario_is_built(overrides: dict, fragm
         (lambda d: d.update(enviroment={}), "did you mean [environment]"),
         (lambda d: d["environment"].update(stiffness="stiff"), "stiffness must be a finite"),
         (lambda d: d["learning"].update(trials=2.5), "trials must be an integer"),
-        (lambda d: d["arm"].update(q0="up"), "q0 must be a finite number or a list"),
+        (lambda d: d["arm"].update(q0="up"), "q0 must be a list of finite numbers"),
         (lambda d: d["cost"].update(Q=[[1.0, 0.0]]), "Q must be a finite number, a list"),
         (lambda d: d["task_trajectory"].pop("duration"), "[task_trajectory] needs 'duration'"),
         (lambda d: d.pop("reference"), "no [reference] section"),
         (lambda d: d.update(arm=[1, 2]), "[arm] must be a table"),
+        # found by the fuzzers below
+        (lambda d: d["environment"].update(center=0), "center must be a list of finite numbers"),
+        (lambda d: d["arm"].update(gravity=[0.0, -9.81, 0.0, 1.0]), "gravity must be 3 finite"),
+        (lambda d: d["impedance"].update(M_D=[1e-214, 0.3]), "M_D is nearly singular"),
     ],
 )
 def test_bad_scenario_files_name_the_key(tmp_path: Path, capsys, edit, fragment: str) -> None:
@@ -165,8 +169,14 @@ def _mutated_scenarios(draw) -> dict:
     return data
 
 
+# derandomize: the same examples on every run, so CI is reproducible; new seeds were
+# explored by hand (3000 build examples and 250 CLI examples, all clean)
 @settings(
-    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow], database=None
+    max_examples=150,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow],
+    database=None,
+    derandomize=True,
 )
 @given(_mutated_scenarios())
 def test_fuzzed_scenarios_load_or_raise_a_clear_error(data: dict) -> None:
@@ -179,7 +189,7 @@ def test_fuzzed_scenarios_load_or_raise_a_clear_error(data: dict) -> None:
         assert str(e)
 
 
-@settings(max_examples=8, deadline=None, database=None)
+@settings(max_examples=8, deadline=None, database=None, derandomize=True)
 @given(_mutated_scenarios())
 def test_fuzzed_scenarios_through_the_cli(tmp_path_factory, data: dict) -> None:
     """The CLI answers a mutated scenario file with a run or one line, never a traceback."""
