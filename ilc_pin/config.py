@@ -50,16 +50,32 @@ def scenario_names() -> list[str]:
 
 def load_scenario(name_or_path: str | Path) -> dict[str, Any]:
     """The raw dictionary of a shipped scenario (by name) or of a TOML file (by path)."""
+    return read_named_toml(name_or_path, SCENARIO_DIR, "scenario", "or pass --config FILE")
+
+
+def read_named_toml(
+    name_or_path: str | Path, folder: Path, kind: str, other: str
+) -> dict[str, Any]:
+    """A shipped TOML file of ``folder`` by name (no suffix), or any TOML file by path.
+
+    Its table gets ``name`` (the file's stem) unless it names itself.
+
+    Args:
+        name_or_path: ``"paper-s1"`` or ``"path/to/file.toml"``.
+        folder: Where the shipped files live.
+        kind: What they are, for messages ("scenario", "sweep").
+        other: How to pass a file of one's own, for messages.
+    """
     path = Path(name_or_path)
     if not path.suffix:
-        path = SCENARIO_DIR / f"{name_or_path}.toml"
+        path = folder / f"{name_or_path}.toml"
         if not path.is_file():
+            shipped = ", ".join(sorted(p.stem for p in folder.glob("*.toml")))
             raise ConfigError(
-                f"no scenario named {str(name_or_path)!r}; shipped scenarios: "
-                f"{', '.join(scenario_names())} (or pass --config FILE)"
+                f"no {kind} named {str(name_or_path)!r}; shipped {kind}s: {shipped} ({other})"
             )
     if not path.is_file():
-        raise ConfigError(f"{path}: no such scenario file")
+        raise ConfigError(f"{path}: no such {kind} file")
     data = read_toml(path)
     data.setdefault("name", path.stem)
     return data

@@ -55,7 +55,14 @@ from typing import Any
 
 import numpy as np
 
-from .config import KNOWN_KEYS, SCENARIO_DIR, ConfigError, Scenario, load_scenario, read_toml
+from .config import (
+    KNOWN_KEYS,
+    SCENARIO_DIR,
+    ConfigError,
+    Scenario,
+    load_scenario,
+    read_named_toml,
+)
 from .runner import read_summary, run
 from .simulate import Rollout
 
@@ -114,19 +121,9 @@ class Sweep:
     @classmethod
     def load(cls, name_or_path: str | Path) -> Sweep:
         """Load a shipped sweep (by name) or a sweep TOML file (by path)."""
-        path = Path(name_or_path)
-        if not path.suffix:
-            path = SWEEP_DIR / f"{name_or_path}.toml"
-            if not path.is_file():
-                raise ConfigError(
-                    f"no sweep named {str(name_or_path)!r}; shipped sweeps: "
-                    f"{', '.join(sweep_names())} (or pass a sweep TOML file)"
-                )
-        if not path.is_file():
-            raise ConfigError(f"{path}: no such sweep file")
-        data = read_toml(path)
-        data.setdefault("name", path.stem)
-        return cls.from_dict(data, path.parent)
+        data = read_named_toml(name_or_path, SWEEP_DIR, "sweep", "or pass a sweep TOML file")
+        folder = Path(name_or_path).parent if Path(name_or_path).suffix else SWEEP_DIR
+        return cls.from_dict(data, folder)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], folder: Path | None = None) -> Sweep:

@@ -223,6 +223,20 @@ def test_fuzzed_scenarios_through_the_cli(tmp_path_factory, data: dict) -> None:
 # --------------------------------------------------------------- runtime
 
 
+def _trial(setup, controller, theta, duration: float, **options) -> Rollout:
+    """One arm-plant trial of ``setup`` at θ with ``controller``."""
+    return simulate(
+        setup.arm,
+        controller,
+        setup.environment,
+        setup.reference.at(theta),
+        duration,
+        setup.q0,
+        task=setup.task,
+        **options,
+    )
+
+
 class _DropoutSensor(ForceSensor):
     """A sensor that returns NaN for ticks in ``bad`` (a range of tick indices)."""
 
@@ -245,30 +259,13 @@ def test_non_finite_force_samples_are_flagged_and_the_trial_is_degraded() -> Non
     controller = setup.controller()
     before = controller.psi.copy()
     theta = setup.neutral_theta()
-    rollout = simulate(
-        setup.arm,
-        controller,
-        setup.environment,
-        setup.reference.at(theta),
-        4.0,
-        setup.q0,
-        task=setup.task,
-        sensor=_DropoutSensor(range(1500, 1520)),
-    )
+    rollout = _trial(setup, controller, theta, 4.0, sensor=_DropoutSensor(range(1500, 1520)))
     assert rollout.status == "degraded" and rollout.failed
     assert np.flatnonzero(rollout.sensor_fault).tolist() == list(range(1500, 1520))
     assert "20 non-finite samples (first at t = 1.500 s)" in rollout.reason
     assert np.all(np.isfinite(rollout.tau)) and len(rollout.t) == 4001  # ran to its end
     # the torque stayed a feedback: the path is close to a clean run's
-    clean = simulate(
-        setup.arm,
-        setup.controller(),
-        setup.environment,
-        setup.reference.at(theta),
-        4.0,
-        setup.q0,
-        task=setup.task,
-    )
+    clean = _trial(setup, setup.controller(), theta, 4.0)
     assert np.abs(rollout.x - clean.x).max() < 5e-3
     # nothing of a trial that does not count leaks into the estimate
     assert np.array_equal(controller.psi, before)
@@ -283,15 +280,7 @@ def test_saturation_is_counted_in_the_summary(tmp_path: Path) -> None:
     setup = scenario.build()
     setup.arm.model.effortLimit[:] = 2.0  # a weak arm: 2 N·m per joint
     controller = setup.controller()
-    rollout = simulate(
-        setup.arm,
-        controller,
-        setup.environment,
-        setup.reference.at(setup.theta0),
-        4.0,
-        setup.q0,
-        task=setup.task,
-    )
+    rollout = _trial(setup, controller, setup.theta0, 4.0)
     assert rollout.saturated.any() and np.abs(rollout.tau).max() <= 2.0 + 1e-12
     from ilc_pin.runner import write_summary
 
@@ -338,16 +327,7 @@ def test_diverging_adaptation_stays_in_its_bound() -> None:
         .build()
     )
     controller = setup.controller()
-    rollout = simulate(
-        setup.arm,
-        controller,
-        setup.environment,
-        setup.reference.at(setup.neutral_theta()),
-        2.0,
-        setup.q0,
-        task=setup.task,
-        sensor=setup.sensor,
-    )
+    rollout = _trial(setup, controller, setup.neutral_theta(), 2.0, sensor=setup.sensor)
     psi0 = controller.psi_initial
     assert rollout.meta["projected"] > 0 and rollout.status == "degraded"
     assert "the adaptation diverged" in rollout.reason
@@ -498,15 +478,7 @@ def test_first_trial_from_a_zero_estimate_stays_within_limits() -> None:
     controller = AdaptiveImpedanceController(
         setup.arm, setup.impedance, np.zeros(r), setup.gains, origin=setup.origin
     )
-    rollout = simulate(
-        setup.arm,
-        controller,
-        setup.environment,
-        setup.reference.at(setup.neutral_theta()),
-        4.0,
-        setup.q0,
-        task=setup.task,
-    )
+    rollout = _trial(setup, controller, setup.neutral_theta(), 4.0)
     assert rollout.status == "ok", rollout.reason
     assert np.all(rollout.q >= setup.arm.lower_limit) and np.all(rollout.q <= setup.arm.upper_limit)
     assert np.all(np.abs(rollout.tau) <= setup.arm.effort_limit + 1e-12)
