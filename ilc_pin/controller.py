@@ -263,6 +263,7 @@ class AdaptiveImpedanceController:
         if radius is None:
             radius = 100.0 * max(float(np.linalg.norm(self.psi_initial)), 1.0)
         self.estimate_radius = float(radius)
+        self._metric = (1.0 / self.adaptation) / np.mean(1.0 / self.adaptation)  # Γ / γ̄
         K_N = g.null_damping if g.null_damping is not None else (1.0 if arm.is_redundant else 0.0)
         self.gain_vector = np.concatenate(
             [
@@ -420,7 +421,7 @@ class AdaptiveImpedanceController:
         holds, and a diverging adaptation (noise, too large Γ⁻¹) stays bounded.
         """
         d = psi - self.psi_initial
-        size = float(np.sqrt(d @ (d / self.adaptation) / np.mean(1.0 / self.adaptation)))
+        size = float(np.sqrt(d @ (self._metric * d)))
         if size <= self.estimate_radius:
             return psi
         self.projected += 1
