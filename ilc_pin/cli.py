@@ -272,17 +272,31 @@ def _sweep(args: argparse.Namespace) -> int:
 def _reproduce(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from .report import reproduce
+    from .report import CASES, LEARNERS, reproduce
 
-    bar = tqdm(unit="trial", dynamic_ncols=True)
+    if args.workers > 1:  # runs end in other processes: a bar over runs
+        bar = tqdm(total=len(CASES) * len(LEARNERS), unit="run", dynamic_ncols=True)
+    else:
+        bar = tqdm(unit="trial", dynamic_ncols=True)
 
     def on_trial(label: str, index: int, outcome) -> None:
         value = f"{outcome.value:.4g}" if outcome.feasible else "failed"
         bar.set_postfix_str(f"{label} trial {index + 1}: V={value}")
         bar.update(1)
 
+    def on_run(label: str) -> None:
+        bar.set_postfix_str(f"{label} done")
+        bar.update(1)
+
     try:
-        path = reproduce(args.out, trials=args.trials, plant=args.plant, on_trial=on_trial)
+        path = reproduce(
+            args.out,
+            trials=args.trials,
+            plant=args.plant,
+            on_trial=on_trial,
+            workers=args.workers,
+            on_run=on_run,
+        )
     finally:
         bar.close()
     print(path.read_text())
@@ -354,6 +368,12 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument("--out", default="results/reproduce", help="output folder")
     reproduce.add_argument("--trials", type=int, help="trial budget per run")
     reproduce.add_argument("--plant", choices=["arm", "ideal"], help="plant for every run")
+    reproduce.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="runs at once in separate processes (default 1: one at a time, a bar per trial)",
+    )
     reproduce.set_defaults(handler=_reproduce)
 
     sweep = sub.add_parser(

@@ -14,9 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import Scenario
+from .config import ConfigError, Scenario
+from .cost import Cost
 from .learning import TrialOutcome
-from .runner import run
+from .runner import load_results, run
 
 CASES = (
     "paper-s1-ks10",
@@ -60,16 +61,33 @@ def reproduce(
     plant: str | None = None,
     on_trial: Callable[[str, int, TrialOutcome], None] | None = None,
     plots: bool = True,
+    workers: int = 1,
+    on_run: Callable[[str], None] | None = None,
 ) -> Path:
-    """Run every case with both learners and write ``folder/report.md``; returns its path."""
+    """Run every case with both learners and write ``folder/report.md``; returns its path.
+
+    Args:
+        folder: Output folder; a case already run there is resumed, not redone.
+        trials: Trial budget of every run (default: each scenario's).
+        plant: Plant of every run (default: each scenario's).
+        on_trial: Called after every trial with the run's label (``workers = 1`` only).
+        plots: Write each run's figures.
+        workers: Runs at once, in separate processes (see :func:`ilc_pin.sweep.run_points`).
+        on_run: Called with a run's label when it ends (``workers > 1``).
+    """
+    from .sweep import run_points
+
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    results: list[CaseResult] = []
-    for case in CASES:
-        for learner in LEARNERS:
-            scenario = Scenario.load(case).with_overrides(
-                **{"learning.learner": learner, "learning.trials": trials, "learning.plant": plant}
-            )
+    runs = {
+        (case, learner): Scenario.load(case).with_overrides(
+            **{"learning.learner": learner, "learning.trials": trials, "learning.plant": plant}
+        )
+        for case in CASES
+        for learner in LEARNERS
+    }
+    if workers == 1:
+        for (case, learner), scenario in runs.items():
             label = f"{case}/{learner}"
 
             def callback(i: int, o: TrialOutcome, label: str = label) -> None:
@@ -78,11 +96,36 @@ def reproduce(
 
             out = folder / case / learner
             resume = (out / "summary.json").exists()
-            result = run(scenario, out, resume=resume, on_trial=callback, plots=plots)
-            results.append(_summarise(case, learner, result.history.outcomes))
+            run(scenario, out, resume=resume, on_trial=callback, plots=plots)
+    else:
+        tasks = [
+            (key, (scenario.data, str(folder / key[0] / key[1]), plots, True))
+            for key, scenario in runs.items()
+        ]
+        errors = []
+        for (case, learner), metrics in run_points(tasks, workers=workers):
+            if metrics.get("error") and metrics["error"] != "no trial succeeded":
+                errors.append(f"{case}/{learner}: {metrics['error']}")
+            if on_run is not None:
+                on_run(f"{case}/{learner}")
+        if errors:
+            raise ConfigError("; ".join(errors))
+    results = [
+        _summarise(case, learner, _outcomes(folder / case / learner)) for case, learner in runs
+    ]
     path = folder / "report.md"
     path.write_text(_markdown(results, trials, plant))
     return path
+
+
+def _outcomes(folder: Path) -> list[TrialOutcome]:
+    """The trials of a finished run, read back from its folder."""
+    scenario, _, rollouts = load_results(folder)
+    cost = Cost(**scenario.data.get("cost", {}))
+    return [
+        TrialOutcome(np.array(r.meta["theta"]), None if r.failed else r.cost(cost), None, r)
+        for r in rollouts
+    ]
 
 
 def _summarise(case: str, learner: str, outcomes: list[TrialOutcome]) -> CaseResult:

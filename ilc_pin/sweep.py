@@ -51,7 +51,7 @@ from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -67,6 +67,7 @@ from .runner import read_summary, run
 from .simulate import Rollout
 
 SWEEP_DIR = SCENARIO_DIR.parent / "sweeps"
+Key = TypeVar("Key")
 METRICS = ("success", "V", "tracking", "force", "rms_distance", "peak_force", "trials_used")
 """Result columns of ``sweep.csv`` after the swept values (then ``error`` and ``folder``)."""
 
@@ -252,7 +253,7 @@ def run_sweep(
     tasks = [
         (p, (sweep.scenario(p).data, str(folder / "runs" / p.label), plots, viewer)) for p in todo
     ]
-    for point, metrics in _execute(tasks, backend, workers, scheduler):
+    for point, metrics in run_points(tasks, backend, workers, scheduler):
         rows[point.index] = _row(sweep, point, metrics)
         _write_csv(folder / "sweep.csv", sweep, rows)
         if on_run is not None:
@@ -318,23 +319,31 @@ def read_csv(path: str | Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def _execute(
-    tasks: list[tuple[SweepPoint, tuple]], backend: str, workers: int | None, scheduler: str | None
-) -> Iterator[tuple[SweepPoint, dict[str, Any]]]:
-    """Run the tasks; yield (point, metrics) as they finish."""
+def run_points(
+    tasks: list[tuple[Key, tuple]],
+    backend: str = "local",
+    workers: int | None = None,
+    scheduler: str | None = None,
+) -> Iterator[tuple[Key, dict[str, Any]]]:
+    """Run :func:`run_point` on each task's arguments; yield (key, metrics) as they finish.
+
+    Args:
+        tasks: ``(key, (scenario data, folder, plots, viewer))`` pairs.
+        backend: ``"local"`` or ``"dask"`` (see :func:`run_sweep`).
+        workers: Processes or LocalCluster workers; default: the cores.
+        scheduler: Address of a running Dask scheduler.
+    """
     if not tasks:
         return
     n = workers or multiprocessing.cpu_count()
     if backend == "local" and n == 1:
-        for point, args in tasks:
-            yield point, run_point(*args)
+        for key, args in tasks:
+            yield key, run_point(*args)
         return
     if backend == "local":
         context = multiprocessing.get_context("spawn")  # no fork of a process holding threads
         with ProcessPoolExecutor(max_workers=min(n, len(tasks)), mp_context=context) as pool:
-            futures: dict[Future, SweepPoint] = {
-                pool.submit(run_point, *args): point for point, args in tasks
-            }
+            futures: dict[Future, Key] = {pool.submit(run_point, *args): key for key, args in tasks}
             try:
                 for future in as_completed(futures):
                     yield futures[future], future.result()
@@ -354,8 +363,10 @@ def _execute(
         cluster, client = None, Client(scheduler)
     try:
         dask_futures = {
-            client.submit(run_point, *args, pure=False, key=f"ilc-pin-{point.label}"): point
-            for point, args in tasks
+            client.submit(
+                run_point, *args, pure=False, key=f"ilc-pin-{i}-{Path(args[1]).name}"
+            ): key
+            for i, (key, args) in enumerate(tasks)
         }
         for future in dask_completed(list(dask_futures)):
             yield dask_futures[future], future.result()

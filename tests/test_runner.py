@@ -99,6 +99,8 @@ def test_reproduce_writes_a_report_that_checks_the_claims(tmp_path: Path) -> Non
 
     path = reproduce(tmp_path / "repro", trials=3, plant="ideal", plots=False)
     text = path.read_text()
+    parallel = reproduce(tmp_path / "parallel", trials=3, plant="ideal", plots=False, workers=2)
+    assert parallel.read_text() == text  # the same ten runs, two at a time
     assert text.count("| paper-s") == 10  # five cases × two learners
     for claim in (
         "V decreases over trials",
