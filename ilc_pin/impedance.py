@@ -117,11 +117,11 @@ class TargetImpedance:
         G = as_matrix(G_D, dim, "G_D")
         if xi not in ("larger", "smaller"):
             raise IlcPinError(f"xi must be 'larger' or 'smaller', got {xi!r}")
-        if not np.allclose(M, M.T) or np.linalg.eigvalsh(M)[0] <= 0:
+        eigenvalues = np.linalg.eigvalsh(M)
+        if not np.allclose(M, M.T) or eigenvalues[0] <= 0:
             raise UnstableGains(
                 f"M_D must be symmetric positive definite (all eigenvalues > 0), got {M.tolist()}"
             )
-        eigenvalues = np.linalg.eigvalsh(M)
         if eigenvalues[0] < 1e-9 * eigenvalues[-1]:
             raise UnstableGains(
                 f"M_D is nearly singular (eigenvalues {eigenvalues.tolist()}); give every axis "

@@ -240,21 +240,19 @@ def run_sweep(
     _claim(folder, sweep)
     points = sweep.points()
     rows: dict[int, dict[str, Any]] = {}
-    todo = []
+    tasks = []
     for point in points:
         out = folder / "runs" / point.label
-        if _finished(out, sweep.scenario(point)):
-            rows[point.index] = _row(sweep, point, read_run(out))
+        scenario = sweep.scenario(point)
+        if _finished(out, scenario):
+            rows[point.index] = _row(point, read_run(out))
         else:
-            todo.append(point)
+            tasks.append((point, (scenario.data, str(out), plots, viewer)))
     if on_start is not None:
         on_start(len(rows), len(points))
     _write_csv(folder / "sweep.csv", sweep, rows)
-    tasks = [
-        (p, (sweep.scenario(p).data, str(folder / "runs" / p.label), plots, viewer)) for p in todo
-    ]
     for point, metrics in run_points(tasks, backend, workers, scheduler):
-        rows[point.index] = _row(sweep, point, metrics)
+        rows[point.index] = _row(point, metrics)
         _write_csv(folder / "sweep.csv", sweep, rows)
         if on_run is not None:
             on_run(rows[point.index])
@@ -263,7 +261,7 @@ def run_sweep(
         from .plots import sweep_figure
 
         sweep_figure(folder / "sweep.png", sweep, ordered)
-    return SweepResult(folder, ordered, len(points) - len(todo))
+    return SweepResult(folder, ordered, len(points) - len(tasks))
 
 
 def run_point(data: dict[str, Any], folder: str, plots: bool, viewer: bool) -> dict[str, Any]:
@@ -405,7 +403,7 @@ def _finished(folder: Path, scenario: Scenario) -> bool:
     )
 
 
-def _row(sweep: Sweep, point: SweepPoint, metrics: dict[str, Any]) -> dict[str, Any]:
+def _row(point: SweepPoint, metrics: dict[str, Any]) -> dict[str, Any]:
     row: dict[str, Any] = {"run": point.index, **point.values}
     for key in METRICS:
         row[key] = metrics.get(key, False if key == "success" else None)
