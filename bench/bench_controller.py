@@ -62,7 +62,7 @@ def bench(name: str, case: dict, repeats: int) -> None:
 
     def tick() -> None:
         clock[0] += ctrl.dt
-        ctrl.step(clock[0], q0, dq, f, reference(clock[0]))
+        ctrl.tick(clock[0], q0, dq, f, reference(clock[0]))
 
     ticks = per_call_us(tick, repeats)
     aba = per_call_us(lambda: pin.aba(arm.model, arm.data, q0, dq, dq), repeats)

@@ -35,6 +35,7 @@ force, the reference and its own estimate: never the true parameters.
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -43,10 +44,14 @@ import numpy as np
 from .errors import IlcPinError, ParameterError
 from .impedance import TargetImpedance, as_matrix, positive_definite
 from .robot import Arm
-from .symbolic import Evaluator, Regressors
+from .symbolic import Evaluator, Kernel, Regressors
+from .trajectory import vectorised
 
-TICK_VERSION = "2"
-"""Bumped whenever :func:`build_tick` changes, so that cached ticks are rebuilt."""
+TICK_VERSION = "3"
+"""Bumped whenever :func:`build_tick` or :func:`build_update` changes, so caches are rebuilt."""
+
+_TIME_TOLERANCE = 1e-9
+"""Clock jitter [s] below which a tick counts as on time for an excitation check."""
 
 
 @dataclass(frozen=True)
@@ -66,7 +71,8 @@ class ControllerGains:
         window: Length ``τ_d`` of the sliding window of eq. (33) [s].
         excitation_threshold: ``λ̄``: excitation is reached when
             ``λ_min(Q) ≥ λ̄``.
-        excitation_check_period: How often ``λ_min(Q)`` is computed [s].
+        excitation_check_period: How often ``λ_min(Q)`` is computed [s]: at the
+            multiples of this period after the trial's start.
         rate: Control rate [Hz] (the plant holds each torque for ``1 / rate``).
         estimate_radius: ``ρ`` of the set the estimate is kept in,
             ``(Ψ̂ − Ψ̂₀)ᵀ Γ (Ψ̂ − Ψ̂₀) ≤ ρ² γ̄`` (``γ̄`` the mean of Γ's
@@ -167,6 +173,197 @@ def build_tick(reg: Regressors, n: int, m: int) -> ca.Function:
     )
 
 
+class Layout:
+    """Named slices of a flat vector: a controller state or a parameter vector.
+
+    Matrices are stored column-major, as CasADi reads them.
+
+    Args:
+        sizes: ``(name, number of entries)`` in order.
+    """
+
+    def __init__(self, sizes: list[tuple[str, int]]):
+        self.slices: dict[str, slice] = {}
+        offset = 0
+        for name, size in sizes:
+            self.slices[name] = slice(offset, offset + size)
+            offset += size
+        self.size = offset
+
+    def split(self, vector: ca.SX) -> dict[str, ca.SX]:
+        """The named pieces of a symbolic vector."""
+        return {k: vector[sl] for k, sl in self.slices.items()}
+
+    def pack(self, values: Mapping[str, np.ndarray | float]) -> np.ndarray:
+        """A vector from named values (matrices flattened column-major)."""
+        out = np.zeros(self.size)
+        for k, sl in self.slices.items():
+            out[sl] = np.asarray(values[k], dtype=float).ravel(order="F")
+        return out
+
+
+def state_layout(n: int, m: int, r: int, regression: bool) -> Layout:
+    """The controller state carried from tick to tick by :func:`build_update`.
+
+    The lean state (``regression=False``) is a prefix of the full one: after
+    excitation the regression filters are no longer needed (eq. 32 freezes
+    ``Q_e, r_e``), so the lean update drops them.
+    """
+    sizes = [
+        ("x_a", m),
+        ("x_a_input", m),  # G' x_r + F' f of the last tick, held until the next
+        ("psi", r),
+        ("psi_rate", r),  # −Γ⁻¹ Yᵀ s of the last tick
+        ("tau", n),  # the torque held since the last tick (saturated)
+        ("last_force", m),  # the last finite force sample
+    ]
+    if regression:
+        sizes += [
+            ("W_p", n * r),
+            ("W_b", n * r),
+            ("y", n),
+            ("Y_p_prev", n * r),
+            ("Y_b_prev", n * r),
+            ("tau_ext_prev", n),
+        ]
+    return Layout(sizes)
+
+
+def parameter_layout(n: int, m: int, r: int) -> Layout:
+    """The constants of :func:`build_update` for one fixed-rate run."""
+    return Layout(
+        [
+            ("origin", m),
+            ("q_rest", n),
+            ("gains", 5 * m * m + n * n + 1),  # see build_tick
+            ("Phi", m * m),  # x_a ← Φ x_a + Γ_u u: eq. (16) over one period, input held
+            ("Gamma_u", m * m),
+            ("A_inv", r * r),  # implicit prediction-error step, identity before T_e
+            ("b", r),
+            ("psi0", r),
+            ("metric", r),
+            ("radius", 1),
+            ("effort", n),
+            ("adaptation", r),
+            ("G_prime", m * m),
+            ("F_prime", m * m),
+            ("dt", 1),
+            ("filter_decay", 1),  # e^{−α dt}
+            ("alpha", 1),
+            ("t0", 1),
+            ("Y_p0", n * r),
+        ]
+    )
+
+
+UPDATE_OUTPUTS = ("eps", "s", "x", "dx", "psi", "saturated", "sensor_fault", "projected")
+"""The per-tick record of :func:`build_update`, in the order of its ``record`` output."""
+
+
+def record_layout(n: int, m: int, r: int) -> Layout:
+    """The ``record`` output of :func:`build_update`."""
+    sizes = dict(eps=m, s=n, x=m, dx=m, psi=r, saturated=1, sensor_fault=1, projected=1)
+    return Layout([(k, sizes[k]) for k in UPDATE_OUTPUTS])
+
+
+def build_update(reg: Regressors, n: int, m: int, regression: bool) -> ca.Function:
+    """One fixed-rate controller tick as a CasADi function of the controller state.
+
+    The same law as :meth:`AdaptiveImpedanceController.tick`, from the second
+    tick of a run on (the first has nothing to propagate): propagate ``x_a``
+    (eq. 16) and Ψ̂ (eq. 34, its prediction-error part implicit), project
+    Ψ̂, take the tick of :func:`build_tick`, update the regression filters
+    (eq. 29–30, ``regression=True`` only) and saturate.
+
+    Inputs: ``t``, ``q, dq`` (n), ``f`` (m, measured), ``x_r`` (m), ``state``
+    (:func:`state_layout`), ``params`` (:func:`parameter_layout`).
+    Outputs: ``next_state``, ``tau`` (n, saturated), ``record``
+    (:func:`record_layout`) and, with ``regression``, ``regression`` =
+    ``[vec W, y]`` (n·r + n), the sample of the window integrals (eq. 33).
+    """
+    r = reg.n_base
+    states, params = state_layout(n, m, r, regression), parameter_layout(n, m, r)
+    t = ca.SX.sym("t")
+    q, dq = ca.SX.sym("q", n), ca.SX.sym("dq", n)
+    f, x_r = ca.SX.sym("f", m), ca.SX.sym("x_r", m)
+    z, p = ca.SX.sym("state", states.size), ca.SX.sym("params", params.size)
+    S, P = states.split(z), params.split(p)
+
+    def square(v: ca.SX, k: int) -> ca.SX:
+        return ca.reshape(v, k, k)
+
+    dt = P["dt"]
+    x_a = ca.mtimes(square(P["Phi"], m), S["x_a"]) + ca.mtimes(
+        square(P["Gamma_u"], m), S["x_a_input"]
+    )
+    psi_next = ca.mtimes(square(P["A_inv"], r), S["psi"] + dt * S["psi_rate"] + P["b"])  # eq. (34)
+    d = psi_next - P["psi0"]
+    size = ca.sqrt(ca.dot(d, P["metric"] * d))
+    projected = size > P["radius"]
+    psi = ca.if_else(
+        projected, P["psi0"] + d * (P["radius"] / ca.fmax(size, P["radius"])), psi_next
+    )
+    finite = ca.SX(1)
+    for i in range(m):
+        finite = ca.logic_and(finite, ca.fabs(f[i]) < ca.inf)
+    f_used = ca.if_else(finite, f, S["last_force"])
+    tick = build_tick(reg, n, m)
+    tau_raw, eps, s, _, Y, Y_p, Y_b, J, x, dx, _, _ = tick(
+        q, dq, f_used, x_r, x_a, P["origin"], psi, P["q_rest"], P["gains"]
+    )
+    tau_ext = ca.mtimes(J.T, f_used)
+    psi_rate = ca.if_else(finite, -P["adaptation"] * ca.mtimes(Y.T, s), ca.SX.zeros(r))
+    x_a_input = ca.mtimes(square(P["G_prime"], m), x_r) + ca.mtimes(square(P["F_prime"], m), f_used)
+    tau = ca.fmin(ca.fmax(tau_raw, -P["effort"]), P["effort"])
+    saturated = ca.SX(0)
+    for i in range(n):
+        saturated = ca.logic_or(saturated, tau[i] != tau_raw[i])
+    nxt = dict(x_a=x_a, x_a_input=x_a_input, psi=psi, psi_rate=psi_rate, tau=tau, last_force=f_used)
+    if regression:
+        a = P["filter_decay"]
+        W_p = a * ca.reshape(S["W_p"], n, r) + (1 - a) * 0.5 * (
+            ca.reshape(S["Y_p_prev"], n, r) + Y_p
+        )
+        W_b = a * ca.reshape(S["W_b"], n, r) + (1 - a) * 0.5 * (
+            ca.reshape(S["Y_b_prev"], n, r) + Y_b
+        )
+        y = a * S["y"] + (1 - a) * (S["tau"] + 0.5 * (S["tau_ext_prev"] + tau_ext))  # τ held (ZOH)
+        alpha = P["alpha"]
+        decay = ca.exp(-alpha * (t - P["t0"]))
+        W = alpha * (Y_p - W_p) - alpha * decay * ca.reshape(P["Y_p0"], n, r) + W_b  # eq. (30)
+        nxt.update(
+            W_p=ca.vec(W_p), W_b=ca.vec(W_b), y=y, Y_p_prev=ca.vec(Y_p), Y_b_prev=ca.vec(Y_b)
+        )
+        nxt.update(tau_ext_prev=tau_ext)
+    record = dict(
+        eps=eps,
+        s=s,
+        x=x,
+        dx=dx,
+        psi=psi,
+        saturated=saturated,
+        sensor_fault=1 - finite,
+        projected=projected,
+    )
+    names_in = ["t", "q", "dq", "f", "x_r", "state", "params"]
+    names_out = ["next_state", "tau", "record"]
+    outs = [
+        ca.vertcat(*(nxt[k] for k in states.slices)),
+        tau,
+        ca.vertcat(*(record[k] for k in UPDATE_OUTPUTS)),
+    ]
+    if regression:
+        outs.append(ca.vertcat(ca.vec(W), y))
+        names_out.append("regression")
+    return ca.Function(
+        "controller_update" + ("_regression" if regression else ""),
+        [t, q, dq, f, x_r, z, p],
+        outs,
+        names_in,
+        names_out,
+    )
+
+
 @dataclass
 class Excitation:
     """The frozen interval-excitation data of eq. (31–35).
@@ -184,22 +381,28 @@ class Excitation:
 
 @dataclass
 class _Window:
-    """Sliding-window integrals ``Q = ∫ WᵀW``, ``r = ∫ Wᵀy`` over the last τ_d seconds."""
+    """Sliding-window integrals ``Q = ∫ WᵀW``, ``r = ∫ Wᵀy`` over the last ``length`` samples.
+
+    Samples come one at a time or as blocks (a block's sums and its sample
+    count); a block leaves the window whole, so blocks must tile ``length``.
+    """
 
     length: int
     Q: np.ndarray
     r: np.ndarray
-    samples: deque = field(default_factory=deque)
+    blocks: deque = field(default_factory=deque)
+    count: int = 0
 
-    def push(self, W: np.ndarray, y: np.ndarray, dt: float) -> None:
-        dQ, dr = dt * (W.T @ W), dt * (W.T @ y)
+    def push(self, dQ: np.ndarray, dr: np.ndarray, count: int = 1) -> None:
         self.Q += dQ
         self.r += dr
-        self.samples.append((dQ, dr))
-        if len(self.samples) > self.length:
-            old_Q, old_r = self.samples.popleft()
+        self.blocks.append((dQ, dr, count))
+        self.count += count
+        while self.count - self.blocks[0][2] >= self.length:
+            old_Q, old_r, old_count = self.blocks.popleft()
             self.Q -= old_Q
             self.r -= old_r
+            self.count -= old_count
 
 
 class AdaptiveImpedanceController:
@@ -352,7 +555,6 @@ class AdaptiveImpedanceController:
         self.eps = np.zeros(self.m)
         self.s = np.zeros(self.n)
         self.tau = np.zeros(self.n)
-        self.tau_unsaturated = np.zeros(self.n)
         self.saturated = False
         self.sensor_fault = False
         self.projected = 0
@@ -372,7 +574,8 @@ class AdaptiveImpedanceController:
             np.zeros((self.r, self.r)),
             np.zeros(self.r),
         )
-        self._next_check = float(t)
+        self._next_check = float(t) + self.gains.excitation_check_period
+        self._run: _FixedRateRun | None = None
 
     def snapshot(self) -> tuple[np.ndarray, Excitation | None]:
         """What a trial may change and a failed trial must undo: Ψ̂ and the excitation data."""
@@ -427,10 +630,14 @@ class AdaptiveImpedanceController:
         self.projected += 1
         return self.psi_initial + d * (self.estimate_radius / size)
 
-    def step(
+    def tick(
         self, t: float, q: np.ndarray, dq: np.ndarray, f_ext: np.ndarray, x_r: np.ndarray
     ) -> np.ndarray:
-        """One control tick: the torque to apply until the next tick.
+        """One control tick at any time ``t``: the torque to apply until the next tick.
+
+        The reference implementation, in NumPy around the CasADi tick of
+        :func:`build_tick`; ticks may come at any times. For a fixed-rate loop,
+        :meth:`step` computes the same with one compiled call.
 
         Args:
             t: Time [s]; must not decrease.
@@ -463,12 +670,149 @@ class AdaptiveImpedanceController:
         self._x_a_input = self.impedance.G_prime @ x_r + self.impedance.F_prime @ f_ext
         tau_sat = np.clip(tau, -self.effort_limit, self.effort_limit)
         self.saturated = bool(np.any(tau_sat != tau))
-        self.tau_unsaturated = tau
         self.tau = tau_sat
         self.eps, self.s, self.x, self.xdot = eps, s, x, dx
         self._previous = (Y_p, Y_b, tau_ext)
         self._t = t
         return tau_sat
+
+    # ---------------------------------------------------- fixed-rate, compiled
+
+    def update_function(self, regression: bool) -> ca.Function:
+        """The compiled (or VM) :func:`build_update` of this arm, cached on disk."""
+        kind = "regression" if regression else "lean"
+        return self.reg.derived_function(
+            f"controller_update_v{TICK_VERSION}_{kind}",
+            lambda: build_update(self.reg, self.n, self.m, regression),
+        )
+
+    def state_vector(self, regression: bool) -> np.ndarray:
+        """The state of the last tick as :func:`state_layout` packs it."""
+        if self._previous is None:
+            raise IlcPinError("the controller has not ticked yet: nothing to pack")
+        Y_p, Y_b, tau_ext = self._previous
+        values = dict(
+            x_a=self.x_a,
+            x_a_input=self._x_a_input,
+            psi=self.psi,
+            psi_rate=self._psi_rate,
+            tau=self.tau,
+            last_force=self._last_force,
+            W_p=self._W_p,
+            W_b=self._W_b,
+            y=self._y,
+            Y_p_prev=Y_p,
+            Y_b_prev=Y_b,
+            tau_ext_prev=tau_ext,
+        )
+        return state_layout(self.n, self.m, self.r, regression).pack(values)
+
+    def load_state(self, state: np.ndarray, record: np.ndarray, t: float, projected: int) -> None:
+        """Take over the state left by compiled ticks (:meth:`state_vector`'s inverse).
+
+        Args:
+            state: The state after the last tick, full or lean.
+            record: That tick's record (:func:`record_layout`).
+            t: That tick's time [s].
+            projected: Ticks of those at which the estimate was projected.
+        """
+        n, m, r = self.n, self.m, self.r
+        regression = state.size == state_layout(n, m, r, True).size
+        S = {k: state[sl] for k, sl in state_layout(n, m, r, regression).slices.items()}
+        R = {k: record[sl] for k, sl in record_layout(n, m, r).slices.items()}
+        self.x_a, self._x_a_input = S["x_a"].copy(), S["x_a_input"].copy()
+        self.psi, self._psi_rate = S["psi"].copy(), S["psi_rate"].copy()
+        self.tau, self._last_force = S["tau"].copy(), S["last_force"].copy()
+        if regression:
+            self._W_p = S["W_p"].reshape(r, n).T.copy()
+            self._W_b = S["W_b"].reshape(r, n).T.copy()
+            self._y = S["y"].copy()
+            self._previous = (
+                S["Y_p_prev"].reshape(r, n).T.copy(),
+                S["Y_b_prev"].reshape(r, n).T.copy(),
+                S["tau_ext_prev"].copy(),
+            )
+        self.eps, self.s = R["eps"].copy(), R["s"].copy()
+        self.x, self.xdot = R["x"].copy(), R["dx"].copy()
+        self.saturated = bool(R["saturated"][0])
+        self.sensor_fault = bool(R["sensor_fault"][0])
+        self.projected += projected
+        self._t = t
+
+    def parameter_vector(self) -> np.ndarray:
+        """The constants of :func:`build_update` for this controller at its rate."""
+        dt = self.dt
+        omega, V = self._omega_eig
+        decay = np.exp(-omega * dt)
+        V_inv = np.linalg.inv(V)
+        A_inv, b = np.eye(self.r), np.zeros(self.r)
+        if self.excitation is not None and self.gains.K2 != 0:
+            gain = self.gains.K2 * self.adaptation[:, None]
+            A_inv = np.linalg.inv(np.eye(self.r) + dt * gain * self.excitation.Q_e)
+            b = dt * gain[:, 0] * self.excitation.r_e
+        values = dict(
+            origin=self.origin,
+            q_rest=self.q_rest,
+            gains=self.gain_vector,
+            Phi=np.real(V @ np.diag(decay) @ V_inv),
+            Gamma_u=np.real(V @ np.diag((1 - decay) / omega) @ V_inv),
+            A_inv=A_inv,
+            b=b,
+            psi0=self.psi_initial,
+            metric=self._metric,
+            radius=self.estimate_radius,
+            effort=self.effort_limit,
+            adaptation=self.adaptation,
+            G_prime=self.impedance.G_prime,
+            F_prime=self.impedance.F_prime,
+            dt=dt,
+            filter_decay=np.exp(-self.gains.alpha * dt),
+            alpha=self.gains.alpha,
+            t0=self._t0,
+            Y_p0=self._Y_p0,
+        )
+        return parameter_layout(self.n, self.m, self.r).pack(values)
+
+    def start(
+        self,
+        q: np.ndarray,
+        dq: np.ndarray,
+        reference: Callable[[float], np.ndarray],
+        t: float = 0.0,
+        **reset: bool | np.ndarray | None,
+    ) -> None:
+        """Begin a fixed-rate run at ``(q, q̇)`` for :meth:`step`: reset and take the reference.
+
+        Args:
+            q: Joint positions, shape (n,).
+            dq: Joint velocities, shape (n,).
+            reference: ``x_r(t)`` of the target impedance (a trajectory or any
+                callable; sampled ahead in blocks).
+            t: Time of the first step [s].
+            reset: Keyword arguments of :meth:`reset` (``keep_estimate``...).
+        """
+        self.reset(q, dq, t, **reset)  # type: ignore[arg-type]
+        self._run = _FixedRateRun(self, reference, t)
+
+    def step(self, q: np.ndarray, dq: np.ndarray, f_ext: np.ndarray) -> np.ndarray:
+        """One tick of the fixed-rate run begun by :meth:`start`: ``τ`` for the next ``1 / rate``.
+
+        Computes what :meth:`tick` computes at ``t = t₀ + k / rate``, in one
+        compiled call (the first tick, which has nothing to propagate, runs
+        :meth:`tick`). Between steps the readable state (``psi``, ``eps``,
+        ``s``, ``x``...) is that of the last step.
+
+        Args:
+            q: Joint positions, shape (n,).
+            dq: Joint velocities, shape (n,).
+            f_ext: Measured task-space force, shape (m,).
+
+        Returns:
+            Joint torques, saturated at the effort limits, shape (n,).
+        """
+        if self._run is None:
+            raise IlcPinError("call controller.start(q, dq, reference) before controller.step")
+        return self._run.step(q, dq, f_ext)
 
     def _update_regression(
         self, t: float, dt: float, Y_p: np.ndarray, Y_b: np.ndarray, tau_ext: np.ndarray
@@ -486,9 +830,20 @@ class AdaptiveImpedanceController:
             return  # Q_e, r_e are frozen (or no time has passed): nothing to integrate
         decay = np.exp(-alpha * (t - self._t0))
         W = alpha * (Y_p - self._W_p) - alpha * decay * self._Y_p0 + self._W_b
-        self._window.push(W, self._y, dt)
-        if t >= self._next_check:
-            self._next_check = t + self.gains.excitation_check_period
+        self.record_regression(t, dt * (W.T @ W), dt * (W.T @ self._y))
+
+    def record_regression(self, t: float, dQ: np.ndarray, dr: np.ndarray, count: int = 1) -> None:
+        """Add window samples ending at ``t`` (eq. 33); freeze ``Q_e, r_e`` once excited (eq. 32).
+
+        Args:
+            t: Time of the last sample [s].
+            dQ: ``Σ dt WᵀW`` of the samples, shape (r, r).
+            dr: ``Σ dt Wᵀy`` of the samples, shape (r,).
+            count: Number of samples (ticks) summed in ``dQ, dr``.
+        """
+        self._window.push(dQ, dr, count)
+        if t >= self._next_check - _TIME_TOLERANCE:
+            self._next_check += self.gains.excitation_check_period
             Q = self._window.Q
             if _lambda_min(Q) >= self.gains.excitation_threshold:
                 self.excitation = Excitation(t - self._t0, Q.copy(), self._window.r.copy())
@@ -505,6 +860,100 @@ class AdaptiveImpedanceController:
     def excitation_level(self) -> float:
         """``λ_min(Q)`` of the current window (of ``Q_e`` once frozen)."""
         return _lambda_min(self._window.Q if self.excitation is None else self.excitation.Q_e)
+
+
+class _FixedRateRun:
+    """The compiled loop behind :meth:`AdaptiveImpedanceController.step`."""
+
+    block = 1000  # reference samples computed at a time
+
+    def __init__(
+        self,
+        controller: AdaptiveImpedanceController,
+        reference: Callable[[float], np.ndarray],
+        t0: float,
+    ):
+        self.c = controller
+        self.reference = vectorised(reference)
+        self.t0 = t0
+        self.k = 0
+        self._samples = np.zeros((0, controller.m))
+        self._first = 0
+        n, m, r = controller.n, controller.m, controller.r
+        self.inputs = [np.zeros(1), np.zeros(n), np.zeros(n), np.zeros(m), np.zeros(m)]
+        self.tau = np.zeros(n)
+        self.record = np.zeros(record_layout(n, m, r).size)
+        self.regression = np.zeros(n * r + n)
+        self._slices = record_layout(n, m, r).slices
+        self._kernels: dict[bool, tuple[Kernel, np.ndarray, np.ndarray]] = {}
+        self.params = np.zeros(0)
+        self.excited = controller.excitation is not None
+
+    def _kernel(self, regression: bool) -> tuple[Kernel, np.ndarray, np.ndarray]:
+        """The update kernel with its state buffers (in, out), bound."""
+        if regression not in self._kernels:
+            kernel = Kernel(self.c.update_function(regression))
+            size = state_layout(self.c.n, self.c.m, self.c.r, regression).size
+            state_in, state_out = np.zeros(size), np.zeros(size)
+            for i, a in enumerate(self.inputs):
+                kernel.bind_input(i, a)
+            kernel.bind_input(5, state_in)
+            kernel.bind_input(6, self.params)
+            kernel.bind_output(0, state_out)
+            kernel.bind_output(1, self.tau)
+            kernel.bind_output(2, self.record)
+            if regression:
+                kernel.bind_output(3, self.regression)
+            self._kernels[regression] = (kernel, state_in, state_out)
+        return self._kernels[regression]
+
+    def _reference(self, k: int) -> np.ndarray:
+        if not self._first <= k < self._first + len(self._samples):
+            self._first = k
+            times = self.t0 + self.c.dt * np.arange(k, k + self.block)
+            self._samples = np.asarray(self.reference(times), dtype=float).reshape(self.block, -1)
+        return self._samples[k - self._first]
+
+    def step(self, q: np.ndarray, dq: np.ndarray, f_ext: np.ndarray) -> np.ndarray:
+        c = self.c
+        t = self.t0 + self.k * c.dt
+        x_r = self._reference(self.k)
+        self.k += 1
+        if self.k == 1:
+            tau = c.tick(t, q, dq, f_ext, x_r)
+            self.params = c.parameter_vector()
+            self._kernels.clear()
+            self._state = c.state_vector(regression=not self.excited)
+            return tau
+        regression = c.excitation is None
+        if regression != (not self.excited):  # excitation reached at the last tick
+            self.excited = True
+            self.params[:] = c.parameter_vector()
+            self._state = self._state[: state_layout(c.n, c.m, c.r, False).size].copy()
+        kernel, state_in, state_out = self._kernel(regression)
+        state_in[:] = self._state
+        self.inputs[0][0] = t
+        self.inputs[1][:] = q
+        self.inputs[2][:] = dq
+        self.inputs[3][:] = f_ext
+        self.inputs[4][:] = x_r
+        kernel()
+        self._state = state_out
+        R, sl = self.record, self._slices
+        c.psi = R[sl["psi"]].copy()
+        c.eps, c.s = R[sl["eps"]].copy(), R[sl["s"]].copy()
+        c.x, c.xdot = R[sl["x"]].copy(), R[sl["dx"]].copy()
+        c.saturated = bool(R[sl["saturated"]][0])
+        c.sensor_fault = bool(R[sl["sensor_fault"]][0])
+        c.projected += int(R[sl["projected"]][0])
+        c.tau = self.tau.copy()
+        c._t = t
+        if regression:
+            n, r = c.n, c.r
+            W = self.regression[: n * r].reshape(r, n).T
+            y = self.regression[n * r :]
+            c.record_regression(t, c.dt * (W.T @ W), c.dt * (W.T @ y))
+        return self.tau.copy()
 
 
 def _lambda_min(Q: np.ndarray) -> float:

@@ -24,12 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .controller import AdaptiveImpedanceController
+from .controller import AdaptiveImpedanceController, Excitation
 from .cost import Cost, CostParts
 from .environment import Environment, ForceSensor, as_environment
 from .errors import IlcPinError
 from .impedance import TargetImpedance
 from .robot import Arm
+from .trajectory import vectorised
 
 Trajectory = Callable[[float], np.ndarray]
 """A task-space trajectory: time [s] → position, shape (m,)."""
@@ -158,11 +159,12 @@ def simulate(
     *,
     task: Trajectory | None = None,
     sensor: ForceSensor | None = None,
-    substeps: int = 4,
+    substeps: int = 1,
     keep_estimate: bool = True,
     manipulability_threshold: float = 1e-4,
     record_lyapunov: bool = True,
     friction: np.ndarray | float = 0.0,
+    engine: str = "auto",
 ) -> Rollout:
     """One trial of the true arm under the adaptive impedance controller.
 
@@ -180,17 +182,36 @@ def simulate(
         task: ``x_t(t)``, recorded for the cost (default: zeros).
         sensor: Force sensor between the environment and the controller
             (default: perfect).
-        substeps: RK4 steps of the plant per control period.
+        substeps: RK4 steps of the plant per control period. One is enough
+            at 1 kHz: on the paper's cases V moves by < 2·10⁻⁷ (relative)
+            from 1 to 16 substeps, on the soft-body experiment by < 10⁻⁵.
         keep_estimate: Carry the controller's estimate over from the last trial.
         manipulability_threshold: ``√det(J Jᵀ)`` below which the trial fails
             as singular.
         record_lyapunov: Record ``L`` (costs one CRBA per tick).
         friction: Viscous joint friction of the plant, ``τ_f = −b ⊙ q̇``
             [N·m·s/rad], scalar or (n,); the controller does not model it.
+        engine: ``"python"``: this function's loop (the reference);
+            ``"compiled"``: :func:`ilc_pin.fastpath.simulate_compiled`, the
+            same trial in generated C; ``"auto"``: compiled when the
+            environment and sensor have a compiled form, else Python.
 
     Returns:
         The trial's :class:`Rollout`.
     """
+    if engine not in ("auto", "compiled", "python"):
+        raise IlcPinError(f"unknown engine {engine!r}; use 'auto', 'compiled' or 'python'")
+    if engine != "python":
+        from . import fastpath  # it builds on this module
+
+        env = as_environment(environment, arm.task_dim)
+        if engine == "compiled" or not fastpath.unsupported_reason(controller, env, sensor):
+            return fastpath.simulate_compiled(
+                arm, controller, env, reference, duration, q0, dq0, task=task, sensor=sensor,
+                substeps=substeps, keep_estimate=keep_estimate,
+                manipulability_threshold=manipulability_threshold,
+                record_lyapunov=record_lyapunov, friction=friction,
+            )  # fmt: skip
     n, m = arm.nv, arm.task_dim
     if controller.n != n or controller.m != m:
         raise IlcPinError(
@@ -231,7 +252,7 @@ def simulate(
         x, xdot, f, J = interaction(q, dq, t)
         f_meas = sensor.measure(f)
         x_r = np.asarray(reference(t), dtype=float)
-        tau = controller.step(t, q, dq, f_meas, x_r)
+        tau = controller.tick(t, q, dq, f_meas, x_r)
         lyap = [np.nan, np.nan]
         if record_lyapunov:
             s = controller.s
@@ -254,7 +275,7 @@ def simulate(
             lyapunov=lyap,
             x_t=np.zeros(m) if task is None else np.asarray(task(t), dtype=float),
         )
-        problem = _check(arm, q, dq, tau, J, lower, upper, manipulability_threshold)
+        problem = check_state(arm, q, dq, tau, J, lower, upper, manipulability_threshold)
         if problem:
             status, reason = "failed", f"t = {t:.3f} s: {problem}"
             break
@@ -263,25 +284,9 @@ def simulate(
         for i in range(substeps):  # τ held over the control period
             q, dq = plant_step(arm, q, dq, tau, t + i * h, h, external_torque)
     faults = np.array(log.rows["sensor_fault"], dtype=bool)
-    if status == "ok":
-        problems = []
-        if faults.any():
-            first = float(np.array(log.rows["t"])[faults][0])
-            problems.append(
-                f"the force sensor gave {int(faults.sum())} non-finite samples "
-                f"(first at t = {first:.3f} s)"
-            )
-        if controller.projected:
-            problems.append(
-                f"the estimate reached its bound (estimate_radius = "
-                f"{controller.estimate_radius:.4g}) at {controller.projected} ticks: the "
-                "adaptation diverged"
-            )
-        if problems:
-            status, reason = "degraded", "; ".join(problems)
-    if status != "ok":
-        controller.restore(snapshot)  # nothing of a trial that does not count leaks out
-    excitation = controller.excitation if status == "ok" else None
+    status, reason, excitation = conclude_trial(
+        controller, snapshot, status, reason, np.array(log.rows["t"]), faults
+    )
     return Rollout(
         t=np.array(log.rows["t"]),
         x=log.array("x", m),
@@ -313,6 +318,49 @@ def simulate(
             "projected": controller.projected,
         },
     )
+
+
+def conclude_trial(
+    controller: AdaptiveImpedanceController,
+    snapshot: tuple,
+    status: str,
+    reason: str,
+    t: np.ndarray,
+    faults: np.ndarray,
+) -> tuple[str, str, Excitation | None]:
+    """A trial's final status and the excitation data it keeps; undoes a trial that does not count.
+
+    Args:
+        controller: The controller after the trial.
+        snapshot: ``controller.snapshot()`` from before the trial.
+        status: ``"ok"`` or ``"failed"`` (it stopped early).
+        reason: Why it failed.
+        t: Sample times [s], (K,).
+        faults: Whether each force sample was not finite, (K,).
+
+    Returns:
+        ``(status, reason, excitation)``: a finished trial with sensor faults
+        or a projected estimate is ``"degraded"``; the excitation data is that
+        of an ``"ok"`` trial, else None.
+    """
+    if status == "ok":
+        problems = []
+        if faults.any():
+            problems.append(
+                f"the force sensor gave {int(faults.sum())} non-finite samples "
+                f"(first at t = {float(t[faults][0]):.3f} s)"
+            )
+        if controller.projected:
+            problems.append(
+                f"the estimate reached its bound (estimate_radius = "
+                f"{controller.estimate_radius:.4g}) at {controller.projected} ticks: the "
+                "adaptation diverged"
+            )
+        if problems:
+            status, reason = "degraded", "; ".join(problems)
+    if status != "ok":
+        controller.restore(snapshot)  # nothing of a trial that does not count leaks out
+    return status, reason, controller.excitation if status == "ok" else None
 
 
 def plant_step(
@@ -368,7 +416,7 @@ def rk4_step(
     return x + h / 6 * (v + 2 * v2 + 2 * v3 + v4), v + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
 
 
-def _check(
+def check_state(
     arm: Arm,
     q: np.ndarray,
     dq: np.ndarray,
@@ -451,14 +499,6 @@ def integrate_ideal(
     times = dt * np.arange(K)
     x_r = table[:: 2 * substeps][:K]
     return (times, *(np.array(record[k]) for k in ("x", "v")), np.array(x_r), np.array(record["f"]))
-
-
-def vectorised(trajectory: Trajectory) -> Callable[[np.ndarray], np.ndarray]:
-    """A trajectory as a function of an array of times: its own ``sample`` if it has one."""
-    sample = getattr(trajectory, "sample", None)
-    if callable(sample):
-        return sample
-    return lambda times: np.array([trajectory(t) for t in times])
 
 
 def simulate_ideal(

@@ -730,6 +730,47 @@ class Evaluator:
         return results[0] if len(results) == 1 else tuple(results)
 
 
+class Kernel:
+    """A CasADi function evaluated in place, on NumPy arrays bound to its inputs and outputs.
+
+    For the hot loops: no argument is copied or converted, so a call costs the
+    function itself plus about a microsecond. Bound arrays must be C-contiguous
+    float64 with the function's number of entries (a matrix argument is read
+    column-major, so an array of shape (cols, rows) maps onto it directly).
+
+    Args:
+        f: A function with dense inputs and outputs.
+    """
+
+    def __init__(self, f: ca.Function):
+        self.function = f
+        self._buffer, self._evaluate = f.buffer()
+        self._bound: dict[tuple[str, int], np.ndarray] = {}
+
+    def bind_input(self, i: int, array: np.ndarray) -> None:
+        """Read input ``i`` from ``array`` at every call."""
+        self._check(array, self.function.numel_in(i), f"input {i}")
+        self._bound["in", i] = array
+        self._buffer.set_arg(i, memoryview(array))  # type: ignore[call-arg, arg-type]
+
+    def bind_output(self, i: int, array: np.ndarray) -> None:
+        """Write output ``i`` into ``array`` at every call."""
+        self._check(array, self.function.numel_out(i), f"output {i}")
+        self._bound["out", i] = array
+        self._buffer.set_res(i, memoryview(array))  # type: ignore[call-arg, arg-type]
+
+    def __call__(self) -> None:
+        """Evaluate: read the bound inputs, write the bound outputs."""
+        self._evaluate()
+
+    def _check(self, array: np.ndarray, size: int, what: str) -> None:
+        if array.dtype != np.float64 or not array.flags.c_contiguous or array.size != size:
+            raise IlcPinError(
+                f"{self.function.name()} {what} needs a contiguous float64 array of {size} "
+                f"entries, got {array.dtype} of shape {array.shape}"
+            )
+
+
 def _atomic_save(f: ca.Function, path: Path) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".casadi")
     os.close(fd)

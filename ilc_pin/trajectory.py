@@ -8,6 +8,7 @@ basis ``B(t)`` to predict, from the target impedance, how θ moves the arm.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from math import comb
 
 import numpy as np
@@ -227,3 +228,11 @@ class PointToPoint:
     def __call__(self, t: float) -> np.ndarray:
         """Position at time ``t``, shape (m,)."""
         return self.sample(np.array([t]))[0]
+
+
+def vectorised(trajectory: Callable[[float], np.ndarray]) -> Callable[[np.ndarray], np.ndarray]:
+    """A trajectory as a function of an array of times: its own ``sample`` if it has one."""
+    sample = getattr(trajectory, "sample", None)
+    if callable(sample):
+        return sample
+    return lambda times: np.array([trajectory(t) for t in times])

@@ -55,7 +55,7 @@ def test_square_jacobian_reduces_to_paper_eq_27(two_link, paper_impedance) -> No
         dq, f, x_r, x_a = rng.normal(size=(4, 2))
         ctrl.reset(q, dq)
         ctrl.x_a = x_a
-        tau = ctrl.step(0.0, q, dq, f, x_r)
+        tau = ctrl.tick(0.0, q, dq, f, x_r)
         # the paper's operational-space quantities, from Pinocchio's kinematics
         x = two_link.task_position(q) - ctrl.origin
         J = two_link.task_jacobian(q)
@@ -102,9 +102,9 @@ def test_bad_inputs_are_reported(two_link, paper_impedance) -> None:
             two_link, TargetImpedance.create(1, 11, 30, 3), two_link.inertial_parameters()
         )
     ctrl = two_link_controller(two_link, paper_impedance)
-    ctrl.step(0.5, Q0, np.zeros(2), np.zeros(2), np.zeros(2))
+    ctrl.tick(0.5, Q0, np.zeros(2), np.zeros(2), np.zeros(2))
     with pytest.raises(ilc_pin.IlcPinError, match="time went backwards"):
-        ctrl.step(0.4, Q0, np.zeros(2), np.zeros(2), np.zeros(2))
+        ctrl.tick(0.4, Q0, np.zeros(2), np.zeros(2), np.zeros(2))
 
 
 # ---------------------------------------------------------- closed loop
