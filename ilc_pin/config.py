@@ -133,6 +133,7 @@ KNOWN_KEYS: dict[str, dict[str, str]] = {
         "alpha": "number",
         "window": "number",
         "excitation_threshold": "number",
+        "excitation_check_period": "number",
         "rate": "number",
         "estimate_radius": "number",
     },
@@ -148,7 +149,7 @@ KNOWN_KEYS: dict[str, dict[str, str]] = {
         "upper": "point",
     },
     "sensor": {"noise_std": "number", "bias": "vector", "seed": "integer"},
-    "plant": {"mass_scale": "number", "friction": "vector"},
+    "plant": {"mass_scale": "number", "friction": "vector", "substeps": "integer"},
     "task_trajectory": {
         "start": "point",
         "end": "point",
@@ -374,6 +375,9 @@ class Scenario:
                 f"[plant] friction must be one number or {arm.nv} numbers, all >= 0; "
                 f"got {friction.tolist()}"
             )
+        substeps = plant_section.get("substeps", 1)
+        if substeps < 1:
+            raise ConfigError(f"[plant] substeps must be at least 1, got {substeps}")
         return Setup(
             scenario=self,
             arm=arm,
@@ -389,6 +393,7 @@ class Scenario:
             initial_estimate=estimate,
             true_arm=true_arm,
             friction=friction,
+            substeps=int(substeps),
         )
 
 
@@ -452,6 +457,7 @@ class Setup:
     structure, effort limits, and its initial estimate); ``true_arm`` and
     ``friction`` (viscous, per joint [N·m·s/rad]) are the plant's, which may
     differ from it (``[plant]`` section): the controller never sees them.
+    ``substeps`` is the plant's RK4 steps per control period.
     """
 
     scenario: Scenario
@@ -468,6 +474,7 @@ class Setup:
     initial_estimate: np.ndarray
     true_arm: Arm
     friction: np.ndarray
+    substeps: int = 1
 
     @property
     def origin(self) -> np.ndarray:

@@ -131,6 +131,7 @@ class TrialRunner:
                 sensor=s.sensor,
                 record_lyapunov=False,
                 friction=s.friction,
+                substeps=s.substeps,
             )
         rollout.meta.update(theta=[float(v) for v in theta])
         return self.outcome(theta, rollout)

@@ -1,0 +1,244 @@
+"""The compiled closed loop and ``controller.step`` compute the reference's trial, to 1e-9."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ilc_pin.config import Scenario, Setup
+from ilc_pin.environment import ForceSensor
+from ilc_pin.errors import IlcPinError
+from ilc_pin.fastpath import compiled_loop
+from ilc_pin.simulate import Rollout, plant_step, simulate
+
+ARRAYS = ("x", "xdot", "x_r", "x_t", "f_ext", "f_measured", "q", "dq", "tau", "eps", "psi")
+
+
+def assert_same_trial(reference: Rollout, compiled: Rollout, tol: float = 1e-9) -> None:
+    """Same length, status, reason, excitation and every recorded array to ``tol`` (relative)."""
+    assert (compiled.status, compiled.reason) == (reference.status, reference.reason)
+    assert len(compiled.t) == len(reference.t)
+    np.testing.assert_array_equal(compiled.t, reference.t)
+    np.testing.assert_array_equal(compiled.saturated, reference.saturated)
+    np.testing.assert_array_equal(compiled.sensor_fault, reference.sensor_fault)
+    for key in ARRAYS:
+        a, b = getattr(reference, key), getattr(compiled, key)
+        scale = 1.0 + np.max(np.abs(a)) if a.size else 1.0
+        assert np.max(np.abs(a - b), initial=0.0) <= tol * scale, key
+    if np.isnan(reference.T_e):
+        assert np.isnan(compiled.T_e)
+    else:
+        assert compiled.T_e == reference.T_e
+        assert np.max(np.abs(compiled.Q_e - reference.Q_e)) <= tol * np.max(np.abs(reference.Q_e))
+
+
+def trials(setup: Setup, theta: np.ndarray, engine: str, count: int, **options) -> list[Rollout]:
+    """``count`` trials in a row from one controller (the estimate carries over)."""
+    controller = setup.controller()
+    reference = setup.reference.at(theta)
+    kwargs = dict(task=setup.task, sensor=setup.sensor, friction=setup.friction) | options
+    return [
+        simulate(
+            setup.true_arm, controller, setup.environment, reference, setup.task.duration,
+            setup.q0, engine=engine, **kwargs,
+        )  # fmt: skip
+        for _ in range(count)
+    ]
+
+
+def test_paper_trials_match_the_reference() -> None:
+    """Scenario 1 (K_s = 100): the trial that reaches excitation, then one that starts excited."""
+    setup = Scenario.load("paper-s1-ks100").build()
+    theta = np.array([0.6, 0.4])
+    python = trials(setup, theta, "python", 2)
+    compiled = trials(setup, theta, "compiled", 2)
+    assert 0 < python[0].T_e < 4.0 and python[1].Q_e.size  # both regimes are exercised
+    for a, b in zip(python, compiled, strict=True):
+        assert a.status == "ok"
+        assert_same_trial(a, b)
+        assert b.meta["engine"] == "compiled (compiled)"
+    lyapunov = np.nanmax(np.abs(python[0].lyapunov - compiled[0].lyapunov))
+    assert lyapunov <= 1e-9 * np.nanmax(np.abs(python[0].lyapunov))
+
+
+def test_noise_bias_friction_and_heavier_links_match_the_reference() -> None:
+    """Every input of the plant and sensor: seeded noise drawn in the reference's order, too."""
+    setup = Scenario.load("paper-s1-ks500").with_overrides(
+        **{
+            "plant.mass_scale": 1.1,
+            "plant.friction": 0.05,
+            "sensor.noise_std": 0.2,
+            "sensor.bias": [0.05, -0.02],
+            "sensor.seed": 3,
+        }
+    ).build()
+    theta = np.array([0.3, 0.2])
+    a, b = trials(setup, theta, "python", 1)[0], trials(setup, theta, "compiled", 1)[0]
+    assert np.std(a.f_measured - a.f_ext) > 0.1  # the noise is really there
+    assert_same_trial(a, b)
+
+
+def test_a_failing_trial_fails_at_the_same_tick_with_the_same_message() -> None:
+    """θ₀ = [5, 3] with an unbounded estimate: the arm leaves its joint limits near t = 1 s."""
+    setup = (
+        Scenario.load("paper-s1-ks100")
+        .with_overrides(**{"controller.estimate_radius": 1e12})
+        .build()
+    )
+    a = trials(setup, setup.theta0, "python", 1, record_lyapunov=False)[0]
+    b = trials(setup, setup.theta0, "compiled", 1, record_lyapunov=False)[0]
+    assert a.status == "failed" and "left its limits" in a.reason and len(a.t) < 2000
+    assert_same_trial(a, b)
+
+
+def test_a_diverging_trial_agrees_until_it_turns_chaotic() -> None:
+    """θ₀ = [5, 3]: agreement to 1e-9 while the estimate doubles, until the torque saturates.
+
+    From then on the clipped torque and the estimate's bound switch on
+    round-off, which grows exponentially (the paths part by 1e-6 within
+    0.3 s); both trials are marked as not counting, which is all the
+    learner uses.
+    """
+    setup = Scenario.load("paper-s1-ks100").build()
+    a = trials(setup, setup.theta0, "python", 1, record_lyapunov=False)[0]
+    b = trials(setup, setup.theta0, "compiled", 1, record_lyapunov=False)[0]
+    assert a.failed and b.failed
+    k = int(np.flatnonzero(a.saturated)[0])  # the first saturated tick, near t = 0.7 s
+    assert k > 500 and np.linalg.norm(a.psi[k]) > 2 * np.linalg.norm(a.psi[0])
+    for key in ("q", "dq", "tau", "psi", "x"):
+        A, B = getattr(a, key)[:k], getattr(b, key)[:k]
+        assert np.max(np.abs(A - B)) <= 1e-9 * (1 + np.max(np.abs(A))), key
+
+
+def test_a_projected_estimate_is_degraded_in_both() -> None:
+    """A tight bound (ρ = 0.3 around Ψ̂₀) that the adaptation runs into in an ordinary trial."""
+    setup = Scenario.load("paper-s1-ks100").with_overrides(
+        **{"controller.estimate_radius": 0.3}
+    ).build()
+    theta = np.array([0.6, 0.4])
+    a = trials(setup, theta, "python", 1)[0]
+    b = trials(setup, theta, "compiled", 1)[0]
+    assert a.status == "degraded" and "bound" in a.reason
+    assert_same_trial(a, b)
+
+
+def test_uneven_check_period_and_window_match_the_reference() -> None:
+    """Checks every 15 ticks and a 0.5 s window: window samples go in one at a time."""
+    setup = Scenario.load("paper-s1-ks10").with_overrides(
+        **{"controller.excitation_check_period": 0.015, "controller.window": 0.5}
+    ).build()
+    theta = np.array([0.6, 0.4])
+    a = trials(setup, theta, "python", 1, record_lyapunov=False)[0]
+    b = trials(setup, theta, "compiled", 1, record_lyapunov=False)[0]
+    assert 0 < a.T_e < 4.0
+    assert_same_trial(a, b)
+
+
+def test_redundant_panda_matches_the_reference() -> None:
+    """7 joints, null-space posture, the wall: 1 s of the shipped panda-wall scenario."""
+    setup = Scenario.load("panda-wall").with_overrides(**{"task_trajectory.duration": 1.0}).build()
+    a = trials(setup, setup.theta0, "python", 1, record_lyapunov=False)[0]
+    b = trials(setup, setup.theta0, "compiled", 1, record_lyapunov=False)[0]
+    assert a.status == "ok" and np.max(np.abs(a.f_ext)) > 1.0  # it is pressing on the wall
+    assert_same_trial(a, b)
+
+
+def test_virtual_machine_fallback_computes_the_same() -> None:
+    """Without a compiler the step runs in CasADi's VM, tick by tick: same numbers."""
+    setup = Scenario.load("paper-s1-ks100").with_overrides(
+        **{"task_trajectory.duration": 0.4}
+    ).build()
+    controller = setup.controller()
+    loop = compiled_loop(controller, setup.true_arm, setup.environment, 1, backend="vm")
+    assert loop.backend == "vm"
+    theta = np.array([0.6, 0.4])
+    a = trials(setup, theta, "python", 1)[0]
+    from ilc_pin.fastpath import simulate_compiled
+
+    b = simulate_compiled(
+        setup.true_arm, setup.controller(), setup.environment, setup.reference.at(theta),
+        setup.task.duration, setup.q0, task=setup.task, backend="vm",
+    )  # fmt: skip
+    assert b.meta["engine"] == "compiled (vm)"
+    assert_same_trial(a, b)
+
+
+class NaNSensor(ForceSensor):
+    """A sensor that drops out: every 50th sample is NaN."""
+
+    def measure(self, f: np.ndarray) -> np.ndarray:
+        self.count = getattr(self, "count", 0) + 1
+        return np.full_like(f, np.nan) if self.count % 50 == 0 else f
+
+
+def test_what_has_no_compiled_form_takes_the_reference_path() -> None:
+    """A user callable environment or sensor: ``auto`` runs Python, ``compiled`` says why not."""
+    setup = Scenario.load("paper-s1-ks100").with_overrides(
+        **{"task_trajectory.duration": 0.2}
+    ).build()
+    theta = np.array([0.6, 0.4])
+    field = setup.environment
+
+    def user_field(x: np.ndarray, xdot: np.ndarray, t: float) -> np.ndarray:
+        return field.force(x, xdot, t)
+
+    controller = setup.controller()
+    reference = setup.reference.at(theta)
+    auto = simulate(setup.true_arm, controller, user_field, reference, 0.2, setup.q0)
+    assert "engine" not in auto.meta
+    with pytest.raises(IlcPinError, match="no CasADi form"):
+        simulate(setup.true_arm, controller, user_field, reference, 0.2, setup.q0, engine="compiled")
+    faulty = simulate(
+        setup.true_arm, setup.controller(), field, reference, 0.2, setup.q0, sensor=NaNSensor()
+    )
+    assert faulty.status == "degraded" and faulty.sensor_fault.sum() == 4
+    with pytest.raises(IlcPinError, match="not the plain ForceSensor"):
+        simulate(
+            setup.true_arm, controller, field, reference, 0.2, setup.q0, sensor=NaNSensor(),
+            engine="compiled",
+        )  # fmt: skip
+
+
+@pytest.mark.parametrize("name", ["paper-s1-ks100", "panda-wall"])
+def test_fixed_rate_step_matches_tick(name: str) -> None:
+    """``controller.step(q, q̇, f)`` after ``start`` equals ``tick(t, q, q̇, f, x_r(t))``, 1500 ticks.
+
+    The 2-link arm reaches excitation within them, so both compiled updates
+    (with and without the regression filters) are compared.
+    """
+    setup = Scenario.load(name).build()
+    theta = np.array([0.6, 0.4]) if setup.arm.nv == 2 else setup.theta0
+    reference = setup.reference.at(theta)
+    ticked, stepped = setup.controller(), setup.controller()
+    arm, q, dq = setup.true_arm, setup.q0.copy(), np.zeros(setup.arm.nv)
+    ticked.reset(q, dq)
+    stepped.start(q, dq, reference)
+    dt = ticked.dt
+
+    def external(q_: np.ndarray, dq_: np.ndarray, t_: float) -> np.ndarray:
+        x, J = arm.task_position_and_jacobian(q_)
+        return J.T @ setup.environment.force(x - ticked.origin, J @ dq_, t_)
+
+    worst = 0.0
+    for k in range(1500):  # the closed loop of the reference tick, with the step alongside
+        t = k * dt
+        x, J = arm.task_position_and_jacobian(q)
+        f = setup.environment.force(x - ticked.origin, J @ dq, t)
+        tau = ticked.tick(t, q, dq, f, reference(t))
+        worst = max(
+            worst,
+            np.max(np.abs(tau - stepped.step(q, dq, f))) / (1 + np.max(np.abs(tau))),
+            np.max(np.abs(ticked.psi - stepped.psi)) / (1 + np.max(np.abs(ticked.psi))),
+            np.max(np.abs(ticked.eps - stepped.eps)),
+        )
+        q, dq = plant_step(arm, q, dq, tau, t, dt, external)
+    assert worst < 1e-9
+    if name == "paper-s1-ks100":
+        assert ticked.excitation is not None and stepped.excitation is not None
+        assert stepped.excitation.T_e == ticked.excitation.T_e
+
+
+def test_step_before_start_is_a_clear_error() -> None:
+    controller = Scenario.load("paper-s1-ks100").build().controller()
+    with pytest.raises(IlcPinError, match="start"):
+        controller.step(np.zeros(2), np.zeros(2), np.zeros(2))
