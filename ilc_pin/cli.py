@@ -137,6 +137,7 @@ def _run(args: argparse.Namespace) -> int:
                 on_trial=on_trial,
                 viewer=not args.no_viewer_html,
                 setup=setup,
+                workers=args.workers,
             )
         finally:
             bar.close()
@@ -345,6 +346,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--plant", choices=["arm", "ideal"], help="true arm or ideal impedance")
     run.add_argument("--out", help="results folder (default: results/SCENARIO)")
     run.add_argument("--resume", metavar="DIR", help="continue the run in DIR")
+    run.add_argument(
+        "--workers",
+        type=int,
+        help="processes for the trials of one proposal (default: the cores, once trials are slow)",
+    )
     run.add_argument("--view", action="store_true", help="animate each trial in a Meshcat viewer")
     run.add_argument(
         "--no-viewer-html", action="store_true", help="do not write viewer.html into the results"

@@ -96,7 +96,7 @@ def reproduce(
 
             out = folder / case / learner
             resume = (out / "summary.json").exists()
-            run(scenario, out, resume=resume, on_trial=callback, plots=plots)
+            run(scenario, out, resume=resume, on_trial=callback, plots=plots, workers=1)
     else:
         tasks = [
             (key, (scenario.data, str(folder / key[0] / key[1]), plots, True))

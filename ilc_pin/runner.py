@@ -7,6 +7,12 @@ Results folder::
     *.png               the paper's figures (see :mod:`ilc_pin.plots`)
     viewer.html         a 3D replay that opens in a browser without a server
 
+The trials of one proposal of the learner (finite-difference probes, the
+paper law's two candidate rates) all start from the controller state the
+proposal found, so they can run at once on as many processes (``workers``);
+the run then continues from the state left by the proposal's last trial that
+counts. The results therefore do not depend on the number of workers.
+
 The summary is rewritten after every trial, so a killed run keeps every
 finished trial. ``resume`` replays the finished trials into a fresh learner
 and controller (both are deterministic: the same outcomes give the same next
@@ -17,8 +23,12 @@ an uninterrupted run.
 from __future__ import annotations
 
 import json
+import multiprocessing
+import os
 import platform
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -157,6 +167,97 @@ class TrialRunner:
             excitation = Excitation(rollout.T_e, rollout.Q_e, rollout.r_e)
         self.controller.restore((rollout.psi[-1].copy(), excitation))
 
+    def snapshot(self) -> tuple | None:
+        """The controller state trials start from (None on the ideal plant)."""
+        return None if self.controller is None else self.controller.snapshot()
+
+    def batch(
+        self, thetas: np.ndarray, start: tuple | None, pool: TrialPool | None = None
+    ) -> Iterator[TrialOutcome]:
+        """Trials of one proposal, each from the controller state ``start``, in order.
+
+        Args:
+            thetas: Parameters, shape (k, n_θ).
+            start: :meth:`snapshot` from before the proposal.
+            pool: Processes to run them on; None runs them here, one by one.
+
+        Yields:
+            Each trial's outcome as soon as it and the ones before it are done.
+            The controller is left at ``start``: see :meth:`continue_after`.
+        """
+        if pool is not None and len(thetas) > 1:
+            for theta, rollout in zip(thetas, pool.trials(thetas, start), strict=True):
+                rollout.meta.update(theta=[float(v) for v in theta])
+                yield self.outcome(theta, rollout)
+            return
+        for theta in thetas:
+            if self.controller is not None and start is not None:
+                self.controller.restore(start)
+            yield self(theta)
+        if self.controller is not None and start is not None:
+            self.controller.restore(start)
+
+    def continue_after(self, start: tuple | None, outcomes: list[TrialOutcome]) -> None:
+        """Leave the controller as the last trial of ``outcomes`` that counts left it."""
+        if self.controller is None or start is None:
+            return
+        self.controller.restore(start)
+        for outcome in outcomes:
+            if outcome.rollout is not None:
+                self.restore_after(outcome.rollout)
+
+
+class TrialPool:
+    """Processes that run trials of one scenario (see :meth:`TrialRunner.batch`).
+
+    Each process builds the scenario once and keeps its controller; a trial
+    restores the estimate it is sent, so it computes what the parent would.
+
+    Args:
+        scenario: The scenario.
+        plant: ``"arm"`` or ``"ideal"``.
+        workers: Number of processes.
+    """
+
+    def __init__(self, scenario: Scenario, plant: str, workers: int):
+        self.workers = workers
+        self._executor = ProcessPoolExecutor(
+            workers,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_start_trial_worker,
+            initargs=(scenario.data, plant),
+        )
+
+    def trials(self, thetas: np.ndarray, start: tuple | None) -> Iterator[Rollout]:
+        """The rollouts of trials at ``thetas``, each from ``start``, in order."""
+        return self._executor.map(_worker_trial, [(theta, start) for theta in thetas])
+
+    def close(self) -> None:
+        """Stop the processes."""
+        self._executor.shutdown(cancel_futures=True)
+
+
+_WORKER_RUNNER: TrialRunner | None = None
+
+
+def _start_trial_worker(data: dict, plant: str) -> None:
+    global _WORKER_RUNNER
+    _WORKER_RUNNER = TrialRunner(Scenario.from_dict(data).build(), plant)
+
+
+def _worker_trial(task: tuple[np.ndarray, tuple | None]) -> Rollout:
+    theta, start = task
+    assert _WORKER_RUNNER is not None
+    if _WORKER_RUNNER.controller is not None and start is not None:
+        _WORKER_RUNNER.controller.restore(start)
+    rollout = _WORKER_RUNNER(theta).rollout
+    assert rollout is not None
+    return rollout
+
+
+SLOW_TRIAL = 0.3
+"""A trial slower than this [s] makes ``workers=None`` start processes for proposals."""
+
 
 @dataclass
 class RunResult:
@@ -186,6 +287,7 @@ def run(
     plots: bool = True,
     viewer: bool = True,
     setup: Setup | None = None,
+    workers: int | None = None,
 ) -> RunResult:
     """Run (or resume) a scenario's learning, writing the results folder trial by trial.
 
@@ -198,7 +300,13 @@ def run(
         plots: Write the PNG figures at the end.
         viewer: Write ``viewer.html`` (a Meshcat replay, see :mod:`ilc_pin.viz`) at the end.
         setup: ``scenario.build()``, if the caller has already built it.
+        workers: Processes for the trials of one proposal. None: the
+            machine's cores, once a trial has taken more than
+            :data:`SLOW_TRIAL` (fast trials are cheaper here than shipped to
+            another process); 1: all trials in this process.
     """
+    if workers is not None and workers < 1:
+        raise ConfigError(f"workers must be at least 1, got {workers}")
     folder = Path(folder)
     trials_dir = folder / "trials"
     summary_path = folder / "summary.json"
@@ -224,10 +332,18 @@ def run(
     runner = TrialRunner(setup, options["plant"])
     learner = make_learner(setup)
     replay = [Rollout.load(p) for p in done]
+    outcomes: list[TrialOutcome] = []
+    pool: TrialPool | None = None
+    slowest = 0.0
 
-    def evaluate(theta: np.ndarray) -> TrialOutcome:
-        index = len(outcomes)
-        if index < len(replay):
+    def evaluate(batch: np.ndarray) -> list[TrialOutcome]:
+        nonlocal pool, slowest
+        start = runner.snapshot()
+        results: list[TrialOutcome] = []
+        for theta in batch:  # trials already on disk
+            index = len(outcomes)
+            if index >= len(replay):
+                break
             rollout = replay[index]
             recorded = np.array(rollout.meta["theta"])
             if not np.allclose(recorded, theta, rtol=0, atol=1e-12):
@@ -236,18 +352,30 @@ def run(
                     f"learner now proposes {theta.tolist()}; the folder does not belong to "
                     "this run"
                 )
-            runner.restore_after(rollout)
-            outcome = runner.outcome(theta, rollout)
-        else:
-            outcome = runner(theta)
+            results.append(runner.outcome(theta, rollout))
+            outcomes.append(results[-1])
+        fresh = batch[len(results) :]
+        wanted = workers if workers is not None else (os.cpu_count() or 1)
+        if pool is None and len(fresh) > 1 and wanted > 1:
+            if workers is not None or slowest > SLOW_TRIAL:
+                pool = TrialPool(scenario, options["plant"], min(wanted, len(fresh)))
+        clock = time.perf_counter()
+        for outcome in runner.batch(fresh, start, pool):
             assert outcome.rollout is not None
-            outcome.rollout.save(trials_dir / f"{index:03d}.npz")
-        outcomes.append(outcome)
-        write_summary(summary_path, scenario, outcomes)
-        return outcome
+            outcome.rollout.save(trials_dir / f"{len(outcomes):03d}.npz")
+            outcomes.append(outcome)
+            results.append(outcome)
+            write_summary(summary_path, scenario, outcomes)
+        if len(fresh):
+            slowest = max(slowest, (time.perf_counter() - clock) / len(fresh))
+        runner.continue_after(start, results)
+        return results
 
-    outcomes: list[TrialOutcome] = []
-    history = learn(learner, evaluate, int(options["trials"]), on_trial=on_trial)
+    try:
+        history = learn(learner, None, int(options["trials"]), on_trial=on_trial, batch=evaluate)
+    finally:
+        if pool is not None:
+            pool.close()
     summary = write_summary(summary_path, scenario, outcomes, finished=True)
     if plots:
         from .plots import write_figures

@@ -274,7 +274,8 @@ def run_point(data: dict[str, Any], folder: str, plots: bool, viewer: bool) -> d
     error_file = out / "error.txt"
     try:
         scenario = Scenario.from_dict(data)
-        run(scenario, out, resume=(out / "summary.json").is_file(), plots=plots, viewer=viewer)
+        resume = (out / "summary.json").is_file()
+        run(scenario, out, resume=resume, plots=plots, viewer=viewer, workers=1)  # runs in parallel
         error_file.unlink(missing_ok=True)
         return read_run(out)
     except Exception as e:  # noqa: BLE001 - a failed run must not stop the sweep

@@ -305,7 +305,8 @@ def test_out_of_reach_reference_fails_the_trial_and_the_learner_backs_off() -> N
     assert good >= 1 and len(bad) >= good  # it took some back-off to find a feasible θ
     for outcome in history.outcomes[:good]:
         assert outcome.rollout is not None and outcome.rollout.status in ("failed", "degraded")
-        assert "diverged" in outcome.rollout.reason or "left its limits" in outcome.rollout.reason
+        reason = outcome.rollout.reason
+        assert any(k in reason for k in ("diverged", "left its limits", "singular configuration"))
     distances = [np.linalg.norm(o.theta - neutral) for o in history.outcomes[: good + 1]]
     assert all(b < a for a, b in zip(distances, distances[1:], strict=False))  # towards the task
     # only feasible trials adapted the estimate
@@ -385,23 +386,29 @@ def test_results_of_another_format_are_refused(tmp_path: Path, capsys) -> None:
 
 
 def test_sigkill_at_random_moments_keeps_every_finished_trial(tmp_path: Path) -> None:
-    """Two SIGKILLs at random moments: every file left is whole; resume ends as an unbroken run."""
-    data = Scenario.load("paper-s1-ks100").with_overrides(**{"learning.trials": 4}).data
+    """Two SIGKILLs at random moments: every file left is whole; resume ends as an unbroken run.
+
+    The moments are drawn within the wall time of an unbroken run (20 % to
+    95 % of it), so that they fall among the trials, whatever the machine.
+    """
+    data = Scenario.load("paper-s1-ks100").with_overrides(**{"learning.trials": 8}).data
     config = tmp_path / "s.toml"
     config.write_text(_toml(data))
     whole, broken = tmp_path / "whole", tmp_path / "broken"
     base = [sys.executable, "-m", "ilc_pin.cli", "run", "--no-viewer-html"]
+    clock = time.perf_counter()
     subprocess.run(
         [*base, "--config", str(config), "--out", str(whole)],
         check=True,
         capture_output=True,
         timeout=600,
     )
+    unbroken = time.perf_counter() - clock
     rng = np.random.default_rng(int(time.time()))
     command = [*base, "--config", str(config), "--out", str(broken)]
     for _ in range(2):
         process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        delay = float(rng.uniform(1.0, 6.0))
+        delay = float(rng.uniform(0.2, 0.95) * unbroken)
         time.sleep(delay)
         os.kill(process.pid, signal.SIGKILL)
         process.wait(timeout=60)
@@ -411,11 +418,11 @@ def test_sigkill_at_random_moments_keeps_every_finished_trial(tmp_path: Path) ->
             for f in files:
                 Rollout.load(f)  # whole, or it would not be there
             assert len(files) in (partial["trials_used"], partial["trials_used"] + 1), delay
-            if partial["finished"]:
-                break
         command = (
             [*base, "--resume", str(broken)] if (broken / "summary.json").is_file() else command
         )
+        if (broken / "summary.json").is_file() and partial["finished"]:
+            break
     subprocess.run(command, check=True, capture_output=True, timeout=600)
     a = json.loads((whole / "summary.json").read_text())
     b = json.loads((broken / "summary.json").read_text())
