@@ -115,3 +115,35 @@ def test_reproduce_writes_a_report_that_checks_the_claims(tmp_path: Path) -> Non
     centre = np.array([-0.1, 0.25])
     burst = 100.0 * (0.3 - np.linalg.norm(centre))
     assert f"| {burst:.3f} |" in text
+
+
+def test_parallel_trials_give_the_serial_run(tmp_path: Path, monkeypatch) -> None:
+    """Probes of one proposal on 2 processes: the same summary, trial for trial, as 1 process."""
+    import ilc_pin.runner as runner_module
+
+    scenario = Scenario.load("paper-s1-ks100").with_overrides(
+        **{"learning.trials": 7, "reference.theta0": [0.6, 0.4]}
+    )
+    pools: list[int] = []
+    original = runner_module.TrialPool.__init__
+
+    def counting(self, scenario, plant, workers) -> None:  # noqa: ANN001
+        pools.append(workers)
+        original(self, scenario, plant, workers)
+
+    monkeypatch.setattr(runner_module.TrialPool, "__init__", counting)
+    serial = run(scenario, tmp_path / "serial", plots=False, viewer=False, workers=1)
+    assert pools == []
+    parallel = run(scenario, tmp_path / "parallel", plots=False, viewer=False, workers=2)
+    assert pools == [2]  # the trust-region probes (two at once) went to the pool
+    sizes = {len(o.rollout.t) for o in parallel.history.outcomes if o.rollout is not None}
+    assert sizes == {4001}
+    assert serial.summary["trials"] == parallel.summary["trials"]
+    assert serial.summary["best"] == parallel.summary["best"]
+    # trials 2 and 3 are the two probes of one proposal: they start from the same estimate,
+    # which trial 1 left; trial 3 does not start from what trial 2 left
+    trials = [Rollout.load(p) for p in sorted((tmp_path / "parallel" / "trials").glob("*.npz"))]
+    assert trials[2].meta["theta"] != trials[3].meta["theta"]
+    np.testing.assert_array_equal(trials[2].psi[0], trials[1].psi[-1])
+    np.testing.assert_array_equal(trials[3].psi[0], trials[1].psi[-1])
+    assert not np.array_equal(trials[3].psi[0], trials[2].psi[-1])
