@@ -607,7 +607,7 @@ class AdaptiveImpedanceController:
         if self.excitation is None or self.gains.K2 == 0:
             self.psi = self.project(rhs)
             return
-        if self._implicit is None or self._implicit[0] != dt:
+        if self._implicit is None or abs(self._implicit[0] - dt) > 1e-12 * dt:
             gain = self.gains.K2 * self.adaptation[:, None]
             A = np.eye(self.r) + dt * gain * self.excitation.Q_e
             self._implicit = (dt, np.linalg.inv(A), dt * gain[:, 0] * self.excitation.r_e)
@@ -845,9 +845,43 @@ class AdaptiveImpedanceController:
         if t >= self._next_check - _TIME_TOLERANCE:
             self._next_check += self.gains.excitation_check_period
             Q = self._window.Q
-            if _lambda_min(Q) >= self.gains.excitation_threshold:
+            if _excited(Q, self.gains.excitation_threshold):
                 self.excitation = Excitation(t - self._t0, Q.copy(), self._window.r.copy())
                 self._implicit = None
+
+    def window_blocks(self) -> tuple[int, bool]:
+        """How compiled ticks feed the window: ``(ticks per block, whole blocks?)``.
+
+        A block ends at every excitation check; when the check period is a
+        whole number of ticks that divides the window, the window takes each
+        block's sums at once (:meth:`record_regression_rows`), else tick by tick.
+        """
+        ticks = self.gains.excitation_check_period / self.dt
+        if abs(ticks - round(ticks)) > 1e-9 or round(ticks) < 1:
+            return 1, False
+        stride = int(round(ticks))
+        return stride, self._window.length % stride == 0
+
+    def record_regression_rows(self, times: np.ndarray, rows: np.ndarray, whole: bool) -> None:
+        """Window samples of consecutive compiled ticks, from their ``regression`` outputs.
+
+        Args:
+            times: Tick times [s], (k,).
+            rows: One ``regression`` output ``[vec W, y]`` per tick, (k, n·r + n).
+            whole: Push the ticks as one block (see :meth:`window_blocks`).
+        """
+        n, r, dt = self.n, self.r, self.dt
+        count = len(rows)
+        W = rows[:, : n * r].reshape(count, r, n)  # Wᵀ of each tick (W is stored column-major)
+        y = rows[:, n * r :]
+        if whole:
+            A = W.transpose(1, 0, 2).reshape(r, count * n)
+            self.record_regression(
+                times[-1], dt * (A @ A.T), dt * np.einsum("krn,kn->r", W, y), count
+            )
+            return
+        for i in range(count):
+            self.record_regression(times[i], dt * (W[i] @ W[i].T), dt * (W[i] @ y[i]))
 
     @property
     def prediction_error(self) -> np.ndarray:
@@ -863,7 +897,12 @@ class AdaptiveImpedanceController:
 
 
 class _FixedRateRun:
-    """The compiled loop behind :meth:`AdaptiveImpedanceController.step`."""
+    """The compiled loop behind :meth:`AdaptiveImpedanceController.step`.
+
+    Before excitation, each tick's window sample goes into a buffer that is
+    pushed into the window as one block at each excitation check (see
+    :meth:`AdaptiveImpedanceController.window_blocks`).
+    """
 
     block = 1000  # reference samples computed at a time
 
@@ -880,14 +919,18 @@ class _FixedRateRun:
         self._samples = np.zeros((0, controller.m))
         self._first = 0
         n, m, r = controller.n, controller.m, controller.r
-        self.inputs = [np.zeros(1), np.zeros(n), np.zeros(n), np.zeros(m), np.zeros(m)]
+        self.t, self.q, self.dq = np.zeros(1), np.zeros(n), np.zeros(n)
+        self.f, self.x_r = np.zeros(m), np.zeros(m)
         self.tau = np.zeros(n)
         self.record = np.zeros(record_layout(n, m, r).size)
         self.regression = np.zeros(n * r + n)
         self._slices = record_layout(n, m, r).slices
         self._kernels: dict[bool, tuple[Kernel, np.ndarray, np.ndarray]] = {}
         self.params = np.zeros(0)
-        self.excited = controller.excitation is not None
+        self.stride, self.whole = controller.window_blocks()
+        self.rows = np.zeros((self.stride, n * r + n))
+        self.times = np.zeros(self.stride)
+        self.buffered = 0
 
     def _kernel(self, regression: bool) -> tuple[Kernel, np.ndarray, np.ndarray]:
         """The update kernel with its state buffers (in, out), bound."""
@@ -895,9 +938,8 @@ class _FixedRateRun:
             kernel = Kernel(self.c.update_function(regression))
             size = state_layout(self.c.n, self.c.m, self.c.r, regression).size
             state_in, state_out = np.zeros(size), np.zeros(size)
-            for i, a in enumerate(self.inputs):
+            for i, a in enumerate((self.t, self.q, self.dq, self.f, self.x_r, state_in)):
                 kernel.bind_input(i, a)
-            kernel.bind_input(5, state_in)
             kernel.bind_input(6, self.params)
             kernel.bind_output(0, state_out)
             kernel.bind_output(1, self.tau)
@@ -923,37 +965,45 @@ class _FixedRateRun:
             tau = c.tick(t, q, dq, f_ext, x_r)
             self.params = c.parameter_vector()
             self._kernels.clear()
-            self._state = c.state_vector(regression=not self.excited)
+            self._state = c.state_vector(regression=c.excitation is None)
             return tau
         regression = c.excitation is None
-        if regression != (not self.excited):  # excitation reached at the last tick
-            self.excited = True
-            self.params[:] = c.parameter_vector()
+        if not regression and self._state.size != state_layout(c.n, c.m, c.r, False).size:
+            self.params[:] = c.parameter_vector()  # excitation reached at the last check
             self._state = self._state[: state_layout(c.n, c.m, c.r, False).size].copy()
         kernel, state_in, state_out = self._kernel(regression)
         state_in[:] = self._state
-        self.inputs[0][0] = t
-        self.inputs[1][:] = q
-        self.inputs[2][:] = dq
-        self.inputs[3][:] = f_ext
-        self.inputs[4][:] = x_r
+        self.t[0] = t
+        self.q[:] = q
+        self.dq[:] = dq
+        self.f[:] = f_ext
+        self.x_r[:] = x_r
         kernel()
         self._state = state_out
-        R, sl = self.record, self._slices
-        c.psi = R[sl["psi"]].copy()
-        c.eps, c.s = R[sl["eps"]].copy(), R[sl["s"]].copy()
-        c.x, c.xdot = R[sl["x"]].copy(), R[sl["dx"]].copy()
-        c.saturated = bool(R[sl["saturated"]][0])
-        c.sensor_fault = bool(R[sl["sensor_fault"]][0])
-        c.projected += int(R[sl["projected"]][0])
+        R, sl = self.record.copy(), self._slices  # attributes are views of this copy
+        c.psi, c.eps, c.s, c.x, c.xdot = (R[sl[k]] for k in ("psi", "eps", "s", "x", "dx"))
+        c.saturated = R[sl["saturated"]][0] > 0.5
+        c.sensor_fault = R[sl["sensor_fault"]][0] > 0.5
+        c.projected += R[sl["projected"]][0] > 0.5
         c.tau = self.tau.copy()
         c._t = t
         if regression:
-            n, r = c.n, c.r
-            W = self.regression[: n * r].reshape(r, n).T
-            y = self.regression[n * r :]
-            c.record_regression(t, c.dt * (W.T @ W), c.dt * (W.T @ y))
-        return self.tau.copy()
+            self.rows[self.buffered] = self.regression
+            self.times[self.buffered] = t
+            self.buffered += 1
+            if self.buffered == self.stride:
+                c.record_regression_rows(self.times, self.rows, self.whole)
+                self.buffered = 0
+        return c.tau
+
+
+def _excited(Q: np.ndarray, threshold: float) -> bool:
+    """``λ_min(Q) ≥ λ̄`` (eq. 31), as ``Q − λ̄ I`` having a Cholesky factor (cheaper than eigh)."""
+    try:
+        np.linalg.cholesky(0.5 * (Q + Q.T) - threshold * np.eye(len(Q)))
+    except np.linalg.LinAlgError:
+        return False
+    return True
 
 
 def _lambda_min(Q: np.ndarray) -> float:

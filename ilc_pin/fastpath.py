@@ -550,10 +550,7 @@ def _run_stretches(
         )
     )
     z = np.concatenate([rows[0, :n], rows[0, n : 2 * n], controller.state_vector(regression)])
-    check_ticks = controller.gains.excitation_check_period / dt
-    aligned = abs(check_ticks - round(check_ticks)) < 1e-9 and round(check_ticks) >= 1
-    stride = int(round(check_ticks)) if aligned else 1
-    blocks = aligned and controller._window.length % stride == 0
+    stride, whole = controller.window_blocks()
     regression_rows = np.zeros((stride, n * r + n))
     lean = loop.layouts[False].record
     limits = (arm.lower_limit, arm.upper_limit)
@@ -578,19 +575,9 @@ def _run_stretches(
             t = ticks[k + bad, 0]
             return "failed", f"t = {t:.3f} s: {problem}", k + bad
         if regression:
-            W = regression_rows[:count, : n * r].reshape(count, r, n)  # rows of Wᵀ per tick
-            y = regression_rows[:count, n * r :]
-            A = W.transpose(1, 0, 2).reshape(r, count * n)
-            dQ, dr = dt * (A @ A.T), dt * np.einsum("krn,kn->r", W, y)
-            t_end = ticks[k + count - 1, 0]
-            if blocks:
-                controller.record_regression(t_end, dQ, dr, count)
-            else:
-                for i in range(count):
-                    Wi = W[i]
-                    controller.record_regression(
-                        ticks[k + i, 0], dt * (Wi @ Wi.T), dt * (Wi @ y[i])
-                    )
+            controller.record_regression_rows(
+                ticks[k : k + count, 0], regression_rows[:count], whole
+            )
         k += count
     projected = int(np.sum(rows[1:, lean.slices["projected"]]))
     controller.load_state(
