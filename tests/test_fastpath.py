@@ -39,8 +39,14 @@ def trials(setup: Setup, theta: np.ndarray, engine: str, count: int, **options) 
     kwargs = dict(task=setup.task, sensor=setup.sensor, friction=setup.friction) | options
     return [
         simulate(
-            setup.true_arm, controller, setup.environment, reference, setup.task.duration,
-            setup.q0, engine=engine, **kwargs,
+            setup.true_arm,
+            controller,
+            setup.environment,
+            reference,
+            setup.task.duration,
+            setup.q0,
+            engine=engine,
+            **kwargs,
         )  # fmt: skip
         for _ in range(count)
     ]
@@ -63,15 +69,19 @@ def test_paper_trials_match_the_reference() -> None:
 
 def test_noise_bias_friction_and_heavier_links_match_the_reference() -> None:
     """Every input of the plant and sensor: seeded noise drawn in the reference's order, too."""
-    setup = Scenario.load("paper-s1-ks500").with_overrides(
-        **{
-            "plant.mass_scale": 1.1,
-            "plant.friction": 0.05,
-            "sensor.noise_std": 0.2,
-            "sensor.bias": [0.05, -0.02],
-            "sensor.seed": 3,
-        }
-    ).build()
+    setup = (
+        Scenario.load("paper-s1-ks500")
+        .with_overrides(
+            **{
+                "plant.mass_scale": 1.1,
+                "plant.friction": 0.05,
+                "sensor.noise_std": 0.2,
+                "sensor.bias": [0.05, -0.02],
+                "sensor.seed": 3,
+            }
+        )
+        .build()
+    )
     theta = np.array([0.3, 0.2])
     a, b = trials(setup, theta, "python", 1)[0], trials(setup, theta, "compiled", 1)[0]
     assert np.std(a.f_measured - a.f_ext) > 0.1  # the noise is really there
@@ -112,9 +122,11 @@ def test_a_diverging_trial_agrees_until_it_turns_chaotic() -> None:
 
 def test_a_projected_estimate_is_degraded_in_both() -> None:
     """A tight bound (ρ = 0.3 around Ψ̂₀) that the adaptation runs into in an ordinary trial."""
-    setup = Scenario.load("paper-s1-ks100").with_overrides(
-        **{"controller.estimate_radius": 0.3}
-    ).build()
+    setup = (
+        Scenario.load("paper-s1-ks100")
+        .with_overrides(**{"controller.estimate_radius": 0.3})
+        .build()
+    )
     theta = np.array([0.6, 0.4])
     a = trials(setup, theta, "python", 1)[0]
     b = trials(setup, theta, "compiled", 1)[0]
@@ -124,9 +136,11 @@ def test_a_projected_estimate_is_degraded_in_both() -> None:
 
 def test_uneven_check_period_and_window_match_the_reference() -> None:
     """Checks every 15 ticks and a 0.5 s window: window samples go in one at a time."""
-    setup = Scenario.load("paper-s1-ks10").with_overrides(
-        **{"controller.excitation_check_period": 0.015, "controller.window": 0.5}
-    ).build()
+    setup = (
+        Scenario.load("paper-s1-ks10")
+        .with_overrides(**{"controller.excitation_check_period": 0.015, "controller.window": 0.5})
+        .build()
+    )
     theta = np.array([0.6, 0.4])
     a = trials(setup, theta, "python", 1, record_lyapunov=False)[0]
     b = trials(setup, theta, "compiled", 1, record_lyapunov=False)[0]
@@ -145,9 +159,9 @@ def test_redundant_panda_matches_the_reference() -> None:
 
 def test_virtual_machine_fallback_computes_the_same() -> None:
     """Without a compiler the step runs in CasADi's VM, tick by tick: same numbers."""
-    setup = Scenario.load("paper-s1-ks100").with_overrides(
-        **{"task_trajectory.duration": 0.4}
-    ).build()
+    setup = (
+        Scenario.load("paper-s1-ks100").with_overrides(**{"task_trajectory.duration": 0.4}).build()
+    )
     controller = setup.controller()
     loop = compiled_loop(controller, setup.true_arm, setup.environment, 1, backend="vm")
     assert loop.backend == "vm"
@@ -173,9 +187,9 @@ class NaNSensor(ForceSensor):
 
 def test_what_has_no_compiled_form_takes_the_reference_path() -> None:
     """A user callable environment or sensor: ``auto`` runs Python, ``compiled`` says why not."""
-    setup = Scenario.load("paper-s1-ks100").with_overrides(
-        **{"task_trajectory.duration": 0.2}
-    ).build()
+    setup = (
+        Scenario.load("paper-s1-ks100").with_overrides(**{"task_trajectory.duration": 0.2}).build()
+    )
     theta = np.array([0.6, 0.4])
     field = setup.environment
 
@@ -187,7 +201,9 @@ def test_what_has_no_compiled_form_takes_the_reference_path() -> None:
     auto = simulate(setup.true_arm, controller, user_field, reference, 0.2, setup.q0)
     assert "engine" not in auto.meta
     with pytest.raises(IlcPinError, match="no CasADi form"):
-        simulate(setup.true_arm, controller, user_field, reference, 0.2, setup.q0, engine="compiled")
+        simulate(
+            setup.true_arm, controller, user_field, reference, 0.2, setup.q0, engine="compiled"
+        )
     faulty = simulate(
         setup.true_arm, setup.controller(), field, reference, 0.2, setup.q0, sensor=NaNSensor()
     )
