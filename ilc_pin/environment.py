@@ -8,6 +8,13 @@ so that many trials of the ideal plant run at once. Positions are in the
 task frame of the simulation (the paper uses the end-effector position at
 ``q(0)`` as origin).
 
+The built-in fields also have a CasADi form, :meth:`Environment.symbolic_force`,
+for a simulation compiled into one symbolic function: it takes the field's
+numbers (:meth:`Environment.parameter_vector`) as a symbolic input, so a
+function built once for a structure (:attr:`Environment.symbolic_key`) serves
+every stiffness, radius or position of a sweep. User callables have no such
+form (:attr:`Environment.supports_symbolic` is False).
+
 A :class:`ForceSensor` turns the true force into the measured one (bias and
 seeded Gaussian noise); the plant always feels the true force.
 """
@@ -19,15 +26,22 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 
+import casadi as ca
 import numpy as np
 
 from .errors import IlcPinError
 
 
 class Environment(ABC):
-    """A task-space force field ``f(x, ẋ, t)`` acting on the first ``dim`` coordinates."""
+    """A task-space force field ``f(x, ẋ, t)`` acting on the first ``dim`` coordinates.
+
+    Attributes:
+        dim: Number of task coordinates the field acts on (2 or 3).
+        supports_symbolic: True if :meth:`symbolic_force` is available.
+    """
 
     dim: int
+    supports_symbolic: bool = False
 
     @abstractmethod
     def position_force(self, p: np.ndarray, pdot: np.ndarray, t: float) -> np.ndarray:
@@ -49,9 +63,86 @@ class Environment(ABC):
         )
         return f
 
+    @property
+    def symbolic_key(self) -> str:
+        """What a symbolic function of this field depends on: its class and ``dim``.
+
+        Two fields with the same key differ only in :meth:`parameter_vector`.
+
+        Raises:
+            IlcPinError: If the field has no symbolic form.
+        """
+        self._require_symbolic()
+        return f"{type(self).__name__}-{self.dim}d"
+
+    def parameter_vector(self) -> np.ndarray:
+        """The field's numbers, in the order :meth:`symbolic_force` reads them, shape (k,).
+
+        Raises:
+            IlcPinError: If the field has no symbolic form.
+        """
+        raise self._not_symbolic()
+
+    def symbolic_position_force(self, p: ca.SX, pdot: ca.SX, params: ca.SX) -> ca.SX:
+        """CasADi force on a position ``p`` (shape (dim,)) moving at ``ṗ`` [N], shape (dim,).
+
+        Args:
+            p: Position [m], shape (dim,).
+            pdot: Velocity [m/s], shape (dim,).
+            params: Field numbers, laid out as :meth:`parameter_vector`.
+
+        Raises:
+            IlcPinError: If the field has no symbolic form.
+        """
+        raise self._not_symbolic()
+
+    def symbolic_force(self, x: ca.SX, xdot: ca.SX, params: ca.SX) -> ca.SX:
+        """The CasADi counterpart of :meth:`force`, for one state (no time dependence).
+
+        Args:
+            x: Task coordinates, shape (m,) with ``m >= dim``.
+            xdot: Task velocity, shape (m,).
+            params: Symbolic field numbers, shape (k,); evaluate with
+                :meth:`parameter_vector`.
+
+        Returns:
+            The force [N], shape (m,), zero beyond ``dim``.
+
+        Raises:
+            IlcPinError: If the field has no symbolic form, the task has fewer
+                than ``dim`` coordinates or ``params`` has the wrong size.
+        """
+        self._require_symbolic()
+        m = x.numel()
+        if m < self.dim:
+            raise IlcPinError(
+                f"{type(self).__name__} acts in {self.dim} dimensions but the task has "
+                f"only {m}; use a {m}-dimensional environment"
+            )
+        count = self.parameter_vector().size
+        if params.numel() != count:
+            raise IlcPinError(
+                f"{self.symbolic_key} takes {count} parameters (see parameter_vector()), "
+                f"got {params.numel()}"
+            )
+        f = self.symbolic_position_force(x[: self.dim], xdot[: self.dim], params)
+        return ca.vertcat(f, ca.SX.zeros(m - self.dim))
+
+    def _require_symbolic(self) -> None:
+        if not self.supports_symbolic:
+            raise self._not_symbolic()
+
+    def _not_symbolic(self) -> IlcPinError:
+        return IlcPinError(
+            f"{type(self).__name__} has no symbolic (CasADi) form; use NoEnvironment, "
+            "DivergentField, Wall or SoftBody, or a simulation that calls force()"
+        )
+
 
 class NoEnvironment(Environment):
     """Free space: no force."""
+
+    supports_symbolic = True
 
     def __init__(self, dim: int = 2):
         self.dim = dim
@@ -59,6 +150,14 @@ class NoEnvironment(Environment):
     def position_force(self, p: np.ndarray, pdot: np.ndarray, t: float) -> np.ndarray:
         """Zero."""
         return np.zeros(p.shape)
+
+    def parameter_vector(self) -> np.ndarray:
+        """No parameters, shape (0,)."""
+        return np.zeros(0)
+
+    def symbolic_position_force(self, p: ca.SX, pdot: ca.SX, params: ca.SX) -> ca.SX:
+        """Zero, shape (dim,)."""
+        return ca.SX.zeros(self.dim)
 
 
 class DivergentField(Environment):
@@ -73,6 +172,8 @@ class DivergentField(Environment):
         radius: Radius ``r₀`` [m].
         stiffness: ``K_s`` [N/m].
     """
+
+    supports_symbolic = True
 
     def __init__(self, center: Sequence[float], radius: float, stiffness: float):
         self.center = np.asarray(center, dtype=float)
@@ -97,6 +198,19 @@ class DivergentField(Environment):
         inside = (r <= self.radius) & (r > 0.0)
         return np.where(inside, self.stiffness * (self.radius - r) * d / np.where(r > 0, r, 1), 0.0)
 
+    def parameter_vector(self) -> np.ndarray:
+        """``[K_s, r₀, c]`` [N/m], [m], [m], shape (2 + dim,)."""
+        return np.concatenate([[self.stiffness, self.radius], self.center])
+
+    def symbolic_position_force(self, p: ca.SX, pdot: ca.SX, params: ca.SX) -> ca.SX:
+        """``K_s (r₀ − r) n̂`` for ``0 < r ≤ r₀``, else 0 (eq. 45)."""
+        stiffness, radius, center = params[0], params[1], params[2:]
+        d = p - center
+        r = ca.sqrt(ca.dot(d, d))
+        inside = ca.logic_and(r <= radius, r > 0)
+        safe_r = ca.if_else(r > 0, r, 1)  # keeps 0/0 out of the graph and its derivatives
+        return ca.if_else(inside, (stiffness * (radius - r) / safe_r) * d, ca.SX.zeros(self.dim))
+
 
 class Wall(Environment):
     """A one-sided wall (half-space) with stiffness and damping.
@@ -111,6 +225,8 @@ class Wall(Environment):
         stiffness: ``K`` [N/m].
         damping: ``D`` [N·s/m].
     """
+
+    supports_symbolic = True
 
     def __init__(
         self,
@@ -143,6 +259,18 @@ class Wall(Environment):
         push = np.maximum(0.0, self.stiffness * d - self.damping * (pdot @ self.normal))
         return np.where(d > 0, push, 0.0)[..., None] * self.normal
 
+    def parameter_vector(self) -> np.ndarray:
+        """``[K, D, p₀, n̂]`` [N/m], [N·s/m], [m], unit normal, shape (2 + 2 dim,)."""
+        return np.concatenate([[self.stiffness, self.damping], self.point, self.normal])
+
+    def symbolic_position_force(self, p: ca.SX, pdot: ca.SX, params: ca.SX) -> ca.SX:
+        """``max(0, K d − D ṗ·n̂) n̂`` for ``d > 0``, else 0 (``n̂`` taken as given, unit)."""
+        stiffness, damping = params[0], params[1]
+        point, normal = params[2 : 2 + self.dim], params[2 + self.dim :]
+        d = ca.dot(point - p, normal)
+        push = ca.fmax(0, stiffness * d - damping * ca.dot(pdot, normal))
+        return ca.if_else(d > 0, push, 0) * normal
+
 
 class SoftBody(Environment):
     """A soft box (Kelvin–Voigt material), like the toy of the paper's experiment.
@@ -157,6 +285,8 @@ class SoftBody(Environment):
         stiffness: ``K`` [N/m].
         damping: ``D`` [N·s/m].
     """
+
+    supports_symbolic = True
 
     def __init__(
         self,
@@ -187,6 +317,33 @@ class SoftBody(Environment):
         normal = normals[face]
         push = np.maximum(0.0, self.stiffness * depth - self.damping * np.sum(pdot * normal, -1))
         return np.where(inside, push, 0.0)[..., None] * normal
+
+    def parameter_vector(self) -> np.ndarray:
+        """``[K, D, lower, upper]`` [N/m], [N·s/m], [m], [m], shape (2 + 2 dim,)."""
+        return np.concatenate([[self.stiffness, self.damping], self.lower, self.upper])
+
+    def symbolic_position_force(self, p: ca.SX, pdot: ca.SX, params: ca.SX) -> ca.SX:
+        """Kelvin–Voigt push through the nearest face, 0 outside the box.
+
+        The nearest face is the first minimum of the ``2 dim`` depths
+        ``[p − lower, upper − p]``, as ``np.argmin`` picks it: a face replaces
+        the best so far only if strictly shallower.
+        """
+        stiffness, damping = params[0], params[1]
+        lower, upper = params[2 : 2 + self.dim], params[2 + self.dim :]
+        inside = ca.SX(1)
+        for i in range(self.dim):
+            inside = ca.logic_and(inside, ca.logic_and(p[i] > lower[i], p[i] < upper[i]))
+        depths = [p[i] - lower[i] for i in range(self.dim)]
+        depths += [upper[i] - p[i] for i in range(self.dim)]
+        normals = [ca.DM(row) for row in np.concatenate([-np.eye(self.dim), np.eye(self.dim)])]
+        depth, normal = depths[0], ca.SX(normals[0])
+        for face in range(1, 2 * self.dim):
+            shallower = depths[face] < depth
+            depth = ca.if_else(shallower, depths[face], depth)
+            normal = ca.if_else(shallower, normals[face], normal)
+        push = ca.fmax(0, stiffness * depth - damping * ca.dot(pdot, normal))
+        return ca.if_else(inside, push, 0) * normal
 
 
 class CallableEnvironment(Environment):

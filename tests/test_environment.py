@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
 import pytest
+from conftest import relative_error
 
 from ilc_pin.environment import (
     CallableEnvironment,
     DivergentField,
+    Environment,
     ForceSensor,
     NoEnvironment,
     SoftBody,
@@ -207,3 +210,121 @@ def test_builtin_callable_without_signature_is_accepted() -> None:
     env = as_environment(print, 2)  # inspect.signature(print) raises ValueError
     with pytest.raises(IlcPinError, match=r"returned shape \(\), expected \(2,\)"):
         env.force(np.array([1.0, -2.0]), np.zeros(2), 0.0)
+
+
+# -------------------------------------------------------- symbolic forms
+
+
+def symbolic_function(env: Environment, m: int) -> ca.Function:
+    """``(x, xdot, params) -> f`` of an environment for an m-dimensional task."""
+    x, xdot = ca.SX.sym("x", m), ca.SX.sym("xdot", m)
+    params = ca.SX.sym("params", env.parameter_vector().size)
+    return ca.Function("env", [x, xdot, params], [env.symbolic_force(x, xdot, params)])
+
+
+def symbolic_cases() -> list[tuple[Environment, np.ndarray, np.ndarray]]:
+    """(environment, box low, box high) with the box around the field's active region."""
+    return [
+        (NoEnvironment(2), -np.ones(2), np.ones(2)),
+        (NoEnvironment(3), -np.ones(3), np.ones(3)),
+        (DivergentField([-0.1, 0.25], 0.3, 100.0), [-0.5, -0.15], [0.3, 0.65]),
+        (DivergentField([0.2, -0.1, 0.4], 0.3, 500.0), [-0.2, -0.5, 0.0], [0.6, 0.3, 0.8]),
+        (Wall([0.1, 0.2], [3.0, 4.0], 2000.0, 30.0), [-0.1, 0.0], [0.3, 0.4]),
+        (Wall([0.0, 0.1, 0.3], [1.0, -2.0, 2.0], 1500.0, 20.0), [-0.2, -0.1, 0.1], [0.2, 0.3, 0.5]),
+        (SoftBody([0.0, 0.0], [1.0, 2.0], 800.0, 5.0), [-0.25, -0.25], [1.25, 2.25]),
+        (
+            SoftBody([0.0, 0.0, 0.0], [1.0, 2.0, 3.0], 800.0, 5.0),
+            -0.25 * np.ones(3),
+            [1.25, 2.25, 3.25],
+        ),
+    ]
+
+
+def special_points(env: Environment) -> list[np.ndarray]:
+    """Points where a convention decides: exact centre, surfaces, ties between faces."""
+    if isinstance(env, DivergentField):
+        c, u = env.center, np.eye(env.dim)[0]
+        return [c.copy(), c + env.radius * u, c + 0.5 * env.radius * u]
+    if isinstance(env, Wall):
+        return [env.point.copy(), env.point - 0.125 * env.normal]
+    if isinstance(env, SoftBody):
+        lo, hi = env.lower, env.upper
+        mixed = lo + 0.25
+        mixed[0] = hi[0] - 0.25  # as deep below the upper x face as below the lower y face
+        # corners (outside), ties among lower faces, among upper faces, lower and upper x
+        return [lo.copy(), hi.copy(), lo + 0.25, hi - 0.25, (lo + hi) / 2, mixed]
+    return [np.zeros(env.dim)]
+
+
+@pytest.mark.parametrize("case", range(len(symbolic_cases())))
+def test_symbolic_force_equals_numeric(case: int) -> None:
+    """200 random points and the special ones, one by one and as a batch, for m = dim and 6."""
+    env, low, high = symbolic_cases()[case]
+    assert env.supports_symbolic
+    rng = np.random.default_rng(case)
+    points = np.vstack([special_points(env), rng.uniform(low, high, size=(200, env.dim))])
+    params = env.parameter_vector()
+    inside = 0
+    for m in sorted({env.dim, 6}):
+        f = symbolic_function(env, m)
+        x = rng.normal(size=(len(points), m))  # positions first, the rest arbitrary
+        x[:, : env.dim] = points
+        xdot = 3.0 * rng.normal(size=x.shape)  # fast enough that damping sometimes wins
+        for xi, vi in zip(x, xdot, strict=True):
+            expected = env.force(xi, vi, 0.0)
+            got = np.array(f(xi, vi, params)).ravel()
+            assert relative_error(got, expected) < 1e-12
+            assert np.all(got[env.dim :] == 0)
+            inside += bool(np.any(expected != 0))
+        batch = np.array(f.map(len(x))(x.T, xdot.T, np.tile(params[:, None], len(x)))).T
+        assert relative_error(batch, env.force(x, xdot, 0.0)) < 1e-12
+    if not isinstance(env, NoEnvironment):
+        assert 20 < inside < 2 * len(points) - 20  # both regions sampled
+
+
+def test_soft_body_ties_pick_the_first_face_like_argmin() -> None:
+    body = SoftBody([0.0, 0.0, 0.0], [1.0, 1.0, 1.0], 100.0)
+    f = symbolic_function(body, 3)
+    for p, normal in [
+        ([0.25, 0.25, 0.25], [-1, 0, 0]),  # x-lower, y-lower, z-lower tie
+        ([0.75, 0.25, 0.25], [0, -1, 0]),  # y-lower ties with x-upper and z-lower: y-lower first
+        ([0.75, 0.75, 0.75], [1, 0, 0]),  # the upper faces tie
+        ([0.5, 0.5, 0.5], [-1, 0, 0]),  # all six tie
+    ]:
+        got = np.array(f(p, ZERO3, body.parameter_vector())).ravel()
+        depth = min(min(p), 1 - max(p))
+        assert got == pytest.approx(100.0 * depth * np.array(normal, dtype=float), abs=1e-15)
+        assert got == pytest.approx(body.force(np.array(p), ZERO3, 0.0), abs=1e-15)
+
+
+def test_symbolic_function_serves_a_parameter_sweep() -> None:
+    """One function per structure: other stiffness, radius, centre give the other field's force."""
+    built = DivergentField([0.0, 0.0], 0.3, 100.0)
+    f = symbolic_function(built, 2)
+    rng = np.random.default_rng(8)
+    for stiffness, radius, center in [(10.0, 0.2, [0.1, 0.0]), (500.0, 0.5, [-0.2, 0.3])]:
+        other = DivergentField(center, radius, stiffness)
+        assert other.symbolic_key == built.symbolic_key == "DivergentField-2d"
+        for p in rng.uniform(-0.6, 0.6, size=(50, 2)):
+            got = np.array(f(p, ZERO2, other.parameter_vector())).ravel()
+            assert relative_error(got, other.force(p, ZERO2, 0.0)) < 1e-12
+    keys = {env.symbolic_key for env, _, _ in symbolic_cases()}
+    assert len(keys) == len(symbolic_cases())  # class and dimension tell them apart
+
+
+def test_symbolic_force_errors() -> None:
+    user = as_environment(lambda x, xdot, t: -x, 2)
+    assert not user.supports_symbolic
+    x = ca.SX.sym("x", 2)
+    with pytest.raises(IlcPinError, match="CallableEnvironment has no symbolic"):
+        user.symbolic_force(x, x, ca.SX.sym("p", 0))
+    with pytest.raises(IlcPinError, match="no symbolic"):
+        user.parameter_vector()
+    with pytest.raises(IlcPinError, match="no symbolic"):
+        _ = user.symbolic_key
+    field = DivergentField([0.0, 0.0, 0.0], 0.3, 100.0)
+    with pytest.raises(IlcPinError, match="3 dimensions"):
+        field.symbolic_force(x, x, ca.SX.sym("p", 5))
+    y = ca.SX.sym("y", 3)
+    with pytest.raises(IlcPinError, match="takes 5 parameters"):
+        field.symbolic_force(y, y, ca.SX.sym("p", 4))
