@@ -31,6 +31,7 @@ test: lint chromium
 bench: $(STAMP)
 	$(BIN)/python bench/bench_regressors.py
 	$(BIN)/python bench/bench_controller.py
+	$(BIN)/python bench/bench_paper_cases.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

@@ -21,12 +21,15 @@ with the ratios (b)/(d) and (e)/(b). Then a scaling table over generated
 serial chains of 2, 4, 7 and 12 joints (``bench/chains.py``), with the
 exponent of the growth of (b) with the joint count.
 
-Run: ``python bench/bench_controller.py [--repeats N] [--joints 2 4 7 12]``.
+Run: ``python bench/bench_controller.py [--repeats N] [--joints 2 4 7 12] [--cold]``
+(``--cold``: a fresh cache, so the build column shows what a first use costs).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -214,26 +217,24 @@ def scaling(joints: list[int], repeats: int) -> None:
     print("\n== scaling: serial chains (bench/chains.py), xyz task (xy for 2), a wall 5 cm ahead")
     header = (
         f"{'joints':>6}{'r':>5}{'build s':>9}{'(a) tick':>10}{'(b) step':>10}{'(d) limit':>11}"
-        f"{'(b)/(d)':>9}"
+        f"{'(b)/(d)':>9}  regime of (a), (b)"
     )
-    print(header + "   (µs; (a), (b) excited)")
+    print(header + "   (µs)")
     steps = []
     for n in joints:
         arm = chain_arm(n)  # xyz, or xy for 2 joints
-        q0 = np.tile([0.3, 0.5, -0.8], n)[:n]
+        q0 = np.tile([0.2, 0.8, -1.6], n)[:n]  # bent, away from singularities
         case = wall_case(f"chain-{n}", arm, q0)
         res = measure(case, repeats)
-        step = res.get("(b) step, excited", res.get("(b) step, before excitation"))
-        assert step is not None
-        tick = res.get(
-            "(a) controller.step, excited", res["(a) controller.step, before excitation"]
-        )
+        regime = "excited" if "(b) step, excited" in res else "before excitation"
+        step = res[f"(b) step, {regime}"]
+        tick = res[f"(a) controller.step, {regime}"]
         limit = res["(d) primitives: 4 aba + 5 J + 1 regressor"][0]
         build = res["setup: controller + compiled loop [s]"][0]
         r = case.make_controller().r
         print(
             f"{n:>6}{r:>5}{build:9.1f}{tick[0]:10.2f}{step[0]:10.2f}{limit:11.2f}"
-            f"{step[0] / limit:9.2f}"
+            f"{step[0] / limit:9.2f}  {regime}"
         )
         steps.append(step[0])
     slope = np.polyfit(np.log(joints), np.log(steps), 1)[0]
@@ -244,7 +245,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=20)
     parser.add_argument("--joints", type=int, nargs="+", default=[2, 4, 7, 12])
+    parser.add_argument(
+        "--cold", action="store_true", help="build everything in a fresh cache (build times)"
+    )
     args = parser.parse_args()
+    if args.cold:
+        os.environ["ILC_PIN_CACHE"] = tempfile.mkdtemp(prefix="ilc-pin-cold-cache-")
     ur5 = ilc_pin.Arm.from_robot("ur5", ee_frame="tool0", task="xyz")
     cases = [
         scenario_case("paper-s1-ks100", np.array([0.6, 0.4])),
