@@ -36,10 +36,6 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
-import os
-import shutil
-import subprocess
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -60,7 +56,7 @@ from .environment import Environment, ForceSensor, as_environment
 from .errors import IlcPinError
 from .robot import Arm
 from .simulate import Rollout, check_state, conclude_trial
-from .symbolic import Kernel
+from .symbolic import Kernel, atomic_save, compile_library
 from .trajectory import vectorised
 
 FASTPATH_VERSION = "1"
@@ -283,7 +279,7 @@ class CompiledLoop:
                 f = ca.Function.load(str(path))
             except RuntimeError:
                 f = build_step(controller, plant, environment, substeps, reg)
-                _atomic_save(f, path)
+                atomic_save(f, path)
             self._functions[reg] = f
         self.backend = "vm"
         self._library: ctypes.CDLL | None = None
@@ -356,42 +352,21 @@ class CompiledLoop:
             z[:] = next_z
 
 
-def _atomic_save(f: ca.Function, path: Path) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".casadi")
-    os.close(fd)
-    f.save(tmp)
-    os.replace(tmp, path)
-
-
 def _compile_with_drivers(
     functions: dict[bool, ca.Function], layouts: dict[bool, _Layouts], folder: Path, name: str
 ) -> None:
     """Generate C for the steps plus their drivers and compile ``folder/name.so``."""
-    compiler = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
-    if compiler is None:
-        raise IlcPinError("no C compiler found (set CC)")
-    with tempfile.TemporaryDirectory(dir=folder) as tmp:
-        gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-        for f in functions.values():
-            gen.add(f)
-        c_file = Path(gen.generate(tmp + os.sep))
-        drivers = "".join(
-            _DRIVER.format(
-                name=f.name(),
-                nz=layouts[reg].state.size,
-                nu=layouts[reg].tick.size,
-                nrec=layouts[reg].record.size,
-                nreg=layouts[reg].regression,
-            )
-            for reg, f in functions.items()
+    drivers = "".join(
+        _DRIVER.format(
+            name=f.name(),
+            nz=layouts[reg].state.size,
+            nu=layouts[reg].tick.size,
+            nrec=layouts[reg].record.size,
+            nreg=layouts[reg].regression,
         )
-        c_file.write_text(c_file.read_text() + drivers)
-        so_tmp = Path(tmp) / f"{name}.so"
-        cmd = [compiler, "-O1", "-shared", "-fPIC", "-o", str(so_tmp), str(c_file), "-lm"]
-        result = subprocess.run(cmd, capture_output=True, text=True)
-        if result.returncode != 0:
-            raise IlcPinError(f"compiling the closed loop failed: {result.stderr.strip()[:500]}")
-        os.replace(so_tmp, folder / f"{name}.so")
+        for reg, f in functions.items()
+    )
+    compile_library(list(functions.values()), folder, name, drivers)
 
 
 def simulate_compiled(

@@ -443,23 +443,41 @@ def sample_base_parameters(
     return BaseParameters.from_samples(np.vstack(rows))
 
 
-def _compile(functions: dict[str, ca.Function], folder: Path, name: str) -> Path:
-    """Generate C for ``functions`` and compile it to ``folder/name.so``."""
+def c_compiler() -> str:
+    """The C compiler: ``$CC`` if set, else ``gcc`` or ``cc``.
+
+    Raises:
+        IlcPinError: If there is none.
+    """
     compiler = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
     if compiler is None:
         raise IlcPinError("no C compiler found (set CC, or use backend='vm')")
+    return compiler
+
+
+def compile_library(
+    functions: list[ca.Function], folder: Path, name: str, extra_c: str = ""
+) -> Path:
+    """Generate C for ``functions`` (plus ``extra_c``) and compile it to ``folder/name.so``.
+
+    The library is built in a temporary folder and renamed into place, so
+    concurrent builders never see half a file.
+    """
+    compiler = c_compiler()
     with tempfile.TemporaryDirectory(dir=folder) as tmp:
         gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-        for f in functions.values():
+        for f in functions:
             gen.add(f)
         c_file = Path(gen.generate(tmp + os.sep))
+        if extra_c:
+            c_file.write_text(c_file.read_text() + extra_c)
         so_tmp = Path(tmp) / f"{name}.so"
         cmd = [compiler, "-O1", "-shared", "-fPIC", "-o", str(so_tmp), str(c_file), "-lm"]
         result = subprocess.run(cmd, capture_output=True, text=True)
         if result.returncode != 0:
-            raise IlcPinError(f"compiling regressors failed: {result.stderr.strip()[:500]}")
+            raise IlcPinError(f"compiling {name} failed: {result.stderr.strip()[:500]}")
         target = folder / f"{name}.so"
-        os.replace(so_tmp, target)  # atomic: concurrent builders never see half a file
+        os.replace(so_tmp, target)
     return target
 
 
@@ -544,7 +562,7 @@ class Regressors:
             )
             functions.update(base_functions(functions, base))
             for k, f in functions.items():
-                _atomic_save(f, folder / f"{k}.casadi")
+                atomic_save(f, folder / f"{k}.casadi")
             with tempfile.NamedTemporaryFile(dir=folder, suffix=".npz", delete=False) as tmp:
                 np.savez(
                     tmp,
@@ -607,7 +625,7 @@ class Regressors:
             f = ca.Function.load(str(path))
         except RuntimeError:
             f = build()
-            _atomic_save(f, path)
+            atomic_save(f, path)
         self._symbolic[name] = f
         if self.backend == "compiled":
             f = _load_compiled({name: f}, self.folder, name)[0][name]
@@ -771,7 +789,8 @@ class Kernel:
             )
 
 
-def _atomic_save(f: ca.Function, path: Path) -> None:
+def atomic_save(f: ca.Function, path: Path) -> None:
+    """Save ``f`` to ``path`` through a temporary file, so concurrent readers never see half."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".casadi")
     os.close(fd)
     f.save(tmp)
@@ -788,7 +807,7 @@ def _load_compiled(
     so = folder / f"{name}.so"
     compiled_now = not so.exists()
     if compiled_now:
-        _compile(functions, folder, name)
+        compile_library(list(functions.values()), folder, name)
     try:
         return {k: ca.external(f.name(), str(so)) for k, f in functions.items()}, compiled_now
     except RuntimeError as e:

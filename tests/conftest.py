@@ -67,3 +67,23 @@ def random_states(arm: ilc_pin.Arm, count: int = 20, seed: int = 7):
 def relative_error(a: np.ndarray, b: np.ndarray) -> float:
     """``max |a − b| / max(1, max |b|)``."""
     return float(np.abs(np.asarray(a) - np.asarray(b)).max() / max(1.0, np.abs(b).max()))
+
+
+def two_link_closed_form(q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, ...]:
+    """M, C, G of the paper's planar arm (Table 1), gravity −9.81 along y."""
+    m1, m2, l1, l2, I1, I2 = 8.20, 8.50, 0.50, 0.40, 4.33e-2, 2.50e-2
+    lc1, lc2, g = l1 / 2, l2 / 2, 9.81
+    a1 = I1 + m1 * lc1**2 + I2 + m2 * (l1**2 + lc2**2)
+    a2 = m2 * l1 * lc2
+    a3 = I2 + m2 * lc2**2
+    c2, s2 = np.cos(q[1]), np.sin(q[1])
+    M = np.array([[a1 + 2 * a2 * c2, a3 + a2 * c2], [a3 + a2 * c2, a3]])
+    hh = -a2 * s2
+    C = np.array([[hh * v[1], hh * (v[0] + v[1])], [-hh * v[0], 0.0]])
+    G = np.array(
+        [
+            (m1 * lc1 + m2 * l1) * g * np.cos(q[0]) + m2 * lc2 * g * np.cos(q[0] + q[1]),
+            m2 * lc2 * g * np.cos(q[0] + q[1]),
+        ]
+    )
+    return M, C, G

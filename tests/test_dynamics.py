@@ -8,7 +8,7 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import load_arm, relative_error
+from conftest import load_arm, relative_error, two_link_closed_form
 
 import ilc_pin
 from ilc_pin.dynamics import articulated_body_dynamics, build_plant_functions
@@ -75,26 +75,6 @@ def test_aba_with_armature(key: str) -> None:
         M = arm.mass_matrix(q) + np.diag(armature)
         h = arm.inverse_dynamics(q, v, np.zeros(arm.nv))
         assert relative_error(M @ a, tau - h) < TOL
-
-
-def two_link_closed_form(q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, ...]:
-    """M, C, G of the paper's planar arm (Table 1), gravity −9.81 along y."""
-    m1, m2, l1, l2, I1, I2 = 8.20, 8.50, 0.50, 0.40, 4.33e-2, 2.50e-2
-    lc1, lc2, g = l1 / 2, l2 / 2, 9.81
-    a1 = I1 + m1 * lc1**2 + I2 + m2 * (l1**2 + lc2**2)
-    a2 = m2 * l1 * lc2
-    a3 = I2 + m2 * lc2**2
-    c2, s2 = np.cos(q[1]), np.sin(q[1])
-    M = np.array([[a1 + 2 * a2 * c2, a3 + a2 * c2], [a3 + a2 * c2, a3]])
-    hh = -a2 * s2
-    C = np.array([[hh * v[1], hh * (v[0] + v[1])], [-hh * v[0], 0.0]])
-    G = np.array(
-        [
-            (m1 * lc1 + m2 * l1) * g * np.cos(q[0]) + m2 * lc2 * g * np.cos(q[0] + q[1]),
-            m2 * lc2 * g * np.cos(q[0] + q[1]),
-        ]
-    )
-    return M, C, G
 
 
 def test_two_link_matches_closed_form() -> None:

@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import load_arm, random_states, relative_error
+from conftest import load_arm, random_states, relative_error, two_link_closed_form
 
 import ilc_pin
 from ilc_pin.symbolic import BaseParameters, log3
@@ -81,25 +81,11 @@ def test_coriolis_matrix_is_christoffel_and_skew(arm: ilc_pin.Arm) -> None:
 
 def test_two_link_matches_closed_form(two_link: ilc_pin.Arm) -> None:
     """The paper's arm: M, C, G of the textbook two-link planar arm (Table 1, gravity −y)."""
-    m1, m2, l1, l2, I1, I2 = 8.20, 8.50, 0.50, 0.40, 4.33e-2, 2.50e-2
-    lc1, lc2, g = l1 / 2, l2 / 2, 9.81
-    a1 = I1 + m1 * lc1**2 + I2 + m2 * (l1**2 + lc2**2)
-    a2 = m2 * l1 * lc2
-    a3 = I2 + m2 * lc2**2
     reg = two_link.regressors()
     pi = two_link.inertial_parameters()
     zero = np.zeros(2)
     for q, v, w, a in random_states(two_link):
-        c2, s2 = np.cos(q[1]), np.sin(q[1])
-        M = np.array([[a1 + 2 * a2 * c2, a3 + a2 * c2], [a3 + a2 * c2, a3]])
-        hh = -a2 * s2
-        C = np.array([[hh * v[1], hh * (v[0] + v[1])], [-hh * v[0], 0.0]])
-        G = np.array(
-            [
-                (m1 * lc1 + m2 * l1) * g * np.cos(q[0]) + m2 * lc2 * g * np.cos(q[0] + q[1]),
-                m2 * lc2 * g * np.cos(q[0] + q[1]),
-            ]
-        )
+        M, C, G = two_link_closed_form(q, v)
         assert relative_error(two_link.mass_matrix(q), M) < TOL
         assert relative_error(two_link.coriolis_matrix(q, v), C) < TOL
         assert relative_error(two_link.gravity_torque(q), G) < TOL
