@@ -316,6 +316,7 @@ def simulate(
             "dt": dt,
             "substeps": substeps,
             "projected": controller.projected,
+            "engine": "python",
         },
     )
 

@@ -199,7 +199,7 @@ def test_what_has_no_compiled_form_takes_the_reference_path() -> None:
     controller = setup.controller()
     reference = setup.reference.at(theta)
     auto = simulate(setup.true_arm, controller, user_field, reference, 0.2, setup.q0)
-    assert "engine" not in auto.meta
+    assert auto.meta["engine"] == "python"
     with pytest.raises(IlcPinError, match="no CasADi form"):
         simulate(
             setup.true_arm, controller, user_field, reference, 0.2, setup.q0, engine="compiled"
