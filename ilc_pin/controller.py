@@ -924,10 +924,13 @@ class _FixedRateRun:
         self.tau = np.zeros(n)
         self.record = np.zeros(record_layout(n, m, r).size)
         self.regression = np.zeros(n * r + n)
-        self._slices = record_layout(n, m, r).slices
+        sl = record_layout(n, m, r).slices
+        self._views = [sl[k] for k in ("psi", "eps", "s", "x", "dx")]
+        self._flags = [sl[k].start for k in ("saturated", "sensor_fault", "projected")]
         self._kernels: dict[bool, tuple[Kernel, np.ndarray, np.ndarray]] = {}
         self.params = np.zeros(0)
         self.stride, self.whole = controller.window_blocks()
+        self.lean_size = state_layout(n, m, r, False).size
         self.rows = np.zeros((self.stride, n * r + n))
         self.times = np.zeros(self.stride)
         self.buffered = 0
@@ -968,9 +971,9 @@ class _FixedRateRun:
             self._state = c.state_vector(regression=c.excitation is None)
             return tau
         regression = c.excitation is None
-        if not regression and self._state.size != state_layout(c.n, c.m, c.r, False).size:
+        if not regression and self._state.size != self.lean_size:
             self.params[:] = c.parameter_vector()  # excitation reached at the last check
-            self._state = self._state[: state_layout(c.n, c.m, c.r, False).size].copy()
+            self._state = self._state[: self.lean_size].copy()
         kernel, state_in, state_out = self._kernel(regression)
         state_in[:] = self._state
         self.t[0] = t
@@ -980,12 +983,13 @@ class _FixedRateRun:
         self.x_r[:] = x_r
         kernel()
         self._state = state_out
-        R, sl = self.record.copy(), self._slices  # attributes are views of this copy
-        c.psi, c.eps, c.s, c.x, c.xdot = (R[sl[k]] for k in ("psi", "eps", "s", "x", "dx"))
-        c.saturated = R[sl["saturated"]][0] > 0.5
-        c.sensor_fault = R[sl["sensor_fault"]][0] > 0.5
-        c.projected += R[sl["projected"]][0] > 0.5
-        c.tau = self.tau.copy()
+        R = self.record.copy()  # the attributes are views of this copy
+        psi, eps, s, x, dx = self._views
+        c.psi, c.eps, c.s, c.x, c.xdot = R[psi], R[eps], R[s], R[x], R[dx]
+        saturated, fault, projected = self._flags
+        c.saturated, c.sensor_fault = bool(R[saturated] > 0.5), bool(R[fault] > 0.5)
+        c.projected += int(R[projected] > 0.5)
+        c.tau = tau = self.tau.copy()
         c._t = t
         if regression:
             self.rows[self.buffered] = self.regression
@@ -994,7 +998,7 @@ class _FixedRateRun:
             if self.buffered == self.stride:
                 c.record_regression_rows(self.times, self.rows, self.whole)
                 self.buffered = 0
-        return c.tau
+        return tau
 
 
 def _excited(Q: np.ndarray, threshold: float) -> bool:
