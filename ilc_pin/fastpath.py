@@ -30,12 +30,19 @@ compiled trial reproduces the reference trial (tested to 1e-9).
 
 Without a C compiler the step runs tick by tick in CasADi's virtual machine:
 the same numbers, slower.
+
+Why a hand-written driver rather than CasADi's ``mapaccum``: a stretch has
+any length (it ends at the next excitation check, or at the trial's end),
+which a ``mapaccum`` fixes when it is built; and mapping the step's ``SX``
+graph symbolically copies it once per tick, which gcc then takes minutes to
+compile.
 """
 
 from __future__ import annotations
 
 import ctypes
 import hashlib
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -287,9 +294,12 @@ class CompiledLoop:
             try:
                 self._library = self._load(folder)
                 self.backend = "compiled"
-            except IlcPinError:
+            except IlcPinError as e:
                 if backend == "compiled":
                     raise
+                warnings.warn(
+                    f"{e}; the closed loop runs in CasADi's virtual machine", stacklevel=2
+                )
         elif backend == "compiled":
             raise IlcPinError("the compiled closed loop needs the compiled regressors")
         self._kernels: dict[bool, Kernel] = {}
