@@ -62,7 +62,7 @@ from .dynamics import build_plant_functions
 from .environment import Environment, ForceSensor, as_environment
 from .errors import IlcPinError
 from .robot import Arm
-from .simulate import Rollout, check_state, conclude_trial
+from .simulate import Rollout, check_state, conclude_trial, trial_record
 from .symbolic import Kernel, atomic_save, compile_library
 from .trajectory import vectorised
 
@@ -490,18 +490,7 @@ def simulate_compiled(
         plant="arm",
         status=status,
         reason=reason,
-        Q_e=excitation.Q_e if excitation is not None else np.zeros((0, 0)),
-        r_e=excitation.r_e if excitation is not None else np.zeros(0),
-        T_e=excitation.T_e if excitation is not None else float("nan"),
-        meta={
-            "arm": arm.name,
-            "ee_frame": arm.ee_frame,
-            "task": arm.task,
-            "dt": dt,
-            "substeps": substeps,
-            "projected": controller.projected,
-            "engine": f"compiled ({loop.backend})",
-        },
+        **trial_record(arm, controller, excitation, substeps, f"compiled ({loop.backend})"),
     )
 
 

@@ -306,6 +306,19 @@ def simulate(
         plant="arm",
         status=status,
         reason=reason,
+        **trial_record(arm, controller, excitation, substeps, "python"),
+    )
+
+
+def trial_record(
+    arm: Arm,
+    controller: AdaptiveImpedanceController,
+    excitation: Excitation | None,
+    substeps: int,
+    engine: str,
+) -> dict:
+    """The :class:`Rollout` fields of an arm trial beside its arrays: excitation data and meta."""
+    return dict(
         Q_e=excitation.Q_e if excitation is not None else np.zeros((0, 0)),
         r_e=excitation.r_e if excitation is not None else np.zeros(0),
         T_e=excitation.T_e if excitation is not None else float("nan"),
@@ -313,10 +326,10 @@ def simulate(
             "arm": arm.name,
             "ee_frame": arm.ee_frame,
             "task": arm.task,
-            "dt": dt,
+            "dt": controller.dt,
             "substeps": substeps,
             "projected": controller.projected,
-            "engine": "python",
+            "engine": engine,
         },
     )
 
