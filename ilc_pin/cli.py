@@ -348,7 +348,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--resume", metavar="DIR", help="continue the run in DIR")
     run.add_argument(
         "--workers",
-        type=int,
+        type=positive_int,
         help="processes for the trials of one proposal (default: the cores, once trials are slow)",
     )
     run.add_argument("--view", action="store_true", help="animate each trial in a Meshcat viewer")
@@ -376,7 +376,7 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument("--plant", choices=["arm", "ideal"], help="plant for every run")
     reproduce.add_argument(
         "--workers",
-        type=int,
+        type=positive_int,
         default=1,
         help="runs at once in separate processes (default 1: one at a time, a bar per trial)",
     )
@@ -392,12 +392,25 @@ def build_parser() -> argparse.ArgumentParser:
         "--scheduler", help="address of a running Dask scheduler (default: start a LocalCluster)"
     )
     sweep.add_argument(
-        "--workers", type=int, help="processes or LocalCluster workers (default: the cores)"
+        "--workers",
+        type=positive_int,
+        help="processes or LocalCluster workers (default: the cores)",
     )
     sweep.add_argument("--no-plots", action="store_true", help="skip every PNG figure")
     sweep.add_argument("--no-viewer-html", action="store_true", help="skip each run's viewer.html")
     sweep.set_defaults(handler=_sweep)
     return parser
+
+
+def positive_int(text: str) -> int:
+    """An argument that must be a whole number of at least 1 (a count of processes)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
 
 
 def main(argv: Sequence[str] | None = None) -> int:

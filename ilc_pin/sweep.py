@@ -332,6 +332,8 @@ def run_points(
         workers: Processes or LocalCluster workers; default: the cores.
         scheduler: Address of a running Dask scheduler.
     """
+    if workers is not None and workers < 1:
+        raise ConfigError(f"workers must be at least 1, got {workers}")
     if not tasks:
         return
     n = workers or multiprocessing.cpu_count()

@@ -53,6 +53,11 @@ def test_cli_bad_arms_are_one_line_each(tmp_path: Path, capsys) -> None:
         capsys, ["info", "two_link_planar", "--ee-frame", "tool"], "valid frames:", "ee"
     )
     _one_line_error(capsys, ["info", "pandda"], "did you mean 'panda'", "available:")
+    for command in ("run", "sweep paper-s1", "reproduce"):
+        with pytest.raises(SystemExit) as exit_code:  # argparse's usage line and one error line
+            main([*command.split(), "--workers", "0"])
+        assert exit_code.value.code == 2
+        assert "argument --workers: must be at least 1, got 0" in capsys.readouterr().err
     _one_line_error(
         capsys,
         ["info", "two_link_planar", "--ee-frame", "ee", "--task", "pose"],
