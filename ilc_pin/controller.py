@@ -637,7 +637,8 @@ class AdaptiveImpedanceController:
 
         The reference implementation, in NumPy around the CasADi tick of
         :func:`build_tick`; ticks may come at any times. For a fixed-rate loop,
-        :meth:`step` computes the same with one compiled call.
+        :meth:`step` computes the same with one compiled call; a tick after
+        steps continues from where they left the controller.
 
         Args:
             t: Time [s]; must not decrease.
@@ -649,6 +650,14 @@ class AdaptiveImpedanceController:
         Returns:
             Joint torques, saturated at the URDF effort limits, shape (n,).
         """
+        if self._run is not None:  # take the state back from the compiled steps
+            self._run.finish()
+            self._run = None
+        return self._reference_tick(t, q, dq, f_ext, x_r)
+
+    def _reference_tick(
+        self, t: float, q: np.ndarray, dq: np.ndarray, f_ext: np.ndarray, x_r: np.ndarray
+    ) -> np.ndarray:
         dt = t - self._t
         if dt < 0:
             raise IlcPinError(f"time went backwards: step at t = {t} after t = {self._t}")
@@ -965,7 +974,7 @@ class _FixedRateRun:
         x_r = self._reference(self.k)
         self.k += 1
         if self.k == 1:
-            tau = c.tick(t, q, dq, f_ext, x_r)
+            tau = c._reference_tick(t, q, dq, f_ext, x_r)
             self.params = c.parameter_vector()
             self._kernels.clear()
             self._state = c.state_vector(regression=c.excitation is None)
@@ -999,6 +1008,16 @@ class _FixedRateRun:
                 c.record_regression_rows(self.times, self.rows, self.whole)
                 self.buffered = 0
         return tau
+
+    def finish(self) -> None:
+        """Hand the state of the last step back to the controller's attributes."""
+        c = self.c
+        if self.k <= 1:
+            return  # only the reference tick ran
+        if self.buffered:
+            c.record_regression_rows(self.times[: self.buffered], self.rows[: self.buffered], False)
+            self.buffered = 0
+        c.load_state(self._state, self.record, c._t, 0)
 
 
 def _excited(Q: np.ndarray, threshold: float) -> bool:

@@ -62,21 +62,15 @@ from .dynamics import build_plant_functions
 from .environment import Environment, ForceSensor, as_environment
 from .errors import IlcPinError
 from .robot import Arm
-from .simulate import Rollout, check_state, conclude_trial, trial_record
+from .simulate import Rollout, Trajectory, check_state, conclude_trial, trial_record
 from .symbolic import Kernel, atomic_save, compile_library
 from .trajectory import vectorised
 
 FASTPATH_VERSION = "1"
 """Bumped whenever the generated step or its driver changes, so that caches are rebuilt."""
 
-Trajectory = Callable[[float], np.ndarray]
 
-
-def unsupported_reason(
-    controller: AdaptiveImpedanceController,
-    environment: Environment,
-    sensor: ForceSensor | None,
-) -> str:
+def unsupported_reason(environment: Environment, sensor: ForceSensor | None) -> str:
     """Why a trial cannot take the compiled path, or ``""`` if it can.
 
     The compiled step needs an environment with a CasADi form (the built-in
@@ -409,7 +403,7 @@ def simulate_compiled(
     """
     n, m = arm.nv, arm.task_dim
     environment = as_environment(environment, m)
-    why = unsupported_reason(controller, environment, sensor)
+    why = unsupported_reason(environment, sensor)
     if why:
         raise IlcPinError(f"no compiled closed loop: {why}")
     loop = compiled_loop(controller, arm, environment, substeps, backend)

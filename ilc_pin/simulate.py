@@ -205,7 +205,7 @@ def simulate(
         from . import fastpath  # it builds on this module
 
         env = as_environment(environment, arm.task_dim)
-        if engine == "compiled" or not fastpath.unsupported_reason(controller, env, sensor):
+        if engine == "compiled" or not fastpath.unsupported_reason(env, sensor):
             return fastpath.simulate_compiled(
                 arm, controller, env, reference, duration, q0, dq0, task=task, sensor=sensor,
                 substeps=substeps, keep_estimate=keep_estimate,

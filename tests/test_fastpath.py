@@ -219,6 +219,8 @@ def test_what_has_no_compiled_form_takes_the_reference_path() -> None:
 def test_fixed_rate_step_matches_tick(name: str) -> None:
     """``controller.step(q, q̇, f)`` after ``start`` equals ``tick(t, q, q̇, f, x_r(t))``, 1500 ticks.
 
+    Then both go on with ``tick`` for 250 more: the steps hand their state back.
+
     The 2-link arm reaches excitation within them, so both compiled updates
     (with and without the regression filters) are compared.
     """
@@ -247,6 +249,13 @@ def test_fixed_rate_step_matches_tick(name: str) -> None:
             np.max(np.abs(ticked.psi - stepped.psi)) / (1 + np.max(np.abs(ticked.psi))),
             np.max(np.abs(ticked.eps - stepped.eps)),
         )
+        q, dq = plant_step(arm, q, dq, tau, t, dt, external)
+    for k in range(1500, 1750):  # then reference ticks on both: the steps handed their state back
+        t = k * dt
+        x, J = arm.task_position_and_jacobian(q)
+        f = setup.environment.force(x - ticked.origin, J @ dq, t)
+        tau = ticked.tick(t, q, dq, f, reference(t))
+        worst = max(worst, np.max(np.abs(tau - stepped.tick(t, q, dq, f, reference(t)))))
         q, dq = plant_step(arm, q, dq, tau, t, dt, external)
     assert worst < 1e-9
     if name == "paper-s1-ks100":
