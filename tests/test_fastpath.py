@@ -267,3 +267,33 @@ def test_step_before_start_is_a_clear_error() -> None:
     controller = Scenario.load("paper-s1-ks100").build().controller()
     with pytest.raises(IlcPinError, match="start"):
         controller.step(np.zeros(2), np.zeros(2), np.zeros(2))
+
+
+def test_pose_task_matches_the_reference() -> None:
+    """A 6D pose task (ur5, square J, SO(3) log in the task) pressing a wall for 1 s."""
+    import ilc_pin
+    from ilc_pin.controller import AdaptiveImpedanceController, ControllerGains
+    from ilc_pin.environment import Wall
+    from ilc_pin.impedance import TargetImpedance
+    from ilc_pin.trajectory import Bezier
+
+    arm = ilc_pin.Arm.from_robot("ur5", ee_frame="tool0", task="pose")
+    q0 = np.array([0.0, -1.2, 1.6, -1.9, -1.57, 0.0])
+    impedance = TargetImpedance.create(1.0, 40.0, 300.0, 6)
+    reference = Bezier(np.zeros(6), [0.08, 0, 0, 0, 0, 0], 2, 1.0).at(np.zeros(6))
+    wall = Wall([0.05, 0.0, 0.0], [-1.0, 0.0, 0.0], stiffness=2000.0, damping=10.0)
+    rollouts = []
+    for engine in ("python", "compiled"):
+        controller = AdaptiveImpedanceController(
+            arm, impedance, arm.estimated_parameters(0.5),
+            ControllerGains(K1=10.0, adaptation=10.0), origin=arm.task_position(q0),
+        )  # fmt: skip
+        rollouts.append(
+            simulate(
+                arm, controller, wall, reference, 1.0, q0, engine=engine, record_lyapunov=False
+            )
+        )
+    a, b = rollouts
+    assert a.status == "ok" and np.max(np.abs(a.f_ext[:, 0])) > 1.0
+    assert np.all(a.f_ext[:, 3:] == 0)  # the wall pushes on the position part only
+    assert_same_trial(a, b)
