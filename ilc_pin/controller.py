@@ -608,11 +608,16 @@ class AdaptiveImpedanceController:
             self.psi = self.project(rhs)
             return
         if self._implicit is None or abs(self._implicit[0] - dt) > 1e-12 * dt:
-            gain = self.gains.K2 * self.adaptation[:, None]
-            A = np.eye(self.r) + dt * gain * self.excitation.Q_e
-            self._implicit = (dt, np.linalg.inv(A), dt * gain[:, 0] * self.excitation.r_e)
+            self._implicit = (dt, *self._implicit_step(dt))
         _, A_inv, b = self._implicit
         self.psi = self.project(A_inv @ (rhs + b))
+
+    def _implicit_step(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """``((I + dt Γ⁻¹ K₂ Q_e)⁻¹, dt Γ⁻¹ K₂ r_e)`` of the implicit prediction-error step."""
+        assert self.excitation is not None
+        gain = self.gains.K2 * self.adaptation[:, None]
+        A = np.eye(self.r) + dt * gain * self.excitation.Q_e
+        return np.linalg.inv(A), dt * gain[:, 0] * self.excitation.r_e
 
     def project(self, psi: np.ndarray) -> np.ndarray:
         """``Ψ̂`` brought back into the set ``(Ψ̂ − Ψ̂₀)ᵀ Γ (Ψ̂ − Ψ̂₀) ≤ ρ² γ̄``.
@@ -756,9 +761,7 @@ class AdaptiveImpedanceController:
         V_inv = np.linalg.inv(V)
         A_inv, b = np.eye(self.r), np.zeros(self.r)
         if self.excitation is not None and self.gains.K2 != 0:
-            gain = self.gains.K2 * self.adaptation[:, None]
-            A_inv = np.linalg.inv(np.eye(self.r) + dt * gain * self.excitation.Q_e)
-            b = dt * gain[:, 0] * self.excitation.r_e
+            A_inv, b = self._implicit_step(dt)
         values = dict(
             origin=self.origin,
             q_rest=self.q_rest,
