@@ -172,6 +172,7 @@ KNOWN_KEYS: dict[str, dict[str, str]] = {
         "kappa": "number",
         "safeguard": "bool",
         "difference": "number",
+        "predict": "bool",
         "substeps": "integer",
     },
 }

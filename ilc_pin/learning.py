@@ -24,8 +24,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .cost import Cost, CostParts
+from .environment import Environment
 from .errors import IlcPinError
 from .simulate import Rollout
+from .surrogate import LearnedEnvironment
 
 
 @dataclass
@@ -262,9 +264,11 @@ class TrustRegionLearner(Learner):
         tolerance: float = 1e-4,
         neutral: np.ndarray | None = None,
         refresh: bool = False,
+        predict: Callable[[np.ndarray, Environment], np.ndarray] | None = None,
     ):
         super().__init__(theta0, neutral)
         self.free_space = free_space
+        self.predict = predict
         self.initial_radius = float(radius)
         self.radius = float(radius)
         self.difference = difference
@@ -303,7 +307,36 @@ class TrustRegionLearner(Learner):
         g, H = self._model()
         step = _trust_region_step(g, H, self.radius)
         self._predicted = float(max(-(g @ step + 0.5 * step @ H @ step), 0.0))
+        if self.predict is not None:
+            step = self._predicted_step(step)
         return (theta + step)[None, :]
+
+    def _predicted_step(self, quadratic_step: np.ndarray) -> np.ndarray:
+        """The step within Δ that the learned environment predicts best (stage 4).
+
+        Candidates: the quadratic model's step and a pattern of steps of
+        length Δ/3, 2Δ/3 and Δ; then a finer pattern (Δ/6) around the best.
+        The predicted decrease is that of the prediction itself.
+        """
+        assert self.current is not None and self.predict is not None
+        rollouts = [p.rollout for p in self.points if p.rollout is not None]
+        environment = LearnedEnvironment.from_rollouts(rollouts)
+        n, radius = len(self.current.theta), self.radius
+        coarse = np.vstack(
+            [np.zeros(n), quadratic_step]
+            + [fraction * radius * _directions(n, 12) for fraction in (1 / 3, 2 / 3, 1.0)]
+        )
+        values = self.predict(self.current.theta + coarse, environment)
+        k = 1 + int(np.argmin(values[1:]))
+        fine = coarse[k] + radius / 6 * _directions(n, 8)
+        fine *= np.minimum(1.0, radius / np.linalg.norm(fine, axis=1))[:, None]
+        fine_values = self.predict(self.current.theta + fine, environment)
+        if fine_values.min() < values[k]:
+            step, value = fine[int(np.argmin(fine_values))], float(fine_values.min())
+        else:
+            step, value = coarse[k], float(values[k])
+        self._predicted = max(float(values[0]) - value, 0.0)
+        return step
 
     def _model(self) -> tuple[np.ndarray, np.ndarray]:
         """Gradient and Hessian of the quadratic fitted to the nearest trials."""
@@ -398,6 +431,22 @@ class TrustRegionLearner(Learner):
     def converged(self) -> bool:
         """True once the trust region is smaller than ``tolerance``."""
         return self.stage == "model" and self.radius < self.tolerance
+
+
+def _directions(n: int, count: int) -> np.ndarray:
+    """Unit vectors spread over the sphere in ``n`` dimensions, shape (k, n).
+
+    ``count`` evenly spaced angles for n = 2; the ± axes for n = 1 and,
+    with ``count`` fixed pseudo-random directions, for n ≥ 3.
+    """
+    if n == 2:
+        angles = 2 * np.pi * np.arange(count) / count
+        return np.column_stack([np.cos(angles), np.sin(angles)])
+    axes = np.vstack([np.eye(n), -np.eye(n)])
+    if n == 1:
+        return axes
+    spread = np.random.default_rng(0).normal(size=(count, n))
+    return np.vstack([axes, spread / np.linalg.norm(spread, axis=1, keepdims=True)])
 
 
 def _gauss_newton(J: np.ndarray, residual: np.ndarray) -> np.ndarray:

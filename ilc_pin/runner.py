@@ -50,9 +50,13 @@ from .learning import (
     residual_vector,
 )
 from .simulate import Rollout, simulate, simulate_ideal
+from .surrogate import predicted_costs
 
 RESULTS_FORMAT = 2
 """Version of the results folder layout, bumped whenever an older reader would misread it."""
+
+PREDICTION_PERIOD = 4e-3
+"""Sampling period of the learner's predicted trials [s]."""
 
 
 def make_learner(setup: Setup) -> Learner:
@@ -73,6 +77,7 @@ def make_learner(setup: Setup) -> Learner:
         difference=options.get("difference", 1e-2),
         neutral=neutral,
         refresh=options["plant"] == "arm",  # the adapting controller makes V drift
+        predict=predicted_costs_of(setup) if options.get("predict", True) else None,
     )
 
 
@@ -91,6 +96,29 @@ def free_space_residuals(setup: Setup) -> Callable[[np.ndarray], np.ndarray]:
         return residual_vector(ideal_rollout(setup, free, theta, dt), setup.cost)
 
     return residuals
+
+
+def predicted_costs_of(setup: Setup) -> Callable[[np.ndarray, Environment], np.ndarray]:
+    """``(θ batch, environment) ↦ V``: the target impedance's trials in a model environment.
+
+    The learner's prediction of a trial (see :mod:`ilc_pin.surrogate`): only
+    the known target impedance, reference, task and cost, and the
+    environment the learner fitted to its trials.
+    """
+
+    def costs(thetas: np.ndarray, environment: Environment) -> np.ndarray:
+        return predicted_costs(
+            setup.impedance,
+            environment,
+            lambda times: setup.reference.sample(times, thetas),
+            setup.task.sample,
+            setup.cost,
+            setup.task.duration,
+            len(thetas),
+            dt=PREDICTION_PERIOD,
+        )
+
+    return costs
 
 
 def ideal_rollout(setup: Setup, environment: Environment, theta: np.ndarray, dt: float) -> Rollout:
