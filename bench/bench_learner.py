@@ -4,7 +4,10 @@ For each of the paper's five simulation cases: the best V of a grid over θ
 (spacing 0.025 on [−1, 1]², the same plant and sampling the learners see),
 then the best V each learner reaches within 10 trials from θ₀ = [5, 3] and
 from θ₀ = [0, 0], as a gap to the grid best, and the trial at which it first
-came within 1 %. The target of issue 4 is a gap ≤ 1 % for every row.
+came within 1 %. The target of issue 4 is a gap ≤ 1 % for every row of the
+trust-region learner. ``tr-quadratic`` is the same learner with
+``[learning] predict = false`` (a quadratic model of V instead of predicted
+trials), the baseline of the predicted steps.
 """
 
 from __future__ import annotations
@@ -15,11 +18,16 @@ import numpy as np
 
 from ilc_pin.config import Scenario
 from ilc_pin.learning import learn
-from ilc_pin.report import CASES, LEARNERS
+from ilc_pin.report import CASES
 from ilc_pin.runner import TrialRunner, make_learner
 from ilc_pin.simulate import integrate_ideal
 
 TRIALS = 10
+LEARNERS = {
+    "paper": {"learning.learner": "paper"},
+    "trust-region": {"learning.learner": "trust-region"},
+    "tr-quadratic": {"learning.learner": "trust-region", "learning.predict": False},
+}
 
 
 def grid_best(name: str, spacing: float = 0.025, chunk: int = 600) -> tuple[float, np.ndarray]:
@@ -49,7 +57,7 @@ def grid_best(name: str, spacing: float = 0.025, chunk: int = 600) -> tuple[floa
 def learner_run(name: str, learner: str, theta0: list[float]) -> np.ndarray:
     """Best V so far after each trial."""
     scenario = Scenario.load(name).with_overrides(
-        **{"learning.plant": "ideal", "learning.learner": learner, "reference.theta0": theta0}
+        **{"learning.plant": "ideal", "reference.theta0": theta0, **LEARNERS[learner]}
     )
     setup = scenario.build()
     history = learn(make_learner(setup), TrialRunner(setup, "ideal"), TRIALS)

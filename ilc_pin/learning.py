@@ -12,7 +12,8 @@ Two learners:
   learning-rate choice of Remark 2;
 * :class:`TrustRegionLearner`, Gauss–Newton steps (from the target
   impedance model, then from finite differences) followed by a trust region
-  on a quadratic model of ``V`` fitted to the trials themselves.
+  whose steps are chosen by trials predicted in an environment learned from
+  the past trials (:mod:`ilc_pin.surrogate`).
 """
 
 from __future__ import annotations
@@ -233,6 +234,18 @@ class TrustRegionLearner(Learner):
        ``|d| ≤ Δ``; accept the trial only if V falls; adjust Δ by the ratio
        of actual to predicted decrease.
 
+    With ``predict`` (the default in scenarios), stage 4 chooses the step by
+    prediction instead. The force of the environment is fitted to the
+    positions and measured forces of every trial so far
+    (:class:`~ilc_pin.surrogate.LearnedEnvironment`); ``predict`` integrates
+    the known target impedance in it for candidate θ: the quadratic model's
+    step and a pattern of steps of length Δ/3, 2Δ/3 and Δ, then a finer
+    pattern around the best. The best predicted one is tried, and its
+    predicted decrease sets the ratio. Why: a quadratic in θ cannot follow
+    the curved valley that the field makes of V at Q = 100, R = 1 (it ended
+    9.6 % above the grid's best from [5, 3] after 10 trials); the predicted
+    trials carry the field's nonlinearity, and end 0.0 % above it.
+
     The accepted V never increases. A failed trial shrinks Δ and never
     enters the model. On a plant that drifts between trials (the arm under
     an adapting controller) an old V can be stale: with ``refresh``, two
@@ -251,6 +264,10 @@ class TrustRegionLearner(Learner):
         tolerance: Converged when Δ is smaller than this.
         neutral: θ to back off towards when no feasible point is known.
         refresh: Re-run the incumbent after two rejections in a row.
+        predict: ``(θ batch (P, n_θ), environment) ↦ V (P,)``, the target
+            impedance's trials in a model environment (see
+            :func:`ilc_pin.runner.predicted_costs_of`), or None for the
+            quadratic model alone.
     """
 
     def __init__(
@@ -320,7 +337,7 @@ class TrustRegionLearner(Learner):
         """
         assert self.current is not None and self.predict is not None
         rollouts = [p.rollout for p in self.points if p.rollout is not None]
-        environment = LearnedEnvironment.from_rollouts(rollouts)
+        environment = LearnedEnvironment.from_rollouts(rollouts, around=self.current.rollout)
         n, radius = len(self.current.theta), self.radius
         coarse = np.vstack(
             [np.zeros(n), quadratic_step]

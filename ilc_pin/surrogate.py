@@ -38,69 +38,140 @@ from .simulate import Rollout, integrate_ideal
 SAMPLE_PERIOD = 0.01
 """Spacing of the samples the model keeps from a trial [s]."""
 
+GRID_NODES = 262144
+"""About how many grid nodes tabulate the model (512² in the plane, 64³ in space)."""
+
+GRID_MARGIN = 0.5
+"""How far the grid reaches past its region, as a fraction of the region's largest extent."""
+
 
 class LearnedEnvironment(Environment):
-    """The force ``f(x)`` by local linear regression on samples of it.
+    """The force ``f(p)`` on positions, by local linear regression on samples of it.
+
+    The fit is tabulated once on a regular grid over a region (by default
+    the samples' bounding box) and a margin around it, and interpolated
+    multilinearly, so that a query costs no neighbour search; past the grid,
+    the force is that of its edge. With ``ridge = 0`` both steps reproduce
+    an affine field exactly.
 
     Args:
-        x: Sample positions, shape (S, m).
-        f: Sample forces, shape (S, m).
+        p: Sample positions, shape (S, d) with d = 1, 2 or 3.
+        f: Sample forces, shape (S, d).
         neighbours: Samples per local fit.
         ridge: Regularisation of the local slopes, relative to the fit's
             weight and neighbourhood size (it keeps sparse directions flat).
+        region: Positions the grid is to cover (plus its margin), shape
+            (R, d); by default ``p``.
+        nodes: About how many grid nodes to tabulate on.
     """
 
     def __init__(
         self,
-        x: np.ndarray,
+        p: np.ndarray,
         f: np.ndarray,
         neighbours: int = 12,
         ridge: float = 1e-3,
+        region: np.ndarray | None = None,
+        nodes: int = GRID_NODES,
     ):
-        x, f = np.asarray(x, dtype=float), np.asarray(f, dtype=float)
-        if x.ndim != 2 or x.shape != f.shape:
+        p, f = np.asarray(p, dtype=float), np.asarray(f, dtype=float)
+        if p.ndim != 2 or p.shape != f.shape or not 1 <= p.shape[1] <= 3:
             raise IlcPinError(
-                f"samples need x and f of one shape (S, m), got {x.shape} and {f.shape}"
+                f"samples need positions and forces of one shape (S, d), d ≤ 3, "
+                f"got {p.shape} and {f.shape}"
             )
-        if len(x) < neighbours:
-            raise IlcPinError(f"{len(x)} samples are fewer than the {neighbours} neighbours")
-        self.dim = x.shape[1]
-        self.x = x
-        self.f = f
-        self.tree = cKDTree(x)
-        self.neighbours = neighbours
-        self.ridge = ridge
+        if len(p) < neighbours:
+            raise IlcPinError(f"{len(p)} samples are fewer than the {neighbours} neighbours")
+        self.dim = p.shape[1]
+        covered = p if region is None else np.asarray(region, dtype=float)[:, : self.dim]
+        low, high = covered.min(0), covered.max(0)
+        margin = GRID_MARGIN * max(float(np.max(high - low)), 1e-2)
+        self.low, high = low - margin, high + margin
+        per_axis = max(2, round(nodes ** (1 / self.dim)))
+        self.spacing = (high - self.low) / (per_axis - 1)
+        axes = [self.low[i] + self.spacing[i] * np.arange(per_axis) for i in range(self.dim)]
+        grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, self.dim)
+        tree = cKDTree(p)
+        table = np.concatenate(
+            [
+                local_linear_fit(tree, f, grid[k : k + 4096], neighbours, ridge)
+                for k in range(0, len(grid), 4096)
+            ]
+        )
+        self.table = table  # node (i₁, …, i_d) at row Σ i_k · per_axis^(d−k)
+        self.nodes_per_axis = per_axis
+        strides = per_axis ** np.arange(self.dim - 1, -1, -1)
+        self._corners = [
+            (int(np.array(corner) @ strides), np.array(corner, dtype=bool))
+            for corner in np.ndindex(*(2,) * self.dim)
+        ]
+        self._strides = strides
 
     @classmethod
-    def from_rollouts(cls, rollouts: Sequence[Rollout], **options: float) -> LearnedEnvironment:
-        """The model of the measured forces of ``rollouts`` (non-finite samples dropped)."""
-        parts = []
-        for r in rollouts:
-            stride = max(1, round(SAMPLE_PERIOD / float(r.t[1] - r.t[0]))) if len(r.t) > 1 else 1
-            rows = np.hstack([r.x, r.f_measured])[::stride]
-            parts.append(rows[np.all(np.isfinite(rows), axis=1)])
+    def from_rollouts(
+        cls, rollouts: Sequence[Rollout], around: Rollout | None = None, **options: float
+    ) -> LearnedEnvironment:
+        """The model of the measured forces of ``rollouts`` on their positions.
+
+        Only the position part of the task coordinates counts (the first 3;
+        see :mod:`ilc_pin.environment`); non-finite samples are dropped. The
+        grid covers the path of ``around`` (by default, every sample).
+        """
+        parts = [_samples(r) for r in rollouts]
         if not parts:
             raise IlcPinError("a learned environment needs at least one trial")
         samples = np.concatenate(parts)
-        m = samples.shape[1] // 2
-        return cls(samples[:, :m], samples[:, m:], **options)  # type: ignore[arg-type]
+        d = samples.shape[1] // 2
+        region = None if around is None else _samples(around)[:, :d]
+        return cls(samples[:, :d], samples[:, d:], region=region, **options)  # type: ignore[arg-type]
 
     def position_force(self, p: np.ndarray, pdot: np.ndarray, t: float) -> np.ndarray:
-        """The local linear fit at each ``p``, shape of ``p``."""
+        """The tabulated fit interpolated at each ``p``, shape of ``p``."""
         shape = p.shape
-        query = p.reshape(-1, self.dim)
-        distance, index = self.tree.query(query, k=self.neighbours)
-        width = np.maximum(distance[:, -1:], 1e-12)
-        w = (1.0 - (distance / (1.0001 * width)) ** 2) ** 2 + 1e-6  # biweight, never all zero
-        offsets = self.x[index] - query[:, None, :]  # (Q, k, m)
-        basis = np.concatenate([np.ones((*offsets.shape[:2], 1)), offsets], axis=2)
-        weighted = basis * w[..., None]
-        normal = np.einsum("qki,qkj->qij", weighted, basis)
-        slopes = np.eye(basis.shape[2])
-        slopes[0, 0] = 0.0  # the value itself is not regularised
-        normal += (self.ridge * w.sum(1) * width[:, 0] ** 2)[:, None, None] * slopes
-        coefficients = np.linalg.solve(normal, np.einsum("qki,qkj->qij", weighted, self.f[index]))
-        return coefficients[:, 0, :].reshape(shape)
+        last = self.nodes_per_axis - 1
+        u = np.clip((p.reshape(-1, self.dim) - self.low) / self.spacing, 0.0, last)
+        cell = np.minimum(u.astype(np.intp), last - 1)
+        above = u - cell  # (Q, d): weights of the upper corner along each axis
+        below = 1.0 - above
+        base = cell @ self._strides
+        force = np.zeros((len(u), self.dim))
+        for offset, upper in self._corners:
+            weight = np.where(upper, above, below).prod(axis=1)
+            force += weight[:, None] * self.table[base + offset]
+        return force.reshape(shape)
+
+
+def _samples(rollout: Rollout) -> np.ndarray:
+    """Finite rows ``[p, f]`` of a trial, every :data:`SAMPLE_PERIOD`, shape (S, 2d)."""
+    d = min(rollout.x.shape[1], 3)
+    t = rollout.t
+    stride = max(1, round(SAMPLE_PERIOD / float(t[1] - t[0]))) if len(t) > 1 else 1
+    rows = np.hstack([rollout.x[:, :d], rollout.f_measured[:, :d]])[::stride]
+    return rows[np.all(np.isfinite(rows), axis=1)]
+
+
+def local_linear_fit(
+    tree: cKDTree, f: np.ndarray, queries: np.ndarray, neighbours: int, ridge: float
+) -> np.ndarray:
+    """At each query point, the value of an affine fit to the nearest samples, shape (Q, d).
+
+    The samples are weighted by a biweight kernel reaching just past the
+    farthest neighbour; the slopes are pulled towards 0 with the weight
+    ``ridge · Σw · h²`` (``h`` that reach), which keeps a direction the
+    samples do not span flat.
+    """
+    distance, index = tree.query(queries, k=neighbours)
+    reach = np.maximum(distance[:, -1:], 1e-12)
+    w = (1.0 - (distance / (1.0001 * reach)) ** 2) ** 2 + 1e-6  # never all zero
+    offsets = tree.data[index] - queries[:, None, :]  # (Q, k, d)
+    basis = np.concatenate([np.ones((*offsets.shape[:2], 1)), offsets], axis=2)
+    weighted = basis * w[..., None]
+    normal = np.einsum("qki,qkj->qij", weighted, basis)
+    slopes = np.eye(basis.shape[2])
+    slopes[0, 0] = 0.0  # the value itself is not regularised
+    normal += (ridge * w.sum(1) * reach[:, 0] ** 2)[:, None, None] * slopes
+    coefficients = np.linalg.solve(normal, np.einsum("qki,qkj->qij", weighted, f[index]))
+    return coefficients[:, 0, :]
 
 
 def predicted_costs(
@@ -138,20 +209,21 @@ def predicted_costs(
         def reference_kept(times: np.ndarray, keep: np.ndarray = keep) -> np.ndarray:
             return reference(times)[:, keep]
 
-        t, x, _, _, f = integrate_ideal(
-            impedance,
-            environment,
-            reference_kept,
-            duration,
-            np.zeros((keep.size, m)),
-            dt=dt,
-            substeps=1,
-        )
-        if len(t) == steps + 1 and np.all(np.isfinite(x[-1])):
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverging prediction is inf
+            t, x, v, _, f = integrate_ideal(
+                impedance,
+                environment,
+                reference_kept,
+                duration,
+                np.zeros((keep.size, m)),
+                dt=dt,
+                substeps=1,
+            )
+        finite = np.all(np.isfinite(x[-1]) & np.isfinite(v[-1]), axis=-1)
+        if len(t) == steps + 1 and finite.all():
             tracking, force = cost.evaluate_batch(t, x, task(t), f)
             values[keep] = tracking + force
             break
-        finite = np.all(np.isfinite(x[-1]), axis=-1)
         assert not finite.all(), "integrate_ideal stops early only on a non-finite state"
         alive = keep[finite]  # drop the trials that diverged, run the others again
     return values

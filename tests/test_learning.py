@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ilc_pin.config import Scenario
 from ilc_pin.cost import Cost, CostParts
 from ilc_pin.environment import DivergentField
 from ilc_pin.impedance import TargetImpedance
@@ -15,7 +16,9 @@ from ilc_pin.learning import (
     learn,
     residual_vector,
 )
+from ilc_pin.runner import TrialRunner, make_learner
 from ilc_pin.simulate import simulate_ideal
+from ilc_pin.surrogate import predicted_costs
 from ilc_pin.trajectory import Bezier, PointToPoint
 
 
@@ -132,9 +135,16 @@ def test_trust_region_lowers_v_on_the_paper_case_and_never_accepts_worse(theta0)
         return TrialOutcome(theta.copy(), rollout.cost(cost), residual_vector(rollout, cost))
 
     learner = TrustRegionLearner(np.array(theta0))
-    history = learn(learner, trial, 10)
+    incumbents = []
+
+    def trial_and_incumbent(theta: np.ndarray) -> TrialOutcome:
+        if learner.current is not None:
+            incumbents.append(learner.current.value)
+        return trial(theta)
+
+    history = learn(learner, trial_and_incumbent, 10)
     kept = history.best_so_far
-    assert np.all(np.diff(kept) <= 0)
+    assert len(incumbents) >= 5 and np.all(np.diff(incumbents) <= 0)  # accepted V never rises
     assert kept[-1] < 0.5 * history.values[0] or kept[-1] < 0.42
     assert learner.current is not None and learner.current.value == kept[-1]
 
@@ -170,3 +180,49 @@ def test_trust_region_refresh_remeasures_a_stale_incumbent() -> None:
     repeats = [i for i in range(1, len(thetas)) if np.array_equal(thetas[i], learner.theta0)]
     assert repeats  # θ₀ was run again once the steps kept failing against the lucky V
     assert learner.current.value > 5.0  # the incumbent's V is today's, not the lucky one
+
+
+def test_trust_region_finds_the_curved_valley_optimum_of_scenario_2_in_ten_trials() -> None:
+    """Q = 100, R = 1 from θ₀ = [5, 3], ideal plant: within 1 % of a grid search in 10 trials.
+
+    The field bends V into a long curved valley, which a quadratic model of V
+    cannot follow; the predicted trials can. The grid is two-level (0.1 over
+    [−1, 1]², then 0.0125 around its best), on the plant the trials run on.
+    """
+    scenario = Scenario.load("paper-s2-q100-r1").with_overrides(**{"learning.plant": "ideal"})
+    setup = scenario.build()
+
+    def grid_values(thetas: np.ndarray) -> np.ndarray:
+        return predicted_costs(
+            setup.impedance,
+            setup.environment,
+            lambda t: setup.reference.sample(t, thetas),
+            setup.task.sample,
+            setup.cost,
+            setup.task.duration,
+            len(thetas),
+            dt=1e-3,
+        )
+
+    axis = np.linspace(-1.0, 1.0, 21)
+    coarse = np.array(np.meshgrid(axis, axis, indexing="ij")).reshape(2, -1).T
+    centre = coarse[np.argmin(grid_values(coarse))]
+    fine_axis = np.linspace(-0.1, 0.1, 17)
+    fine = centre + np.array(np.meshgrid(fine_axis, fine_axis, indexing="ij")).reshape(2, -1).T
+    grid_best = float(grid_values(fine).min())
+
+    learner = make_learner(setup)
+    assert learner.predict is not None
+    incumbents: list[float] = []
+    tell = learner.tell
+
+    def tell_and_record(outcomes: list[TrialOutcome]) -> None:
+        tell(outcomes)
+        incumbents.append(learner.current.value)
+
+    learner.tell = tell_and_record  # type: ignore[method-assign]
+    history = learn(learner, TrialRunner(setup, "ideal"), 10)
+    assert len(history.outcomes) == 10
+    assert history.best_so_far[-1] <= 1.01 * grid_best
+    assert np.all(np.diff(incumbents) <= 0.0)  # the accepted V never rises
+    assert history.values[0] > 100 * grid_best  # and it did start far away
