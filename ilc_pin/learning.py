@@ -337,7 +337,7 @@ class TrustRegionLearner(Learner):
         """
         assert self.current is not None and self.predict is not None
         rollouts = [p.rollout for p in self.points if p.rollout is not None]
-        environment = LearnedEnvironment.from_rollouts(rollouts, around=self.current.rollout)
+        environment = LearnedEnvironment.from_rollouts(rollouts)
         n, radius = len(self.current.theta), self.radius
         coarse = np.vstack(
             [np.zeros(n), quadratic_step]

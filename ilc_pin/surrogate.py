@@ -38,21 +38,13 @@ from .simulate import Rollout, integrate_ideal
 SAMPLE_PERIOD = 0.01
 """Spacing of the samples the model keeps from a trial [s]."""
 
-GRID_NODES = 262144
-"""About how many grid nodes tabulate the model (512² in the plane, 64³ in space)."""
-
-GRID_MARGIN = 0.5
-"""How far the grid reaches past its region, as a fraction of the region's largest extent."""
-
 
 class LearnedEnvironment(Environment):
     """The force ``f(p)`` on positions, by local linear regression on samples of it.
 
-    The fit is tabulated once on a regular grid over a region (by default
-    the samples' bounding box) and a margin around it, and interpolated
-    multilinearly, so that a query costs no neighbour search; past the grid,
-    the force is that of its edge. With ``ridge = 0`` both steps reproduce
-    an affine field exactly.
+    Each query runs its own local fit (:func:`local_linear_fit`). With
+    ``ridge = 0`` it reproduces an affine field exactly wherever the nearest
+    samples span the space.
 
     Args:
         p: Sample positions, shape (S, d) with d = 1, 2 or 3.
@@ -60,20 +52,9 @@ class LearnedEnvironment(Environment):
         neighbours: Samples per local fit.
         ridge: Regularisation of the local slopes, relative to the fit's
             weight and neighbourhood size (it keeps sparse directions flat).
-        region: Positions the grid is to cover (plus its margin), shape
-            (R, d); by default ``p``.
-        nodes: About how many grid nodes to tabulate on.
     """
 
-    def __init__(
-        self,
-        p: np.ndarray,
-        f: np.ndarray,
-        neighbours: int = 12,
-        ridge: float = 1e-3,
-        region: np.ndarray | None = None,
-        nodes: int = GRID_NODES,
-    ):
+    def __init__(self, p: np.ndarray, f: np.ndarray, neighbours: int = 12, ridge: float = 1e-3):
         p, f = np.asarray(p, dtype=float), np.asarray(f, dtype=float)
         if p.ndim != 2 or p.shape != f.shape or not 1 <= p.shape[1] <= 3:
             raise IlcPinError(
@@ -83,62 +64,31 @@ class LearnedEnvironment(Environment):
         if len(p) < neighbours:
             raise IlcPinError(f"{len(p)} samples are fewer than the {neighbours} neighbours")
         self.dim = p.shape[1]
-        covered = p if region is None else np.asarray(region, dtype=float)[:, : self.dim]
-        low, high = covered.min(0), covered.max(0)
-        margin = GRID_MARGIN * max(float(np.max(high - low)), 1e-2)
-        self.low, high = low - margin, high + margin
-        per_axis = max(2, round(nodes ** (1 / self.dim)))
-        self.spacing = (high - self.low) / (per_axis - 1)
-        axes = [self.low[i] + self.spacing[i] * np.arange(per_axis) for i in range(self.dim)]
-        grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, self.dim)
-        tree = cKDTree(p)
-        table = np.concatenate(
-            [
-                local_linear_fit(tree, f, grid[k : k + 4096], neighbours, ridge)
-                for k in range(0, len(grid), 4096)
-            ]
-        )
-        self.table = table  # node (i₁, …, i_d) at row Σ i_k · per_axis^(d−k)
-        self.nodes_per_axis = per_axis
-        strides = per_axis ** np.arange(self.dim - 1, -1, -1)
-        self._corners = [
-            (int(np.array(corner) @ strides), np.array(corner, dtype=bool))
-            for corner in np.ndindex(*(2,) * self.dim)
-        ]
-        self._strides = strides
+        self.tree = cKDTree(p)
+        self.f = f
+        self.neighbours = neighbours
+        self.ridge = ridge
 
     @classmethod
-    def from_rollouts(
-        cls, rollouts: Sequence[Rollout], around: Rollout | None = None, **options: float
-    ) -> LearnedEnvironment:
+    def from_rollouts(cls, rollouts: Sequence[Rollout], **options: float) -> LearnedEnvironment:
         """The model of the measured forces of ``rollouts`` on their positions.
 
         Only the position part of the task coordinates counts (the first 3;
-        see :mod:`ilc_pin.environment`); non-finite samples are dropped. The
-        grid covers the path of ``around`` (by default, every sample).
+        see :mod:`ilc_pin.environment`); non-finite samples are dropped.
         """
         parts = [_samples(r) for r in rollouts]
         if not parts:
             raise IlcPinError("a learned environment needs at least one trial")
         samples = np.concatenate(parts)
         d = samples.shape[1] // 2
-        region = None if around is None else _samples(around)[:, :d]
-        return cls(samples[:, :d], samples[:, d:], region=region, **options)  # type: ignore[arg-type]
+        return cls(samples[:, :d], samples[:, d:], **options)  # type: ignore[arg-type]
 
     def position_force(self, p: np.ndarray, pdot: np.ndarray, t: float) -> np.ndarray:
-        """The tabulated fit interpolated at each ``p``, shape of ``p``."""
-        shape = p.shape
-        last = self.nodes_per_axis - 1
-        u = np.clip((p.reshape(-1, self.dim) - self.low) / self.spacing, 0.0, last)
-        cell = np.minimum(u.astype(np.intp), last - 1)
-        above = u - cell  # (Q, d): weights of the upper corner along each axis
-        below = 1.0 - above
-        base = cell @ self._strides
-        force = np.zeros((len(u), self.dim))
-        for offset, upper in self._corners:
-            weight = np.where(upper, above, below).prod(axis=1)
-            force += weight[:, None] * self.table[base + offset]
-        return force.reshape(shape)
+        """The local linear fit at each ``p``, shape of ``p``."""
+        queries = p.reshape(-1, self.dim)
+        return local_linear_fit(self.tree, self.f, queries, self.neighbours, self.ridge).reshape(
+            p.shape
+        )
 
 
 def _samples(rollout: Rollout) -> np.ndarray:

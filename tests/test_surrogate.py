@@ -37,12 +37,12 @@ class Spring(Environment):
 
 
 @pytest.mark.parametrize("dim", [2, 3])
-def test_an_affine_field_is_reproduced_everywhere_on_the_grid(dim: int) -> None:
-    """With no slope ridge, the local fits and their interpolation are exact for f = A p + b."""
+def test_an_affine_field_is_reproduced_exactly(dim: int) -> None:
+    """With no slope ridge, the local fits are exact for f = A p + b, also past the samples."""
     rng = np.random.default_rng(dim)
     A, b = rng.normal(size=(dim, dim)) * 50, rng.normal(size=dim)
     p = rng.normal(size=(1500, dim)) * 0.2  # samples that span every direction locally
-    model = LearnedEnvironment(p, p @ A.T + b, ridge=0.0, nodes=4096)
+    model = LearnedEnvironment(p, p @ A.T + b, ridge=0.0)
     low, high = p.min(0), p.max(0)
     queries = low + rng.random((500, dim)) * (high - low) * 1.4 - 0.2 * (high - low)
     assert np.allclose(model.force(queries, 0 * queries, 0.0), queries @ A.T + b, atol=1e-8)
