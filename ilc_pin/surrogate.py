@@ -68,6 +68,7 @@ class LearnedEnvironment(Environment):
         self.f = f
         self.neighbours = neighbours
         self.ridge = ridge
+        self._last: tuple[np.ndarray, np.ndarray] | None = None
 
     @classmethod
     def from_rollouts(cls, rollouts: Sequence[Rollout], **options: float) -> LearnedEnvironment:
@@ -84,11 +85,17 @@ class LearnedEnvironment(Environment):
         return cls(samples[:, :d], samples[:, d:], **options)  # type: ignore[arg-type]
 
     def position_force(self, p: np.ndarray, pdot: np.ndarray, t: float) -> np.ndarray:
-        """The local linear fit at each ``p``, shape of ``p``."""
+        """The local linear fit at each ``p``, shape of ``p``.
+
+        The last answer is kept: an integrator records the force at the very
+        state its next step starts from.
+        """
+        if self._last is not None and np.array_equal(self._last[0], p):
+            return self._last[1].copy()
         queries = p.reshape(-1, self.dim)
-        return local_linear_fit(self.tree, self.f, queries, self.neighbours, self.ridge).reshape(
-            p.shape
-        )
+        force = local_linear_fit(self.tree, self.f, queries, self.neighbours, self.ridge)
+        self._last = (np.array(p), force.reshape(p.shape))
+        return force.reshape(p.shape)
 
 
 def _samples(rollout: Rollout) -> np.ndarray:
