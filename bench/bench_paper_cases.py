@@ -6,9 +6,11 @@ Runs ``paper-s1-ks10``, ``paper-s1-ks100``, ``paper-s1-ks500``,
 its results folder, figures and ``viewer.html``), on 1 and on 2 worker
 processes, and prints the wall times, their ratio and each run's best V
 (which must not depend on the worker count). Target of issue 6: ≤ 60 s with 2
-workers on a 2-core machine.
+workers on a 2-core machine, set before the learner predicted its trials;
+``--no-predict`` runs the learner on its quadratic model alone
+(``[learning] predict = false``), which measures the trials themselves.
 
-Run: ``python bench/bench_paper_cases.py [--trials N] [--out DIR]``.
+Run: ``python bench/bench_paper_cases.py [--trials N] [--no-predict] [--out DIR]``.
 """
 
 from __future__ import annotations
@@ -23,11 +25,14 @@ from ilc_pin.report import CASES
 from ilc_pin.sweep import run_points
 
 
-def run_cases(folder: Path, trials: int, workers: int) -> tuple[float, dict[str, float]]:
+def run_cases(
+    folder: Path, trials: int, workers: int, predict: bool
+) -> tuple[float, dict[str, float]]:
     """Wall time [s] of the five runs on ``workers`` processes, and each run's best V."""
     tasks = []
     for name in CASES:
-        data = Scenario.load(name).with_overrides(**{"learning.trials": trials}).data
+        overrides = {"learning.trials": trials, "learning.predict": predict}
+        data = Scenario.load(name).with_overrides(**overrides).data
         tasks.append(((name,), (data, str(folder / name), True, True)))
     start = time.perf_counter()
     rows = dict(run_points(tasks, workers=workers))
@@ -41,13 +46,18 @@ def run_cases(folder: Path, trials: int, workers: int) -> tuple[float, dict[str,
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trials", type=int, default=30)
+    parser.add_argument("--no-predict", action="store_true", help="learner without predictions")
     parser.add_argument("--out", help="keep the results here (default: a temporary folder)")
     args = parser.parse_args()
+    predict = not args.no_predict
     with tempfile.TemporaryDirectory(prefix="ilc-pin-bench-") as tmp:
         root = Path(args.out or tmp)
-        serial, best1 = run_cases(root / "workers-1", args.trials, 1)
-        parallel, best2 = run_cases(root / "workers-2", args.trials, 2)
-    print(f"five paper cases × {args.trials} trials, arm plant, figures and viewer.html")
+        serial, best1 = run_cases(root / "workers-1", args.trials, 1, predict)
+        parallel, best2 = run_cases(root / "workers-2", args.trials, 2, predict)
+    print(
+        f"five paper cases × {args.trials} trials, arm plant, figures and viewer.html, "
+        f"learner {'with' if predict else 'without'} predictions"
+    )
     print(f"{'workers':>8}{'wall s':>9}")
     print(f"{1:>8}{serial:9.1f}")
     print(f"{2:>8}{parallel:9.1f}   ratio {serial / parallel:.2f}×   (target: ≤ 60 s)")
