@@ -244,7 +244,7 @@ class TrustRegionLearner(Learner):
     predicted decrease sets the ratio. Why: a quadratic in θ cannot follow
     the curved valley that the field makes of V at Q = 100, R = 1 (it ended
     9.6 % above the grid's best from [5, 3] after 10 trials); the predicted
-    trials carry the field's nonlinearity, and end 0.0 % above it.
+    trials carry the field's nonlinearity, and end within 0.04 % of it.
 
     The accepted V never increases. A failed trial shrinks Δ and never
     enters the model. On a plant that drifts between trials (the arm under
@@ -333,10 +333,13 @@ class TrustRegionLearner(Learner):
 
         Candidates: the quadratic model's step and a pattern of steps of
         length Δ/3, 2Δ/3 and Δ; then a finer pattern (Δ/6) around the best.
-        The predicted decrease is that of the prediction itself.
+        The predicted decrease is that of the prediction itself. Without
+        any recorded trial to learn from, the quadratic model's step.
         """
         assert self.current is not None and self.predict is not None
         rollouts = [p.rollout for p in self.points if p.rollout is not None]
+        if not rollouts:
+            return quadratic_step
         environment = LearnedEnvironment.from_rollouts(rollouts)
         n, radius = len(self.current.theta), self.radius
         coarse = np.vstack(

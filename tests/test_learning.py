@@ -226,3 +226,14 @@ def test_trust_region_finds_the_curved_valley_optimum_of_scenario_2_in_ten_trial
     assert history.best_so_far[-1] <= 1.01 * grid_best
     assert np.all(np.diff(incumbents) <= 0.0)  # the accepted V never rises
     assert history.values[0] > 100 * grid_best  # and it did start far away
+
+
+def test_predicting_learner_without_recorded_trials_takes_the_quadratic_step() -> None:
+    """Outcomes without a rollout give nothing to learn an environment from."""
+
+    def never(thetas: np.ndarray, environment: object) -> np.ndarray:
+        raise AssertionError("no prediction without recorded trials")
+
+    learner = TrustRegionLearner(np.array([0.0, 0.0]), predict=never)
+    history = learn(learner, quadratic_trial, 8)
+    assert history.best_so_far[-1] < 1.0 + 1e-6  # V* = 1 at θ = [2, 2]
