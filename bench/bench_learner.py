@@ -20,7 +20,7 @@ from ilc_pin.config import Scenario
 from ilc_pin.learning import learn
 from ilc_pin.report import CASES
 from ilc_pin.runner import TrialRunner, make_learner
-from ilc_pin.simulate import integrate_ideal
+from ilc_pin.surrogate import predicted_costs
 
 TRIALS = 10
 LEARNERS = {
@@ -31,26 +31,27 @@ LEARNERS = {
 
 
 def grid_best(name: str, spacing: float = 0.025, chunk: int = 600) -> tuple[float, np.ndarray]:
-    """Lowest V over the grid, and its θ."""
+    """Lowest V over the grid, and its θ, on the ideal plant at the trials' sampling (1 ms)."""
     setup = Scenario.load(name).with_overrides(**{"learning.plant": "ideal"}).build()
     axis = np.arange(-1.0, 1.0 + 1e-9, spacing)
     thetas = np.array(np.meshgrid(axis, axis, indexing="ij")).reshape(2, -1).T
     values = []
     for start in range(0, len(thetas), chunk):
         batch = thetas[start : start + chunk]
-        t, x, _, _, f = integrate_ideal(
-            setup.impedance,
-            setup.environment,
-            lambda times, b=batch: setup.reference.sample(times, b),
-            setup.task.duration,
-            np.zeros((len(batch), 2)),
-            dt=1e-3,
-            substeps=int(setup.scenario.learning.get("substeps", 1)),
+        values.append(
+            predicted_costs(
+                setup.impedance,
+                setup.environment,
+                lambda times, b=batch: setup.reference.sample(times, b),
+                setup.task.sample,
+                setup.cost,
+                setup.task.duration,
+                len(batch),
+                dt=1e-3,
+            )
         )
-        tracking, force = setup.cost.evaluate_batch(t, x, setup.task.sample(t), f)
-        values.append(tracking + force)
     V = np.concatenate(values)
-    k = int(np.nanargmin(V))
+    k = int(np.argmin(V))
     return float(V[k]), thetas[k]
 
 
