@@ -1,8 +1,8 @@
 """A model of the environment learned from the trials, and the costs it predicts.
 
 The learner knows the target impedance (eq. 6) but not the environment. Yet
-every trial samples the environment along its path: the position, velocity
-and measured force at each tick. :class:`LearnedEnvironment` regresses the
+every trial samples the environment along its path: the position and the
+measured force at each tick. :class:`LearnedEnvironment` regresses the
 force on those samples, and :func:`predicted_costs` integrates eq. (6) with
 it for a batch of θ. That predicts how a new reference would fare, including
 the nonlinearity that a quadratic fit of V over a handful of trials cannot
@@ -158,13 +158,11 @@ def predicted_costs(
     """
     values = np.full(batch, np.inf)
     alive = np.arange(batch)
-    m = impedance.G_D.shape[0]
     steps = int(round(duration / dt))
     while alive.size:
-        keep = alive
 
-        def reference_kept(times: np.ndarray, keep: np.ndarray = keep) -> np.ndarray:
-            return reference(times)[:, keep]
+        def reference_kept(times: np.ndarray, alive: np.ndarray = alive) -> np.ndarray:
+            return reference(times)[:, alive]
 
         with np.errstate(over="ignore", invalid="ignore"):  # a diverging prediction is inf
             t, x, v, _, f = integrate_ideal(
@@ -172,15 +170,15 @@ def predicted_costs(
                 environment,
                 reference_kept,
                 duration,
-                np.zeros((keep.size, m)),
+                np.zeros((alive.size, impedance.dim)),
                 dt=dt,
                 substeps=1,
             )
         finite = np.all(np.isfinite(x[-1]) & np.isfinite(v[-1]), axis=-1)
         if len(t) == steps + 1 and finite.all():
             tracking, force = cost.evaluate_batch(t, x, task(t), f)
-            values[keep] = tracking + force
+            values[alive] = tracking + force
             break
         assert not finite.all(), "integrate_ideal stops early only on a non-finite state"
-        alive = keep[finite]  # drop the trials that diverged, run the others again
+        alive = alive[finite]  # drop the trials that diverged, run the others again
     return values
