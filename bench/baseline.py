@@ -1,8 +1,8 @@
 """Benchmark baseline: one closed-loop step in plain NumPy, with Pinocchio called per tick.
 
 :class:`BaselineStep` computes what
-:meth:`ilc_pin.controller.AdaptiveImpedanceController.tick` followed by
-:func:`ilc_pin.simulate.plant_step` compute (DESIGN items 2–8), without
+:meth:`ilc_pin.control.controller.AdaptiveImpedanceController.tick` followed by
+the plant step of :mod:`ilc_pin.sim.trial` compute (docs/method.md §2–8), without
 CasADi: every model quantity comes from a Pinocchio call at the current
 state, every piece of algebra is written out in NumPy. It is the yardstick
 the compiled fast path is measured against, so it is meant to be the
@@ -18,7 +18,7 @@ dimensions, ``r`` base parameters):
 * filter and errors: ``ẋ_a = −Ω x_a + G' x_r + F' f`` (eq. 16, corrected),
   ``ε = ẋ + Ξ x − x_a`` (eq. 18), ``x_e = x_a − Ξ x``,
   ``ẋ_e = ẋ_a − Ξ ẋ``;
-* joint reference velocity ``q̇_r = J⁺ x_e + N q̇₀`` (DESIGN item 8) with
+* joint reference velocity ``q̇_r = J⁺ x_e + N q̇₀`` (docs/method.md §4) with
   ``J⁺ = Jᵀ A⁻¹``, ``A = J Jᵀ``, ``N = I − J⁺ J``, ``q̇₀ = −k₀ (q − q_rest)``.
   Written as ``q̇_r = q̇₀ + Jᵀ λ`` with ``λ = A⁻¹ z``, ``z = x_e − J q̇₀``
   (since ``N q̇₀ = q̇₀ − J⁺ J q̇₀``), its exact time derivative along
@@ -48,10 +48,10 @@ dimensions, ``r`` base parameters):
     of polarising ``C`` column by column;
 
   all mapped to base parameters as the project does
-  (:func:`ilc_pin.symbolic.base_functions`): ``Y_base = Y[:, independent]``;
+  (:func:`ilc_pin.symbolic.regressors.base_functions`): ``Y_base = Y[:, independent]``;
 * torque ``τ = Y Ψ̂ − Jᵀ f − Jᵀ K₁ J s − K_N s``, ``s = q̇ − q̇_r``,
   saturated at the effort limits;
-* composite learning (eq. 29–35, DESIGN item 6): the filters ``W_p, W_b, y``
+* composite learning (eq. 29–35, docs/method.md §6): the filters ``W_p, W_b, y``
   (trapezoidal inputs, the held torque zero-order hold), the sliding window
   ``Q = ∫ WᵀW``, ``r = ∫ Wᵀ y``, the excitation check ``λ_min(Q) ≥ λ̄`` at
   ``t₀ + k · excitation_check_period`` (k ≥ 1); at the next tick the update
@@ -77,11 +77,13 @@ import numpy as np
 import pinocchio as pin
 import scipy.linalg
 
-from ilc_pin.controller import AdaptiveImpedanceController, Excitation
-from ilc_pin.environment import Environment
+from ilc_pin.arrays import as_matrix, positive_definite
+from ilc_pin.control.controller import AdaptiveImpedanceController
+from ilc_pin.control.excitation import Excitation
+from ilc_pin.environments import Environment
 from ilc_pin.errors import IlcPinError, TaskError
-from ilc_pin.impedance import as_matrix, positive_definite
-from ilc_pin.robot import Arm
+from ilc_pin.experiment.setup import build
+from ilc_pin.model.arm import Arm
 
 _TASK_ROWS = {"xy": 2, "xyz": 3}
 _PERIOD_RTOL = 1e-9  # periods closer than this are one period (t_k − t_{k−1} jitters by ulps)
@@ -442,9 +444,9 @@ def bench_scenario(name: str, theta: np.ndarray | None, repeats: int) -> None:
     """Print the median cost of :meth:`BaselineStep.step` beside the project's ticks."""
     from timing import per_call_us  # bench/ is on sys.path when run as a script
 
-    from ilc_pin.config import Scenario
+    from ilc_pin.experiment.scenario import Scenario
 
-    s = Scenario.load(name).build()
+    s = build(Scenario.load(name))
     reference = s.reference.at(s.theta0 if theta is None else theta)
     c = s.controller()
     baseline = BaselineStep(c, s.true_arm, s.environment)

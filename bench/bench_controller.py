@@ -41,12 +41,14 @@ from chains import chain_arm
 from timing import median_iqr, per_call_us
 
 import ilc_pin
-from ilc_pin.config import Scenario
-from ilc_pin.controller import AdaptiveImpedanceController, ControllerGains
-from ilc_pin.environment import Environment, Wall
-from ilc_pin.fastpath import CompiledLoop, compiled_loop
-from ilc_pin.impedance import TargetImpedance
-from ilc_pin.simulate import simulate
+from ilc_pin.control.controller import AdaptiveImpedanceController
+from ilc_pin.control.gains import ControllerGains
+from ilc_pin.control.impedance import TargetImpedance
+from ilc_pin.environments import Environment, Wall
+from ilc_pin.experiment.scenario import Scenario
+from ilc_pin.experiment.setup import build
+from ilc_pin.sim.compiled_step import CompiledLoop, compiled_loop
+from ilc_pin.sim.engines import simulate
 from ilc_pin.trajectory import Bezier
 
 
@@ -64,7 +66,7 @@ class Case:
 
 
 def scenario_case(name: str, theta: np.ndarray | None = None) -> Case:
-    s = Scenario.load(name).build()
+    s = build(Scenario.load(name))
     reference = s.reference.at(s.theta0 if theta is None else theta)
     return Case(name, s.true_arm, s.controller, s.environment, reference, s.q0)
 

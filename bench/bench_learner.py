@@ -16,11 +16,12 @@ import time
 
 import numpy as np
 
-from ilc_pin.config import Scenario
+from ilc_pin.app.reproduce import CASES
+from ilc_pin.experiment.scenario import Scenario
+from ilc_pin.experiment.setup import build
+from ilc_pin.experiment.trials import TrialRunner, make_learner
 from ilc_pin.learning import learn
-from ilc_pin.report import CASES
-from ilc_pin.runner import TrialRunner, make_learner
-from ilc_pin.surrogate import predicted_costs
+from ilc_pin.learning.surrogate import predicted_costs
 
 TRIALS = 10
 LEARNERS = {
@@ -32,7 +33,7 @@ LEARNERS = {
 
 def grid_best(name: str, spacing: float = 0.025, chunk: int = 600) -> tuple[float, np.ndarray]:
     """Lowest V over the grid, and its θ, on the ideal plant at the trials' sampling (1 ms)."""
-    setup = Scenario.load(name).with_overrides(**{"learning.plant": "ideal"}).build()
+    setup = build(Scenario.load(name).with_overrides(**{"learning.plant": "ideal"}))
     axis = np.arange(-1.0, 1.0 + 1e-9, spacing)
     thetas = np.array(np.meshgrid(axis, axis, indexing="ij")).reshape(2, -1).T
     values = []
@@ -60,7 +61,7 @@ def learner_run(name: str, learner: str, theta0: list[float]) -> np.ndarray:
     scenario = Scenario.load(name).with_overrides(
         **{"learning.plant": "ideal", "reference.theta0": theta0, **LEARNERS[learner]}
     )
-    setup = scenario.build()
+    setup = build(scenario)
     history = learn(make_learner(setup), TrialRunner(setup, "ideal"), TRIALS)
     return history.best_so_far
 

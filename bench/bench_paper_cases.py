@@ -20,9 +20,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from ilc_pin.config import Scenario
-from ilc_pin.report import CASES
-from ilc_pin.sweep import run_points
+from ilc_pin.app.reproduce import CASES
+from ilc_pin.app.sweep_runs import run_points
+from ilc_pin.experiment.scenario import Scenario
 
 
 def run_cases(

@@ -22,6 +22,7 @@ import pinocchio as pin
 from timing import per_call_us
 
 import ilc_pin
+from ilc_pin.symbolic.regressors import regressors
 
 ARMS = {
     "two_link_planar": dict(ee_frame="ee", task="xy", gravity=(0.0, -9.81, 0.0)),
@@ -36,8 +37,8 @@ def bench_arm(name: str, options: dict, repeats: int) -> None:
     regs = {}
     for backend in ("vm", "compiled"):
         cache = tempfile.mkdtemp(prefix=f"ilc-pin-bench-{backend}-")  # empty cache per backend
-        fresh = arm.regressors(backend=backend, cache_dir=cache)
-        cached = arm.regressors(backend=backend, cache_dir=cache)
+        fresh = regressors(arm, backend=backend, cache_dir=cache)
+        cached = regressors(arm, backend=backend, cache_dir=cache)
         assert not fresh.from_cache and cached.from_cache
         print(
             f"build {backend:<8} fresh {fresh.seconds:7.3f} s   "

@@ -12,9 +12,10 @@ import time
 
 from timing import median_iqr
 
-from ilc_pin.config import Scenario
-from ilc_pin.runner import TrialRunner
-from ilc_pin.viz import RunScene, meshcat_server, write_html
+from ilc_pin.app.viewer import RunScene, meshcat_server, write_html
+from ilc_pin.experiment.scenario import Scenario
+from ilc_pin.experiment.setup import build
+from ilc_pin.experiment.trials import TrialRunner
 
 
 def main() -> None:
@@ -22,7 +23,7 @@ def main() -> None:
         f"{'scenario':<16} {'trial [s]':>10} {'view/trial [ms]':>16} {'ratio':>7} {'html [s]':>9}"
     )
     for name in ("paper-s1-ks100", "panda-wall"):
-        setup = Scenario.load(name).build()
+        setup = build(Scenario.load(name))
         runner = TrialRunner(setup, "arm")
         start = time.perf_counter()
         rollout = runner(setup.theta0).rollout

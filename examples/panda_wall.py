@@ -11,8 +11,8 @@ Usage:
 
 import argparse
 
-from ilc_pin.config import Scenario
-from ilc_pin.runner import run
+from ilc_pin.experiment.run import run
+from ilc_pin.experiment.scenario import Scenario
 
 
 def main(trials: int = 8, out: str = "results/example-panda-wall") -> float:

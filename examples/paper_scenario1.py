@@ -6,8 +6,8 @@ Usage:
 
 import argparse
 
-from ilc_pin.config import Scenario
-from ilc_pin.runner import run
+from ilc_pin.experiment.run import run
+from ilc_pin.experiment.scenario import Scenario
 
 
 def main(trials: int = 20, plant: str = "arm", out: str = "results/example-s1") -> float:

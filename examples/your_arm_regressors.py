@@ -11,12 +11,13 @@ import sys
 import numpy as np
 
 import ilc_pin
+from ilc_pin.symbolic.regressors import regressors
 
 
 def main(robot: str = "panda", ee_frame: str = "panda_hand", task: str = "xyz") -> float:
     """Print the parameter counts and the largest residual of ``Y π`` against Pinocchio."""
     arm = ilc_pin.Arm.load(robot, ee_frame, task)
-    reg = arm.regressors()
+    reg = regressors(arm)
     pi = arm.inertial_parameters()
     rng = np.random.default_rng(0)
     q = arm.random_configuration(rng)

@@ -14,11 +14,12 @@ from pathlib import Path
 import numpy as np
 
 import ilc_pin
-from ilc_pin.controller import AdaptiveImpedanceController, ControllerGains
+from ilc_pin.control.controller import AdaptiveImpedanceController
+from ilc_pin.control.gains import ControllerGains
+from ilc_pin.control.impedance import TargetImpedance
 from ilc_pin.cost import Cost
-from ilc_pin.impedance import TargetImpedance
 from ilc_pin.learning import TrialOutcome, TrustRegionLearner, learn, residual_vector
-from ilc_pin.simulate import simulate
+from ilc_pin.sim.engines import simulate
 from ilc_pin.trajectory import Bezier, PointToPoint
 
 HERE = Path(__file__).resolve().parent

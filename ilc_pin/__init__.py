@@ -1,30 +1,119 @@
-"""ilc-pin: adaptive impedance control with reference-trajectory learning for any URDF arm."""
+"""ilc-pin: adaptive impedance control with reference-trajectory learning for any URDF arm.
 
+The layers, bottom to top (each imports only from those below it):
+:mod:`~ilc_pin.model` (the arm), :mod:`~ilc_pin.symbolic` (CasADi code and
+its cache), :mod:`~ilc_pin.control` (the controller), :mod:`~ilc_pin.environments`,
+:mod:`~ilc_pin.sim` (trials), :mod:`~ilc_pin.learning` (the learners),
+:mod:`~ilc_pin.experiment` (scenarios, runs, results folders) and
+:mod:`~ilc_pin.app` (command line, figures, viewer, sweeps). The names below
+are the public API.
+"""
+
+from .control import (
+    AdaptiveImpedanceController,
+    ControllerGains,
+    ControllerState,
+    Excitation,
+    TargetImpedance,
+)
+from .cost import Cost, CostParts
+from .environments import (
+    CallableEnvironment,
+    DivergentField,
+    Environment,
+    ForceSensor,
+    NoEnvironment,
+    SoftBody,
+    Wall,
+    register_environment,
+)
 from .errors import (
+    BuildError,
+    ConfigError,
     FrameNotFound,
     IlcPinError,
     JointNotFound,
+    ModelError,
     ParameterError,
+    ResultsError,
     RobotNotFound,
     TaskError,
+    UnstableGains,
     UnsupportedJoint,
     URDFError,
+    ViewerError,
 )
-from .robot import TASK_DIMENSIONS, Arm, OperationalSpace
-
-__version__ = "0.1.0"
+from .experiment import RunResult, Scenario, Setup, build, load_results, run
+from .learning import (
+    LearnedEnvironment,
+    LearningHistory,
+    PaperLearner,
+    TrialOutcome,
+    TrustRegionLearner,
+    learn,
+)
+from .model import TASK_DIMENSIONS, Arm, OperationalSpace
+from .sim import Rollout, Trial, register_engine, simulate, simulate_ideal
+from .symbolic import BaseParameters, Regressors, regressors
+from .trajectory import Bezier, PointToPoint, QuinticBlend, Reference
+from .version import __version__
 
 __all__ = [
     "TASK_DIMENSIONS",
+    "AdaptiveImpedanceController",
     "Arm",
+    "BaseParameters",
+    "Bezier",
+    "BuildError",
+    "CallableEnvironment",
+    "ConfigError",
+    "ControllerGains",
+    "ControllerState",
+    "Cost",
+    "CostParts",
+    "DivergentField",
+    "Environment",
+    "Excitation",
+    "ForceSensor",
     "FrameNotFound",
     "IlcPinError",
     "JointNotFound",
+    "LearnedEnvironment",
+    "LearningHistory",
+    "ModelError",
+    "NoEnvironment",
     "OperationalSpace",
+    "PaperLearner",
     "ParameterError",
+    "PointToPoint",
+    "QuinticBlend",
+    "Reference",
+    "Regressors",
+    "ResultsError",
     "RobotNotFound",
+    "Rollout",
+    "RunResult",
+    "Scenario",
+    "Setup",
+    "SoftBody",
+    "TargetImpedance",
     "TaskError",
+    "Trial",
+    "TrialOutcome",
+    "TrustRegionLearner",
     "URDFError",
+    "UnstableGains",
     "UnsupportedJoint",
+    "ViewerError",
+    "Wall",
     "__version__",
+    "build",
+    "learn",
+    "load_results",
+    "regressors",
+    "register_engine",
+    "register_environment",
+    "run",
+    "simulate",
+    "simulate_ideal",
 ]

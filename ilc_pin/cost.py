@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .impedance import positive_definite
+from .arrays import Matrix, positive_definite
 
 
 @dataclass(frozen=True)
@@ -40,8 +40,8 @@ class Cost:
         R: Force weight, scalar, (m,) diagonal or (m, m).
     """
 
-    Q: float | np.ndarray = 1.0
-    R: float | np.ndarray = 1.0
+    Q: Matrix | np.ndarray = 1.0
+    R: Matrix | np.ndarray = 1.0
 
     def matrices(self, m: int) -> tuple[np.ndarray, np.ndarray]:
         """``Q`` and ``R`` as (m, m) matrices.

@@ -1,7 +1,18 @@
-"""Exceptions raised by ilc-pin.
+"""Every exception ilc-pin raises.
 
-Every error derives from :class:`IlcPinError` and its message says what was
-wrong, what would have been valid, and how to fix it.
+All derive from :class:`IlcPinError`; the subclasses are there for callers
+who catch them apart:
+
+* :class:`ModelError`: the arm (a URDF, a robot name, a frame, a joint, a
+  task, inertial parameters);
+* :class:`UnstableGains`: impedance or controller gains that cannot work;
+* :class:`ConfigError`: a scenario or sweep file, or a command-line value;
+* :class:`ResultsError`: a results folder that is not this run's;
+* :class:`BuildError`: the C compiler or the cache of generated code;
+* :class:`ViewerError`: the Meshcat viewer.
+
+Every message says what was wrong, what would have been valid, and how to fix
+it, on one line.
 """
 
 from __future__ import annotations
@@ -14,7 +25,11 @@ class IlcPinError(Exception):
     """Root of every exception raised by ilc-pin."""
 
 
-class URDFError(IlcPinError):
+class ModelError(IlcPinError):
+    """An arm model that cannot be loaded or does not fit the request."""
+
+
+class URDFError(ModelError):
     """A URDF file is missing, malformed, or describes something we cannot load.
 
     Attributes:
@@ -31,7 +46,7 @@ class URDFError(IlcPinError):
         super().__init__(f"{where}: {reason}")
 
 
-class RobotNotFound(IlcPinError):
+class RobotNotFound(ModelError):
     """An ``example-robot-data`` robot name that matches no shipped URDF."""
 
     def __init__(self, name: str, available: Iterable[str]):
@@ -46,7 +61,7 @@ class RobotNotFound(IlcPinError):
         )
 
 
-class FrameNotFound(IlcPinError):
+class FrameNotFound(ModelError):
     """A frame name that the model does not have."""
 
     def __init__(self, name: str, available: Iterable[str]):
@@ -57,7 +72,7 @@ class FrameNotFound(IlcPinError):
         )
 
 
-class JointNotFound(IlcPinError):
+class JointNotFound(ModelError):
     """A joint name that the model does not have."""
 
     def __init__(self, name: str, available: Iterable[str]):
@@ -68,7 +83,7 @@ class JointNotFound(IlcPinError):
         )
 
 
-class UnsupportedJoint(IlcPinError):
+class UnsupportedJoint(ModelError):
     """A joint on the kinematic chain that ilc-pin cannot model."""
 
     def __init__(self, name: str, kind: str):
@@ -81,9 +96,29 @@ class UnsupportedJoint(IlcPinError):
         )
 
 
-class TaskError(IlcPinError):
+class TaskError(ModelError):
     """A task space that does not fit the arm (unknown name, too many dimensions)."""
 
 
-class ParameterError(IlcPinError):
+class ParameterError(ModelError):
     """Inertial parameters of the wrong shape or not physically consistent."""
+
+
+class UnstableGains(IlcPinError):
+    """Gains that cannot work: no real positive factorisation, or unstable when sampled."""
+
+
+class ConfigError(IlcPinError):
+    """A scenario or sweep file, or a command-line value, that is missing, malformed or wrong."""
+
+
+class ResultsError(IlcPinError):
+    """A results folder that does not hold this run: another run, another format, in use."""
+
+
+class BuildError(IlcPinError):
+    """Generated code could not be compiled, loaded or cached."""
+
+
+class ViewerError(IlcPinError):
+    """The viewer could not be built or written."""

@@ -14,9 +14,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ilc_pin.config import Scenario
-from ilc_pin.controller import Excitation
-from ilc_pin.simulate import plant_step, simulate
+from ilc_pin.control.excitation import Excitation
+from ilc_pin.control.state import ControllerState
+from ilc_pin.experiment.scenario import Scenario
+from ilc_pin.experiment.setup import build
+from ilc_pin.integrators import rk4_step
+from ilc_pin.sim.engines import simulate
+from ilc_pin.sim.trial import interaction, plant_acceleration
 
 BENCH = Path(__file__).resolve().parent.parent / "bench"
 TOL = 1e-9
@@ -39,8 +43,8 @@ CASES: dict[str, tuple[int, np.ndarray | None]] = {  # ticks, θ (None: the scen
 }
 
 
-def build(name: str):
-    s = Scenario.load(name).build()
+def scenario_case(name: str):
+    s = build(Scenario.load(name))
     theta = CASES[name][1]
     return s, s.reference.at(s.theta0 if theta is None else theta)
 
@@ -53,20 +57,9 @@ def frozen_excitation(r: int, psi: np.ndarray, seed: int = 3) -> Excitation:
     return Excitation(0.5, Q_e, Q_e @ (psi * (1.0 + 0.3 * rng.uniform(-1, 1, r))))
 
 
-def external_torque_of(s, origin: np.ndarray):
-    """``Jᵀ f_ext(x, ẋ, t)`` of the true arm, as :func:`ilc_pin.simulate.simulate` forms it."""
-    arm, env = s.true_arm, s.environment
-
-    def interaction(q, dq, t):
-        x, J = arm.task_position_and_jacobian(q)
-        x = x - origin
-        return J, env.force(x, J @ dq, t)
-
-    def external_torque(q, dq, t):
-        J, f = interaction(q, dq, t)
-        return J.T @ f
-
-    return interaction, external_torque
+def contact_of(s, origin: np.ndarray):
+    """``(q, q̇, t) ↦ (x, ẋ, f_ext, J)`` of the true arm, as the engines form it."""
+    return interaction(s.true_arm.task_position_and_jacobian, s.environment.force, origin)
 
 
 def close(name: str, ours: np.ndarray, theirs: np.ndarray, k: int) -> float:
@@ -76,14 +69,14 @@ def close(name: str, ours: np.ndarray, theirs: np.ndarray, k: int) -> float:
 
 
 def run_side_by_side(s, reference, ticks: int, fixed_rate: bool, excitation=None) -> dict:
-    """Reference controller + ``plant_step`` beside :class:`BaselineStep`; max deviations."""
+    """Reference controller + the engines' plant beside :class:`BaselineStep`; max deviations."""
     c = s.controller()
     if excitation is not None:
-        c.excitation = excitation(c)
+        c.load_state(ControllerState(c.psi, excitation(c)))
     baseline = BaselineStep(c, s.true_arm, s.environment)
     q = s.q0.copy()
     dq = np.zeros(len(q))
-    interaction, external_torque = external_torque_of(s, c.origin)
+    contact = contact_of(s, c.origin)
     if fixed_rate:
         c.start(q, dq, reference)
     else:
@@ -93,10 +86,11 @@ def run_side_by_side(s, reference, ticks: int, fixed_rate: bool, excitation=None
     dev = dict.fromkeys(("tau", "q", "dq", "psi", "x_a"), 0.0)
     for k in range(ticks):
         t = k * c.dt
-        _, f = interaction(q, dq, t)
+        _, _, f, _ = contact(q, dq, t)
         x_r = reference(t)
         tau = c.step(q, dq, f) if fixed_rate else c.tick(t, q, dq, f, x_r)
-        q, dq = plant_step(s.true_arm, q, dq, tau, t, c.dt, external_torque)
+        accel = plant_acceleration(s.true_arm.forward_dynamics, contact, tau, 0.0)
+        q, dq = rk4_step(accel, q, dq, t, c.dt)
         qb, dqb, tau_b = baseline.step(t, qb, dqb, x_r)
         dev["tau"] = max(dev["tau"], close("tau", tau_b, tau, k))
         dev["q"] = max(dev["q"], close("q", qb, q, k))
@@ -118,14 +112,14 @@ def run_side_by_side(s, reference, ticks: int, fixed_rate: bool, excitation=None
 @pytest.mark.parametrize("name", list(CASES))
 @pytest.mark.parametrize("fixed_rate", [False, True], ids=["tick", "start-step"])
 def test_baseline_matches_controller_and_plant(name: str, fixed_rate: bool) -> None:
-    s, reference = build(name)
+    s, reference = scenario_case(name)
     dev = run_side_by_side(s, reference, CASES[name][0], fixed_rate)
     print(f"\n{name} ({'start/step' if fixed_rate else 'tick'}): max deviations {dev}")
 
 
 def test_paper_scenario_reaches_excitation_in_both() -> None:
     """The 300 ticks cover T_e, so the implicit prediction-error step is compared too."""
-    s, reference = build("paper-s1-ks100")
+    s, reference = scenario_case("paper-s1-ks100")
     c = s.controller()
     baseline = BaselineStep(c, s.true_arm, s.environment)
     q, dq = s.q0.copy(), np.zeros(2)
@@ -138,7 +132,7 @@ def test_paper_scenario_reaches_excitation_in_both() -> None:
 @pytest.mark.parametrize("fixed_rate", [False, True], ids=["tick", "start-step"])
 def test_baseline_matches_redundant_arm_with_frozen_excitation(fixed_rate: bool) -> None:
     """The Panda does not reach excitation in 100 ticks; give both the same frozen Q_e, r_e."""
-    s, reference = build("panda-wall")
+    s, reference = scenario_case("panda-wall")
     dev = run_side_by_side(
         s,
         reference,
@@ -151,7 +145,7 @@ def test_baseline_matches_redundant_arm_with_frozen_excitation(fixed_rate: bool)
 
 def test_baseline_substeps_match_simulate() -> None:
     """With 4 RK4 substeps per tick the baseline loop reproduces ``simulate``'s rollout."""
-    s, reference = build("paper-s1-ks100")
+    s, reference = scenario_case("paper-s1-ks100")
     c = s.controller()
     baseline = BaselineStep(c, s.true_arm, s.environment, substeps=4)
     run = simulate(
@@ -168,7 +162,7 @@ def test_baseline_substeps_match_simulate() -> None:
 
 
 def test_tick_handles_sensor_faults_and_saturation_like_the_controller() -> None:
-    s, reference = build("paper-s1-ks100")
+    s, reference = scenario_case("paper-s1-ks100")
     c = s.controller()
     baseline = BaselineStep(c, s.true_arm, s.environment)
     baseline.effort_limit = c.effort_limit = np.array([5.0, 2.0])  # saturate the gravity load
@@ -196,7 +190,7 @@ def test_pose_task_is_refused_with_a_hint() -> None:
     import ilc_pin
     from ilc_pin.errors import TaskError
 
-    s, _ = build("paper-s1-ks100")
+    s, _ = scenario_case("paper-s1-ks100")
     ur5 = ilc_pin.Arm.from_robot("ur5", "tool0", "pose")
     with pytest.raises(TaskError, match="task='xyz'"):
         BaselineStep(s.controller(), ur5, s.environment)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 
-from ilc_pin.cli import main
+from ilc_pin.app.cli import main
 
 
 def test_info_on_the_paper_arm(capsys) -> None:
@@ -41,7 +41,7 @@ def test_info_errors_are_one_readable_line(capsys) -> None:
 
 def test_console_script_runs() -> None:
     result = subprocess.run(
-        [sys.executable, "-m", "ilc_pin.cli", "info", "panda", "--ee-frame", "panda_hand"],
+        [sys.executable, "-m", "ilc_pin", "info", "panda", "--ee-frame", "panda_hand"],
         capture_output=True,
         text=True,
         timeout=300,

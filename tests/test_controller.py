@@ -7,10 +7,13 @@ import pytest
 from conftest import PAPER_GRAVITY, load_arm, relative_error
 
 import ilc_pin
-from ilc_pin.controller import AdaptiveImpedanceController, ControllerGains
-from ilc_pin.environment import DivergentField, NoEnvironment, Wall
-from ilc_pin.impedance import TargetImpedance
-from ilc_pin.simulate import simulate, simulate_ideal
+from ilc_pin.control.controller import AdaptiveImpedanceController
+from ilc_pin.control.gains import ControllerGains
+from ilc_pin.control.impedance import TargetImpedance
+from ilc_pin.environments import DivergentField, NoEnvironment, Wall
+from ilc_pin.sim.engines import simulate
+from ilc_pin.sim.ideal import simulate_ideal
+from ilc_pin.symbolic.regressors import regressors
 
 Q0 = np.array([np.pi / 3, -2 * np.pi / 3])  # paper §V.A
 
@@ -47,7 +50,7 @@ def test_square_jacobian_reduces_to_paper_eq_27(two_link, paper_impedance) -> No
     K1 = 2.5
     ctrl = two_link_controller(two_link, paper_impedance, scale=0.7, K1=K1)
     pi_hat = two_link.estimated_parameters(scale=0.7)
-    reg = two_link.regressors()
+    reg = regressors(two_link)
     imp = paper_impedance
     rng = np.random.default_rng(0)
     for _ in range(20):
@@ -171,7 +174,7 @@ def test_composite_learning_converges_and_needs_the_prediction_error(
     two_link, paper_impedance
 ) -> None:
     """After T_e the estimate converges to the true base parameters (< 5 %), not without K₂."""
-    psi_true = two_link.regressors().base.project(two_link.inertial_parameters())
+    psi_true = regressors(two_link).base.project(two_link.inertial_parameters())
     errors = {}
     for K2 in (1.0, 0.0):
         ctrl = two_link_controller(two_link, paper_impedance, scale=0.5, adaptation=10.0, K2=K2)
@@ -187,10 +190,11 @@ def test_composite_learning_converges_and_needs_the_prediction_error(
             assert at_excitation > 0.3  # the gradient term alone had not found Ψ by T_e
             # readable state: λ_min(Q_e) passed the threshold, and e_p = Q_e Ψ̂ − r_e is
             # Q_e Ψ̃ up to the filters' discretisation, so it shrank with Ψ̃
-            assert ctrl.excitation_level >= ctrl.gains.excitation_threshold
+            assert ctrl.learning.level >= ctrl.gains.excitation_threshold
             Q_e = ctrl.excitation.Q_e
             start = Q_e @ (run.psi[0] - psi_true)
-            assert np.linalg.norm(ctrl.prediction_error) < 0.1 * np.linalg.norm(start)
+            e_p = ctrl.learning.prediction_error(ctrl.psi)
+            assert np.linalg.norm(e_p) < 0.1 * np.linalg.norm(start)
     assert errors[1.0] < 0.05
     assert errors[0.0] > 0.3
 

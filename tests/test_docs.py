@@ -36,7 +36,7 @@ def test_readme_shell_commands_run() -> None:
     for line in block.group(1).splitlines()[:2]:  # the others name files or run long
         args = line.split()[1:]
         result = subprocess.run(
-            [sys.executable, "-m", "ilc_pin.cli", *args], capture_output=True, text=True
+            [sys.executable, "-m", "ilc_pin", *args], capture_output=True, text=True
         )
         assert result.returncode == 0, result.stderr
 

@@ -11,8 +11,8 @@ import pytest
 from conftest import load_arm, relative_error, two_link_closed_form
 
 import ilc_pin
-from ilc_pin.dynamics import articulated_body_dynamics, build_plant_functions
-from ilc_pin.symbolic import SymbolicArm
+from ilc_pin.symbolic.aba import articulated_body_dynamics, build_plant_functions
+from ilc_pin.symbolic.spatial import SymbolicArm
 
 TOL = 1e-9
 DYNAMICS_ARMS = ["two_link", "ur5_xyz", "panda", "prismatic_rpy"]

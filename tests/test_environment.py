@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from conftest import relative_error
 
-from ilc_pin.environment import (
+from ilc_pin.environments import (
     CallableEnvironment,
     DivergentField,
     Environment,

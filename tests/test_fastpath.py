@@ -5,11 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ilc_pin.config import Scenario, Setup
-from ilc_pin.environment import ForceSensor
+from ilc_pin.environments import ForceSensor
 from ilc_pin.errors import IlcPinError
-from ilc_pin.fastpath import compiled_loop
-from ilc_pin.simulate import Rollout, plant_step, simulate
+from ilc_pin.experiment.scenario import Scenario
+from ilc_pin.experiment.setup import Setup, build
+from ilc_pin.integrators import rk4_step
+from ilc_pin.sim.compiled_step import compiled_loop
+from ilc_pin.sim.engines import simulate
+from ilc_pin.sim.rollout import Rollout
+from ilc_pin.sim.trial import interaction, plant_acceleration
 
 ARRAYS = ("x", "xdot", "x_r", "x_t", "f_ext", "f_measured", "q", "dq", "tau", "eps", "psi")
 
@@ -54,7 +58,7 @@ def trials(setup: Setup, theta: np.ndarray, engine: str, count: int, **options) 
 
 def test_paper_trials_match_the_reference() -> None:
     """Scenario 1 (K_s = 100): the trial that reaches excitation, then one that starts excited."""
-    setup = Scenario.load("paper-s1-ks100").build()
+    setup = build(Scenario.load("paper-s1-ks100"))
     theta = np.array([0.6, 0.4])
     python = trials(setup, theta, "python", 2)
     compiled = trials(setup, theta, "compiled", 2)
@@ -69,9 +73,8 @@ def test_paper_trials_match_the_reference() -> None:
 
 def test_noise_bias_friction_and_heavier_links_match_the_reference() -> None:
     """Every input of the plant and sensor: seeded noise drawn in the reference's order, too."""
-    setup = (
-        Scenario.load("paper-s1-ks500")
-        .with_overrides(
+    setup = build(
+        Scenario.load("paper-s1-ks500").with_overrides(
             **{
                 "plant.mass_scale": 1.1,
                 "plant.friction": 0.05,
@@ -80,7 +83,6 @@ def test_noise_bias_friction_and_heavier_links_match_the_reference() -> None:
                 "sensor.seed": 3,
             }
         )
-        .build()
     )
     theta = np.array([0.3, 0.2])
     a, b = trials(setup, theta, "python", 1)[0], trials(setup, theta, "compiled", 1)[0]
@@ -90,10 +92,8 @@ def test_noise_bias_friction_and_heavier_links_match_the_reference() -> None:
 
 def test_a_failing_trial_fails_at_the_same_tick_with_the_same_message() -> None:
     """θ₀ = [5, 3] with an unbounded estimate: the arm leaves its joint limits near t = 1 s."""
-    setup = (
-        Scenario.load("paper-s1-ks100")
-        .with_overrides(**{"controller.estimate_radius": 1e12})
-        .build()
+    setup = build(
+        Scenario.load("paper-s1-ks100").with_overrides(**{"controller.estimate_radius": 1e12})
     )
     a = trials(setup, setup.theta0, "python", 1, record_lyapunov=False)[0]
     b = trials(setup, setup.theta0, "compiled", 1, record_lyapunov=False)[0]
@@ -109,7 +109,7 @@ def test_a_diverging_trial_agrees_until_it_turns_chaotic() -> None:
     0.3 s); both trials are marked as not counting, which is all the
     learner uses.
     """
-    setup = Scenario.load("paper-s1-ks100").build()
+    setup = build(Scenario.load("paper-s1-ks100"))
     a = trials(setup, setup.theta0, "python", 1, record_lyapunov=False)[0]
     b = trials(setup, setup.theta0, "compiled", 1, record_lyapunov=False)[0]
     assert a.failed and b.failed
@@ -122,10 +122,8 @@ def test_a_diverging_trial_agrees_until_it_turns_chaotic() -> None:
 
 def test_a_projected_estimate_is_degraded_in_both() -> None:
     """A tight bound (ρ = 0.3 around Ψ̂₀) that the adaptation runs into in an ordinary trial."""
-    setup = (
-        Scenario.load("paper-s1-ks100")
-        .with_overrides(**{"controller.estimate_radius": 0.3})
-        .build()
+    setup = build(
+        Scenario.load("paper-s1-ks100").with_overrides(**{"controller.estimate_radius": 0.3})
     )
     theta = np.array([0.6, 0.4])
     a = trials(setup, theta, "python", 1)[0]
@@ -136,10 +134,10 @@ def test_a_projected_estimate_is_degraded_in_both() -> None:
 
 def test_uneven_check_period_and_window_match_the_reference() -> None:
     """Checks every 15 ticks and a 0.5 s window: window samples go in one at a time."""
-    setup = (
-        Scenario.load("paper-s1-ks10")
-        .with_overrides(**{"controller.excitation_check_period": 0.015, "controller.window": 0.5})
-        .build()
+    setup = build(
+        Scenario.load("paper-s1-ks10").with_overrides(
+            **{"controller.excitation_check_period": 0.015, "controller.window": 0.5}
+        )
     )
     theta = np.array([0.6, 0.4])
     a = trials(setup, theta, "python", 1, record_lyapunov=False)[0]
@@ -150,7 +148,7 @@ def test_uneven_check_period_and_window_match_the_reference() -> None:
 
 def test_redundant_panda_matches_the_reference() -> None:
     """7 joints, null-space posture, the wall: 1 s of the shipped panda-wall scenario."""
-    setup = Scenario.load("panda-wall").with_overrides(**{"task_trajectory.duration": 1.0}).build()
+    setup = build(Scenario.load("panda-wall").with_overrides(**{"task_trajectory.duration": 1.0}))
     a = trials(setup, setup.theta0, "python", 1, record_lyapunov=False)[0]
     b = trials(setup, setup.theta0, "compiled", 1, record_lyapunov=False)[0]
     assert a.status == "ok" and np.max(np.abs(a.f_ext)) > 1.0  # it is pressing on the wall
@@ -159,19 +157,17 @@ def test_redundant_panda_matches_the_reference() -> None:
 
 def test_virtual_machine_fallback_computes_the_same() -> None:
     """Without a compiler the step runs in CasADi's VM, tick by tick: same numbers."""
-    setup = (
-        Scenario.load("paper-s1-ks100").with_overrides(**{"task_trajectory.duration": 0.4}).build()
+    setup = build(
+        Scenario.load("paper-s1-ks100").with_overrides(**{"task_trajectory.duration": 0.4})
     )
     controller = setup.controller()
     loop = compiled_loop(controller, setup.true_arm, setup.environment, 1, backend="vm")
     assert loop.backend == "vm"
     theta = np.array([0.6, 0.4])
     a = trials(setup, theta, "python", 1)[0]
-    from ilc_pin.fastpath import simulate_compiled
-
-    b = simulate_compiled(
+    b = simulate(
         setup.true_arm, setup.controller(), setup.environment, setup.reference.at(theta),
-        setup.task.duration, setup.q0, task=setup.task, backend="vm",
+        setup.task.duration, setup.q0, task=setup.task, engine="compiled", backend="vm",
     )  # fmt: skip
     assert b.meta["engine"] == "compiled (vm)"
     assert_same_trial(a, b)
@@ -187,8 +183,8 @@ class NaNSensor(ForceSensor):
 
 def test_what_has_no_compiled_form_takes_the_reference_path() -> None:
     """A user callable environment or sensor: ``auto`` runs Python, ``compiled`` says why not."""
-    setup = (
-        Scenario.load("paper-s1-ks100").with_overrides(**{"task_trajectory.duration": 0.2}).build()
+    setup = build(
+        Scenario.load("paper-s1-ks100").with_overrides(**{"task_trajectory.duration": 0.2})
     )
     theta = np.array([0.6, 0.4])
     field = setup.environment
@@ -224,7 +220,7 @@ def test_fixed_rate_step_matches_tick(name: str) -> None:
     The 2-link arm reaches excitation within them, so both compiled updates
     (with and without the regression filters) are compared.
     """
-    setup = Scenario.load(name).build()
+    setup = build(Scenario.load(name))
     theta = np.array([0.6, 0.4]) if setup.arm.nv == 2 else setup.theta0
     reference = setup.reference.at(theta)
     ticked, stepped = setup.controller(), setup.controller()
@@ -233,9 +229,7 @@ def test_fixed_rate_step_matches_tick(name: str) -> None:
     stepped.start(q, dq, reference)
     dt = ticked.dt
 
-    def external(q_: np.ndarray, dq_: np.ndarray, t_: float) -> np.ndarray:
-        x, J = arm.task_position_and_jacobian(q_)
-        return J.T @ setup.environment.force(x - ticked.origin, J @ dq_, t_)
+    contact = interaction(arm.task_position_and_jacobian, setup.environment.force, ticked.origin)
 
     worst = 0.0
     for k in range(1500):  # the closed loop of the reference tick, with the step alongside
@@ -249,14 +243,14 @@ def test_fixed_rate_step_matches_tick(name: str) -> None:
             np.max(np.abs(ticked.psi - stepped.psi)) / (1 + np.max(np.abs(ticked.psi))),
             np.max(np.abs(ticked.eps - stepped.eps)),
         )
-        q, dq = plant_step(arm, q, dq, tau, t, dt, external)
+        q, dq = rk4_step(plant_acceleration(arm.forward_dynamics, contact, tau, 0.0), q, dq, t, dt)
     for k in range(1500, 1750):  # then reference ticks on both: the steps handed their state back
         t = k * dt
         x, J = arm.task_position_and_jacobian(q)
         f = setup.environment.force(x - ticked.origin, J @ dq, t)
         tau = ticked.tick(t, q, dq, f, reference(t))
         worst = max(worst, np.max(np.abs(tau - stepped.tick(t, q, dq, f, reference(t)))))
-        q, dq = plant_step(arm, q, dq, tau, t, dt, external)
+        q, dq = rk4_step(plant_acceleration(arm.forward_dynamics, contact, tau, 0.0), q, dq, t, dt)
     assert worst < 1e-9
     if name == "paper-s1-ks100":
         assert ticked.excitation is not None and stepped.excitation is not None
@@ -264,7 +258,7 @@ def test_fixed_rate_step_matches_tick(name: str) -> None:
 
 
 def test_step_before_start_is_a_clear_error() -> None:
-    controller = Scenario.load("paper-s1-ks100").build().controller()
+    controller = build(Scenario.load("paper-s1-ks100")).controller()
     with pytest.raises(IlcPinError, match="start"):
         controller.step(np.zeros(2), np.zeros(2), np.zeros(2))
 
@@ -272,9 +266,10 @@ def test_step_before_start_is_a_clear_error() -> None:
 def test_pose_task_matches_the_reference() -> None:
     """A 6D pose task (ur5, square J, SO(3) log in the task) pressing a wall for 1 s."""
     import ilc_pin
-    from ilc_pin.controller import AdaptiveImpedanceController, ControllerGains
-    from ilc_pin.environment import Wall
-    from ilc_pin.impedance import TargetImpedance
+    from ilc_pin.control.controller import AdaptiveImpedanceController
+    from ilc_pin.control.gains import ControllerGains
+    from ilc_pin.control.impedance import TargetImpedance
+    from ilc_pin.environments import Wall
     from ilc_pin.trajectory import Bezier
 
     arm = ilc_pin.Arm.from_robot("ur5", ee_frame="tool0", task="pose")

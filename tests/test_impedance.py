@@ -7,10 +7,10 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
-from ilc_pin.environment import DivergentField, NoEnvironment
-from ilc_pin.errors import IlcPinError
-from ilc_pin.impedance import TargetImpedance, UnstableGains
-from ilc_pin.simulate import simulate_ideal
+from ilc_pin.control.impedance import TargetImpedance
+from ilc_pin.environments import DivergentField, NoEnvironment
+from ilc_pin.errors import IlcPinError, UnstableGains
+from ilc_pin.sim.ideal import simulate_ideal
 
 
 def roots(c: float, g: float) -> tuple[float, float]:
@@ -97,7 +97,7 @@ def test_wrong_shape_and_bad_inertia() -> None:
         TargetImpedance.create(np.zeros((2, 2)), 5.0, 6.0, dim=2)
 
 
-# ------------------------------------------------------- filter (DESIGN 2)
+# ------------------------------------------- filter (docs/method.md §2)
 
 W = np.array([[1.3, 2.1, 0.7], [0.9, 1.7, 2.9]])  # frequencies per axis
 PHASE = np.array([[0.2, 1.0, -0.5], [0.6, -1.2, 0.3]])

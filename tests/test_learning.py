@@ -5,20 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ilc_pin.config import Scenario
+from ilc_pin.control.impedance import TargetImpedance
 from ilc_pin.cost import Cost, CostParts
-from ilc_pin.environment import DivergentField
-from ilc_pin.impedance import TargetImpedance
-from ilc_pin.learning import (
-    PaperLearner,
-    TrialOutcome,
-    TrustRegionLearner,
-    learn,
-    residual_vector,
-)
-from ilc_pin.runner import TrialRunner, make_learner
-from ilc_pin.simulate import simulate_ideal
-from ilc_pin.surrogate import predicted_costs
+from ilc_pin.environments import DivergentField
+from ilc_pin.experiment.scenario import Scenario
+from ilc_pin.experiment.setup import build
+from ilc_pin.experiment.trials import TrialRunner, make_learner
+from ilc_pin.learning import PaperLearner, TrialOutcome, TrustRegionLearner, learn, residual_vector
+from ilc_pin.learning.surrogate import predicted_costs
+from ilc_pin.sim.ideal import simulate_ideal
 from ilc_pin.trajectory import Bezier, PointToPoint
 
 
@@ -190,7 +185,7 @@ def test_trust_region_finds_the_curved_valley_optimum_of_scenario_2_in_ten_trial
     [−1, 1]², then 0.0125 around its best), on the plant the trials run on.
     """
     scenario = Scenario.load("paper-s2-q100-r1").with_overrides(**{"learning.plant": "ideal"})
-    setup = scenario.build()
+    setup = build(scenario)
 
     def grid_values(thetas: np.ndarray) -> np.ndarray:
         return predicted_costs(

@@ -19,13 +19,18 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ilc_pin.cli import main
-from ilc_pin.config import ConfigError, Scenario, load_scenario, scenario_names
-from ilc_pin.environment import ForceSensor
-from ilc_pin.errors import IlcPinError
+from ilc_pin.app.cli import main
+from ilc_pin.environments import ForceSensor
+from ilc_pin.errors import IlcPinError, ResultsError
+from ilc_pin.experiment.results import RESULTS_FORMAT, load_results
+from ilc_pin.experiment.run import run
+from ilc_pin.experiment.scenario import Scenario, load_scenario, scenario_names
+from ilc_pin.experiment.setup import build
+from ilc_pin.experiment.trials import TrialRunner
 from ilc_pin.learning import TrustRegionLearner, learn
-from ilc_pin.runner import RESULTS_FORMAT, TrialRunner, load_results, run
-from ilc_pin.simulate import Rollout, simulate
+from ilc_pin.sim.engines import simulate
+from ilc_pin.sim.rollout import Rollout
+from ilc_pin.symbolic.regressors import regressors
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -89,10 +94,11 @@ def test_debug_shows_the_traceback(tmp_path: Path) -> None:
         ({"plant.friction": [0.1, 0.1, 0.1]}, "friction must be one number or 2 numbers"),
     ],
 )
-def test_bad_gains_are_refused_when_the_scenario_is_built(overrides: dict, fragment: str) -> None:
-    scenario = Scenario.load("paper-s1-ks100").with_overrides(**overrides)
+def test_bad_gains_are_refused_before_any_trial(overrides: dict, fragment: str) -> None:
+    """Each is refused when the scenario is read (a value of one section) or built (values that
+    do not fit each other), before a trial runs."""
     with pytest.raises(IlcPinError) as error:
-        scenario.build()
+        build(Scenario.load("paper-s1-ks100").with_overrides(**overrides))
     assert fragment in str(error.value)
 
 
@@ -187,8 +193,8 @@ def _mutated_scenarios(draw) -> dict:
 def test_fuzzed_scenarios_load_or_raise_a_clear_error(data: dict) -> None:
     """Zero unhandled exceptions: a mutated scenario builds, or raises an IlcPinError."""
     try:
-        setup = Scenario.from_dict(data).build()
-        if setup.scenario.learning["plant"] == "arm":
+        setup = build(Scenario.from_dict(data))
+        if setup.scenario.learning.plant == "arm":
             setup.controller()
     except IlcPinError as e:
         assert str(e)
@@ -209,7 +215,7 @@ def test_fuzzed_scenarios_through_the_cli(tmp_path_factory, data: dict) -> None:
         [
             sys.executable,
             "-m",
-            "ilc_pin.cli",
+            "ilc_pin",
             *argv,
             "--out",
             str(folder / "out"),
@@ -260,7 +266,7 @@ class _DropoutSensor(ForceSensor):
 
 
 def test_non_finite_force_samples_are_flagged_and_the_trial_is_degraded() -> None:
-    setup = Scenario.load("paper-s1-ks100").build()
+    setup = build(Scenario.load("paper-s1-ks100"))
     controller = setup.controller()
     before = controller.psi.copy()
     theta = setup.neutral_theta()
@@ -282,12 +288,12 @@ def test_saturation_is_counted_in_the_summary(tmp_path: Path) -> None:
     scenario = Scenario.load("paper-s1-ks100").with_overrides(
         **{"learning.trials": 1, "arm.estimate_scale": 3.0, "controller.K1": 40.0}
     )
-    setup = scenario.build()
+    setup = build(scenario)
     setup.arm.model.effortLimit[:] = 2.0  # a weak arm: 2 N·m per joint
     controller = setup.controller()
     rollout = _trial(setup, controller, setup.theta0, 4.0)
     assert rollout.saturated.any() and np.abs(rollout.tau).max() <= 2.0 + 1e-12
-    from ilc_pin.runner import write_summary
+    from ilc_pin.experiment.results import write_summary
 
     summary = write_summary(
         tmp_path / "summary.json",
@@ -299,7 +305,7 @@ def test_saturation_is_counted_in_the_summary(tmp_path: Path) -> None:
 
 def test_out_of_reach_reference_fails_the_trial_and_the_learner_backs_off() -> None:
     """The paper's θ₀ = [5, 3] is far out of reach: trials that do not count, then back-off."""
-    setup = Scenario.load("paper-s1-ks100").build()
+    setup = build(Scenario.load("paper-s1-ks100"))
     runner = TrialRunner(setup, "arm")
     assert runner.controller is not None
     before = runner.controller.psi.copy()
@@ -316,10 +322,8 @@ def test_out_of_reach_reference_fails_the_trial_and_the_learner_backs_off() -> N
     assert all(b < a for a, b in zip(distances, distances[1:], strict=False))  # towards the task
     # only feasible trials adapted the estimate
     assert not np.array_equal(runner.controller.psi, before)
-    unbounded = (
-        Scenario.load("paper-s1-ks100")
-        .with_overrides(**{"controller.estimate_radius": 1e12})
-        .build()
+    unbounded = build(
+        Scenario.load("paper-s1-ks100").with_overrides(**{"controller.estimate_radius": 1e12})
     )
     failed = TrialRunner(unbounded, "arm")(unbounded.theta0)
     assert failed.rollout is not None and failed.rollout.status == "failed"
@@ -327,10 +331,10 @@ def test_out_of_reach_reference_fails_the_trial_and_the_learner_backs_off() -> N
 
 
 def test_diverging_adaptation_stays_in_its_bound() -> None:
-    setup = (
-        Scenario.load("paper-s1-ks100")
-        .with_overrides(**{"controller.adaptation": 1e4, "sensor.noise_std": 2.0, "sensor.seed": 1})
-        .build()
+    setup = build(
+        Scenario.load("paper-s1-ks100").with_overrides(
+            **{"controller.adaptation": 1e4, "sensor.noise_std": 2.0, "sensor.seed": 1}
+        )
     )
     controller = setup.controller()
     rollout = _trial(setup, controller, setup.neutral_theta(), 2.0, sensor=setup.sensor)
@@ -345,15 +349,13 @@ def test_diverging_adaptation_stays_in_its_bound() -> None:
 
 def test_projection_never_moves_the_estimate_away_from_a_truth_inside() -> None:
     """Non-expansive in the Γ metric: |P(Ψ̂) − Ψ|_Γ ≤ |Ψ̂ − Ψ|_Γ for Ψ in the set."""
-    setup = (
-        Scenario.load("paper-s1-ks100")
-        .with_overrides(
+    setup = build(
+        Scenario.load("paper-s1-ks100").with_overrides(
             **{
                 "controller.adaptation": [1.0, 2.0, 5.0, 0.5, 3.0, 1.5],
                 "controller.estimate_radius": 0.5,
             }
         )
-        .build()
     )
     controller = setup.controller()
     gamma = 1.0 / controller.adaptation
@@ -377,11 +379,11 @@ def test_results_of_another_format_are_refused(tmp_path: Path, capsys) -> None:
         **{"learning.trials": 1, "learning.plant": "ideal"}
     )
     folder = tmp_path / "old"
-    run(scenario, folder, plots=False, viewer=False)
+    run(scenario, folder)
     summary = json.loads((folder / "summary.json").read_text())
     summary["format"] = RESULTS_FORMAT - 1
     (folder / "summary.json").write_text(json.dumps(summary))
-    with pytest.raises(ConfigError, match=f"results format {RESULTS_FORMAT - 1}"):
+    with pytest.raises(ResultsError, match=f"results format {RESULTS_FORMAT - 1}"):
         load_results(folder)
     _one_line_error(capsys, ["run", "--resume", str(folder)], "Rerun the scenario")
     _one_line_error(capsys, ["view", str(folder), "--html", str(tmp_path / "v.html")], "format")
@@ -400,7 +402,7 @@ def test_sigkill_at_random_moments_keeps_every_finished_trial(tmp_path: Path) ->
     config = tmp_path / "s.toml"
     config.write_text(_toml(data))
     whole, broken = tmp_path / "whole", tmp_path / "broken"
-    base = [sys.executable, "-m", "ilc_pin.cli", "run", "--no-viewer-html"]
+    base = [sys.executable, "-m", "ilc_pin", "run", "--no-viewer-html"]
     clock = time.perf_counter()
     subprocess.run(
         [*base, "--config", str(config), "--out", str(whole)],
@@ -449,7 +451,8 @@ PERTURBATIONS = {  # [sensor] noise_std [N], [plant] mass_scale, [plant] frictio
 @pytest.fixture(scope="module")
 def robustness(tmp_path_factory) -> dict[str, float]:
     """Best V of paper-s1-ks100 on the arm under each perturbation: one sweep, two workers."""
-    from ilc_pin.sweep import Sweep, run_sweep
+    from ilc_pin.app.sweep import Sweep
+    from ilc_pin.app.sweep_runs import run_sweep
 
     noise, mass, friction = (list(v) for v in zip(*PERTURBATIONS.values(), strict=True))
     sweep = Sweep.from_dict(
@@ -482,11 +485,11 @@ def test_learned_V_survives_noise_and_model_error(robustness: dict, perturbation
 
 def test_first_trial_from_a_zero_estimate_stays_within_limits() -> None:
     """Gravity on, Ψ̂₀ = 0, the reference that reproduces the task: a safe first trial."""
-    from ilc_pin.controller import AdaptiveImpedanceController
+    from ilc_pin.control.controller import AdaptiveImpedanceController
 
-    setup = Scenario.load("paper-s1-ks100").build()
+    setup = build(Scenario.load("paper-s1-ks100"))
     assert np.linalg.norm(setup.arm.gravity) > 9  # in the plane of motion
-    r = setup.arm.regressors().n_base
+    r = regressors(setup.arm).n_base
     controller = AdaptiveImpedanceController(
         setup.arm, setup.impedance, np.zeros(r), setup.gains, origin=setup.origin
     )

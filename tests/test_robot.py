@@ -11,7 +11,7 @@ import pytest
 from conftest import load_arm, random_states, relative_error
 
 import ilc_pin
-from ilc_pin.robot import example_robot_index
+from ilc_pin.model.loading import example_robot_index
 
 
 def write(tmp_path: Path, text: str, name: str = "arm.urdf") -> Path:

@@ -8,10 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ilc_pin.cli import main
-from ilc_pin.config import ConfigError, Scenario, scenario_names
-from ilc_pin.runner import run
-from ilc_pin.simulate import Rollout
+from ilc_pin.app.cli import main
+from ilc_pin.app.outputs import write_outputs
+from ilc_pin.errors import ConfigError, ResultsError
+from ilc_pin.experiment.run import run
+from ilc_pin.experiment.scenario import Scenario, scenario_names
+from ilc_pin.experiment.setup import build
+from ilc_pin.sim.rollout import Rollout
 
 PAPER_CASES = [
     "paper-s1-ks10",
@@ -25,14 +28,14 @@ PAPER_CASES = [
 def test_shipped_scenarios_load_and_build() -> None:
     assert set(scenario_names()) == {*PAPER_CASES, "paper-experiment", "panda-wall"}
     for name in scenario_names():
-        setup = Scenario.load(name).build()
+        setup = build(Scenario.load(name))
         assert setup.reference.n_params == len(setup.theta0)
-    s1 = Scenario.load("paper-s1-ks100").build()
+    s1 = build(Scenario.load("paper-s1-ks100"))
     assert np.allclose(s1.theta0, [5, 3]) and np.allclose(s1.neutral_theta(), 0, atol=1e-12)
     assert np.allclose(s1.impedance.Xi, 3 * np.eye(2)) and np.allclose(
         s1.impedance.Omega, 2 * np.eye(2)
     )
-    q100 = Scenario.load("paper-s2-q100-r1").build()
+    q100 = build(Scenario.load("paper-s2-q100-r1"))
     assert q100.cost.Q == 100.0 and q100.cost.R == 1.0
 
 
@@ -46,8 +49,12 @@ def test_bad_scenarios_are_explained(tmp_path: Path) -> None:
     bad.write_text("[learning\n")
     with pytest.raises(ConfigError, match="malformed TOML"):
         Scenario.load(bad)
-    with pytest.raises(ConfigError, match="unknown learner 'sgd'"):
+    with pytest.raises(
+        ConfigError, match=r"learner must be one of 'paper', 'trust-region', got 'sgd'"
+    ):
         Scenario.load("paper-s1-ks100").with_overrides(**{"learning.learner": "sgd"})
+    with pytest.raises(ConfigError, match=r"got 'trust_region'; did you mean 'trust-region'\?"):
+        Scenario.load("paper-s1-ks100").with_overrides(**{"learning.learner": "trust_region"})
 
 
 def test_run_writes_results_folder(tmp_path: Path) -> None:
@@ -55,6 +62,7 @@ def test_run_writes_results_folder(tmp_path: Path) -> None:
         **{"learning.plant": "ideal", "learning.trials": 4}
     )
     result = run(scenario, tmp_path / "out")
+    write_outputs(result)
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["finished"] and summary["trials_used"] == 4
     assert summary["config"]["environment"]["stiffness"] == 100.0
@@ -64,12 +72,12 @@ def test_run_writes_results_folder(tmp_path: Path) -> None:
     first = Rollout.load(files[0])
     assert first.meta["theta"] == [5.0, 3.0] and first.plant == "ideal"
     V = [row["V"] for row in summary["trials"]]
-    assert V[0] == pytest.approx(first.cost(scenario.build().cost).total)
+    assert V[0] == pytest.approx(first.cost(build(scenario).cost).total)
     assert summary["best"]["V"] == min(V)
     for name in ("trajectories.png", "force.png", "learning.png"):
         assert (tmp_path / "out" / name).stat().st_size > 10_000
     assert result.history.best_so_far[-1] == min(V)
-    with pytest.raises(ConfigError, match="already holds a run"):
+    with pytest.raises(ResultsError, match="already holds a run"):
         run(scenario, tmp_path / "out")
 
 
@@ -95,7 +103,7 @@ def test_cli_scenarios_and_run(tmp_path: Path, capsys) -> None:
 
 
 def test_reproduce_writes_a_report_that_checks_the_claims(tmp_path: Path) -> None:
-    from ilc_pin.report import reproduce
+    from ilc_pin.app.reproduce import reproduce
 
     path = reproduce(tmp_path / "repro", trials=3, plant="ideal", plots=False)
     text = path.read_text()
@@ -119,7 +127,7 @@ def test_reproduce_writes_a_report_that_checks_the_claims(tmp_path: Path) -> Non
 
 def test_parallel_trials_give_the_serial_run(tmp_path: Path, monkeypatch) -> None:
     """Probes of one proposal on 2 processes: the same summary, trial for trial, as 1 process."""
-    import ilc_pin.runner as runner_module
+    import ilc_pin.experiment.trials as runner_module
 
     scenario = Scenario.load("paper-s1-ks100").with_overrides(
         **{"learning.trials": 7, "reference.theta0": [0.6, 0.4]}
@@ -132,9 +140,9 @@ def test_parallel_trials_give_the_serial_run(tmp_path: Path, monkeypatch) -> Non
         original(self, scenario, plant, workers)
 
     monkeypatch.setattr(runner_module.TrialPool, "__init__", counting)
-    serial = run(scenario, tmp_path / "serial", plots=False, viewer=False, workers=1)
+    serial = run(scenario, tmp_path / "serial", workers=1)
     assert pools == []
-    parallel = run(scenario, tmp_path / "parallel", plots=False, viewer=False, workers=2)
+    parallel = run(scenario, tmp_path / "parallel", workers=2)
     assert pools == [2]  # the trust-region probes (two at once) went to the pool
     sizes = {len(o.rollout.t) for o in parallel.history.outcomes if o.rollout is not None}
     assert sizes == {4001}

@@ -8,10 +8,20 @@ import pytest
 from conftest import load_arm
 
 import ilc_pin
-from ilc_pin.controller import AdaptiveImpedanceController, ControllerGains
-from ilc_pin.environment import DivergentField, ForceSensor
-from ilc_pin.impedance import TargetImpedance
-from ilc_pin.simulate import Rollout, plant_step, simulate
+from ilc_pin.control.controller import AdaptiveImpedanceController
+from ilc_pin.control.gains import ControllerGains
+from ilc_pin.control.impedance import TargetImpedance
+from ilc_pin.environments import DivergentField, ForceSensor, NoEnvironment
+from ilc_pin.integrators import rk4_step
+from ilc_pin.sim.engines import simulate
+from ilc_pin.sim.rollout import Rollout
+from ilc_pin.sim.trial import interaction, plant_acceleration
+
+
+def free_step(arm: ilc_pin.Arm, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, t: float, h: float):
+    """One RK4 step of the engines' plant in free space, ``τ`` held."""
+    contact = interaction(arm.task_position_and_jacobian, NoEnvironment(arm.task_dim).force, 0.0)
+    return rk4_step(plant_acceleration(arm.forward_dynamics, contact, tau, 0.0), q, dq, t, h)
 
 
 def energy(arm: ilc_pin.Arm, q: np.ndarray, dq: np.ndarray) -> float:
@@ -37,7 +47,7 @@ def test_plant_conserves_energy_without_torque(key: str) -> None:
     drift = 0.0
     h = 0.25e-3
     for k in range(8000):
-        q, dq = plant_step(arm, q, dq, zero, k * h, h)
+        q, dq = free_step(arm, q, dq, zero, k * h, h)
         drift = max(drift, abs(energy(arm, q, dq) - E0) / scale)
     assert drift < 1e-8
 
@@ -50,7 +60,7 @@ def test_plant_step_is_fourth_order(two_link) -> None:
     def run(h: float) -> np.ndarray:
         q, dq = q0, dq0
         for k in range(int(round(1.0 / h))):
-            q, dq = plant_step(two_link, q, dq, tau, k * h, h)
+            q, dq = free_step(two_link, q, dq, tau, k * h, h)
         return np.concatenate([q, dq])
 
     exact = run(1e-4)

@@ -1,4 +1,4 @@
-"""The learner's model of the environment, and the trials it predicts (ilc_pin.surrogate)."""
+"""The learner's model of the environment and the trials it predicts (learning.surrogate)."""
 
 from __future__ import annotations
 
@@ -6,13 +6,14 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from ilc_pin.config import Scenario
+from ilc_pin.control.impedance import TargetImpedance
 from ilc_pin.cost import Cost
-from ilc_pin.environment import Environment
+from ilc_pin.environments import Environment
 from ilc_pin.errors import IlcPinError
-from ilc_pin.impedance import TargetImpedance
-from ilc_pin.runner import ideal_rollout, predicted_costs_of
-from ilc_pin.surrogate import LearnedEnvironment, predicted_costs
+from ilc_pin.experiment.scenario import Scenario
+from ilc_pin.experiment.setup import build
+from ilc_pin.experiment.trials import ideal_rollout, predicted_costs_of
+from ilc_pin.learning.surrogate import LearnedEnvironment, predicted_costs
 from ilc_pin.trajectory import Bezier, PointToPoint
 
 
@@ -50,7 +51,7 @@ def test_an_affine_field_is_reproduced_exactly(dim: int) -> None:
 
 def test_the_divergent_field_is_learned_where_the_trials_went() -> None:
     """Paper field (K_s = 100): the model matches the true force along fresh trials nearby."""
-    setup = Scenario.load("paper-s1-ks100").with_overrides(**{"learning.plant": "ideal"}).build()
+    setup = build(Scenario.load("paper-s1-ks100").with_overrides(**{"learning.plant": "ideal"}))
     seen = [
         ideal_rollout(setup, setup.environment, np.array(theta), 1e-3)
         for theta in ([0.0, 0.0], [0.2, 0.1], [0.4, 0.3], [0.1, 0.5])
@@ -164,7 +165,7 @@ def test_a_diverging_prediction_is_infinite_and_leaves_the_others_alone() -> Non
 
 def test_the_scenario_prediction_with_the_true_field_is_the_ideal_trial() -> None:
     """predicted_costs_of(setup) with the true environment gives the ideal plant's V."""
-    setup = Scenario.load("paper-s2-q100-r1").with_overrides(**{"learning.plant": "ideal"}).build()
+    setup = build(Scenario.load("paper-s2-q100-r1").with_overrides(**{"learning.plant": "ideal"}))
     thetas = np.array([[-0.25, 0.85], [0.1, 0.4]])
     predicted = predicted_costs_of(setup)(thetas, setup.environment)
     trials = [

@@ -13,9 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ilc_pin.cli import main
-from ilc_pin.config import ConfigError
-from ilc_pin.sweep import METRICS, Sweep, read_csv, run_sweep, sweep_names
+from ilc_pin.app.cli import main
+from ilc_pin.app.sweep import Sweep, sweep_names
+from ilc_pin.app.sweep_runs import METRICS, read_csv, run_sweep
+from ilc_pin.errors import ConfigError, ResultsError
 
 # 3 stiffnesses × 2 (Q, R) pairs = 6 runs, 2 ideal-plant trials each
 SMALL = """
@@ -58,7 +59,7 @@ def test_points_are_the_product_of_axes_with_the_zipped_values(small_file: Path)
     scenario = sweep.scenario(points[3])
     assert scenario.data["environment"]["stiffness"] == 100.0
     assert scenario.data["cost"] == {"Q": 100.0, "R": 0.5}
-    assert scenario.learning["trials"] == 2 and scenario.learning["plant"] == "ideal"
+    assert scenario.learning.trials == 2 and scenario.learning.plant == "ideal"
     assert scenario.name == "small/003-stiffness=100-Q=100-R=0.5"
     # the base scenario itself is untouched
     assert sweep.base.data["environment"]["stiffness"] == 100.0
@@ -100,7 +101,10 @@ def test_ranges_and_seed() -> None:
         ({"zip": {"cost.Q": [1.0, 2.0], "cost.R": [1.0]}}, "one length"),
         ({"axes": {"cost.Q": [1.0]}, "zip": {"cost.Q": [2.0]}}, "both [axes] and [zip]"),
         ({"axes": {"cost.R": {"start": 0, "stop": 1, "num": 3, "scale": "log"}}}, "log range"),
-        ({"axes": {"learning.plant": ["arm", "moon"]}}, "unknown plant 'moon'"),
+        (
+            {"axes": {"learning.plant": ["arm", "moon"]}},
+            "plant must be one of 'arm', 'ideal', got 'moon'",
+        ),
         ({"axis": {}}, "unknown keys ['axis']"),
     ],
 )
@@ -188,7 +192,7 @@ def test_a_folder_holding_another_sweep_is_refused(local_sweep, tmp_path: Path) 
     other = Sweep.from_dict(
         {"name": "small", "base": "paper-s1-ks100", "axes": {"cost.Q": [1.0, 2.0]}}
     )
-    with pytest.raises(ConfigError, match="holds another sweep"):
+    with pytest.raises(ResultsError, match="holds another sweep"):
         run_sweep(other, out)
 
 
@@ -196,7 +200,7 @@ def _sweep_command(sweep_file: Path, out: Path) -> list[str]:
     return [
         sys.executable,
         "-m",
-        "ilc_pin.cli",
+        "ilc_pin",
         "sweep",
         str(sweep_file),
         "--out",
@@ -246,14 +250,14 @@ def test_killed_sweep_reruns_only_the_missing_runs(local_sweep, small_file: Path
 def test_the_readme_sweep_file_is_a_valid_sweep() -> None:
     import re
 
-    from ilc_pin.config import tomllib  # tomli before Python 3.11
+    from ilc_pin.experiment.scenario import tomllib  # tomli before Python 3.11
 
     readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
     block = re.search(r"## Sweeps\n.*?```toml\n(.*?)```", readme, flags=re.S)
     assert block is not None
     sweep = Sweep.from_dict({"name": "readme", **tomllib.loads(block.group(1))})
     assert len(sweep.points()) == 5 * 4 * 3
-    assert sweep.base.learning["trials"] == 10
+    assert sweep.base.learning.trials == 10
 
 
 def test_cli_on_a_running_dask_scheduler(local_sweep, small_file: Path, tmp_path: Path) -> None:

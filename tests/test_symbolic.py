@@ -9,14 +9,15 @@ import pytest
 from conftest import load_arm, random_states, relative_error, two_link_closed_form
 
 import ilc_pin
-from ilc_pin.symbolic import BaseParameters, log3
+from ilc_pin.symbolic.regressors import BaseParameters, regressors
+from ilc_pin.symbolic.spatial import log3
 
 TOL = 1e-9
 
 
 def test_slotine_li_equals_pinocchio_dynamics(arm: ilc_pin.Arm) -> None:
     """Y(q, v, v_r, a_r) π = M a_r + C(q, v) v_r + G with Pinocchio's crba, C and G."""
-    reg = arm.regressors()
+    reg = regressors(arm)
     pi = arm.inertial_parameters()
     assert reg.n_params == pi.size == 10 * arm.n_bodies
     for q, v, vr, ar in random_states(arm):
@@ -30,15 +31,15 @@ def test_slotine_li_equals_pinocchio_dynamics(arm: ilc_pin.Arm) -> None:
 
 def test_slotine_li_matches_pinocchio_torque_regressor(arm: ilc_pin.Arm) -> None:
     """With v_r = v the regressor matrix itself equals pin.computeJointTorqueRegressor."""
-    reg = arm.regressors()
+    reg = regressors(arm)
     for q, v, _, a in random_states(arm, count=5):
         expected = pin.computeJointTorqueRegressor(arm.model, arm.data, q, v, a)
         assert relative_error(reg.slotine_li(q, v, v, a), expected) < TOL
 
 
 def test_momentum_and_filtered_bias(arm: ilc_pin.Arm) -> None:
-    """Y_p π = M v and Y_b π = −Cᵀ v + G (DESIGN item 6)."""
-    reg = arm.regressors()
+    """Y_p π = M v and Y_b π = −Cᵀ v + G (docs/method.md §6)."""
+    reg = regressors(arm)
     pi = arm.inertial_parameters()
     for q, v, _, _ in random_states(arm):
         M, C, G = arm.mass_matrix(q), arm.coriolis_matrix(q, v), arm.gravity_torque(q)
@@ -48,7 +49,7 @@ def test_momentum_and_filtered_bias(arm: ilc_pin.Arm) -> None:
 
 def test_filtered_form_reproduces_inverse_dynamics(arm: ilc_pin.Arm) -> None:
     """d/dt(Y_p π) + Y_b π = M q̈ + C q̇ + G along a trajectory (ṗ by finite differences)."""
-    reg = arm.regressors()
+    reg = regressors(arm)
     pi = arm.inertial_parameters()
     h = 1e-6
     for q, v, _, a in random_states(arm, count=5):
@@ -62,7 +63,7 @@ def test_filtered_form_reproduces_inverse_dynamics(arm: ilc_pin.Arm) -> None:
 
 def test_coriolis_matrix_is_christoffel_and_skew(arm: ilc_pin.Arm) -> None:
     """C from our regressor equals Pinocchio's; it is bilinear-symmetric and Ṁ − 2C is skew."""
-    reg = arm.regressors()
+    reg = regressors(arm)
     pi = arm.inertial_parameters()
     n = arm.nv
     zero = np.zeros(n)
@@ -81,7 +82,7 @@ def test_coriolis_matrix_is_christoffel_and_skew(arm: ilc_pin.Arm) -> None:
 
 def test_two_link_matches_closed_form(two_link: ilc_pin.Arm) -> None:
     """The paper's arm: M, C, G of the textbook two-link planar arm (Table 1, gravity −y)."""
-    reg = two_link.regressors()
+    reg = regressors(two_link)
     pi = two_link.inertial_parameters()
     zero = np.zeros(2)
     for q, v, w, a in random_states(two_link):
@@ -98,7 +99,7 @@ def test_two_link_matches_closed_form(two_link: ilc_pin.Arm) -> None:
 def test_task_regressor_equals_operational_space(key: str) -> None:
     """Y_x(q, v, a, b) π = M_x a + C_x b + G_x (paper Property 3, eq. 25), square J."""
     arm = load_arm(key)
-    reg = arm.regressors()
+    reg = regressors(arm)
     pi = arm.inertial_parameters()
     rng = np.random.default_rng(3)
     checked = 0
@@ -116,7 +117,7 @@ def test_task_regressor_equals_operational_space(key: str) -> None:
 def test_task_regressor_two_link_closed_form(two_link: ilc_pin.Arm) -> None:
     """Y_x π against M_x, C_x, G_x formed from the closed-form J, M, C, G of the 2-link arm."""
     l1, l2 = 0.5, 0.4
-    reg = two_link.regressors()
+    reg = regressors(two_link)
     pi = two_link.inertial_parameters()
     rng = np.random.default_rng(4)
     for q, v, _, _ in random_states(two_link):
@@ -148,14 +149,14 @@ def test_task_regressor_two_link_closed_form(two_link: ilc_pin.Arm) -> None:
 
 
 def test_task_regressor_refuses_redundant_arm() -> None:
-    reg = load_arm("panda").regressors()
+    reg = regressors(load_arm("panda"))
     with pytest.raises(ilc_pin.TaskError, match="square Jacobian"):
         reg.task(np.zeros(7), np.zeros(7), np.zeros(3), np.zeros(3))
 
 
 def test_symbolic_kinematics_equal_pinocchio(arm: ilc_pin.Arm) -> None:
     """x(q), J(q), J̇(q, q̇) from the CasADi tree walk equal Pinocchio's."""
-    reg = arm.regressors()
+    reg = regressors(arm)
     for q, v, _, _ in random_states(arm):
         assert relative_error(reg.task_position(q), arm.task_position(q)) < TOL
         assert relative_error(reg.task_jacobian(q), arm.task_jacobian(q)) < TOL
@@ -171,15 +172,15 @@ def test_two_link_base_parameter_count() -> None:
     MX₁ + m₂ l₁ and MY₁ through the potential energy: 6. Gravity along the
     joint axes (Pinocchio's default −z) does no work in planar motion: 4.
     """
-    vertical = load_arm("two_link").regressors()
-    horizontal = ilc_pin.Arm.from_robot("two_link_planar", "ee", "xy").regressors()
+    vertical = regressors(load_arm("two_link"))
+    horizontal = regressors(ilc_pin.Arm.from_robot("two_link_planar", "ee", "xy"))
     assert vertical.n_base == 6
     assert horizontal.n_base == 4
 
 
 def test_base_regressor_reproduces_full_regressor(arm: ilc_pin.Arm) -> None:
     """Y π = Y_b Ψ_b at fresh random states; Y_b has full column rank."""
-    reg = arm.regressors()
+    reg = regressors(arm)
     pi = arm.inertial_parameters()
     psi = reg.base.project(pi)
     assert psi.shape == (reg.n_base,)
@@ -213,9 +214,9 @@ def test_base_parameters_of_a_known_rank_deficient_matrix() -> None:
 def test_cache_reload_and_backends_agree(tmp_path) -> None:
     """A second load comes from the disk cache; VM and compiled code give the same numbers."""
     arm = load_arm("prismatic_rpy")
-    first = arm.regressors(backend="vm", cache_dir=tmp_path)
-    again = arm.regressors(backend="vm", cache_dir=tmp_path)
-    compiled = arm.regressors(backend="compiled", cache_dir=tmp_path)
+    first = regressors(arm, backend="vm", cache_dir=tmp_path)
+    again = regressors(arm, backend="vm", cache_dir=tmp_path)
+    compiled = regressors(arm, backend="compiled", cache_dir=tmp_path)
     assert not first.from_cache and again.from_cache and compiled.backend == "compiled"
     assert np.array_equal(first.base.matrix, again.base.matrix)
     for q, v, vr, ar in random_states(arm, count=5):
@@ -224,11 +225,11 @@ def test_cache_reload_and_backends_agree(tmp_path) -> None:
         assert np.allclose(Y, compiled.slotine_li(q, v, vr, ar), rtol=1e-12, atol=1e-12)
     # an estimated copy of the arm has the same structure, so it shares the cache
     estimate = arm.with_parameters(arm.estimated_parameters(scale=0.5))
-    assert estimate.regressors(backend="vm", cache_dir=tmp_path).from_cache
+    assert regressors(estimate, backend="vm", cache_dir=tmp_path).from_cache
 
 
 def test_evaluator_rejects_wrong_sizes(two_link: ilc_pin.Arm) -> None:
-    reg = two_link.regressors()
+    reg = regressors(two_link)
     with pytest.raises(ilc_pin.IlcPinError, match="argument 0 must have 2 entries"):
         reg.momentum(np.zeros(3), np.zeros(2))
 

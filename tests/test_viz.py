@@ -17,10 +17,13 @@ import pytest
 from PIL import Image
 
 from ilc_pin import Arm
-from ilc_pin.config import Scenario
-from ilc_pin.robot import shipped_urdf
-from ilc_pin.runner import load_results, run
-from ilc_pin.viz import ArmGeometry, RunScene, meshcat_server
+from ilc_pin.app.outputs import write_outputs
+from ilc_pin.app.viewer import ArmGeometry, RunScene, meshcat_server
+from ilc_pin.experiment.results import load_results
+from ilc_pin.experiment.run import run
+from ilc_pin.experiment.scenario import Scenario
+from ilc_pin.experiment.setup import build
+from ilc_pin.model.loading import shipped_urdf
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
@@ -92,7 +95,7 @@ def paper_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Two arm-plant trials of the paper's Scenario 1, with viewer.html written by run()."""
     folder = tmp_path_factory.mktemp("viewer") / "run"
     scenario = Scenario.load("paper-s1-ks100").with_overrides(**{"learning.trials": 2})
-    run(scenario, folder, plots=False)
+    write_outputs(run(scenario, folder), plots=False)
     return folder
 
 
@@ -121,7 +124,7 @@ def test_static_viewer_renders_the_arm_moving_and_the_trial_paths(
 def test_live_viewer_page_shows_the_scene(paper_run: Path, tmp_path: Path) -> None:
     scenario, _, rollouts = load_results(paper_run)
     with meshcat_server() as vis:
-        setup = scenario.build()
+        setup = build(scenario)
         scene = RunScene(setup, vis)
         for i, rollout in enumerate(rollouts):
             scene.add_trial(i, rollout, len(rollouts))
@@ -136,7 +139,7 @@ def test_live_viewer_page_shows_the_scene(paper_run: Path, tmp_path: Path) -> No
 
 def test_view_command_writes_html_from_an_existing_folder(paper_run: Path, tmp_path: Path) -> None:
     """`ilc-pin view` replays a saved run without rerunning it, for any chosen trial."""
-    from ilc_pin.cli import main
+    from ilc_pin.app.cli import main
 
     before = sorted(p.stat().st_mtime_ns for p in (paper_run / "trials").iterdir())
     out = tmp_path / "trial1.html"
@@ -147,12 +150,15 @@ def test_view_command_writes_html_from_an_existing_folder(paper_run: Path, tmp_p
     assert main(["view", str(paper_run), "--trial", "0", "--html", str(out)]) == 2
 
 
-def test_core_library_does_not_import_meshcat() -> None:
-    code = "import ilc_pin, ilc_pin.runner, ilc_pin.cli, sys; print('meshcat' in sys.modules)"
+def test_core_library_does_not_import_meshcat_or_matplotlib() -> None:
+    code = (
+        "import ilc_pin, ilc_pin.experiment.run, ilc_pin.app.cli, sys; "
+        "print('meshcat' in sys.modules, 'matplotlib' in sys.modules)"
+    )
     out = subprocess.run(
         [__import__("sys").executable, "-c", code], capture_output=True, text=True, check=True
     )
-    assert out.stdout.strip() == "False"
+    assert out.stdout.strip() == "False False"
 
 
 def test_missing_mesh_warns_and_draws_a_skeleton_on_the_true_joint_positions(

@@ -1,0 +1,1 @@
+"""The application: the command line, figures, the Meshcat viewer, sweeps and ``reproduce``."""

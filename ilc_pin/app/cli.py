@@ -1,0 +1,433 @@
+"""The ``ilc-pin`` command."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import IlcPinError
+from ..model.arm import Arm
+from ..model.structure import TASK_DIMENSIONS
+from ..symbolic.regressors import regressors, self_check
+from ..version import __version__
+
+
+def _info(args: argparse.Namespace) -> int:
+    arm = Arm.load(args.robot, args.ee_frame, args.task, gravity=args.gravity)
+    reg = regressors(arm, backend=args.backend)
+    print(f"robot        {arm.name}  ({arm.source})")
+    print(f"end effector {arm.ee_frame}   task {arm.task} (m = {arm.task_dim})")
+    print(f"DoF          {arm.nv}{'  (redundant)' if arm.is_redundant else ''}")
+    print(f"gravity      {np.array2string(arm.gravity, precision=3)} m/s²")
+    print("joints")
+    for name, kind, lo, hi, effort in zip(
+        arm.joint_names,
+        arm.joint_kinds,
+        arm.lower_limit,
+        arm.upper_limit,
+        arm.effort_limit,
+        strict=True,
+    ):
+        print(f"  {name:<24} {kind:<10} [{lo:+.3f}, {hi:+.3f}]  effort {effort:g}")
+    if arm.locked_joints:
+        locked = ", ".join(f"{k}={v:g}" for k, v in arm.locked_joints.items())
+        print(f"locked       {locked}")
+    if arm.converted_continuous:
+        print(f"continuous   {', '.join(arm.converted_continuous)} (as unlimited revolute)")
+    print(f"frames       {', '.join(arm.frame_names)}")
+    print(f"parameters   {reg.n_params} inertial (10 x {arm.n_bodies} bodies), {reg.n_base} base")
+    print(
+        f"regressors   {reg.backend} backend, {'cached' if reg.from_cache else 'built'} "
+        f"in {reg.seconds:.2f} s  ({reg.folder})"
+    )
+    residual = self_check(arm)
+    print(f"self-check   max |Y π − RNEA| / max(1, |τ|) = {residual:.2e} over 20 random states")
+    return 0 if residual < 1e-9 else 1
+
+
+def _progress(total: int):
+    """A tqdm bar over trials that shows V and θ of the last one."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, unit="trial", dynamic_ncols=True)
+
+    def on_trial(index: int, outcome) -> None:
+        theta = np.array2string(outcome.theta, precision=3, separator=", ")
+        value = f"{outcome.value:.4g}" if outcome.feasible else "failed"
+        bar.set_postfix_str(f"V={value} θ={theta}")
+        bar.update(1)
+
+    return bar, on_trial
+
+
+def _scenario_from_args(args: argparse.Namespace):
+    from ..experiment.scenario import Scenario
+
+    scenario = Scenario.load(args.config or args.scenario)
+    overrides = {
+        "learning.trials": args.trials,
+        "learning.learner": args.learner,
+        "learning.plant": args.plant,
+        "arm.urdf": args.urdf,
+        "arm.ee_frame": args.ee_frame,
+        "arm.task": args.task,
+    }
+    return scenario.with_overrides(**overrides)
+
+
+def _default_folder(name: str) -> Path:
+    folder = Path("results") / name
+    k = 2
+    while (folder / "summary.json").exists():
+        folder = Path("results") / f"{name}-{k}"
+        k += 1
+    return folder
+
+
+def _run(args: argparse.Namespace) -> int:
+    from ..experiment.results import read_summary
+    from ..experiment.run import run
+    from ..experiment.scenario import Scenario
+    from ..experiment.setup import build
+    from .outputs import write_outputs
+
+    if args.resume:
+        summary = read_summary(args.resume)
+        scenario = Scenario.from_dict(summary["config"])
+        folder = Path(args.resume)
+    else:
+        scenario = _scenario_from_args(args)
+        folder = Path(args.out) if args.out else _default_folder(scenario.name)
+    trials = scenario.learning.trials
+    print(
+        f"scenario {scenario.name}: {scenario.learning.learner} learner, "
+        f"{trials} trials on the {scenario.learning.plant} plant → {folder}"
+    )
+    setup = build(scenario)  # a bad scenario is one error line, before any progress bar
+    bar, on_trial = _progress(trials)
+    with contextlib.ExitStack() as stack:
+        if args.view:
+            on_trial = _live_view(stack, setup, trials, on_trial)
+        try:
+            result = run(
+                scenario,
+                folder,
+                resume=bool(args.resume),
+                on_trial=on_trial,
+                setup=setup,
+                workers=args.workers,
+            )
+        finally:
+            bar.close()
+    write_outputs(result, viewer=not args.no_viewer_html)
+    print(
+        f"{'trial':>5}  {'status':<8} {'V':>10} {'tracking':>10} {'force':>10} {'saturated':>9}  θ"
+    )
+    for row in result.summary["trials"]:
+        V = "" if row["V"] is None else f"{row['V']:.5g}"
+        tr = "" if row["tracking"] is None else f"{row['tracking']:.4g}"
+        fo = "" if row["force"] is None else f"{row['force']:.4g}"
+        theta = ", ".join(f"{v:.4f}" for v in row["theta"])
+        print(
+            f"{row['trial'] + 1:>5}  {row['status']:<8} {V:>10} {tr:>10} {fo:>10} "
+            f"{row['saturated_samples']:>9}  [{theta}]"
+        )
+    for row in result.summary["trials"]:
+        if row["status"] != "ok":
+            print(f"trial {row['trial'] + 1} {row['status']}: {row['reason']}")
+    best = result.summary["best"]
+    if best is None:
+        print("no trial succeeded")
+        return 1
+    print(f"best: trial {best['trial'] + 1}, V = {best['V']:.5g}, θ = {best['theta']}")
+    viewer = "" if args.no_viewer_html else ", viewer.html"
+    print(
+        f"results in {folder}/ (summary.json, trials/, trajectories.png, force.png, "
+        f"learning.png{viewer})"
+    )
+    return 0
+
+
+def _live_view(stack: contextlib.ExitStack, setup, trials: int, on_trial):
+    """Start a Meshcat server; every finished trial is drawn and animated there."""
+    from .viewer import RunScene, meshcat_server
+
+    vis = stack.enter_context(meshcat_server())
+    scene = RunScene(setup, vis)
+    print(f"viewer: open {vis.url()} in a browser")
+
+    def show(index: int, outcome) -> None:
+        if outcome.rollout is not None:
+            scene.add_trial(index, outcome.rollout, trials)
+            scene.animate(outcome.rollout)
+        on_trial(index, outcome)
+
+    return show
+
+
+def _view(args: argparse.Namespace) -> int:
+    from ..experiment.results import load_results
+    from ..experiment.setup import build
+    from .viewer import RunScene, meshcat_server, pick_trial, write_html
+
+    scenario, summary, rollouts = load_results(args.run_dir)
+    if not rollouts:
+        print(f"ilc-pin: error: {args.run_dir} has no finished trial to show", file=sys.stderr)
+        return 2
+    setup = build(scenario)
+    trial = None if args.trial is None else args.trial - 1  # the run's table counts from 1
+    if args.html:
+        path = write_html(setup, rollouts, args.html, trial)
+        print(f"wrote {path} (open it in a browser; no server needed)")
+        return 0
+    chosen = pick_trial(setup, rollouts, trial)
+    with meshcat_server() as vis:
+        scene = RunScene(setup, vis)
+        for i, rollout in enumerate(rollouts):
+            scene.add_trial(i, rollout, len(rollouts))
+        scene.animate(rollouts[chosen])
+        print(f"viewer: open {vis.url()} in a browser (trial {chosen + 1} animated); Ctrl-C ends")
+        try:
+            while True:
+                time.sleep(3600)
+        except KeyboardInterrupt:
+            pass
+    return 0
+
+
+def _scenarios(args: argparse.Namespace) -> int:
+    from ..experiment.scenario import load_scenario, read_toml, scenario_names
+    from .sweep import SWEEP_DIR, sweep_names
+
+    for name in scenario_names():
+        print(f"{name:<20} {load_scenario(name).get('description', '')}")
+    print("\nsweeps (ilc-pin sweep NAME):")
+    for name in sweep_names():
+        print(f"{name:<20} {read_toml(SWEEP_DIR / f'{name}.toml').get('description', '')}")
+    return 0
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from .sweep import Sweep
+    from .sweep_runs import run_sweep
+
+    sweep = Sweep.load(args.sweep)
+    folder = Path(args.out or f"results/sweep-{sweep.name}")
+    bars: list[tqdm] = []
+
+    def on_start(finished: int, total: int) -> None:
+        if finished:
+            print(f"{finished} of {total} runs already finished in {folder}; not redone")
+        bars.append(tqdm(total=total, initial=finished, unit="run", dynamic_ncols=True))
+
+    def on_run(row: dict) -> None:
+        outcome = f"V={row['V']:.4g}" if row["success"] else f"FAILED: {row['error']}"
+        bars[0].set_postfix_str(f"{row['folder']}: {outcome}")
+        bars[0].update(1)
+
+    try:
+        result = run_sweep(
+            sweep,
+            folder,
+            backend=args.backend,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            plots=not args.no_plots,
+            viewer=not args.no_viewer_html,
+            on_run=on_run,
+            on_start=on_start,
+        )
+    finally:
+        for bar in bars:
+            bar.close()
+    print(
+        f"{len(result.rows)} runs ({result.skipped} already finished), "
+        f"{len(result.failed)} failed; table in {folder / 'sweep.csv'}"
+    )
+    for row in result.failed:
+        print(f"  failed: {row['folder']}: {row['error']}")
+    return 1 if result.failed else 0
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from .reproduce import CASES, LEARNERS, reproduce
+
+    if args.workers > 1:  # runs end in other processes: a bar over runs
+        bar = tqdm(total=len(CASES) * len(LEARNERS), unit="run", dynamic_ncols=True)
+    else:
+        bar = tqdm(unit="trial", dynamic_ncols=True)
+
+    def on_trial(label: str, index: int, outcome) -> None:
+        value = f"{outcome.value:.4g}" if outcome.feasible else "failed"
+        bar.set_postfix_str(f"{label} trial {index + 1}: V={value}")
+        bar.update(1)
+
+    def on_run(label: str) -> None:
+        bar.set_postfix_str(f"{label} done")
+        bar.update(1)
+
+    try:
+        path = reproduce(
+            args.out,
+            trials=args.trials,
+            plant=args.plant,
+            on_trial=on_trial,
+            workers=args.workers,
+            on_run=on_run,
+        )
+    finally:
+        bar.close()
+    print(path.read_text())
+    print(f"report written to {path}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``ilc-pin``."""
+    parser = argparse.ArgumentParser(
+        prog="ilc-pin",
+        description="Adaptive impedance control with reference-trajectory learning.",
+    )
+    parser.add_argument("--debug", action="store_true", help="show the full traceback of an error")
+    parser.add_argument("--version", action="version", version=f"ilc-pin {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+    info = sub.add_parser("info", help="describe an arm and self-check its regressors")
+    info.add_argument("robot", help="URDF path, or a robot name (two_link_planar, panda, ur5...)")
+    info.add_argument("--ee-frame", help="end-effector frame (default: the model's last frame)")
+    info.add_argument("--task", choices=list(TASK_DIMENSIONS), default="xyz")
+    info.add_argument(
+        "--gravity",
+        type=float,
+        nargs=3,
+        default=(0.0, 0.0, -9.81),
+        metavar=("GX", "GY", "GZ"),
+        help="gravity in the world frame [m/s²] (default: 0 0 -9.81)",
+    )
+    info.add_argument("--backend", choices=["auto", "compiled", "vm"], default="auto")
+    info.set_defaults(handler=_info)
+
+    run = sub.add_parser(
+        "run", help="learn a reference trial after trial (default: paper-s1-ks100)"
+    )
+    run.add_argument(
+        "scenario",
+        nargs="?",
+        default="paper-s1-ks100",
+        help="shipped scenario name (see `ilc-pin scenarios`)",
+    )
+    run.add_argument("--config", help="a scenario TOML file instead of a shipped name")
+    run.add_argument("--urdf", help="replace the scenario's arm by this URDF")
+    run.add_argument("--ee-frame", help="end-effector frame of the arm")
+    run.add_argument("--task", choices=list(TASK_DIMENSIONS), help="task space of the arm")
+    run.add_argument("--trials", type=int, help="trial budget")
+    run.add_argument("--learner", choices=["paper", "trust-region"], help="learning law")
+    run.add_argument("--plant", choices=["arm", "ideal"], help="true arm or ideal impedance")
+    run.add_argument("--out", help="results folder (default: results/SCENARIO)")
+    run.add_argument("--resume", metavar="DIR", help="continue the run in DIR")
+    run.add_argument(
+        "--workers",
+        type=positive_int,
+        help="processes for the trials of one proposal (default: the cores, once trials are slow)",
+    )
+    run.add_argument("--view", action="store_true", help="animate each trial in a Meshcat viewer")
+    run.add_argument(
+        "--no-viewer-html", action="store_true", help="do not write viewer.html into the results"
+    )
+    run.set_defaults(handler=_run)
+
+    view = sub.add_parser("view", help="replay a results folder in Meshcat, or write an HTML file")
+    view.add_argument("run_dir", help="results folder of ilc-pin run")
+    view.add_argument(
+        "--trial",
+        type=int,
+        help="trial to animate, as numbered in the run's table (default: the best)",
+    )
+    view.add_argument("--html", metavar="OUT", help="write a self-contained HTML file and exit")
+    view.set_defaults(handler=_view)
+
+    scenarios = sub.add_parser("scenarios", help="list the shipped scenarios")
+    scenarios.set_defaults(handler=_scenarios)
+
+    reproduce = sub.add_parser("reproduce", help="the paper's five cases, both learners, a report")
+    reproduce.add_argument("--out", default="results/reproduce", help="output folder")
+    reproduce.add_argument("--trials", type=int, help="trial budget per run")
+    reproduce.add_argument("--plant", choices=["arm", "ideal"], help="plant for every run")
+    reproduce.add_argument(
+        "--workers",
+        type=positive_int,
+        default=1,
+        help="runs at once in separate processes (default 1: one at a time, a bar per trial)",
+    )
+    reproduce.set_defaults(handler=_reproduce)
+
+    sweep = sub.add_parser(
+        "sweep", help="many runs over scenario keys, on local cores or a Dask cluster"
+    )
+    sweep.add_argument("sweep", help="shipped sweep name (see `ilc-pin scenarios`) or TOML file")
+    sweep.add_argument("--out", help="output folder (default: results/sweep-NAME)")
+    sweep.add_argument("--backend", choices=["local", "dask"], default="local")
+    sweep.add_argument(
+        "--scheduler", help="address of a running Dask scheduler (default: start a LocalCluster)"
+    )
+    sweep.add_argument(
+        "--workers",
+        type=positive_int,
+        help="processes or LocalCluster workers (default: the cores)",
+    )
+    sweep.add_argument("--no-plots", action="store_true", help="skip every PNG figure")
+    sweep.add_argument("--no-viewer-html", action="store_true", help="skip each run's viewer.html")
+    sweep.set_defaults(handler=_sweep)
+    return parser
+
+
+def positive_int(text: str) -> int:
+    """An argument that must be a whole number of at least 1 (a count of processes)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``ilc-pin`` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.handler(args))
+    except KeyboardInterrupt:
+        if args.debug:
+            raise
+        print(
+            "ilc-pin: interrupted (finished trials are kept; --resume continues)", file=sys.stderr
+        )
+        return 130
+    except IlcPinError as e:
+        if args.debug:
+            raise
+        print(f"ilc-pin: error: {e}", file=sys.stderr)
+        return 2
+    except Exception as e:  # noqa: BLE001 - a bug of ours: one line, the traceback on --debug
+        if args.debug:
+            raise
+        print(
+            f"ilc-pin: internal error: {type(e).__name__}: {e} (this is a bug in ilc-pin; "
+            "rerun with --debug for the traceback and report it)",
+            file=sys.stderr,
+        )
+        return 3
+
+
+if __name__ == "__main__":
+    sys.exit(main())

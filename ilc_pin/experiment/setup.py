@@ -1,0 +1,162 @@
+"""What a scenario builds: the arm, the target impedance, the environment, the references, the cost.
+
+``arm`` is the model the controller is given (kinematics, regressor
+structure, effort limits, and its initial estimate); ``true_arm`` and
+``friction`` are the plant's, which may differ from it (``[plant]``
+section): the controller never sees them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..control.controller import AdaptiveImpedanceController
+from ..control.gains import ControllerGains
+from ..control.impedance import TargetImpedance
+from ..cost import Cost
+from ..environments.base import Environment
+from ..environments.sensor import ForceSensor
+from ..errors import ConfigError
+from ..model.arm import Arm
+from ..trajectory import Bezier, PointToPoint, QuinticBlend, Reference
+from .scenario import BezierSection, Scenario
+
+
+@dataclass
+class Setup:
+    """Everything a scenario builds (see :func:`build`).
+
+    Attributes:
+        scenario: The scenario.
+        arm: The model the controller is given.
+        q0: Start configuration, (n,).
+        impedance: The target impedance.
+        gains: The controller's gains.
+        environment: The environment (in task coordinates from the start point).
+        sensor: The force sensor, or None for a perfect one.
+        task: The task trajectory ``x_t``.
+        reference: The parameterised reference ``x_r(t; θ)``.
+        theta0: The learner's first θ.
+        cost: The cost weights of eq. (7).
+        initial_estimate: The controller's initial π̂.
+        true_arm: The plant.
+        friction: The plant's viscous joint friction [N·m·s/rad], (n,).
+        substeps: The plant's RK4 steps per control period.
+    """
+
+    scenario: Scenario
+    arm: Arm
+    q0: np.ndarray
+    impedance: TargetImpedance
+    gains: ControllerGains
+    environment: Environment
+    sensor: ForceSensor | None
+    task: PointToPoint
+    reference: Reference
+    theta0: np.ndarray
+    cost: Cost
+    initial_estimate: np.ndarray
+    true_arm: Arm
+    friction: np.ndarray
+    substeps: int = 1
+
+    @property
+    def origin(self) -> np.ndarray:
+        """Task origin: the end effector at ``q0``."""
+        return self.arm.task_position(self.q0)
+
+    def controller(self) -> AdaptiveImpedanceController:
+        """A fresh controller starting from the scenario's initial estimate."""
+        return AdaptiveImpedanceController(
+            self.arm, self.impedance, self.initial_estimate, self.gains, origin=self.origin
+        )
+
+    def neutral_theta(self) -> np.ndarray:
+        """θ whose reference is closest to the task (learners back off towards it)."""
+        return self.reference.fit(self.task)
+
+
+def load_arm(scenario: Scenario) -> Arm:
+    """The arm of a scenario's ``[arm]`` section."""
+    a = scenario.arm
+    if a.urdf is not None:  # a URDF given (say on the command line) replaces the robot name
+        return Arm.from_urdf(a.urdf, a.ee_frame, a.task, gravity=a.gravity, lock=a.lock)
+    if a.robot is None:
+        raise ConfigError("[arm] needs 'robot' (a robot name) or 'urdf' (a URDF file)")
+    return Arm.from_robot(a.robot, a.ee_frame, a.task, gravity=a.gravity, lock=a.lock)
+
+
+def build(scenario: Scenario) -> Setup:
+    """Make the arm, impedance, environment, trajectories, cost and controller of a scenario.
+
+    Raises:
+        ConfigError: Values that fit their sections but not each other (a
+            ``q0`` of the wrong length, too few control ticks, ...).
+        ModelError: The arm cannot be loaded.
+    """
+    arm = load_arm(scenario)
+    q0 = np.asarray(scenario.arm.q0, dtype=float)
+    if q0.shape != (arm.nv,):
+        raise ConfigError(f"[arm] q0 must have {arm.nv} entries, got {q0.size}")
+    m = arm.task_dim
+    imp = scenario.impedance
+    impedance = TargetImpedance.create(imp.M_D, imp.C_D, imp.G_D, m, xi=imp.xi)
+    gains = scenario.controller
+    t = scenario.task_trajectory
+    task = PointToPoint(t.start, t.end, t.duration, t.profile)
+    if gains.rate * task.duration < 10:
+        raise ConfigError(
+            f"[controller] rate = {gains.rate:g} Hz gives fewer than 10 control ticks in "
+            f"the {task.duration:g} s trial; raise the rate (1000 Hz is usual)"
+        )
+    reference, theta0 = _reference(scenario, task)
+    scenario.cost.matrices(m)  # refuse weights that are not positive definite now, not at trial end
+    a = scenario.arm
+    estimate = arm.estimated_parameters(a.estimate_scale, a.estimate_spread, a.estimate_seed)
+    plant = scenario.plant
+    true_arm = arm
+    if plant.mass_scale != 1.0:  # the true arm differs from the URDF the controller knows
+        true_arm = arm.with_parameters(arm.estimated_parameters(scale=plant.mass_scale))
+    friction = np.asarray(plant.friction, dtype=float)
+    if friction.ndim == 0:
+        friction = np.full(arm.nv, float(friction))
+    if friction.shape != (arm.nv,) or np.any(friction < 0):
+        raise ConfigError(
+            f"[plant] friction must be one number or {arm.nv} numbers, all >= 0; "
+            f"got {friction.tolist()}"
+        )
+    return Setup(
+        scenario=scenario,
+        arm=arm,
+        q0=q0,
+        impedance=impedance,
+        gains=gains,
+        environment=scenario.environment.build(m),
+        sensor=scenario.sensor.build() if scenario.sensor is not None else None,
+        task=task,
+        reference=reference,
+        theta0=theta0,
+        cost=scenario.cost,
+        initial_estimate=estimate,
+        true_arm=true_arm,
+        friction=friction,
+        substeps=plant.substeps,
+    )
+
+
+def _reference(scenario: Scenario, task: PointToPoint) -> tuple[Reference, np.ndarray]:
+    section = scenario.reference
+    theta0 = np.atleast_1d(np.asarray(section.theta0, dtype=float))
+    reference: Reference
+    if isinstance(section, BezierSection):
+        reference = Bezier(task.start, task.end, section.degree, task.duration)
+    else:
+        reference = QuinticBlend(section.base, section.direction, task.duration)
+    if theta0.shape != (reference.n_params,):
+        raise ConfigError(
+            f"[reference] theta0 must have {reference.n_params} entries for this reference, "
+            f"got {theta0.size}"
+        )
+    return reference, theta0

@@ -1,0 +1,257 @@
+"""Trials of a scenario on its plant, one proposal of the learner at a time, here or on processes.
+
+The trials of one proposal of the learner (finite-difference probes, the
+paper law's two candidate rates) all start from the controller state the
+proposal found (a :class:`~ilc_pin.control.state.ControllerState`), so they
+can run at once on as many processes; the run then continues from the state
+left by the proposal's last trial that counts. The results therefore do not
+depend on the number of processes.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from ..control.controller import AdaptiveImpedanceController
+from ..control.state import ControllerState
+from ..environments.base import Environment
+from ..environments.free import NoEnvironment
+from ..learning.learner import Learner
+from ..learning.outcome import TrialOutcome, residual_vector
+from ..learning.paper import PaperLearner
+from ..learning.surrogate import predicted_costs
+from ..learning.trust_region import TrustRegionLearner
+from ..sim.engines import simulate
+from ..sim.ideal import simulate_ideal
+from ..sim.rollout import Rollout
+from .scenario import Scenario
+from .setup import Setup, build
+
+PREDICTION_PERIOD = 4e-3
+"""Sampling period of the learner's predicted trials [s]."""
+
+IDEAL_PERIOD = 1e-3
+"""Sampling period of ideal-plant trials [s]."""
+
+
+def make_learner(setup: Setup) -> Learner:
+    """The scenario's learner, starting at θ₀."""
+    options = setup.scenario.learning
+    neutral = setup.neutral_theta()
+
+    def given(*names: str) -> dict:  # the learner's own defaults for the options not given
+        return {k: getattr(options, k) for k in names if getattr(options, k) is not None}
+
+    if options.learner == "paper":
+        return PaperLearner(setup.theta0, neutral=neutral, **given("sigma0", "kappa", "safeguard"))
+    return TrustRegionLearner(
+        setup.theta0,
+        free_space=free_space_residuals(setup),
+        neutral=neutral,
+        refresh=options.plant == "arm",  # the adapting controller makes V drift
+        predict=predicted_costs_of(setup) if options.predict else None,
+        **given("difference"),
+    )
+
+
+def free_space_residuals(setup: Setup) -> Callable[[np.ndarray], np.ndarray]:
+    """``θ ↦ ρ`` of the target impedance with no environment: the learner's model of the plant.
+
+    It needs no trial: only the known target impedance, reference, task and cost.
+    Sampled like the scenario's trials (the ideal plant at 1 kHz, the arm at
+    the control rate), so that its residuals line up with theirs.
+    """
+    arm = setup.scenario.learning.plant == "arm"
+    dt = 1.0 / setup.gains.rate if arm else IDEAL_PERIOD
+    free = NoEnvironment(setup.arm.task_dim)
+
+    def residuals(theta: np.ndarray) -> np.ndarray:
+        return residual_vector(ideal_rollout(setup, free, theta, dt), setup.cost)
+
+    return residuals
+
+
+def predicted_costs_of(setup: Setup) -> Callable[[np.ndarray, Environment], np.ndarray]:
+    """``(θ batch, environment) ↦ V``: the target impedance's trials in a model environment.
+
+    The learner's prediction of a trial (see :mod:`ilc_pin.learning.surrogate`): only
+    the known target impedance, reference, task and cost, and the
+    environment the learner fitted to its trials.
+    """
+
+    def costs(thetas: np.ndarray, environment: Environment) -> np.ndarray:
+        return predicted_costs(
+            setup.impedance,
+            environment,
+            lambda times: setup.reference.sample(times, thetas),
+            setup.task.sample,
+            setup.cost,
+            setup.task.duration,
+            len(thetas),
+            dt=PREDICTION_PERIOD,
+        )
+
+    return costs
+
+
+def ideal_rollout(setup: Setup, environment: Environment, theta: np.ndarray, dt: float) -> Rollout:
+    """One trial at θ on the ideal plant (the target impedance) in ``environment``."""
+    m = setup.arm.task_dim
+    return simulate_ideal(
+        setup.impedance,
+        environment,
+        setup.reference.at(theta),
+        setup.task.duration,
+        np.zeros(m),
+        dt=dt,
+        task=setup.task,
+        substeps=setup.scenario.learning.substeps,
+    )
+
+
+class TrialRunner:
+    """Runs trials of a scenario on its plant; the controller's estimate carries over.
+
+    Args:
+        setup: The built scenario.
+        plant: ``"arm"`` (the true arm under the adaptive controller) or
+            ``"ideal"`` (the target impedance itself).
+    """
+
+    def __init__(self, setup: Setup, plant: str):
+        self.setup = setup
+        self.plant = plant
+        self.controller: AdaptiveImpedanceController | None = (
+            setup.controller() if plant == "arm" else None
+        )
+
+    def __call__(self, theta: np.ndarray) -> TrialOutcome:
+        """One trial at θ."""
+        s = self.setup
+        if self.controller is None:
+            rollout = ideal_rollout(s, s.environment, theta, dt=IDEAL_PERIOD)
+        else:
+            rollout = simulate(
+                s.true_arm,
+                self.controller,
+                s.environment,
+                s.reference.at(theta),
+                s.task.duration,
+                s.q0,
+                task=s.task,
+                sensor=s.sensor,
+                record_lyapunov=False,
+                friction=s.friction,
+                substeps=s.substeps,
+            )
+        rollout.meta.update(theta=[float(v) for v in theta])
+        return self.outcome(theta, rollout)
+
+    def outcome(self, theta: np.ndarray, rollout: Rollout) -> TrialOutcome:
+        """The learner's view of a finished trial."""
+        if rollout.failed:
+            return TrialOutcome(np.array(theta, dtype=float), None, None, rollout)
+        cost = self.setup.cost
+        return TrialOutcome(
+            np.array(theta, dtype=float),
+            rollout.cost(cost),
+            residual_vector(rollout, cost),
+            rollout,
+        )
+
+    def restore_after(self, rollout: Rollout) -> None:
+        """Put the controller in the state it had after a finished trial (for resuming)."""
+        if self.controller is None or rollout.failed:
+            return  # a failed trial leaves the estimate as it was
+        self.controller.load_state(rollout.final_state())
+
+    def start_state(self) -> ControllerState | None:
+        """The controller state trials start from (None on the ideal plant)."""
+        return None if self.controller is None else self.controller.export_state()
+
+    def batch(
+        self, thetas: np.ndarray, start: ControllerState | None, pool: TrialPool | None = None
+    ) -> Iterator[TrialOutcome]:
+        """Trials of one proposal, each from the controller state ``start``, in order.
+
+        Args:
+            thetas: Parameters, shape (k, n_θ).
+            start: :meth:`start_state` from before the proposal.
+            pool: Processes to run them on; None runs them here, one by one.
+
+        Yields:
+            Each trial's outcome as soon as it and the ones before it are done.
+            The controller is left at ``start``: see :meth:`continue_after`.
+        """
+        if pool is not None and len(thetas) > 1:
+            for theta, rollout in zip(thetas, pool.trials(thetas, start), strict=True):
+                rollout.meta.update(theta=[float(v) for v in theta])
+                yield self.outcome(theta, rollout)
+            return
+        for theta in thetas:
+            if self.controller is not None and start is not None:
+                self.controller.load_state(start)
+            yield self(theta)
+        if self.controller is not None and start is not None:
+            self.controller.load_state(start)
+
+    def continue_after(self, start: ControllerState | None, outcomes: list[TrialOutcome]) -> None:
+        """Leave the controller as the last trial of ``outcomes`` that counts left it."""
+        if self.controller is None or start is None:
+            return
+        self.controller.load_state(start)
+        for outcome in outcomes:
+            if outcome.rollout is not None:
+                self.restore_after(outcome.rollout)
+
+
+class TrialPool:
+    """Processes that run trials of one scenario (see :meth:`TrialRunner.batch`).
+
+    Each process builds the scenario once and keeps its controller; a trial
+    restores the estimate it is sent, so it computes what the parent would.
+
+    Args:
+        scenario: The scenario.
+        plant: ``"arm"`` or ``"ideal"``.
+        workers: Number of processes.
+    """
+
+    def __init__(self, scenario: Scenario, plant: str, workers: int):
+        self.workers = workers
+        self._executor = ProcessPoolExecutor(
+            workers,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_start_trial_worker,
+            initargs=(scenario.data, plant),
+        )
+
+    def trials(self, thetas: np.ndarray, start: ControllerState | None) -> Iterator[Rollout]:
+        """The rollouts of trials at ``thetas``, each from ``start``, in order."""
+        return self._executor.map(_worker_trial, [(theta, start) for theta in thetas])
+
+    def close(self) -> None:
+        """Stop the processes."""
+        self._executor.shutdown(cancel_futures=True)
+
+
+_WORKER_RUNNER: TrialRunner | None = None
+
+
+def _start_trial_worker(data: dict, plant: str) -> None:
+    global _WORKER_RUNNER
+    _WORKER_RUNNER = TrialRunner(build(Scenario.from_dict(data)), plant)
+
+
+def _worker_trial(task: tuple[np.ndarray, ControllerState | None]) -> Rollout:
+    theta, start = task
+    assert _WORKER_RUNNER is not None
+    if _WORKER_RUNNER.controller is not None and start is not None:
+        _WORKER_RUNNER.controller.load_state(start)
+    rollout = _WORKER_RUNNER(theta).rollout
+    assert rollout is not None
+    return rollout

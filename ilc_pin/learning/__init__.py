@@ -1,0 +1,21 @@
+"""Reference-trajectory learning (paper §III): outcomes, the trial loop, learners, surrogate."""
+
+from .learner import Learner
+from .loop import learn
+from .outcome import LearningHistory, TrialOutcome, best_index, residual_vector
+from .paper import PaperLearner
+from .surrogate import LearnedEnvironment, predicted_costs
+from .trust_region import TrustRegionLearner
+
+__all__ = [
+    "LearnedEnvironment",
+    "Learner",
+    "LearningHistory",
+    "PaperLearner",
+    "TrialOutcome",
+    "TrustRegionLearner",
+    "best_index",
+    "learn",
+    "predicted_costs",
+    "residual_vector",
+]

@@ -1,0 +1,107 @@
+"""What trials tell a learner, and the history of a run (paper §III.C).
+
+A learner proposes parameters θ of the reference ``x_r(t; θ)``; every θ it
+proposes is run as one **trial** (on hardware, one physical repetition) and
+the learner is told the outcome: the cost ``V`` of eq. (7), its residual
+vector, or that the trial failed. Failed trials count as infeasible: the
+learner backs off and keeps them out of its gradient estimates.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..cost import Cost, CostParts
+from ..sim.rollout import Rollout
+
+
+@dataclass
+class TrialOutcome:
+    """What one trial told the learner.
+
+    Attributes:
+        theta: Parameters tried, shape (n_θ,).
+        cost: ``V`` and its parts, or None if the trial failed.
+        residual: Residual vector ``ρ`` with ``|ρ|² = V`` (see
+            :func:`residual_vector`), or None if the trial failed.
+        rollout: The trial's record, if kept.
+    """
+
+    theta: np.ndarray
+    cost: CostParts | None
+    residual: np.ndarray | None = None
+    rollout: Rollout | None = None
+
+    @property
+    def feasible(self) -> bool:
+        """True if the trial ran to its end."""
+        return self.cost is not None
+
+    @property
+    def value(self) -> float:
+        """``V``, or +inf for a failed trial."""
+        return self.cost.total if self.cost is not None else float("inf")
+
+
+def residual_vector(rollout: Rollout, cost: Cost) -> np.ndarray:
+    """Residuals ``ρ`` of a trial with ``|ρ|² = V`` (trapezoidal weights), shape (2 K m,).
+
+    ``ρ = [√w_k Lᵀ_Q (x_k − x_t,k); √w_k Lᵀ_R f_k]`` with ``Q = L_Q L_Qᵀ``,
+    ``R = L_R L_Rᵀ`` and ``w_k`` the trapezoidal weights of the sample times.
+    """
+    Q, R = cost.matrices(rollout.x.shape[1])
+    w = _trapezoid_weights(rollout.t)
+    L_Q, L_R = np.linalg.cholesky(Q), np.linalg.cholesky(R)
+    sw = np.sqrt(w)[:, None]
+    return np.concatenate(
+        [(sw * ((rollout.x - rollout.x_t) @ L_Q)).ravel(), (sw * (rollout.f_ext @ L_R)).ravel()]
+    )
+
+
+def _trapezoid_weights(t: np.ndarray) -> np.ndarray:
+    w = np.zeros(len(t))
+    dt = np.diff(t)
+    w[:-1] += dt / 2
+    w[1:] += dt / 2
+    return w
+
+
+def best_index(values: Sequence[float]) -> int | None:
+    """The index of the lowest finite V (the best trial that counts), or None if none counts."""
+    finite = [(v, i) for i, v in enumerate(values) if v is not None and np.isfinite(v)]
+    return min(finite)[1] if finite else None
+
+
+@dataclass
+class LearningHistory:
+    """Every trial of a learning run.
+
+    Attributes:
+        outcomes: Trial outcomes, in order.
+    """
+
+    outcomes: list[TrialOutcome] = field(default_factory=list)
+
+    @property
+    def values(self) -> np.ndarray:
+        """V of every trial (inf for failed ones), shape (trials,)."""
+        return np.array([o.value for o in self.outcomes])
+
+    @property
+    def best_so_far(self) -> np.ndarray:
+        """The lowest V up to each trial, shape (trials,)."""
+        return np.minimum.accumulate(self.values) if self.outcomes else np.array([])
+
+    @property
+    def thetas(self) -> np.ndarray:
+        """θ of every trial, shape (trials, n_θ)."""
+        return np.array([o.theta for o in self.outcomes])
+
+    @property
+    def best(self) -> TrialOutcome | None:
+        """The best feasible trial (the first of equals)."""
+        index = best_index(self.values.tolist())
+        return None if index is None else self.outcomes[index]

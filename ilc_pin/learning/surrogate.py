@@ -1,0 +1,185 @@
+"""A model of the environment learned from the trials, and the costs it predicts.
+
+The learner knows the target impedance (eq. 6) but not the environment. Yet
+every trial samples the environment along its path: the position and the
+measured force at each tick. :class:`LearnedEnvironment` regresses the
+force on those samples, and :func:`predicted_costs` integrates eq. (6) with
+it for a batch of θ. That predicts how a new reference would fare, including
+the nonlinearity that a quadratic fit of V over a handful of trials cannot
+capture (a field entered or left, a wall touched).
+
+The regression is local linear in the position: at a query point ``x``, an
+affine fit to the ``k`` nearest samples, weighted by distance, evaluated at
+``x``. It reproduces the samples where the trials went, and it extrapolates
+the local gradient (a field's stiffness) a little way past them; the trust
+region of the learner keeps the predictions close to where the data are.
+
+The model ignores the velocity: a damping force is averaged into it. Fitting
+``f(x, ẋ)`` instead was worse, even for fields of position alone: along a
+trial's path, position and velocity change together, so a handful of paths
+cannot tell a stiffness from a damping, and the slopes it fits extrapolate
+badly (from θ₀ = [0, 0] at K_s = 10 the learner ended 28 % above the
+optimum, against 0.0 % with the position alone).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..control.impedance import TargetImpedance
+from ..cost import Cost
+from ..environments.base import Environment
+from ..errors import IlcPinError
+from ..sim.ideal import integrate_ideal
+from ..sim.rollout import Rollout
+
+SAMPLE_PERIOD = 0.01
+"""Spacing of the samples the model keeps from a trial [s]."""
+
+
+class LearnedEnvironment(Environment):
+    """The force ``f(p)`` on positions, by local linear regression on samples of it.
+
+    Each query runs its own local fit (:func:`local_linear_fit`). With
+    ``ridge = 0`` it reproduces an affine field exactly wherever the nearest
+    samples span the space.
+
+    Args:
+        p: Sample positions, shape (S, d) with d = 1, 2 or 3.
+        f: Sample forces, shape (S, d).
+        neighbours: Samples per local fit.
+        ridge: Regularisation of the local slopes, relative to the fit's
+            weight and neighbourhood size (it keeps sparse directions flat).
+    """
+
+    def __init__(self, p: np.ndarray, f: np.ndarray, neighbours: int = 12, ridge: float = 1e-3):
+        p, f = np.asarray(p, dtype=float), np.asarray(f, dtype=float)
+        if p.ndim != 2 or p.shape != f.shape or not 1 <= p.shape[1] <= 3:
+            raise IlcPinError(
+                f"samples need positions and forces of one shape (S, d), d ≤ 3, "
+                f"got {p.shape} and {f.shape}"
+            )
+        if len(p) < neighbours:
+            raise IlcPinError(f"{len(p)} samples are fewer than the {neighbours} neighbours")
+        self.dim = p.shape[1]
+        self.tree = cKDTree(p)
+        self.f = f
+        self.neighbours = neighbours
+        self.ridge = ridge
+        self._last: tuple[np.ndarray, np.ndarray] | None = None
+
+    @classmethod
+    def from_rollouts(cls, rollouts: Sequence[Rollout], **options: float) -> LearnedEnvironment:
+        """The model of the measured forces of ``rollouts`` on their positions.
+
+        Only the position part of the task coordinates counts (the first 3;
+        see :mod:`ilc_pin.environments.base`); non-finite samples are dropped.
+        """
+        parts = [_samples(r) for r in rollouts]
+        if not parts:
+            raise IlcPinError("a learned environment needs at least one trial")
+        samples = np.concatenate(parts)
+        d = samples.shape[1] // 2
+        return cls(samples[:, :d], samples[:, d:], **options)  # type: ignore[arg-type]
+
+    def position_force(self, p: np.ndarray, pdot: np.ndarray, t: float) -> np.ndarray:
+        """The local linear fit at each ``p``, shape of ``p``.
+
+        The last answer is kept: an integrator records the force at the very
+        state its next step starts from.
+        """
+        if self._last is not None and np.array_equal(self._last[0], p):
+            return self._last[1].copy()
+        queries = p.reshape(-1, self.dim)
+        force = local_linear_fit(self.tree, self.f, queries, self.neighbours, self.ridge)
+        self._last = (np.array(p), force.reshape(p.shape))
+        return force.reshape(p.shape)
+
+
+def _samples(rollout: Rollout) -> np.ndarray:
+    """Finite rows ``[p, f]`` of a trial, every :data:`SAMPLE_PERIOD`, shape (S, 2d)."""
+    d = min(rollout.x.shape[1], 3)
+    t = rollout.t
+    stride = max(1, round(SAMPLE_PERIOD / float(t[1] - t[0]))) if len(t) > 1 else 1
+    rows = np.hstack([rollout.x[:, :d], rollout.f_measured[:, :d]])[::stride]
+    return rows[np.all(np.isfinite(rows), axis=1)]
+
+
+def local_linear_fit(
+    tree: cKDTree, f: np.ndarray, queries: np.ndarray, neighbours: int, ridge: float
+) -> np.ndarray:
+    """At each query point, the value of an affine fit to the nearest samples, shape (Q, d).
+
+    The samples are weighted by a biweight kernel reaching just past the
+    farthest neighbour; the slopes are pulled towards 0 with the weight
+    ``ridge · Σw · h²`` (``h`` that reach), which keeps a direction the
+    samples do not span flat.
+    """
+    distance, index = tree.query(queries, k=neighbours)
+    reach = np.maximum(distance[:, -1:], 1e-12)
+    w = (1.0 - (distance / (1.0001 * reach)) ** 2) ** 2 + 1e-6  # never all zero
+    offsets = tree.data[index] - queries[:, None, :]  # (Q, k, d)
+    basis = np.concatenate([np.ones((*offsets.shape[:2], 1)), offsets], axis=2)
+    weighted = basis * w[..., None]
+    normal = np.einsum("qki,qkj->qij", weighted, basis)
+    slopes = np.eye(basis.shape[2])
+    slopes[0, 0] = 0.0  # the value itself is not regularised
+    normal += (ridge * w.sum(1) * reach[:, 0] ** 2)[:, None, None] * slopes
+    coefficients = np.linalg.solve(normal, np.einsum("qki,qkj->qij", weighted, f[index]))
+    return coefficients[:, 0, :]
+
+
+def predicted_costs(
+    impedance: TargetImpedance,
+    environment: Environment,
+    reference: Callable[[np.ndarray], np.ndarray],
+    task: Callable[[np.ndarray], np.ndarray],
+    cost: Cost,
+    duration: float,
+    batch: int,
+    dt: float,
+) -> np.ndarray:
+    """V (eq. 7) of a batch of trials of the target impedance in ``environment``.
+
+    Args:
+        impedance: The target model (eq. 6).
+        environment: The environment, e.g. a :class:`LearnedEnvironment`.
+        reference: Vectorised batch reference: times (N,) → (N, P, m).
+        task: Vectorised task trajectory: times (N,) → (N, m).
+        cost: The cost.
+        duration: Trial length [s].
+        batch: P, the number of trials.
+        dt: Sampling period [s].
+
+    Returns:
+        V of each trial, shape (P,); +inf where the prediction diverged.
+    """
+    values = np.full(batch, np.inf)
+    alive = np.arange(batch)
+    steps = int(round(duration / dt))
+    while alive.size:
+
+        def reference_kept(times: np.ndarray, alive: np.ndarray = alive) -> np.ndarray:
+            return reference(times)[:, alive]
+
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverging prediction is inf
+            t, x, v, _, f = integrate_ideal(
+                impedance,
+                environment,
+                reference_kept,
+                duration,
+                np.zeros((alive.size, impedance.dim)),
+                dt=dt,
+                substeps=1,
+            )
+        finite = np.all(np.isfinite(x[-1]) & np.isfinite(v[-1]), axis=-1)
+        if len(t) == steps + 1 and finite.all():
+            tracking, force = cost.evaluate_batch(t, x, task(t), f)
+            values[alive] = tracking + force
+            break
+        assert not finite.all(), "integrate_ideal stops early only on a non-finite state"
+        alive = alive[finite]  # drop the trials that diverged, run the others again
+    return values

@@ -1,0 +1,301 @@
+"""A trial-efficient learner: Gauss–Newton openings, then a trust region on predicted trials."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from ..environments.base import Environment
+from .learner import Learner
+from .outcome import TrialOutcome
+from .surrogate import LearnedEnvironment
+
+
+class TrustRegionLearner(Learner):
+    """Trust region on a quadratic model of V fitted to the trials themselves.
+
+    Gauss–Newton on the residuals ``ρ`` of V (``V = |ρ|²``) is the natural
+    model, and from far away one GN step lands well. Near the optimum of the
+    paper's cases it is the wrong model: the interaction force makes ``ρ``
+    strongly nonlinear in θ, V falls almost linearly towards its kinked
+    minimum, and ``2JᵀJ`` overstates the curvature many times over (from
+    θ = [0, 0] at K_s = 500 the GN step is 0.014 long; the optimum is 0.52
+    away). So GN only opens, and a model of V itself does the rest:
+
+    1. θ₀ (backing off towards ``neutral`` while trials fail).
+    2. With ``free_space`` (the residuals the known target impedance would
+       give with no environment, affine in θ, computed without any trial):
+       one GN step with that model's Jacobian. From a θ₀ far from the task
+       this one trial lands next to the reference that reproduces the task.
+    3. Forward-difference probes (``n_θ`` trials, which can run in
+       parallel) give the residual Jacobian ``J``; one GN step follows.
+    4. Then, one trial per iteration: fit ``m(d) = V_c + gᵀd + ½ dᵀHd``
+       around the incumbent by least squares to the values of the
+       ``fit_points`` nearest trials (rejected ones included: they carry
+       information), with ``H`` pulled towards ``2 J_freeᵀ J_free`` (or 0)
+       with the weight of a fraction of one trial; minimise it within
+       ``|d| ≤ Δ``; accept the trial only if V falls; adjust Δ by the ratio
+       of actual to predicted decrease.
+
+    With ``predict`` (the default in scenarios), stage 4 chooses the step by
+    prediction instead. The force of the environment is fitted to the
+    positions and measured forces of every trial so far
+    (:class:`~ilc_pin.learning.surrogate.LearnedEnvironment`); ``predict`` integrates
+    the known target impedance in it for candidate θ: the quadratic model's
+    step and a pattern of steps of length Δ/3, 2Δ/3 and Δ, then a finer
+    pattern around the best. The best predicted one is tried, and its
+    predicted decrease sets the ratio. Why: a quadratic in θ cannot follow
+    the curved valley that the field makes of V at Q = 100, R = 1 (it ended
+    9.6 % above the grid's best from [5, 3] after 10 trials); the predicted
+    trials carry the field's nonlinearity, and end within 0.04 % of it.
+
+    The accepted V never increases. A failed trial shrinks Δ and never
+    enters the model. On a plant that drifts between trials (the arm under
+    an adapting controller) an old V can be stale: with ``refresh``, two
+    rejections in a row run the incumbent again, and its new V replaces the
+    old one.
+
+    Args:
+        theta0: Initial θ.
+        free_space: ``θ ↦ ρ`` of the target impedance without environment
+            (see :func:`ilc_pin.experiment.trials.free_space_residuals`), or None.
+        radius: Trust-region radius Δ after the Gauss–Newton steps (θ units).
+        difference: Relative forward-difference step, ``h_j = difference ·
+            max(1, |θ_j|)``.
+        fit_points: Trials the model is fitted to (nearest first).
+        prior_weight: Weight of the Hessian prior, in trials.
+        tolerance: Converged when Δ is smaller than this.
+        neutral: θ to back off towards when no feasible point is known.
+        refresh: Re-run the incumbent after two rejections in a row.
+        predict: ``(θ batch (P, n_θ), environment) ↦ V (P,)``, the target
+            impedance's trials in a model environment (see
+            :func:`ilc_pin.experiment.trials.predicted_costs_of`), or None for the
+            quadratic model alone.
+    """
+
+    def __init__(
+        self,
+        theta0: np.ndarray,
+        free_space: Callable[[np.ndarray], np.ndarray] | None = None,
+        radius: float = 0.2,
+        difference: float = 1e-2,
+        fit_points: int = 6,
+        prior_weight: float = 0.3,
+        tolerance: float = 1e-4,
+        neutral: np.ndarray | None = None,
+        refresh: bool = False,
+        predict: Callable[[np.ndarray, Environment], np.ndarray] | None = None,
+    ):
+        super().__init__(theta0, neutral)
+        self.free_space = free_space
+        self.predict = predict
+        self.radius = float(radius)
+        self.difference = difference
+        self.fit_points = fit_points
+        self.prior_weight = prior_weight
+        self.tolerance = tolerance
+        self.refresh = refresh
+        self.current: TrialOutcome | None = None
+        self.points: list[TrialOutcome] = []  # feasible trials, for the model
+        self.jacobian: np.ndarray | None = None
+        self.prior_hessian = np.zeros((len(self.theta0), len(self.theta0)))
+        self.stage = "start"  # start → free-space → probe → gauss-newton → model (⇄ refresh)
+        self.rejections = 0
+        self._predicted = 0.0
+
+    def propose(self) -> np.ndarray:
+        """The next trial(s): see the stages in the class docstring."""
+        if self.current is None:
+            start = self.theta0 if not self.history else self.backed_off(self.history[-1].theta)
+            return start[None, :]
+        theta = self.current.theta
+        assert self.current.residual is not None
+        if self.stage == "free-space":
+            assert self.free_space is not None
+            rho0 = self.free_space(np.zeros_like(theta))
+            J_free = np.column_stack([self.free_space(e) - rho0 for e in np.eye(len(theta))])
+            self.prior_hessian = 2.0 * J_free.T @ J_free
+            return (theta + _gauss_newton(J_free, self.current.residual))[None, :]
+        if self.stage == "probe":
+            return theta + np.diag(self.difference * np.maximum(1.0, np.abs(theta)))
+        if self.stage == "gauss-newton":
+            assert self.jacobian is not None
+            return (theta + _gauss_newton(self.jacobian, self.current.residual))[None, :]
+        if self.stage == "refresh":
+            return theta[None, :]
+        g, H = self._model()
+        step = _trust_region_step(g, H, self.radius)
+        self._predicted = float(max(-(g @ step + 0.5 * step @ H @ step), 0.0))
+        if self.predict is not None:
+            step = self._predicted_step(step)
+        return (theta + step)[None, :]
+
+    def _predicted_step(self, quadratic_step: np.ndarray) -> np.ndarray:
+        """The step within Δ that the learned environment predicts best (stage 4).
+
+        Candidates: the quadratic model's step and a pattern of steps of
+        length Δ/3, 2Δ/3 and Δ; then a finer pattern (Δ/6) around the best.
+        The predicted decrease is that of the prediction itself. Without
+        any recorded trial to learn from, the quadratic model's step.
+        """
+        assert self.current is not None and self.predict is not None
+        rollouts = [p.rollout for p in self.points if p.rollout is not None]
+        if not rollouts:
+            return quadratic_step
+        environment = LearnedEnvironment.from_rollouts(rollouts)
+        n, radius = len(self.current.theta), self.radius
+        coarse = np.vstack(
+            [np.zeros(n), quadratic_step]
+            + [fraction * radius * _directions(n, 12) for fraction in (1 / 3, 2 / 3, 1.0)]
+        )
+        values = self.predict(self.current.theta + coarse, environment)
+        k = 1 + int(np.argmin(values[1:]))
+        fine = coarse[k] + radius / 6 * _directions(n, 8)
+        fine *= np.minimum(1.0, radius / np.linalg.norm(fine, axis=1))[:, None]
+        fine_values = self.predict(self.current.theta + fine, environment)
+        if fine_values.min() < values[k]:
+            step, value = fine[int(np.argmin(fine_values))], float(fine_values.min())
+        else:
+            step, value = coarse[k], float(values[k])
+        self._predicted = max(float(values[0]) - value, 0.0)
+        return step
+
+    def _model(self) -> tuple[np.ndarray, np.ndarray]:
+        """Gradient and Hessian of the quadratic fitted to the nearest trials."""
+        assert self.current is not None
+        c, n = self.current, len(self.current.theta)
+        others = sorted(
+            (p for p in self.points if p is not c),
+            key=lambda p: float(np.linalg.norm(p.theta - c.theta)),
+        )[: self.fit_points]
+        upper = np.triu_indices(n)
+        rows, values = [], []
+        for p in others:
+            d = p.theta - c.theta
+            quadratic = np.outer(d, d)[upper] * np.where(upper[0] == upper[1], 0.5, 1.0)
+            w = 1.0 / max(float(np.linalg.norm(d)) / self.radius, 1.0)  # far points count less
+            rows.append(w * np.concatenate([d, quadratic]))
+            values.append(w * (p.value - c.value))
+        # the prior: H ≈ H₀, weighted like a fraction of one trial at distance Δ
+        weight = self.prior_weight * self.radius**2
+        for k in range(len(upper[0])):
+            row = np.zeros(n + len(upper[0]))
+            row[n + k] = weight
+            rows.append(row)
+            values.append(weight * self.prior_hessian[upper[0][k], upper[1][k]])
+        coefficients = np.linalg.lstsq(np.array(rows), np.array(values), rcond=None)[0]
+        H = np.zeros((n, n))
+        H[upper] = coefficients[n:]
+        H = H + np.triu(H, 1).T
+        return coefficients[:n], H
+
+    def _update(self, outcomes: list[TrialOutcome]) -> None:
+        self.points.extend(o for o in outcomes if o.feasible and o.residual is not None)
+        if self.current is None:
+            if outcomes[0].feasible:
+                self.current = outcomes[0]
+                self.stage = "free-space" if self.free_space is not None else "probe"
+            return
+        if self.stage == "probe":
+            self._difference_jacobian(outcomes)
+            self.stage = "gauss-newton"
+            return
+        (outcome,) = outcomes
+        if self.stage == "refresh":
+            if outcome.feasible:
+                self.current = outcome  # the same θ, measured on today's plant
+            self.stage = "model"
+            return
+        step = outcome.theta - self.current.theta
+        length = float(np.linalg.norm(step))
+        improved = outcome.feasible and outcome.value < self.current.value
+        if self.stage in ("free-space", "gauss-newton"):
+            self.stage = "probe" if self.stage == "free-space" else "model"
+            if improved:
+                self.current = outcome
+            return
+        if not outcome.feasible:
+            self.radius = 0.25 * length  # infeasible: back off, learn nothing
+            return
+        actual = self.current.value - outcome.value
+        ratio = actual / self._predicted if self._predicted > 0 else 0.0
+        if improved:
+            self.rejections = 0
+            self.current = outcome
+            if ratio > 0.75 and length > 0.8 * self.radius:
+                self.radius *= 2.0
+            elif ratio < 0.25:
+                self.radius = 0.5 * min(self.radius, max(length, 0.5 * self.radius))
+            return
+        self.radius = 0.5 * min(self.radius, max(length, 0.5 * self.radius))
+        self.rejections += 1
+        if self.refresh and self.rejections >= 2:
+            self.rejections = 0
+            self.stage = "refresh"
+
+    def _difference_jacobian(self, outcomes: list[TrialOutcome]) -> None:
+        """Forward differences; a probe better than θ becomes the current θ."""
+        assert self.current is not None and self.current.residual is not None
+        r0 = self.current.residual
+        columns = []
+        for j, outcome in enumerate(outcomes):
+            h = outcome.theta[j] - self.current.theta[j]
+            if outcome.feasible and outcome.residual is not None:
+                columns.append((outcome.residual - r0) / h)
+            else:
+                columns.append(np.zeros_like(r0))  # an infeasible probe tells nothing
+        self.jacobian = np.column_stack(columns)
+        better = [o for o in outcomes if o.feasible and o.value < self.current.value]
+        if better:
+            self.current = min(better, key=lambda o: o.value)
+
+    @property
+    def converged(self) -> bool:
+        """True once the trust region is smaller than ``tolerance``."""
+        return self.stage == "model" and self.radius < self.tolerance
+
+
+def _directions(n: int, count: int) -> np.ndarray:
+    """Unit vectors spread over the sphere in ``n`` dimensions, shape (k, n).
+
+    ``count`` evenly spaced angles for n = 2; the ± axes for n = 1 and,
+    with ``count`` fixed pseudo-random directions, for n ≥ 3.
+    """
+    if n == 2:
+        angles = 2 * np.pi * np.arange(count) / count
+        return np.column_stack([np.cos(angles), np.sin(angles)])
+    axes = np.vstack([np.eye(n), -np.eye(n)])
+    if n == 1:
+        return axes
+    spread = np.random.default_rng(0).normal(size=(count, n))
+    return np.vstack([axes, spread / np.linalg.norm(spread, axis=1, keepdims=True)])
+
+
+def _gauss_newton(J: np.ndarray, residual: np.ndarray) -> np.ndarray:
+    """The step minimising ``|ρ + J d|``."""
+    return -np.linalg.lstsq(J, residual, rcond=None)[0]
+
+
+def _trust_region_step(g: np.ndarray, H: np.ndarray, radius: float) -> np.ndarray:
+    """Minimise ``gᵀd + ½ dᵀHd`` subject to ``|d| ≤ radius`` (Moré–Sorensen by bisection)."""
+    eigenvalues, U = np.linalg.eigh(H)
+    g_rotated = U.T @ g
+
+    def step(mu: float) -> np.ndarray:
+        return -U @ (g_rotated / (eigenvalues + mu))
+
+    if eigenvalues[0] > 0 and np.linalg.norm(step(0.0)) <= radius:
+        return step(0.0)  # the model's minimiser lies inside
+    low = max(0.0, -eigenvalues[0]) + 1e-15 * max(1.0, abs(eigenvalues[-1]))
+    high = low + 1.0
+    while np.linalg.norm(step(high)) > radius:
+        high = low + 2.0 * (high - low)
+    for _ in range(100):
+        mid = 0.5 * (low + high)
+        if np.linalg.norm(step(mid)) > radius:
+            low = mid
+        else:
+            high = mid
+    d = step(high)
+    return d * min(1.0, radius / max(float(np.linalg.norm(d)), 1e-300))

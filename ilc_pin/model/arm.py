@@ -1,0 +1,321 @@
+"""Arms: a URDF (file or robot name) as a Pinocchio model of one chain with a task space.
+
+An :class:`Arm` owns one Pinocchio model of the chain from the base to an
+end-effector frame (see :mod:`ilc_pin.model.loading` for how a URDF is
+reduced to it) and the task coordinates ``x = φ(q)`` of that frame (see
+:mod:`ilc_pin.model.task`). All numerics here are Pinocchio's; the CasADi
+derivation of the same quantities lives in :mod:`ilc_pin.symbolic` and is
+checked against these.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from . import parameters, task
+from .loading import find_robot, load_chain
+from .operational_space import OperationalSpace, operational_space
+from .structure import SUPPORTED_JOINTS, TASK_DIMENSIONS, check_chain, structure_hash
+
+
+class Arm:
+    """A serial arm with an end-effector frame and a task space.
+
+    Build one with :meth:`from_urdf`, :meth:`from_robot` or :meth:`load`.
+
+    Attributes:
+        model: Pinocchio model of the chain (locked joints removed), with the
+            gravity given at construction.
+        name: Robot name from the URDF.
+        ee_frame: End-effector frame name.
+        task: Task-space name, one of :data:`~ilc_pin.model.structure.TASK_DIMENSIONS`.
+        source: URDF file the arm came from.
+        urdf_text: The URDF text its model was built from (continuous joints
+            rewritten), for whoever needs the rest of the file, e.g. visuals.
+        package_dirs: Folders that ``package://`` mesh URIs resolve against.
+        locked_joints: Names of the joints locked away, with their values.
+        converted_continuous: Continuous joints turned into revolute ones.
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        ee_frame: str,
+        task: str,
+        *,
+        source: Path | None = None,
+        urdf_text: str | None = None,
+        package_dirs: Sequence[Path] = (),
+        locked_joints: Mapping[str, float] | None = None,
+        converted_continuous: Sequence[str] = (),
+    ):
+        check_chain(model, ee_frame, task)
+        self.model = model
+        self.data = model.createData()
+        self.name = model.name
+        self.ee_frame = ee_frame
+        self.ee_frame_id = model.getFrameId(ee_frame)
+        self.task = task
+        self.source = source
+        self.urdf_text = urdf_text
+        self.package_dirs = tuple(Path(p) for p in package_dirs)
+        self.locked_joints = dict(locked_joints or {})
+        self.converted_continuous = tuple(converted_continuous)
+
+    @classmethod
+    def from_urdf(
+        cls,
+        path: str | Path,
+        ee_frame: str | None = None,
+        task: str = "xyz",
+        *,
+        package_dirs: Iterable[str | Path] = (),
+        lock: Iterable[str] = (),
+        lock_configuration: Mapping[str, float] | None = None,
+        gravity: Sequence[float] = (0.0, 0.0, -9.81),
+    ) -> Arm:
+        """Load an arm from a URDF file (see :func:`~ilc_pin.model.loading.load_chain`).
+
+        Args:
+            path: URDF file.
+            ee_frame: End-effector frame (default: the model's last frame).
+            task: ``"xy"``, ``"xyz"`` or ``"pose"``.
+            package_dirs: Folders ``package://`` mesh URIs resolve against
+                (default: the URDF's folder); the dynamics need none.
+            lock: Joints to lock, on top of those off the chain to ``ee_frame``.
+            lock_configuration: Values [rad] or [m] of locked joints (default 0, clipped).
+            gravity: Gravity in the world frame [m/s²].
+
+        Raises:
+            ModelError: A missing, malformed or unsupported URDF (``URDFError``,
+                ``UnsupportedJoint``), an unknown frame or joint, or a task the
+                chain cannot do (``TaskError``).
+        """
+        path = Path(path)
+        chain = load_chain(
+            path, ee_frame, lock=lock, lock_configuration=lock_configuration, gravity=gravity
+        )
+        return cls(
+            chain.model,
+            chain.ee_frame,
+            task,
+            source=path,
+            urdf_text=chain.text,
+            package_dirs=[Path(p) for p in package_dirs] or [path.parent],
+            locked_joints=chain.locked_joints,
+            converted_continuous=chain.converted_continuous,
+        )
+
+    @classmethod
+    def from_robot(
+        cls,
+        name: str,
+        ee_frame: str | None = None,
+        task: str = "xyz",
+        *,
+        lock: Iterable[str] = (),
+        lock_configuration: Mapping[str, float] | None = None,
+        gravity: Sequence[float] = (0.0, 0.0, -9.81),
+    ) -> Arm:
+        """Load a shipped arm (``two_link_planar``) or an ``example-robot-data`` robot.
+
+        ``name`` is ``two_link_planar`` or an ``example-robot-data`` URDF name
+        such as ``panda``, ``ur5``, ``z1``; the other arguments are those of
+        :meth:`from_urdf`.
+
+        Raises:
+            RobotNotFound: With the list of names that exist.
+        """
+        path, dirs = find_robot(name)
+        return cls.from_urdf(
+            path, ee_frame, task, package_dirs=dirs, lock=lock,
+            lock_configuration=lock_configuration, gravity=gravity,
+        )  # fmt: skip
+
+    @classmethod
+    def load(
+        cls,
+        robot_or_urdf: str | Path,
+        ee_frame: str | None = None,
+        task: str = "xyz",
+        *,
+        lock: Iterable[str] = (),
+        gravity: Sequence[float] = (0.0, 0.0, -9.81),
+    ) -> Arm:
+        """Load from a URDF path if the argument looks like one, else by robot name."""
+        text = str(robot_or_urdf)
+        if text.endswith(".urdf") or "/" in text or Path(text).is_file():
+            return cls.from_urdf(text, ee_frame, task, lock=lock, gravity=gravity)
+        return cls.from_robot(text, ee_frame, task, lock=lock, gravity=gravity)
+
+    @property
+    def nv(self) -> int:
+        """Number of joints (= nq)."""
+        return int(self.model.nv)
+
+    @property
+    def task_dim(self) -> int:
+        """Task dimension ``m``."""
+        return TASK_DIMENSIONS[self.task]
+
+    @property
+    def is_redundant(self) -> bool:
+        """True if the arm has more joints than task dimensions."""
+        return self.nv > self.task_dim
+
+    @property
+    def n_bodies(self) -> int:
+        """Number of moving bodies (one per joint after merging fixed links)."""
+        return int(self.model.njoints - 1)
+
+    @property
+    def joint_names(self) -> list[str]:
+        """Joint names, in ``q`` order."""
+        return list(self.model.names[1:])
+
+    @property
+    def joint_kinds(self) -> list[str]:
+        """``"revolute"`` or ``"prismatic"`` for each joint."""
+        return [
+            SUPPORTED_JOINTS[self.model.joints[j].shortname()] for j in range(1, self.n_bodies + 1)
+        ]
+
+    @property
+    def frame_names(self) -> list[str]:
+        """All frame names of the (reduced) model."""
+        return [f.name for f in self.model.frames]
+
+    @property
+    def gravity(self) -> np.ndarray:
+        """Gravity in the world frame, shape (3,) [m/s²]."""
+        return np.array(self.model.gravity.linear)
+
+    @property
+    def effort_limit(self) -> np.ndarray:
+        """Joint torque/force limits from the URDF, shape (n,) [N·m] or [N]."""
+        return np.array(self.model.effortLimit)
+
+    @property
+    def lower_limit(self) -> np.ndarray:
+        """Lower joint position limits, shape (n,) [rad] or [m]."""
+        return np.array(self.model.lowerPositionLimit)
+
+    @property
+    def upper_limit(self) -> np.ndarray:
+        """Upper joint position limits, shape (n,) [rad] or [m]."""
+        return np.array(self.model.upperPositionLimit)
+
+    def random_configuration(self, rng: np.random.Generator) -> np.ndarray:
+        """A configuration drawn uniformly within the joint limits (±π where unlimited)."""
+        return rng.uniform(
+            np.maximum(self.lower_limit, -np.pi), np.minimum(self.upper_limit, np.pi)
+        )
+
+    def model_hash(self) -> str:
+        """A hash of everything the dynamics and task kinematics depend on, but the inertias."""
+        return structure_hash(self.model, self.ee_frame_id, self.task)
+
+    def inertial_parameters(self) -> np.ndarray:
+        """The true inertial parameters π, shape (10 · n_bodies,); see :mod:`.parameters`."""
+        return parameters.inertial_parameters(self.model)
+
+    def with_parameters(self, pi: np.ndarray) -> Arm:
+        """A copy of this arm whose bodies carry the inertial parameters ``pi``.
+
+        Raises:
+            ParameterError: Wrong shape, or a body with non-positive mass or an
+                inertia about its centre of mass that is not positive definite.
+        """
+        other = copy.copy(self)
+        other.model = parameters.with_parameters(self.model, pi)
+        other.data = other.model.createData()
+        return other
+
+    def estimated_parameters(
+        self, scale: float = 1.0, spread: float = 0.0, seed: int | None = None
+    ) -> np.ndarray:
+        """A perturbed, physically consistent guess of π (:func:`.parameters.scaled_parameters`)."""
+        return parameters.scaled_parameters(self.inertial_parameters(), scale, spread, seed)
+
+    def frame_placement(self, q: np.ndarray) -> pin.SE3:
+        """World placement of the end-effector frame at ``q``."""
+        pin.forwardKinematics(self.model, self.data, np.asarray(q, dtype=float))
+        return pin.updateFramePlacement(self.model, self.data, self.ee_frame_id).copy()
+
+    def task_position(self, q: np.ndarray) -> np.ndarray:
+        """Task coordinates ``x = φ(q)``, shape (m,) [m] (and [rad] for orientation)."""
+        return task.coordinates(self.task, self.frame_placement(q))
+
+    def task_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """Task Jacobian ``J = ∂φ/∂q``, shape (m, n); see :func:`ilc_pin.model.task.jacobian`."""
+        q = np.asarray(q, dtype=float)
+        return task.jacobian(self.model, self.data, self.ee_frame_id, self.task, q)
+
+    def task_position_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(x, J)`` at ``q`` from one forward-kinematics pass."""
+        J = self.task_jacobian(q)  # leaves the frame placement in self.data
+        return task.coordinates(self.task, self.data.oMf[self.ee_frame_id]), J
+
+    def task_jacobian_dot(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """``J̇(q, q̇)``, shape (m, n); see :func:`ilc_pin.model.task.jacobian_dot`."""
+        q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
+        return task.jacobian_dot(self.model, self.data, self.ee_frame_id, self.task, q, v)
+
+    def task_velocity(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Task velocity ``ẋ = J q̇``, shape (m,)."""
+        return self.task_jacobian(q) @ np.asarray(v, dtype=float)
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """Joint-space inertia ``M(q)``, shape (n, n)."""
+        M = pin.crba(self.model, self.data, np.asarray(q, dtype=float))
+        return np.triu(M) + np.triu(M, 1).T
+
+    def coriolis_matrix(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Christoffel-consistent Coriolis matrix ``C(q, q̇)`` (``Ṁ − 2C`` skew), shape (n, n)."""
+        q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
+        return np.array(pin.computeCoriolisMatrix(self.model, self.data, q, v))
+
+    def gravity_torque(self, q: np.ndarray) -> np.ndarray:
+        """Generalised gravity ``G(q)``, shape (n,)."""
+        q = np.asarray(q, dtype=float)
+        return np.array(pin.computeGeneralizedGravity(self.model, self.data, q))
+
+    def inverse_dynamics(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """``M(q) q̈ + C(q, q̇) q̇ + G(q)`` by RNEA, shape (n,)."""
+        q, v, a = (np.asarray(x, dtype=float) for x in (q, v, a))
+        return np.array(pin.rnea(self.model, self.data, q, v, a))
+
+    def forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Joint accelerations ``q̈`` under torques ``tau`` by ABA, shape (n,)."""
+        q, v, tau = (np.asarray(x, dtype=float) for x in (q, v, tau))
+        return np.array(pin.aba(self.model, self.data, q, v, tau))
+
+    def operational_space(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        singular_threshold: float = 1e-6,
+        max_damping: float = 1e-3,
+    ) -> OperationalSpace:
+        """Operational-space dynamics at ``(q, q̇)`` (n,); see :mod:`.operational_space`."""
+        q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
+        return operational_space(
+            self.mass_matrix(q),
+            self.coriolis_matrix(q, v),
+            self.gravity_torque(q),
+            self.task_jacobian(q),
+            self.task_jacobian_dot(q, v),
+            singular_threshold,
+            max_damping,
+        )
+
+    def __repr__(self) -> str:
+        return (
+            f"Arm({self.name!r}, ee_frame={self.ee_frame!r}, task={self.task!r}, "
+            f"nv={self.nv}, task_dim={self.task_dim})"
+        )

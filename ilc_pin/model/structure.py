@@ -1,0 +1,85 @@
+"""What an arm's model is made of: task spaces, the joints allowed on the chain, its fingerprint."""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import FrameNotFound, TaskError, UnsupportedJoint
+
+TASK_DIMENSIONS = {"xy": 2, "xyz": 3, "pose": 6}
+"""Task-space names and their dimensions ``m``: planar position, position, pose."""
+
+SUPPORTED_JOINTS = {
+    "JointModelRX": "revolute",
+    "JointModelRY": "revolute",
+    "JointModelRZ": "revolute",
+    "JointModelRevoluteUnaligned": "revolute",
+    "JointModelPX": "prismatic",
+    "JointModelPY": "prismatic",
+    "JointModelPZ": "prismatic",
+    "JointModelPrismaticUnaligned": "prismatic",
+}
+"""Pinocchio joint models allowed on the chain, by kind."""
+
+
+def tasks_up_to(n: int) -> str:
+    """The task names with at most ``n`` dimensions, for messages."""
+    return ", ".join(t for t, m in TASK_DIMENSIONS.items() if m <= n) or "none"
+
+
+def check_chain(model: pin.Model, ee_frame: str, task: str) -> None:
+    """Refuse a model an :class:`~ilc_pin.model.arm.Arm` cannot drive in ``task`` at ``ee_frame``.
+
+    Raises:
+        TaskError: An unknown task, or more task dimensions than joints.
+        FrameNotFound: ``ee_frame`` is not a frame of the model.
+        UnsupportedJoint: A joint is not 1-DoF revolute or prismatic.
+    """
+    if task not in TASK_DIMENSIONS:
+        raise TaskError(
+            f"unknown task {task!r}; valid tasks: {', '.join(TASK_DIMENSIONS)} "
+            "(planar position, position, position + orientation)"
+        )
+    if not model.existFrame(ee_frame):
+        raise FrameNotFound(ee_frame, [f.name for f in model.frames])
+    for jid in range(1, model.njoints):
+        kind = model.joints[jid].shortname()
+        if kind not in SUPPORTED_JOINTS:
+            raise UnsupportedJoint(model.names[jid], kind)
+    if TASK_DIMENSIONS[task] > model.nv:
+        raise TaskError(
+            f"task {task!r} has {TASK_DIMENSIONS[task]} dimensions but the chain to "
+            f"{ee_frame!r} has only {model.nv} joints; choose a task with at most "
+            f"{model.nv} dimensions ({tasks_up_to(model.nv)})"
+        )
+
+
+def joint_axis(joint: pin.JointModel) -> np.ndarray:
+    """Unit axis of a 1-DoF revolute or prismatic joint, in its joint frame, shape (3,)."""
+    kind = joint.shortname()
+    if kind.endswith("Unaligned"):
+        axis = np.array(joint.extract().axis, dtype=float)
+        return axis / np.linalg.norm(axis)
+    return np.eye(3)["XYZ".index(kind[-1])]
+
+
+def structure_hash(model: pin.Model, ee_frame_id: int, task: str) -> str:
+    """Hash of the kinematic structure, the end-effector frame, the task and gravity.
+
+    Inertias are left out: the regressors and the compiled plant take them as
+    inputs, so an arm and its estimate share one hash.
+    """
+    h = hashlib.sha256(f"{task}|".encode())
+    for j in range(1, model.njoints):
+        joint = model.joints[j]
+        h.update(f"{model.parents[j]}|{joint.shortname()}|".encode())
+        h.update(np.round(joint_axis(joint), 15).tobytes())
+        h.update(np.round(model.jointPlacements[j].homogeneous, 15).tobytes())
+    frame = model.frames[ee_frame_id]
+    h.update(f"{frame.parentJoint}|".encode())
+    h.update(np.round(frame.placement.homogeneous, 15).tobytes())
+    h.update(np.round(np.array(model.gravity.linear), 15).tobytes())
+    return h.hexdigest()[:20]

@@ -1,0 +1,106 @@
+"""Why a trial stops, and what it ends as.
+
+A trial stops early, as ``failed``, at the first tick whose state or torque
+is not finite, whose joints left their limits, or whose configuration is
+singular (manipulability ``√det(J Jᵀ)`` below a threshold). A trial that
+ran to its end is ``degraded`` when the force sensor gave non-finite samples
+or the estimate reached its bound. A trial that does not count leaves the
+controller as it found it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..control.controller import AdaptiveImpedanceController
+from ..control.excitation import Excitation
+from ..control.state import ControllerState
+
+NOT_FINITE = "the state or the torque is not finite (NaN or inf)"
+
+
+def first_problem(
+    q: np.ndarray,
+    dq: np.ndarray,
+    tau: np.ndarray,
+    J: np.ndarray,
+    limits: tuple[np.ndarray, np.ndarray],
+    manipulability_threshold: float,
+    joint_names: Sequence[str],
+) -> tuple[int, str] | None:
+    """The first of K ticks at which a trial must stop, and why; None if none.
+
+    Args:
+        q: Joint positions, (K, n).
+        dq: Joint velocities, (K, n).
+        tau: Torques, (K, n).
+        J: Task Jacobians, (K, m, n).
+        limits: Lower and upper joint limits, (n,) each.
+        manipulability_threshold: ``√det(J Jᵀ)`` below which a state is singular.
+        joint_names: Joint names, for the message.
+    """
+    finite = np.isfinite(q).all(1) & np.isfinite(dq).all(1) & np.isfinite(tau).all(1)
+    outside = (q < limits[0]) | (q > limits[1])
+    with np.errstate(invalid="ignore"):
+        w = np.sqrt(np.maximum(np.linalg.det(J @ J.transpose(0, 2, 1)), 0.0))
+    bad = ~finite | outside.any(1) | ~(w >= manipulability_threshold)
+    hits = np.flatnonzero(bad)
+    if not hits.size:
+        return None
+    k = int(hits[0])
+    if not finite[k] or not np.isfinite(w[k]):
+        return k, NOT_FINITE
+    if outside[k].any():
+        j = int(np.flatnonzero(outside[k])[0])
+        lo, hi = limits[0][j], limits[1][j]
+        return (
+            k,
+            f"joint {joint_names[j]!r} left its limits: q = {q[k, j]:.4f} not in "
+            f"[{lo:.4f}, {hi:.4f}]",
+        )
+    return k, f"singular configuration: manipulability √det(J Jᵀ) = {w[k]:.2e}"
+
+
+def conclude_trial(
+    controller: AdaptiveImpedanceController,
+    start: ControllerState,
+    status: str,
+    reason: str,
+    t: np.ndarray,
+    faults: np.ndarray,
+) -> tuple[str, str, Excitation | None]:
+    """A trial's final status and the excitation data it keeps; undoes a trial that does not count.
+
+    Args:
+        controller: The controller after the trial.
+        start: ``controller.export_state()`` from before the trial.
+        status: ``"ok"`` or ``"failed"`` (it stopped early).
+        reason: Why it failed.
+        t: Sample times [s], (K,).
+        faults: Whether each force sample was not finite, (K,).
+
+    Returns:
+        ``(status, reason, excitation)``: a finished trial with sensor faults
+        or a projected estimate is ``"degraded"``; the excitation data is that
+        of an ``"ok"`` trial, else None.
+    """
+    if status == "ok":
+        problems = []
+        if faults.any():
+            problems.append(
+                f"the force sensor gave {int(faults.sum())} non-finite samples "
+                f"(first at t = {float(t[faults][0]):.3f} s)"
+            )
+        if controller.projected:
+            problems.append(
+                f"the estimate reached its bound (estimate_radius = "
+                f"{controller.estimate_radius:.4g}) at {controller.projected} ticks: the "
+                "adaptation diverged"
+            )
+        if problems:
+            status, reason = "degraded", "; ".join(problems)
+    if status != "ok":
+        controller.load_state(start)  # nothing of a trial that does not count leaks out
+    return status, reason, controller.excitation if status == "ok" else None

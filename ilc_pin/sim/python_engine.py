@@ -1,0 +1,71 @@
+"""The reference engine: the controller's Python tick around Pinocchio's ABA, tick by tick.
+
+Slow and plain, and therefore the reference that every other engine is
+tested against (to 1e-9). It runs any environment (a user callable too) and
+any force sensor.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..integrators import rk4_step
+from .checks import conclude_trial, first_problem
+from .rollout import Rollout
+from .trial import Trial, assemble_rollout, interaction, plant_acceleration
+
+
+class PythonEngine:
+    """Runs a :class:`~ilc_pin.sim.trial.Trial` in NumPy and Pinocchio, one tick at a time."""
+
+    name = "python"
+
+    def unsupported(self, trial: Trial) -> str:
+        """Nothing: the reference runs every trial."""
+        return ""
+
+    def run(self, trial: Trial) -> Rollout:
+        """The trial's :class:`Rollout`."""
+        arm, controller, sensor = trial.arm, trial.controller, trial.sensor
+        q, dq = trial.q0.copy(), trial.dq0.copy()
+        sensor.reset()
+        dt = controller.dt
+        h = dt / trial.substeps
+        steps = trial.steps
+        start = controller.export_state()
+        controller.reset(q, dq, 0.0, keep_estimate=trial.keep_estimate)
+        contact = interaction(
+            arm.task_position_and_jacobian, trial.environment.force, controller.origin
+        )
+        keys = ("t", "x", "xdot", "x_r", "f_ext", "f_measured", "q", "dq", "tau", "eps", "s", "psi")
+        rows: dict[str, list] = {k: [] for k in (*keys, "saturated", "sensor_fault")}
+        status, reason = "ok", ""
+        for k in range(steps + 1):
+            t = k * dt
+            x, xdot, f, J = contact(q, dq, t)
+            f_measured = sensor.measure(f)
+            x_r = np.asarray(trial.reference(t), dtype=float)
+            tau = controller.tick(t, q, dq, f_measured, x_r)
+            values = (t, x, xdot, x_r, f, f_measured, q.copy(), dq.copy(), tau, controller.eps,
+                      controller.s, controller.psi.copy())  # fmt: skip
+            for key, value in zip(keys, values, strict=True):
+                rows[key].append(value)
+            rows["saturated"].append(controller.saturated)
+            rows["sensor_fault"].append(controller.sensor_fault)
+            problem = first_problem(
+                q[None], dq[None], tau[None], J[None], trial.limits,
+                trial.manipulability_threshold, trial.joint_names,
+            )  # fmt: skip
+            if problem is not None:
+                status, reason = "failed", f"t = {t:.3f} s: {problem[1]}"
+                break
+            if k == steps:
+                break
+            accel = plant_acceleration(arm.forward_dynamics, contact, tau, trial.friction)
+            for i in range(trial.substeps):  # τ held over the control period
+                q, dq = rk4_step(accel, q, dq, t + i * h, h)
+        record = {k: np.array(v) for k, v in rows.items()}
+        status, reason, excitation = conclude_trial(
+            controller, start, status, reason, record["t"], record["sensor_fault"]
+        )
+        return assemble_rollout(trial, record, status, reason, excitation, self.name)

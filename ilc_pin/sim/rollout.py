@@ -1,0 +1,134 @@
+"""The record of one trial, saved and loaded as one ``.npz`` file.
+
+Everything a trial produced, sampled at the control rate, with the trial's
+status: ``ok`` trials count for learning; ``failed`` ones stopped early;
+``degraded`` ones ran to the end but cannot be trusted (see
+:mod:`ilc_pin.sim.checks`).
+"""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from ..atomic import atomic_path
+from ..control.state import ControllerState
+from ..cost import Cost, CostParts
+from ..errors import IlcPinError
+
+Trajectory = Callable[[float], np.ndarray]
+"""A task-space trajectory: time [s] → position, shape (m,)."""
+
+
+@dataclass
+class Rollout:
+    """Everything one trial produced, sampled at the control rate.
+
+    Arrays have ``K`` rows (samples). Joint-space arrays of an ideal-plant
+    trial have zero columns.
+
+    Attributes:
+        t: Sample times [s], (K,).
+        x, xdot: Task position [m] and velocity [m/s], (K, m).
+        x_r: Reference of the target impedance, (K, m).
+        x_t: Task trajectory to track (zeros if none was given), (K, m).
+        f_ext: True interaction force [N], (K, m).
+        f_measured: Force the controller saw [N], (K, m).
+        q, dq: Joint positions and velocities, (K, n).
+        tau: Joint torques applied (after saturation) [N·m], (K, n).
+        eps: Impedance error ε, (K, m).
+        psi: Base-parameter estimate Ψ̂_b, (K, r).
+        saturated: Whether the torque hit an effort limit, (K,).
+        sensor_fault: Whether the force sensor gave a non-finite sample, (K,).
+        lyapunov: ``[½ sᵀ M s, ½ Ψ̃ᵀ Γ Ψ̃]`` with the true M and Ψ, (K, 2).
+        Q_e, r_e: The controller's frozen excitation data at the end, (r, r)
+            and (r,), or empty before excitation.
+        plant: ``"arm"`` or ``"ideal"``.
+        status: ``"ok"``; ``"failed"`` (it stopped early); or ``"degraded"``
+            (it ran to its end, but the force sensor gave non-finite samples
+            or the estimate hit its bound). Only ``"ok"`` trials count for
+            learning.
+        reason: Why a trial failed or is degraded.
+        T_e: Excitation time [s] (in the trial that reached it), or NaN.
+        meta: JSON-serialisable metadata.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    xdot: np.ndarray
+    x_r: np.ndarray
+    x_t: np.ndarray
+    f_ext: np.ndarray
+    f_measured: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    tau: np.ndarray
+    eps: np.ndarray
+    psi: np.ndarray
+    saturated: np.ndarray
+    lyapunov: np.ndarray
+    sensor_fault: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    Q_e: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    r_e: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    plant: str = "arm"
+    status: str = "ok"
+    reason: str = ""
+    T_e: float = float("nan")
+    meta: dict = field(default_factory=dict)
+
+    _SCALARS = ("plant", "status", "reason", "T_e", "meta")
+    ARRAYS = ("x", "xdot", "x_r", "f_ext", "f_measured", "q", "dq", "tau", "eps", "psi")
+    """The per-sample arrays an engine records (beside ``t``, ``x_t`` and the flags)."""
+
+    @property
+    def failed(self) -> bool:
+        """True if the trial does not count: it stopped early or is degraded."""
+        return self.status != "ok"
+
+    def cost(self, cost: Cost) -> CostParts:
+        """``V`` of this trial (eq. 7) and its parts."""
+        return cost.evaluate(self.t, self.x, self.x_t, self.f_ext)
+
+    def rms_distance(self) -> float:
+        """RMS over the trial of the distance ``|x − x_t|`` from the task [m]."""
+        return float(np.sqrt(np.mean(np.sum((self.x - self.x_t) ** 2, axis=1))))
+
+    def peak_force(self) -> float:
+        """The largest interaction-force magnitude ``|f_ext|`` of the trial [N]."""
+        return float(np.linalg.norm(self.f_ext, axis=1).max(initial=0.0))
+
+    def final_state(self) -> ControllerState:
+        """The controller's learning state this trial left (its last estimate and excitation)."""
+        return ControllerState.at_trial_end(self.psi[-1], self.T_e, self.Q_e, self.r_e, self.t[-1])
+
+    def save(self, path: str | Path) -> Path:
+        """Write the rollout to a compressed ``.npz`` file; returns its path."""
+        path = Path(path)
+        arrays = {
+            f.name: getattr(self, f.name) for f in fields(self) if f.name not in self._SCALARS
+        }
+        header = {k: getattr(self, k) for k in self._SCALARS}
+        with atomic_path(path) as tmp, open(tmp, "wb") as f:
+            np.savez_compressed(f, header=np.array(json.dumps(header)), **arrays)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> Rollout:
+        """Read a rollout written by :meth:`save`."""
+        try:
+            with np.load(path) as data:
+                header = json.loads(str(data["header"]))
+                arrays = {k: data[k] for k in data.files if k != "header"}
+        except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as e:
+            raise IlcPinError(f"{path}: not a rollout file written by Rollout.save ({e})") from e
+        try:
+            return cls(**arrays, **header)
+        except TypeError as e:
+            raise IlcPinError(
+                f"{path}: a rollout of another ilc-pin version ({e}); rerun the trial"
+            ) from e
