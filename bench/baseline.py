@@ -49,7 +49,8 @@ dimensions, ``r`` base parameters):
 
   all mapped to base parameters as the project does
   (:func:`ilc_pin.symbolic.regressors.base_functions`): ``Y_base = Y[:, independent]``;
-* torque ``τ = Y Ψ̂ − Jᵀ f − Jᵀ K₁ J s − K_N s``, ``s = q̇ − q̇_r``,
+* torque ``τ = Y Ψ̂ − Jᵀ f − Jᵀ K₁ J s − K_N s``, ``s = q̇ − q̇_r``, with
+  ``K₁ = k₁ Λ̂₀(q)`` and ``K_N = k_N M̂₀(q)`` when the gains leave them out,
   saturated at the effort limits;
 * composite learning (eq. 29–35, docs/method.md §6): the filters ``W_p, W_b, y``
   (trapezoidal inputs, the held torque zero-order hold), the sliding window
@@ -147,9 +148,11 @@ class BaselineStep:
         self.independent = np.asarray(controller.reg.base.independent)
         self.Xi, self.Omega = imp.Xi, imp.Omega
         self.G_prime, self.F_prime = imp.G_prime, imp.F_prime
-        self.K1 = positive_definite(g.K1, self.m, "K1")
-        null = g.null_damping if g.null_damping is not None else float(self.n > self.m)
-        self.K_N = as_matrix(null, self.n, "null_damping")
+        # explicit dampings, or shaped by the prior's inertia M̂₀ (controller.damping)
+        self.K1 = None if g.K1 is None else positive_definite(g.K1, self.m, "K1")
+        shaped_null = g.null_damping is None and self.n > self.m
+        self.K_N = None if shaped_null else as_matrix(g.null_damping or 0.0, self.n, "null_damping")
+        self.k1, self.kN = g.task_damping, g.null_damping_rate
         self.k0 = g.posture_gain
         self.K2 = g.K2
         self.alpha = g.alpha
@@ -313,7 +316,26 @@ class BaselineStep:
         cols = self.independent
         Y, Y_p, Y_b = Y_full[:, cols], Y_p_full[:, cols], Y_b_full[:, cols]
 
-        tau = Y @ self.psi - J.T @ f - J.T @ (self.K1 @ (J @ s)) - self.K_N @ s
+        if self.K1 is None or self.K_N is None:  # the prior's mass matrix M̂₀(q), column by column
+            G0 = Y_g[:, cols] @ self.psi_initial
+            M0 = np.column_stack(
+                [
+                    self._rnea_regressor(q, zero, e)[:, cols] @ self.psi_initial - G0
+                    for e in np.eye(self.n)
+                ]
+            )
+        eps_s = J @ s
+        if self.K1 is None:  # k₁ Jᵀ Λ̂₀ J s with Λ̂₀ = (J M̂₀⁻¹ Jᵀ)⁻¹, lightly regularised
+            A = J @ np.linalg.solve(M0, J.T)
+            task = (
+                self.k1
+                * J.T
+                @ np.linalg.solve(A + 1e-9 * np.trace(A) / self.m * np.eye(self.m), eps_s)
+            )
+        else:
+            task = J.T @ (self.K1 @ eps_s)
+        null = self.kN * M0 @ s if self.K_N is None else self.K_N @ s
+        tau = Y @ self.psi - J.T @ f - task - null
         tau_ext = J.T @ f
         self._update_regression(t, dt, Y_p, Y_b, tau_ext)
         self._psi_rate = np.zeros(self.r) if self.sensor_fault else -self.adaptation * (Y.T @ s)

@@ -33,11 +33,12 @@ def paper_impedance() -> TargetImpedance:
 
 
 def two_link_controller(two_link, impedance, scale=1.0, **gains) -> AdaptiveImpedanceController:
+    """The paper's controller on the paper's arm: K₁ = 1 N·s/m unless given (§V.A)."""
     return AdaptiveImpedanceController(
         two_link,
         impedance,
         two_link.estimated_parameters(scale=scale),
-        ControllerGains(**gains),
+        ControllerGains(**{"K1": 1.0, **gains}),
         origin=two_link.task_position(Q0),
     )
 

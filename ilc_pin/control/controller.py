@@ -24,7 +24,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..arrays import Vector
+from ..arrays import Vector, positive_definite
 from ..errors import IlcPinError, ParameterError
 from ..model.arm import Arm
 from ..symbolic.evaluate import Evaluator
@@ -33,7 +33,7 @@ from .excitation import CompositeLearning, EstimateBound, Excitation
 from .fixed_rate import FixedRateRun
 from .gains import ControllerGains
 from .impedance import TargetImpedance
-from .law import gain_vector, tick_function
+from .law import Damping, gain_vector, tick_function
 from .layouts import record_layout, state_layout
 from .state import ControllerState
 
@@ -93,9 +93,12 @@ class AdaptiveImpedanceController:
         self.adaptation = _adaptation_vector(g.adaptation, self.r)
         self.bound = EstimateBound.around(self.psi_initial, self.adaptation, g.estimate_radius)
         self.estimate_radius = self.bound.radius
-        K_N = g.null_damping if g.null_damping is not None else (1.0 if arm.is_redundant else 0.0)
-        self.gain_vector = gain_vector(impedance, g.K1, K_N, g.posture_gain, self.n)
-        self.tick_function = tick_function(self.reg, self.n, self.m)
+        self.damping = Damping(g.K1 is None, g.null_damping is None and arm.is_redundant)
+        K1 = np.zeros((self.m, self.m)) if g.K1 is None else positive_definite(g.K1, self.m, "K1")
+        K_N = 0.0 if g.null_damping is None else g.null_damping
+        rates = (g.posture_gain, g.task_damping, g.null_damping_rate)
+        self.gain_vector = gain_vector(impedance, K1, K_N, rates, self.psi_initial, self.n)
+        self.tick_function = tick_function(self.reg, self.n, self.m, self.damping)
         self._tick = Evaluator(self.tick_function)
         self.psi = self.psi_initial.copy()
         window = round(g.window / self.dt)

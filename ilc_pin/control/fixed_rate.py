@@ -21,7 +21,7 @@ from ..symbolic.evaluate import Kernel
 from ..symbolic.regressors import Regressors
 from ..trajectory import vectorised
 from .excitation import CompositeLearning, Excitation
-from .law import update_function
+from .law import Damping, update_function
 from .layouts import pack_parameters, pack_state, record_layout, state_layout
 
 
@@ -35,6 +35,7 @@ class Stepped(Protocol):
     t: float
     learning: CompositeLearning
     reg: Regressors
+    damping: Damping
 
     @property
     def excitation(self) -> Excitation | None:
@@ -105,7 +106,8 @@ class FixedRateRun:
         """The update kernel of the current regime with its state buffers (in, out), bound."""
         regression = self.regression
         if regression not in self._kernels:
-            kernel = Kernel(update_function(self.c.reg, self.c.n, self.c.m, regression))
+            c = self.c
+            kernel = Kernel(update_function(c.reg, c.n, c.m, regression, c.damping))
             size = state_layout(self.c.n, self.c.m, self.c.r, regression).size
             state_in, state_out = np.zeros(size), np.zeros(size)
             for i, a in enumerate((self.t, self.q, self.dq, self.f, self.x_r, state_in)):

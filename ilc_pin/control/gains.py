@@ -19,14 +19,26 @@ from ..errors import IlcPinError
 class ControllerGains:
     """Gains of :class:`~ilc_pin.control.controller.AdaptiveImpedanceController`.
 
+    The dampings of ``s`` come in two forms. Left out (the default), they are
+    shaped by the arm's own inertia, as the controller's initial estimate
+    knows it: the task damping is ``K₁ = task_damping · Λ̂₀(q)`` and, on a
+    redundant arm, the joint damping ``K_N = null_damping_rate · M̂₀(q)``,
+    so that the sampled loop's pole sits at about ``1 − k/rate`` on a heavy
+    shoulder and a 0.1 kg wrist alike. Given explicitly (the paper's
+    ``K₁ = 1`` N·s/m), they are used as they are, and a run checks that the
+    control rate can carry them (:mod:`ilc_pin.control.stability`).
+
     Attributes:
-        K1: Task-space damping ``K₁`` of eq. (27), scalar or (m, m) [N·s/m].
-            The paper uses 1.
+        K1: Explicit task-space damping ``K₁`` of eq. (27), scalar or (m, m)
+            [N·s/m]; None: ``task_damping · Λ̂₀(q)``. The paper uses 1.
+        task_damping: ``k₁`` of the shaped task damping [1/s].
         K2: Weight ``K₂`` of the prediction error in eq. (34); 0 disables
             composite learning. The paper uses 1.
         adaptation: ``Γ⁻¹``, the adaptation rate, scalar or (r,) diagonal.
-        null_damping: ``K_N``, damping of the null-space motion [N·m·s/rad];
-            None means 0 for a square Jacobian and 1 for a redundant arm.
+        null_damping: Explicit joint damping ``K_N`` [N·m·s/rad], scalar,
+            (n,) or (n, n); None: ``null_damping_rate · M̂₀(q)`` on a
+            redundant arm, 0 on a square one.
+        null_damping_rate: ``k_N`` of the shaped joint damping [1/s].
         posture_gain: ``k₀`` of the posture term ``q̇₀ = −k₀ (q − q_rest)`` [1/s].
         alpha: Cut-off ``α`` of the low-pass ``α / (s + α)`` of eq. (29) [1/s].
         window: Length ``τ_d`` of the sliding window of eq. (33) [s].
@@ -43,10 +55,12 @@ class ControllerGains:
             :meth:`~ilc_pin.control.controller.AdaptiveImpedanceController.project`.
     """
 
-    K1: Matrix | np.ndarray = 1.0
+    K1: Matrix | np.ndarray | None = None
+    task_damping: float = 10.0
     K2: float = 1.0
     adaptation: Vector | np.ndarray = 1.0
-    null_damping: float | None = None
+    null_damping: Matrix | np.ndarray | None = None
+    null_damping_rate: float = 10.0
     posture_gain: float = 1.0
     alpha: float = 10.0
     window: float = 1.0
@@ -69,7 +83,8 @@ class ControllerGains:
         non_negative = {
             "K2": self.K2,
             "posture_gain": self.posture_gain,
-            "null_damping": self.null_damping or 0.0,
+            "task_damping": self.task_damping,
+            "null_damping_rate": self.null_damping_rate,
             "excitation_threshold": self.excitation_threshold,
         }
         for name, value in non_negative.items():
@@ -80,6 +95,11 @@ class ControllerGains:
                 f"controller adaptation (Γ⁻¹) must be positive, got {self.adaptation}: "
                 "a non-positive rate makes the estimate diverge"
             )
-        K1 = np.asarray(self.K1, dtype=float)
-        if not np.all(np.isfinite(K1)) or (K1.ndim < 2 and np.any(K1 <= 0)):
-            raise IlcPinError(f"controller K1 must be positive definite, got {self.K1}")
+        if self.K1 is not None:
+            K1 = np.asarray(self.K1, dtype=float)
+            if not np.all(np.isfinite(K1)) or (K1.ndim < 2 and np.any(K1 <= 0)):
+                raise IlcPinError(f"controller K1 must be positive definite, got {self.K1}")
+        if self.null_damping is not None:
+            K_N = np.asarray(self.null_damping, dtype=float)
+            if not np.all(np.isfinite(K_N)) or (K_N.ndim < 2 and np.any(K_N < 0)):
+                raise IlcPinError(f"controller null_damping must be >= 0, got {self.null_damping}")

@@ -21,56 +21,95 @@ for the update law.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import casadi as ca
 import numpy as np
 
-from ..arrays import Matrix, as_matrix, positive_definite
+from ..arrays import Matrix, as_matrix
 from ..symbolic.regressors import Regressors
 from .impedance import TargetImpedance
 from .layouts import UPDATE_OUTPUTS, parameter_layout, state_layout
 
-TICK_VERSION = "3"
+TICK_VERSION = "4"
 """Bumped whenever :func:`build_tick` or :func:`build_update` changes, so caches are rebuilt."""
+
+
+@dataclass(frozen=True)
+class Damping:
+    """How the tick damps ``s``: explicit gains, or gains shaped by the arm's inertia.
+
+    ``τ_d = Jᵀ K₁ J s + K_N s`` with, when ``task_shaped``,
+    ``K₁ = k₁ Λ̂₀(q)``, ``Λ̂₀ = (J M̂₀⁻¹ Jᵀ)⁻¹`` and, when ``null_shaped``,
+    ``K_N = k_N M̂₀(q)``, where ``M̂₀`` is the mass matrix of the controller's
+    initial estimate Ψ̂₀ (physical, so positive definite). A damping of the
+    form ``k M s`` holds the sampled loop's pole at ``1 − k dt`` whatever the
+    link inertias (see docs/method.md §11); an explicit one in N·s/m on a
+    light wrist does not.
+    """
+
+    task_shaped: bool = False
+    null_shaped: bool = False
+
+    @property
+    def key(self) -> str:
+        """For cache names: which terms are shaped."""
+        return f"t{int(self.task_shaped)}n{int(self.null_shaped)}"
+
+
+def gain_size(n: int, m: int, r: int) -> int:
+    """Entries of the ``gains`` input of :func:`build_tick`."""
+    return 5 * m * m + n * n + 3 + r
 
 
 def gain_vector(
     impedance: TargetImpedance,
     K1: Matrix | np.ndarray,
     K_N: Matrix | np.ndarray,
-    posture_gain: float,
+    rates: tuple[float, float, float],
+    psi_prior: np.ndarray,
     n: int,
 ) -> np.ndarray:
     """The ``gains`` input of :func:`build_tick` for one controller.
 
-    Laid out as ``[vec Ξ, vec Ω, vec G', vec F', vec K₁, vec K_N, k₀]``.
+    Laid out as ``[vec Ξ, vec Ω, vec G', vec F', vec K₁, vec K_N, k₀, k₁, k_N, Ψ̂₀]``.
+
+    Args:
+        impedance: The target impedance.
+        K1: Explicit task damping (m, m) [N·s/m] (zeros when shaped).
+        K_N: Explicit joint damping (n, n) [N·m·s/rad] (zeros when shaped).
+        rates: ``(k₀, k₁, k_N)`` [1/s]: posture gain and shaped dampings.
+        psi_prior: Ψ̂₀, whose mass matrix shapes the damping, (r,).
+        n: Joints.
 
     Raises:
-        IlcPinError: ``K₁`` not positive definite, or a gain of the wrong shape.
+        IlcPinError: A gain of the wrong shape.
     """
     m = impedance.dim
     blocks = [impedance.Xi, impedance.Omega, impedance.G_prime, impedance.F_prime]
-    blocks += [positive_definite(K1, m, "K1"), as_matrix(K_N, n, "null_damping")]
-    return np.concatenate([*(M.ravel(order="F") for M in blocks), [posture_gain]])
+    blocks += [as_matrix(K1, m, "K1"), as_matrix(K_N, n, "null_damping")]
+    return np.concatenate([*(M.ravel(order="F") for M in blocks), rates, psi_prior])
 
 
-def build_tick(reg: Regressors, n: int, m: int) -> ca.Function:
+def build_tick(reg: Regressors, n: int, m: int, damping: Damping = Damping()) -> ca.Function:
     """The algebra of one controller tick as a CasADi function.
 
     Inputs: ``q, dq`` (n), ``f, x_r, x_a, origin`` (m), ``psi`` (r),
-    ``q_rest`` (n), ``gains`` = ``[vec Ξ, vec Ω, vec G', vec F', vec K₁,
-    vec K_N, k₀]``. Outputs: ``tau`` (n, before saturation), ``eps`` (m),
-    ``s`` (n), ``dx_a`` (m), ``Y`` (n, r), ``Y_p`` (n, r), ``Y_b`` (n, r),
+    ``q_rest`` (n), ``gains`` (:func:`gain_vector`). Outputs: ``tau`` (n,
+    before saturation), ``eps`` (m), ``s`` (n), ``dx_a`` (m), ``Y`` (n, r), ``Y_p`` (n, r), ``Y_b`` (n, r),
     ``J`` (m, n), ``x`` (m), ``dx`` (m), ``qdot_r`` (n), ``qddot_r`` (n).
     """
     r = reg.n_base
     q, dq, q_rest = (ca.SX.sym(k, n) for k in ("q", "dq", "q_rest"))
     f, x_r, x_a, origin = (ca.SX.sym(k, m) for k in ("f", "x_r", "x_a", "origin"))
     psi = ca.SX.sym("psi", r)
-    gains = ca.SX.sym("gains", 5 * m * m + n * n + 1)
+    gains = ca.SX.sym("gains", gain_size(n, m, r))
     blocks = [ca.reshape(gains[i * m * m : (i + 1) * m * m], m, m) for i in range(5)]
     Xi, Omega, G_prime, F_prime, K1 = blocks
-    K_N = ca.reshape(gains[5 * m * m : 5 * m * m + n * n], n, n)
-    k0 = gains[-1]
+    end = 5 * m * m + n * n
+    K_N = ca.reshape(gains[5 * m * m : end], n, n)
+    k0, k1, kN = gains[end], gains[end + 1], gains[end + 2]
+    psi_prior = gains[end + 3 :]
 
     x = reg.symbolic_function("task_position")(q) - origin
     J = reg.symbolic_function("task_jacobian")(q)
@@ -84,13 +123,24 @@ def build_tick(reg: Regressors, n: int, m: int) -> ca.Function:
     qdot_r = ca.mtimes(J_pinv, x_e) + ca.mtimes(N, qdot_0)  # joint-space form of eq. (23)
     qddot_r = ca.jtimes(qdot_r, ca.vertcat(q, x_a), ca.vertcat(dq, dx_a))  # exact d/dt
     s = dq - qdot_r
-    Y = reg.symbolic_function("slotine_li_base")(q, dq, qdot_r, qddot_r)
-    tau = (
+    slotine_li = reg.symbolic_function("slotine_li_base")
+    Y = slotine_li(q, dq, qdot_r, qddot_r)
+    eps_s = ca.mtimes(J, s)  # = ε
+    tau = (  # eq. (27) in joint-space form
         ca.mtimes(Y, psi)
         - ca.mtimes(J.T, f)
-        - ca.mtimes(J.T, ca.mtimes(K1, ca.mtimes(J, s)))
+        - ca.mtimes(J.T, ca.mtimes(K1, eps_s))
         - ca.mtimes(K_N, s)
     )
+    if damping.task_shaped or damping.null_shaped:
+        a, zero = ca.SX.sym("a", n), ca.SX.zeros(n)
+        M0 = ca.jacobian(ca.mtimes(slotine_li(q, zero, zero, a), psi_prior), a)  # M̂₀(q)
+        if damping.task_shaped:  # k₁ Jᵀ Λ̂₀ J s, Λ̂₀ = (J M̂₀⁻¹ Jᵀ)⁻¹, bounded by M̂₀
+            A = ca.mtimes(J, ca.solve(M0, J.T))
+            A = A + (1e-9 * ca.trace(A) / m + 1e-300) * ca.SX.eye(m)
+            tau -= k1 * ca.mtimes(J.T, ca.solve(A, eps_s))
+        if damping.null_shaped:
+            tau -= kN * ca.mtimes(M0, s)
     Y_p = reg.symbolic_function("momentum_base")(q, dq)
     Y_b = reg.symbolic_function("filtered_bias_base")(q, dq)
     return ca.Function(
@@ -102,7 +152,9 @@ def build_tick(reg: Regressors, n: int, m: int) -> ca.Function:
     )
 
 
-def build_update(reg: Regressors, n: int, m: int, regression: bool) -> ca.Function:
+def build_update(
+    reg: Regressors, n: int, m: int, regression: bool, damping: Damping = Damping()
+) -> ca.Function:
     """One fixed-rate controller tick as a CasADi function of the controller state.
 
     The same law as the controller's reference tick
@@ -144,7 +196,7 @@ def build_update(reg: Regressors, n: int, m: int, regression: bool) -> ca.Functi
     for i in range(m):
         finite = ca.logic_and(finite, ca.fabs(f[i]) < ca.inf)
     f_used = ca.if_else(finite, f, S["last_force"])
-    tick = build_tick(reg, n, m)
+    tick = build_tick(reg, n, m, damping)
     tau_raw, eps, s, _, Y, Y_p, Y_b, J, x, dx, _, _ = tick(
         q, dq, f_used, x_r, x_a, P["origin"], psi, P["q_rest"], P["gains"]
     )
@@ -201,14 +253,19 @@ def build_update(reg: Regressors, n: int, m: int, regression: bool) -> ca.Functi
     )
 
 
-def tick_function(reg: Regressors, n: int, m: int) -> ca.Function:
+def tick_function(reg: Regressors, n: int, m: int, damping: Damping) -> ca.Function:
     """:func:`build_tick` for this arm, compiled beside its regressors and cached."""
-    return reg.derived_function(f"controller_tick_v{TICK_VERSION}", lambda: build_tick(reg, n, m))
+    return reg.derived_function(
+        f"controller_tick_v{TICK_VERSION}_{damping.key}", lambda: build_tick(reg, n, m, damping)
+    )
 
 
-def update_function(reg: Regressors, n: int, m: int, regression: bool) -> ca.Function:
+def update_function(
+    reg: Regressors, n: int, m: int, regression: bool, damping: Damping
+) -> ca.Function:
     """:func:`build_update` for this arm, compiled beside its regressors and cached."""
     kind = "regression" if regression else "lean"
     return reg.derived_function(
-        f"controller_update_v{TICK_VERSION}_{kind}", lambda: build_update(reg, n, m, regression)
+        f"controller_update_v{TICK_VERSION}_{damping.key}_{kind}",
+        lambda: build_update(reg, n, m, regression, damping),
     )

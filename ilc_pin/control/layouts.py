@@ -79,7 +79,7 @@ def parameter_layout(n: int, m: int, r: int) -> Layout:
         [
             ("origin", m),
             ("q_rest", n),
-            ("gains", 5 * m * m + n * n + 1),  # see build_tick
+            ("gains", 5 * m * m + n * n + 3 + r),  # see law.gain_vector
             ("Phi", m * m),  # x_a ← Φ x_a + Γ_u u: eq. (16) over one period, input held
             ("Gamma_u", m * m),
             ("A_inv", r * r),  # implicit prediction-error step, identity before T_e

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..control.stability import check_sampled_stability
 from ..errors import ConfigError, ResultsError
 from ..learning.loop import learn
 from ..learning.outcome import LearningHistory, TrialOutcome
@@ -97,9 +98,11 @@ def run(
             "another --out folder"
         )
     setup = setup or build(scenario)
-    (folder / "trials").mkdir(parents=True, exist_ok=True)
     options = scenario.learning
     runner = TrialRunner(setup, options.plant)
+    if runner.controller is not None:  # before anything is written: a short margin is one line
+        check_sampled_stability(runner.controller, setup.true_arm, setup.q0)
+    (folder / "trials").mkdir(parents=True, exist_ok=True)
     learner = make_learner(setup)
     replay = [Rollout.load(p) for p in done]
     outcomes: list[TrialOutcome] = []

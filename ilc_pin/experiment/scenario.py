@@ -45,11 +45,16 @@ class ArmSection:
 
     Attributes:
         robot: A shipped or ``example-robot-data`` robot name (or give ``urdf``).
-        urdf: A URDF file.
-        ee_frame: End-effector frame (default: the model's last frame).
+        urdf: A URDF file (relative to the scenario file's folder).
+        package_dirs: Folders ``package://`` mesh URIs resolve against
+            (relative to the scenario file's folder).
+        ee_frame: End-effector frame (default: the tip of the arm's own chain).
         task: ``"xy"``, ``"xyz"`` or ``"pose"``.
         gravity: Gravity in the world frame [m/s²].
-        q0: Start configuration [rad] or [m], one entry per joint.
+        q0: Start configuration [rad] or [m], one entry per joint (default:
+            :func:`~ilc_pin.model.posture.default_start`).
+        effort_limit: Effort limits [N·m] or [N], one or per joint, instead
+            of the URDF's.
         estimate_scale: The controller's initial estimate is the true
             parameters times this.
         estimate_spread: Relative random spread of that estimate per body.
@@ -59,10 +64,12 @@ class ArmSection:
 
     robot: str | None = None
     urdf: str | None = None
+    package_dirs: list[str] = field(default_factory=list)
     ee_frame: str | None = None
     task: Literal["xy", "xyz", "pose"] = "xy"
     gravity: Point = (0.0, 0.0, -9.81)
-    q0: Point
+    q0: Point | None = None
+    effort_limit: Vector | None = None
     estimate_scale: float = 1.0
     estimate_spread: float = 0.0
     estimate_seed: int = 0
@@ -403,7 +410,22 @@ def read_named_toml(
         raise ConfigError(f"{path}: no such {kind} file")
     data = read_toml(path)
     data.setdefault("name", path.stem)
+    resolve_paths(data, path.resolve().parent)
     return data
+
+
+def resolve_paths(data: dict[str, Any], folder: Path) -> None:
+    """Make a scenario table's relative ``[arm]`` paths absolute, from ``folder`` (in place)."""
+    arm = data.get("arm")
+    if not isinstance(arm, dict):
+        return
+    if isinstance(arm.get("urdf"), str):
+        arm["urdf"] = str(folder / Path(arm["urdf"]).expanduser())
+    if isinstance(arm.get("package_dirs"), list):
+        arm["package_dirs"] = [
+            str(folder / Path(p).expanduser()) if isinstance(p, str) else p
+            for p in arm["package_dirs"]
+        ]
 
 
 def read_toml(path: Path) -> dict[str, Any]:

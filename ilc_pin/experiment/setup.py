@@ -20,6 +20,7 @@ from ..environments.base import Environment
 from ..environments.sensor import ForceSensor
 from ..errors import ConfigError
 from ..model.arm import Arm
+from ..model.posture import check_start, default_start
 from ..trajectory import Bezier, PointToPoint, QuinticBlend, Reference
 from .scenario import BezierSection, Scenario
 
@@ -81,11 +82,14 @@ class Setup:
 def load_arm(scenario: Scenario) -> Arm:
     """The arm of a scenario's ``[arm]`` section."""
     a = scenario.arm
-    if a.urdf is not None:  # a URDF given (say on the command line) replaces the robot name
-        return Arm.from_urdf(a.urdf, a.ee_frame, a.task, gravity=a.gravity, lock=a.lock)
-    if a.robot is None:
+    source = a.urdf or a.robot  # a URDF (say from the command line) replaces the robot name
+    if source is None:
         raise ConfigError("[arm] needs 'robot' (a robot name) or 'urdf' (a URDF file)")
-    return Arm.from_robot(a.robot, a.ee_frame, a.task, gravity=a.gravity, lock=a.lock)
+    load = Arm.from_robot if a.urdf is None else Arm.from_urdf
+    return load(
+        source, a.ee_frame, a.task, package_dirs=a.package_dirs, lock=a.lock,
+        gravity=a.gravity, effort_limit=a.effort_limit,
+    )  # fmt: skip
 
 
 def build(scenario: Scenario) -> Setup:
@@ -97,9 +101,8 @@ def build(scenario: Scenario) -> Setup:
         ModelError: The arm cannot be loaded.
     """
     arm = load_arm(scenario)
-    q0 = np.asarray(scenario.arm.q0, dtype=float)
-    if q0.shape != (arm.nv,):
-        raise ConfigError(f"[arm] q0 must have {arm.nv} entries, got {q0.size}")
+    q0 = default_start(arm) if scenario.arm.q0 is None else np.asarray(scenario.arm.q0, dtype=float)
+    check_start(arm, q0, "[arm] q0")
     m = arm.task_dim
     imp = scenario.impedance
     impedance = TargetImpedance.create(imp.M_D, imp.C_D, imp.G_D, m, xi=imp.xi)

@@ -18,7 +18,8 @@ import numpy as np
 import pinocchio as pin
 
 from . import parameters, task
-from .loading import find_robot, load_chain
+from .frames import frame_index, unique_frame_names
+from .loading import LoadedChain, find_robot, load_chain
 from .operational_space import OperationalSpace, operational_space
 from .structure import SUPPORTED_JOINTS, TASK_DIMENSIONS, check_chain, structure_hash
 
@@ -28,44 +29,41 @@ class Arm:
 
     Build one with :meth:`from_urdf`, :meth:`from_robot` or :meth:`load`.
 
-    Attributes:
-        model: Pinocchio model of the chain (locked joints removed), with the
-            gravity given at construction.
-        name: Robot name from the URDF.
-        ee_frame: End-effector frame name.
+    Args:
+        chain: The loaded chain (:class:`~ilc_pin.model.loading.LoadedChain`).
         task: Task-space name, one of :data:`~ilc_pin.model.structure.TASK_DIMENSIONS`.
         source: URDF file the arm came from.
-        urdf_text: The URDF text its model was built from (continuous joints
-            rewritten), for whoever needs the rest of the file, e.g. visuals.
         package_dirs: Folders that ``package://`` mesh URIs resolve against.
-        locked_joints: Names of the joints locked away, with their values.
-        converted_continuous: Continuous joints turned into revolute ones.
+
+    Attributes:
+        model: Pinocchio model of the chain (locked joints removed), gravity set.
+        name, ee_frame, task, source, package_dirs: As given or loaded.
+        urdf_text: The URDF text its model was built from, e.g. for visuals.
+        locked_joints, converted_continuous, estimated_effort: As loaded
+            (see :class:`~ilc_pin.model.loading.LoadedChain`).
     """
 
     def __init__(
         self,
-        model: pin.Model,
-        ee_frame: str,
+        chain: LoadedChain,
         task: str,
         *,
         source: Path | None = None,
-        urdf_text: str | None = None,
         package_dirs: Sequence[Path] = (),
-        locked_joints: Mapping[str, float] | None = None,
-        converted_continuous: Sequence[str] = (),
     ):
-        check_chain(model, ee_frame, task)
-        self.model = model
-        self.data = model.createData()
-        self.name = model.name
-        self.ee_frame = ee_frame
-        self.ee_frame_id = model.getFrameId(ee_frame)
+        check_chain(chain.model, chain.ee_frame, task)
+        self.model = chain.model
+        self.data = self.model.createData()
+        self.name = self.model.name
+        self.ee_frame = chain.ee_frame
+        self.ee_frame_id = frame_index(self.model, chain.ee_frame)
         self.task = task
         self.source = source
-        self.urdf_text = urdf_text
+        self.urdf_text = chain.text
         self.package_dirs = tuple(Path(p) for p in package_dirs)
-        self.locked_joints = dict(locked_joints or {})
-        self.converted_continuous = tuple(converted_continuous)
+        self.locked_joints = dict(chain.locked_joints)
+        self.converted_continuous = tuple(chain.converted_continuous)
+        self.estimated_effort = dict(chain.estimated_effort)
 
     @classmethod
     def from_urdf(
@@ -78,18 +76,21 @@ class Arm:
         lock: Iterable[str] = (),
         lock_configuration: Mapping[str, float] | None = None,
         gravity: Sequence[float] = (0.0, 0.0, -9.81),
+        effort_limit: float | Sequence[float] | None = None,
     ) -> Arm:
         """Load an arm from a URDF file (see :func:`~ilc_pin.model.loading.load_chain`).
 
         Args:
             path: URDF file.
-            ee_frame: End-effector frame (default: the model's last frame).
+            ee_frame: End-effector frame (default: the tip of the arm's own chain,
+                see :func:`~ilc_pin.model.frames.default_ee_frame`).
             task: ``"xy"``, ``"xyz"`` or ``"pose"``.
             package_dirs: Folders ``package://`` mesh URIs resolve against
                 (default: the URDF's folder); the dynamics need none.
             lock: Joints to lock, on top of those off the chain to ``ee_frame``.
             lock_configuration: Values [rad] or [m] of locked joints (default 0, clipped).
             gravity: Gravity in the world frame [m/s²].
+            effort_limit: Effort limits of the chain's joints, instead of the URDF's.
 
         Raises:
             ModelError: A missing, malformed or unsupported URDF (``URDFError``,
@@ -98,17 +99,11 @@ class Arm:
         """
         path = Path(path)
         chain = load_chain(
-            path, ee_frame, lock=lock, lock_configuration=lock_configuration, gravity=gravity
-        )
+            path, ee_frame, lock=lock, lock_configuration=lock_configuration, gravity=gravity,
+            effort_limit=effort_limit,
+        )  # fmt: skip
         return cls(
-            chain.model,
-            chain.ee_frame,
-            task,
-            source=path,
-            urdf_text=chain.text,
-            package_dirs=[Path(p) for p in package_dirs] or [path.parent],
-            locked_joints=chain.locked_joints,
-            converted_continuous=chain.converted_continuous,
+            chain, task, source=path, package_dirs=[Path(p) for p in package_dirs] or [path.parent]
         )
 
     @classmethod
@@ -118,9 +113,11 @@ class Arm:
         ee_frame: str | None = None,
         task: str = "xyz",
         *,
+        package_dirs: Iterable[str | Path] = (),
         lock: Iterable[str] = (),
         lock_configuration: Mapping[str, float] | None = None,
         gravity: Sequence[float] = (0.0, 0.0, -9.81),
+        effort_limit: float | Sequence[float] | None = None,
     ) -> Arm:
         """Load a shipped arm (``two_link_planar``) or an ``example-robot-data`` robot.
 
@@ -133,8 +130,8 @@ class Arm:
         """
         path, dirs = find_robot(name)
         return cls.from_urdf(
-            path, ee_frame, task, package_dirs=dirs, lock=lock,
-            lock_configuration=lock_configuration, gravity=gravity,
+            path, ee_frame, task, package_dirs=[*package_dirs, *dirs], lock=lock,
+            lock_configuration=lock_configuration, gravity=gravity, effort_limit=effort_limit,
         )  # fmt: skip
 
     @classmethod
@@ -187,8 +184,8 @@ class Arm:
 
     @property
     def frame_names(self) -> list[str]:
-        """All frame names of the (reduced) model."""
-        return [f.name for f in self.model.frames]
+        """All frame names of the (reduced) model, each once."""
+        return unique_frame_names(self.model)
 
     @property
     def gravity(self) -> np.ndarray:

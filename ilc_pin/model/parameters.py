@@ -36,7 +36,7 @@ def with_parameters(model: pin.Model, pi: np.ndarray) -> pin.Model:
     out = model.copy()
     for j in range(1, model.njoints):
         block = pi[10 * (j - 1) : 10 * j]
-        check_physical(block, model.names[j])
+        check_physical(block, f"body {model.names[j]!r}")
         out.inertias[j] = pin.Inertia.FromDynamicParameters(block)
     return out
 
@@ -68,26 +68,38 @@ def scaled_parameters(
     return np.asarray(pi, dtype=float) * np.repeat(factors, 10)
 
 
-def check_physical(block: np.ndarray, body: str) -> None:
+def check_physical(block: np.ndarray, body: str, strict: bool = True) -> None:
     """Raise :class:`ParameterError` if a body's 10 parameters are not physical.
 
-    Physical means ``m > 0`` and the inertia about the centre of mass is
-    positive definite and satisfies the triangle inequalities.
+    Physical means a positive mass (or none at all, as URDFs give for
+    pure-rotor links) and an inertia about the centre of mass that is
+    positive semi-definite and satisfies the triangle inequalities (each
+    principal moment at most the sum of the other two).
+
+    Args:
+        block: The body's 10 parameters, Pinocchio's order.
+        body: How to name it in the message, e.g. ``"body 'link3'"``.
+        strict: Tolerances of round-off (1e-12); else of a URDF's printed
+            digits (1e-6 relative), which real files need.
     """
     m = block[0]
     if not np.all(np.isfinite(block)):
-        raise ParameterError(f"body {body!r}: parameters are not finite: {block}")
-    if m <= 0:
-        raise ParameterError(f"body {body!r}: mass must be positive, got {m}")
-    c = block[1:4] / m
+        raise ParameterError(f"{body}: parameters are not finite: {block}")
+    if m < 0 or (m == 0 and np.any(block[1:4] != 0)):
+        raise ParameterError(
+            f"{body}: mass must be positive (or 0 with no first moment), got {m:g} kg"
+        )
     Ixx, Ixy, Iyy, Ixz, Iyz, Izz = block[4:]
     I_o = np.array([[Ixx, Ixy, Ixz], [Ixy, Iyy, Iyz], [Ixz, Iyz, Izz]])
-    S = pin.skew(c)
-    I_c = I_o + m * S @ S  # parallel-axis theorem back to the centre of mass
+    I_c = I_o
+    if m > 0:  # parallel-axis theorem back to the centre of mass
+        S = pin.skew(block[1:4] / m)
+        I_c = I_o + m * S @ S
     eig = np.linalg.eigvalsh(I_c)
-    tol = 1e-12 * max(1.0, abs(eig).max())
+    tol = (1e-12 if strict else 1e-6) * max(1e-12 if not strict else 1.0, abs(eig).max())
     if eig[0] <= -tol or 2 * eig.max() > eig.sum() + tol:
         raise ParameterError(
-            f"body {body!r}: inertia about the centre of mass has principal moments "
-            f"{eig}; they must be positive and satisfy the triangle inequality"
+            f"{body}: inertia about the centre of mass has principal moments "
+            f"{np.array2string(eig, precision=4)} kg·m²; they must be >= 0 and each at most "
+            "the sum of the other two (the triangle inequality)"
         )

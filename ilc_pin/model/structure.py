@@ -43,8 +43,8 @@ def check_chain(model: pin.Model, ee_frame: str, task: str) -> None:
             f"unknown task {task!r}; valid tasks: {', '.join(TASK_DIMENSIONS)} "
             "(planar position, position, position + orientation)"
         )
-    if not model.existFrame(ee_frame):
-        raise FrameNotFound(ee_frame, [f.name for f in model.frames])
+    if not any(f.name == ee_frame for f in model.frames):
+        raise FrameNotFound(ee_frame, list(dict.fromkeys(f.name for f in model.frames)))
     for jid in range(1, model.njoints):
         kind = model.joints[jid].shortname()
         if kind not in SUPPORTED_JOINTS:

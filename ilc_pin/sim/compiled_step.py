@@ -118,7 +118,7 @@ def build_step(
     L = _layouts(controller, environment, plant.n_bodies, regression)
     functions = build_plant_functions(plant.model, plant.ee_frame_id, plant.task)
     plant_dynamics, task = functions["plant_dynamics"], functions["plant_task"]
-    update = build_update(controller.reg, n, m, regression)
+    update = build_update(controller.reg, n, m, regression, controller.damping)
     z, u, p = (
         ca.SX.sym(k, lay.size) for k, lay in (("z", L.state), ("u", L.tick), ("p", L.params))
     )
@@ -219,6 +219,7 @@ class CompiledLoop:
             [
                 STEP_VERSION,
                 TICK_VERSION,
+                controller.damping.key,
                 plant.model_hash(),
                 environment.symbolic_key,
                 str(substeps),
@@ -338,6 +339,7 @@ def compiled_loop(
     """The :class:`CompiledLoop` for this structure, built once per process."""
     key = (
         str(controller.reg.folder),
+        controller.damping.key,
         plant.model_hash(),
         environment.symbolic_key,
         substeps,
