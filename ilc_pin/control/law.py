@@ -96,8 +96,8 @@ def build_tick(reg: Regressors, n: int, m: int, damping: Damping = Damping()) ->
 
     Inputs: ``q, dq`` (n), ``f, x_r, x_a, origin`` (m), ``psi`` (r),
     ``q_rest`` (n), ``gains`` (:func:`gain_vector`). Outputs: ``tau`` (n,
-    before saturation), ``eps`` (m), ``s`` (n), ``dx_a`` (m), ``Y`` (n, r), ``Y_p`` (n, r), ``Y_b`` (n, r),
-    ``J`` (m, n), ``x`` (m), ``dx`` (m), ``qdot_r`` (n), ``qddot_r`` (n).
+    before saturation), ``eps`` (m), ``s`` (n), ``dx_a`` (m), ``Y``, ``Y_p``,
+    ``Y_b`` (n, r), ``J`` (m, n), ``x``, ``dx`` (m), ``qdot_r``, ``qddot_r`` (n).
     """
     r = reg.n_base
     q, dq, q_rest = (ca.SX.sym(k, n) for k in ("q", "dq", "q_rest"))

@@ -58,7 +58,7 @@ class Margin:
 def damping_matrices(
     controller: AdaptiveImpedanceController, q: np.ndarray
 ) -> dict[str, np.ndarray]:
-    """The joint-space damping the controller applies at ``q``, by gain (``K1``, ``null_damping``)."""
+    """The joint-space damping the controller applies at ``q``, by gain name."""
     n, m = controller.n, controller.m
     reg, g = controller.reg, controller.gains
     J = reg.task_jacobian(q)
