@@ -33,12 +33,12 @@ def paper_impedance() -> TargetImpedance:
 
 
 def two_link_controller(two_link, impedance, scale=1.0, **gains) -> AdaptiveImpedanceController:
-    """The paper's controller on the paper's arm: K₁ = 1 N·s/m unless given (§V.A)."""
+    """The paper's controller on the paper's arm: K₁ = 1 N·s/m and Γ⁻¹ = 1 unless given (§V.A)."""
     return AdaptiveImpedanceController(
         two_link,
         impedance,
         two_link.estimated_parameters(scale=scale),
-        ControllerGains(**{"K1": 1.0, **gains}),
+        ControllerGains(**{"K1": 1.0, "adaptation": 1.0, **gains}),
         origin=two_link.task_position(Q0),
     )
 

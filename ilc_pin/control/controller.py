@@ -29,6 +29,7 @@ from ..errors import IlcPinError, ParameterError
 from ..model.arm import Arm
 from ..symbolic.evaluate import Evaluator
 from ..symbolic.regressors import Regressors
+from .adaptation import normalized_adaptation
 from .excitation import CompositeLearning, EstimateBound, Excitation
 from .fixed_rate import FixedRateRun
 from .gains import ControllerGains
@@ -90,7 +91,12 @@ class AdaptiveImpedanceController:
         self.origin = np.zeros(self.m) if origin is None else np.asarray(origin, dtype=float)
         self.effort_limit = np.where(arm.effort_limit > 0, arm.effort_limit, np.inf)
         self.psi_initial = _base_estimate(self.reg, initial_parameters)
-        self.adaptation = _adaptation_vector(g.adaptation, self.r)
+        if g.adaptation is None:
+            self.adaptation = normalized_adaptation(
+                self.reg, self.psi_initial, arm.lower_limit, arm.upper_limit, g.adaptation_rate
+            )
+        else:
+            self.adaptation = _adaptation_vector(g.adaptation, self.r)
         self.bound = EstimateBound.around(self.psi_initial, self.adaptation, g.estimate_radius)
         self.estimate_radius = self.bound.radius
         self.damping = Damping(g.K1 is None, g.null_damping is None and arm.is_redundant)

@@ -34,7 +34,11 @@ class ControllerGains:
         task_damping: ``k₁`` of the shaped task damping [1/s].
         K2: Weight ``K₂`` of the prediction error in eq. (34); 0 disables
             composite learning. The paper uses 1.
-        adaptation: ``Γ⁻¹``, the adaptation rate, scalar or (r,) diagonal.
+        adaptation: Explicit ``Γ⁻¹``, the adaptation rate, scalar or (r,)
+            diagonal; None: scaled per base parameter so that every direction
+            of the adaptation loop has ``ω² ≈ adaptation_rate`` on this arm
+            (:mod:`ilc_pin.control.adaptation`). The paper does not give it.
+        adaptation_rate: γ of the scaled adaptation [1/s²].
         null_damping: Explicit joint damping ``K_N`` [N·m·s/rad], scalar,
             (n,) or (n, n); None: ``null_damping_rate · M̂₀(q)`` on a
             redundant arm, 0 on a square one.
@@ -58,7 +62,8 @@ class ControllerGains:
     K1: Matrix | np.ndarray | None = None
     task_damping: float = 10.0
     K2: float = 1.0
-    adaptation: Vector | np.ndarray = 1.0
+    adaptation: Vector | np.ndarray | None = None
+    adaptation_rate: float = 25.0
     null_damping: Matrix | np.ndarray | None = None
     null_damping_rate: float = 10.0
     posture_gain: float = 1.0
@@ -84,13 +89,14 @@ class ControllerGains:
             "K2": self.K2,
             "posture_gain": self.posture_gain,
             "task_damping": self.task_damping,
+            "adaptation_rate": self.adaptation_rate,
             "null_damping_rate": self.null_damping_rate,
             "excitation_threshold": self.excitation_threshold,
         }
         for name, value in non_negative.items():
             if not value >= 0:
                 raise IlcPinError(f"controller {name} must be >= 0, got {value}")
-        if not np.all(np.asarray(self.adaptation, dtype=float) > 0):
+        if self.adaptation is not None and not np.all(np.asarray(self.adaptation, dtype=float) > 0):
             raise IlcPinError(
                 f"controller adaptation (Γ⁻¹) must be positive, got {self.adaptation}: "
                 "a non-positive rate makes the estimate diverge"

@@ -1,0 +1,64 @@
+"""The adaptation gain Γ⁻¹, scaled to the arm so that the sampled adaptation loop holds.
+
+The gradient part of the update law, ``Ψ̂̇ = −Γ⁻¹ Yᵀ s`` (eq. 34), and the
+arm, ``M ṡ = −(C + D) s + Y Ψ̃``, form an oscillator whose frequencies are
+``ω² = eig(Γ⁻¹ Yᵀ M⁻¹ Y)``. With one scalar Γ⁻¹ a parameter of a light link
+has a huge ``ω``: the inertia of a UR5e's last link about its axis
+(1.3e-4 kg·m²) enters ``M⁻¹`` 10⁴ times more than a shoulder's, and at 1 kHz
+the loop diverges (its estimate jumped 2000-fold in 0.1 s, its joint spun at
+10 rad/s, on a perfect initial estimate). A constant Γ⁻¹ per base parameter,
+
+    Γ⁻¹_i = γ / E[(Yᵀ M̂₀⁻¹ Y)_ii],
+
+with the expectation over states drawn within the joint limits (joint
+velocities and reference velocities and accelerations standard normal), puts
+every direction at about ``ω² = γ``: the loop's speed no longer depends on
+link sizes. Γ stays constant and positive definite, so the Lyapunov argument
+of eq. (36–37) is untouched.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..symbolic.regressors import Regressors
+
+SAMPLES = 64
+"""States averaged over."""
+
+
+def normalized_adaptation(
+    reg: Regressors,
+    psi_prior: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    rate: float,
+    seed: int = 0,
+) -> np.ndarray:
+    """``Γ⁻¹`` as an (r,) diagonal with every adaptation direction at ``ω² ≈ rate``.
+
+    Args:
+        reg: The arm's regressors.
+        psi_prior: Ψ̂₀, whose mass matrix ``M̂₀`` weighs the directions, (r,).
+        lower: Lower joint limits, (n,).
+        upper: Upper joint limits, (n,).
+        rate: γ [1/s²].
+        seed: Seed of the sampled states.
+    """
+    n = len(lower)
+    rng = np.random.default_rng(seed)
+    lo, hi = np.maximum(lower, -np.pi), np.minimum(upper, np.pi)
+    zero = np.zeros(n)
+    sensitivity = np.zeros(reg.n_base)
+    for _ in range(SAMPLES):
+        q = rng.uniform(lo, hi)
+        v, vr, ar = rng.normal(size=(3, n))
+        G = reg.slotine_li_base(q, zero, zero, zero) @ psi_prior
+        M = np.column_stack(
+            [reg.slotine_li_base(q, zero, zero, e) @ psi_prior - G for e in np.eye(n)]
+        )
+        Y = reg.slotine_li_base(q, v, vr, ar)
+        sensitivity += np.einsum("ki,ki->i", Y, np.linalg.solve(0.5 * (M + M.T), Y))
+    sensitivity /= SAMPLES
+    floor = 1e-9 * max(float(sensitivity.max()), 1e-300)
+    return rate / np.maximum(sensitivity, floor)
