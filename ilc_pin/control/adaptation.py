@@ -48,17 +48,12 @@ def normalized_adaptation(
     n = len(lower)
     rng = np.random.default_rng(seed)
     lo, hi = np.maximum(lower, -np.pi), np.minimum(upper, np.pi)
-    zero = np.zeros(n)
     sensitivity = np.zeros(reg.n_base)
     for _ in range(SAMPLES):
         q = rng.uniform(lo, hi)
         v, vr, ar = rng.normal(size=(3, n))
-        G = reg.slotine_li_base(q, zero, zero, zero) @ psi_prior
-        M = np.column_stack(
-            [reg.slotine_li_base(q, zero, zero, e) @ psi_prior - G for e in np.eye(n)]
-        )
         Y = reg.slotine_li_base(q, v, vr, ar)
-        sensitivity += np.einsum("ki,ki->i", Y, np.linalg.solve(0.5 * (M + M.T), Y))
+        sensitivity += np.einsum("ki,ki->i", Y, np.linalg.solve(reg.mass_matrix(q, psi_prior), Y))
     sensitivity /= SAMPLES
     floor = 1e-9 * max(float(sensitivity.max()), 1e-300)
     return rate / np.maximum(sensitivity, floor)

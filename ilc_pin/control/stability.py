@@ -62,10 +62,7 @@ def damping_matrices(
     n, m = controller.n, controller.m
     reg, g = controller.reg, controller.gains
     J = reg.task_jacobian(q)
-    psi0, zero = controller.psi_initial, np.zeros(n)
-    G0 = reg.slotine_li_base(q, zero, zero, zero) @ psi0
-    M0 = np.column_stack([reg.slotine_li_base(q, zero, zero, e) @ psi0 - G0 for e in np.eye(n)])
-    M0 = 0.5 * (M0 + M0.T)
+    M0 = reg.mass_matrix(q, controller.psi_initial)
     if controller.damping.task_shaped:
         A = J @ np.linalg.solve(M0, J.T)
         task = g.task_damping * J.T @ np.linalg.solve(A + 1e-9 * np.trace(A) / m * np.eye(m), J)

@@ -13,13 +13,14 @@ from __future__ import annotations
 import copy
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
 from . import parameters, task
 from .frames import frame_index, unique_frame_names
-from .loading import LoadedChain, find_robot, load_chain
+from .loading import LoadedChain, find_robot, is_urdf_path, load_chain
 from .operational_space import OperationalSpace, operational_space
 from .structure import SUPPORTED_JOINTS, TASK_DIMENSIONS, check_chain, structure_hash
 
@@ -140,15 +141,14 @@ class Arm:
         robot_or_urdf: str | Path,
         ee_frame: str | None = None,
         task: str = "xyz",
-        *,
-        lock: Iterable[str] = (),
-        gravity: Sequence[float] = (0.0, 0.0, -9.81),
+        **options: Any,
     ) -> Arm:
-        """Load from a URDF path if the argument looks like one, else by robot name."""
-        text = str(robot_or_urdf)
-        if text.endswith(".urdf") or "/" in text or Path(text).is_file():
-            return cls.from_urdf(text, ee_frame, task, lock=lock, gravity=gravity)
-        return cls.from_robot(text, ee_frame, task, lock=lock, gravity=gravity)
+        """:meth:`from_urdf` if the argument names a URDF file, else :meth:`from_robot`.
+
+        ``options`` are the keyword arguments of :meth:`from_urdf`.
+        """
+        load = cls.from_urdf if is_urdf_path(robot_or_urdf) else cls.from_robot
+        return load(str(robot_or_urdf), ee_frame, task, **options)
 
     @property
     def nv(self) -> int:

@@ -106,6 +106,12 @@ def example_robot_index() -> dict[str, Path]:
     return index
 
 
+def is_urdf_path(source: str | Path) -> bool:
+    """True if ``source`` names a URDF file rather than a robot: ``*.urdf``, a path, a file."""
+    text = str(source)
+    return text.endswith(".urdf") or "/" in text or Path(text).is_file()
+
+
 def find_robot(name: str) -> tuple[Path, list[Path]]:
     """The URDF of a robot name and the package folders its meshes need.
 
@@ -297,7 +303,8 @@ def check_chain_inertia(model: pin.Model) -> None:
     Raises:
         ParameterError: A body with a negative mass or an inertia that is not
             positive semi-definite or breaks the triangle inequality (naming
-            the joint that carries it), or a joint that moves no inertia.
+            the joint that carries it), a chain with no mass at all, or a
+            joint that moves no inertia.
     """
     for j in range(1, model.njoints):
         block = model.inertias[j].toDynamicParameters()
@@ -305,6 +312,11 @@ def check_chain_inertia(model: pin.Model) -> None:
             check_physical(block, f"the body moved by joint {model.names[j]!r}", strict=False)
         except ParameterError as e:
             raise ParameterError(f"{e}; fix the <inertial> of the links it carries") from None
+    if all(model.inertias[j].mass <= 0 for j in range(1, model.njoints)):
+        raise ParameterError(
+            "no link of the arm has a mass: the URDF describes its kinematics only, and "
+            "ilc-pin needs its dynamics (an <inertial> on each moving link)"
+        )
     data = model.createData()
     q = np.clip(pin.neutral(model), model.lowerPositionLimit, model.upperPositionLimit)
     M = pin.crba(model, data, q)

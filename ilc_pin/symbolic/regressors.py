@@ -45,7 +45,7 @@ import scipy.linalg
 from ..atomic import atomic_path
 from ..errors import BuildError, IlcPinError, TaskError
 from ..model.arm import Arm
-from .cache import cache_folder, load_compiled, load_or_build, save_function
+from .cache import building, cache_folder, load_compiled, load_or_build, save_function
 from .evaluate import Evaluator
 from .spatial import SymbolicArm
 
@@ -268,11 +268,12 @@ class Regressors:
             with np.load(base_file) as data:
                 base = BaseParameters(*(data[k] for k in _BASE_FIELDS))
         except (OSError, RuntimeError, KeyError, ValueError):
-            functions = build_functions(arm.model, arm.ee_frame_id, arm.task)
-            base = sample_base_parameters(
-                functions, arm.lower_limit, arm.upper_limit, 10 * arm.n_bodies
-            )
-            functions.update(base_functions(functions, base))
+            with building(f"the regressors of {arm.name} ({arm.nv} joints)", folder):
+                functions = build_functions(arm.model, arm.ee_frame_id, arm.task)
+                base = sample_base_parameters(
+                    functions, arm.lower_limit, arm.upper_limit, 10 * arm.n_bodies
+                )
+                functions.update(base_functions(functions, base))
             for k, f in functions.items():
                 save_function(f, folder / f"{k}.casadi")
             with atomic_path(base_file) as tmp, open(tmp, "wb") as out:
@@ -386,6 +387,12 @@ class Regressors:
         """Filtered-regression bias in base coordinates, shape (n, r)."""
         return self._call("filtered_bias_base", q, v)
 
+    def mass_matrix(self, q: np.ndarray, psi: np.ndarray) -> np.ndarray:
+        """``M̂(q)`` of the base estimate ``psi``, column by column from ``M q̇ = Y_p(q, q̇) Ψ``."""
+        n = len(q)
+        M = np.column_stack([self.momentum_base(q, e) @ psi for e in np.eye(n)])
+        return 0.5 * (M + M.T)
+
     # ------------------------------------------------------------- kinematics
 
     def task_position(self, q: np.ndarray) -> np.ndarray:
@@ -414,12 +421,12 @@ def regressors(arm: Arm, backend: str = "auto", cache_dir: str | Path | None = N
     return Regressors.for_arm(arm, backend=backend, cache_dir=cache_dir)
 
 
-def self_check(arm: Arm, states: int = 20, seed: int = 0) -> float:
+def self_check(arm: Arm, states: int = 20, seed: int = 0, backend: str = "auto") -> float:
     """Largest relative residual of ``Y π`` against Pinocchio's RNEA at random states.
 
     Also checks the base regressor, ``Y_b Ψ_b``, against the same torques.
     """
-    reg = regressors(arm)
+    reg = regressors(arm, backend=backend)
     pi = arm.inertial_parameters()
     psi = reg.base.project(pi)
     rng = np.random.default_rng(seed)
