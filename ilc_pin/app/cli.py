@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import logging
 import sys
 import time
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -13,13 +15,18 @@ import numpy as np
 
 from ..errors import IlcPinError
 from ..model.arm import Arm
+from ..model.posture import default_start
 from ..model.structure import TASK_DIMENSIONS
 from ..symbolic.regressors import regressors, self_check
 from ..version import __version__
+from .options import add_scenario_options, parse_sets, scenario_from_args
 
 
 def _info(args: argparse.Namespace) -> int:
-    arm = Arm.load(args.robot, args.ee_frame, args.task, gravity=args.gravity)
+    arm = Arm.load(
+        args.robot, args.ee_frame, args.task, gravity=args.gravity, lock=args.lock,
+        package_dirs=args.package_dir,
+    )  # fmt: skip
     reg = regressors(arm, backend=args.backend)
     print(f"robot        {arm.name}  ({arm.source})")
     print(f"end effector {arm.ee_frame}   task {arm.task} (m = {arm.task_dim})")
@@ -34,7 +41,8 @@ def _info(args: argparse.Namespace) -> int:
         arm.effort_limit,
         strict=True,
     ):
-        print(f"  {name:<24} {kind:<10} [{lo:+.3f}, {hi:+.3f}]  effort {effort:g}")
+        estimated = "  (estimated)" if name in arm.estimated_effort else ""
+        print(f"  {name:<24} {kind:<10} [{lo:+.3f}, {hi:+.3f}]  effort {effort:.4g}{estimated}")
     if arm.locked_joints:
         locked = ", ".join(f"{k}={v:g}" for k, v in arm.locked_joints.items())
         print(f"locked       {locked}")
@@ -46,7 +54,8 @@ def _info(args: argparse.Namespace) -> int:
         f"regressors   {reg.backend} backend, {'cached' if reg.from_cache else 'built'} "
         f"in {reg.seconds:.2f} s  ({reg.folder})"
     )
-    residual = self_check(arm)
+    print(f"start        q0 = {np.array2string(default_start(arm), precision=3)} (the default)")
+    residual = self_check(arm, backend=args.backend)
     print(f"self-check   max |Y π − RNEA| / max(1, |τ|) = {residual:.2e} over 20 random states")
     return 0 if residual < 1e-9 else 1
 
@@ -64,21 +73,6 @@ def _progress(total: int):
         bar.update(1)
 
     return bar, on_trial
-
-
-def _scenario_from_args(args: argparse.Namespace):
-    from ..experiment.scenario import Scenario
-
-    scenario = Scenario.load(args.config or args.scenario)
-    overrides = {
-        "learning.trials": args.trials,
-        "learning.learner": args.learner,
-        "learning.plant": args.plant,
-        "arm.urdf": args.urdf,
-        "arm.ee_frame": args.ee_frame,
-        "arm.task": args.task,
-    }
-    return scenario.with_overrides(**overrides)
 
 
 def _default_folder(name: str) -> Path:
@@ -102,7 +96,7 @@ def _run(args: argparse.Namespace) -> int:
         scenario = Scenario.from_dict(summary["config"])
         folder = Path(args.resume)
     else:
-        scenario = _scenario_from_args(args)
+        scenario = scenario_from_args(args)
         folder = Path(args.out) if args.out else _default_folder(scenario.name)
     trials = scenario.learning.trials
     print(
@@ -219,7 +213,7 @@ def _sweep(args: argparse.Namespace) -> int:
     from .sweep import Sweep
     from .sweep_runs import run_sweep
 
-    sweep = Sweep.load(args.sweep)
+    sweep = Sweep.load(args.sweep, parse_sets(args.set))
     folder = Path(args.out or f"results/sweep-{sweep.name}")
     bars: list[tqdm] = []
 
@@ -284,6 +278,7 @@ def _reproduce(args: argparse.Namespace) -> int:
             on_trial=on_trial,
             workers=args.workers,
             on_run=on_run,
+            overrides=parse_sets(args.set),
         )
     finally:
         bar.close()
@@ -303,7 +298,13 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     info = sub.add_parser("info", help="describe an arm and self-check its regressors")
     info.add_argument("robot", help="URDF path, or a robot name (two_link_planar, panda, ur5...)")
-    info.add_argument("--ee-frame", help="end-effector frame (default: the model's last frame)")
+    info.add_argument(
+        "--ee-frame", help="end-effector frame (default: the tip of the arm's own chain)"
+    )
+    info.add_argument("--lock", nargs="+", default=(), metavar="JOINT", help="joints to lock")
+    info.add_argument(
+        "--package-dir", action="append", default=[], metavar="DIR", help="mesh package folder"
+    )
     info.add_argument("--task", choices=list(TASK_DIMENSIONS), default="xyz")
     info.add_argument(
         "--gravity",
@@ -317,21 +318,28 @@ def build_parser() -> argparse.ArgumentParser:
     info.set_defaults(handler=_info)
 
     run = sub.add_parser(
-        "run", help="learn a reference trial after trial (default: paper-s1-ks100)"
+        "run",
+        help="learn a reference trial after trial (default: paper-s1-ks100; with --urdf or "
+        "--robot and no scenario: a scenario designed for that arm)",
     )
     run.add_argument(
         "scenario",
         nargs="?",
-        default="paper-s1-ks100",
-        help="shipped scenario name (see `ilc-pin scenarios`)",
+        help="shipped scenario name (see `ilc-pin scenarios`); default paper-s1-ks100",
     )
     run.add_argument("--config", help="a scenario TOML file instead of a shipped name")
-    run.add_argument("--urdf", help="replace the scenario's arm by this URDF")
+    run.add_argument(
+        "--urdf", help="an arm's URDF: alone, its generic scenario; with a scenario, its arm"
+    )
+    run.add_argument(
+        "--robot", help="an example-robot-data or shipped robot name, as --urdf (panda, ur5...)"
+    )
     run.add_argument("--ee-frame", help="end-effector frame of the arm")
     run.add_argument("--task", choices=list(TASK_DIMENSIONS), help="task space of the arm")
     run.add_argument("--trials", type=int, help="trial budget")
     run.add_argument("--learner", choices=["paper", "trust-region"], help="learning law")
     run.add_argument("--plant", choices=["arm", "ideal"], help="true arm or ideal impedance")
+    add_scenario_options(run)
     run.add_argument("--out", help="results folder (default: results/SCENARIO)")
     run.add_argument("--resume", metavar="DIR", help="continue the run in DIR")
     run.add_argument(
@@ -368,6 +376,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=1,
         help="runs at once in separate processes (default 1: one at a time, a bar per trial)",
     )
+    add_scenario_options(reproduce, arm=False)
     reproduce.set_defaults(handler=_reproduce)
 
     sweep = sub.add_parser(
@@ -386,6 +395,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sweep.add_argument("--no-plots", action="store_true", help="skip every PNG figure")
     sweep.add_argument("--no-viewer-html", action="store_true", help="skip each run's viewer.html")
+    add_scenario_options(sweep, arm=False)
     sweep.set_defaults(handler=_sweep)
     return parser
 
@@ -401,11 +411,33 @@ def positive_int(text: str) -> int:
     return value
 
 
+class _BuildNotes(logging.Handler):
+    """First-build messages on stderr, between progress-bar redraws."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        from tqdm import tqdm
+
+        tqdm.write(f"ilc-pin: {record.getMessage()}", file=sys.stderr)
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """A warning as one line on stderr, between progress-bar redraws."""
+    from tqdm import tqdm
+
+    tqdm.write(f"ilc-pin: warning: {message}", file=sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``ilc-pin`` console script."""
     args = build_parser().parse_args(argv)
+    notes = logging.getLogger("ilc_pin.build")
+    if not notes.handlers:
+        notes.addHandler(_BuildNotes())
+        notes.setLevel(logging.INFO)
     try:
-        return int(args.handler(args))
+        with warnings.catch_warnings():
+            warnings.showwarning = _show_warning
+            return int(args.handler(args))
     except KeyboardInterrupt:
         if args.debug:
             raise

@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -67,6 +68,7 @@ def reproduce(
     plots: bool = True,
     workers: int = 1,
     on_run: Callable[[str], None] | None = None,
+    overrides: dict[str, Any] | None = None,
 ) -> Path:
     """Run every case with both learners and write ``folder/report.md``; returns its path.
 
@@ -79,12 +81,14 @@ def reproduce(
         workers: Runs at once, in separate processes (see
             :func:`ilc_pin.app.sweep_runs.run_points`).
         on_run: Called with a run's label when it ends (``workers > 1``).
+        overrides: ``section.key`` values set in every case (``--set``).
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     runs = {
         (case, learner): Scenario.load(case).with_overrides(
-            **{"learning.learner": learner, "learning.trials": trials, "learning.plant": plant}
+            **(overrides or {}),
+            **{"learning.learner": learner, "learning.trials": trials, "learning.plant": plant},
         )
         for case in CASES
         for learner in LEARNERS

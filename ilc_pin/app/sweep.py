@@ -98,9 +98,16 @@ class Sweep:
     definition: dict[str, Any]
 
     @classmethod
-    def load(cls, name_or_path: str | Path) -> Sweep:
-        """Load a shipped sweep (by name) or a sweep TOML file (by path)."""
+    def load(cls, name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> Sweep:
+        """Load a shipped sweep (by name) or a sweep TOML file (by path).
+
+        Args:
+            name_or_path: The sweep.
+            overrides: ``section.key`` values set for every run, on top of its ``[set]``.
+        """
         data = read_named_toml(name_or_path, SWEEP_DIR, "sweep", "or pass a sweep TOML file")
+        if overrides:
+            data["set"] = {**_flatten(_table(data, "set")), **overrides}
         folder = Path(name_or_path).parent if Path(name_or_path).suffix else SWEEP_DIR
         return cls.from_dict(data, folder)
 

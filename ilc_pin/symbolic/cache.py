@@ -11,12 +11,15 @@ never see half a file.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import logging
 import os
 import shutil
 import subprocess
 import tempfile
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import casadi as ca
@@ -26,6 +29,24 @@ from ..errors import BuildError
 
 SYMBOLIC_VERSION = "1"
 """Bumped whenever generated functions change, so that old caches are ignored."""
+
+log = logging.getLogger("ilc_pin.build")
+"""Says what a first build does and how long it took (the command line prints it)."""
+
+
+@contextlib.contextmanager
+def building(what: str, folder: Path, announce: bool = False) -> Iterator[None]:
+    """Log a build that happens once per arm structure: its start (if ``announce``) and end.
+
+    The end is logged when the build took more than half a second or was announced.
+    """
+    if announce:
+        log.info("building %s, once for this arm (cached in %s) ...", what, folder)
+    start = time.perf_counter()
+    yield
+    seconds = time.perf_counter() - start
+    if announce or seconds > 0.5:
+        log.info("built %s in %.1f s (cached in %s)", what, seconds, folder)
 
 
 def default_cache_dir() -> Path:
@@ -63,7 +84,8 @@ def load_or_build(path: Path, build: Callable[[], ca.Function]) -> tuple[ca.Func
     try:
         return ca.Function.load(str(path)), False
     except RuntimeError:
-        f = build()
+        with building(path.stem.replace("_", " "), path.parent):
+            f = build()
         save_function(f, path)
         return f, True
 
@@ -97,8 +119,11 @@ def compile_library(
         c_file = Path(gen.generate(tmp + os.sep))
         if extra_c:
             c_file.write_text(c_file.read_text() + extra_c)
+        size = c_file.stat().st_size / 1e6
         cmd = [compiler, "-O1", "-shared", "-fPIC", "-o", str(so), str(c_file), "-lm"]
-        result = subprocess.run(cmd, capture_output=True, text=True)
+        what = f"{name} ({size:.1f} MB of generated C, with {Path(compiler).name})"
+        with building(what, folder, announce=size > 0.5):
+            result = subprocess.run(cmd, capture_output=True, text=True)
         if result.returncode != 0:
             raise BuildError(f"compiling {name} failed: {result.stderr.strip()[:500]}")
     return target

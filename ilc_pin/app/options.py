@@ -1,0 +1,125 @@
+"""Command-line options that make or change a scenario: ``--set``, ``--urdf``, ``--q0``, ...
+
+``--set section.key=VALUE`` (repeatable) sets any scenario key; VALUE is
+read as TOML (``3``, ``1.5``, ``[0.1, 0.2]``, ``true``, ``"tool0"``), and a
+bare word that is not TOML is taken as a string (``--set arm.ee_frame=tool0``).
+The result is checked like a scenario file. ``--urdf`` / ``--robot`` with no
+scenario named make the generic scenario of that arm
+(:mod:`ilc_pin.experiment.generic`); with one, they replace its arm.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from ..errors import ConfigError
+from ..experiment.generic import generic_scenario
+from ..experiment.scenario import Scenario
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+
+def parse_sets(items: Sequence[str] | None) -> dict[str, Any]:
+    """``["learning.trials=5", ...]`` as ``{"learning.trials": 5, ...}``.
+
+    Raises:
+        ConfigError: An item that is not ``section.key=VALUE``.
+    """
+    values: dict[str, Any] = {}
+    for item in items or ():
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        section, dot, leaf = key.partition(".")
+        if not sep or not dot or not section or not leaf:
+            raise ConfigError(
+                f"--set {item!r}: write section.key=VALUE, e.g. --set learning.trials=5 "
+                "or --set environment.stiffness=200"
+            )
+        try:
+            values[key] = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            values[key] = text.strip()  # a bare word: a string
+    return values
+
+
+def arm_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``[arm]`` keys the shortcut options give (those given only)."""
+    options = {
+        "arm.ee_frame": getattr(args, "ee_frame", None),
+        "arm.task": getattr(args, "task", None),
+        "arm.q0": list(args.q0) if getattr(args, "q0", None) else None,
+        "arm.lock": list(args.lock) if getattr(args, "lock", None) else None,
+        "arm.package_dirs": list(args.package_dir) if getattr(args, "package_dir", None) else None,
+    }
+    return {k: v for k, v in options.items() if v is not None}
+
+
+def scenario_from_args(args: argparse.Namespace) -> Scenario:
+    """The scenario ``ilc-pin run`` was asked for, with every option applied."""
+    arm_source = args.urdf or args.robot
+    if args.urdf and args.robot:
+        raise ConfigError("give --urdf (a file) or --robot (a name), not both")
+    named = args.config or args.scenario
+    if arm_source and not named:  # any arm, no scenario file: its generic scenario
+        data = generic_scenario(
+            arm_source,
+            ee_frame=args.ee_frame,
+            task=args.task,
+            q0=args.q0,
+            lock=args.lock or (),
+            package_dirs=args.package_dir or (),
+        )
+        scenario = Scenario.from_dict(data)
+        overrides: dict[str, Any] = {}
+    else:
+        scenario = Scenario.load(named or "paper-s1-ks100")
+        overrides = arm_options(args)
+        if arm_source:  # another arm in this scenario: its own frame and start unless given
+            arm = {k: v for k, v in scenario.data["arm"].items() if k not in ("robot", "urdf")}
+            if args.q0 is None:
+                arm.pop("q0", None)
+            if args.ee_frame is None:
+                arm.pop("ee_frame", None)
+            arm["urdf" if args.urdf else "robot"] = _absolute(args.urdf) or args.robot
+            scenario = Scenario.from_dict({**scenario.data, "arm": arm})
+    overrides.update(
+        {
+            "learning.trials": args.trials,
+            "learning.learner": args.learner,
+            "learning.plant": args.plant,
+        }
+    )
+    overrides.update(parse_sets(args.set))
+    return scenario.with_overrides(**overrides)
+
+
+def _absolute(path: str | None) -> str | None:
+    return None if path is None else str(Path(path).resolve())
+
+
+def add_scenario_options(parser: argparse.ArgumentParser, arm: bool = True) -> None:
+    """The options that change a scenario: ``--set`` and, with ``arm``, the arm's shortcuts."""
+    parser.add_argument(
+        "--set",
+        action="append",
+        metavar="SECTION.KEY=VALUE",
+        help="set any scenario key (VALUE in TOML syntax; repeatable), "
+        "e.g. --set environment.stiffness=200 --set controller.rate=500",
+    )
+    if not arm:
+        return
+    parser.add_argument("--q0", type=float, nargs="+", metavar="Q", help="start configuration")
+    parser.add_argument("--lock", nargs="+", metavar="JOINT", help="joints to lock")
+    parser.add_argument(
+        "--package-dir",
+        action="append",
+        metavar="DIR",
+        help="a folder package:// mesh URIs resolve against (repeatable)",
+    )
