@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
+from pathlib import Path
 
 from ilc_pin.app.cli import main
 
@@ -49,3 +51,49 @@ def test_console_script_runs() -> None:
     assert result.returncode == 0, result.stderr
     assert "DoF          7  (redundant)" in result.stdout
     assert "locked       panda_finger_joint1=0, panda_finger_joint2=0" in result.stdout
+
+
+ARMS = Path(__file__).parent / "data" / "arms"
+
+
+def test_run_any_urdf_with_no_scenario_designs_one(tmp_path: Path, capsys) -> None:
+    """``run --urdf ARM``: the generic scenario of that arm; ``--set`` and ``--q0`` reach it."""
+    so100 = str(ARMS / "so100.urdf")
+    q0 = ["0", "1.2", "-1.2", "0.6", "0"]
+    out = tmp_path / "so100"
+    args = ["run", "--urdf", so100, "--plant", "ideal", "--trials", "2", "--no-viewer-html"]
+    code = main([*args, "--q0", *q0, "--set", "cost.R=0.5", "--out", str(out)])
+    printed = capsys.readouterr().out
+    assert code == 0, printed
+    assert "so100" in printed and "best: trial" in printed
+    config = json.loads((out / "summary.json").read_text())["config"]
+    assert config["arm"]["urdf"] == str(Path(so100).resolve())
+    assert config["arm"]["ee_frame"] == "gripper" and config["arm"]["q0"] == [float(v) for v in q0]
+    assert config["cost"]["R"] == 0.5 and config["environment"]["type"] == "divergent_field"
+    assert (out / "trajectories.png").is_file()
+
+
+def test_scenario_options_fail_in_one_line(tmp_path: Path, capsys) -> None:
+    so100 = str(ARMS / "so100.urdf")
+    cases = {
+        "write section.key=VALUE": ["run", "--set", "trials=3"],
+        "unknown key 'stifness'": ["run", "--set", "environment.stifness=3"],
+        "q0 must have 5 entries": ["run", "--urdf", so100, "--q0", "0", "0"],
+        "give --urdf (a file) or --robot (a name), not both": [
+            "run", "--urdf", so100, "--robot", "panda",
+        ],
+    }  # fmt: skip
+    for expected, argv in cases.items():
+        assert main([*argv, "--out", str(tmp_path / "never")]) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert expected in err and "\n" not in err, err
+    assert not (tmp_path / "never").exists()
+
+
+def test_info_says_which_efforts_are_estimated(capsys) -> None:
+    """Koch v1.1 gives no effort limits: info marks every joint's as estimated."""
+    assert main(["info", str(ARMS / "koch_v1_1.urdf"), "--backend", "vm"]) == 0
+    printed = capsys.readouterr()
+    assert printed.out.count("(estimated)") == 6 and "end effector gripper" in printed.out
+    warning = [line for line in printed.err.splitlines() if "warning" in line]
+    assert len(warning) == 1 and warning[0].startswith("ilc-pin: warning: the URDF gives no effort")

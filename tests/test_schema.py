@@ -139,8 +139,14 @@ def test_a_new_environment_type_in_one_file_runs_draws_and_compiles(tmp_path: Pa
     reference = arm_setup.reference.at(np.array([0.3, 0.2]))
     trials = [
         simulate(
-            arm_setup.true_arm, arm_setup.controller(), arm_setup.environment, reference, 1.0,
-            arm_setup.q0, engine=engine, record_lyapunov=False,
+            arm_setup.true_arm,
+            arm_setup.controller(),
+            arm_setup.environment,
+            reference,
+            1.0,
+            arm_setup.q0,
+            engine=engine,
+            record_lyapunov=False,
         )  # fmt: skip
         for engine in ("python", "compiled")
     ]

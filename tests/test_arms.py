@@ -1,0 +1,208 @@
+"""ilc-pin on public descriptions of real arms it was not written for (tests/data/arms).
+
+Every arm in ``arms.toml`` is loaded with no options at all: the default
+end-effector frame must be the arm's tool, the regressors must reproduce
+Pinocchio's dynamics, and on a spread of arms the generic scenario must learn
+at 1 kHz with default gains. The arms that cannot be controlled are refused in
+one line that says why.
+"""
+
+from __future__ import annotations
+
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import random_states, relative_error
+
+import ilc_pin
+from ilc_pin.control.stability import check_sampled_stability, sampled_margin
+from ilc_pin.errors import UnstableGains
+from ilc_pin.experiment.generic import generic_scenario
+from ilc_pin.experiment.run import run
+from ilc_pin.experiment.scenario import Scenario
+from ilc_pin.experiment.setup import build
+from ilc_pin.symbolic.regressors import regressors
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+ARMS = Path(__file__).parent / "data" / "arms"
+MANIFEST = tomllib.loads((ARMS / "arms.toml").read_text())
+LOADABLE = [name for name, entry in MANIFEST.items() if "refused" not in entry]
+REFUSED = [name for name, entry in MANIFEST.items() if "refused" in entry]
+LEARNING = [  # light wrists, 7 joints and a locked gripper, 4.9 t, hobby servos, no efforts
+    "ur5e",
+    "fr3",
+    "kr210_rosi",
+    "so100",
+    "koch_v1_1",
+]  # bench/bench_arms.py runs all of them
+
+
+def load(name: str, **options) -> ilc_pin.Arm:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # estimated efforts are tested on their own
+        return ilc_pin.Arm.from_urdf(ARMS / f"{name}.urdf", **options)
+
+
+def generic(name: str, **overrides) -> Scenario:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return Scenario.from_dict(generic_scenario(str(ARMS / f"{name}.urdf"), **overrides))
+
+
+@pytest.mark.parametrize("name", LOADABLE)
+def test_arm_loads_as_its_tool_and_regressors_match_pinocchio(name: str) -> None:
+    """Y(q, q̇, w, a) π = M a + C(q, q̇) w + G against CRBA, Coriolis and RNEA; M̂ by momentum."""
+    entry = MANIFEST[name]
+    arm = load(name)
+    assert arm.ee_frame == entry["ee_frame"]
+    assert arm.nv == entry["joints"]
+    assert np.all(arm.effort_limit > 0) and np.all(np.isfinite(arm.effort_limit))
+    reg = regressors(arm, backend="vm")
+    pi = arm.inertial_parameters()
+    psi = reg.base.project(pi)
+    for q, v, w, a in random_states(arm, count=8):
+        M, C, G = arm.mass_matrix(q), arm.coriolis_matrix(q, v), arm.gravity_torque(q)
+        expected = M @ a + C @ w + G
+        assert relative_error(reg.slotine_li(q, v, w, a) @ pi, expected) < 1e-9
+        assert relative_error(reg.slotine_li_base(q, v, w, a) @ psi, expected) < 1e-9
+        assert relative_error(reg.slotine_li(q, v, v, a) @ pi, arm.inverse_dynamics(q, v, a)) < 1e-9
+        assert relative_error(reg.mass_matrix(q, psi), M) < 1e-9
+
+
+@pytest.mark.parametrize("name", REFUSED)
+def test_an_arm_that_cannot_be_controlled_is_refused_in_one_line(name: str) -> None:
+    with pytest.raises(ilc_pin.ModelError) as info:
+        load(name)
+    message = str(info.value)
+    assert MANIFEST[name]["refused"] in message and "\n" not in message
+    assert "<inertial>" in message  # and what to do about it
+
+
+def test_a_refused_joint_can_be_locked_away() -> None:
+    """Gen3 lite's J5 moves no mass; with it locked the 5 others are a controllable arm."""
+    arm = load("gen3_lite", ee_frame="DUMMY", lock=["J5"])
+    assert arm.nv == 5 and "J5" in arm.locked_joints
+    q = arm.random_configuration(np.random.default_rng(0))
+    assert np.linalg.eigvalsh(arm.mass_matrix(q))[0] > 0
+
+
+def test_default_start_is_inside_the_limits_and_holdable() -> None:
+    """The chosen q0 of every arm: within limits, gravity within effort, away from singularity."""
+    for name in LOADABLE:
+        data = generic_scenario(str(ARMS / f"{name}.urdf"))
+        arm = load(name)
+        q0 = np.array(data["arm"]["q0"])
+        assert np.all(q0 >= arm.lower_limit) and np.all(q0 <= arm.upper_limit), name
+        assert np.all(np.abs(arm.gravity_torque(q0)) < arm.effort_limit), name
+        J = arm.task_jacobian(q0)
+        assert np.sqrt(np.linalg.det(J @ J.T)) > 1e-6, name
+
+
+@pytest.mark.parametrize("name", LEARNING)
+def test_generic_scenario_learns_at_1khz_with_default_gains(name: str, tmp_path: Path) -> None:
+    """6 trials, no trial fails, and the best cost V is at least 20 % below the first."""
+    result = run(generic(name, trials=6), tmp_path / name, workers=1)
+    trials = result.summary["trials"]
+    assert [t["status"] for t in trials] == ["ok"] * 6, [t["reason"] for t in trials]
+    V = np.array([t["V"] for t in trials])
+    assert V.min() < 0.8 * V[0], V
+    assert result.setup.controller().gains.rate == 1000.0
+
+
+def test_light_wrist_adaptation_holds_from_a_perfect_estimate() -> None:
+    """UR5e from its true parameters, free space: the scaled Γ⁻¹ leaves the wrist still.
+
+    With one scalar Γ⁻¹ = 1 the adaptation of wrist_3's 1.3e-4 kg·m² spins it
+    at > 0.1 rad/s within 0.2 s; scaled per parameter it stays below 1e-3 rad/s.
+    """
+    speeds = {}
+    for label, controller in (("scalar", {"adaptation": 1.0}), ("scaled", {})):
+        perfect = {"arm.estimate_scale": 1.0, "arm.estimate_spread": 0.0}
+        scenario = generic("ur5e").with_overrides(**perfect)
+        data = {**scenario.data, "environment": {"type": "none"}, "controller": controller}
+        setup = build(Scenario.from_dict(data))
+        rollout = ilc_pin.simulate(
+            setup.true_arm, setup.controller(), setup.environment,
+            setup.reference.at(setup.theta0), 0.2, setup.q0, task=setup.task,
+            record_lyapunov=False, engine="python",
+        )  # fmt: skip
+        assert not rollout.failed
+        speeds[label] = float(np.abs(rollout.dq[:, -1]).max())
+    assert speeds["scalar"] > 0.1 and speeds["scaled"] < 1e-3, speeds
+
+
+def test_scaled_adaptation_puts_every_direction_at_the_chosen_rate() -> None:
+    """diag(Γ⁻¹ E[Yᵀ M⁻¹ Y]) ≈ γ on states the scaling never saw (other seed, true M)."""
+    arm = load("ur5e")
+    setup = build(generic("ur5e"))
+    controller = setup.controller()
+    gamma, reg = controller.gains.adaptation_rate, controller.reg
+    rng = np.random.default_rng(123)
+    sensitivity = np.zeros(reg.n_base)
+    for _ in range(200):
+        q = rng.uniform(np.maximum(arm.lower_limit, -np.pi), np.minimum(arm.upper_limit, np.pi))
+        v, vr, ar = rng.normal(size=(3, arm.nv))
+        Y = reg.slotine_li_base(q, v, vr, ar)
+        sensitivity += np.einsum("ki,ki->i", Y, np.linalg.solve(arm.mass_matrix(q), Y)) / 200
+    rates = controller.adaptation * sensitivity
+    live = sensitivity > 1e-9 * sensitivity.max()
+    assert np.all(rates[live] > 0.5 * gamma) and np.all(rates[live] < 2 * gamma), rates
+    spread = controller.adaptation.max() / controller.adaptation.min()
+    assert spread > 1e3  # one scalar would have been wrong by this much somewhere
+
+
+def test_gains_the_rate_cannot_carry_are_refused_and_the_named_rate_holds(tmp_path) -> None:
+    """UR5e, K₁ = 1 N·s/m and K_N = 1 N·m·s/rad: μ dt = 7.6 on wrist_3 at 1 kHz.
+
+    The check names the joint and a rate; a simulation agrees both ways: at
+    1 kHz the wrist leaves its limits within 0.3 s, at the rate named it holds.
+    """
+    gains = {"K1": 1.0, "null_damping": 1.0}
+    scenario = generic("ur5e").with_overrides(**{f"controller.{k}": v for k, v in gains.items()})
+    with pytest.raises(UnstableGains) as info:
+        run(scenario, tmp_path / "unstable")
+    message = str(info.value)
+    assert "wrist_3_joint" in message and "null_damping" in message and "\n" not in message
+    assert not (tmp_path / "unstable").exists()  # nothing written
+    named_rate = float(message.split("run at ≥ ")[1].split(" Hz")[0])
+    assert 5000 < named_rate < 10000
+
+    for rate, holds in ((1000.0, False), (1.3 * named_rate, True)):
+        data = {
+            **scenario.data,
+            "environment": {"type": "none"},
+            "controller": {**gains, "rate": rate},
+        }
+        setup = build(Scenario.from_dict(data))
+        controller = setup.controller()
+        margin = sampled_margin(controller, setup.true_arm, setup.q0)
+        assert (margin.mu_dt < 1.0) is holds
+        if holds:
+            check_sampled_stability(controller, setup.true_arm, setup.q0)  # no error
+        rollout = ilc_pin.simulate(
+            setup.true_arm, controller, setup.environment, setup.reference.at(setup.theta0),
+            0.3, setup.q0, task=setup.task, record_lyapunov=False, engine="python",
+        )  # fmt: skip
+        assert rollout.failed is not holds, rollout.reason
+        if not holds:
+            assert "wrist_3_joint" in rollout.reason
+
+
+def test_missing_effort_limits_are_estimated_and_said() -> None:
+    """KR 210's URDF gives effort 0 everywhere: estimates, a warning naming them, an override."""
+    with pytest.warns(UserWarning, match="no effort limit for 6 joint"):
+        arm = ilc_pin.Arm.from_urdf(ARMS / "kr210_rosi.urdf")
+    assert set(arm.estimated_effort) == set(arm.joint_names)
+    q = arm.random_configuration(np.random.default_rng(0))
+    assert np.all(arm.effort_limit > np.abs(arm.gravity_torque(q)))  # it can hold itself
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        given = ilc_pin.Arm.from_urdf(ARMS / "kr210_rosi.urdf", effort_limit=5000.0)
+    assert np.all(given.effort_limit == 5000.0) and not given.estimated_effort
