@@ -16,8 +16,16 @@ PAPER_GRAVITY = (0.0, -9.81, 0.0)  # the paper's arm moves in a vertical plane
 
 @pytest.fixture(scope="session", autouse=True)
 def fresh_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Build every regressor from scratch once per test session."""
-    folder = tmp_path_factory.mktemp("ilc-pin-cache")
+    """Build every regressor from scratch once per test session.
+
+    Parallel workers (pytest-xdist) share one folder: the cache's files are
+    written atomically, so a worker reuses what another has built.
+    """
+    root = tmp_path_factory.getbasetemp()
+    if "PYTEST_XDIST_WORKER" in os.environ:
+        root = root.parent  # the run's folder, above each worker's own
+    folder = root / "ilc-pin-cache"
+    folder.mkdir(exist_ok=True)
     previous = os.environ.get("ILC_PIN_CACHE")
     os.environ["ILC_PIN_CACHE"] = str(folder)
     yield folder
