@@ -9,6 +9,7 @@ one line that says why.
 
 from __future__ import annotations
 
+import logging
 import sys
 import warnings
 from pathlib import Path
@@ -206,3 +207,16 @@ def test_missing_effort_limits_are_estimated_and_said() -> None:
         warnings.simplefilter("error")
         given = ilc_pin.Arm.from_urdf(ARMS / "kr210_rosi.urdf", effort_limit=5000.0)
     assert np.all(given.effort_limit == 5000.0) and not given.estimated_effort
+
+
+def test_a_first_build_says_what_it_does_and_happens_once(tmp_path, monkeypatch, caplog) -> None:
+    monkeypatch.setenv("ILC_PIN_CACHE", str(tmp_path))
+    arm = load("so100")
+    with caplog.at_level(logging.INFO, logger="ilc_pin.build"):
+        first = regressors(arm, backend="compiled")
+        said = [r.getMessage() for r in caplog.records]
+        caplog.clear()
+        again = regressors(load("so100"), backend="compiled")
+    assert not first.from_cache and again.from_cache
+    assert any(m.startswith("built regressors") and str(tmp_path) in m for m in said), said
+    assert not caplog.records  # the second time: nothing to say

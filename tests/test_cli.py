@@ -79,6 +79,9 @@ def test_scenario_options_fail_in_one_line(tmp_path: Path, capsys) -> None:
         "write section.key=VALUE": ["run", "--set", "trials=3"],
         "unknown key 'stifness'": ["run", "--set", "environment.stifness=3"],
         "q0 must have 5 entries": ["run", "--urdf", so100, "--q0", "0", "0"],
+        "[task_trajectory] start and end have 3 entries, but the 'pose' task has 6": [
+            "run", "panda-wall", "--task", "pose",
+        ],
         "give --urdf (a file) or --robot (a name), not both": [
             "run", "--urdf", so100, "--robot", "panda",
         ],

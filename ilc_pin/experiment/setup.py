@@ -21,6 +21,7 @@ from ..environments.sensor import ForceSensor
 from ..errors import ConfigError
 from ..model.arm import Arm
 from ..model.posture import check_start, default_start
+from ..model.structure import TASK_COORDINATES
 from ..trajectory import Bezier, PointToPoint, QuinticBlend, Reference
 from .scenario import BezierSection, Scenario
 
@@ -109,6 +110,12 @@ def build(scenario: Scenario) -> Setup:
     gains = scenario.controller
     t = scenario.task_trajectory
     task = PointToPoint(t.start, t.end, t.duration, t.profile)
+    if task.dim != m:
+        raise ConfigError(
+            f"[task_trajectory] start and end have {task.dim} entries, but the {arm.task!r} "
+            f"task has {m} ({TASK_COORDINATES[arm.task]}); give {m}, or choose the task "
+            "the scenario was written for"
+        )
     if gains.rate * task.duration < 10:
         raise ConfigError(
             f"[controller] rate = {gains.rate:g} Hz gives fewer than 10 control ticks in "

@@ -11,6 +11,12 @@ from ..errors import FrameNotFound, TaskError, UnsupportedJoint
 
 TASK_DIMENSIONS = {"xy": 2, "xyz": 3, "pose": 6}
 """Task-space names and their dimensions ``m``: planar position, position, pose."""
+TASK_COORDINATES = {
+    "xy": "x, y",
+    "xyz": "x, y, z",
+    "pose": "x, y, z and the rotation vector log₃(R)",
+}
+"""What the coordinates of each task space are."""
 
 SUPPORTED_JOINTS = {
     "JointModelRX": "revolute",

@@ -35,17 +35,17 @@ log = logging.getLogger("ilc_pin.build")
 
 
 @contextlib.contextmanager
-def building(what: str, folder: Path, announce: bool = False) -> Iterator[None]:
+def building(what: str, folder: Path, announce: bool = False, quiet: float = 0.5) -> Iterator[None]:
     """Log a build that happens once per arm structure: its start (if ``announce``) and end.
 
-    The end is logged when the build took more than half a second or was announced.
+    The end is logged when the build took more than ``quiet`` seconds or was announced.
     """
     if announce:
         log.info("building %s, once for this arm (cached in %s) ...", what, folder)
     start = time.perf_counter()
     yield
     seconds = time.perf_counter() - start
-    if announce or seconds > 0.5:
+    if announce or seconds > quiet:
         log.info("built %s in %.1f s (cached in %s)", what, seconds, folder)
 
 
@@ -122,7 +122,7 @@ def compile_library(
         size = c_file.stat().st_size / 1e6
         cmd = [compiler, "-O1", "-shared", "-fPIC", "-o", str(so), str(c_file), "-lm"]
         what = f"{name} ({size:.1f} MB of generated C, with {Path(compiler).name})"
-        with building(what, folder, announce=size > 0.5):
+        with building(what, folder, announce=size > 0.5, quiet=0.0):  # a compile: always
             result = subprocess.run(cmd, capture_output=True, text=True)
         if result.returncode != 0:
             raise BuildError(f"compiling {name} failed: {result.stderr.strip()[:500]}")
