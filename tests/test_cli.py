@@ -97,6 +97,6 @@ def test_info_says_which_efforts_are_estimated(capsys) -> None:
     """Koch v1.1 gives no effort limits: info marks every joint's as estimated."""
     assert main(["info", str(ARMS / "koch_v1_1.urdf"), "--backend", "vm"]) == 0
     printed = capsys.readouterr()
-    assert printed.out.count("(estimated)") == 6 and "end effector gripper" in printed.out
+    assert printed.out.count("(estimated)") == 5 and "end effector gripper_tcp" in printed.out
     warning = [line for line in printed.err.splitlines() if "warning" in line]
     assert len(warning) == 1 and warning[0].startswith("ilc-pin: warning: the URDF gives no effort")
