@@ -88,8 +88,9 @@ def example_robot_index() -> dict[str, Path]:
 
     A file is reachable by its stem (``ur5_robot``, ``talos_left_arm``,
     ``kinova``) and, when no other file claims it, by the stem without a
-    ``_robot`` suffix (``ur5``). Files under a ``urdf/`` folder win over
-    others of the same stem.
+    ``_robot`` suffix (``ur5``, ``ur3``: its ``ur3.urdf`` is an empty
+    macro file, left out). Files under a ``urdf/`` folder win over others of
+    the same stem.
     """
     share = example_robot_data_share()
     if share is None:
@@ -98,6 +99,7 @@ def example_robot_index() -> dict[str, Path]:
         (share / "example-robot-data" / "robots").rglob("*.urdf"),
         key=lambda p: (p.parent.name != "urdf", str(p)),
     )
+    files = [p for p in files if "<link" in p.read_text(errors="replace")]  # not macro-only files
     index: dict[str, Path] = {}
     for path in files:
         index.setdefault(path.stem, path)

@@ -19,6 +19,7 @@ import tempfile
 import xml.etree.ElementTree as ET
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from ..errors import URDFError
 
@@ -77,7 +78,11 @@ def inspect_urdf(text: str, path: str) -> UrdfFacts:
         raise URDFError(path, f"root element is <{root.tag}>, a URDF needs <robot>", line=1)
     facts = UrdfFacts(text)
     links = _check_links(root, text, path)
-    changed = False
+    changed = not root.get("name")
+    if (
+        changed
+    ):  # urdfdom refuses a nameless robot (example-robot-data's ur3): name it after the file
+        root.set("name", Path(path).stem or "robot")
     for joint in root.findall("joint"):
         changed |= _check_joint(joint, facts, links, text, path)
     _check_tree(facts, links, text, path)
@@ -101,6 +106,10 @@ def _number(
 
 
 def _check_links(root: ET.Element, text: str, path: str) -> set[str]:
+    if root.find("link") is None:
+        raise URDFError(
+            path, "the <robot> has no <link>: nothing to load (a xacro macro file? expand it first)"
+        )
     links: set[str] = set()
     for link in root.findall("link"):
         name = link.get("name")
