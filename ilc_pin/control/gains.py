@@ -44,6 +44,10 @@ class ControllerGains:
             redundant arm, 0 on a square one.
         null_damping_rate: ``k_N`` of the shaped joint damping [1/s].
         posture_gain: ``k₀`` of the posture term ``q̇₀ = −k₀ (q − q_rest)`` [1/s].
+            With the shaped joint damping its null-space loop is
+            ``q̈ + k_N q̇ + k_N k₀ (q − q_rest) ≈ 0``: ω = √(k_N k₀) ≈ 7 rad/s
+            and damping ratio √(k_N / 4k₀) ≈ 0.7 at the defaults, stiff enough
+            to hold a light wrist against a 50 % gravity error.
         alpha: Cut-off ``α`` of the low-pass ``α / (s + α)`` of eq. (29) [1/s].
         window: Length ``τ_d`` of the sliding window of eq. (33) [s].
         excitation_threshold: ``λ̄``: excitation is reached when
@@ -66,7 +70,7 @@ class ControllerGains:
     adaptation_rate: float = 25.0
     null_damping: Matrix | np.ndarray | None = None
     null_damping_rate: float = 10.0
-    posture_gain: float = 1.0
+    posture_gain: float = 5.0
     alpha: float = 10.0
     window: float = 1.0
     excitation_threshold: float = 1e-2
