@@ -11,7 +11,7 @@ import pytest
 
 import ilc_pin
 from ilc_pin.experiment.scenario import Scenario
-from ilc_pin.model.posture import check_start, default_start
+from ilc_pin.model.posture import check_start, default_start, reach, singular_manipulability
 
 INERTIAL = (
     '<inertial><origin xyz="0 0 {c}"/><mass value="{m}"/>'
@@ -218,3 +218,13 @@ def test_scenario_paths_are_relative_to_the_scenario_file(tmp_path: Path) -> Non
     )
     scenario = Scenario.load(scenario_file)
     assert Path(scenario.data["arm"]["urdf"]) == (tmp_path / "robots" / "arm.urdf").resolve()
+
+
+def test_reach_and_the_singular_threshold_scale_with_the_arm(tmp_path: Path) -> None:
+    """The test arm: links of 0.3 m and 0.3 m after the shoulder, a 0.2 m tool: 0.8 m."""
+    arm = ilc_pin.Arm.from_urdf(write(tmp_path, arm_urdf()), "tool", "xyz")
+    assert reach(arm) == pytest.approx(0.8)
+    assert singular_manipulability(arm) == pytest.approx(1e-4 * 0.8**3)
+    planar = ilc_pin.Arm.from_robot("two_link_planar", "ee", "xy")
+    assert reach(planar) == pytest.approx(0.5 + 0.4)  # the paper's l₁ + l₂
+    assert singular_manipulability(planar) == pytest.approx(1e-4 * 0.9**2)

@@ -39,7 +39,7 @@ import numpy as np
 from ..errors import ConfigError
 from ..model.arm import Arm
 from ..model.loading import is_urdf_path
-from ..model.posture import check_start, default_start
+from ..model.posture import check_start, default_start, reach
 
 OMEGA = 10.0
 """Natural frequency of the generic target impedance [rad/s]."""
@@ -82,15 +82,15 @@ def generic_scenario(
         check_start(arm, start, "q0")
     m = arm.task_dim
     forward, lateral = _axes(arm, start)
-    reach = _reach(arm)
+    length = reach(arm)
     J = arm.task_jacobian(start)[:3]
     M = arm.mass_matrix(start)
     mass = 1.0 / float(forward @ J @ np.linalg.solve(M, J.T) @ forward)  # λ along d
     available = _pressing_force(arm, start, J, forward)
     stiffness = mass * OMEGA**2  # G_D
-    depth = float(np.clip(0.2 * available / stiffness, 0.005 * reach, 0.02 * reach))
+    depth = float(np.clip(0.2 * available / stiffness, 0.005 * length, 0.02 * length))
     force = stiffness * depth
-    sweep = 0.1 * reach
+    sweep = 0.1 * length
     # a ball through the start and the end of the sweep that bulges δ into its middle
     behind = (0.25 * sweep**2 - depth**2) / (2 * depth)
     center = 0.5 * sweep * lateral + behind * forward
@@ -167,15 +167,6 @@ def _axes(arm: Arm, q0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     forward[axis] = np.sign(out[axis])
     lateral[1 - axis] = 1.0
     return forward, lateral
-
-
-def _reach(arm: Arm) -> float:
-    """Summed lengths of the chain's links and of the end-effector frame's offset [m]."""
-    model = arm.model
-    links = sum(
-        float(np.linalg.norm(model.jointPlacements[j].translation)) for j in range(2, model.njoints)
-    )
-    return links + float(np.linalg.norm(model.frames[arm.ee_frame_id].placement.translation))
 
 
 def _pressing_force(arm: Arm, q0: np.ndarray, J: np.ndarray, direction: np.ndarray) -> float:

@@ -27,8 +27,28 @@ LIMIT_MARGIN = 0.15
 """A default start stays this fraction of each joint's range away from its limits."""
 EFFORT_MARGIN = 0.5
 """A default start needs at most this fraction of each effort limit to hold against gravity."""
-SINGULAR = 1e-4
-"""Manipulability ``√det(J Jᵀ)`` below which a start counts as singular (as a trial's check)."""
+SINGULAR_MANIPULABILITY = 1e-4
+"""Manipulability ``√det(J Jᵀ)`` of an arm of 1 m reach below which it counts as singular."""
+
+
+def reach(arm: Arm) -> float:
+    """Summed lengths of the chain's links and of the end effector's offset [m]."""
+    model = arm.model
+    links = sum(
+        float(np.linalg.norm(model.jointPlacements[j].translation)) for j in range(2, model.njoints)
+    )
+    return links + float(np.linalg.norm(model.frames[arm.ee_frame_id].placement.translation))
+
+
+def singular_manipulability(arm: Arm) -> float:
+    """``√det(J Jᵀ)`` below which a configuration of ``arm`` counts as singular.
+
+    ``10⁻⁴ · (reach / 1 m)^k`` with ``k`` the task's position dimensions (2
+    or 3): the manipulability of a position task scales as the reach to that
+    power, so a 0.4 m hobby arm and a 3.5 m industrial one are held to the
+    same relative distance from a singularity.
+    """
+    return SINGULAR_MANIPULABILITY * reach(arm) ** min(arm.task_dim, 3)
 
 
 def check_start(arm: Arm, q0: np.ndarray, where: str = "q0") -> None:
@@ -63,7 +83,7 @@ def check_start(arm: Arm, q0: np.ndarray, where: str = "q0") -> None:
             )
     J = arm.task_jacobian(q0)
     w = float(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
-    if w < SINGULAR:
+    if w < singular_manipulability(arm):
         raise ConfigError(
             f"{where} is a singular configuration (manipulability √det(J Jᵀ) = {w:.2e}): "
             "the end effector cannot move in every task direction there; bend the arm"

@@ -26,6 +26,7 @@ from ..environments.coerce import as_environment
 from ..environments.sensor import ForceSensor
 from ..errors import IlcPinError
 from ..model.arm import Arm
+from ..model.posture import singular_manipulability
 from .compiled_engine import CompiledEngine
 from .python_engine import PythonEngine
 from .rollout import Rollout, Trajectory
@@ -76,7 +77,7 @@ def simulate(
     sensor: ForceSensor | None = None,
     substeps: int = 1,
     keep_estimate: bool = True,
-    manipulability_threshold: float = 1e-4,
+    manipulability_threshold: float | None = None,
     record_lyapunov: bool = True,
     friction: np.ndarray | float = 0.0,
     engine: str = "auto",
@@ -108,7 +109,7 @@ def simulate(
             from 1 to 16 substeps, on the soft-body experiment by < 10⁻⁵.
         keep_estimate: Carry the controller's estimate over from the last trial.
         manipulability_threshold: ``√det(J Jᵀ)`` below which the trial fails
-            as singular.
+            as singular; default :func:`~ilc_pin.model.posture.singular_manipulability`.
         record_lyapunov: Record ``L`` (costs one mass matrix per sample).
         friction: Viscous joint friction of the plant, ``τ_f = −b ⊙ q̇``
             [N·m·s/rad], scalar or (n,); the controller does not model it.
@@ -122,6 +123,8 @@ def simulate(
     Raises:
         IlcPinError: An unknown engine, or one that cannot run this trial.
     """
+    if manipulability_threshold is None:
+        manipulability_threshold = singular_manipulability(arm)
     trial = Trial(
         arm, controller, as_environment(environment, arm.task_dim), reference, duration, q0,
         np.zeros(arm.nv) if dq0 is None else dq0, task, sensor or ForceSensor(), substeps,
