@@ -161,6 +161,8 @@ def test_missing_effort_is_estimated_with_a_warning_and_overridable(tmp_path: Pa
     rng = np.random.default_rng(0)
     worst = max(abs(arm.gravity_torque(arm.random_configuration(rng))[1]) for _ in range(50))
     assert arm.effort_limit[1] > worst
+    # the base yaw feels no gravity, but turns the shoulder: rated no weaker than it
+    assert arm.effort_limit[0] == arm.effort_limit[1] >= arm.effort_limit[2]
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         given = ilc_pin.Arm.from_urdf(path, effort_limit=[30, 40, 50])

@@ -341,9 +341,12 @@ def estimate_missing_effort(
     The estimate is the larger of :data:`EFFORT_FROM_GRAVITY` times the
     joint's largest gravity torque and :data:`EFFORT_FROM_INERTIA` times its
     largest inertia ``M_ii``, over ``samples`` configurations drawn within
-    the limits (±π where unlimited, seeded): enough to hold the arm and
-    accelerate it briskly, a guard against a diverging trial rather than a
-    rating. A warning names the joints and the values.
+    the limits (±π where unlimited, seeded), and no less than the effort of
+    any joint after it on the chain (a real arm's motors do not get stronger
+    towards the tip: a base yaw joint, with no gravity torque, is rated like
+    the shoulder it turns): enough to hold the arm and accelerate it briskly,
+    a guard against a diverging trial rather than a rating. A warning names
+    the joints and the values.
     """
     if not joints:
         return {}
@@ -355,16 +358,21 @@ def estimate_missing_effort(
     for q in rng.uniform(lo, hi, size=(samples, model.nq)):
         gravity = np.maximum(gravity, np.abs(pin.computeGeneralizedGravity(model, data, q)))
         inertia = np.maximum(inertia, np.diag(pin.crba(model, data, q)))
-    estimates = {}
-    for name in joints:
-        i = model.joints[model.getJointId(name)].idx_v
-        value = max(EFFORT_FROM_GRAVITY * gravity[i], EFFORT_FROM_INERTIA * inertia[i])
-        model.effortLimit[i] = estimates[name] = float(value)
+    missing = {model.joints[model.getJointId(name)].idx_v: name for name in joints}
+    estimates: dict[str, float] = {}
+    carried = 0.0  # the largest effort of the joints after this one on the chain
+    for i in reversed(range(model.nv)):  # a chain: joint order is base to tip
+        if i in missing:
+            value = max(EFFORT_FROM_GRAVITY * gravity[i], EFFORT_FROM_INERTIA * inertia[i], carried)
+            model.effortLimit[i] = estimates[missing[i]] = float(value)
+        carried = max(carried, float(model.effortLimit[i]))
+    estimates = {name: estimates[name] for name in joints}
     listed = ", ".join(f"{k} {v:.3g}" for k, v in estimates.items())
     warnings.warn(
         f"the URDF gives no effort limit for {len(estimates)} joint(s); using estimates "
         f"({listed}; {EFFORT_FROM_GRAVITY:g}× the largest gravity torque or "
-        f"{EFFORT_FROM_INERTIA:g}× the largest inertia) — set [arm] effort_limit to the real ones",
+        f"{EFFORT_FROM_INERTIA:g}× the largest inertia, and no less than a joint it carries) "
+        "— set [arm] effort_limit to the real ones",
         stacklevel=3,
     )
     return estimates
