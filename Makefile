@@ -32,6 +32,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_regressors.py
 	$(BIN)/python bench/bench_controller.py
 	$(BIN)/python bench/bench_paper_cases.py
+	$(BIN)/python bench/bench_arms.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
