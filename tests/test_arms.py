@@ -36,12 +36,15 @@ ARMS = Path(__file__).parent / "data" / "arms"
 MANIFEST = tomllib.loads((ARMS / "arms.toml").read_text())
 LOADABLE = [name for name, entry in MANIFEST.items() if "refused" not in entry]
 REFUSED = [name for name, entry in MANIFEST.items() if "refused" in entry]
-LEARNING = [  # light wrists, 7 joints and a locked gripper, 4.9 t, hobby servos, no efforts
+LEARNING = [  # light wrists, 7 joints, 4.9 t, hobby servos, no efforts, fingers, placeholders
     "ur5e",
     "fr3",
     "kr210_rosi",
     "so100",
     "koch_v1_1",
+    "jaco2_j2n6s300",
+    "xarm6_gripper",
+    "widowx_bullet",
 ]  # bench/bench_arms.py runs all of them
 
 
@@ -108,10 +111,10 @@ def test_default_start_is_inside_the_limits_and_holdable() -> None:
 
 @pytest.mark.parametrize("name", LEARNING)
 def test_generic_scenario_learns_at_1khz_with_default_gains(name: str, tmp_path: Path) -> None:
-    """6 trials, no trial fails, and the best cost V is at least 20 % below the first."""
-    result = run(generic(name, trials=6), tmp_path / name, workers=1)
+    """8 trials, no trial fails, and the best cost V is at least 20 % below the first."""
+    result = run(generic(name, trials=8), tmp_path / name, workers=1)
     trials = result.summary["trials"]
-    assert [t["status"] for t in trials] == ["ok"] * 6, [t["reason"] for t in trials]
+    assert [t["status"] for t in trials] == ["ok"] * 8, [t["reason"] for t in trials]
     V = np.array([t["V"] for t in trials])
     assert V.min() < 0.8 * V[0], V
     assert result.setup.controller().gains.rate == 1000.0
