@@ -151,7 +151,7 @@ def test_scaled_adaptation_puts_every_direction_at_the_chosen_rate() -> None:
     rng = np.random.default_rng(123)
     sensitivity = np.zeros(reg.n_base)
     for _ in range(200):
-        q = rng.uniform(np.maximum(arm.lower_limit, -np.pi), np.minimum(arm.upper_limit, np.pi))
+        q = arm.random_configuration(rng)
         v, vr, ar = rng.normal(size=(3, arm.nv))
         Y = reg.slotine_li_base(q, v, vr, ar)
         sensitivity += np.einsum("ki,ki->i", Y, np.linalg.solve(arm.mass_matrix(q), Y)) / 200

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..model.arm import Arm
 from ..symbolic.regressors import Regressors
 
 SAMPLES = 64
@@ -28,30 +29,22 @@ SAMPLES = 64
 
 
 def normalized_adaptation(
-    reg: Regressors,
-    psi_prior: np.ndarray,
-    lower: np.ndarray,
-    upper: np.ndarray,
-    rate: float,
-    seed: int = 0,
+    reg: Regressors, psi_prior: np.ndarray, arm: Arm, rate: float, seed: int = 0
 ) -> np.ndarray:
     """``Γ⁻¹`` as an (r,) diagonal with every adaptation direction at ``ω² ≈ rate``.
 
     Args:
         reg: The arm's regressors.
         psi_prior: Ψ̂₀, whose mass matrix ``M̂₀`` weighs the directions, (r,).
-        lower: Lower joint limits, (n,).
-        upper: Upper joint limits, (n,).
+        arm: The arm, whose joint ranges the states are drawn in.
         rate: γ [1/s²].
         seed: Seed of the sampled states.
     """
-    n = len(lower)
     rng = np.random.default_rng(seed)
-    lo, hi = np.maximum(lower, -np.pi), np.minimum(upper, np.pi)
     sensitivity = np.zeros(reg.n_base)
     for _ in range(SAMPLES):
-        q = rng.uniform(lo, hi)
-        v, vr, ar = rng.normal(size=(3, n))
+        q = arm.random_configuration(rng)
+        v, vr, ar = rng.normal(size=(3, arm.nv))
         Y = reg.slotine_li_base(q, v, vr, ar)
         sensitivity += np.einsum("ki,ki->i", Y, np.linalg.solve(reg.mass_matrix(q, psi_prior), Y))
     sensitivity /= SAMPLES

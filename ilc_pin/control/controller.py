@@ -93,7 +93,7 @@ class AdaptiveImpedanceController:
         self.psi_initial = _base_estimate(self.reg, initial_parameters)
         if g.adaptation is None:
             self.adaptation = normalized_adaptation(
-                self.reg, self.psi_initial, arm.lower_limit, arm.upper_limit, g.adaptation_rate
+                self.reg, self.psi_initial, arm, g.adaptation_rate
             )
         else:
             self.adaptation = _adaptation_vector(g.adaptation, self.r)

@@ -207,11 +207,14 @@ class Arm:
         """Upper joint position limits, shape (n,) [rad] or [m]."""
         return np.array(self.model.upperPositionLimit)
 
+    @property
+    def sampling_range(self) -> tuple[np.ndarray, np.ndarray]:
+        """The joint limits, ±π where wider (an unlimited revolute joint): (lower, upper)."""
+        return np.maximum(self.lower_limit, -np.pi), np.minimum(self.upper_limit, np.pi)
+
     def random_configuration(self, rng: np.random.Generator) -> np.ndarray:
-        """A configuration drawn uniformly within the joint limits (±π where unlimited)."""
-        return rng.uniform(
-            np.maximum(self.lower_limit, -np.pi), np.minimum(self.upper_limit, np.pi)
-        )
+        """A configuration drawn uniformly within :attr:`sampling_range`."""
+        return rng.uniform(*self.sampling_range)
 
     def model_hash(self) -> str:
         """A hash of everything the dynamics and task kinematics depend on, but the inertias."""

@@ -92,7 +92,10 @@ def check_start(arm: Arm, q0: np.ndarray, where: str = "q0") -> None:
 
 def default_start(arm: Arm, candidates: int = 256) -> np.ndarray:
     """A start configuration for ``arm`` chosen as the module docstring says, shape (n,)."""
-    lo, hi = _inner_range(arm)
+    full_lo, full_hi = arm.sampling_range
+    margin = LIMIT_MARGIN * (full_hi - full_lo)
+    lo, hi = full_lo + margin, full_hi - margin
+    span = np.maximum(full_hi - full_lo, 1e-12)
     cloud = lo + _halton(candidates, arm.nv) * (hi - lo)
     middle = 0.5 * (lo + hi)
     zero = np.clip(np.zeros(arm.nv), lo, hi)
@@ -106,23 +109,11 @@ def default_start(arm: Arm, candidates: int = 256) -> np.ndarray:
             continue
         J = arm.task_jacobian(q)[:3]
         sigma = float(np.linalg.svd(J, compute_uv=False)[-1])
-        room = float(np.min(np.minimum(q - arm.lower_limit, arm.upper_limit - q) / _span(arm)))
+        room = float(np.min(np.minimum(q - arm.lower_limit, arm.upper_limit - q) / span))
         score = sigma * (1.0 + room)
         if score > best_score:
             best, best_score = q, score
     return np.array(best)
-
-
-def _span(arm: Arm) -> np.ndarray:
-    lo, hi = np.maximum(arm.lower_limit, -np.pi), np.minimum(arm.upper_limit, np.pi)
-    return np.maximum(hi - lo, 1e-12)
-
-
-def _inner_range(arm: Arm) -> tuple[np.ndarray, np.ndarray]:
-    """The joint ranges (±π where unlimited) shrunk by the margin at both ends."""
-    lo, hi = np.maximum(arm.lower_limit, -np.pi), np.minimum(arm.upper_limit, np.pi)
-    margin = LIMIT_MARGIN * (hi - lo)
-    return lo + margin, hi - margin
 
 
 def _up(arm: Arm) -> np.ndarray:
