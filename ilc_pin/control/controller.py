@@ -24,7 +24,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..arrays import Vector, positive_definite
+from ..arrays import Vector
 from ..errors import IlcPinError, ParameterError
 from ..model.arm import Arm
 from ..symbolic.evaluate import Evaluator
@@ -100,8 +100,7 @@ class AdaptiveImpedanceController:
         self.bound = EstimateBound.around(self.psi_initial, self.adaptation, g.estimate_radius)
         self.estimate_radius = self.bound.radius
         self.damping = Damping(g.K1 is None, g.null_damping is None and arm.is_redundant)
-        K1 = np.zeros((self.m, self.m)) if g.K1 is None else positive_definite(g.K1, self.m, "K1")
-        K_N = 0.0 if g.null_damping is None else g.null_damping
+        K1, K_N = g.explicit_dampings(self.m, self.n)
         rates = (g.posture_gain, g.task_damping, g.null_damping_rate)
         self.gain_vector = gain_vector(impedance, K1, K_N, rates, self.psi_initial, self.n)
         self.tick_function = tick_function(self.reg, self.n, self.m, self.damping)

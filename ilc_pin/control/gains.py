@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..arrays import Matrix, Vector
+from ..arrays import Matrix, Vector, as_matrix, positive_definite
 from ..errors import IlcPinError
 
 
@@ -113,3 +113,13 @@ class ControllerGains:
             K_N = np.asarray(self.null_damping, dtype=float)
             if not np.all(np.isfinite(K_N)) or (K_N.ndim < 2 and np.any(K_N < 0)):
                 raise IlcPinError(f"controller null_damping must be >= 0, got {self.null_damping}")
+
+    def explicit_dampings(self, m: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """The explicit ``K₁`` (m, m) and ``K_N`` (n, n); zeros for one left to the shaped form.
+
+        Raises:
+            IlcPinError: A gain of the wrong shape, or a ``K₁`` not positive definite.
+        """
+        K1 = np.zeros((m, m)) if self.K1 is None else positive_definite(self.K1, m, "K1")
+        K_N = as_matrix(0.0 if self.null_damping is None else self.null_damping, n, "null_damping")
+        return K1, K_N

@@ -59,20 +59,17 @@ def damping_matrices(
     controller: AdaptiveImpedanceController, q: np.ndarray
 ) -> dict[str, np.ndarray]:
     """The joint-space damping the controller applies at ``q``, by gain name."""
-    n, m = controller.n, controller.m
-    reg, g = controller.reg, controller.gains
+    reg, m = controller.reg, controller.m
+    g = controller.gains
+    K1, K_N = g.explicit_dampings(m, controller.n)
     J = reg.task_jacobian(q)
     M0 = reg.mass_matrix(q, controller.psi_initial)
     if controller.damping.task_shaped:
         A = J @ np.linalg.solve(M0, J.T)
         task = g.task_damping * J.T @ np.linalg.solve(A + 1e-9 * np.trace(A) / m * np.eye(m), J)
     else:
-        K1 = controller.gain_vector[4 * m * m : 5 * m * m].reshape(m, m, order="F")
         task = J.T @ K1 @ J
-    if controller.damping.null_shaped:
-        null = g.null_damping_rate * M0
-    else:
-        null = controller.gain_vector[5 * m * m : 5 * m * m + n * n].reshape(n, n, order="F")
+    null = g.null_damping_rate * M0 if controller.damping.null_shaped else K_N
     return {"K1": task, "null_damping": null}
 
 
