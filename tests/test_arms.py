@@ -223,3 +223,14 @@ def test_a_first_build_says_what_it_does_and_happens_once(tmp_path, monkeypatch,
     assert not first.from_cache and again.from_cache
     assert any(m.startswith("built regressors") and str(tmp_path) in m for m in said), said
     assert not caplog.records  # the second time: nothing to say
+
+
+def test_generic_scenario_on_a_planar_arm(tmp_path: Path) -> None:
+    """Two joints: the planar task, the ball a disc in the arm's plane; 8 trials as above."""
+    data = generic_scenario("two_link_planar", gravity=(0.0, -9.81, 0.0), trials=8)
+    assert data["arm"]["task"] == "xy" and len(data["environment"]["center"]) == 2
+    result = run(Scenario.from_dict(data), tmp_path / "planar", workers=1)
+    trials = result.summary["trials"]
+    assert [t["status"] for t in trials] == ["ok"] * 8, [t["reason"] for t in trials]
+    V = np.array([t["V"] for t in trials])
+    assert V.min() < 0.8 * V[0], V

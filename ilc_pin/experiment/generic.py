@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, TaskError
 from ..model.arm import Arm
 from ..model.loading import is_urdf_path
 from ..model.posture import check_start, default_start, reach
@@ -81,12 +81,14 @@ def generic_scenario(
         start = default_start(arm) if q0 is None else np.asarray(q0, dtype=float)
         check_start(arm, start, "q0")
     m = arm.task_dim
+    dims = 2 if arm.task == "xy" else 3  # the task's position coordinates
     forward, lateral = _axes(arm, start)
     length = reach(arm)
-    J = arm.task_jacobian(start)[:3]
+    J = arm.task_jacobian(start)[:dims]
+    d = forward[:dims]
     M = arm.mass_matrix(start)
-    mass = 1.0 / float(forward @ J @ np.linalg.solve(M, J.T) @ forward)  # λ along d
-    available = _pressing_force(arm, start, J, forward)
+    mass = 1.0 / float(d @ J @ np.linalg.solve(M, J.T) @ d)  # λ along d
+    available = _pressing_force(arm, start, J, d)
     stiffness = mass * OMEGA**2  # G_D
     depth = float(np.clip(0.2 * available / stiffness, 0.005 * length, 0.02 * length))
     force = stiffness * depth
@@ -96,7 +98,6 @@ def generic_scenario(
     center = 0.5 * sweep * lateral + behind * forward
     radius = behind + depth
     field_stiffness = 10.0 * stiffness
-    dims = 2 if arm.task == "xy" else 3
     end = np.zeros(m)
     end[:dims] = (sweep * lateral)[:dims]
     arm_table: dict[str, Any] = {
@@ -146,11 +147,17 @@ def _load(
 ) -> Arm:
     """The arm, with ``xyz`` as its task unless given or it has fewer than 3 joints (``xy``)."""
 
-    def with_task(frame: str | None, kind: str) -> Arm:
-        return Arm.load(source, frame, kind, lock=lock, package_dirs=package_dirs, gravity=gravity)
+    def with_task(kind: str) -> Arm:
+        return Arm.load(
+            source, ee_frame, kind, lock=lock, package_dirs=package_dirs, gravity=gravity
+        )
 
-    arm = with_task(ee_frame, task or "xy")
-    return with_task(arm.ee_frame, "xyz") if task is None and arm.nv >= 3 else arm
+    if task is not None:
+        return with_task(task)
+    try:
+        return with_task("xyz")
+    except TaskError:  # a chain of fewer than 3 joints: the planar task
+        return with_task("xy")
 
 
 def _axes(arm: Arm, q0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
