@@ -9,7 +9,12 @@ who catch them apart:
 * :class:`ConfigError`: a scenario or sweep file, or a command-line value;
 * :class:`ResultsError`: a results folder that is not this run's;
 * :class:`BuildError`: the C compiler or the cache of generated code;
-* :class:`ViewerError`: the Meshcat viewer.
+* :class:`ViewerError`: the Meshcat viewer;
+* :class:`InputError`: a value passed to the library of the wrong shape,
+  not finite, or out of range (also a :class:`ValueError`);
+* :class:`StorageError`: a file that could not be written or read (disk
+  full, read-only, permissions), saying what was kept;
+* :class:`WorkerError`: a worker process or a Dask cluster that failed.
 
 Every message says what was wrong, what would have been valid, and how to fix
 it, on one line.
@@ -122,3 +127,15 @@ class BuildError(IlcPinError):
 
 class ViewerError(IlcPinError):
     """The viewer could not be built or written."""
+
+
+class InputError(IlcPinError, ValueError):
+    """A value passed to the library of the wrong shape, not finite, or out of range."""
+
+
+class StorageError(IlcPinError):
+    """A file or folder that could not be written or read: disk full, read-only, permissions."""
+
+
+class WorkerError(IlcPinError):
+    """A worker process died, or a Dask scheduler could not be reached or used."""
