@@ -7,27 +7,48 @@ of the generated code and of CasADi; with a C compiler they are also compiled
 to a shared library beside them. Every file is written under a temporary
 name and renamed into place (:mod:`ilc_pin.atomic`), so concurrent builders
 never see half a file.
+
+The cache holds code that ilc-pin runs, so nothing in it is trusted that
+ilc-pin did not write:
+
+* every file ilc-pin builds is recorded, with its SHA-256, in the folder's
+  ``manifest.json``; a file is loaded only if its hash matches the record.
+  A missing record, a truncated, changed or foreign file is rebuilt with a
+  warning, never loaded (a CasADi file can name an external library, and a
+  shared library runs code when it is loaded);
+* cache folders are created private (``0700``); a cache root or arm folder
+  that other users can write to, or that belongs to another user, is
+  refused in one line;
+* an empty ``ILC_PIN_CACHE`` means "not set": the cache never lands in the
+  working directory by accident.
 """
 
 from __future__ import annotations
 
 import contextlib
 import hashlib
+import json
 import logging
 import os
 import shutil
+import stat
 import subprocess
 import tempfile
 import time
+import warnings
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import TypeVar
 
 import casadi as ca
+from filelock import FileLock, Timeout
 
-from ..atomic import atomic_path
+from ..atomic import write_json
 from ..errors import BuildError
 
-SYMBOLIC_VERSION = "1"
+T = TypeVar("T")
+
+SYMBOLIC_VERSION = "2"
 """Bumped whenever generated functions change, so that old caches are ignored."""
 
 log = logging.getLogger("ilc_pin.build")
@@ -50,44 +71,190 @@ def building(what: str, folder: Path, announce: bool = False, quiet: float = 0.5
 
 
 def default_cache_dir() -> Path:
-    """``$ILC_PIN_CACHE`` if set, else ``$XDG_CACHE_HOME/ilc-pin`` or ``~/.cache/ilc-pin``."""
-    if "ILC_PIN_CACHE" in os.environ:
-        return Path(os.environ["ILC_PIN_CACHE"])
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base) / "ilc-pin"
+    """The cache root: ``$ILC_PIN_CACHE`` if set and not empty, else the user's cache.
+
+    The user's cache is ``$XDG_CACHE_HOME/ilc-pin`` or ``~/.cache/ilc-pin``. A
+    relative path is taken from the working directory at the time of the call
+    and made absolute.
+    """
+    chosen = os.environ.get("ILC_PIN_CACHE", "").strip()
+    if chosen:
+        return Path(chosen).expanduser().absolute()
+    base = os.environ.get("XDG_CACHE_HOME", "").strip()
+    return (Path(base) if base else Path.home() / ".cache").absolute() / "ilc-pin"
+
+
+def private_folder(folder: Path) -> Path:
+    """Create ``folder`` (and missing parents) as ``0700``; refuse one that others can write.
+
+    Raises:
+        BuildError: It cannot be created, is not a folder, belongs to another
+            user, or can be written by the group or by everyone.
+    """
+    hint = "set ILC_PIN_CACHE to a folder of your own"
+    try:
+        folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+        info = folder.lstat()
+    except FileExistsError:
+        raise BuildError(f"the cache path {folder} is a file, not a folder; {hint}") from None
+    except OSError as e:
+        raise BuildError(f"cannot create the cache folder {folder}: {e.strerror}; {hint}") from e
+    if not stat.S_ISDIR(info.st_mode):
+        raise BuildError(f"the cache path {folder} is not a folder; {hint}")
+    if hasattr(os, "getuid") and info.st_uid != os.getuid():
+        raise BuildError(
+            f"the cache folder {folder} belongs to another user (uid {info.st_uid}); code in it "
+            f"would run as you. {hint}"
+        )
+    if info.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        raise BuildError(
+            f"the cache folder {folder} can be written by other users (mode "
+            f"{stat.S_IMODE(info.st_mode):o}), so code in it could be replaced; run "
+            f"chmod 700 {folder} or {hint}"
+        )
+    return folder
 
 
 def cache_folder(structure: str, cache_dir: str | Path | None = None) -> Path:
     """The cache folder of one arm structure (see :func:`~ilc_pin.model.structure.structure_hash`).
+
+    Both the cache root and the arm's folder are private (:func:`private_folder`).
 
     Args:
         structure: The arm's structure hash.
         cache_dir: Cache root; default :func:`default_cache_dir`.
     """
     key = f"ilc-pin-symbolic-{SYMBOLIC_VERSION}|casadi-{ca.CasadiMeta.version()}|{structure}"
-    folder = Path(cache_dir or default_cache_dir()) / hashlib.sha256(key.encode()).hexdigest()[:20]
+    root = private_folder(Path(cache_dir).absolute() if cache_dir else default_cache_dir())
+    return private_folder(root / hashlib.sha256(key.encode()).hexdigest()[:20])
+
+
+MANIFEST = "manifest.json"
+"""The record, in each arm folder, of every file ilc-pin built there and its SHA-256."""
+
+
+def file_hash(path: Path) -> str:
+    """SHA-256 of a file's bytes, in hex."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _manifest(folder: Path) -> dict[str, str]:
     try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise BuildError(f"cannot create the cache folder {folder}: {e}; set ILC_PIN_CACHE") from e
-    return folder
+        data = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return {k: v for k, v in data.items() if isinstance(v, str)} if isinstance(data, dict) else {}
+
+
+@contextlib.contextmanager
+def _manifest_lock(folder: Path) -> Iterator[None]:
+    try:
+        with FileLock(str(folder / ".manifest.lock"), timeout=60):
+            yield
+    except Timeout:
+        raise BuildError(
+            f"the cache folder {folder} stayed locked for 60 s; another ilc-pin may hang there"
+        ) from None
+
+
+@contextlib.contextmanager
+def built_file(path: Path) -> Iterator[Path]:
+    """A temporary path to build ``path`` in; renamed into place and recorded in the manifest.
+
+    The hash is recorded and the file renamed under the folder's lock, so a
+    reader never sees a built file without its record. If the block raises,
+    nothing is left behind.
+    """
+    tmp = Path(tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")[1])
+    try:
+        yield tmp
+        with _manifest_lock(path.parent):
+            manifest = _manifest(path.parent)
+            manifest[path.name] = file_hash(tmp)
+            write_json(path.parent / MANIFEST, manifest)
+            os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def trusted_bytes(path: Path) -> bytes | None:
+    """The bytes of ``path`` if ilc-pin built it and it is unchanged since, else None.
+
+    The file is read once and that copy is hashed, so what the caller loads is
+    exactly what was checked. A file that exists but does not match the
+    manifest is reported with a warning; the caller rebuilds it.
+    """
+    try:
+        data = path.read_bytes()
+    except OSError:
+        return None
+    with _manifest_lock(path.parent):
+        expected = _manifest(path.parent).get(path.name)
+    if expected is not None and hashlib.sha256(data).hexdigest() == expected:
+        return data
+    why = "is not in the cache's manifest" if expected is None else "does not match its hash"
+    warnings.warn(
+        f"cache file {path} {why} (changed, truncated or not written by ilc-pin); "
+        "rebuilding it instead of loading it",
+        stacklevel=3,
+    )
+    return None
+
+
+@contextlib.contextmanager
+def private_copy(path: Path, data: bytes) -> Iterator[Path]:
+    """``data`` written to a fresh private file named like ``path``, removed after the block.
+
+    Loaders open the copy, not the cache file: a change to the cache file
+    after the check (or while a library is mapped) cannot reach them.
+    """
+    with tempfile.TemporaryDirectory(dir=path.parent, prefix=".load-") as tmp:
+        copy = Path(tmp) / path.name
+        copy.write_bytes(data)
+        yield copy
+
+
+def load_trusted(path: Path, load: Callable[[Path], T]) -> T | None:
+    """``load`` applied to a private copy of ``path`` if it is trusted; None otherwise.
+
+    Also None when ``load`` raises ``RuntimeError``, ``OSError``, ``ValueError``
+    or ``KeyError`` (a file this version of CasADi, NumPy or the system loader
+    cannot read).
+    """
+    data = trusted_bytes(path)
+    if data is None:
+        return None
+    try:
+        with private_copy(path, data) as copy:
+            return load(copy)
+    except (RuntimeError, OSError, ValueError, KeyError):
+        return None
 
 
 def save_function(f: ca.Function, path: Path) -> None:
-    """Save ``f`` to ``path`` atomically."""
-    with atomic_path(path) as tmp:
+    """Save ``f`` to ``path`` atomically and record it as built."""
+    with built_file(path) as tmp:
         f.save(str(tmp))
+
+
+def load_function(path: Path) -> ca.Function | None:
+    """The function saved at ``path`` if it is trusted (:func:`trusted_bytes`) and loads."""
+    return load_trusted(path, lambda copy: ca.Function.load(str(copy)))
 
 
 def load_or_build(path: Path, build: Callable[[], ca.Function]) -> tuple[ca.Function, bool]:
     """The function saved at ``path``, or ``build()`` saved there; and whether it was built."""
-    try:
-        return ca.Function.load(str(path)), False
-    except RuntimeError:
-        with building(path.stem.replace("_", " "), path.parent):
-            f = build()
-        save_function(f, path)
-        return f, True
+    f = load_function(path)
+    if f is not None:
+        return f, False
+    with building(path.stem.replace("_", " "), path.parent):
+        f = build()
+    save_function(f, path)
+    return f, True
 
 
 def c_compiler() -> str:
@@ -112,7 +279,7 @@ def compile_library(
     """
     compiler = c_compiler()
     target = folder / f"{name}.so"
-    with tempfile.TemporaryDirectory(dir=folder) as tmp, atomic_path(target) as so:
+    with tempfile.TemporaryDirectory(dir=folder) as tmp, built_file(target) as so:
         gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
         for f in functions:
             gen.add(f)
@@ -125,8 +292,15 @@ def compile_library(
         with building(what, folder, announce=size > 0.5, quiet=0.0):  # a compile: always
             result = subprocess.run(cmd, capture_output=True, text=True)
         if result.returncode != 0:
-            raise BuildError(f"compiling {name} failed: {result.stderr.strip()[:500]}")
+            raise BuildError(f"compiling {name} failed: {compiler_summary(result.stderr)}")
     return target
+
+
+def compiler_summary(stderr: str) -> str:
+    """The first error line of a compiler's output (one line for a message)."""
+    lines = [line.strip() for line in stderr.splitlines() if line.strip()]
+    errors = [line for line in lines if "error" in line.lower()] or lines or ["no output"]
+    return errors[0][:300]
 
 
 def load_compiled(
@@ -134,16 +308,22 @@ def load_compiled(
 ) -> tuple[dict[str, ca.Function], bool]:
     """The compiled versions of ``functions`` and whether they had to be compiled now.
 
-    The shared library ``folder/name.so`` is compiled once and reused after.
+    The shared library ``folder/name.so`` is compiled once and reused after,
+    as long as it is trusted (:func:`trusted_bytes`).
 
     Raises:
         BuildError: It could not be compiled or loaded.
     """
+
+    def external(so: Path) -> dict[str, ca.Function]:
+        return {k: ca.external(f.name(), str(so)) for k, f in functions.items()}
+
     so = folder / f"{name}.so"
-    compiled_now = not so.exists()
-    if compiled_now:
-        compile_library(list(functions.values()), folder, name)
-    try:
-        return {k: ca.external(f.name(), str(so)) for k, f in functions.items()}, compiled_now
-    except RuntimeError as e:
-        raise BuildError(f"could not load the compiled library {so}: {e}") from e
+    loaded = load_trusted(so, external)
+    if loaded is not None:
+        return loaded, False
+    compile_library(list(functions.values()), folder, name)
+    loaded = load_trusted(so, external)
+    if loaded is None:
+        raise BuildError(f"could not load the compiled library {so} just built")
+    return loaded, True

@@ -42,10 +42,18 @@ import numpy as np
 import pinocchio as pin
 import scipy.linalg
 
-from ..atomic import atomic_path
 from ..errors import BuildError, IlcPinError, TaskError
 from ..model.arm import Arm
-from .cache import building, cache_folder, load_compiled, load_or_build, save_function
+from .cache import (
+    building,
+    built_file,
+    cache_folder,
+    load_compiled,
+    load_function,
+    load_or_build,
+    load_trusted,
+    save_function,
+)
 from .evaluate import Evaluator
 from .spatial import SymbolicArm
 
@@ -264,10 +272,12 @@ class Regressors:
         names = [*_FULL, *_KINEMATICS, *(f"{k}_base" for k in _FULL)]
         base_file = folder / "base.npz"
         try:
-            functions = {k: ca.Function.load(str(folder / f"{k}.casadi")) for k in names}
-            with np.load(base_file) as data:
-                base = BaseParameters(*(data[k] for k in _BASE_FIELDS))
-        except (OSError, RuntimeError, KeyError, ValueError):
+            loaded = {k: load_function(folder / f"{k}.casadi") for k in names}
+            base = load_trusted(base_file, _load_base)
+            if base is None or None in loaded.values():
+                raise ValueError("not in the cache")
+            functions = {k: f for k, f in loaded.items() if f is not None}
+        except (OSError, KeyError, ValueError):
             with building(f"the regressors of {arm.name} ({arm.nv} joints)", folder):
                 functions = build_functions(arm.model, arm.ee_frame_id, arm.task)
                 base = sample_base_parameters(
@@ -276,7 +286,7 @@ class Regressors:
                 functions.update(base_functions(functions, base))
             for k, f in functions.items():
                 save_function(f, folder / f"{k}.casadi")
-            with atomic_path(base_file) as tmp, open(tmp, "wb") as out:
+            with built_file(base_file) as tmp, open(tmp, "wb") as out:
                 np.savez(out, **{k: getattr(base, k) for k in _BASE_FIELDS})
             built = True
         symbolic = dict(functions)
@@ -406,6 +416,11 @@ class Regressors:
     def task_jacobian_dot(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Symbolic-path ``J̇(q, q̇)``, shape (m, n)."""
         return self._call("task_jacobian_dot", q, v)
+
+
+def _load_base(path: Path) -> BaseParameters:
+    with np.load(path, allow_pickle=False) as data:
+        return BaseParameters(*(data[k] for k in _BASE_FIELDS))
 
 
 def regressors(arm: Arm, backend: str = "auto", cache_dir: str | Path | None = None) -> Regressors:
