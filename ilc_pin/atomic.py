@@ -10,11 +10,14 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+from .errors import StorageError
 
 
 @contextlib.contextmanager
@@ -28,8 +31,14 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
 
     If the block raises, the temporary file is removed and ``path`` is left
     as it was.
+
+    Raises:
+        StorageError: ``path`` is a folder.
+        OSError: The file could not be written (full, read-only, permissions).
     """
     path = Path(path)
+    if path.is_dir():
+        raise StorageError(f"{path} is a folder; give the name of a file to write")
     fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
     tmp = Path(name)
@@ -48,6 +57,17 @@ def write_text(path: str | Path, text: str) -> Path:
     return Path(path)
 
 
+def strict(data: Any) -> Any:
+    """``data`` with every float that is not finite replaced by None (JSON has no NaN or inf)."""
+    if isinstance(data, dict):
+        return {k: strict(v) for k, v in data.items()}
+    if isinstance(data, (list, tuple)):
+        return [strict(v) for v in data]
+    if isinstance(data, float) and not math.isfinite(data):
+        return None
+    return data
+
+
 def write_json(path: str | Path, data: Any) -> Path:
-    """Write ``data`` as indented JSON atomically."""
-    return write_text(path, json.dumps(data, indent=2))
+    """Write ``data`` as indented, strict JSON atomically (a non-finite number is ``null``)."""
+    return write_text(path, json.dumps(strict(data), indent=2, allow_nan=False))

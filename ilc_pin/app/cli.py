@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import contextlib
 import logging
+import os
+import re
 import sys
 import time
 import warnings
@@ -76,16 +78,22 @@ def _progress(total: int):
 
 
 def _default_folder(name: str) -> Path:
-    folder = Path("results") / name
+    """``results/<name>``, or ``results/<name>-2``, ... : the first that does not exist yet.
+
+    The name is reduced to one plain path component, so the folder is always
+    inside ``results/``.
+    """
+    plain = re.sub(r"[^\w.\- ]+", "-", name).strip(" .-") or "run"
+    folder = Path("results") / plain
     k = 2
-    while (folder / "summary.json").exists():
-        folder = Path("results") / f"{name}-{k}"
+    while folder.exists():
+        folder = Path("results") / f"{plain}-{k}"
         k += 1
     return folder
 
 
 def _run(args: argparse.Namespace) -> int:
-    from ..experiment.results import read_summary
+    from ..experiment.results import check_folder, claim_folder, read_summary
     from ..experiment.run import run
     from ..experiment.scenario import Scenario
     from ..experiment.setup import build
@@ -103,12 +111,14 @@ def _run(args: argparse.Namespace) -> int:
         f"scenario {scenario.name}: {scenario.learning.learner} learner, "
         f"{trials} trials on the {scenario.learning.plant} plant → {folder}"
     )
+    check_folder(folder, resume=bool(args.resume))
     setup = build(scenario)  # a bad scenario is one error line, before any progress bar
-    bar, on_trial = _progress(trials)
-    with contextlib.ExitStack() as stack:
-        if args.view:
-            on_trial = _live_view(stack, setup, trials, on_trial)
-        try:
+    with claim_folder(folder, resume=bool(args.resume)):  # held until the figures are written
+        with contextlib.ExitStack() as stack:
+            bar, on_trial = _progress(trials)
+            stack.callback(bar.close)
+            if args.view:
+                on_trial = _live_view(stack, setup, trials, on_trial)
             result = run(
                 scenario,
                 folder,
@@ -117,9 +127,7 @@ def _run(args: argparse.Namespace) -> int:
                 setup=setup,
                 workers=args.workers,
             )
-        finally:
-            bar.close()
-    write_outputs(result, viewer=not args.no_viewer_html)
+        write_outputs(result, viewer=not args.no_viewer_html)
     print(
         f"{'trial':>5}  {'status':<8} {'V':>10} {'tracking':>10} {'force':>10} {'saturated':>9}  θ"
     )
@@ -437,6 +445,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         with warnings.catch_warnings():
             warnings.showwarning = _show_warning
+            warnings.filterwarnings("ignore", category=DeprecationWarning)  # libraries' own
             return int(args.handler(args))
     except KeyboardInterrupt:
         if args.debug:
@@ -445,10 +454,24 @@ def main(argv: Sequence[str] | None = None) -> int:
             "ilc-pin: interrupted (finished trials are kept; --resume continues)", file=sys.stderr
         )
         return 130
+    except BrokenPipeError:  # the reader left (e.g. `ilc-pin scenarios | head -1`): quietly
+        with contextlib.suppress(OSError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141  # 128 + SIGPIPE, like any other Unix tool whose reader left
     except IlcPinError as e:
         if args.debug:
             raise
         print(f"ilc-pin: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:  # the world, not ilc-pin: a full disk, a read-only folder, permissions
+        if args.debug:
+            raise
+        where = f" {e.filename}" if e.filename else ""
+        print(
+            f"ilc-pin: error: cannot read or write{where}: {e.strerror or e}; free space or fix "
+            "the permissions (finished trials are kept; --resume continues a run)",
+            file=sys.stderr,
+        )
         return 2
     except Exception as e:  # noqa: BLE001 - a bug of ours: one line, the traceback on --debug
         if args.debug:

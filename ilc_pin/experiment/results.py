@@ -8,26 +8,42 @@ Results folder::
 (the app layer adds figures and ``viewer.html``). The summary is rewritten
 atomically after every trial, so a killed run keeps every finished trial.
 A folder written in another results format is refused rather than misread.
+
+A results folder owns its contents:
+
+* a run starts only in a new or empty folder (:func:`claim_folder`), writes
+  its ``summary.json`` before the first trial, and holds the folder's lock
+  (``.ilc-pin.lock``) while it writes, so a second run into the same folder
+  is refused instead of interleaving its trials;
+* the summary carries the SHA-256 of its configuration and of every trial
+  file; readers and ``--resume`` check both (:func:`verify_folder`) and
+  refuse a folder whose summary was edited or whose trial files were
+  changed. A trial file the summary does not list is not read;
+* ``summary.json`` is strict JSON: a number that is not finite is ``null``.
 """
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import json
 import platform
+from collections.abc import Iterator
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 import pinocchio as pin
+from filelock import FileLock, Timeout
 
 from ..atomic import write_json
-from ..errors import ResultsError
+from ..errors import ResultsError, StorageError
 from ..learning.outcome import TrialOutcome, best_index
 from ..sim.rollout import Rollout
 from ..version import __version__
 from .scenario import Scenario
 
-RESULTS_FORMAT = 2
+RESULTS_FORMAT = 3
 """Version of the results folder layout, bumped whenever an older reader would misread it."""
 
 
@@ -47,17 +63,159 @@ def trial_path(folder: Path, index: int) -> Path:
     return folder / "trials" / f"{index:03d}.npz"
 
 
-def load_results(folder: str | Path) -> tuple[Scenario, dict, list[Rollout]]:
-    """Read a results folder: its scenario, ``summary.json`` and every saved trial.
+def config_hash(config: dict) -> str:
+    """SHA-256 of a scenario's configuration, as canonical JSON (sorted keys)."""
+    text = json.dumps(config, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def file_hash(path: Path) -> str:
+    """SHA-256 of a file's bytes, in hex."""
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+LOCK = ".ilc-pin.lock"
+"""The lock file a run holds in its results folder while it writes."""
+
+_held: dict[Path, FileLock] = {}
+
+
+@contextlib.contextmanager
+def claim_folder(folder: str | Path, resume: bool = False) -> Iterator[Path]:
+    """Hold ``folder`` for one run: created or checked, then locked until the block ends.
+
+    Without ``resume`` the folder must be new or empty; with it, it must hold
+    a run. Claiming a folder this process already holds is a no-op, so the
+    command line can hold a folder across :func:`~ilc_pin.experiment.run.run`
+    and the figures written after it. A folder created here that is still
+    empty at the end (the run was refused) is removed.
 
     Raises:
-        ResultsError: The folder holds no run of this version.
+        ResultsError: ``folder`` is a file, holds files of no run or of
+            another run, or is being written by another process.
+        StorageError: It cannot be created (permissions, read-only, full).
+    """
+    folder = Path(folder).absolute()
+    if folder in _held:
+        yield folder
+        return
+    check_folder(folder, resume)
+    created = not folder.exists()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        lock = FileLock(str(folder / LOCK), timeout=0)
+        lock.acquire()
+    except Timeout:
+        raise ResultsError(
+            f"{folder} is being written by another ilc-pin run; wait for it to finish, or "
+            "choose another --out folder"
+        ) from None
+    except OSError as e:
+        raise StorageError(
+            f"cannot write into {folder}: {e.strerror}; choose another --out folder"
+        ) from e
+    _held[folder] = lock
+    try:
+        check_folder(folder, resume)  # again, now that no other run can start here
+        yield folder
+    finally:
+        del _held[folder]
+        lock.release()
+        with contextlib.suppress(OSError):
+            if created and [p.name for p in folder.iterdir()] == [LOCK]:  # refused: leave nothing
+                (folder / LOCK).unlink()
+                folder.rmdir()
+
+
+def check_folder(folder: str | Path, resume: bool = False) -> None:
+    """Refuse a folder a run cannot claim (see :func:`claim_folder`), without writing anything."""
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise ResultsError(f"{folder} is a file, not a folder; choose a folder for the results")
+    has_summary = (folder / "summary.json").is_file()
+    if resume:
+        if not has_summary:
+            raise ResultsError(f"{folder}: nothing to resume (no summary.json)")
+        return
+    if has_summary:
+        raise ResultsError(
+            f"{folder} already holds a run; use --resume {folder} to continue it or choose "
+            "another --out folder"
+        )
+    try:
+        foreign = sorted(p.name for p in folder.iterdir() if p.name != LOCK)
+    except FileNotFoundError:
+        return
+    except OSError as e:
+        raise StorageError(f"cannot read {folder}: {e.strerror}; choose another --out") from e
+    if foreign:
+        shown = ", ".join(foreign[:5]) + (", ..." if len(foreign) > 5 else "")
+        raise ResultsError(
+            f"{folder} is not empty and holds no ilc-pin run ({shown}); a run writes only "
+            "into a new or empty folder: choose another --out folder"
+        )
+
+
+def verify_folder(folder: str | Path, summary: dict) -> None:
+    """Check that a summary and its folder's trial files belong together.
+
+    Raises:
+        ResultsError: The summary's configuration no longer matches its hash
+            (the summary was edited), a trial it lists is missing or changed,
+            or it lists more trials than its configuration allows.
+    """
+    folder = Path(folder)
+    config = summary.get("config")
+    if not isinstance(config, dict) or summary.get("config_sha256") != config_hash(config):
+        raise ResultsError(
+            f"{folder}/summary.json was changed after the run wrote it (its configuration no "
+            "longer matches the hash recorded with it); rerun the scenario into a new folder"
+        )
+    rows = summary.get("trials")
+    budget = config.get("learning", {}).get("trials")
+    if not isinstance(rows, list) or (isinstance(budget, int) and len(rows) > budget):
+        raise ResultsError(
+            f"{folder}/summary.json lists {len(rows) if isinstance(rows, list) else 'no'} "
+            f"trials for a budget of {budget}; rerun the scenario into a new folder"
+        )
+    for i, row in enumerate(rows):
+        expected = row.get("file_sha256") if isinstance(row, dict) else None
+        path = trial_path(folder, i)
+        if not isinstance(expected, str):
+            raise ResultsError(
+                f"{folder}/summary.json records no hash for trial {i + 1}, so {path.name} cannot "
+                "be checked; rerun the scenario into a new folder"
+            )
+        try:
+            found = file_hash(path)
+        except OSError:
+            found = None
+        if found != expected:
+            what = "is missing" if found is None else "was changed after the run wrote it"
+            raise ResultsError(
+                f"{path} {what} (it does not match the hash in summary.json); the folder's "
+                "trials and summary do not belong together: rerun into a new folder"
+            )
+
+
+def load_trials(folder: str | Path, summary: dict) -> list[Rollout]:
+    """The trials a verified summary lists, in order (files it does not list are not read)."""
+    folder = Path(folder)
+    return [Rollout.load(trial_path(folder, i)) for i in range(len(summary["trials"]))]
+
+
+def load_results(folder: str | Path) -> tuple[Scenario, dict, list[Rollout]]:
+    """Read a results folder: its scenario, ``summary.json`` and every trial it lists.
+
+    Raises:
+        ResultsError: The folder holds no run of this version, or its summary
+            and trial files do not belong together (:func:`verify_folder`).
     """
     folder = Path(folder)
     summary = read_summary(folder)
+    verify_folder(folder, summary)
     scenario = Scenario.from_dict(summary["config"])
-    rollouts = [Rollout.load(p) for p in sorted((folder / "trials").glob("*.npz"))]
-    return scenario, summary, rollouts
+    return scenario, summary, load_trials(folder, summary)
 
 
 def read_summary(folder: str | Path) -> dict:
@@ -72,7 +230,9 @@ def read_summary(folder: str | Path) -> dict:
             f"{folder}: not a results folder (no summary.json); make one with ilc-pin run"
         )
     try:
-        summary = json.loads(path.read_text())
+        summary = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as e:
+        raise StorageError(f"cannot read {path}: {e.strerror}") from e
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise ResultsError(f"{path}: not a readable summary ({e}); rerun into a new folder") from e
     found = summary.get("format") if isinstance(summary, dict) else None
@@ -86,26 +246,48 @@ def read_summary(folder: str | Path) -> dict:
     return summary
 
 
+def _finite(value: float | None) -> float | None:
+    """``value`` as a float, or None when it is missing or not finite (strict JSON)."""
+    return float(value) if value is not None and np.isfinite(value) else None
+
+
 def write_summary(
-    path: Path, scenario: Scenario, outcomes: list[TrialOutcome], finished: bool = False
+    path: Path,
+    scenario: Scenario,
+    outcomes: list[TrialOutcome],
+    finished: bool = False,
+    files: list[str | None] | None = None,
 ) -> dict:
-    """Write ``summary.json`` for the trials so far; returns it."""
+    """Write ``summary.json`` for the trials so far; returns it.
+
+    Args:
+        path: The summary's path.
+        scenario: The run's scenario.
+        outcomes: Every trial so far.
+        finished: The run has used its budget or stopped.
+        files: SHA-256 of each trial's file (None for a trial without one).
+
+    Raises:
+        StorageError: It could not be written (the previous summary is kept).
+    """
     values = [o.value for o in outcomes]
+    files = files if files is not None else [None] * len(outcomes)
     trials = []
     for i, o in enumerate(outcomes):
         so_far = best_index(values[: i + 1])
         trials.append(
             {
                 "trial": i,
-                "theta": [float(v) for v in o.theta],
+                "theta": [_finite(v) for v in o.theta],
                 "status": o.rollout.status if o.rollout is not None else "failed",
                 "reason": o.rollout.reason if o.rollout is not None else "",
                 "saturated_samples": int(o.rollout.saturated.sum()) if o.rollout else 0,
                 "sensor_faults": int(o.rollout.sensor_fault.sum()) if o.rollout else 0,
-                "V": o.value if o.feasible else None,
-                "tracking": o.cost.tracking if o.cost else None,
-                "force": o.cost.force if o.cost else None,
-                "best_V_so_far": values[so_far] if so_far is not None else None,
+                "V": _finite(o.value) if o.feasible else None,
+                "tracking": _finite(o.cost.tracking) if o.cost else None,
+                "force": _finite(o.cost.force) if o.cost else None,
+                "best_V_so_far": _finite(values[so_far]) if so_far is not None else None,
+                "file_sha256": files[i],
             }
         )
     best = best_index(values)
@@ -113,13 +295,21 @@ def write_summary(
         "format": RESULTS_FORMAT,
         "scenario": scenario.name,
         "config": scenario.data,
+        "config_sha256": config_hash(scenario.data),
         "versions": versions(),
         "finished": finished,
         "trials_used": len(outcomes),
         "trials": trials,
         "best": None
         if best is None
-        else {"trial": best, "theta": trials[best]["theta"], "V": outcomes[best].value},
+        else {"trial": best, "theta": trials[best]["theta"], "V": _finite(outcomes[best].value)},
     }
-    write_json(path, summary)
+    try:
+        write_json(path, summary)
+    except OSError as e:
+        raise StorageError(
+            f"could not write {path}: {e.strerror}; it still holds the trials before this "
+            f"one. Free space or fix permissions, then continue with ilc-pin run --resume "
+            f"{path.parent}"
+        ) from e
     return summary

@@ -18,11 +18,20 @@ from pathlib import Path
 import numpy as np
 
 from ..control.stability import check_sampled_stability
-from ..errors import ConfigError, ResultsError
+from ..errors import ConfigError, ResultsError, StorageError
 from ..learning.loop import learn
 from ..learning.outcome import LearningHistory, TrialOutcome
 from ..sim.rollout import Rollout
-from .results import read_summary, trial_path, write_summary
+from .results import (
+    check_folder,
+    claim_folder,
+    file_hash,
+    load_trials,
+    read_summary,
+    trial_path,
+    verify_folder,
+    write_summary,
+)
 from .scenario import Scenario
 from .setup import Setup, build
 from .trials import TrialPool, TrialRunner, make_learner
@@ -81,30 +90,46 @@ def run(
     if workers is not None and workers < 1:
         raise ConfigError(f"workers must be at least 1, got {workers}")
     folder = Path(folder)
+    check_folder(folder, resume)  # refused before the build's time is spent
+    setup = setup or build(scenario)
+    runner = TrialRunner(setup, scenario.learning.plant)
+    if runner.controller is not None:  # before anything is written: a short margin is one line
+        check_sampled_stability(runner.controller, setup.true_arm, setup.q0)
+    with claim_folder(folder, resume):
+        return _run(scenario, folder, resume, on_trial, setup, runner, workers)
+
+
+def _run(
+    scenario: Scenario,
+    folder: Path,
+    resume: bool,
+    on_trial: Callable[[int, TrialOutcome], None] | None,
+    setup: Setup,
+    runner: TrialRunner,
+    workers: int | None,
+) -> RunResult:
+    """:func:`run` in a folder it holds."""
     summary_path = folder / "summary.json"
-    done: list[Path] = []
+    replay: list[Rollout] = []
+    files: list[str | None] = []
     if resume:
-        if not summary_path.is_file():
-            raise ResultsError(f"{folder}: nothing to resume (no summary.json)")
-        if read_summary(folder)["config"] != scenario.data:
+        summary = read_summary(folder)
+        verify_folder(folder, summary)
+        if summary["config"] != scenario.data:
             raise ResultsError(
                 f"{folder} was made with another configuration; resume it with the same "
                 "scenario and options, or choose a new --out folder"
             )
-        done = sorted((folder / "trials").glob("*.npz"))
-    elif summary_path.exists():
-        raise ResultsError(
-            f"{folder} already holds a run; use --resume {folder} to continue it or choose "
-            "another --out folder"
-        )
-    setup = setup or build(scenario)
+        replay = load_trials(folder, summary)
+        files = [row["file_sha256"] for row in summary["trials"]]
     options = scenario.learning
-    runner = TrialRunner(setup, options.plant)
-    if runner.controller is not None:  # before anything is written: a short margin is one line
-        check_sampled_stability(runner.controller, setup.true_arm, setup.q0)
-    (folder / "trials").mkdir(parents=True, exist_ok=True)
+    try:
+        (folder / "trials").mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise StorageError(f"cannot write into {folder}: {e.strerror}; choose another --out") from e
+    if not resume:  # the folder is this run's from now on
+        write_summary(summary_path, scenario, [])
     learner = make_learner(setup)
-    replay = [Rollout.load(p) for p in done]
     outcomes: list[TrialOutcome] = []
     pool: TrialPool | None = None
     slowest = 0.0
@@ -135,10 +160,10 @@ def run(
         clock = time.perf_counter()
         for outcome in runner.batch(fresh, start, pool):
             assert outcome.rollout is not None
-            outcome.rollout.save(trial_path(folder, len(outcomes)))
+            files[len(outcomes) :] = [_save_trial(outcome.rollout, folder, len(outcomes))]
             outcomes.append(outcome)
             results.append(outcome)
-            write_summary(summary_path, scenario, outcomes)
+            write_summary(summary_path, scenario, outcomes, files=files)
         if len(fresh):
             slowest = max(slowest, (time.perf_counter() - clock) / len(fresh))
         runner.continue_after(start, results)
@@ -149,5 +174,23 @@ def run(
     finally:
         if pool is not None:
             pool.close()
-    summary = write_summary(summary_path, scenario, outcomes, finished=True)
+    summary = write_summary(summary_path, scenario, outcomes, finished=True, files=files)
     return RunResult(folder, history, summary, setup)
+
+
+def _save_trial(rollout: Rollout, folder: Path, index: int) -> str:
+    """Save trial ``index``; returns its file's SHA-256 for the summary.
+
+    Raises:
+        StorageError: It could not be written; the trials before it are kept.
+    """
+    path = trial_path(folder, index)
+    try:
+        rollout.save(path)
+        return file_hash(path)
+    except OSError as e:
+        raise StorageError(
+            f"could not write {path}: {e.strerror}; the {index} trials before it are kept in "
+            f"{folder}. Free space or fix permissions, then continue with ilc-pin run "
+            f"--resume {folder}"
+        ) from e
