@@ -433,7 +433,11 @@ def test_sigkill_at_random_moments_keeps_every_finished_trial(tmp_path: Path) ->
     subprocess.run(command, check=True, capture_output=True, timeout=600)
     a = json.loads((whole / "summary.json").read_text())
     b = json.loads((broken / "summary.json").read_text())
-    assert b["finished"] and a["trials"] == b["trials"] and a["best"] == b["best"]
+
+    def rows(summary: dict) -> list[dict]:  # a zip file records when it was written: no hashes
+        return [{k: v for k, v in r.items() if k != "file_sha256"} for r in summary["trials"]]
+
+    assert b["finished"] and rows(a) == rows(b) and a["best"] == b["best"]
 
 
 # ------------------------------------------------------------ robustness

@@ -93,7 +93,7 @@ def _default_folder(name: str) -> Path:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from ..experiment.results import check_folder, claim_folder, read_summary
+    from ..experiment.results import check_folder, claim_folder, read_summary, verify_folder
     from ..experiment.run import run
     from ..experiment.scenario import Scenario
     from ..experiment.setup import build
@@ -101,6 +101,7 @@ def _run(args: argparse.Namespace) -> int:
 
     if args.resume:
         summary = read_summary(args.resume)
+        verify_folder(args.resume, summary)  # before any progress bar
         scenario = Scenario.from_dict(summary["config"])
         folder = Path(args.resume)
     else:

@@ -123,12 +123,12 @@ def _run(
         replay = load_trials(folder, summary)
         files = [row["file_sha256"] for row in summary["trials"]]
     options = scenario.learning
+    if not resume:  # the folder is this run's from now on, before anything else is in it
+        write_summary(summary_path, scenario, [])
     try:
-        (folder / "trials").mkdir(parents=True, exist_ok=True)
+        (folder / "trials").mkdir(exist_ok=True)
     except OSError as e:
         raise StorageError(f"cannot write into {folder}: {e.strerror}; choose another --out") from e
-    if not resume:  # the folder is this run's from now on
-        write_summary(summary_path, scenario, [])
     learner = make_learner(setup)
     outcomes: list[TrialOutcome] = []
     pool: TrialPool | None = None

@@ -1,0 +1,328 @@
+"""Fault injection on results folders: nothing lost, nothing mixed, one line for every fault.
+
+Disk full (a small tmpfs where the machine allows one, and a patched writer
+everywhere), SIGKILL in the middle of writing the summary, concurrent
+writers, foreign and edited folders. Each test is a row of
+``docs/reliability.md``.
+"""
+
+from __future__ import annotations
+
+import errno
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from ilc_pin.app.cli import _default_folder, main
+from ilc_pin.errors import ResultsError, StorageError
+from ilc_pin.experiment.results import claim_folder, load_results, verify_folder
+from ilc_pin.experiment.run import run
+from ilc_pin.experiment.scenario import Scenario
+from ilc_pin.sim.rollout import Rollout
+
+TRIALS = 4
+
+
+def _scenario(trials: int = TRIALS) -> Scenario:
+    return Scenario.load("paper-s1-ks100").with_overrides(**{"learning.trials": trials})
+
+
+def _config(tmp_path: Path, trials: int = TRIALS) -> Path:
+    path = tmp_path / "scenario.toml"
+    data = _scenario(trials).data
+    top = [f"{k} = {json.dumps(v)}" for k, v in data.items() if not isinstance(v, dict)]
+    tables = [
+        "\n".join([f"[{k}]", *(f"{key} = {json.dumps(x)}" for key, x in v.items())])
+        for k, v in data.items()
+        if isinstance(v, dict)
+    ]
+    path.write_text("\n".join(top + tables) + "\n")
+    return path
+
+
+def _one_line(capsys, argv: list[str], *fragments: str) -> str:
+    assert main(argv) == 2
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    notes = [line for line in lines[:-1] if not line.startswith("ilc-pin: built")]
+    err = lines[-1]  # first-build notes of a fresh cache may come before it
+    assert err.startswith("ilc-pin: error: ") and not notes, lines
+    for fragment in fragments:
+        assert fragment in err, err
+    return err
+
+
+def _rows(summary: dict) -> list[dict]:
+    """The trial table without the files' hashes (a zip file records when it was written)."""
+    return [{k: v for k, v in row.items() if k != "file_sha256"} for row in summary["trials"]]
+
+
+def _strict(path: Path) -> dict:
+    def refuse(name: str) -> None:
+        raise AssertionError(f"{path} holds {name}, which is not JSON")
+
+    return json.loads(path.read_text(), parse_constant=refuse)
+
+
+@pytest.fixture(scope="module")
+def unbroken(tmp_path_factory) -> dict:
+    """The summary of an uninterrupted run, to compare interrupted ones against."""
+    folder = tmp_path_factory.mktemp("unbroken") / "run"
+    return run(_scenario(), folder, workers=1).summary
+
+
+# --------------------------------------------------------------- ownership
+
+
+def test_a_folder_that_is_not_a_results_folder_is_never_written(tmp_path: Path, capsys) -> None:
+    folder = tmp_path / "mine"
+    (folder / "trials").mkdir(parents=True)
+    precious = {"notes.txt": b"do not lose me", "trials/000.npz": b"my own data"}
+    for name, data in precious.items():
+        (folder / name).write_bytes(data)
+    stamps = {name: (folder / name).stat().st_mtime_ns for name in precious}
+    _one_line(
+        capsys,
+        ["run", "--config", str(_config(tmp_path)), "--out", str(folder)],
+        "is not empty and holds no ilc-pin run",
+        "notes.txt",
+    )
+    for name, data in precious.items():
+        assert (folder / name).read_bytes() == data
+        assert (folder / name).stat().st_mtime_ns == stamps[name]
+    assert sorted(p.name for p in folder.iterdir()) == ["notes.txt", "trials"]
+
+
+def test_out_that_is_a_file_is_one_line(tmp_path: Path, capsys) -> None:
+    target = tmp_path / "file"
+    target.write_text("x")
+    _one_line(
+        capsys, ["run", "--config", str(_config(tmp_path)), "--out", str(target)], "is a file"
+    )
+    assert target.read_text() == "x"
+
+
+def test_a_refused_run_leaves_no_folder(tmp_path: Path, capsys) -> None:
+    folder = tmp_path / "new"
+    _one_line(
+        capsys,
+        [
+            "run",
+            "--config",
+            str(_config(tmp_path)),
+            "--out",
+            str(folder),
+            "--set",
+            "impedance.C_D=0.1",
+        ],
+    )
+    assert not folder.exists()
+
+
+def test_default_folders_stay_inside_results(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    for name in ("../../etc/evil", "/abs/path", "..", "a/b\\c", "\x00x", ".hidden"):
+        folder = _default_folder(name)
+        assert folder.parent == Path("results") and folder.name not in ("", ".", ".."), name
+        assert "/" not in folder.name and "\\" not in folder.name and "\x00" not in folder.name
+
+
+def test_stray_and_changed_trial_files(tmp_path: Path) -> None:
+    folder = tmp_path / "run"
+    result = run(_scenario(2), folder, workers=1)
+    shutil.copy(folder / "trials" / "000.npz", folder / "trials" / "005.npz")  # a stray
+    _, summary, rollouts = load_results(folder)
+    assert len(rollouts) == 2 == len(summary["trials"])  # the stray is not read
+    assert [r.meta["theta"] for r in rollouts] == [r.meta["theta"] for r in result.rollouts]
+    shutil.copy(folder / "trials" / "000.npz", folder / "trials" / "001.npz")  # a changed one
+    with pytest.raises(ResultsError, match=r"001.npz was changed after the run wrote it"):
+        load_results(folder)
+    (folder / "trials" / "001.npz").unlink()
+    with pytest.raises(ResultsError, match=r"001.npz is missing"):
+        load_results(folder)
+
+
+@pytest.mark.parametrize(
+    "edit",
+    [
+        lambda s: s["config"]["environment"].update(stiffness=500.0),
+        lambda s: s["config"]["learning"].update(trials=40),
+        lambda s: s.pop("config_sha256"),
+        lambda s: s["trials"].extend(s["trials"] * 5),
+    ],
+    ids=["stiffness", "more-trials", "no-hash", "rows-beyond-the-budget"],
+)
+def test_resume_of_an_edited_summary_is_refused(tmp_path: Path, capsys, edit) -> None:
+    folder = tmp_path / "run"
+    run(_scenario(3), folder, workers=1)
+    summary = json.loads((folder / "summary.json").read_text())
+    summary["finished"] = False
+    summary["trials"] = summary["trials"][:2]
+    edit(summary)
+    (folder / "summary.json").write_text(json.dumps(summary))
+    before = sorted(p.name for p in (folder / "trials").iterdir())
+    err = _one_line(capsys, ["run", "--resume", str(folder)])
+    assert "summary.json" in err and ("was changed" in err or "budget" in err), err
+    assert sorted(p.name for p in (folder / "trials").iterdir()) == before
+
+
+# ------------------------------------------------------------- concurrency
+
+
+def test_a_held_folder_is_refused_to_another_process(tmp_path: Path) -> None:
+    folder = tmp_path / "busy"
+    with claim_folder(folder):
+        done = subprocess.run(
+            [sys.executable, "-m", "ilc_pin", "run", "--config", str(_config(tmp_path))]
+            + ["--out", str(folder), "--no-viewer-html"],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
+    assert done.returncode == 2
+    assert done.stderr.strip().count("\n") == 0
+    assert "is being written by another ilc-pin run" in done.stderr
+    assert not folder.exists()  # the refused run wrote nothing; the holder created nothing
+
+
+def test_two_runs_into_one_folder_at_once_never_interleave(tmp_path: Path, unbroken) -> None:
+    folder = tmp_path / "shared"
+    command = [sys.executable, "-m", "ilc_pin", "run", "--config", str(_config(tmp_path))]
+    command += ["--out", str(folder), "--no-viewer-html"]
+    runs = [subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)]
+    runs.append(
+        subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    )
+    outputs = [p.communicate(timeout=600) for p in runs]
+    codes = sorted(p.returncode for p in runs)
+    assert codes == [0, 2], outputs
+    refused = next(err for p, (_, err) in zip(runs, outputs, strict=True) if p.returncode == 2)
+    assert "being written by another ilc-pin run" in refused or "already holds a run" in refused
+    summary = _strict(folder / "summary.json")
+    verify_folder(folder, summary)
+    assert _rows(summary) == _rows(unbroken) and summary["finished"]
+
+
+# ------------------------------------------------------------- disk full
+
+
+def test_disk_full_keeps_the_finished_trials_and_resume_completes(
+    tmp_path: Path, monkeypatch, unbroken
+) -> None:
+    folder = tmp_path / "run"
+    real_save = Rollout.save
+    calls = {"n": 0}
+
+    def full_disk(self: Rollout, path):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+        return real_save(self, path)
+
+    monkeypatch.setattr(Rollout, "save", full_disk)
+    with pytest.raises(StorageError) as error:
+        run(_scenario(), folder, workers=1)
+    message = str(error.value)
+    assert "No space left on device" in message and "the 2 trials before it are kept" in message
+    assert f"--resume {folder}" in message and "\n" not in message
+    kept = _strict(folder / "summary.json")
+    assert kept["trials_used"] == 2 and _rows(kept) == _rows(unbroken)[:2]
+    monkeypatch.setattr(Rollout, "save", real_save)
+    resumed = run(_scenario(), folder, resume=True, workers=1).summary
+    assert _rows(resumed) == _rows(unbroken) and resumed["best"] == unbroken["best"]
+
+
+def test_a_full_filesystem_is_one_line_and_loses_nothing(tmp_path: Path, unbroken) -> None:
+    """A real full disk: a tmpfs too small for the whole run (needs root to mount)."""
+    mount = tmp_path / "small"
+    mount.mkdir()
+    reference = run(_scenario(1), tmp_path / "reference", workers=1).folder
+    trial_size = (reference / "trials" / "000.npz").stat().st_size
+    size = int(2.5 * trial_size) + 16 * 1024
+    if (
+        os.geteuid() != 0
+        or subprocess.run(
+            ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(mount)], capture_output=True
+        ).returncode
+    ):
+        pytest.skip("cannot mount a tmpfs here")
+    try:
+        folder = mount / "run"
+        done = subprocess.run(
+            [sys.executable, "-m", "ilc_pin", "run", "--config", str(_config(tmp_path))]
+            + ["--out", str(folder), "--no-viewer-html"],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
+        assert done.returncode == 2, done.stderr
+        line = done.stderr.strip().splitlines()[-1]
+        assert line.startswith("ilc-pin: error: ") and "No space left on device" in line, line
+        summary = _strict(folder / "summary.json")
+        verify_folder(folder, summary)
+        kept = summary["trials_used"]
+        assert 0 <= kept < TRIALS and _rows(summary) == _rows(unbroken)[:kept]
+        assert not [p for p in folder.rglob("*.tmp")]  # nothing half-written left behind
+    finally:
+        subprocess.run(["umount", str(mount)], check=False)
+
+
+# ---------------------------------------------------------------- SIGKILL
+
+
+def test_sigkill_while_the_summary_is_being_written(tmp_path: Path, unbroken) -> None:
+    """The process dies between writing a new summary and renaming it into place."""
+    folder = tmp_path / "run"
+    marker = tmp_path / "in-the-middle"
+    script = f"""
+import os, sys, time
+from pathlib import Path
+import ilc_pin.atomic as atomic
+real = os.replace
+def slow(src, dst):
+    if str(dst).endswith("summary.json") and "trial\\": 1" in Path(src).read_text():
+        Path({str(marker)!r}).write_text("now")
+        time.sleep(60)
+    real(src, dst)
+atomic.os.replace = slow
+from ilc_pin.app.cli import main
+sys.exit(main(["run", "--config", {str(_config(tmp_path))!r}, "--out", {str(folder)!r},
+               "--no-viewer-html"]))
+"""
+    process = subprocess.Popen([sys.executable, "-c", script])
+    deadline = time.monotonic() + 300
+    while not marker.exists() and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert marker.exists(), "the run never reached its second summary"
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait(timeout=60)
+    kept = _strict(folder / "summary.json")  # the previous summary, whole
+    assert kept["trials_used"] == 1
+    assert main(["run", "--resume", str(folder), "--no-viewer-html"]) == 0
+    final = _strict(folder / "summary.json")
+    assert _rows(final) == _rows(unbroken) and final["best"] == unbroken["best"]
+
+
+# ------------------------------------------------------------------ writes
+
+
+def test_view_html_into_a_folder_is_one_line_and_leaves_nothing(tmp_path: Path, capsys) -> None:
+    folder = tmp_path / "run"
+    run(_scenario(1), folder, workers=1)
+    target = tmp_path / "pages"
+    target.mkdir()
+    _one_line(capsys, ["view", str(folder), "--html", str(target)], "is a folder")
+    assert list(target.iterdir()) == [] and not list(tmp_path.glob(".*.tmp"))
+
+
+def test_summaries_are_strict_json_when_numbers_are_not_finite(tmp_path: Path) -> None:
+    from ilc_pin.atomic import write_json
+
+    path = write_json(tmp_path / "s.json", {"V": float("nan"), "x": [1.0, float("inf")]})
+    assert _strict(path) == {"V": None, "x": [1.0, None]}
