@@ -326,3 +326,37 @@ def test_summaries_are_strict_json_when_numbers_are_not_finite(tmp_path: Path) -
 
     path = write_json(tmp_path / "s.json", {"V": float("nan"), "x": [1.0, float("inf")]})
     assert _strict(path) == {"V": None, "x": [1.0, None]}
+
+
+def test_view_html_into_a_missing_folder_is_one_line(tmp_path: Path, capsys) -> None:
+    folder = tmp_path / "run"
+    run(_scenario(1), folder, workers=1)
+    _one_line(
+        capsys,
+        ["view", str(folder), "--html", str(tmp_path / "no" / "such" / "page.html")],
+        "cannot read or write",
+        "No such file or directory",
+    )
+
+
+# ----------------------------------------------------------- command line
+
+
+def test_a_reader_that_leaves_early_is_a_quiet_exit() -> None:
+    done = subprocess.run(
+        f"{sys.executable} -m ilc_pin scenarios | head -1",
+        shell=True,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        executable="/bin/bash",
+    )
+    assert len(done.stdout.splitlines()) == 1 and done.stderr == ""
+    # `true` has left long before ilc-pin has started: every write meets a closed pipe
+    closed = subprocess.run(
+        ["/bin/bash", "-c", f"set -o pipefail; {sys.executable} -m ilc_pin scenarios | true"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert closed.returncode == 141 and closed.stderr == ""  # 128 + SIGPIPE, like any Unix tool
