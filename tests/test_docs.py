@@ -55,3 +55,17 @@ def test_examples_run_in_short_mode(tmp_path: Path) -> None:
     assert np.isfinite(panda["main"](trials=2, out=str(tmp_path / "panda")))
     own = runpy.run_path(str(examples / "your_own_arm.py"))
     assert own["main"](trials=3) < 1.0
+
+
+def test_every_test_the_reliability_table_names_exists() -> None:
+    """Each row of docs/reliability.md names tests; each must be a test that runs."""
+    text = (ROOT / "docs" / "reliability.md").read_text()
+    named = set(re.findall(r"`(?:(test_\w+\.py)::)?(test_\w+)(?:\[[^\]]*\])?`", text))
+    assert len(named) > 40
+    sources = {p.name: p.read_text() for p in (ROOT / "tests").glob("test_*.py")}
+    missing = []
+    for file, test in sorted(named):
+        candidates = [sources[file]] if file in sources else list(sources.values())
+        if not any(re.search(rf"^def {test}\(", src, flags=re.M) for src in candidates):
+            missing.append(f"{file}::{test}" if file else test)
+    assert not missing, missing
