@@ -212,9 +212,11 @@ def test_two_runs_into_one_folder_at_once_never_interleave(tmp_path: Path, unbro
 # ------------------------------------------------------------- disk full
 
 
+@pytest.mark.parametrize("code", [errno.ENOSPC, errno.EROFS, errno.EACCES, errno.EDQUOT])
 def test_disk_full_keeps_the_finished_trials_and_resume_completes(
-    tmp_path: Path, monkeypatch, unbroken
+    tmp_path: Path, monkeypatch, unbroken, code: int
 ) -> None:
+    """A write that fails as a full disk, a read-only filesystem, a permission or a quota would."""
     folder = tmp_path / "run"
     real_save = Rollout.save
     calls = {"n": 0}
@@ -222,14 +224,14 @@ def test_disk_full_keeps_the_finished_trials_and_resume_completes(
     def full_disk(self: Rollout, path):
         calls["n"] += 1
         if calls["n"] == 3:
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+            raise OSError(code, os.strerror(code), str(path))
         return real_save(self, path)
 
     monkeypatch.setattr(Rollout, "save", full_disk)
     with pytest.raises(StorageError) as error:
         run(_scenario(), folder, workers=1)
     message = str(error.value)
-    assert "No space left on device" in message and "the 2 trials before it are kept" in message
+    assert os.strerror(code) in message and "the 2 trials before it are kept" in message
     assert f"--resume {folder}" in message and "\n" not in message
     kept = _strict(folder / "summary.json")
     assert kept["trials_used"] == 2 and _rows(kept) == _rows(unbroken)[:2]
