@@ -8,6 +8,7 @@ writers, foreign and edited folders. Each test is a row of
 
 from __future__ import annotations
 
+import copy
 import errno
 import json
 import os
@@ -19,10 +20,12 @@ import time
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from ilc_pin.app.cli import _default_folder, main
-from ilc_pin.errors import ResultsError, StorageError
-from ilc_pin.experiment.results import claim_folder, load_results, verify_folder
+from ilc_pin.errors import IlcPinError, ResultsError, StorageError
+from ilc_pin.experiment.results import claim_folder, load_results, summary_hash, verify_folder
 from ilc_pin.experiment.run import run
 from ilc_pin.experiment.scenario import Scenario
 from ilc_pin.sim.rollout import Rollout
@@ -153,10 +156,12 @@ def test_stray_and_changed_trial_files(tmp_path: Path) -> None:
     [
         lambda s: s["config"]["environment"].update(stiffness=500.0),
         lambda s: s["config"]["learning"].update(trials=40),
-        lambda s: s.pop("config_sha256"),
+        lambda s: s.pop("summary_sha256"),
         lambda s: s["trials"].extend(s["trials"] * 5),
+        lambda s: s["trials"][0].update(V=1e-9),
+        lambda s: s.update(best="trial 1"),
     ],
-    ids=["stiffness", "more-trials", "no-hash", "rows-beyond-the-budget"],
+    ids=["stiffness", "more-trials", "no-hash", "rows-beyond-the-budget", "a-better-V", "shape"],
 )
 def test_resume_of_an_edited_summary_is_refused(tmp_path: Path, capsys, edit) -> None:
     folder = tmp_path / "run"
@@ -168,7 +173,7 @@ def test_resume_of_an_edited_summary_is_refused(tmp_path: Path, capsys, edit) ->
     (folder / "summary.json").write_text(json.dumps(summary))
     before = sorted(p.name for p in (folder / "trials").iterdir())
     err = _one_line(capsys, ["run", "--resume", str(folder)])
-    assert "summary.json" in err and ("was changed" in err or "budget" in err), err
+    assert "summary.json" in err and ("was changed" in err or "not a summary ilc-pin wrote" in err)
     assert sorted(p.name for p in (folder / "trials").iterdir()) == before
 
 
@@ -362,3 +367,61 @@ def test_a_reader_that_leaves_early_is_a_quiet_exit() -> None:
         timeout=120,
     )
     assert closed.returncode == 141 and closed.stderr == ""  # 128 + SIGPIPE, like any Unix tool
+
+
+# ------------------------------------------------------------------- fuzz
+
+_JSON = st.recursive(
+    st.none() | st.booleans() | st.integers(-(2**70), 2**70) | st.floats() | st.text(max_size=8),
+    lambda inner: (
+        st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=5), inner, max_size=3)
+    ),
+    max_leaves=6,
+)
+
+
+@pytest.fixture(scope="module")
+def finished_folder(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("fuzz") / "run"
+    run(_scenario(2), folder, workers=1)
+    return folder
+
+
+def _paths(data, prefix=()):
+    yield prefix
+    if isinstance(data, dict):
+        for k, v in data.items():
+            yield from _paths(v, (*prefix, k))
+    elif isinstance(data, list):
+        for i, v in enumerate(data):
+            yield from _paths(v, (*prefix, i))
+
+
+@settings(
+    max_examples=150, derandomize=True, deadline=None, suppress_health_check=list(HealthCheck)
+)
+@given(data=st.data())
+def test_fuzzed_summaries_are_read_or_refused_in_one_line(finished_folder: Path, data) -> None:
+    """Any value anywhere in a summary, its hash recomputed as a forger would: read or refused."""
+    original = json.loads((finished_folder / "summary.json").read_text())
+    summary = copy.deepcopy(original)
+    for _ in range(data.draw(st.integers(1, 3))):
+        paths = [p for p in _paths(summary) if p]
+        path = data.draw(st.sampled_from(paths))
+        parent = summary
+        for key in path[:-1]:
+            parent = parent[key]
+        if data.draw(st.booleans()):
+            parent[path[-1]] = data.draw(_JSON)
+        elif isinstance(parent, dict):
+            del parent[path[-1]]
+    if isinstance(summary, dict) and data.draw(st.booleans()):
+        summary["summary_sha256"] = summary_hash(summary)
+    folder = finished_folder.parent / "fuzzed"
+    shutil.rmtree(folder, ignore_errors=True)
+    shutil.copytree(finished_folder, folder)
+    (folder / "summary.json").write_text(json.dumps(summary))
+    try:
+        load_results(folder)
+    except IlcPinError as e:
+        assert "\n" not in str(e)

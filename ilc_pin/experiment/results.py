@@ -15,7 +15,7 @@ A results folder owns its contents:
   its ``summary.json`` before the first trial, and holds the folder's lock
   (``.ilc-pin.lock``) while it writes, so a second run into the same folder
   is refused instead of interleaving its trials;
-* the summary carries the SHA-256 of its configuration and of every trial
+* the summary carries the SHA-256 of its own content and of every trial
   file; readers and ``--resume`` check both (:func:`verify_folder`) and
   refuse a folder whose summary was edited or whose trial files were
   changed. A trial file the summary does not list is not read;
@@ -36,7 +36,7 @@ import numpy as np
 import pinocchio as pin
 from filelock import FileLock, Timeout
 
-from ..atomic import write_json
+from ..atomic import strict, write_json
 from ..errors import ResultsError, StorageError
 from ..learning.outcome import TrialOutcome, best_index
 from ..sim.rollout import Rollout
@@ -63,9 +63,10 @@ def trial_path(folder: Path, index: int) -> Path:
     return folder / "trials" / f"{index:03d}.npz"
 
 
-def config_hash(config: dict) -> str:
-    """SHA-256 of a scenario's configuration, as canonical JSON (sorted keys)."""
-    text = json.dumps(config, sort_keys=True, separators=(",", ":"))
+def summary_hash(summary: dict) -> str:
+    """SHA-256 of a summary's content (every key but the hash itself), as canonical JSON."""
+    content = {k: v for k, v in summary.items() if k != "summary_sha256"}
+    text = json.dumps(content, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -160,37 +161,36 @@ def verify_folder(folder: str | Path, summary: dict) -> None:
     """Check that a summary and its folder's trial files belong together.
 
     Raises:
-        ResultsError: The summary's configuration no longer matches its hash
-            (the summary was edited), a trial it lists is missing or changed,
-            or it lists more trials than its configuration allows.
+        ResultsError: The summary no longer matches its hash (it was edited),
+            lists more trials than its configuration allows, or a trial it
+            lists is missing or changed.
     """
     folder = Path(folder)
-    config = summary.get("config")
-    if not isinstance(config, dict) or summary.get("config_sha256") != config_hash(config):
+    if summary.get("summary_sha256") != summary_hash(summary):
         raise ResultsError(
-            f"{folder}/summary.json was changed after the run wrote it (its configuration no "
-            "longer matches the hash recorded with it); rerun the scenario into a new folder"
+            f"{folder}/summary.json was changed after the run wrote it (it no longer matches "
+            "the hash recorded in it); rerun the scenario into a new folder"
         )
-    rows = summary.get("trials")
-    budget = config.get("learning", {}).get("trials")
-    if not isinstance(rows, list) or (isinstance(budget, int) and len(rows) > budget):
+    rows = summary["trials"]
+    learning = summary["config"].get("learning")
+    budget = learning.get("trials") if isinstance(learning, dict) else None
+    if isinstance(budget, int) and len(rows) > budget:
         raise ResultsError(
-            f"{folder}/summary.json lists {len(rows) if isinstance(rows, list) else 'no'} "
-            f"trials for a budget of {budget}; rerun the scenario into a new folder"
+            f"{folder}/summary.json lists {len(rows)} trials for a budget of {budget}; rerun "
+            "the scenario into a new folder"
         )
     for i, row in enumerate(rows):
-        expected = row.get("file_sha256") if isinstance(row, dict) else None
         path = trial_path(folder, i)
-        if not isinstance(expected, str):
+        if row["file_sha256"] is None:
             raise ResultsError(
                 f"{folder}/summary.json records no hash for trial {i + 1}, so {path.name} cannot "
                 "be checked; rerun the scenario into a new folder"
             )
         try:
-            found = file_hash(path)
+            found: str | None = file_hash(path)
         except OSError:
             found = None
-        if found != expected:
+        if found != row["file_sha256"]:
             what = "is missing" if found is None else "was changed after the run wrote it"
             raise ResultsError(
                 f"{path} {what} (it does not match the hash in summary.json); the folder's "
@@ -235,15 +235,80 @@ def read_summary(folder: str | Path) -> dict:
         raise StorageError(f"cannot read {path}: {e.strerror}") from e
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise ResultsError(f"{path}: not a readable summary ({e}); rerun into a new folder") from e
+    except RecursionError:
+        raise ResultsError(f"{path}: not a readable summary (nested too deeply)") from None
     found = summary.get("format") if isinstance(summary, dict) else None
     if found != RESULTS_FORMAT:
-        made_by = summary.get("versions", {}).get("ilc_pin", "?") if found is not None else "?"
+        made = summary.get("versions") if isinstance(summary, dict) else None
+        made_by = made.get("ilc_pin", "?") if isinstance(made, dict) else "?"
         raise ResultsError(
-            f"{folder} was written in results format {found} (ilc-pin {made_by}); this "
+            f"{folder} was written in results format {found!r} (ilc-pin {made_by!r}); this "
             f"ilc-pin {__version__} reads format {RESULTS_FORMAT} only. Rerun the scenario "
             "into a new folder: its trials cannot be read safely"
         )
+    problem = _shape_problem(summary)
+    if problem:
+        raise ResultsError(
+            f"{path}: not a summary ilc-pin wrote ({problem}); rerun the scenario into a new folder"
+        )
     return summary
+
+
+_NUMBER = (int, float, type(None))
+_TOP = {
+    "scenario": (str,),
+    "config": (dict,),
+    "summary_sha256": (str,),
+    "finished": (bool,),
+    "trials_used": (int,),
+    "trials": (list,),
+    "best": (dict, type(None)),
+}
+_ROW = {
+    "trial": (int,),
+    "theta": (list,),
+    "status": (str,),
+    "reason": (str,),
+    "saturated_samples": (int,),
+    "sensor_faults": (int,),
+    "V": _NUMBER,
+    "tracking": _NUMBER,
+    "force": _NUMBER,
+    "best_V_so_far": _NUMBER,
+    "file_sha256": (str, type(None)),
+}
+
+
+def _shape_problem(summary: dict) -> str:
+    """What is wrong with the structure of a summary, or "" (its readers then cannot fail)."""
+
+    def wrong(table: dict, where: str, shape: dict) -> str:
+        for key, types in shape.items():
+            if key not in table:
+                return f"{where}no {key!r}"
+            if not isinstance(table[key], types) or (
+                types[0] is not bool and isinstance(table.get(key), bool)
+            ):
+                return f"{where}{key!r} is {type(table.get(key)).__name__}"
+        return ""
+
+    problem = wrong(summary, "", _TOP)
+    if problem:
+        return problem
+    for i, row in enumerate(summary["trials"]):
+        if not isinstance(row, dict):
+            return f"trial {i + 1} is not a table"
+        problem = wrong(row, f"trial {i + 1}: ", _ROW)
+        if problem:
+            return problem
+        if row["trial"] != i or not all(isinstance(v, _NUMBER) for v in row["theta"]):
+            return f"trial {i + 1}: its index or θ"
+    best = summary["best"]
+    if best is not None and not (
+        isinstance(best.get("trial"), int) and 0 <= best["trial"] < len(summary["trials"])
+    ):
+        return "'best' names no trial of the run"
+    return ""
 
 
 def _finite(value: float | None) -> float | None:
@@ -291,11 +356,10 @@ def write_summary(
             }
         )
     best = best_index(values)
-    summary = {
+    summary: dict = {
         "format": RESULTS_FORMAT,
         "scenario": scenario.name,
         "config": scenario.data,
-        "config_sha256": config_hash(scenario.data),
         "versions": versions(),
         "finished": finished,
         "trials_used": len(outcomes),
@@ -304,6 +368,8 @@ def write_summary(
         if best is None
         else {"trial": best, "theta": trials[best]["theta"], "V": _finite(outcomes[best].value)},
     }
+    summary = strict(summary)  # as it reads back, so that its hash does
+    summary["summary_sha256"] = summary_hash(summary)
     try:
         write_json(path, summary)
     except OSError as e:
