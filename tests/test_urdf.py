@@ -2,16 +2,35 @@
 
 from __future__ import annotations
 
+import codecs
+import copy
+import errno
+import os
+import re
+import time
 import warnings
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import TEST_URDF
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import ilc_pin
+from ilc_pin.app.cli import main
 from ilc_pin.experiment.scenario import Scenario
+from ilc_pin.model.loading import (
+    build_model,
+    first_error,
+    is_urdf_path,
+    shipped_urdf,
+    urdfdom_errors,
+)
 from ilc_pin.model.posture import check_start, default_start, reach, singular_manipulability
+from ilc_pin.model.urdf import UrdfFacts
 
 INERTIAL = (
     '<inertial><origin xyz="0 0 {c}"/><mass value="{m}"/>'
@@ -230,3 +249,536 @@ def test_reach_and_the_singular_threshold_scale_with_the_arm(tmp_path: Path) -> 
     planar = ilc_pin.Arm.from_robot("two_link_planar", "ee", "xy")
     assert reach(planar) == pytest.approx(0.5 + 0.4)  # the paper's l₁ + l₂
     assert singular_manipulability(planar) == pytest.approx(1e-4 * 0.9**2)
+
+
+# ------------------------------------------------------- hostile URDF files
+
+
+def into_j3(element: str, **edits) -> str:
+    """The test arm with ``element`` added inside joint ``j3``."""
+    text = arm_urdf(**edits)
+    at = text.index("</joint>", text.index('<joint name="j3"'))
+    return text[:at] + element + text[at:]
+
+
+def line_with(text: str, needle: str, occurrence: int = 1) -> int:
+    """The line of the ``occurrence``-th ``needle`` in ``text``."""
+    at = -1
+    for _ in range(occurrence):
+        at = text.index(needle, at + 1)
+    return text.count("\n", 0, at) + 1
+
+
+LIMIT = 'lower="{lo}" upper="{hi}" effort="{e}" velocity="{v}"'
+FIXED_X = '<link name="x"/><joint name="j4" type="fixed">{ends}</joint>'
+NO_J3_LIMIT = arm_urdf().replace(
+    '<axis xyz="0 1 0"/><limit lower="-2" upper="2" effort="50" velocity="2"/></joint>\n'
+    '  <joint name="tool_joint"',
+    '<axis xyz="0 1 0"/></joint>\n  <joint name="tool_joint"',
+)
+HOSTILE = {
+    # limits
+    "limit not a number": (
+        arm_urdf(limit=LIMIT.format(lo=-2, hi="two", e=50, v=2)),
+        ["the upper limit of joint 'j1' is 'two', not a finite number", "such as 0.5"],
+    ),
+    "limit NaN": (arm_urdf(limit=LIMIT.format(lo="nan", hi=2, e=50, v=2)), ["'nan', not a finite"]),
+    "limit 1e400": (arm_urdf(limit=LIMIT.format(lo=-2, hi="1e400", e=50, v=2)), ["'1e400'"]),
+    "limit 1_0": (arm_urdf(limit=LIMIT.format(lo=-2, hi="1_0", e=50, v=2)), ["'1_0'"]),
+    "negative effort": (
+        arm_urdf(limit=LIMIT.format(lo=-2, hi=2, e=-5, v=2)),
+        ["joint 'j1' has a negative effort limit (-5): it must be >= 0"],
+    ),
+    "negative velocity": (
+        arm_urdf(limit=LIMIT.format(lo=-2, hi=2, e=5, v=-1)),
+        ["joint 'j1' has a negative velocity limit (-1)"],
+    ),
+    "revolute without limit": (
+        NO_J3_LIMIT,
+        ["joint 'j3' is revolute but has no <limit>", 'type="continuous"'],
+    ),
+    # the tree
+    "parent is child": (
+        arm_urdf(extra=FIXED_X.format(ends='<parent link="x"/><child link="x"/>')),
+        ["joint 'j4' has link 'x' as both parent and child"],
+    ),
+    "missing parent link": (
+        arm_urdf(extra=FIXED_X.format(ends='<parent link="l33"/><child link="x"/>')),
+        ["joint 'j4' has parent link 'l33', which is not a <link>; did you mean 'l3'?"],
+    ),
+    "no parent element": (
+        arm_urdf(extra=FIXED_X.format(ends='<child link="x"/>')),
+        ["joint 'j4' has no <parent link=", "name the parent link"],
+    ),
+    "duplicate link": (
+        arm_urdf(extra='<link name="l2"/>'),
+        ["two links are named 'l2' (lines 2 and 13)", "rename one"],
+    ),
+    "duplicate joint": (
+        arm_urdf(extra=FIXED_X.format(ends='<parent link="l3"/><child link="x"/>')).replace(
+            'name="j4"', 'name="j2"'
+        ),
+        ["two joints are named 'j2'"],
+    ),
+    "several roots": (
+        arm_urdf(extra='<link name="stray"/>'),
+        ["several links have no parent joint ('base', then 'stray')", "connect 'stray'"],
+    ),
+    "no links": ('<robot name="r"><joint name="j" type="fixed"/></robot>', ["has no <link>"]),
+    # axes and origins
+    "axis NaN": (arm_urdf(axis="0 nan 0"), ["the axis of joint 'j2' is '0 nan 0'", "3 finite"]),
+    "axis of 2 numbers": (arm_urdf(axis="0 1"), ["the axis of joint 'j2' is '0 1'"]),
+    "axis of 4 numbers": (arm_urdf(axis="0 1 0 0"), ["the axis of joint 'j2' is '0 1 0 0'"]),
+    "axis of words": (arm_urdf(axis="y"), ["the axis of joint 'j2' is 'y'"]),
+    "axis 1e-300": (arm_urdf(axis="1e-300 0 0"), ["joint 'j2' has axis '1e-300 0 0'", "not all 0"]),
+    "axis without xyz": (
+        arm_urdf().replace('<axis xyz="0 1 0"/>', "<axis/>", 1),
+        ["joint 'j2' has an <axis> without xyz, which URDF readers take as a zero axis"],
+    ),
+    "origin of 2 numbers": (
+        arm_urdf().replace('<origin xyz="0 0 0.3"/>', '<origin xyz="0 0.3"/>', 1),
+        ["the origin xyz of joint 'j2' is '0 0.3': it must be 3 finite numbers"],
+    ),
+    "origin rpy of words": (
+        arm_urdf().replace('<origin xyz="0 0 0.3"/>', '<origin xyz="0 0 0.3" rpy="0 a 0"/>', 1),
+        ["the origin rpy of joint 'j2' is '0 a 0'"],
+    ),
+    "inertial origin NaN": (
+        arm_urdf().replace('<origin xyz="0 0 0.15"/>', '<origin xyz="0 0 nan"/>', 1),
+        ["the origin xyz of the <inertial> of link 'l1' is '0 0 nan'"],
+    ),
+    # masses and inertias
+    "mass 1e400": (arm_urdf(mass="1e400"), ["the mass of link 'l2' is '1e400', not a finite"]),
+    "mass empty": (arm_urdf(mass=""), ["the mass of link 'l2' is ''"]),
+    "mass inf": (arm_urdf(mass="inf"), ["the mass of link 'l2' is 'inf'"]),
+    "inertia of words": (
+        arm_urdf().replace('ixx="0.02"', 'ixx="much"', 1),
+        ["ixx of link 'l1' is 'much', not a finite number"],
+    ),
+    "inertia NaN": (arm_urdf().replace('iyz="0"', 'iyz="NaN"', 1), ["iyz of link 'l1' is 'NaN'"]),
+    "inertia inf": (arm_urdf().replace('izz="0.004"', 'izz="-inf"', 1), ["izz of link 'l1'"]),
+    "inertia entry missing": (
+        arm_urdf().replace(' izz="0.004"', "", 1),
+        ["the <inertia> of link 'l1' has no izz"],
+    ),
+    "inertial without mass": (
+        arm_urdf().replace('<mass value="2"/>', "", 1),
+        ["the <inertial> of link 'l1' has no <mass value="],
+    ),
+    "inertial without inertia": (
+        arm_urdf().replace(
+            '<inertia ixx="0.02" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="0.004"/>', ""
+        ),
+        ["the <inertial> of link 'l1' has no <inertia>"],
+    ),
+    # types and names
+    "unknown joint type": (
+        arm_urdf().replace('name="j3" type="revolute"', 'name="j3" type="weird"'),
+        ["joint 'j3' has type 'weird'; valid types: revolute, continuous, prismatic, fixed"],
+    ),
+    "joint without type": (
+        arm_urdf().replace('name="j3" type="revolute"', 'name="j3"'),
+        ["joint 'j3' has no type; valid types"],
+    ),
+    "link without name": (arm_urdf(extra="<link/>"), ["a <link> has no name"]),
+    "joint without name": (
+        arm_urdf(extra=FIXED_X.format(ends='<parent link="l3"/><child link="x"/>')).replace(
+            ' name="j4"', ""
+        ),
+        ["a <joint> has no name"],
+    ),
+    # what urdfdom checks in a joint
+    "mimic multiplier": (
+        into_j3('<mimic joint="j2" multiplier="twice"/>'),
+        ["multiplier in the <mimic> of joint 'j3' is 'twice'"],
+    ),
+    "mimic without joint": (into_j3("<mimic/>"), ["the <mimic> of joint 'j3' needs joint="]),
+    "dynamics NaN": (into_j3('<dynamics damping="nan"/>'), ["damping in the <dynamics> of"]),
+    "negative friction": (into_j3('<dynamics friction="-1"/>'), ["negative friction (-1)"]),
+    "empty dynamics": (into_j3("<dynamics/>"), ["needs damping or friction"]),
+    "safety controller": (
+        into_j3('<safety_controller k_velocity="fast"/>'),
+        ["k_velocity in the <safety_controller> of joint 'j3' is 'fast'"],
+    ),
+}
+
+
+@pytest.mark.parametrize("case", HOSTILE)
+def test_each_hostile_urdf_is_one_line_naming_file_line_and_element(
+    tmp_path: Path, case: str
+) -> None:
+    text, fragments = HOSTILE[case]
+    message = refusal(tmp_path, text, ilc_pin.URDFError)
+    for fragment in fragments:
+        assert fragment in message, message
+    if case != "no links":  # the whole file is wrong there
+        assert message.startswith(f"{tmp_path / 'arm.urdf'}:"), message
+        assert str(message.split(":")[1]).isdigit(), message  # the line of the element
+
+
+def test_the_line_is_that_of_the_element_whatever_the_attribute_order(tmp_path: Path) -> None:
+    text = arm_urdf(axis="0 0 0").replace(
+        '<joint name="j2" type="revolute">', '<joint type="revolute"\n    name="j2">'
+    )
+    with pytest.raises(ilc_pin.URDFError) as info:
+        ilc_pin.Arm.from_urdf(write(tmp_path, text))
+    assert info.value.line == line_with(text, '<axis xyz="0 0 0"/>')
+    text = arm_urdf(extra='<link name="l2"/>')
+    with pytest.raises(ilc_pin.URDFError) as info:
+        ilc_pin.Arm.from_urdf(write(tmp_path, text))
+    assert info.value.line == line_with(text, '<link name="l2"', occurrence=2)  # the second
+
+
+def test_an_unphysical_inertia_names_the_link_and_only_if_it_moves_and_matters(
+    tmp_path: Path,
+) -> None:
+    """Not positive semi-definite, or the triangle inequality broken: the link is named.
+
+    A link fixed to the base does not move with the arm, and a placeholder of
+    1e-9 kg·m² fixed to the tip (as Sawyer's right_hand) changes nothing: both load.
+    """
+    cases = {
+        'ixy="0.5"': "its inertia tensor is not positive semi-definite",
+        'izz="0.1"': "break the triangle inequality (the largest, 0.1, exceeds",
+    }
+    for edit, expected in cases.items():
+        key = edit.split("=")[0]
+        text = re.sub(rf'{key}="[^"]*"', edit, arm_urdf(), count=1)  # link l1's
+        message = refusal(tmp_path, text, ilc_pin.ParameterError)  # l1 is the body: refused
+        assert "joint 'j1'" in message and "link 'l1'" in message and expected in message
+        line = line_with(text, '<joint name="j1"')
+        assert f"arm.urdf:{line}:" in message
+    fixed_to_base = (
+        '<link name="stand"><inertial><mass value="5"/><inertia ixx="1" ixy="0" ixz="0" '
+        'iyy="1" iyz="0" izz="9"/></inertial></link><joint name="stand_joint" type="fixed">'
+        '<parent link="base"/><child link="stand"/></joint>'
+    )
+    placeholder = (
+        '<link name="sensor"><inertial><mass value="0.01"/><inertia ixx="0" ixy="0" ixz="0" '
+        'iyy="0" iyz="0" izz="1e-9"/></inertial></link><joint name="sensor_joint" '
+        'type="fixed"><parent link="l3"/><child link="sensor"/></joint>'
+    )
+    for extra in (fixed_to_base, placeholder):
+        assert ilc_pin.Arm.from_urdf(write(tmp_path, arm_urdf(extra=extra)), "tool").nv == 3
+
+
+def test_zero_mass_loads_unless_the_mass_matrix_becomes_singular(tmp_path: Path) -> None:
+    """A massless link in the middle is carried by the links after it; at the tip it is not."""
+    assert ilc_pin.Arm.from_urdf(write(tmp_path, arm_urdf(mass="0")), "tool").nv == 3
+    massless_tip = arm_urdf().replace(
+        '<mass value="1"/><inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.002"/>',
+        '<mass value="0"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>',
+    )
+    message = refusal(tmp_path, massless_tip, ilc_pin.ParameterError, ee_frame="tool")
+    assert "joint 'j3' moves no inertia" in message and "lock=['j3']" in message
+    line = line_with(massless_tip, '<joint name="j3"')
+    assert f"arm.urdf:{line}:" in message
+    prismatic = arm_urdf(mass="0").replace(
+        'name="j3" type="revolute"', 'name="j3" type="prismatic"'
+    )
+    prismatic = prismatic.replace('<mass value="1"/>', '<mass value="0"/>')
+    assert "joint 'j3' moves no inertia" in refusal(tmp_path, prismatic, ilc_pin.ParameterError)
+    coaxial = arm_urdf(mass="0").replace(
+        'ixx="0.02" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="0.004"',
+        'ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"',
+        2,
+    )
+    coaxial = coaxial.replace(
+        '<origin xyz="0 0 0.3"/><axis xyz="0 1 0"/><limit',
+        '<origin xyz="0 0 0"/><axis xyz="0 1 0"/><limit',
+        2,
+    )
+    message = refusal(tmp_path, coaxial, ilc_pin.ParameterError, ee_frame="tool")
+    assert "joints 'j2' and 'j3' move the same inertia" in message and "singular" in message
+
+
+def test_joint_types_the_chain_cannot_drive_are_refused_off_the_chain_locked(
+    tmp_path: Path,
+) -> None:
+    for kind, dof in (("planar", 3), ("floating", 6)):
+        text = arm_urdf().replace('name="j3" type="revolute"', f'name="j3" type="{kind}"')
+        message = refusal(tmp_path, text, ilc_pin.UnsupportedJoint, ee_frame="tool")
+        assert f"joint 'j3' on the chain to the end effector is a {kind} joint ({dof} DoF)" in (
+            message
+        )
+        assert "lock=['j3']" in message and message.startswith(f"{tmp_path / 'arm.urdf'}:")
+    ball = (
+        '<link name="ball"><inertial><mass value="0.1"/><inertia ixx="1e-4" ixy="0" ixz="0" '
+        'iyy="1e-4" iyz="0" izz="1e-4"/></inertial></link><joint name="ball_joint" '
+        'type="floating"><parent link="base"/><child link="ball"/></joint>'
+    )
+    arm = ilc_pin.Arm.from_urdf(write(tmp_path, arm_urdf(extra=ball)), "tool")
+    assert arm.nv == 3 and "ball_joint" in arm.locked_joints
+
+
+def test_a_mimic_joint_on_the_chain_names_the_file_and_can_be_locked(tmp_path: Path) -> None:
+    path = write(tmp_path, into_j3('<mimic joint="j2" multiplier="-1"/>'))
+    with pytest.raises(ilc_pin.URDFError) as info:
+        ilc_pin.Arm.from_urdf(path, "tool")
+    message = str(info.value)
+    assert message.startswith(f"{path}:") and "\n" not in message
+    assert "joint 'j3' on the chain to 'tool' mimics joint 'j2'" in message
+    assert "lock=['j3']" in message
+    arm = ilc_pin.Arm.from_urdf(path, "tool", "xy", lock=["j3"])
+    assert arm.nv == 2 and arm.locked_joints == {"j3": 0.0}
+
+
+def test_a_file_that_cannot_be_read_is_one_line(tmp_path: Path, monkeypatch) -> None:
+    cases = {
+        tmp_path / ("x" * 300 + ".urdf"): "the path is too long for the file system",
+        tmp_path: "is a directory, not a URDF file",
+        tmp_path / "missing" / "arm.urdf": "no such URDF file",
+        write(tmp_path, arm_urdf()) / "arm.urdf": "a part of the path is a file, not a folder",
+    }
+    for path, expected in cases.items():
+        with pytest.raises(ilc_pin.URDFError) as info:
+            ilc_pin.Arm.from_urdf(path)
+        assert expected in str(info.value) and "\n" not in str(info.value)
+        assert str(info.value).startswith(str(path))
+    assert not is_urdf_path("x" * 300)  # a robot name then, never an OSError
+    path = tmp_path / "arm.urdf"
+
+    def denied(self: Path) -> bytes:
+        raise PermissionError(errno.EACCES, "Permission denied", str(self))
+
+    monkeypatch.setattr(Path, "read_bytes", denied)
+    with pytest.raises(ilc_pin.URDFError, match="no permission to read the file"):
+        ilc_pin.Arm.from_urdf(path)
+
+
+@pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0, reason="root reads any file")
+def test_a_file_without_read_permission_is_one_line(tmp_path: Path) -> None:
+    path = write(tmp_path, arm_urdf())
+    path.chmod(0)
+    try:
+        with pytest.raises(ilc_pin.URDFError, match="no permission to read the file"):
+            ilc_pin.Arm.from_urdf(path)
+    finally:
+        path.chmod(0o644)
+
+
+def test_encodings_byte_order_marks_and_bytes_that_are_not_text(tmp_path: Path) -> None:
+    text = arm_urdf().replace("test_arm", "bras_é")
+    readable = {
+        "bom.urdf": codecs.BOM_UTF8 + text.encode(),
+        "utf16.urdf": text.encode("utf-16"),  # with its byte-order mark
+        "latin1.urdf": ('<?xml version="1.0" encoding="ISO-8859-1"?>\n' + text).encode("latin-1"),
+        "tabs.urdf": arm_urdf(axis="0\t1\t0").encode(),  # XML reads a tab there as a space
+    }
+    for name, data in readable.items():
+        (tmp_path / name).write_bytes(data)
+        arm = ilc_pin.Arm.from_urdf(tmp_path / name, "tool")
+        assert arm.nv == 3 and arm.name in ("bras_é", "test_arm")
+    refused = {
+        "latin1.urdf": (text.encode("latin-1"), "arm.urdf:1: not UTF-8 text (byte 0xe9"),
+        "unknown.urdf": (b'<?xml version="1.0" encoding="klingon"?><robot/>', "'klingon'"),
+        "nul.urdf": (arm_urdf().replace("test_arm", "te\0st").encode(), "malformed XML"),
+        "empty.urdf": (b"", "the file is empty"),
+        "blank.urdf": (b" \n\t\n", "the file is empty"),
+        "words.urdf": (b"this is not XML", "malformed XML at column 1: syntax error"),
+        "sdf.urdf": (b"<sdf/>", "root element is <sdf>, a URDF needs <robot>"),
+    }
+    for name, (data, expected) in refused.items():
+        (tmp_path / name).write_bytes(data)
+        with pytest.raises(ilc_pin.URDFError) as info:
+            ilc_pin.Arm.from_urdf(tmp_path / name)
+        message = str(info.value).replace(name, "arm.urdf")
+        assert expected in message and "\n" not in message, message
+
+
+def test_entities_are_refused_before_anything_is_expanded_or_read(tmp_path: Path) -> None:
+    """A billion laughs, an external entity (XXE), a parameter entity: one line, at once."""
+    secret = tmp_path / "secret.txt"
+    secret.write_text("TOP-SECRET")
+    laughs = "".join(f'<!ENTITY lol{k} "{f"&lol{k - 1};" * 10}">' for k in range(2, 12))
+    attacks = {
+        "laughs": f'<!DOCTYPE robot [<!ENTITY lol1 "lol">{laughs}]>'
+        + arm_urdf().replace('name="test_arm"', 'name="&lol11;"'),
+        "xxe": f'<!DOCTYPE robot [<!ENTITY x SYSTEM "file://{secret}">]>'
+        + arm_urdf().replace('<link name="tool"/>', '<link name="tool">&x;</link>'),
+        "parameter": f'<!DOCTYPE robot [<!ENTITY % p SYSTEM "file://{secret}"> %p;]>' + arm_urdf(),
+        "internal": '<!DOCTYPE robot [<!ENTITY axis "0 1 0">]>' + arm_urdf(axis="&axis;"),
+    }
+    for name, text in attacks.items():
+        start = time.perf_counter()
+        message = refusal(tmp_path, text, ilc_pin.URDFError)
+        assert time.perf_counter() - start < 1.0, name
+        assert "arm.urdf:1: the <!DOCTYPE robot [...]> declares entities" in message, message
+        assert "TOP-SECRET" not in message and "remove the [...] part" in message
+    plain = '<?xml version="1.0"?>\n<!DOCTYPE robot SYSTEM "robot.dtd">\n' + arm_urdf()
+    assert ilc_pin.Arm.from_urdf(write(tmp_path, plain), "tool").nv == 3  # never fetched
+
+
+def test_urdfdom_output_is_summarised_and_never_reaches_the_terminal(tmp_path: Path, capfd) -> None:
+    """What only urdfdom checks: one line with its message. What it skips: a one-line warning."""
+    bad_material = arm_urdf().replace(
+        '<link name="base"/>', '<material name="paint"><color rgba="red"/></material>\n'
+        '  <link name="base"/>'
+    )  # fmt: skip
+    message = refusal(tmp_path, bad_material, ilc_pin.URDFError)
+    assert "Pinocchio could not build a model: Material [paint]" in message
+    assert f"arm.urdf:{line_with(bad_material, '<material')}:" in message
+    bad_visual = arm_urdf().replace(
+        '<link name="tool"/>',
+        '<link name="tool"><visual><geometry><box size="a b"/></geometry></visual></link>',
+    )
+    with pytest.warns(UserWarning) as caught:
+        arm = ilc_pin.Arm.from_urdf(write(tmp_path, bad_visual), "tool")
+    assert arm.nv == 3 and "<visual" not in arm.urdf_text
+    (warning,) = [str(w.message) for w in caught]
+    assert "the <visual> of link 'tool' could not be read" in warning and "\n" not in warning
+    # the safety net: an error urdfdom only prints (it would carry on with a massless link)
+    facts = UrdfFacts(arm_urdf().replace('<mass value="2"/>', '<mass value="2 kg"/>', 1))
+    facts.link_lines["l1"] = 2
+    with pytest.raises(ilc_pin.URDFError) as info:
+        build_model(facts, "arm.urdf")
+    assert str(info.value).startswith("arm.urdf:2: Pinocchio could not build a model: ")
+    assert "mass [2 kg] is not a float" in str(info.value)
+    assert capfd.readouterr().err == ""
+
+
+def test_urdfdom_errors_sort_what_matters_from_skipped_geometry() -> None:
+    lines = [
+        "Error:   radius [x] is not a valid float",
+        "         at line 127 in link.cpp",
+        "Error:   Could not parse visual element for Link [tool]",
+        "Error:   Inertial: mass [2 kg] is not a float",
+        "Error:   Could not parse inertial element for Link [l1]",
+        "Warning: something else",
+    ]
+    fatal, skipped = urdfdom_errors(lines)
+    assert fatal == [
+        "Inertial: mass [2 kg] is not a float",
+        "Could not parse inertial element for Link [l1]",
+    ]
+    assert skipped == {"tool": ({"visual"}, "radius [x] is not a valid float")}
+    assert first_error(lines) == "radius [x] is not a valid float"
+
+
+def test_mesh_uris_that_cannot_be_resolved_only_warn_in_the_viewer(tmp_path: Path, capfd) -> None:
+    from ilc_pin.app.viewer import ArmGeometry
+
+    text = arm_urdf().replace(
+        '<link name="tool"/>',
+        '<link name="tool"><visual><geometry><mesh filename="package://nowhere/tool.stl"/>'
+        '</geometry></visual><collision><geometry><mesh filename="package://nowhere/c.stl"/>'
+        "</geometry></collision></link>",
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        arm = ilc_pin.Arm.from_urdf(write(tmp_path, text), "tool")
+    assert arm.nv == 3
+    with pytest.warns(UserWarning, match="nowhere/tool.stl could not be found") as caught:
+        geometry = ArmGeometry(arm)
+    assert geometry.visual.ngeoms > 0  # the skeleton
+    assert all("\n" not in str(w.message) for w in caught)
+    assert capfd.readouterr().err == ""
+
+
+ATTRIBUTE_VALUES = [
+    "", " ", "nan", "-inf", "1e400", "1e308", "-1e308", "1e-320", "0", "-0", "-1", "heavy",
+    "0 0", "0 0 0", "1 2 3 4", "nan 0 0", "0x10", "1_0", "+", ".", "1e", "١", "é", "&", "<x>",
+    "a" * 300, "revolute", "fixed", "floating", "planar", "continuous", "prismatic", "link1",
+    "link2", "base_link", "ee", "joint1", "joint2", "l1", "l3", "tool", "j1_revolute",
+]  # fmt: skip
+ATTRIBUTE_NAMES = [
+    "name", "type", "link", "xyz", "rpy", "value", "ixx", "ixy", "izz", "lower", "upper",
+    "effort", "velocity", "joint", "multiplier", "damping", "size", "rgba", "filename",
+]  # fmt: skip
+ELEMENTS = [
+    "<mimic joint='joint1'/>", "<limit lower='0' upper='1'/>", "<axis/>", "<dynamics/>",
+    "<inertial><mass value='1'/></inertial>", "<origin/>", "<parent link='ee'/>",
+    "<child link='base_link'/>", "<link name='x'/>", "<calibration rising='a'/>",
+    "<joint name='jx' type='fixed'><parent link='ee'/><child link='x'/></joint>",
+    "<visual><geometry><mesh filename='package://no/m.stl'/></geometry></visual>",
+]  # fmt: skip
+MUTATION = st.tuples(
+    st.sampled_from(["set", "set", "set", "unset", "delete", "duplicate", "add", "retag"]),
+    st.integers(0, 10**4),
+    st.integers(0, 10**4),
+    st.integers(0, 10**4),
+)
+
+
+def mutated(text: str, mutations: list[tuple[str, int, int, int]]) -> str:
+    """``text`` with attributes set or removed, elements deleted, duplicated, added, renamed."""
+    root = ET.fromstring(text)
+    for kind, a, b, c in mutations:
+        elements = list(root.iter())
+        element = elements[a % len(elements)]
+        parent = next((p for p in root.iter() if element in list(p)), None)
+        if kind == "set":
+            names = list(element.attrib) if b % 3 and element.attrib else ATTRIBUTE_NAMES
+            element.set(names[b % len(names)], ATTRIBUTE_VALUES[c % len(ATTRIBUTE_VALUES)])
+        elif kind == "unset" and element.attrib:
+            del element.attrib[list(element.attrib)[b % len(element.attrib)]]
+        elif kind == "delete" and parent is not None:
+            parent.remove(element)
+        elif kind == "duplicate" and parent is not None:
+            parent.insert(list(parent).index(element), copy.deepcopy(element))
+        elif kind == "add":
+            element.append(ET.fromstring(ELEMENTS[b % len(ELEMENTS)]))
+        elif kind == "retag" and parent is not None:
+            element.tag = ["link", "joint", "inertial", "limit", "axis", "origin", "mimic"][b % 7]
+    return ET.tostring(root, encoding="unicode")
+
+
+FUZZED_SOURCES = [
+    (shipped_urdf("two_link_planar").read_text(), "ee"),
+    ((TEST_URDF / "prismatic_rpy.urdf").read_text(), "tool"),
+]
+
+
+@settings(
+    derandomize=True,
+    max_examples=100,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
+@given(
+    source=st.sampled_from(range(len(FUZZED_SOURCES))),
+    mutations=st.lists(MUTATION, min_size=1, max_size=4),
+    default_frame=st.booleans(),
+)
+def test_fuzzed_urdfs_load_or_raise_one_line(
+    tmp_path: Path, capfd, source: int, mutations: list, default_frame: bool
+) -> None:
+    """Garbage, NaN, inf, huge or empty attribute values; elements deleted, duplicated, added.
+
+    The arm loads, or a ModelError of one line is raised; nothing reaches
+    stderr. 50 000 such examples and 15 000 byte-level edits explored by hand
+    found one crash, now fixed: a merged body too large for an eigenvalue solver.
+    """
+    text, ee_frame = FUZZED_SOURCES[source]
+    path = write(tmp_path, mutated(text, mutations), "fuzzed.urdf")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            arm = ilc_pin.Arm.from_urdf(path, None if default_frame else ee_frame, "xy")
+        except ilc_pin.ModelError as e:
+            assert "\n" not in str(e) and str(e).strip(), str(e)
+        else:
+            assert arm.nv >= 2 and np.all(np.isfinite(arm.mass_matrix(np.zeros(arm.nv))))
+    assert capfd.readouterr().err == ""
+
+
+def test_the_cli_prints_one_line_and_exits_2_for_hostile_files(tmp_path: Path, capfd) -> None:
+    files = {
+        "weird.urdf": HOSTILE["unknown joint type"][0],
+        "loop.urdf": arm_urdf(extra=FIXED_X.format(ends='<parent link="l1"/><child link="l3"/>')),
+        "mass.urdf": arm_urdf(mass="heavy"),
+        "planar.urdf": arm_urdf().replace('name="j3" type="revolute"', 'name="j3" type="planar"'),
+        "mimic.urdf": into_j3('<mimic joint="j2"/>'),
+        "laughs.urdf": '<!DOCTYPE r [<!ENTITY a "aaaa">]>' + arm_urdf(),
+        "material.urdf": arm_urdf(extra='<material name="m"><color rgba="x"/></material>'),
+        "empty.urdf": "",
+        "x" * 300 + ".urdf": None,
+    }
+    for name, text in files.items():
+        path = tmp_path / name
+        if text is not None:
+            path.write_text(text)
+        assert main(["info", str(path), "--ee-frame", "tool", "--task", "xy"]) == 2, name
+        out, err = capfd.readouterr()
+        assert out == "" and err.startswith("ilc-pin: error: ") and err.count("\n") == 1, err
+        assert "internal error" not in err and str(path) in err

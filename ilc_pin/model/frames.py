@@ -1,4 +1,4 @@
-"""Frames by name without ambiguity, and the end-effector frame an arm has when none is named.
+"""Frames by name, the end-effector frame an arm has when none is named, and the chain to it.
 
 In a URDF a link and a joint may share a name (SO-100's ``gripper``): Pinocchio
 then holds two frames of that name, and looking one up by name alone fails.
@@ -23,16 +23,29 @@ frame, then an operational frame, then a moving joint's frame.
    like a tool point (tcp, tool, end effector, grasp, flange) and the last
    joint's own links do not, that joint moves a gripper's jaw (Koch's
    ``joint_6`` beside ``gripper_tcp``): the chain ends before it.
+
+:func:`reduce_to_chain` locks every joint off the chain to that frame;
+:func:`check_chain_joints` and :func:`check_chain_inertia` refuse a chain
+ilc-pin cannot drive (no moving joint, a multi-DoF joint, a link whose
+inertia is not physical, a singular mass matrix); :func:`estimate_missing_effort`
+gives joints without an effort limit one.
 """
 
 from __future__ import annotations
 
+import math
 import re
+import warnings
+from collections.abc import Iterable, Mapping, Sequence
+from typing import TypeVar
 
+import numpy as np
 import pinocchio as pin
 
-from ..errors import FrameNotFound
-from .urdf import UrdfFacts
+from ..errors import FrameNotFound, JointNotFound, ParameterError, UnsupportedJoint, URDFError
+from .parameters import check_physical
+from .structure import SUPPORTED_JOINTS
+from .urdf import MOVING, UrdfFacts
 
 FRAME_PREFERENCE = (pin.BODY, pin.FIXED_JOINT, pin.OP_FRAME, pin.JOINT, pin.SENSOR)
 """Which frame a shared name means, first to last."""
@@ -47,6 +60,20 @@ SENSORS = re.compile(
     r"camera|optical|depth|color|imu|laser|lidar|sonar|range|accelerometer|kinect|realsense",
     re.IGNORECASE,
 )
+
+E = TypeVar("E", bound=Exception)
+
+INERTIA_SIGNIFICANCE = 1e-2
+"""A link's inertia that is not physical is reported when it is off by more than this fraction
+of the inertia of the body it belongs to (a placeholder of 1e-8 kg·m² on a wrist is not). The
+arm is refused only when the body itself is not physical (:func:`check_chain_inertia`): CAD
+exports of real arms (Allegro, Romeo) carry links a few per cent off that merge into
+physical bodies."""
+
+EFFORT_FROM_GRAVITY = 10.0
+"""An estimated effort limit is this many times the joint's largest gravity torque ..."""
+EFFORT_FROM_INERTIA = 20.0
+"""... or its largest inertia times this acceleration [rad/s² or m/s²], whichever is larger."""
 
 
 def frame_index(model: pin.Model, name: str) -> int:
@@ -128,3 +155,317 @@ def _deepest_fixed_frame(model: pin.Model, joint: int) -> str:
 def _tool_rank(name: str) -> int:
     """Index of the first pattern of :data:`TOOL_POINTS` that ``name`` matches (or their count)."""
     return next((k for k, p in enumerate(TOOL_POINTS) if p.search(name)), len(TOOL_POINTS))
+
+
+def reduce_to_chain(
+    full: pin.Model,
+    ee_frame_id: int,
+    lock: Iterable[str],
+    lock_configuration: Mapping[str, float],
+    mimic: Mapping[str, str],
+    *,
+    path: str = "<model>",
+    facts: UrdfFacts | None = None,
+) -> tuple[pin.Model, dict[str, float]]:
+    """Lock every joint off the chain to the frame ``ee_frame_id``, plus those in ``lock``.
+
+    Args:
+        full: The full model.
+        ee_frame_id: The end-effector frame's index in ``full``.
+        lock: Joints to lock on top of those off the chain.
+        lock_configuration: Values of locked joints (default 0, clipped to the limits).
+        mimic: Mimic joints and the joint each follows.
+        path: The URDF file, for messages.
+        facts: What the URDF checks learned, for the lines of messages.
+
+    Raises:
+        JointNotFound: A joint to lock or a locked value names no joint.
+        URDFError: A mimic joint on the chain.
+    """
+    names = list(full.names)
+    lock = list(lock)
+    for name in [*lock, *lock_configuration]:
+        if name not in names[1:]:
+            raise JointNotFound(name, names[1:])
+    chain = set()
+    jid = full.frames[ee_frame_id].parentJoint
+    while jid > 0:
+        chain.add(jid)
+        jid = full.parents[jid]
+    to_lock = [j for j in range(1, full.njoints) if j not in chain or names[j] in set(lock)]
+    for j in sorted(set(range(1, full.njoints)) - set(to_lock)):
+        if names[j] in mimic:
+            followed = mimic[names[j]]
+            missing = "" if followed in names else ", which is not a joint of the URDF"
+            raise URDFError(
+                path,
+                f"joint {names[j]!r} on the chain to {full.frames[ee_frame_id].name!r} mimics "
+                f"joint {followed!r}{missing}; ilc-pin drives independent joints only, and "
+                "driving it as one would lose the coupling: lock it "
+                f"(lock=[{names[j]!r}]) or choose an end-effector frame before it",
+                facts.line(names[j]) if facts is not None else None,
+            )
+    q_ref = pin.neutral(full)
+    locked: dict[str, float] = {}
+    for j in to_lock:
+        joint = full.joints[j]
+        if joint.nq != 1:
+            locked[names[j]] = float("nan")  # multi-DoF joints off the chain: their neutral value
+            continue
+        lo, hi = full.lowerPositionLimit[joint.idx_q], full.upperPositionLimit[joint.idx_q]
+        value = float(np.clip(lock_configuration.get(names[j], 0.0), lo, hi))
+        q_ref[joint.idx_q] = value
+        locked[names[j]] = value
+    if not to_lock:
+        return full.copy(), locked
+    full = _unique_locked_names(full, to_lock)
+    return pin.buildReducedModel(full, to_lock, q_ref), locked
+
+
+def _unique_locked_names(model: pin.Model, to_lock: list[int]) -> pin.Model:
+    """A copy in which no joint frame shares its name with a link, ready to be reduced.
+
+    Pinocchio looks frames up by name when it reduces a model, and a name a
+    link and a joint share (SO-100's ``gripper``, Baxter's ``left_hand``) is
+    ambiguous there. The joint's frame is renamed ``"<name> (joint)"``; a
+    locked joint's name too (it vanishes from the reduced model). Links keep
+    their names, which are what an end-effector frame names.
+    """
+    model = model.copy()
+    links = {f.name for f in model.frames if f.type == pin.BODY}
+    for i, f in enumerate(model.frames):
+        if f.type in (pin.JOINT, pin.FIXED_JOINT) and f.name in links:
+            f.name = f"{f.name} (joint)"
+            model.frames[i] = f
+    for j in to_lock:
+        if model.names[j] in links:
+            model.names[j] = f"{model.names[j]} (joint)"
+    return model
+
+
+def check_chain_joints(model: pin.Model, ee_frame: str, facts: UrdfFacts, path: str) -> None:
+    """Refuse a chain without moving joints or with a multi-DoF joint; warn of unphysical links.
+
+    A link moving with the chain whose inertia tensor is not positive
+    semi-definite or breaks the triangle inequality by more than
+    :data:`INERTIA_SIGNIFICANCE` of its body's is reported with a warning.
+
+    Raises:
+        URDFError: The chain to ``ee_frame`` has no moving joint.
+        UnsupportedJoint: A floating or planar joint on the chain.
+    """
+    if model.nv == 0:
+        moving = [n for n, (kind, _, _) in facts.joints.items() if kind in MOVING]
+        listed = ", ".join(repr(n) for n in moving[:8]) + (" ..." if len(moving) > 8 else "")
+        raise URDFError(
+            path,
+            f"the chain from the root link to {ee_frame!r} has no moving joint (all are fixed "
+            f"or locked): choose an end-effector frame after one of the joints {listed}, or "
+            "lock fewer joints",
+        )
+    for j in range(1, model.njoints):
+        if model.joints[j].shortname() not in SUPPORTED_JOINTS:
+            name = model.names[j]
+            kind = facts.joints.get(name, (model.joints[j].shortname(),))[0]
+            error = UnsupportedJoint(name, f"{kind} joint ({model.joints[j].nv} DoF)")
+            raise located(error, path, facts.line(name))
+    chain = set(model.names[1:])
+    for link, (problem, amount) in facts.unphysical.items():
+        joint = facts.carrier(link, chain)
+        if joint is None:
+            continue  # fixed to the base: it does not move
+        inertia = model.inertias[model.getJointId(joint)]
+        if not _physical(inertia):
+            continue  # the body is refused by check_chain_inertia, naming this link
+        body = _largest_moment(inertia.inertia)
+        if amount > INERTIA_SIGNIFICANCE * body:  # not if the body's is not finite: see below
+            where = f"{path}:{facts.link_lines.get(link)}" if facts.link_lines.get(link) else path
+            warnings.warn(
+                f"{where}: link {link!r}, moved by joint {joint!r}, is not physical: {problem}; "
+                "loaded as it is, since the body it belongs to is (fix the <inertia> of its "
+                "<inertial>, about its centre of mass, in its origin's frame)",
+                stacklevel=4,
+            )
+
+
+def _physical(inertia: pin.Inertia) -> bool:
+    """Whether a body passes :func:`check_physical` (as :func:`check_chain_inertia` checks it)."""
+    try:
+        with np.errstate(all="ignore"):
+            check_physical(inertia.toDynamicParameters(), "", strict=False)
+    except (ParameterError, np.linalg.LinAlgError):
+        return False
+    return True
+
+
+def _largest_moment(inertia: np.ndarray) -> float:
+    """The largest principal moment of a 3×3 inertia, or inf if it cannot be computed."""
+    try:
+        with np.errstate(all="ignore"):
+            moments = np.linalg.eigvalsh(inertia)
+    except np.linalg.LinAlgError:
+        return math.inf
+    largest = float(np.abs(moments).max())
+    return largest if math.isfinite(largest) else math.inf
+
+
+def located(error: E, path: str | None, line: int | None = None) -> E:
+    """``error`` with its message led by the file (and line), as a :class:`URDFError`'s is."""
+    if path is not None:
+        where = f"{path}:{line}" if line is not None else path
+        error.args = (f"{where}: {error}",)
+    return error
+
+
+def check_chain_inertia(
+    model: pin.Model, path: str | None = None, facts: UrdfFacts | None = None
+) -> None:
+    """Refuse a chain whose bodies are not physical or whose mass matrix is singular.
+
+    Args:
+        model: The chain's model.
+        path: The URDF file, to lead the messages (none if not given).
+        facts: What the URDF checks learned, for the lines of the joints and
+            the links that are not physical.
+
+    Raises:
+        ParameterError: A body with a negative mass or an inertia that is not
+            positive semi-definite or breaks the triangle inequality (naming
+            the joint that carries it), a chain with no mass at all, a mass
+            matrix that is not finite, a joint that moves no inertia, or
+            joints that move the same inertia (the mass matrix is singular).
+    """
+    chain = set(model.names[1:])
+
+    def line(joint: str) -> int | None:
+        return facts.line(joint) if facts is not None else None
+
+    for j in range(1, model.njoints):
+        block = model.inertias[j].toDynamicParameters()
+        try:
+            with np.errstate(all="ignore"):
+                check_physical(block, f"the body moved by joint {model.names[j]!r}", strict=False)
+        except (ParameterError, np.linalg.LinAlgError) as e:
+            reason = " ".join(str(e).split())  # numpy may wrap an array over lines
+            if isinstance(e, np.linalg.LinAlgError):
+                reason = (
+                    f"the body moved by joint {model.names[j]!r} has an inertia too large to "
+                    "compute with"
+                )
+            culprits = [
+                f"link {link!r}: {problem}"
+                for link, (problem, _) in (facts.unphysical.items() if facts else ())
+                if facts is not None and facts.carrier(link, chain) == model.names[j]
+            ]
+            among = f" ({'; '.join(culprits)})" if culprits else ""
+            raise located(
+                ParameterError(f"{reason}{among}; fix the <inertial> of the links it carries"),
+                path,
+                line(model.names[j]),
+            ) from None
+    if all(model.inertias[j].mass <= 0 for j in range(1, model.njoints)):
+        raise located(
+            ParameterError(
+                "no link of the arm has a mass: the URDF describes its kinematics only, and "
+                "ilc-pin needs its dynamics (an <inertial> on each moving link)"
+            ),
+            path,
+        )
+    data = model.createData()
+    q = np.clip(pin.neutral(model), model.lowerPositionLimit, model.upperPositionLimit)
+    with np.errstate(all="ignore"):
+        M = pin.crba(model, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+    d = 1.0 / np.sqrt(np.abs(np.diag(M)) + 1e-300)
+    try:
+        with np.errstate(all="ignore"):
+            eig, vectors = np.linalg.eigh(M * d[:, None] * d[None, :])  # each joint's own unit
+    except np.linalg.LinAlgError:
+        eig, vectors = np.full(model.nv, np.nan), np.eye(model.nv)  # refused just below
+    if not np.all(np.isfinite(M)) or not np.all(np.isfinite(eig)):
+        raise located(
+            ParameterError(
+                "the arm's mass matrix is not finite: a mass, inertia or length in the URDF is "
+                "too large to compute with; give them in kg, kg·m² and m"
+            ),
+            path,
+        )
+    scale = max(float(np.abs(np.diag(M)).max(initial=0.0)), 1e-300)
+    for k in range(1, model.njoints):
+        i = model.joints[k].idx_v
+        if M[i, i] <= 1e-12 * scale or M[i, i] <= 1e-15:
+            raise located(
+                ParameterError(
+                    f"joint {model.names[k]!r} moves no inertia (the links after it have no "
+                    "mass or inertia in the URDF), so the arm's mass matrix is singular; give "
+                    f"those links an <inertial>, or lock the joint (lock=[{model.names[k]!r}])"
+                ),
+                path,
+                line(model.names[k]),
+            )
+    if eig[0] <= 1e-10 * eig[-1]:
+        weights = np.abs(vectors[:, 0])
+        joints = [
+            model.names[k]
+            for k in range(1, model.njoints)
+            if weights[model.joints[k].idx_v] > 0.1 * weights.max()
+        ]
+        listed = " and ".join(
+            [", ".join(repr(n) for n in joints[:-1]), repr(joints[-1])]
+            if joints[1:]
+            else [repr(joints[-1])]
+        )
+        raise located(
+            ParameterError(
+                f"joints {listed} move the same inertia (the links between them have no mass "
+                "or inertia in the URDF, and their axes line up), so the arm's mass matrix is "
+                f"singular; give those links an <inertial>, or lock one (lock=[{joints[-1]!r}])"
+            ),
+            path,
+            line(joints[-1]),
+        )
+
+
+def estimate_missing_effort(
+    model: pin.Model, joints: Sequence[str], samples: int = 200
+) -> dict[str, float]:
+    """Give joints without an effort limit an estimated one; returns the estimates.
+
+    The estimate is the larger of :data:`EFFORT_FROM_GRAVITY` times the
+    joint's largest gravity torque and :data:`EFFORT_FROM_INERTIA` times its
+    largest inertia ``M_ii``, over ``samples`` configurations drawn within
+    the limits (±π where unlimited, seeded), and no less than the effort of
+    any joint after it on the chain (a real arm's motors do not get stronger
+    towards the tip: a base yaw joint, with no gravity torque, is rated like
+    the shoulder it turns): enough to hold the arm and accelerate it briskly,
+    a guard against a diverging trial rather than a rating. A warning names
+    the joints and the values.
+    """
+    if not joints:
+        return {}
+    data = model.createData()
+    rng = np.random.default_rng(0)
+    lo = np.maximum(model.lowerPositionLimit, -np.pi)
+    hi = np.minimum(model.upperPositionLimit, np.pi)
+    gravity, inertia = np.zeros(model.nv), np.zeros(model.nv)
+    for q in rng.uniform(lo, hi, size=(samples, model.nq)):
+        gravity = np.maximum(gravity, np.abs(pin.computeGeneralizedGravity(model, data, q)))
+        inertia = np.maximum(inertia, np.diag(pin.crba(model, data, q)))
+    missing = {model.joints[model.getJointId(name)].idx_v: name for name in joints}
+    estimates: dict[str, float] = {}
+    carried = 0.0  # the largest effort of the joints after this one on the chain
+    for i in reversed(range(model.nv)):  # a chain: joint order is base to tip
+        if i in missing:
+            value = max(EFFORT_FROM_GRAVITY * gravity[i], EFFORT_FROM_INERTIA * inertia[i], carried)
+            model.effortLimit[i] = estimates[missing[i]] = float(value)
+        carried = max(carried, float(model.effortLimit[i]))
+    estimates = {name: estimates[name] for name in joints}
+    listed = ", ".join(f"{k} {v:.3g}" for k, v in estimates.items())
+    warnings.warn(
+        f"the URDF gives no effort limit for {len(estimates)} joint(s); using estimates "
+        f"({listed}; {EFFORT_FROM_GRAVITY:g}× the largest gravity torque or "
+        f"{EFFORT_FROM_INERTIA:g}× the largest inertia, and no less than a joint it carries) "
+        "— set [arm] effort_limit to the real ones",
+        stacklevel=3,
+    )
+    return estimates

@@ -2,28 +2,42 @@
 
 The steps, in order:
 
-1. check the XML and rewrite what must be (:mod:`ilc_pin.model.urdf`);
-2. let Pinocchio build the full model, its C++ messages caught and reduced
-   to one line;
+1. read the file (:func:`read_urdf`: every way that fails is one line) and
+   check the XML, rewriting what must be (:func:`~ilc_pin.model.urdf.inspect_urdf`);
+2. let Pinocchio build the full model (:func:`build_model`), its C++ output
+   caught: an error is refused in one line, even one urdfdom only printed
+   before carrying on (an ``<inertial>`` it could not parse); a ``<visual>``
+   or ``<collision>`` it could not parse is left out with a warning;
 3. choose the end-effector frame (given, or :func:`ilc_pin.model.frames.default_ee_frame`);
 4. lock every joint off the chain from the base to that frame (a Panda's
    fingers, say) at a reference value, so that every remaining joint is a
    1-DoF revolute or prismatic joint and ``nq == nv``; a mimic joint on the
    chain is refused (its coupling would be lost);
-5. check the chain's bodies are physical and that every joint moves some
-   inertia (else the mass matrix is singular);
-6. give joints without an effort limit an estimated one (:func:`estimated_effort`), with a warning.
+5. check the chain's joints are 1-DoF, that every link moving with them has a
+   physical inertia, that the merged bodies are physical and that the mass
+   matrix is finite and not singular (every joint moves some inertia);
+6. give joints without an effort limit an estimated one, with a warning.
 
-Robots by name are the URDFs shipped with ilc-pin (``urdf/``) and every URDF
-of the ``example-robot-data`` wheel, which ships data only.
+Steps 4 to 6 are :mod:`ilc_pin.model.frames`'. Robots by name are the URDFs
+shipped with ilc-pin (``urdf/``) and every URDF of the ``example-robot-data``
+wheel, which ships data only.
 """
 
 from __future__ import annotations
 
+import codecs
+import contextlib
+import ctypes
+import errno
+import os
 import re
+import stat
+import sys
 import sysconfig
+import tempfile
 import warnings
-from collections.abc import Iterable, Mapping, Sequence
+import xml.etree.ElementTree as ET
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -31,20 +45,39 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from ..errors import JointNotFound, ParameterError, RobotNotFound, URDFError
-from .frames import default_ee_frame, frame_index
-from .parameters import check_physical
-from .urdf import captured_stderr, first_error, inspect_urdf
+from ..errors import ParameterError, RobotNotFound, URDFError
+from .frames import (
+    check_chain_inertia,
+    check_chain_joints,
+    default_ee_frame,
+    estimate_missing_effort,
+    frame_index,
+    reduce_to_chain,
+)
+from .urdf import MOVING, UrdfFacts, inspect_urdf, parse_xml
 
 SHIPPED_URDF_DIRS = (
     Path(__file__).resolve().parent.parent / "urdf",  # installed wheel
     Path(__file__).resolve().parent.parent.parent / "urdf",  # source checkout
 )
 
-EFFORT_FROM_GRAVITY = 10.0
-"""An estimated effort limit is this many times the joint's largest gravity torque ..."""
-EFFORT_FROM_INERTIA = 20.0
-"""... or its largest inertia times this acceleration [rad/s² or m/s²], whichever is larger."""
+_BOMS = (
+    (codecs.BOM_UTF8, "utf-8-sig"),
+    (codecs.BOM_UTF32_LE, "utf-32"),
+    (codecs.BOM_UTF32_BE, "utf-32"),
+    (codecs.BOM_UTF16_LE, "utf-16"),
+    (codecs.BOM_UTF16_BE, "utf-16"),
+)
+_DECLARED = re.compile(rb"""<\?xml[^>]*?encoding\s*=\s*["']([A-Za-z0-9._-]+)["']""")
+_CLOSER = re.compile(r"Could not parse (\w+) element for Link \[(.*)\]")
+_NAMES = re.compile(r"\[([^\]]+)\]")
+_OS_REASONS = {
+    errno.ENOENT: "no such URDF file: check the path (a relative one is from the current folder)",
+    errno.ENOTDIR: "no such URDF file: a part of the path is a file, not a folder",
+    errno.EACCES: "no permission to read the file: allow reading it (chmod u+r) or copy it",
+    errno.EPERM: "no permission to read the file: allow reading it (chmod u+r) or copy it",
+    errno.ELOOP: "the path loops through symbolic links: point it at the file itself",
+}
 
 
 def shipped_urdf(name: str) -> Path:
@@ -111,7 +144,12 @@ def example_robot_index() -> dict[str, Path]:
 def is_urdf_path(source: str | Path) -> bool:
     """True if ``source`` names a URDF file rather than a robot: ``*.urdf``, a path, a file."""
     text = str(source)
-    return text.endswith(".urdf") or "/" in text or Path(text).is_file()
+    if text.endswith(".urdf") or "/" in text:
+        return True
+    try:
+        return Path(text).is_file()
+    except (OSError, ValueError):  # a name too long for a path, or with a NUL character
+        return False
 
 
 def find_robot(name: str) -> tuple[Path, list[Path]]:
@@ -175,42 +213,36 @@ def load_chain(
             joint, instead of the URDF's (and of estimates where it gives none).
 
     Raises:
-        URDFError: A missing file or a URDF that cannot be loaded (one line naming the element).
+        URDFError: A file that cannot be read or a URDF that cannot be loaded
+            (one line naming the file, the line and the element), a mimic
+            joint on the chain, or a chain without a moving joint.
         FrameNotFound: ``ee_frame`` is not a frame of the model.
         JointNotFound: A name in ``lock`` is not a joint.
+        UnsupportedJoint: A floating or planar joint on the chain.
         ParameterError: Gravity is not 3 finite numbers, or the chain's
-            inertias are not physical.
+            inertias are not physical or make its mass matrix singular.
     """
-    if not path.is_file():
-        hint = " (a directory, not a file)" if path.is_dir() else ""
-        raise URDFError(str(path), f"no such URDF file{hint}")
-    try:
-        raw = path.read_bytes().decode("utf-8")
-    except UnicodeDecodeError as e:
-        raise URDFError(str(path), f"not UTF-8 text ({e.reason} at byte {e.start})") from e
-    facts = inspect_urdf(raw, str(path))
-    with captured_stderr() as messages:
-        try:
-            full = pin.buildModelFromXML(facts.text)
-        except (RuntimeError, ValueError) as e:
-            error: Exception | None = e
-        else:
-            error = None
-    if error is not None:
-        reason = first_error(messages) or str(error).strip().splitlines()[0]
-        raise URDFError(str(path), f"Pinocchio could not build a model: {reason}") from error
+    facts = inspect_urdf(read_urdf(path), str(path))
+    full = build_model(facts, str(path))
     g = np.asarray(gravity, dtype=float)
     if g.shape != (3,) or not np.all(np.isfinite(g)):
         raise ParameterError(
             f"gravity must be 3 finite numbers [m/s²] in the world frame, got {g.tolist()}"
         )
     full.gravity = pin.Motion(g, np.zeros(3))
+    if not any(kind in MOVING for kind, _, _ in facts.joints.values()):
+        raise URDFError(
+            str(path),
+            "the URDF has no revolute, continuous or prismatic joint: there is no arm to drive",
+        )
     ee_frame = ee_frame or default_ee_frame(full, facts)
     model, locked = reduce_to_chain(
-        full, frame_index(full, ee_frame), lock, lock_configuration or {}, facts.mimic
-    )
+        full, frame_index(full, ee_frame), lock, lock_configuration or {}, facts.mimic,
+        path=str(path), facts=facts,
+    )  # fmt: skip
     model.name = full.name
-    check_chain_inertia(model)
+    check_chain_joints(model, ee_frame, facts, str(path))
+    check_chain_inertia(model, str(path), facts)
     if effort_limit is None:
         estimated = estimate_missing_effort(
             model, [j for j in model.names[1:] if j in facts.no_effort]
@@ -229,150 +261,196 @@ def load_chain(
     )
 
 
-def reduce_to_chain(
-    full: pin.Model,
-    ee_frame_id: int,
-    lock: Iterable[str],
-    lock_configuration: Mapping[str, float],
-    mimic: Mapping[str, str],
-) -> tuple[pin.Model, dict[str, float]]:
-    """Lock every joint off the chain to the frame ``ee_frame_id``, plus those in ``lock``.
+def build_model(facts: UrdfFacts, path: str) -> pin.Model:
+    """Pinocchio's model of a checked URDF, nothing of its C++ output reaching the terminal.
 
     Raises:
-        JointNotFound: A joint to lock or a locked value names no joint.
-        URDFError: A mimic joint on the chain.
+        URDFError: Pinocchio refused the file, or urdfdom reported an error
+            and carried on (e.g. without an ``<inertial>``), with its first
+            message and the line of the element it names.
     """
-    names = list(full.names)
-    lock = list(lock)
-    for name in [*lock, *lock_configuration]:
-        if name not in names[1:]:
-            raise JointNotFound(name, names[1:])
-    chain = set()
-    jid = full.frames[ee_frame_id].parentJoint
-    while jid > 0:
-        chain.add(jid)
-        jid = full.parents[jid]
-    to_lock = [j for j in range(1, full.njoints) if j not in chain or names[j] in set(lock)]
-    for j in sorted(set(range(1, full.njoints)) - set(to_lock)):
-        if names[j] in mimic:
-            raise URDFError(
-                "<model>",
-                f"joint {names[j]!r} on the chain to {full.frames[ee_frame_id].name!r} mimics "
-                f"joint {mimic[names[j]]!r}; ilc-pin drives independent joints only: lock it "
-                f"(lock=[{names[j]!r}]) or choose an end-effector frame before it",
-            )
-    q_ref = pin.neutral(full)
-    locked: dict[str, float] = {}
-    for j in to_lock:
-        joint = full.joints[j]
-        if joint.nq != 1:
-            locked[names[j]] = float("nan")  # multi-DoF joints off the chain: their neutral value
-            continue
-        lo, hi = full.lowerPositionLimit[joint.idx_q], full.upperPositionLimit[joint.idx_q]
-        value = float(np.clip(lock_configuration.get(names[j], 0.0), lo, hi))
-        q_ref[joint.idx_q] = value
-        locked[names[j]] = value
-    if not to_lock:
-        return full.copy(), locked
-    full = _unique_locked_names(full, to_lock)
-    return pin.buildReducedModel(full, to_lock, q_ref), locked
-
-
-def _unique_locked_names(model: pin.Model, to_lock: list[int]) -> pin.Model:
-    """A copy in which no joint frame shares its name with a link, ready to be reduced.
-
-    Pinocchio looks frames up by name when it reduces a model, and a name a
-    link and a joint share (SO-100's ``gripper``, Baxter's ``left_hand``) is
-    ambiguous there. The joint's frame is renamed ``"<name> (joint)"``; a
-    locked joint's name too (it vanishes from the reduced model). Links keep
-    their names, which are what an end-effector frame names.
-    """
-    model = model.copy()
-    links = {f.name for f in model.frames if f.type == pin.BODY}
-    for i, f in enumerate(model.frames):
-        if f.type in (pin.JOINT, pin.FIXED_JOINT) and f.name in links:
-            f.name = f"{f.name} (joint)"
-            model.frames[i] = f
-    for j in to_lock:
-        if model.names[j] in links:
-            model.names[j] = f"{model.names[j]} (joint)"
-    return model
-
-
-def check_chain_inertia(model: pin.Model) -> None:
-    """Refuse a chain whose bodies are not physical or whose mass matrix is singular.
-
-    Raises:
-        ParameterError: A body with a negative mass or an inertia that is not
-            positive semi-definite or breaks the triangle inequality (naming
-            the joint that carries it), a chain with no mass at all, or a
-            joint that moves no inertia.
-    """
-    for j in range(1, model.njoints):
-        block = model.inertias[j].toDynamicParameters()
+    with captured_stderr() as messages:
         try:
-            check_physical(block, f"the body moved by joint {model.names[j]!r}", strict=False)
-        except ParameterError as e:
-            raise ParameterError(f"{e}; fix the <inertial> of the links it carries") from None
-    if all(model.inertias[j].mass <= 0 for j in range(1, model.njoints)):
-        raise ParameterError(
-            "no link of the arm has a mass: the URDF describes its kinematics only, and "
-            "ilc-pin needs its dynamics (an <inertial> on each moving link)"
-        )
-    data = model.createData()
-    q = np.clip(pin.neutral(model), model.lowerPositionLimit, model.upperPositionLimit)
-    M = pin.crba(model, data, q)
-    scale = max(float(np.abs(np.diag(M)).max(initial=0.0)), 1e-300)
-    for k in range(1, model.njoints):
-        i = model.joints[k].idx_v
-        if M[i, i] <= 1e-12 * scale or M[i, i] <= 1e-15:
-            raise ParameterError(
-                f"joint {model.names[k]!r} moves no inertia (the links after it have no mass "
-                "or inertia in the URDF), so the arm's mass matrix is singular; give those "
-                f"links an <inertial>, or lock the joint (lock=[{model.names[k]!r}])"
+            full = pin.buildModelFromXML(facts.text)
+        except (RuntimeError, ValueError) as e:
+            error: Exception | None = e
+        else:
+            error = None
+    fatal, skipped = urdfdom_errors(messages)
+    if error is not None:
+        lines = str(error).strip().splitlines()
+        reason = (fatal[0] if fatal else "") or first_error(messages) or (lines[0] if lines else "")
+        raise build_failure(path, reason, facts, fatal) from error
+    if fatal:
+        raise build_failure(path, fatal[0], facts, fatal)
+    if skipped:
+        facts.text = without_geometry(facts.text, {k: v[0] for k, v in skipped.items()})
+        for link, (kinds, reason) in skipped.items():
+            elements = " and ".join(f"<{k}>" for k in sorted(kinds))
+            line = facts.link_lines.get(link)
+            warnings.warn(
+                f"{path}{f':{line}' if line else ''}: the {elements} of link {link!r} could not "
+                f"be read ({reason}) and {'are' if len(kinds) > 1 else 'is'} left out (the "
+                "dynamics do not use it); fix it to see it in the viewer",
+                stacklevel=4,
             )
+    return full
 
 
-def estimate_missing_effort(
-    model: pin.Model, joints: Sequence[str], samples: int = 200
-) -> dict[str, float]:
-    """Give joints without an effort limit an estimated one; returns the estimates.
+def read_urdf(path: Path) -> str:
+    """The text of a URDF file, every way reading it can fail refused in one line.
 
-    The estimate is the larger of :data:`EFFORT_FROM_GRAVITY` times the
-    joint's largest gravity torque and :data:`EFFORT_FROM_INERTIA` times its
-    largest inertia ``M_ii``, over ``samples`` configurations drawn within
-    the limits (±π where unlimited, seeded), and no less than the effort of
-    any joint after it on the chain (a real arm's motors do not get stronger
-    towards the tip: a base yaw joint, with no gravity torque, is rated like
-    the shoulder it turns): enough to hold the arm and accelerate it briskly,
-    a guard against a diverging trial rather than a rating. A warning names
-    the joints and the values.
+    The encoding is UTF-8, unless a byte-order mark (UTF-8, -16, -32) or the
+    ``<?xml encoding="..."?>`` declaration says otherwise.
+
+    Raises:
+        URDFError: A path that does not exist, is too long, is a directory or
+            not a regular file, cannot be read (permissions), or bytes that
+            are not text in the file's encoding.
     """
-    if not joints:
-        return {}
-    data = model.createData()
-    rng = np.random.default_rng(0)
-    lo = np.maximum(model.lowerPositionLimit, -np.pi)
-    hi = np.minimum(model.upperPositionLimit, np.pi)
-    gravity, inertia = np.zeros(model.nv), np.zeros(model.nv)
-    for q in rng.uniform(lo, hi, size=(samples, model.nq)):
-        gravity = np.maximum(gravity, np.abs(pin.computeGeneralizedGravity(model, data, q)))
-        inertia = np.maximum(inertia, np.diag(pin.crba(model, data, q)))
-    missing = {model.joints[model.getJointId(name)].idx_v: name for name in joints}
-    estimates: dict[str, float] = {}
-    carried = 0.0  # the largest effort of the joints after this one on the chain
-    for i in reversed(range(model.nv)):  # a chain: joint order is base to tip
-        if i in missing:
-            value = max(EFFORT_FROM_GRAVITY * gravity[i], EFFORT_FROM_INERTIA * inertia[i], carried)
-            model.effortLimit[i] = estimates[missing[i]] = float(value)
-        carried = max(carried, float(model.effortLimit[i]))
-    estimates = {name: estimates[name] for name in joints}
-    listed = ", ".join(f"{k} {v:.3g}" for k, v in estimates.items())
-    warnings.warn(
-        f"the URDF gives no effort limit for {len(estimates)} joint(s); using estimates "
-        f"({listed}; {EFFORT_FROM_GRAVITY:g}× the largest gravity torque or "
-        f"{EFFORT_FROM_INERTIA:g}× the largest inertia, and no less than a joint it carries) "
-        "— set [arm] effort_limit to the real ones",
-        stacklevel=3,
+    where = str(path)
+    try:
+        mode = path.stat().st_mode
+        if stat.S_ISDIR(mode):
+            raise URDFError(where, "is a directory, not a URDF file: name the .urdf file in it")
+        if not stat.S_ISREG(mode):
+            raise URDFError(where, "is not a regular file (a device, pipe or socket)")
+        raw = path.read_bytes()
+    except OSError as e:
+        reason = _OS_REASONS.get(e.errno or 0, f"cannot be read ({e.strerror or e}): check it")
+        if e.errno == errno.ENAMETOOLONG:
+            reason = (
+                f"the path is too long for the file system ({len(where)} characters; a name "
+                "may have at most 255 bytes): rename the file or move it to a shorter path"
+            )
+        raise URDFError(where, reason) from None
+    except ValueError as e:  # a NUL character in the path
+        raise URDFError(where.replace("\0", "\\0"), f"not a usable path ({e})") from None
+    encoding = next((name for bom, name in _BOMS if raw.startswith(bom)), None)
+    declared = _DECLARED.match(raw)
+    if encoding is None and declared:
+        try:
+            encoding = codecs.lookup(declared.group(1).decode("ascii")).name
+        except LookupError:
+            name = declared.group(1).decode("ascii")
+            reason = f"the <?xml?> declaration names encoding {name!r}, which is not known"
+            raise URDFError(where, f"{reason}: save the file as UTF-8", line=1) from None
+    try:
+        return raw.decode(encoding or "utf-8")
+    except UnicodeDecodeError as e:
+        label = "UTF-8" if encoding in (None, "utf-8", "utf-8-sig") else encoding
+        raise URDFError(
+            where,
+            f"not {label} text (byte 0x{raw[e.start]:02x} at byte offset {e.start} cannot be "
+            f"decoded: {e.reason}); save the file as UTF-8",
+            line=raw[: e.start].count(b"\n") + 1,
+        ) from None
+
+
+@contextlib.contextmanager
+def captured_stderr() -> Iterator[list[str]]:
+    """Collect what C++ code writes to the process's stderr and stdout (descriptors 2, 1) meanwhile.
+
+    Nothing of it reaches the terminal; the caller summarises it (see
+    :func:`first_error`, :func:`urdfdom_errors`).
+    """
+    lines: list[str] = []
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    with tempfile.TemporaryFile(mode="w+b") as sink:
+        saved: dict[int, int] = {}
+        for fd in (2, 1):
+            with contextlib.suppress(OSError):
+                saved[fd] = os.dup(fd)
+                os.dup2(sink.fileno(), fd)
+        try:
+            yield lines
+        finally:
+            with contextlib.suppress(Exception):  # C's buffered streams: fflush(NULL)
+                ctypes.CDLL(None).fflush(None)
+            for fd, copy in saved.items():
+                os.dup2(copy, fd)
+                os.close(copy)
+            sink.seek(0)
+            lines.extend(sink.read().decode("utf-8", errors="replace").splitlines())
+
+
+def first_error(lines: list[str]) -> str:
+    """The first line of urdfdom's output that names a problem, stripped, or ``""``."""
+    for line in lines:
+        stripped = line.strip()
+        if stripped.startswith("Error:"):
+            return stripped[len("Error:") :].strip()
+    return next((line.strip() for line in lines if line.strip()), "")
+
+
+def urdfdom_errors(lines: list[str]) -> tuple[list[str], dict[str, tuple[set[str], str]]]:
+    """Sort urdfdom's error messages: those that matter, and the geometry it skipped.
+
+    urdfdom reports a problem inside a link as some messages followed by
+    "Could not parse <kind> element for Link [name]" and carries on without
+    that element. Without a ``<visual>`` or ``<collision>`` the dynamics are
+    the same (the viewer draws less); without an ``<inertial>``, or after any
+    other error, the model is wrong.
+
+    Returns:
+        The messages that matter, in order, and for each link with skipped
+        geometry the kinds skipped (``"visual"``, ``"collision"``) and the
+        first message about it.
+    """
+    fatal: list[str] = []
+    skipped: dict[str, tuple[set[str], str]] = {}
+    group: list[str] = []
+    for line in lines:
+        stripped = line.strip()
+        if not stripped.startswith("Error:"):
+            continue
+        message = stripped[len("Error:") :].strip()
+        closer = _CLOSER.search(message)
+        if closer is None:
+            group.append(message)
+            continue
+        if closer.group(1) in ("visual", "collision"):
+            kinds, _ = skipped.setdefault(closer.group(2), (set(), group[0] if group else message))
+            kinds.add(closer.group(1))
+        else:
+            fatal.extend([*group, message])
+        group = []
+    return fatal + group, skipped
+
+
+def build_failure(
+    path: str, reason: str, facts: UrdfFacts, context: Sequence[str] = ()
+) -> URDFError:
+    """A :class:`URDFError` for a message of Pinocchio's reader, at the line of what it names.
+
+    Args:
+        path: The URDF file.
+        reason: The message.
+        facts: What the checks learned (the lines of joints, links, materials).
+        context: The messages that came with it: the first naming the
+            element urdfdom could not parse (``Could not parse inertial
+            element for Link [l1]``) is added, and gives the line.
+    """
+    reason = " ".join(reason.split()) or "no reason given"
+    closer = next((m for m in context if _CLOSER.search(m) and m != reason), None)
+    if closer is not None:
+        reason = f"{reason} ({closer})"
+    line = next((facts.line(n) for n in _NAMES.findall(reason) if facts.line(n)), None)
+    return URDFError(
+        path,
+        f"Pinocchio could not build a model: {reason}; fix that element "
+        "(the URDF format: https://wiki.ros.org/urdf/XML)",
+        line,
     )
-    return estimates
+
+
+def without_geometry(text: str, skipped: Mapping[str, set[str]]) -> str:
+    """``text`` without the ``<visual>`` or ``<collision>`` elements of the links in ``skipped``."""
+    root, _ = parse_xml(text, "<string>")
+    for link in root.findall("link"):
+        for kind in skipped.get(link.get("name", ""), ()):
+            for element in link.findall(kind):
+                link.remove(element)
+    return ET.tostring(root, encoding="unicode")
