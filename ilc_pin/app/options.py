@@ -3,8 +3,10 @@
 ``--set section.key=VALUE`` (repeatable) sets any scenario key; VALUE is
 read as TOML (``3``, ``1.5``, ``[0.1, 0.2]``, ``true``, ``"tool0"``), and a
 bare word that is not TOML is taken as a string (``--set arm.ee_frame=tool0``).
-The result is checked like a scenario file. ``--urdf`` / ``--robot`` with no
-scenario named make the generic scenario of that arm
+``--set name=NAME`` and ``--set description=TEXT`` set the scenario's own.
+The result is checked like a scenario file (a name must be a plain name, see
+:func:`~ilc_pin.experiment.scenario.check_name`), once, with every option applied.
+``--urdf`` / ``--robot`` with no scenario named make the generic scenario of that arm
 (:mod:`ilc_pin.experiment.generic`); with one, they replace its arm.
 """
 
@@ -17,8 +19,11 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import ConfigError
+from ..experiment.files import apply_overrides
 from ..experiment.generic import generic_scenario
-from ..experiment.scenario import Scenario
+from ..experiment.limits import MAX_DEPTH, check_depth
+from ..experiment.scenario import Scenario, load_scenario
+from ..experiment.schema import show
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -29,23 +34,34 @@ else:  # pragma: no cover - Python 3.10
 def parse_sets(items: Sequence[str] | None) -> dict[str, Any]:
     """``["learning.trials=5", ...]`` as ``{"learning.trials": 5, ...}``.
 
+    ``name=...`` and ``description=...`` (no section) are the scenario's own.
+
     Raises:
-        ConfigError: An item that is not ``section.key=VALUE``.
+        ConfigError: An item that is not ``section.key=VALUE``, or a VALUE
+            nested too deeply.
     """
     values: dict[str, Any] = {}
     for item in items or ():
         key, sep, text = item.partition("=")
         key = key.strip()
         section, dot, leaf = key.partition(".")
-        if not sep or not dot or not section or not leaf:
+        top = key in ("name", "description")
+        if not sep or not (top or (dot and section and leaf)):
             raise ConfigError(
-                f"--set {item!r}: write section.key=VALUE, e.g. --set learning.trials=5 "
-                "or --set environment.stiffness=200"
+                f"--set {show(item)}: write section.key=VALUE, e.g. --set learning.trials=5 "
+                "or --set environment.stiffness=200 (or name=NAME)"
             )
+        if "\n" in text or "\r" in text:
+            raise ConfigError(f"--set {key}: VALUE must be one line, got {show(text)}")
         try:
             values[key] = tomllib.loads(f"v = {text}")["v"]
         except tomllib.TOMLDecodeError:
             values[key] = text.strip()  # a bare word: a string
+        except RecursionError:
+            raise ConfigError(
+                f"--set {key}: VALUE is nested more than {MAX_DEPTH} levels deep"
+            ) from None
+        check_depth(values[key], f"--set {key}")
     return values
 
 
@@ -62,11 +78,16 @@ def arm_options(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
-    """The scenario ``ilc-pin run`` was asked for, with every option applied."""
+    """The scenario ``ilc-pin run`` was asked for, with every option applied.
+
+    The scenario is checked once, with every option applied (so ``--task`` and
+    ``--set`` values that only fit together are taken together).
+    """
     arm_source = args.urdf or args.robot
     if args.urdf and args.robot:
         raise ConfigError("give --urdf (a file) or --robot (a name), not both")
     named = args.config or args.scenario
+    overrides: dict[str, Any] = {}
     if arm_source and not named:  # any arm, no scenario file: its generic scenario
         data = generic_scenario(
             arm_source,
@@ -76,19 +97,19 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
             lock=args.lock or (),
             package_dirs=args.package_dir or (),
         )
-        scenario = Scenario.from_dict(data)
-        overrides: dict[str, Any] = {}
     else:
-        scenario = Scenario.load(named or "paper-s1-ks100")
+        data = load_scenario(named or "paper-s1-ks100")
         overrides = arm_options(args)
         if arm_source:  # another arm in this scenario: its own frame and start unless given
-            arm = {k: v for k, v in scenario.data["arm"].items() if k not in ("robot", "urdf")}
+            table = data.get("arm")
+            arm = {k: v for k, v in (table if isinstance(table, dict) else {}).items()}
+            arm = {k: v for k, v in arm.items() if k not in ("robot", "urdf")}
             if args.q0 is None:
                 arm.pop("q0", None)
             if args.ee_frame is None:
                 arm.pop("ee_frame", None)
             arm["urdf" if args.urdf else "robot"] = _absolute(args.urdf) or args.robot
-            scenario = Scenario.from_dict({**scenario.data, "arm": arm})
+            data = {**data, "arm": arm}
     overrides.update(
         {
             "learning.trials": args.trials,
@@ -97,7 +118,7 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         }
     )
     overrides.update(parse_sets(args.set))
-    return scenario.with_overrides(**overrides)
+    return Scenario.from_dict(apply_overrides(data, overrides))
 
 
 def _absolute(path: str | None) -> str | None:

@@ -12,29 +12,44 @@ cluster (``backend="dask"``): an existing scheduler, or a ``LocalCluster``
 started for the sweep. A finished run is never redone; an interrupted one
 resumes from its last finished trial; a failed one is recorded with its error
 (and ``error.txt`` in its folder) and does not stop the sweep.
+
+Points are made one at a time as the sweep runs, and only a few more than
+there are workers are handed out at once, so a sweep of many points starts
+its first run at once. A worker process that dies (killed, or out of memory)
+fails the run it was running, recorded as "worker process died (killed or out
+of memory)"; the runs that were in flight beside it go to a new pool. If pools
+die three times in a row the sweep stops with a
+:class:`~ilc_pin.errors.WorkerError`: the finished runs are kept, and
+rerunning the sweep does the rest (see :mod:`ilc_pin.app.workers`). A Dask
+scheduler given by address is checked before anything is written, with a
+connect timeout of 5 s.
 """
 
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import multiprocessing
+import time
 import traceback
 import warnings
-from collections.abc import Callable, Iterator
-from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
 from ..atomic import atomic_path, write_json, write_text
-from ..errors import ConfigError, IlcPinError, ResultsError
+from ..errors import ConfigError, IlcPinError, ResultsError, WorkerError
 from ..experiment.results import read_summary, trial_path
 from ..experiment.run import run
 from ..experiment.scenario import Scenario
+from ..experiment.schema import show
 from ..sim.rollout import Rollout
 from .outputs import write_outputs
 from .sweep import Sweep, SweepPoint
+from .workers import WORKER_DIED as WORKER_DIED  # the error of a run whose worker died
+from .workers import check_scheduler, check_workers, run_dask, run_local
 
 Key = TypeVar("Key")
 METRICS = ("success", "V", "tracking", "force", "rms_distance", "peak_force", "trials_used")
@@ -72,8 +87,9 @@ def run_sweep(
         sweep: The sweep.
         folder: Results folder (created; an existing one must hold the same sweep).
         backend: ``"local"`` (a process pool) or ``"dask"``.
-        workers: Processes (local) or Dask workers of a started ``LocalCluster``;
-            default: the number of cores. 1 with ``local`` runs in this process.
+        workers: Processes (local) or Dask workers of a started ``LocalCluster``,
+            at most 256; default: the number of cores. 1 with
+            ``local`` runs in this process.
         scheduler: Address of a running Dask scheduler (``dask`` only); without
             one a ``LocalCluster`` is started. Its workers must import ilc-pin
             and see ``folder`` (a shared file system): they write the runs.
@@ -83,31 +99,48 @@ def run_sweep(
         on_start: Called once with (runs already finished, runs in the sweep).
     """
     if backend not in ("local", "dask"):
-        raise ConfigError(f"unknown backend {backend!r}; use 'local' or 'dask'")
+        raise ConfigError(f"unknown backend {show(backend)}; use 'local' or 'dask'")
     if scheduler is not None and backend != "dask":
         raise ConfigError("--scheduler needs --backend dask")
-    if workers is not None and workers < 1:
-        raise ConfigError(f"workers must be at least 1, got {workers}")
+    check_workers(workers)
+    if scheduler is not None:
+        check_scheduler(scheduler)  # before anything is written
     folder = Path(folder)
     _claim(folder, sweep)
-    points = sweep.points()
-    rows: dict[int, dict[str, Any]] = {}
-    tasks = []
-    for point in points:
-        out = folder / "runs" / point.label
-        scenario = sweep.scenario(point)
-        if _finished(out, scenario):
-            rows[point.index] = _row(point, read_run(out))
-        else:
-            tasks.append((point, (scenario.data, str(out), plots, viewer)))
+    total = sweep.count
+    rows = _finished_rows(folder, sweep)
     if on_start is not None:
-        on_start(len(rows), len(points))
-    _write_csv(folder / "sweep.csv", sweep, rows)
-    for point, metrics in run_points(tasks, backend, workers, scheduler):
-        rows[point.index] = _row(point, metrics)
-        _write_csv(folder / "sweep.csv", sweep, rows)
-        if on_run is not None:
-            on_run(rows[point.index])
+        on_start(len(rows), total)
+    csv_path = folder / "sweep.csv"
+    _write_csv(csv_path, sweep, rows)
+    already = set(rows)
+
+    def tasks() -> Iterator[tuple[SweepPoint, tuple]]:
+        for point in sweep.iter_points():
+            if point.index not in already:
+                out = str(folder / "runs" / point.label)
+                yield point, (sweep.data(point), out, plots, viewer)
+
+    written = time.monotonic()
+    try:
+        for point, metrics in run_points(tasks(), backend, workers, scheduler):
+            rows[point.index] = _row(point, metrics)
+            if len(rows) <= 1000 or time.monotonic() - written > 1.0:  # O(rows) a rewrite
+                _write_csv(csv_path, sweep, rows)
+                written = time.monotonic()
+            if on_run is not None:
+                on_run(rows[point.index])
+    except WorkerError as e:
+        _write_csv(csv_path, sweep, rows)
+        done = sum(1 for r in rows.values() if r["success"])
+        if not rows:  # nothing ran: nothing to keep
+            raise
+        raise WorkerError(
+            f"{e}; the {done} finished runs are kept in {folder}, and rerunning the sweep "
+            "does the rest"
+        ) from e
+    finally:
+        _write_csv(csv_path, sweep, rows)
     ordered = [rows[i] for i in sorted(rows)]
     if plots:
         try:
@@ -116,7 +149,29 @@ def run_sweep(
             warnings.warn(f"sweep.png skipped: {e}", stacklevel=2)
         else:
             sweep_figure(folder / "sweep.png", sweep.name, sweep.keys, set(sweep.zipped), ordered)
-    return SweepResult(folder, ordered, len(points) - len(tasks))
+    return SweepResult(folder, ordered, len(already))
+
+
+def _finished_rows(folder: Path, sweep: Sweep) -> dict[int, dict[str, Any]]:
+    """The rows of the runs already finished in ``folder`` (only its run folders are read)."""
+    runs = folder / "runs"
+    try:
+        present = {p.name for p in runs.iterdir()} if runs.is_dir() else set()
+    except OSError:
+        present = set()
+    rows: dict[int, dict[str, Any]] = {}
+    if not present:
+        return rows
+    for point in sweep.iter_points():
+        if point.label not in present:
+            continue
+        out = runs / point.label
+        try:
+            if _finished(out, sweep.scenario(point)):
+                rows[point.index] = _row(point, read_run(out))
+        except IlcPinError:  # not a valid point, or an unreadable run: running it says which
+            continue
+    return rows
 
 
 def run_point(data: dict[str, Any], folder: str, plots: bool, viewer: bool) -> dict[str, Any]:
@@ -175,67 +230,42 @@ def read_csv(path: str | Path) -> list[dict[str, str]]:
 
 
 def run_points(
-    tasks: list[tuple[Key, tuple]],
+    tasks: Iterable[tuple[Key, tuple]],
     backend: str = "local",
     workers: int | None = None,
     scheduler: str | None = None,
 ) -> Iterator[tuple[Key, dict[str, Any]]]:
     """Run :func:`run_point` on each task's arguments; yield (key, metrics) as they finish.
 
+    Tasks are taken from ``tasks`` as workers come free (a generator is never
+    read far ahead). A run whose worker process dies is yielded as failed
+    with :data:`~ilc_pin.app.workers.WORKER_DIED`; the other runs go on in a new pool.
+
     Args:
         tasks: ``(key, (scenario data, folder, plots, viewer))`` pairs.
         backend: ``"local"`` or ``"dask"`` (see :func:`run_sweep`).
         workers: Processes or LocalCluster workers; default: the cores.
         scheduler: Address of a running Dask scheduler.
+
+    Raises:
+        WorkerError: Pools died three times in a row, a Dask
+            scheduler could not be reached, or it was lost.
     """
-    if workers is not None and workers < 1:
-        raise ConfigError(f"workers must be at least 1, got {workers}")
-    if not tasks:
+    check_workers(workers)
+    source = iter(tasks)
+    first = next(source, None)
+    if first is None:
         return
+    source = itertools.chain([first], source)
     n = workers or multiprocessing.cpu_count()
     if backend == "local" and n == 1:
-        for key, args in tasks:
+        for key, args in source:
             yield key, run_point(*args)
         return
     if backend == "local":
-        context = multiprocessing.get_context("spawn")  # no fork of a process holding threads
-        with ProcessPoolExecutor(max_workers=min(n, len(tasks)), mp_context=context) as pool:
-            futures: dict[Future, Key] = {pool.submit(run_point, *args): key for key, args in tasks}
-            try:
-                for future in as_completed(futures):
-                    yield futures[future], future.result()
-            except BaseException:
-                pool.shutdown(wait=False, cancel_futures=True)
-                raise
+        yield from run_local(source, n, run_point)
         return
-    try:
-        from distributed import Client, LocalCluster
-        from distributed import as_completed as dask_completed
-    except ImportError as e:
-        raise ConfigError(
-            f"the dask backend needs distributed ({e}): pip install 'ilc-pin[dask]'"
-        ) from e
-
-    if scheduler is None:
-        cluster = LocalCluster(
-            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None
-        )
-        client = Client(cluster)
-    else:
-        cluster, client = None, Client(scheduler)
-    try:
-        dask_futures = {
-            client.submit(
-                run_point, *args, pure=False, key=f"ilc-pin-{i}-{Path(args[1]).name}"
-            ): key
-            for i, (key, args) in enumerate(tasks)
-        }
-        for future in dask_completed(list(dask_futures)):
-            yield dask_futures[future], future.result()
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+    yield from run_dask(source, n, scheduler, run_point)
 
 
 def _claim(folder: Path, sweep: Sweep) -> None:

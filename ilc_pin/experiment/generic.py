@@ -24,7 +24,9 @@ the depth at which it would press with a fifth of the available force
 the force matter a little more than the tracking. The learner bends the
 reference's middle control point to find how far around the ball to go.
 Every number is written into the scenario, so a run of it is reproducible and
-resumable like any other.
+resumable like any other. Its name is the robot's made a plain name (a URDF
+robot named ``"../x"`` gives ``"_x-ball"``), so that its default results
+folder stays inside ``results/``.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ from ..errors import ConfigError, TaskError
 from ..model.arm import Arm
 from ..model.loading import is_urdf_path
 from ..model.posture import check_start, default_start, reach
+from .limits import MAX_NAME, one_line, plain_name
 
 OMEGA = 10.0
 """Natural frequency of the generic target impedance [rad/s]."""
@@ -113,10 +116,13 @@ def generic_scenario(
         arm_table["lock"] = list(lock)
     if package_dirs:
         arm_table["package_dirs"] = [str(Path(p).resolve()) for p in package_dirs]
+    robot = plain_name(arm.name or "arm", "arm")[: MAX_NAME - len("-ball")]  # "../x" → "_x"
     return {
-        "name": f"{arm.name or 'arm'}-ball",
-        "description": f"{arm.name}: a {100 * sweep:.1f} cm sideways sweep past a soft ball "
-        f"(generic scenario, {arm.nv} joints, task {arm.task})",
+        "name": f"{robot}-ball",
+        "description": one_line(
+            f"{arm.name}: a {100 * sweep:.1f} cm sideways sweep past a soft ball "
+            f"(generic scenario, {arm.nv} joints, task {arm.task})"
+        ),
         "arm": arm_table,
         "impedance": {"M_D": mass, "C_D": 3.0 * mass * OMEGA, "G_D": stiffness},
         "environment": {

@@ -13,13 +13,21 @@ the reference are tagged unions on their ``type``, so a key of another type
 is refused with the valid keys of this one. Task coordinates are relative to
 the end effector at ``q0`` (the paper's operation-space origin), so
 environments and trajectories are written in metres from the start point.
+
+Everything that sets how much work a run is has a maximum, checked when the
+scenario is read, before an arm is loaded or code generated: each is in the
+docstring of its key, and :mod:`ilc_pin.experiment.limits` lists them all
+(``[plant] substeps`` at most 64, ``[controller] rate`` at most 100 kHz, at
+most 10⁷ samples per trial, the memory of a run, ...). Vectors whose size the
+task fixes are checked against it here too; those whose size the arm fixes
+(``q0``, ``friction``, ...) when the arm is built
+(:func:`ilc_pin.experiment.setup.build`).
 """
 
 from __future__ import annotations
 
 import copy
 import difflib
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -29,14 +37,32 @@ from ..control.gains import ControllerGains
 from ..cost import Cost
 from ..environments import ENVIRONMENT_TYPES, Environment, ForceSensor, environment_type
 from ..errors import ConfigError, IlcPinError
-from .schema import Key, check_table, dataclass_keys, signature_keys, suggest
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
+from ..model.structure import TASK_DIMENSIONS
+from .files import apply_overrides, read_named_toml
+from .files import read_toml as read_toml
+from .files import tomllib as tomllib
+from .limits import (
+    MAX_DEGREE,
+    MAX_SEED,
+    MAX_SUBSTEPS,
+    MAX_TRIALS,
+    SECTION_LIMITS,
+    Footprint,
+    check_depth,
+    check_impedance,
+    check_name,
+    check_numbers,
+    check_size,
+    check_task_sizes,
+    footprint,
+    one_line,
+)
+from .schema import Key, check_table, dataclass_keys, limit, show, signature_keys, suggest
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+
+_SEED = limit(0, MAX_SEED)
+_SUBSTEPS_WHY = "each substep is unrolled into the generated code of the compiled step"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -56,9 +82,10 @@ class ArmSection:
         effort_limit: Effort limits [N·m] or [N], one or per joint, instead
             of the URDF's.
         estimate_scale: The controller's initial estimate is the true
-            parameters times this.
-        estimate_spread: Relative random spread of that estimate per body.
-        estimate_seed: Seed of the spread.
+            parameters times this (> 0).
+        estimate_spread: Relative random spread of that estimate per body,
+            from 0 to below 1.
+        estimate_seed: Seed of the spread, from 0 to 2⁶³ − 1.
         lock: Joints to lock on top of those off the chain.
     """
 
@@ -70,9 +97,9 @@ class ArmSection:
     gravity: Point = (0.0, 0.0, -9.81)
     q0: Point | None = None
     effort_limit: Vector | None = None
-    estimate_scale: float = 1.0
-    estimate_spread: float = 0.0
-    estimate_seed: int = 0
+    estimate_scale: float = field(default=1.0, metadata=limit(0, low_open=True))
+    estimate_spread: float = field(default=0.0, metadata=limit(0, 1, high_open=True))
+    estimate_seed: int = field(default=0, metadata=_SEED)
     lock: list[str] = field(default_factory=list)
 
 
@@ -98,14 +125,23 @@ class PlantSection:
     """``[plant]``: how the simulated arm differs from the model the controller is given.
 
     Attributes:
-        mass_scale: The true links are this much heavier (or lighter).
-        friction: Unmodelled viscous joint friction [N·m·s/rad], one or per joint.
-        substeps: RK4 steps of the plant per control period.
+        mass_scale: The true links are this much heavier (or lighter), from
+            0.001 to 1000.
+        friction: Unmodelled viscous joint friction [N·m·s/rad], one or per
+            joint, >= 0.
+        substeps: RK4 steps of the plant per control period, from 1 to 64
+            (:data:`MAX_SUBSTEPS`: each is unrolled into the generated code
+            of the compiled step).
     """
 
-    mass_scale: float = 1.0
-    friction: Vector = 0.0
-    substeps: int = 1
+    mass_scale: float = field(default=1.0, metadata=limit(1e-3, 1e3))
+    friction: Vector = field(default=0.0, metadata=limit(0))
+    substeps: int = field(
+        default=1,
+        metadata=limit(
+            1, MAX_SUBSTEPS, why=_SUBSTEPS_WHY, fix="raise [controller] rate for a finer step"
+        ),
+    )
 
     def __post_init__(self) -> None:
         if not self.mass_scale > 0:
@@ -121,13 +157,15 @@ class TaskTrajectorySection:
     Attributes:
         start: Start point [m], relative to the end effector at ``q0``.
         end: End point [m].
-        duration: Trial length [s].
+        duration: Trial length [s], > 0; its samples (``rate × duration`` on
+            the arm, ``duration / 1 ms`` on the ideal plant) at most
+            :data:`MAX_SAMPLES` (10⁷).
         profile: ``"quadratic"`` (the paper's eq. 43), ``"linear"`` or ``"quintic"``.
     """
 
     start: Point
     end: Point
-    duration: float
+    duration: float = field(metadata=limit(0, low_open=True))
     profile: Literal["quadratic", "linear", "quintic"] = "quadratic"
 
 
@@ -136,11 +174,19 @@ class BezierSection:
     """``[reference]`` of ``type = "bezier"``: eq. (8–9) with fixed end points.
 
     Attributes:
-        degree: N ≥ 2; θ holds the N − 1 free control points.
-        theta0: Initial θ.
+        degree: N from 2 to 20 (:data:`MAX_DEGREE`); θ holds the N − 1 free
+            control points.
+        theta0: Initial θ: (N − 1) · m numbers, the free control points one
+            after another.
     """
 
-    degree: int = 2
+    degree: int = field(
+        default=2,
+        metadata=limit(
+            2, MAX_DEGREE, why="each free control point adds one probe trial per task "
+            "coordinate to every learning step", fix="use a lower degree",
+        ),
+    )  # fmt: skip
     theta0: Vector
 
 
@@ -173,26 +219,42 @@ class LearningSection:
 
     Attributes:
         learner: ``"trust-region"`` or ``"paper"``.
-        trials: Trial budget.
+        trials: Trial budget, from 1 to 10000 (:data:`MAX_TRIALS`).
         plant: ``"arm"`` (the true arm under the controller) or ``"ideal"``
             (the target impedance itself).
-        sigma0: Paper law: learning rate of the first iteration.
-        kappa: Paper law: fraction of the linear step to V = 0.
+        sigma0: Paper law: learning rate of the first iteration (> 0).
+        kappa: Paper law: fraction of the linear step to V = 0, in (0, 2).
         safeguard: Paper law: refuse steps that raise V.
-        difference: Trust region: relative finite-difference step.
+        difference: Trust region: relative finite-difference step, from 1e-8
+            to 1 (smaller steps drown in rounding, and 0 gives no difference).
         predict: Trust region: choose steps by predicted trials.
-        substeps: RK4 steps per 1 ms sample of the ideal plant.
+        substeps: RK4 steps per sample of the ideal plant (1 ms; on the arm,
+            of the learner's model at the control rate), from 1 to 64
+            (:data:`MAX_SUBSTEPS`); samples × substeps at most
+            :data:`MAX_MODEL_STEPS` (10⁷).
     """
 
     learner: Literal["paper", "trust-region"] = "trust-region"
-    trials: int = 20
+    trials: int = field(
+        default=20,
+        metadata=limit(1, MAX_TRIALS, fix="run fewer trials, or resume the run for more"),
+    )
     plant: Literal["arm", "ideal"] = "arm"
-    sigma0: float | None = None
-    kappa: float | None = None
+    sigma0: float | None = field(default=None, metadata=limit(0, low_open=True))
+    kappa: float | None = field(default=None, metadata=limit(0, 2, low_open=True, high_open=True))
     safeguard: bool | None = None
-    difference: float | None = None
+    difference: float | None = field(
+        default=None,
+        metadata=limit(1e-8, 1, why="a relative step; 0.01 is usual", fix="give 0.01"),
+    )
     predict: bool = True
-    substeps: int = 1
+    substeps: int = field(
+        default=1,
+        metadata=limit(
+            1, MAX_SUBSTEPS, why="the ideal plant is integrated in Python",
+            fix="use fewer substeps",
+        ),
+    )  # fmt: skip
 
     def __post_init__(self) -> None:
         if self.trials < 1:
@@ -244,7 +306,7 @@ REQUIRED_SECTIONS = ("arm", "impedance", "task_trajectory", "reference")
 def environment_keys(kind: str) -> dict[str, Key]:
     """The keys of an ``[environment]`` section of ``type = kind`` (beside ``type``)."""
     cls = environment_type(kind)
-    return signature_keys(cls.__init__, cls.config_parameters())
+    return signature_keys(cls.__init__, cls.config_parameters(), SECTION_LIMITS.get("environment"))
 
 
 def section_keys(section: str) -> set[str]:
@@ -261,38 +323,70 @@ def section_keys(section: str) -> set[str]:
 def _tagged(where: str, table: Any, types: dict[str, Any], default: str) -> tuple[str, dict]:
     """The ``type`` of a tagged-union section and its other keys."""
     if not isinstance(table, dict):
-        raise ConfigError(f"{where} must be a table, got {table!r}")
+        raise ConfigError(f"{where} must be a table, got {show(table)}")
     rest = dict(table)
     kind = rest.pop("type", default)
-    if kind not in types:
-        raise ConfigError(f"{where} " + suggest(str(kind), sorted(types), "type"))
+    if not isinstance(kind, str) or kind not in types:
+        raise ConfigError(f"{where} " + suggest(show(kind).strip("'"), sorted(types), "type"))
     return kind, rest
 
 
 def _section(name: str, table: Any) -> Any:
     """The typed record of one section's table; the records' own checks run now, not mid-run."""
     where = f"[{name}]"
+    limits = SECTION_LIMITS.get(name)
     try:
         if name == "environment":
             kind, rest = _tagged(where, table, ENVIRONMENT_TYPES, "none")
-            values = check_table(where, rest, environment_keys(kind), f"type {kind!r}")
+            keys = environment_keys(kind)
+            values = check_table(where, rest, keys, f"type {kind!r}")
+            check_numbers(where, values, keys)
             environment = EnvironmentSection(kind, values)
             environment.build(3)  # radius > 0, a normal that is not zero, ...
             return environment
         if name == "reference":
             kind, rest = _tagged(where, table, REFERENCE_TYPES, "bezier")
             cls = REFERENCE_TYPES[kind]
-            return cls(**check_table(where, rest, dataclass_keys(cls), f"type {kind!r}"))
+            keys = dataclass_keys(cls)
+            values = check_table(where, rest, keys, f"type {kind!r}")
+            check_numbers(where, values, keys)
+            return cls(**values)
         if name == "sensor":
-            sensor = SensorSection(check_table(where, table, signature_keys(ForceSensor.__init__)))
+            keys = signature_keys(ForceSensor.__init__, limits=limits)
+            values = check_table(where, table, keys)
+            check_numbers(where, values, keys)
+            sensor = SensorSection(values)
             sensor.build()
             return sensor
         cls = SECTIONS[name]
-        return cls(**check_table(where, table, dataclass_keys(cls)))
-    except ConfigError:
-        raise
+        keys = dataclass_keys(cls, limits)
+        values = check_table(where, table, keys)
+        check_numbers(where, values, keys)
+        return cls(**values)
+    except ConfigError as e:
+        raise ConfigError(one_line(str(e))) from e
     except IlcPinError as e:
-        raise ConfigError(f"{where} {e}") from e
+        text = str(e)
+        text = text[len(name) + 1 :] if text.startswith(f"{name} ") else text  # "controller K1"
+        raise ConfigError(one_line(f"{where} {text}")) from e
+    except (ValueError, TypeError, ArithmeticError) as e:  # a value its record cannot take
+        raise ConfigError(
+            one_line(f"{where} has a value ilc-pin cannot use: {type(e).__name__}: {e}")
+        ) from e
+
+
+def check_section(name: str, table: Any) -> Any:
+    """The typed record of one section's table (``name`` as in :data:`SECTIONS`), checked.
+
+    Only this section's own checks run: what must fit other sections (sizes,
+    the size of a run) is checked by :meth:`Scenario.from_dict`.
+
+    Raises:
+        ConfigError: An unknown section, or a bad key or value in it.
+    """
+    if name not in SECTIONS:
+        raise ConfigError(suggest(str(name), list(SECTIONS), "section"))
+    return _section(name, table)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -332,47 +426,68 @@ class Scenario:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Scenario:
-        """Check a scenario table: every section and key must be known and of the right kind."""
+        """Check a scenario table: every section and key must be known and of the right kind.
+
+        Also checks what fits the task (vector sizes) and the size of a run
+        (:meth:`check_size`), before anything is built.
+        """
         if not isinstance(data, dict):
-            raise ConfigError(f"a scenario must be a table of sections, got {data!r}")
+            raise ConfigError(f"a scenario must be a table of sections, got {show(data)}")
+        check_depth(data, "the scenario")
         data = copy.deepcopy(data)
         for key in ("name", "description"):
             if key in data and not isinstance(data[key], str):
-                raise ConfigError(f"{key} must be a string, got {data[key]!r}")
+                raise ConfigError(f"{key} must be a string, got {show(data[key])}")
+        if "name" in data:
+            check_name(data["name"], "the scenario's name")
         for name in data:
             if name not in SECTIONS and name not in ("name", "description"):
-                near = difflib.get_close_matches(name, list(SECTIONS), n=1)
+                near = difflib.get_close_matches(str(name), list(SECTIONS), n=1)
                 hint = f"did you mean [{near[0]}]? " if near else ""
                 raise ConfigError(
-                    f"unknown section [{name}]; {hint}known sections: {', '.join(SECTIONS)}"
+                    f"unknown section [{show(name).strip(chr(39))}]; {hint}known sections: "
+                    f"{', '.join(SECTIONS)}"
                 )
         given = {name: _section(name, data[name]) for name in SECTIONS if name in data}
         for name in REQUIRED_SECTIONS:
             if name not in data:
-                raise ConfigError(f"scenario {data.get('name', '?')!r} has no [{name}] section")
+                raise ConfigError(f"scenario {show(data.get('name', '?'))} has no [{name}] section")
         sections = {name: given[name] if name in data else _section(name, {}) for name in SECTIONS}
         if "sensor" not in data:
             sections["sensor"] = None
         name = str(data.get("name", "scenario"))
-        return cls(name=name, data=data, description=str(data.get("description", "")), **sections)
+        scenario = cls(
+            name=name, data=data, description=str(data.get("description", "")), **sections
+        )
+        check_task_sizes(scenario)
+        check_impedance(scenario)
+        scenario.check_size()
+        return scenario
+
+    @property
+    def task_dim(self) -> int:
+        """``m``, the task's coordinates (from ``[arm] task``)."""
+        return TASK_DIMENSIONS[self.arm.task]
+
+    def footprint(self, joints: int | None = None, parameters: int | None = None) -> Footprint:
+        """How big a run of this scenario is: :func:`~ilc_pin.experiment.limits.footprint`."""
+        return footprint(self, joints, parameters)
+
+    def check_size(self, joints: int | None = None, parameters: int | None = None) -> None:
+        """Refuse a run too big for the limits: :func:`~ilc_pin.experiment.limits.check_size`.
+
+        Run when the scenario is read, with the smallest arm for the task;
+        ``joints`` and ``parameters`` give the built arm's.
+        """
+        check_size(self, joints, parameters)
 
     def with_overrides(self, **overrides: Any) -> Scenario:
         """A copy with ``section.key`` values replaced, e.g. ``{"learning.trials": 5}``.
 
+        ``name`` and ``description`` (no section) replace the scenario's own.
         A None value leaves the key as it is.
         """
-        data = copy.deepcopy(self.data)
-        for dotted, value in overrides.items():
-            if value is None:
-                continue
-            section, _, key = dotted.partition(".")
-            if not key:
-                raise ConfigError(f"override {dotted!r} must be section.key, e.g. learning.trials")
-            table = data.setdefault(section, {})
-            if not isinstance(table, dict):
-                raise ConfigError(f"[{section}] must be a table, got {table!r}")
-            table[key] = value
-        return Scenario.from_dict(data)
+        return Scenario.from_dict(apply_overrides(self.data, overrides))
 
 
 def scenario_names() -> list[str]:
@@ -383,54 +498,3 @@ def scenario_names() -> list[str]:
 def load_scenario(name_or_path: str | Path) -> dict[str, Any]:
     """The raw table of a shipped scenario (by name) or of a TOML file (by path)."""
     return read_named_toml(name_or_path, SCENARIO_DIR, "scenario", "or pass --config FILE")
-
-
-def read_named_toml(
-    name_or_path: str | Path, folder: Path, kind: str, other: str
-) -> dict[str, Any]:
-    """A shipped TOML file of ``folder`` by name (no suffix), or any TOML file by path.
-
-    Its table gets ``name`` (the file's stem) unless it names itself.
-
-    Args:
-        name_or_path: ``"paper-s1"`` or ``"path/to/file.toml"``.
-        folder: Where the shipped files live.
-        kind: What they are, for messages ("scenario", "sweep").
-        other: How to pass a file of one's own, for messages.
-    """
-    path = Path(name_or_path)
-    if not path.suffix:
-        path = folder / f"{name_or_path}.toml"
-        if not path.is_file():
-            shipped = ", ".join(sorted(p.stem for p in folder.glob("*.toml")))
-            raise ConfigError(
-                f"no {kind} named {str(name_or_path)!r}; shipped {kind}s: {shipped} ({other})"
-            )
-    if not path.is_file():
-        raise ConfigError(f"{path}: no such {kind} file")
-    data = read_toml(path)
-    data.setdefault("name", path.stem)
-    resolve_paths(data, path.resolve().parent)
-    return data
-
-
-def resolve_paths(data: dict[str, Any], folder: Path) -> None:
-    """Make a scenario table's relative ``[arm]`` paths absolute, from ``folder`` (in place)."""
-    arm = data.get("arm")
-    if not isinstance(arm, dict):
-        return
-    if isinstance(arm.get("urdf"), str):
-        arm["urdf"] = str(folder / Path(arm["urdf"]).expanduser())
-    if isinstance(arm.get("package_dirs"), list):
-        arm["package_dirs"] = [
-            str(folder / Path(p).expanduser()) if isinstance(p, str) else p
-            for p in arm["package_dirs"]
-        ]
-
-
-def read_toml(path: Path) -> dict[str, Any]:
-    """The table of a TOML file; a syntax error is a :class:`ConfigError` naming the file."""
-    try:
-        return tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"{path}: malformed TOML: {e}") from e
