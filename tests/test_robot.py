@@ -280,3 +280,13 @@ def test_singular_configuration_is_damped_not_nan(two_link: ilc_pin.Arm) -> None
     assert ops.damping > 0 and ops.sigma_min < 1e-6
     for array in (ops.M_x, ops.C_x, ops.G_x, ops.J_bar, ops.N):
         assert np.all(np.isfinite(array))
+
+
+@pytest.mark.parametrize("effort", [[1.0, 2.0, 3.0, 4.0, 5.0], "x", [[1.0, 2.0]], [1.0, -2.0]])
+def test_effort_limits_of_the_wrong_size_or_sign_are_one_line(effort) -> None:
+    with pytest.raises(ilc_pin.ParameterError) as error:
+        ilc_pin.Arm.from_robot("two_link_planar", "ee", "xy", effort_limit=effort)
+    assert "\n" not in str(error.value) and "effort" in str(error.value)
+    assert ilc_pin.Arm.from_robot(
+        "two_link_planar", "ee", "xy", effort_limit=[3.0, 2.0]
+    ).effort_limit.tolist() == [3.0, 2.0]

@@ -41,7 +41,7 @@ from typing import Any, TypeVar
 
 from ..atomic import atomic_path, write_json, write_text
 from ..errors import ConfigError, IlcPinError, ResultsError, WorkerError
-from ..experiment.results import read_summary, trial_path
+from ..experiment.results import read_summary, trial_path, verify_folder
 from ..experiment.run import run
 from ..experiment.scenario import Scenario
 from ..experiment.schema import show
@@ -202,6 +202,7 @@ def read_run(folder: Path) -> dict[str, Any]:
     ``peak_force`` the largest ``|f_ext|`` in it.
     """
     summary = read_summary(folder)
+    verify_folder(folder, summary)  # its best trial is read from a file the summary vouches for
     best = summary["best"]
     if best is None:
         return {

@@ -54,7 +54,8 @@ class ControllerGains:
             ``λ_min(Q) ≥ λ̄``.
         excitation_check_period: How often ``λ_min(Q)`` is computed [s]: at the
             multiples of this period after the trial's start.
-        rate: Control rate [Hz] (the plant holds each torque for ``1 / rate``).
+        rate: Control rate [Hz] (the plant holds each torque for ``1 / rate``), at most
+            100 kHz in a scenario.
         estimate_radius: ``ρ`` of the set the estimate is kept in,
             ``(Ψ̂ − Ψ̂₀)ᵀ Γ (Ψ̂ − Ψ̂₀) ≤ ρ² γ̄`` (``γ̄`` the mean of Γ's
             diagonal, so for a scalar Γ it is the ball ``|Ψ̂ − Ψ̂₀| ≤ ρ``);

@@ -14,7 +14,7 @@ class ForceSensor:
     Args:
         noise_std: Standard deviation of the noise per axis [N].
         bias: Constant bias, scalar or per axis [N].
-        seed: Seed of the noise generator; :meth:`reset` restarts it.
+        seed: Seed of the noise generator, from 0 to 2⁶³ − 1; :meth:`reset` restarts it.
     """
 
     def __init__(self, noise_std: float = 0.0, bias: Vector = 0.0, seed: int | None = 0):

@@ -249,7 +249,14 @@ def load_chain(
         )
     else:
         estimated = {}
-        effort = np.broadcast_to(np.asarray(effort_limit, dtype=float), (model.nv,)).copy()
+        try:
+            given = np.asarray(effort_limit, dtype=float)
+            effort = np.broadcast_to(given, (model.nv,)).copy()
+        except (TypeError, ValueError):
+            raise ParameterError(
+                f"effort_limit must be one number or {model.nv} numbers (one per joint of the "
+                f"chain: {', '.join(model.names[1:])}), got {effort_limit!r}"
+            ) from None
         if not np.all(effort > 0) or not np.all(np.isfinite(effort)):
             raise ParameterError(
                 f"effort limits must be positive and finite, got {effort.tolist()}"
