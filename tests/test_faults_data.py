@@ -425,3 +425,16 @@ def test_fuzzed_summaries_are_read_or_refused_in_one_line(finished_folder: Path,
         load_results(folder)
     except IlcPinError as e:
         assert "\n" not in str(e)
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [["run", "--out", ""], ["run", "--resume", " "], ["run", "--config", ""], ["info", ""]]
+    + [["view", ""]],
+)
+def test_an_empty_value_is_refused_not_read_as_not_given(tmp_path: Path, capsys, argv) -> None:
+    """`--resume ""` used to start a new run, `--config ""` the default scenario."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.chdir(tmp_path)
+        _one_line(capsys, argv, "is empty")
+        assert list(tmp_path.iterdir()) == []

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import IlcPinError
+from ..errors import ConfigError, IlcPinError
 from ..model.arm import Arm
 from ..model.posture import default_start
 from ..model.structure import TASK_DIMENSIONS
@@ -436,6 +436,18 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
     tqdm.write(f"ilc-pin: warning: {message}", file=sys.stderr)
 
 
+def _refuse_empty(args: argparse.Namespace) -> None:
+    """An option or argument given as an empty string is refused, not read as "not given".
+
+    (``--resume ""`` would otherwise start a new run, and ``--config ""`` the default scenario.)
+    """
+    for key, value in vars(args).items():
+        if isinstance(value, str) and not value.strip():
+            raise ConfigError(
+                f'{key.replace("_", "-")} is empty (""); give a value or leave it out'
+            )
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``ilc-pin`` console script."""
     args = build_parser().parse_args(argv)
@@ -444,6 +456,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         notes.addHandler(_BuildNotes())
         notes.setLevel(logging.INFO)
     try:
+        _refuse_empty(args)
         with warnings.catch_warnings():
             warnings.showwarning = _show_warning
             warnings.filterwarnings("ignore", category=DeprecationWarning)  # libraries' own
