@@ -16,50 +16,10 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, IlcPinError
-from ..model.arm import Arm
-from ..model.posture import default_start
 from ..model.structure import TASK_DIMENSIONS
-from ..symbolic.regressors import regressors, self_check
 from ..version import __version__
+from .info import show_info
 from .options import add_scenario_options, parse_sets, scenario_from_args
-
-
-def _info(args: argparse.Namespace) -> int:
-    arm = Arm.load(
-        args.robot, args.ee_frame, args.task, gravity=args.gravity, lock=args.lock,
-        package_dirs=args.package_dir,
-    )  # fmt: skip
-    reg = regressors(arm, backend=args.backend)
-    print(f"robot        {arm.name}  ({arm.source})")
-    print(f"end effector {arm.ee_frame}   task {arm.task} (m = {arm.task_dim})")
-    print(f"DoF          {arm.nv}{'  (redundant)' if arm.is_redundant else ''}")
-    print(f"gravity      {np.array2string(arm.gravity, precision=3)} m/s²")
-    print("joints")
-    for name, kind, lo, hi, effort in zip(
-        arm.joint_names,
-        arm.joint_kinds,
-        arm.lower_limit,
-        arm.upper_limit,
-        arm.effort_limit,
-        strict=True,
-    ):
-        estimated = "  (estimated)" if name in arm.estimated_effort else ""
-        print(f"  {name:<24} {kind:<10} [{lo:+.3f}, {hi:+.3f}]  effort {effort:.4g}{estimated}")
-    if arm.locked_joints:
-        locked = ", ".join(f"{k}={v:g}" for k, v in arm.locked_joints.items())
-        print(f"locked       {locked}")
-    if arm.converted_continuous:
-        print(f"continuous   {', '.join(arm.converted_continuous)} (as unlimited revolute)")
-    print(f"frames       {', '.join(arm.frame_names)}")
-    print(f"parameters   {reg.n_params} inertial (10 x {arm.n_bodies} bodies), {reg.n_base} base")
-    print(
-        f"regressors   {reg.backend} backend, {'cached' if reg.from_cache else 'built'} "
-        f"in {reg.seconds:.2f} s  ({reg.folder})"
-    )
-    print(f"start        q0 = {np.array2string(default_start(arm), precision=3)} (the default)")
-    residual = self_check(arm, backend=args.backend)
-    print(f"self-check   max |Y π − RNEA| / max(1, |τ|) = {residual:.2e} over 20 random states")
-    return 0 if residual < 1e-9 else 1
 
 
 def _progress(total: int):
@@ -324,7 +284,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="gravity in the world frame [m/s²] (default: 0 0 -9.81)",
     )
     info.add_argument("--backend", choices=["auto", "compiled", "vm"], default="auto")
-    info.set_defaults(handler=_info)
+    info.set_defaults(handler=show_info)
 
     run = sub.add_parser(
         "run",
