@@ -523,7 +523,7 @@ def test_points_are_counted_and_indexed_without_being_made() -> None:
         ("tcp://nohost.invalid:8786", "could not connect"),
         ("http://127.0.0.1:8786", "not an address of the form"),
         ("tcp://127.0.0.1:99999", "port 99999 is not from 1 to 65535"),
-        ("", "scheduler is empty"),
+        ("", "not an address of the form"),
     ],
 )
 def test_an_unusable_scheduler_is_one_line(tmp_path: Path, capsys, address, reason) -> None:

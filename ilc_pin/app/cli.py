@@ -402,7 +402,7 @@ def _refuse_empty(args: argparse.Namespace) -> None:
     (``--resume ""`` would otherwise start a new run, and ``--config ""`` the default scenario.)
     """
     for key, value in vars(args).items():
-        if isinstance(value, str) and not value.strip():
+        if key != "scheduler" and isinstance(value, str) and not value.strip():  # its own line
             raise ConfigError(
                 f'{key.replace("_", "-")} is empty (""); give a value or leave it out'
             )
