@@ -11,6 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .arrays import Matrix, positive_definite
+from .errors import InputError
+from .trajectory import show
 
 
 @dataclass(frozen=True)
@@ -43,6 +45,20 @@ class Cost:
     Q: Matrix | np.ndarray = 1.0
     R: Matrix | np.ndarray = 1.0
 
+    def __post_init__(self) -> None:
+        for name in ("Q", "R"):
+            value = getattr(self, name)
+            try:
+                array = np.asarray(value, dtype=float)
+                good = array.ndim <= 2 and bool(np.all(np.isfinite(array)))
+            except (TypeError, ValueError):
+                good = False
+            if not good:
+                raise InputError(
+                    f"{name} must be finite: a scalar, a diagonal or a square matrix; "
+                    f"got {show(value)}"
+                )
+
     def matrices(self, m: int) -> tuple[np.ndarray, np.ndarray]:
         """``Q`` and ``R`` as (m, m) matrices.
 
@@ -61,7 +77,15 @@ class Cost:
             x: Task positions, shape (K, m).
             x_t: Task trajectory, shape (K, m).
             f_ext: Interaction forces [N], shape (K, m).
+
+        Raises:
+            InputError: Arrays of shapes that do not fit together.
         """
+        x, f_ext = np.asarray(x, dtype=float), np.asarray(f_ext, dtype=float)
+        if x.ndim != 2 or f_ext.shape != x.shape:
+            raise InputError(
+                f"x and f_ext must both have shape (K, m); got {x.shape} and {f_ext.shape}"
+            )
         tracking, force = self.evaluate_batch(t, x[:, None, :], x_t, f_ext[:, None, :])
         return CostParts(float(tracking[0]), float(force[0]))
 
@@ -78,7 +102,19 @@ class Cost:
 
         Returns:
             ``(tracking, force)``, each of shape (P,).
+
+        Raises:
+            InputError: Arrays of shapes that do not fit together.
         """
+        t, x, x_t, f_ext = (np.asarray(a, dtype=float) for a in (t, x, x_t, f_ext))
+        K = len(t) if t.ndim == 1 else -1
+        if K < 0 or x.ndim != 3 or len(x) != K or x_t.shape != (K, x.shape[-1]):
+            raise InputError(
+                f"t (K,), x (K, P, m) and x_t (K, m) do not fit: got {t.shape}, {x.shape}, "
+                f"{x_t.shape}"
+            )
+        if f_ext.shape != x.shape:
+            raise InputError(f"f_ext must have the shape of x, {x.shape}; got {f_ext.shape}")
         Q, R = self.matrices(x.shape[-1])
         e = x - x_t[:, None, :]
         tracking = np.einsum("kpi,ij,kpj->kp", e, Q, e)

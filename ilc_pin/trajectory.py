@@ -3,18 +3,30 @@
 Every reference here is affine in its parameters: ``x_r(t; θ) = a(t) + B(t) θ``.
 Learners only need ``x_r(t; θ)``; the trial-efficient learner also uses the
 basis ``B(t)`` to predict, from the target impedance, how θ moves the arm.
+
+The checks at the end (:func:`checked_vector`, :func:`checked_number`,
+:func:`checked_samples`) turn a value of the wrong shape, not finite or out
+of range, passed anywhere in the library, into a one-line
+:class:`~ilc_pin.errors.InputError` that names the argument, what it should
+be and what it was.
 """
 
 from __future__ import annotations
 
+import math
+import numbers
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from math import comb
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .errors import IlcPinError
+from .errors import InputError
+
+MAX_DEGREE = 1000
+"""Highest Bézier degree: above it the binomial coefficients overflow a float."""
 
 
 class Reference(ABC):
@@ -48,30 +60,60 @@ class Reference(ABC):
         Returns:
             Shape (K, m), or (K, P, m) for a batch of θ.
         """
-        theta = np.asarray(theta, dtype=float)
-        if theta.shape[-1] != self.n_params:
-            raise IlcPinError(
-                f"this reference has {self.n_params} parameters, got θ of shape {theta.shape}"
-            )
-        t = np.asarray(t, dtype=float)
+        theta = self.checked_theta(theta, batch=True)
+        t = checked_times(t)
         a, B = self.offset(t), self.basis(t)
         if theta.ndim == 1:
             return a + B @ theta
         return a[:, None, :] + np.einsum("kmp,bp->kbm", B, theta)
 
+    def checked_theta(self, theta: ArrayLike, batch: bool = False) -> np.ndarray:
+        """θ as floats, shape (n_params,) (or (P, n_params) with ``batch``), all finite.
+
+        Raises:
+            InputError: θ of another size, or not finite.
+        """
+        try:
+            array = np.asarray(theta, dtype=float)
+        except (TypeError, ValueError):
+            raise InputError(
+                f"θ must be {self.n_params} numbers for this reference; got {show(theta)}"
+            ) from None
+        if array.ndim not in ((1, 2) if batch else (1,)) or array.shape[-1] != self.n_params:
+            raise InputError(
+                f"this reference has {self.n_params} parameters: θ must have shape "
+                f"({self.n_params},){' or (P, ' + str(self.n_params) + ')' if batch else ''}; "
+                f"got shape {array.shape}"
+            )
+        if not np.all(np.isfinite(array)):
+            raise InputError(f"θ must be finite; got {show(array)}")
+        return array
+
     def fit(self, trajectory: PointToPoint, samples: int = 201) -> np.ndarray:
         """θ whose reference is closest to ``trajectory`` in least squares over time.
 
         For the paper's eq. (42) this is θ = 0, the reference equal to the task.
+
+        Raises:
+            InputError: A trajectory of another dimension, or fewer than 2 samples.
         """
+        samples = int(checked_number(samples, "samples", low=2, integer=True))
+        if getattr(trajectory, "dim", self.dim) != self.dim:
+            raise InputError(
+                f"the trajectory is {trajectory.dim}-dimensional, the reference {self.dim}"
+            )
         t = np.linspace(0.0, self.duration, samples)
         B = self.basis(t).reshape(-1, self.n_params)
         rhs = (trajectory.sample(t) - self.offset(t)).ravel()
         return np.linalg.lstsq(B, rhs, rcond=None)[0]
 
     def at(self, theta: np.ndarray) -> FixedReference:
-        """``x_r(·; θ)`` as a trajectory (a function of time), for the simulators."""
-        return FixedReference(self, np.asarray(theta, dtype=float))
+        """``x_r(·; θ)`` as a trajectory (a function of time), for the simulators.
+
+        Raises:
+            InputError: θ of another size, or not finite.
+        """
+        return FixedReference(self, self.checked_theta(theta))
 
 
 class FixedReference:
@@ -107,22 +149,19 @@ class Bezier(Reference):
     """
 
     def __init__(self, start: ArrayLike, end: ArrayLike, degree: int, duration: float):
-        self.start = np.asarray(start, dtype=float)
-        self.end = np.asarray(end, dtype=float)
-        if self.start.shape != self.end.shape or self.start.ndim != 1:
-            raise IlcPinError(
-                f"start and end must be vectors of one dimension, got {self.start.shape} "
-                f"and {self.end.shape}"
+        self.start, self.end = end_points(start, end, "Bézier reference")
+        try:
+            self.degree = int(
+                checked_number(degree, "degree", low=2, high=MAX_DEGREE, integer=True)
             )
-        if degree < 2 or duration <= 0:
-            raise IlcPinError(
-                f"a Bézier reference needs degree >= 2 (a free control point) and a positive "
-                f"duration; got degree {degree}, duration {duration}"
-            )
-        self.degree = int(degree)
+        except InputError:
+            raise InputError(
+                f"a Bézier reference needs degree >= 2 (a free control point), a whole number "
+                f"up to {MAX_DEGREE}; got degree {show(degree)}"
+            ) from None
         self.dim = len(self.start)
         self.n_params = (self.degree - 1) * self.dim
-        self.duration = float(duration)
+        self.duration = checked_duration(duration)
 
     def _bernstein(self, t: np.ndarray) -> np.ndarray:
         rho = np.clip(np.asarray(t, dtype=float) / self.duration, 0.0, 1.0)[:, None]
@@ -156,13 +195,10 @@ class QuinticBlend(Reference):
     """
 
     def __init__(self, base: ArrayLike, direction: ArrayLike, duration: float):
-        self.base = np.asarray(base, dtype=float)
-        self.direction = np.asarray(direction, dtype=float)
-        if self.base.shape != self.direction.shape or duration <= 0:
-            raise IlcPinError("QuinticBlend needs base and direction of one shape, duration > 0")
+        self.base, self.direction = end_points(base, direction, "QuinticBlend", "base", "direction")
         self.dim = len(self.base)
         self.n_params = 1
-        self.duration = float(duration)
+        self.duration = checked_duration(duration)
 
     def blend(self, t: np.ndarray) -> np.ndarray:
         """``p(t)``, shape (K,)."""
@@ -202,19 +238,16 @@ class PointToPoint:
         duration: float,
         profile: str = "quadratic",
     ):
-        self.start = np.asarray(start, dtype=float)
-        self.end = np.asarray(end, dtype=float)
-        if profile not in self.PROFILES:
-            raise IlcPinError(f"unknown profile {profile!r}; use one of {self.PROFILES}")
-        if self.start.shape != self.end.shape or duration <= 0:
-            raise IlcPinError("PointToPoint needs start and end of one shape, duration > 0")
+        self.start, self.end = end_points(start, end, "PointToPoint")
+        if not isinstance(profile, str) or profile not in self.PROFILES:
+            raise InputError(f"unknown profile {profile!r}; use one of {self.PROFILES}")
         self.dim = len(self.start)
-        self.duration = float(duration)
+        self.duration = checked_duration(duration)
         self.profile = profile
 
     def progress(self, t: np.ndarray) -> np.ndarray:
         """Fraction of the way done at ``t``, shape of ``t``."""
-        s = np.clip(np.asarray(t, dtype=float) / self.duration, 0.0, 1.0)
+        s = np.clip(checked_times(t, keep_shape=True) / self.duration, 0.0, 1.0)
         if self.profile == "quadratic":
             return s**2
         if self.profile == "linear":
@@ -236,3 +269,170 @@ def vectorised(trajectory: Callable[[float], np.ndarray]) -> Callable[[np.ndarra
     if callable(sample):
         return sample
     return lambda times: np.array([trajectory(t) for t in times])
+
+
+def show(value: Any, limit: int = 6) -> str:
+    """A short description of a value for a message: its numbers, or its type."""
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        text = repr(value)
+        return text if len(text) <= 60 else f"a {type(value).__name__}"
+    if array.size > limit:
+        return f"shape {array.shape}"
+    return str(array.tolist()) if array.ndim else repr(float(array))
+
+
+def checked_vector(value: Any, size: int, name: str, *, finite: bool = True) -> np.ndarray:
+    """``value`` as a float vector of shape ``(size,)``.
+
+    Args:
+        value: A sequence of numbers.
+        size: The length it must have.
+        name: The argument, for the message.
+        finite: Refuse NaN and inf.
+
+    Raises:
+        InputError: Another shape, something that is not numbers, or (with
+            ``finite``) a NaN or inf; naming ``name``, the shape and what it got.
+    """
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(
+            f"{name} must be {size} numbers, shape ({size},); got {show(value)}"
+        ) from None
+    if array.shape != (size,):
+        raise InputError(
+            f"{name} must have shape ({size},); got shape {array.shape}"
+            + (f": {show(value)}" if array.size <= 6 else "")
+        )
+    if finite and not np.all(np.isfinite(array)):
+        bad = int(np.flatnonzero(~np.isfinite(array))[0])
+        raise InputError(
+            f"{name} must be finite, shape ({size},); got {show(array)} "
+            f"({array[bad]} at index {bad})"
+        )
+    return array.copy()
+
+
+def checked_number(
+    value: Any,
+    name: str,
+    *,
+    low: float | None = None,
+    high: float | None = None,
+    low_open: bool = False,
+    integer: bool = False,
+    hint: str = "",
+) -> float:
+    """``value`` as a finite float in ``[low, high]`` (``(low, high]`` with ``low_open``).
+
+    Raises:
+        InputError: Not a real number (a bool is none), not finite, not an
+            integer when ``integer``, or out of range; naming ``name``.
+    """
+    kind = "an integer" if integer else "a finite number"
+    bounds = []
+    if low is not None:
+        bounds.append(f"{'>' if low_open else '>='} {low:g}")
+    if high is not None:
+        bounds.append(f"<= {high:g}")
+    want = f"{name} must be {kind}" + (f" {' and '.join(bounds)}" if bounds else "")
+    want += f" ({hint})" if hint else ""
+    if isinstance(value, bool) or not isinstance(value, (numbers.Real, np.ndarray)):
+        raise InputError(f"{want}; got {show(value)}")
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{want}; got {show(value)}") from None
+    if not math.isfinite(number) or (integer and number != int(number)):
+        raise InputError(f"{want}; got {number!r}")
+    below = low is not None and (number <= low if low_open else number < low)
+    if below or (high is not None and number > high):
+        raise InputError(f"{want}; got {number:g}")
+    return number
+
+
+def checked_duration(duration: Any, name: str = "duration") -> float:
+    """A trial length [s]: a finite number > 0.
+
+    Raises:
+        InputError: Zero, negative, NaN, inf or not a number.
+    """
+    return checked_number(duration, f"{name} [s]", low=0.0, low_open=True)
+
+
+def checked_times(t: Any, keep_shape: bool = False) -> np.ndarray:
+    """Sample times [s] as floats, (K,) (a scalar becomes (1,) unless ``keep_shape``), finite.
+
+    Raises:
+        InputError: Times that are not numbers, not finite, or not a vector.
+    """
+    try:
+        times = np.asarray(t, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"sample times must be numbers [s]; got {show(t)}") from None
+    if not keep_shape:
+        if times.ndim > 1:
+            raise InputError(f"sample times must be a vector (K,); got shape {times.shape}")
+        times = np.atleast_1d(times)
+    if not np.all(np.isfinite(times)):
+        raise InputError(f"sample times must be finite; got {show(times)}")
+    return times
+
+
+def checked_samples(
+    trajectory: Callable[[float], np.ndarray], times: np.ndarray, dim: int, name: str
+) -> np.ndarray:
+    """``trajectory`` sampled at ``times`` (K,), checked: shape (K, dim), all finite.
+
+    Raises:
+        InputError: Not callable, another shape, or a NaN or inf sample (with its time).
+    """
+    if not callable(trajectory):
+        raise InputError(f"{name} must be a function of time t -> ({dim},); got {show(trajectory)}")
+    try:
+        samples = np.asarray(vectorised(trajectory)(times), dtype=float)
+    except (TypeError, ValueError) as e:
+        raise InputError(f"{name} must give ({dim},) numbers at each time: {e}") from None
+    if samples.shape != (len(times), dim):
+        shape = samples.shape[1:] if samples.shape[:1] == (len(times),) else samples.shape
+        raise InputError(f"{name} must give shape ({dim},) at each time; got {shape}")
+    finite = np.isfinite(samples).all(axis=1)
+    if not finite.all():
+        k = int(np.flatnonzero(~finite)[0])
+        raise InputError(
+            f"{name} is not finite at t = {times[k]:.6g} s: {show(samples[k])}; "
+            "give a trajectory of finite numbers (a finite θ)"
+        )
+    return samples
+
+
+def end_points(
+    start: ArrayLike, end: ArrayLike, kind: str, first: str = "start", second: str = "end"
+) -> tuple[np.ndarray, np.ndarray]:
+    """Two finite vectors of one length (at least 1), for the constructors above.
+
+    Raises:
+        InputError: Not numbers, not vectors, of different lengths, or not finite.
+    """
+    arrays = []
+    for name, value in ((first, start), (second, end)):
+        try:
+            array = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise InputError(
+                f"{kind} {name} must be a vector of numbers; got {show(value)}"
+            ) from None
+        if array.ndim != 1 or array.size == 0:
+            raise InputError(f"{kind} {name} must be a non-empty vector; got shape {array.shape}")
+        if not np.all(np.isfinite(array)):
+            raise InputError(f"{kind} {name} must be finite; got {show(array)}")
+        arrays.append(array)
+    if arrays[0].shape != arrays[1].shape:
+        raise InputError(
+            f"{kind} needs {first} and {second} of one length; got {arrays[0].shape} and "
+            f"{arrays[1].shape}"
+        )
+    return arrays[0], arrays[1]

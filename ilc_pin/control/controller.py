@@ -24,11 +24,11 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..arrays import Vector
-from ..errors import IlcPinError, ParameterError
+from ..errors import IlcPinError, InputError, ParameterError
 from ..model.arm import Arm
 from ..symbolic.evaluate import Evaluator
 from ..symbolic.regressors import Regressors
+from ..trajectory import checked_number, checked_vector, show
 from .adaptation import normalized_adaptation
 from .excitation import CompositeLearning, EstimateBound, Excitation
 from .fixed_rate import FixedRateRun
@@ -78,25 +78,15 @@ class AdaptiveImpedanceController:
         regressors: Regressors | None = None,
     ):
         self.gains = g = gains or ControllerGains()
-        if impedance.dim != arm.task_dim:
-            raise IlcPinError(
-                f"the impedance is {impedance.dim}-dimensional but the arm's task "
-                f"{arm.task!r} has {arm.task_dim} dimensions"
-            )
+        self.origin = _checked_setup(arm, impedance, g, origin)
         self.n, self.m = arm.nv, arm.task_dim
         self.reg = regressors or Regressors.for_arm(arm)
         self.r = self.reg.n_base
         self.impedance = impedance
         self.dt = 1.0 / g.rate
-        self.origin = np.zeros(self.m) if origin is None else np.asarray(origin, dtype=float)
         self.effort_limit = np.where(arm.effort_limit > 0, arm.effort_limit, np.inf)
         self.psi_initial = _base_estimate(self.reg, initial_parameters)
-        if g.adaptation is None:
-            self.adaptation = normalized_adaptation(
-                self.reg, self.psi_initial, arm, g.adaptation_rate
-            )
-        else:
-            self.adaptation = _adaptation_vector(g.adaptation, self.r)
+        self.adaptation = _adaptation_vector(g, self.reg, self.psi_initial, arm)
         self.bound = EstimateBound.around(self.psi_initial, self.adaptation, g.estimate_radius)
         self.estimate_radius = self.bound.radius
         self.damping = Damping(g.K1 is None, g.null_damping is None and arm.is_redundant)
@@ -111,11 +101,7 @@ class AdaptiveImpedanceController:
             self.n, self.r, g.alpha, window, g.excitation_threshold, g.excitation_check_period
         )
         self._filter: tuple[float, np.ndarray, np.ndarray] | None = None
-        sl = record_layout(self.n, self.m, self.r).slices
-        self._record_slices = (
-            *(sl[k] for k in ("psi", "eps", "s", "x", "dx")),
-            *(sl[k].start for k in ("saturated", "sensor_fault")),
-        )
+        self._record_slices = _record_slices(self.n, self.m, self.r)
         self.reset(np.zeros(self.n), np.zeros(self.n))
 
     @property
@@ -141,13 +127,18 @@ class AdaptiveImpedanceController:
             keep_estimate: Keep Ψ̂ from the previous trial (else the initial estimate).
             keep_excitation: Keep the frozen ``Q_e, r_e`` of an earlier trial.
             q_rest: Rest posture of the null-space term; default ``q``.
+
+        Raises:
+            InputError: ``q``, ``dq``, ``q_rest`` not finite (n,), or ``t`` not finite.
         """
-        q, dq = np.asarray(q, dtype=float), np.asarray(dq, dtype=float)
+        q, dq = joint_state(self, q, dq)
+        t = checked_number(t, "t [s]")
+        q_rest = None if q_rest is None else checked_vector(q_rest, self.n, "q_rest")
         if not keep_estimate:
             self.psi = self.psi_initial.copy()
         if not keep_excitation:
             self.learning.excitation = None
-        self.q_rest = q.copy() if q_rest is None else np.asarray(q_rest, dtype=float)
+        self.q_rest = q.copy() if q_rest is None else q_rest
         self.x = self.reg.task_position(q) - self.origin
         self.xdot = self.reg.task_jacobian(q) @ dq
         self.x_a = self.xdot + self.impedance.Xi @ self.x
@@ -167,7 +158,7 @@ class AdaptiveImpedanceController:
 
     def load_state(self, state: ControllerState) -> None:
         """Take a learning state back (undo a trial, start a trial in another process, resume)."""
-        self.psi = state.psi.copy()
+        self.psi = checked_vector(state.psi, self.r, "the state's estimate psi")
         self.learning.excitation = state.excitation
         if state.window is not None:
             self.learning.window = state.window.copy()
@@ -223,21 +214,23 @@ class AdaptiveImpedanceController:
 
         Returns:
             Joint torques, saturated at the URDF effort limits, shape (n,).
+
+        Raises:
+            InputError: ``t`` before the last tick or not finite; ``q``, ``dq``,
+                ``x_r`` not finite or of another shape; ``f_ext`` of another
+                shape (a NaN or inf force is a sensor fault: see ``sensor_fault``).
         """
+        t, q, dq, f_ext, x_r = tick_inputs(self, t, q, dq, f_ext, x_r)  # before any change
         run, self._run = self._run, None
         if run is not None:  # take the state back from the compiled steps
             run.hand_back()
         dt = t - self.t
-        if dt < 0:
-            raise IlcPinError(f"time went backwards: step at t = {t} after t = {self.t}")
         if dt > 0:
             self._propagate(dt)
-        f_ext = np.asarray(f_ext, dtype=float)
         self.sensor_fault = not bool(np.all(np.isfinite(f_ext)))
         if self.sensor_fault:  # hold the last finite force; the estimate skips this sample
             f_ext = self.last_force
         self.last_force = f_ext
-        x_r = np.asarray(x_r, dtype=float)
         tau, eps, s, _, Y, Y_p, Y_b, J, x, dx, _, _ = self._tick(
             q, dq, f_ext, x_r, self.x_a, self.origin, self.psi, self.q_rest, self.gain_vector
         )
@@ -267,9 +260,14 @@ class AdaptiveImpedanceController:
             reference: ``x_r(t)`` of the target impedance (sampled ahead in blocks).
             t: Time of the first step [s].
             reset: Keyword arguments of :meth:`reset` (``keep_estimate``...).
+
+        Raises:
+            InputError: Bad ``q``, ``dq``, ``t`` (see :meth:`reset`), an unknown
+                keyword, or a reference that is not a function of time giving (m,).
         """
+        run = FixedRateRun(self, _checked_start(reference, reset), checked_number(t, "t [s]"))
         self.reset(q, dq, t, **reset)  # type: ignore[arg-type]
-        self._run = FixedRateRun(self, reference, t)
+        self._run = run
 
     def step(self, q: np.ndarray, dq: np.ndarray, f_ext: np.ndarray) -> np.ndarray:
         """One tick of the run begun by :meth:`start`: ``τ`` for the next ``1 / rate``.
@@ -286,10 +284,16 @@ class AdaptiveImpedanceController:
 
         Returns:
             Joint torques, saturated at the effort limits, shape (n,).
+
+        Raises:
+            InputError: ``q``, ``dq`` not finite (n,), ``f_ext`` not (m,), or
+                the reference not finite at this tick; the run is left as it
+                was, so the next valid step goes on from there.
         """
         run = self._run
         if run is None:
             raise IlcPinError("call controller.start(q, dq, reference) before controller.step")
+        q, dq, f_ext = step_inputs(self, q, dq, f_ext)  # before the run counts a tick
         if run.started:
             return run.step(q, dq, f_ext)
         t, x_r = run.next_tick()
@@ -336,9 +340,64 @@ class AdaptiveImpedanceController:
             self.learning.load_filter_values(S)
 
 
+def joint_state(
+    controller: AdaptiveImpedanceController, q: np.ndarray, dq: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(q, q̇)`` checked: each finite, shape (n,).
+
+    Raises:
+        InputError: Naming the argument, the shape it needs and what it got.
+    """
+    n = controller.n
+    return checked_vector(q, n, "q (joint positions)"), checked_vector(
+        dq, n, "dq (joint velocities)"
+    )
+
+
+def step_inputs(
+    controller: AdaptiveImpedanceController, q: np.ndarray, dq: np.ndarray, f_ext: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(q, q̇, f_ext)`` checked: ``q, q̇`` finite (n,), ``f_ext`` (m,) (NaN is a sensor fault).
+
+    Raises:
+        InputError: Naming the argument, the shape it needs and what it got.
+    """
+    q, dq = joint_state(controller, q, dq)
+    return q, dq, checked_vector(f_ext, controller.m, "f_ext (measured force)", finite=False)
+
+
+def tick_inputs(
+    controller: AdaptiveImpedanceController,
+    t: float,
+    q: np.ndarray,
+    dq: np.ndarray,
+    f_ext: np.ndarray,
+    x_r: np.ndarray,
+) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The inputs of :meth:`AdaptiveImpedanceController.tick`, checked before anything changes.
+
+    A non-finite force is let through: it is a sensor fault, which the tick handles.
+
+    Raises:
+        InputError: A time that is not finite or goes backwards, or a bad vector.
+    """
+    t = checked_number(t, "t [s]")
+    if t < controller.t:
+        raise InputError(f"time went backwards: step at t = {t} after t = {controller.t}")
+    q, dq, f_ext = step_inputs(controller, q, dq, f_ext)
+    return t, q, dq, f_ext, checked_vector(x_r, controller.m, "x_r (reference)")
+
+
 def _base_estimate(reg: Regressors, parameters: np.ndarray) -> np.ndarray:
     """Base parameters Ψ̂_b from the full π̂ (10 per body) or from Ψ̂_b itself."""
-    p = np.asarray(parameters, dtype=float).ravel()
+    try:
+        p = np.asarray(parameters, dtype=float).ravel()
+    except (TypeError, ValueError):
+        raise ParameterError(
+            f"initial parameters must be numbers; got {show(parameters)}"
+        ) from None
+    if not np.all(np.isfinite(p)):
+        raise ParameterError(f"initial parameters must be finite; got {show(p)}")
     if p.size == reg.n_params:
         return reg.base.project(p)
     if p.size == reg.n_base:
@@ -349,8 +408,59 @@ def _base_estimate(reg: Regressors, parameters: np.ndarray) -> np.ndarray:
     )
 
 
-def _adaptation_vector(adaptation: Vector | np.ndarray, r: int) -> np.ndarray:
-    """Γ⁻¹ as an (r,) diagonal."""
+def _checked_setup(
+    arm: Arm, impedance: TargetImpedance, gains: ControllerGains, origin: np.ndarray | None
+) -> np.ndarray:
+    """The task origin (m,), once the impedance, the rate and the origin fit the arm.
+
+    Raises:
+        InputError: An impedance of another dimension, a rate that is not a
+            finite positive number, or an origin that is not finite (m,).
+    """
+    checked_number(gains.rate, "the controller rate [Hz]", low=0.0, low_open=True)
+    m = arm.task_dim
+    if impedance.dim != m:
+        raise InputError(
+            f"the impedance is {impedance.dim}-dimensional but the arm's task "
+            f"{arm.task!r} has {m} dimensions"
+        )
+    return np.zeros(m) if origin is None else checked_vector(origin, m, "origin")
+
+
+def _checked_start(
+    reference: Callable[[float], np.ndarray], reset: dict
+) -> Callable[[float], np.ndarray]:
+    """The reference of :meth:`AdaptiveImpedanceController.start`, once its keywords are known.
+
+    Raises:
+        InputError: A keyword :meth:`~AdaptiveImpedanceController.reset` does
+            not take, or a reference that is not callable.
+    """
+    unknown = sorted(set(reset) - {"keep_estimate", "keep_excitation", "q_rest"})
+    if unknown or not callable(reference):
+        raise InputError(
+            "start takes a reference x_r(t) and keep_estimate, keep_excitation, q_rest; "
+            f"got {'unknown ' + ', '.join(unknown) if unknown else show(reference)}"
+        )
+    return reference
+
+
+def _record_slices(n: int, m: int, r: int) -> tuple:
+    """Where a record keeps ``psi, eps, s, x, dx`` (slices) and the two flags (indices)."""
+    sl = record_layout(n, m, r).slices
+    return (
+        *(sl[k] for k in ("psi", "eps", "s", "x", "dx")),
+        *(sl[k].start for k in ("saturated", "sensor_fault")),
+    )
+
+
+def _adaptation_vector(
+    gains: ControllerGains, reg: Regressors, psi: np.ndarray, arm: Arm
+) -> np.ndarray:
+    """Γ⁻¹ as an (r,) diagonal: the explicit gain, or scaled per base parameter."""
+    if gains.adaptation is None:
+        return normalized_adaptation(reg, psi, arm, gains.adaptation_rate)
+    adaptation, r = gains.adaptation, reg.n_base
     a = np.asarray(adaptation, dtype=float)
     if a.ndim == 0:
         a = np.full(r, float(a))

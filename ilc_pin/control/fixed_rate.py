@@ -17,9 +17,10 @@ from typing import Protocol
 
 import numpy as np
 
+from ..errors import InputError
 from ..symbolic.evaluate import Kernel
 from ..symbolic.regressors import Regressors
-from ..trajectory import vectorised
+from ..trajectory import show, vectorised
 from .excitation import CompositeLearning, Excitation
 from .law import Damping, update_function
 from .layouts import pack_parameters, pack_state, record_layout, state_layout
@@ -83,16 +84,39 @@ class FixedRateRun:
         self.rows = np.zeros((self.stride, n * r + n))
         self.times = np.zeros(self.stride)
         self.buffered = 0
+        self.upcoming()  # a reference that is no x_r(t) is refused by start, not the first step
+
+    def upcoming(self) -> tuple[float, np.ndarray]:
+        """Time and reference of the next tick, checked; nothing is counted.
+
+        Raises:
+            InputError: A reference that does not give (m,) numbers per time,
+                or not finite at this tick.
+        """
+        k, m = self.k, self.c.m
+        if not self._first <= k < self._first + len(self._samples):
+            times = self.t0 + self.c.dt * np.arange(k, k + self.block)
+            try:
+                samples = np.asarray(self.reference(times), dtype=float)
+            except (TypeError, ValueError) as e:
+                raise InputError(f"the reference x_r(t) must give ({m},) numbers: {e}") from None
+            if samples.ndim < 1 or len(samples) != self.block or samples[0].size != m:
+                shape = samples.shape[1:] if samples.ndim and len(samples) == self.block else ()
+                raise InputError(f"the reference x_r(t) must give shape ({m},); got {shape}")
+            self._first, self._samples = k, samples.reshape(self.block, m)
+        t, x_r = self.t0 + k * self.c.dt, self._samples[k - self._first]
+        if not np.all(np.isfinite(x_r)):
+            raise InputError(
+                f"the reference x_r(t) is not finite at t = {t:.6g} s: {show(x_r)}; "
+                "the tick was not run (give a finite reference)"
+            )
+        return t, x_r
 
     def next_tick(self) -> tuple[float, np.ndarray]:
-        """Time and reference of the next tick; counts it."""
-        k = self.k
-        if not self._first <= k < self._first + len(self._samples):
-            self._first = k
-            times = self.t0 + self.c.dt * np.arange(k, k + self.block)
-            self._samples = np.asarray(self.reference(times), dtype=float).reshape(self.block, -1)
+        """Time and reference of the next tick (:meth:`upcoming`); counts it."""
+        t, x_r = self.upcoming()
         self.k += 1
-        return self.t0 + k * self.c.dt, self._samples[k - self._first]
+        return t, x_r
 
     def begin(self) -> None:
         """Take the constants and the state the first (reference) tick left."""

@@ -22,8 +22,13 @@ from ..errors import ConfigError
 from ..model.arm import Arm
 from ..model.posture import check_start, default_start
 from ..model.structure import TASK_COORDINATES
+from ..sim.ideal import check_ideal_contact
+from ..sim.trial import check_arm_contact
 from ..trajectory import Bezier, PointToPoint, QuinticBlend, Reference
 from .scenario import BezierSection, Scenario
+
+IDEAL_PERIOD = 1e-3
+"""Sampling period of ideal-plant trials [s]."""
 
 
 @dataclass
@@ -100,6 +105,8 @@ def build(scenario: Scenario) -> Setup:
         ConfigError: Values that fit their sections but not each other (a
             ``q0`` of the wrong length, too few control ticks, ...).
         ModelError: The arm cannot be loaded.
+        UnstableGains: An environment too stiff for the plant's RK4 step
+            (:func:`check_contact_step`).
     """
     arm = load_arm(scenario)
     q0 = default_start(arm) if scenario.arm.q0 is None else np.asarray(scenario.arm.q0, dtype=float)
@@ -137,13 +144,15 @@ def build(scenario: Scenario) -> Setup:
             f"[plant] friction must be one number or {arm.nv} numbers, all >= 0; "
             f"got {friction.tolist()}"
         )
+    environment = scenario.environment.build(m)
+    check_contact_step(scenario, impedance, environment, true_arm, q0)
     return Setup(
         scenario=scenario,
         arm=arm,
         q0=q0,
         impedance=impedance,
         gains=gains,
-        environment=scenario.environment.build(m),
+        environment=environment,
         sensor=scenario.sensor.build() if scenario.sensor is not None else None,
         task=task,
         reference=reference,
@@ -154,6 +163,36 @@ def build(scenario: Scenario) -> Setup:
         friction=friction,
         substeps=plant.substeps,
     )
+
+
+def check_contact_step(
+    scenario: Scenario,
+    impedance: TargetImpedance,
+    environment: Environment,
+    true_arm: Arm,
+    q0: np.ndarray,
+) -> None:
+    """Refuse an environment too stiff for the RK4 step of the plant the trials run on.
+
+    On the ideal plant the step is ``1 ms / [learning] substeps`` and the
+    contact mode is that of eq. (6) with the environment's stiffness and
+    damping added (:func:`~ilc_pin.sim.ideal.check_ideal_contact`); on the
+    arm it is ``1 / rate / [plant] substeps`` on the smallest apparent mass
+    of the true arm at ``q0`` (:func:`~ilc_pin.sim.trial.check_arm_contact`).
+    Outside RK4's stability region a trial still ends ``ok``, with a V that
+    depends on the step size.
+
+    Raises:
+        UnstableGains: One line: the stiffness, ``ω·h``, the RK4 limit and the
+            substeps (or stiffness) that would hold.
+    """
+    if scenario.learning.plant == "ideal":
+        fix = "[learning] substeps (RK4 steps per 1 ms sample of the ideal plant)"
+        check_ideal_contact(impedance, environment, IDEAL_PERIOD, scenario.learning.substeps, fix)
+    else:
+        fix = "[plant] substeps (or [controller] rate)"
+        period = 1.0 / scenario.controller.rate
+        check_arm_contact(true_arm, q0, environment, period, scenario.plant.substeps, fix)
 
 
 def _reference(scenario: Scenario, task: PointToPoint) -> tuple[Reference, np.ndarray]:

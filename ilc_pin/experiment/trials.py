@@ -21,21 +21,19 @@ from ..control.state import ControllerState
 from ..environments.base import Environment
 from ..environments.free import NoEnvironment
 from ..learning.learner import Learner
-from ..learning.outcome import TrialOutcome, residual_vector
+from ..learning.outcome import TrialOutcome, residual_vector, trial_outcome
 from ..learning.paper import PaperLearner
 from ..learning.surrogate import predicted_costs
 from ..learning.trust_region import TrustRegionLearner
+from ..model.posture import reach
 from ..sim.engines import simulate
-from ..sim.ideal import simulate_ideal
+from ..sim.ideal import DIVERGED, simulate_ideal
 from ..sim.rollout import Rollout
 from .scenario import Scenario
-from .setup import Setup, build
+from .setup import IDEAL_PERIOD, Setup, build
 
 PREDICTION_PERIOD = 4e-3
 """Sampling period of the learner's predicted trials [s]."""
-
-IDEAL_PERIOD = 1e-3
-"""Sampling period of ideal-plant trials [s]."""
 
 
 def make_learner(setup: Setup) -> Learner:
@@ -99,7 +97,14 @@ def predicted_costs_of(setup: Setup) -> Callable[[np.ndarray, Environment], np.n
 
 
 def ideal_rollout(setup: Setup, environment: Environment, theta: np.ndarray, dt: float) -> Rollout:
-    """One trial at θ on the ideal plant (the target impedance) in ``environment``."""
+    """One trial at θ on the ideal plant (the target impedance) in ``environment``.
+
+    The ideal plant stands for the scenario's arm, so a trial whose state
+    leaves :data:`~ilc_pin.sim.ideal.DIVERGED` × the larger of the arm's
+    reach and the task's extent has diverged and fails there
+    (:func:`divergence_region`): a θ the learner overshot to never integrates
+    on to a V of 1e226.
+    """
     m = setup.arm.task_dim
     return simulate_ideal(
         setup.impedance,
@@ -110,7 +115,19 @@ def ideal_rollout(setup: Setup, environment: Environment, theta: np.ndarray, dt:
         dt=dt,
         task=setup.task,
         substeps=setup.scenario.learning.substeps,
+        bound=divergence_region(setup),
     )
+
+
+def divergence_region(setup: Setup) -> float:
+    """The radius ``|x| = max_i |x_i|`` an ideal trial of ``setup`` may explore [m].
+
+    :data:`~ilc_pin.sim.ideal.DIVERGED` × the larger of the arm's reach and
+    the task's largest coordinate: 900 m for the paper's 0.9 m arm, so the
+    paper's θ₀ = [5, 3] (a reference 2.5 m out) runs, and a θ of 2·10⁵ fails.
+    """
+    task = np.abs(setup.task.sample(np.linspace(0.0, setup.task.duration, 101))).max()
+    return DIVERGED * max(reach(setup.arm), float(task))
 
 
 class TrialRunner:
@@ -152,16 +169,12 @@ class TrialRunner:
         return self.outcome(theta, rollout)
 
     def outcome(self, theta: np.ndarray, rollout: Rollout) -> TrialOutcome:
-        """The learner's view of a finished trial."""
-        if rollout.failed:
-            return TrialOutcome(np.array(theta, dtype=float), None, None, rollout)
-        cost = self.setup.cost
-        return TrialOutcome(
-            np.array(theta, dtype=float),
-            rollout.cost(cost),
-            residual_vector(rollout, cost),
-            rollout,
-        )
+        """The learner's view of a finished trial (:func:`~ilc_pin.learning.outcome.trial_outcome`).
+
+        A trial whose state, force or V is not finite is marked ``failed``
+        here, with the reason, before it is saved.
+        """
+        return trial_outcome(theta, rollout, self.setup.cost)
 
     def restore_after(self, rollout: Rollout) -> None:
         """Put the controller in the state it had after a finished trial (for resuming)."""

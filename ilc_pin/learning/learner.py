@@ -6,31 +6,59 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
+from ..errors import InputError
+from ..trajectory import checked_vector, show
 from .outcome import TrialOutcome
 
 
 class Learner(ABC):
     """A learner of θ: propose, be told, repeat.
 
+    A learner never proposes a θ that is not finite: one whose update would
+    produce one backs off or stops, with :attr:`stop_reason` saying why.
+
     Attributes:
         best: The best feasible outcome so far, or None.
         history: Every outcome told, in order.
+        stop_reason: Why the learner stopped before its budget, or ``""``.
+
+    Raises:
+        InputError: A ``theta0`` or ``neutral`` that is not a finite vector
+            (of one length).
     """
 
     def __init__(self, theta0: np.ndarray, neutral: np.ndarray | None = None):
-        self.theta0 = np.asarray(theta0, dtype=float).ravel()
-        self.neutral = (
-            np.zeros_like(self.theta0) if neutral is None else np.asarray(neutral, dtype=float)
-        )
+        try:
+            self.theta0 = np.asarray(theta0, dtype=float).ravel()
+        except (TypeError, ValueError):
+            raise InputError(f"theta0 must be a vector of numbers; got {show(theta0)}") from None
+        if not self.theta0.size or not np.all(np.isfinite(self.theta0)):
+            raise InputError(f"theta0 must be finite numbers, at least one; got {show(theta0)}")
+        n = len(self.theta0)
+        self.neutral = np.zeros(n) if neutral is None else checked_vector(neutral, n, "neutral")
         self.best: TrialOutcome | None = None
         self.history: list[TrialOutcome] = []
+        self.stop_reason = ""
+
+    def stop(self, reason: str) -> None:
+        """Stop proposing (:attr:`converged` becomes True), saying why."""
+        self.stop_reason = reason
 
     @abstractmethod
     def propose(self) -> np.ndarray:
         """The next parameters to try, shape (k, n_θ): k trials that may run in parallel."""
 
     def tell(self, outcomes: list[TrialOutcome]) -> None:
-        """Report the outcomes of the proposed trials, in order."""
+        """Report the outcomes of the proposed trials, in order.
+
+        Raises:
+            InputError: Not a list of :class:`TrialOutcome` of θ of this size.
+        """
+        n = len(self.theta0)
+        if not isinstance(outcomes, (list, tuple)) or not all(
+            isinstance(o, TrialOutcome) and np.shape(o.theta) == (n,) for o in outcomes
+        ):
+            raise InputError(f"tell takes the TrialOutcome of each proposed θ ({n},), in order")
         for outcome in outcomes:
             self.history.append(outcome)
             if outcome.feasible and (self.best is None or outcome.value < self.best.value):
@@ -41,10 +69,20 @@ class Learner(ABC):
     def _update(self, outcomes: list[TrialOutcome]) -> None:
         """Learner-specific bookkeeping after :meth:`tell`."""
 
+    @staticmethod
+    def _expect(outcomes: list[TrialOutcome], count: int) -> None:
+        """Refuse a :meth:`tell` of another number of outcomes than were proposed.
+
+        Raises:
+            InputError: With both numbers.
+        """
+        if len(outcomes) != count:
+            raise InputError(f"{count} trials were proposed, but {len(outcomes)} outcomes told")
+
     @property
     def converged(self) -> bool:
-        """True once the learner has nothing useful left to try."""
-        return False
+        """True once the learner has nothing useful left to try (or stopped)."""
+        return bool(self.stop_reason)
 
     def backed_off(self, theta: np.ndarray) -> np.ndarray:
         """Half way from ``theta`` back to the neutral θ (the task itself, for eq. 42)."""

@@ -6,7 +6,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..errors import IlcPinError
+from ..errors import InputError
+from ..trajectory import checked_number
 from .learner import Learner
 from .outcome import LearningHistory, TrialOutcome
 
@@ -21,6 +22,9 @@ def learn(
 ) -> LearningHistory:
     """Run ``learner`` for at most ``trials`` trials (fewer once it has converged).
 
+    No θ that is not finite is ever run: a learner that proposes one is
+    stopped there (its ``stop_reason`` and the history's ``stopped`` say so).
+
     Args:
         learner: The learner.
         evaluate: Runs one trial at θ (one after the other within a proposal).
@@ -28,12 +32,22 @@ def learn(
         on_trial: Called after each trial with its index and outcome.
         batch: Instead of ``evaluate``: runs a whole proposal, shape (k, n_θ),
             e.g. in parallel (see :func:`ilc_pin.experiment.run.run`).
+
+    Raises:
+        InputError: Not exactly one of ``evaluate`` and ``batch``, or a
+            budget that is not a whole number >= 0.
     """
     if (evaluate is None) == (batch is None):
-        raise IlcPinError("learn needs exactly one of evaluate and batch")
+        raise InputError("learn needs exactly one of evaluate and batch")
+    trials = int(checked_number(trials, "trials", low=0, integer=True))
     history = LearningHistory()
     while len(history.outcomes) < trials and not learner.converged:
-        proposal = learner.propose()
+        proposal = np.asarray(learner.propose(), dtype=float)
+        if learner.converged:
+            break  # it stopped while proposing
+        if not np.all(np.isfinite(proposal)):
+            learner.stop(f"{type(learner).__name__} proposed a θ that is not finite; stopped")
+            break
         budget = trials - len(history.outcomes)
         if evaluate is not None:
             outcomes = [evaluate(theta) for theta in proposal[:budget]]
@@ -47,4 +61,5 @@ def learn(
         if budget < len(proposal):
             break  # the budget ran out in the middle of an iteration
         learner.tell(outcomes)
+    history.stopped = learner.stop_reason
     return history

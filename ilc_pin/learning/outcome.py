@@ -37,13 +37,52 @@ class TrialOutcome:
 
     @property
     def feasible(self) -> bool:
-        """True if the trial ran to its end."""
-        return self.cost is not None
+        """True if the trial ran to its end with a finite V (eq. 7)."""
+        return self.cost is not None and bool(np.isfinite(self.cost.total))
 
     @property
     def value(self) -> float:
-        """``V``, or +inf for a failed trial."""
-        return self.cost.total if self.cost is not None else float("inf")
+        """``V``, or +inf for a failed trial (or one whose V is not finite)."""
+        return self.cost.total if self.cost is not None and self.feasible else float("inf")
+
+
+def trial_outcome(theta: np.ndarray, rollout: Rollout, cost: Cost) -> TrialOutcome:
+    """The learner's view of a finished trial: its V and residuals, or that it failed.
+
+    A trial that ran to its end but whose state or force is not finite, or
+    whose V (eq. 7) overflows, did not produce a number a learner can use: its
+    rollout is marked ``failed`` here, with the reason, and the outcome is
+    infeasible like that of any failed trial.
+
+    Args:
+        theta: The parameters the trial ran at.
+        rollout: Its record (its status and reason may be updated).
+        cost: The cost of eq. (7).
+    """
+    theta = np.array(theta, dtype=float)
+    if rollout.failed:
+        return TrialOutcome(theta, None, None, rollout)
+    reason = _not_finite(rollout)
+    parts = residual = None
+    if not reason:
+        with np.errstate(over="ignore", invalid="ignore"):
+            parts = rollout.cost(cost)
+            residual = residual_vector(rollout, cost)
+        if not (np.isfinite(parts.total) and np.all(np.isfinite(residual))):
+            reason = f"V is not finite (V = {parts.total:.4g}): it overflowed"
+    if reason:
+        rollout.status, rollout.reason = "failed", reason
+        return TrialOutcome(theta, None, None, rollout)
+    return TrialOutcome(theta, parts, residual, rollout)
+
+
+def _not_finite(rollout: Rollout) -> str:
+    """Why a rollout's state or force is not finite (the first such sample), or ``""``."""
+    for what, arrays in (("state", (rollout.x, rollout.xdot)), ("force", (rollout.f_ext,))):
+        bad = ~np.all([np.isfinite(a).all(axis=1) for a in arrays], axis=0)
+        if bad.any():
+            return f"the {what} became non-finite at t = {rollout.t[int(np.argmax(bad))]:.3f} s"
+    return ""
 
 
 def residual_vector(rollout: Rollout, cost: Cost) -> np.ndarray:
@@ -81,9 +120,12 @@ class LearningHistory:
 
     Attributes:
         outcomes: Trial outcomes, in order.
+        stopped: Why the learner stopped before the budget (see
+            :attr:`~ilc_pin.learning.learner.Learner.stop_reason`), or ``""``.
     """
 
     outcomes: list[TrialOutcome] = field(default_factory=list)
+    stopped: str = ""
 
     @property
     def values(self) -> np.ndarray:

@@ -32,9 +32,10 @@ from scipy.spatial import cKDTree
 from ..control.impedance import TargetImpedance
 from ..cost import Cost
 from ..environments.base import Environment
-from ..errors import IlcPinError
-from ..sim.ideal import integrate_ideal
+from ..errors import IlcPinError, InputError
+from ..sim.ideal import divergence_bound, inside, integrate_ideal
 from ..sim.rollout import Rollout
+from ..trajectory import checked_number
 
 SAMPLE_PERIOD = 0.01
 """Spacing of the samples the model keeps from a trial [s]."""
@@ -58,12 +59,16 @@ class LearnedEnvironment(Environment):
     def __init__(self, p: np.ndarray, f: np.ndarray, neighbours: int = 12, ridge: float = 1e-3):
         p, f = np.asarray(p, dtype=float), np.asarray(f, dtype=float)
         if p.ndim != 2 or p.shape != f.shape or not 1 <= p.shape[1] <= 3:
-            raise IlcPinError(
+            raise InputError(
                 f"samples need positions and forces of one shape (S, d), d ≤ 3, "
                 f"got {p.shape} and {f.shape}"
             )
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(f))):
+            raise InputError("samples must be finite (from_rollouts drops the others)")
+        neighbours = int(checked_number(neighbours, "neighbours", low=1, integer=True))
+        ridge = checked_number(ridge, "ridge", low=0.0)
         if len(p) < neighbours:
-            raise IlcPinError(f"{len(p)} samples are fewer than the {neighbours} neighbours")
+            raise InputError(f"{len(p)} samples are fewer than the {neighbours} neighbours")
         self.dim = p.shape[1]
         self.tree = cKDTree(p)
         self.f = f
@@ -155,11 +160,15 @@ def predicted_costs(
         dt: Sampling period [s].
 
     Returns:
-        V of each trial, shape (P,); +inf where the prediction diverged.
+        V of each trial, shape (P,); +inf where the prediction diverged (its
+        state became non-finite or left the region of
+        :func:`~ilc_pin.sim.ideal.integrate_ideal`) or its V is not finite.
     """
     values = np.full(batch, np.inf)
     alive = np.arange(batch)
     steps = int(round(duration / dt))
+    table = np.asarray(reference(dt * np.arange(steps + 1)), dtype=float)
+    bound = divergence_bound(table, task(dt * np.arange(steps + 1)))  # one region for the batch
     while alive.size:
 
         def reference_kept(times: np.ndarray, alive: np.ndarray = alive) -> np.ndarray:
@@ -174,12 +183,15 @@ def predicted_costs(
                 np.zeros((alive.size, impedance.dim)),
                 dt=dt,
                 substeps=1,
+                bound=bound,
             )
-        finite = np.all(np.isfinite(x[-1]) & np.isfinite(v[-1]), axis=-1)
-        if len(t) == steps + 1 and finite.all():
-            tracking, force = cost.evaluate_batch(t, x, task(t), f)
-            values[alive] = tracking + force
+        kept = inside(x[-1], v[-1], bound)
+        if len(t) == steps + 1 and kept.all():
+            with np.errstate(over="ignore", invalid="ignore"):
+                tracking, force = cost.evaluate_batch(t, x, task(t), f)
+            total = tracking + force
+            values[alive] = np.where(np.isfinite(total), total, np.inf)  # never a NaN to choose
             break
-        assert not finite.all(), "integrate_ideal stops early only on a non-finite state"
-        alive = alive[finite]  # drop the trials that diverged, run the others again
+        assert not kept.all(), "integrate_ideal stops early only on a state it cannot keep"
+        alive = alive[kept]  # drop the trials that diverged, run the others again
     return values

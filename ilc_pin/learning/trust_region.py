@@ -7,6 +7,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ..environments.base import Environment
+from ..trajectory import checked_number
 from .learner import Learner
 from .outcome import TrialOutcome
 from .surrogate import LearnedEnvironment
@@ -90,11 +91,11 @@ class TrustRegionLearner(Learner):
         super().__init__(theta0, neutral)
         self.free_space = free_space
         self.predict = predict
-        self.radius = float(radius)
-        self.difference = difference
-        self.fit_points = fit_points
-        self.prior_weight = prior_weight
-        self.tolerance = tolerance
+        self.radius = checked_number(radius, "radius", low=0.0, low_open=True)
+        self.difference = checked_number(difference, "difference", low=0.0, low_open=True)
+        self.fit_points = int(checked_number(fit_points, "fit_points", low=1, integer=True))
+        self.prior_weight = checked_number(prior_weight, "prior_weight", low=0.0)
+        self.tolerance = checked_number(tolerance, "tolerance", low=0.0)
         self.refresh = refresh
         self.current: TrialOutcome | None = None
         self.points: list[TrialOutcome] = []  # feasible trials, for the model
@@ -105,7 +106,24 @@ class TrustRegionLearner(Learner):
         self._predicted = 0.0
 
     def propose(self) -> np.ndarray:
-        """The next trial(s): see the stages in the class docstring."""
+        """The next trial(s): see the stages in the class docstring.
+
+        A step that is not finite (a model fitted to values it cannot
+        represent) is not proposed: the learner stops
+        (:attr:`~ilc_pin.learning.learner.Learner.stop_reason`) and the loop runs
+        nothing more; the incumbent is returned in its place.
+        """
+        proposal = self._proposal()
+        if np.all(np.isfinite(proposal)) or self.current is None:
+            return proposal
+        self.stop(
+            f"the trust region's {self.stage} step from θ = {self.current.theta.tolist()} is "
+            "not finite; stopped at the incumbent"
+        )
+        return self.current.theta[None, :]
+
+    def _proposal(self) -> np.ndarray:
+        """The next trial(s), before the check of :meth:`propose`."""
         if self.current is None:
             start = self.theta0 if not self.history else self.backed_off(self.history[-1].theta)
             return start[None, :]
@@ -158,7 +176,8 @@ class TrustRegionLearner(Learner):
             step, value = fine[int(np.argmin(fine_values))], float(fine_values.min())
         else:
             step, value = coarse[k], float(values[k])
-        self._predicted = max(float(values[0]) - value, 0.0)
+        decrease = float(values[0]) - value
+        self._predicted = decrease if np.isfinite(decrease) and decrease > 0 else 0.0
         return step
 
     def _model(self) -> tuple[np.ndarray, np.ndarray]:
@@ -191,6 +210,7 @@ class TrustRegionLearner(Learner):
         return coefficients[:n], H
 
     def _update(self, outcomes: list[TrialOutcome]) -> None:
+        self._expect(outcomes, len(self.theta0) if self.stage == "probe" else 1)
         self.points.extend(o for o in outcomes if o.feasible and o.residual is not None)
         if self.current is None:
             if outcomes[0].feasible:
@@ -252,8 +272,8 @@ class TrustRegionLearner(Learner):
 
     @property
     def converged(self) -> bool:
-        """True once the trust region is smaller than ``tolerance``."""
-        return self.stage == "model" and self.radius < self.tolerance
+        """True once the trust region is smaller than ``tolerance`` (or the learner stopped)."""
+        return bool(self.stop_reason) or (self.stage == "model" and self.radius < self.tolerance)
 
 
 def _directions(n: int, count: int) -> np.ndarray:

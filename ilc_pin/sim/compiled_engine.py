@@ -24,7 +24,6 @@ import numpy as np
 
 from ..control.layouts import pack_parameters, pack_state, record_layout
 from ..environments.sensor import ForceSensor
-from ..trajectory import vectorised
 from .checks import conclude_trial, first_problem
 from .compiled_step import CompiledLoop, compiled_loop
 from .rollout import Rollout
@@ -56,7 +55,7 @@ class CompiledEngine:
         sensor.reset()
         steps = trial.steps
         times = controller.dt * np.arange(steps + 1)
-        x_r = np.asarray(vectorised(trial.reference)(times), dtype=float).reshape(steps + 1, m)
+        x_r = trial.reference_samples
         start = controller.export_state()
         q, dq = trial.q0.copy(), trial.dq0.copy()
         controller.reset(q, dq, 0.0, keep_estimate=trial.keep_estimate)

@@ -24,13 +24,13 @@ from ..control.controller import AdaptiveImpedanceController
 from ..environments.base import Environment
 from ..environments.coerce import as_environment
 from ..environments.sensor import ForceSensor
-from ..errors import IlcPinError
+from ..errors import InputError
 from ..model.arm import Arm
 from ..model.posture import singular_manipulability
 from .compiled_engine import CompiledEngine
 from .python_engine import PythonEngine
 from .rollout import Rollout, Trajectory
-from .trial import Trial
+from .trial import Trial, friction_vector
 
 
 class Engine(Protocol):
@@ -58,7 +58,18 @@ def register_engine(engine: Engine, auto: bool = False) -> None:
     Args:
         engine: The engine.
         auto: Also try it first for ``engine="auto"``.
+
+    Raises:
+        InputError: Something without a ``name`` string, ``unsupported`` and ``run``.
     """
+    name = getattr(engine, "name", None)
+    if not (isinstance(name, str) and name and name != "auto") or not all(
+        callable(getattr(engine, k, None)) for k in ("unsupported", "run")
+    ):
+        raise InputError(
+            f"an engine needs a name (a string, not 'auto') and the methods unsupported(trial) "
+            f"and run(trial); got {engine!r}"
+        )
     ENGINES[engine.name] = engine
     if auto and engine.name not in AUTO_ORDER:
         AUTO_ORDER.insert(0, engine.name)
@@ -121,15 +132,19 @@ def simulate(
         The trial's :class:`Rollout`.
 
     Raises:
-        IlcPinError: An unknown engine, or one that cannot run this trial.
+        InputError: A value of the wrong shape, not finite or out of range
+            (see :class:`~ilc_pin.sim.trial.Trial`), an unknown engine, or one
+            that cannot run this trial; before anything runs.
     """
+    if not isinstance(arm, Arm):
+        raise InputError(f"arm must be an ilc_pin.Arm; got {type(arm).__name__}")
     if manipulability_threshold is None:
         manipulability_threshold = singular_manipulability(arm)
     trial = Trial(
         arm, controller, as_environment(environment, arm.task_dim), reference, duration, q0,
         np.zeros(arm.nv) if dq0 is None else dq0, task, sensor or ForceSensor(), substeps,
         keep_estimate, manipulability_threshold, record_lyapunov,
-        np.asarray(friction, dtype=float), backend,
+        friction_vector(friction, arm.nv), backend,
     )  # fmt: skip
     return engine_for(trial, engine).run(trial)
 
@@ -138,13 +153,13 @@ def engine_for(trial: Trial, name: str = "auto") -> Engine:
     """The engine that runs ``trial``: ``name``, or the first of :data:`AUTO_ORDER` that can.
 
     Raises:
-        IlcPinError: An unknown name, or an engine that cannot run the trial (with why).
+        InputError: An unknown name, or an engine that cannot run the trial (with why).
     """
     if name == "auto":
         return next(ENGINES[k] for k in AUTO_ORDER if not ENGINES[k].unsupported(trial))
-    if name not in ENGINES:
-        raise IlcPinError(f"unknown engine {name!r}; use 'auto' or one of {', '.join(ENGINES)}")
+    if not isinstance(name, str) or name not in ENGINES:
+        raise InputError(f"unknown engine {name!r}; use 'auto' or one of {', '.join(ENGINES)}")
     why = ENGINES[name].unsupported(trial)
     if why:
-        raise IlcPinError(f"the {name} engine cannot run this trial: {why}")
+        raise InputError(f"the {name} engine cannot run this trial: {why}")
     return ENGINES[name]

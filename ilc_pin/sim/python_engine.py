@@ -44,8 +44,11 @@ class PythonEngine:
             t = k * dt
             x, xdot, f, J = contact(q, dq, t)
             f_measured = sensor.measure(f)
-            x_r = np.asarray(trial.reference(t), dtype=float)
-            tau = controller.tick(t, q, dq, f_measured, x_r)
+            x_r = trial.reference_samples[k]
+            if np.all(np.isfinite(q)) and np.all(np.isfinite(dq)):
+                tau = controller.tick(t, q, dq, f_measured, x_r)
+            else:  # the controller refuses a non-finite state: the trial fails at this tick
+                tau = np.full(len(q), np.nan)
             values = (t, x, xdot, x_r, f, f_measured, q.copy(), dq.copy(), tau, controller.eps,
                       controller.s, controller.psi.copy())  # fmt: skip
             for key, value in zip(keys, values, strict=True):

@@ -20,12 +20,27 @@ import numpy as np
 
 from ..control.controller import AdaptiveImpedanceController
 from ..control.excitation import Excitation
+from ..control.stability import check_rk4_step
 from ..environments.base import Environment
 from ..environments.sensor import ForceSensor
-from ..errors import IlcPinError
+from ..errors import InputError
 from ..model.arm import Arm
-from ..trajectory import vectorised
+from ..trajectory import (
+    checked_duration,
+    checked_number,
+    checked_samples,
+    checked_vector,
+    show,
+    vectorised,
+)
 from .rollout import Rollout, Trajectory
+
+MAX_SAMPLES = 10_000_000
+"""Most samples (control ticks, or ideal-plant samples) in one trial."""
+MAX_RK4_STEPS = 100_000_000
+"""Most RK4 steps of the plant in one trial (samples × substeps)."""
+BACKENDS = ("auto", "compiled", "vm")
+"""The ``backend`` choices of the compiled engine."""
 
 
 @dataclass
@@ -51,6 +66,13 @@ class Trial:
         backend: For compiled engines: ``"auto"``, ``"compiled"`` or ``"vm"``.
         limits: The plant's joint limits, lower and upper, (n,) each.
         joint_names: The plant's joint names.
+        reference_samples: ``x_r`` at every control tick, (steps + 1, m), checked finite.
+
+    Raises:
+        InputError: Any value of the wrong shape, not finite or out of range
+            (a duration that is not > 0 or gives no control tick, ``q0`` of
+            another length, a reference that is not finite, ...), in one line
+            naming it; nothing has run.
     """
 
     arm: Arm
@@ -70,24 +92,142 @@ class Trial:
     backend: str = "auto"
 
     def __post_init__(self) -> None:
+        if not isinstance(self.arm, Arm) or not isinstance(
+            self.controller, AdaptiveImpedanceController
+        ):
+            raise InputError(
+                f"a trial needs an Arm and an AdaptiveImpedanceController; got "
+                f"{type(self.arm).__name__} and {type(self.controller).__name__}"
+            )
         n, m = self.arm.nv, self.arm.task_dim
         c = self.controller
         if c.n != n or c.m != m:
-            raise IlcPinError(
+            raise InputError(
                 f"controller is for n = {c.n}, m = {c.m}; the arm has n = {n}, m = {m}"
             )
-        self.q0 = np.array(self.q0, dtype=float)
-        self.dq0 = np.array(self.dq0, dtype=float)
-        self.friction = np.broadcast_to(np.asarray(self.friction, dtype=float), (n,)).copy()
-        if self.substeps < 1:
-            raise IlcPinError(f"substeps must be at least 1, got {self.substeps}")
+        if not isinstance(self.environment, Environment):
+            raise InputError(f"environment must be an Environment; got {show(self.environment)}")
+        if not all(callable(getattr(self.sensor, k, None)) for k in ("measure", "reset")):
+            raise InputError(f"sensor must be a ForceSensor (or like one); got {show(self.sensor)}")
+        self.duration = checked_duration(self.duration)
+        self.substeps = int(checked_number(self.substeps, "substeps", low=1, integer=True))
+        trial_size(self.duration, c.dt, self.substeps, "control ticks")
+        self.q0 = checked_vector(self.q0, n, "q0 (initial joint positions)")
+        self.dq0 = checked_vector(self.dq0, n, "dq0 (initial joint velocities)")
+        self.friction = friction_vector(self.friction, n)
+        self.manipulability_threshold = checked_number(
+            self.manipulability_threshold, "manipulability_threshold", low=0.0
+        )
+        if self.backend not in BACKENDS:
+            raise InputError(f"unknown backend {self.backend!r}; use one of {', '.join(BACKENDS)}")
+        times = c.dt * np.arange(self.steps + 1)
+        self.reference_samples = checked_samples(self.reference, times, m, "the reference x_r(t)")
+        if self.task is not None:
+            checked_samples(self.task, times, m, "the task x_t(t)")
         self.limits = (self.arm.lower_limit, self.arm.upper_limit)  # read once: checked per stretch
         self.joint_names = self.arm.joint_names
+        check_arm_contact(self.arm, self.q0, self.environment, c.dt, self.substeps, "substeps")
 
     @property
     def steps(self) -> int:
         """Control periods in the trial (the record has one sample more)."""
         return int(round(self.duration / self.controller.dt))
+
+
+def trial_size(duration: float, dt: float, substeps: int, what: str) -> int:
+    """The periods of a trial of ``duration`` sampled every ``dt``, once they fit the limits.
+
+    Raises:
+        InputError: No period at all, more than :data:`MAX_SAMPLES` samples,
+            or more than :data:`MAX_RK4_STEPS` RK4 steps.
+    """
+    steps = round(duration / dt)
+    if steps < 1:
+        raise InputError(
+            f"duration = {duration:g} s is shorter than one period ({dt:g} s): a trial needs "
+            f"at least one of its {what}"
+        )
+    if steps + 1 > MAX_SAMPLES or steps * substeps > MAX_RK4_STEPS:
+        raise InputError(
+            f"duration = {duration:g} s is {steps:.3g} {what} of {dt:g} s with {substeps} RK4 "
+            f"substeps each; at most {MAX_SAMPLES:.0e} samples and {MAX_RK4_STEPS:.0e} steps: "
+            "run a shorter trial"
+        )
+    return int(steps)
+
+
+def contact_constants(environment: Environment) -> tuple[float, float]:
+    """The stiffness [N/m] and damping [N·s/m] of an environment's contact; 0 for none.
+
+    Read the same way for every environment type: a registered type's
+    constructor arguments are its scenario keys
+    (:meth:`~ilc_pin.environments.base.Environment.config_parameters`), and
+    the built-in contacts and fields name their material constants
+    ``stiffness`` and ``damping`` and keep them as attributes of those names.
+    A type without such an argument (free space, a user callable) has none.
+    """
+    keys = type(environment).config_parameters()
+    values = []
+    for name in ("stiffness", "damping"):
+        value = getattr(environment, name, 0.0) if name in keys else 0.0
+        number = float(value) if isinstance(value, (int, float, np.floating)) else 0.0
+        values.append(abs(number) if np.isfinite(number) else 0.0)
+    return values[0], values[1]
+
+
+def smallest_apparent_mass(arm: Arm, q: np.ndarray) -> float:
+    """The lightest the end effector is to a force at ``q`` [kg]: ``1 / λ_max(J_p M⁻¹ J_pᵀ)``.
+
+    ``J_p`` is the position part of the task Jacobian (the coordinates an
+    environment acts on), so this is the smallest eigenvalue of the
+    operational-space inertia a contact pushes against.
+    """
+    J = arm.task_jacobian(q)[: min(arm.task_dim, 3)]
+    mobility = J @ np.linalg.solve(arm.mass_matrix(q), J.T)
+    return 1.0 / max(float(np.linalg.eigvalsh(0.5 * (mobility + mobility.T))[-1]), 1e-300)
+
+
+def check_arm_contact(
+    arm: Arm, q0: np.ndarray, environment: Environment, period: float, substeps: int, fix: str
+) -> None:
+    """Refuse an environment too stiff for the arm plant's RK4 step ``period / substeps``.
+
+    The contact acts on the smallest apparent mass of the end effector at
+    ``q0`` (:func:`smallest_apparent_mass`); the controller's torque is held
+    over the period, so only the environment's stiffness and damping enter
+    the substeps (see :func:`~ilc_pin.control.stability.check_rk4_step`).
+
+    Raises:
+        UnstableGains: One line with the stiffness, ``ω h`` and the substeps that would hold.
+    """
+    stiffness, damping = contact_constants(environment)
+    if stiffness == damping == 0.0:
+        return
+    mass = smallest_apparent_mass(arm, q0)
+    what = f"the arm plant (apparent mass {mass:.3g} kg at q0)"
+    check_rk4_step(what, mass, damping, stiffness, stiffness, period, substeps, fix)
+
+
+def friction_vector(friction: Any, n: int) -> np.ndarray:
+    """Viscous joint friction as (n,): one number for every joint, or one per joint, all >= 0.
+
+    An empty array (the default of :class:`Trial`) is no friction.
+
+    Raises:
+        InputError: Another size, or a negative or non-finite entry.
+    """
+    try:
+        array = np.asarray(friction, dtype=float)
+        array = np.zeros(n) if array.shape == (0,) else array
+        good = array.ndim == 0 or array.shape == (n,)
+    except (TypeError, ValueError):
+        good = False
+    if not good or not (np.all(np.isfinite(array)) and np.all(array >= 0)):
+        raise InputError(
+            f"friction must be one number or {n} numbers, all finite and >= 0 [N·m·s/rad]; "
+            f"got {show(friction)}"
+        )
+    return np.broadcast_to(array, (n,)).copy()
 
 
 def interaction(
