@@ -11,7 +11,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .errors import IlcPinError
+from .errors import InputError
 
 Point = Sequence[float]
 """A position or direction: a list of finite numbers, e.g. ``[0.05, 0.0]`` [m]."""
@@ -32,7 +32,7 @@ def as_matrix(value: float | np.ndarray | Matrix, dim: int, name: str) -> np.nda
         return np.diag(array)
     if array.shape == (dim, dim):
         return array.copy()
-    raise IlcPinError(
+    raise InputError(
         f"{name} must be a scalar, a ({dim},) diagonal or a ({dim}, {dim}) matrix; "
         f"got shape {array.shape}"
     )
@@ -46,7 +46,7 @@ def positive_definite(value: float | np.ndarray | Matrix, dim: int, name: str) -
         and np.allclose(matrix, matrix.T)
         and np.linalg.eigvalsh(matrix)[0] > 0
     ):
-        raise IlcPinError(
+        raise InputError(
             f"{name} must be symmetric positive definite (all eigenvalues > 0), got "
             f"{matrix.tolist()}; use a positive scalar or diagonal"
         )

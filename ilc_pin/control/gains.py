@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..arrays import Matrix, Vector, as_matrix, positive_definite
-from ..errors import IlcPinError
+from ..errors import InputError
 
 
 @dataclass(frozen=True)
@@ -87,10 +87,39 @@ class ControllerGains:
             "excitation_check_period": self.excitation_check_period,
             "estimate_radius": 1.0 if self.estimate_radius is None else self.estimate_radius,
         }
+        for name, value in {**positive, **self._non_negative()}.items():
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
+                raise InputError(f"controller {name} must be a number, got {value!r}")
         for name, value in positive.items():
             if not value > 0:
-                raise IlcPinError(f"controller {name} must be positive, got {value}")
-        non_negative = {
+                raise InputError(f"controller {name} must be positive, got {value}")
+        for name, value in self._non_negative().items():
+            if not value >= 0:
+                raise InputError(f"controller {name} must be >= 0, got {value}")
+        for name in ("adaptation", "K1", "null_damping"):
+            value = getattr(self, name)
+            try:
+                np.asarray(value, dtype=float)
+            except (TypeError, ValueError):
+                raise InputError(
+                    f"controller {name} must be a number or an array of numbers, got {value!r}"
+                ) from None
+        if self.adaptation is not None and not np.all(np.asarray(self.adaptation, dtype=float) > 0):
+            raise InputError(
+                f"controller adaptation (Γ⁻¹) must be positive, got {self.adaptation}: "
+                "a non-positive rate makes the estimate diverge"
+            )
+        if self.K1 is not None:
+            K1 = np.asarray(self.K1, dtype=float)
+            if not np.all(np.isfinite(K1)) or (K1.ndim < 2 and np.any(K1 <= 0)):
+                raise InputError(f"controller K1 must be positive definite, got {self.K1}")
+        if self.null_damping is not None:
+            K_N = np.asarray(self.null_damping, dtype=float)
+            if not np.all(np.isfinite(K_N)) or (K_N.ndim < 2 and np.any(K_N < 0)):
+                raise InputError(f"controller null_damping must be >= 0, got {self.null_damping}")
+
+    def _non_negative(self) -> dict[str, float]:
+        return {
             "K2": self.K2,
             "posture_gain": self.posture_gain,
             "task_damping": self.task_damping,
@@ -98,29 +127,15 @@ class ControllerGains:
             "null_damping_rate": self.null_damping_rate,
             "excitation_threshold": self.excitation_threshold,
         }
-        for name, value in non_negative.items():
-            if not value >= 0:
-                raise IlcPinError(f"controller {name} must be >= 0, got {value}")
-        if self.adaptation is not None and not np.all(np.asarray(self.adaptation, dtype=float) > 0):
-            raise IlcPinError(
-                f"controller adaptation (Γ⁻¹) must be positive, got {self.adaptation}: "
-                "a non-positive rate makes the estimate diverge"
-            )
-        if self.K1 is not None:
-            K1 = np.asarray(self.K1, dtype=float)
-            if not np.all(np.isfinite(K1)) or (K1.ndim < 2 and np.any(K1 <= 0)):
-                raise IlcPinError(f"controller K1 must be positive definite, got {self.K1}")
-        if self.null_damping is not None:
-            K_N = np.asarray(self.null_damping, dtype=float)
-            if not np.all(np.isfinite(K_N)) or (K_N.ndim < 2 and np.any(K_N < 0)):
-                raise IlcPinError(f"controller null_damping must be >= 0, got {self.null_damping}")
 
     def explicit_dampings(self, m: int, n: int) -> tuple[np.ndarray, np.ndarray]:
         """The explicit ``K₁`` (m, m) and ``K_N`` (n, n); zeros for one left to the shaped form.
 
         Raises:
-            IlcPinError: A gain of the wrong shape, or a ``K₁`` not positive definite.
+            InputError: A gain of the wrong shape, or a ``K₁`` not positive definite.
         """
-        K1 = np.zeros((m, m)) if self.K1 is None else positive_definite(self.K1, m, "K1")
-        K_N = as_matrix(0.0 if self.null_damping is None else self.null_damping, n, "null_damping")
+        K1 = np.zeros((m, m)) if self.K1 is None else positive_definite(self.K1, m, "controller K1")
+        K_N = as_matrix(
+            0.0 if self.null_damping is None else self.null_damping, n, "controller null_damping"
+        )
         return K1, K_N
