@@ -28,3 +28,27 @@ def test_a_dask_worker_killed_by_its_run_fails_only_that_run() -> None:
     results = dict(workers.run_dask(iter(tasks), 1, None, _die_on))
     assert results.pop("die") == {"success": False, "error": WORKER_DIED}
     assert results == {k: {"success": True, "key": k} for k in "abc"}
+
+
+def test_a_trial_worker_killed_mid_run_is_one_line() -> None:
+    """A trial pool whose process is SIGKILLed: a WorkerError line, not BrokenProcessPool."""
+    import numpy as np
+
+    from ilc_pin.errors import WorkerError
+    from ilc_pin.experiment.scenario import Scenario
+    from ilc_pin.experiment.trials import TrialPool
+
+    scenario = Scenario.load("paper-s1-ks100").with_overrides(**{"learning.trials": 3})
+    pool = TrialPool(scenario, "arm", 2)
+    try:
+        first = list(pool.trials(np.array([[0.6, 0.4]]), None))  # the processes are up
+        assert first[0].status in ("ok", "degraded", "failed")
+        victim = next(iter(pool._executor._processes.values()))
+        os.kill(victim.pid, signal.SIGKILL)
+        victim.join(timeout=30)
+        with pytest.raises(WorkerError) as error:
+            list(pool.trials(np.array([[0.6, 0.4], [0.5, 0.3]]), None))
+    finally:
+        pool.close()
+    message = str(error.value)
+    assert "worker process died" in message and "--resume" in message and "\n" not in message

@@ -109,6 +109,7 @@ def build(scenario: Scenario) -> Setup:
             (:func:`check_contact_step`).
     """
     arm = load_arm(scenario)
+    scenario.check_size(arm.nv, 10 * arm.n_bodies)  # exact now that the arm is known
     q0 = default_start(arm) if scenario.arm.q0 is None else np.asarray(scenario.arm.q0, dtype=float)
     check_start(arm, q0, "[arm] q0")
     m = arm.task_dim

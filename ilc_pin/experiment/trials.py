@@ -13,6 +13,7 @@ from __future__ import annotations
 import multiprocessing
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 
 import numpy as np
 
@@ -20,6 +21,7 @@ from ..control.controller import AdaptiveImpedanceController
 from ..control.state import ControllerState
 from ..environments.base import Environment
 from ..environments.free import NoEnvironment
+from ..errors import WorkerError
 from ..learning.learner import Learner
 from ..learning.outcome import TrialOutcome, residual_vector, trial_outcome
 from ..learning.paper import PaperLearner
@@ -244,8 +246,20 @@ class TrialPool:
         )
 
     def trials(self, thetas: np.ndarray, start: ControllerState | None) -> Iterator[Rollout]:
-        """The rollouts of trials at ``thetas``, each from ``start``, in order."""
-        return self._executor.map(_worker_trial, [(theta, start) for theta in thetas])
+        """The rollouts of trials at ``thetas``, each from ``start``, in order.
+
+        Raises:
+            WorkerError: A worker process died (killed, or out of memory); the
+                trials yielded before it are kept by the caller.
+        """
+        try:
+            yield from self._executor.map(_worker_trial, [(theta, start) for theta in thetas])
+        except BrokenProcessPool:
+            raise WorkerError(
+                "a trial worker process died (killed or out of memory); the finished trials "
+                "are kept in the results folder and --resume continues (fewer --workers leave "
+                "each more memory)"
+            ) from None
 
     def close(self) -> None:
         """Stop the processes."""
