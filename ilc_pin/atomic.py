@@ -17,7 +17,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from .errors import StorageError
+from .errors import InputError, StorageError
 
 
 @contextlib.contextmanager
@@ -71,3 +71,16 @@ def strict(data: Any) -> Any:
 def write_json(path: str | Path, data: Any) -> Path:
     """Write ``data`` as indented, strict JSON atomically (a non-finite number is ``null``)."""
     return write_text(path, json.dumps(strict(data), indent=2, allow_nan=False))
+
+
+def checked_path(value: Any, what: str) -> Path:
+    """``value`` as a path: a ``str`` or ``os.PathLike`` that names something.
+
+    Raises:
+        InputError: Anything else (None, a number, a list, bytes), or an empty name.
+    """
+    if isinstance(value, os.PathLike):
+        value = os.fspath(value)
+    if not isinstance(value, str) or not value.strip():
+        raise InputError(f"{what} must be a str or a Path; got {value!r:.60}")
+    return Path(value)

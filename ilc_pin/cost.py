@@ -10,9 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .arrays import Matrix, positive_definite
+from .arrays import Matrix, positive_definite, show
 from .errors import InputError
-from .trajectory import show
 
 
 @dataclass(frozen=True)

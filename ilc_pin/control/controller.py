@@ -24,11 +24,11 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ..arrays import checked_number, checked_vector, show
 from ..errors import IlcPinError, InputError, ParameterError
 from ..model.arm import Arm
 from ..symbolic.evaluate import Evaluator
 from ..symbolic.regressors import Regressors
-from ..trajectory import checked_number, checked_vector, show
 from .adaptation import normalized_adaptation
 from .excitation import CompositeLearning, EstimateBound, Excitation
 from .fixed_rate import FixedRateRun
@@ -417,6 +417,9 @@ def _checked_setup(
         InputError: An impedance of another dimension, a rate that is not a
             finite positive number, or an origin that is not finite (m,).
     """
+    for value, kind in ((arm, Arm), (impedance, TargetImpedance), (gains, ControllerGains)):
+        if not isinstance(value, kind):
+            raise InputError(f"the controller needs a {kind.__name__}; got {show(value)}")
     checked_number(gains.rate, "the controller rate [Hz]", low=0.0, low_open=True)
     m = arm.task_dim
     if impedance.dim != m:

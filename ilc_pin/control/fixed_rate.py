@@ -17,10 +17,11 @@ from typing import Protocol
 
 import numpy as np
 
+from ..arrays import show
 from ..errors import InputError
 from ..symbolic.evaluate import Kernel
 from ..symbolic.regressors import Regressors
-from ..trajectory import show, vectorised
+from ..trajectory import vectorised
 from .excitation import CompositeLearning, Excitation
 from .law import Damping, update_function
 from .layouts import pack_parameters, pack_state, record_layout, state_layout

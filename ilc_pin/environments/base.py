@@ -32,7 +32,8 @@ from typing import Any, ClassVar
 import casadi as ca
 import numpy as np
 
-from ..errors import IlcPinError
+from ..arrays import checked_number, show
+from ..errors import IlcPinError, InputError
 from .shapes import Shape
 
 
@@ -162,9 +163,26 @@ class Environment(ABC):
         return cls(**values)
 
 
-def check_material(kind: str, stiffness: float, damping: float) -> None:
-    """Refuse a negative (or non-finite) stiffness or damping."""
-    if not (0 <= stiffness < np.inf and 0 <= damping < np.inf):
-        raise IlcPinError(
-            f"{kind} stiffness and damping must be finite and >= 0, got {stiffness}, {damping}"
-        )
+def check_material(kind: str, stiffness: Any, damping: Any) -> None:
+    """Refuse a stiffness or damping that is not a finite number >= 0.
+
+    Raises:
+        InputError: Naming the environment and the value.
+    """
+    checked_number(stiffness, f"{kind} stiffness [N/m]", low=0.0)
+    checked_number(damping, f"{kind} damping [N·s/m]", low=0.0)
+
+
+def checked_point(kind: str, name: str, value: Any) -> np.ndarray:
+    """``value`` as a point or direction of the task space: 1 to 3 finite numbers [m].
+
+    Raises:
+        InputError: Not numbers, another shape, or not finite; naming the environment.
+    """
+    try:
+        point = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        point = np.full(0, np.nan)
+    if point.ndim != 1 or not 1 <= point.size <= 3 or not np.all(np.isfinite(point)):
+        raise InputError(f"{kind} {name} must be 1 to 3 finite numbers [m]; got {show(value)}")
+    return point

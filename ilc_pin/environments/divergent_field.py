@@ -7,9 +7,9 @@ import math
 import casadi as ca
 import numpy as np
 
-from ..arrays import Point
+from ..arrays import Point, checked_number
 from ..errors import IlcPinError
-from .base import Environment
+from .base import Environment, checked_point
 from .registry import register_environment
 from .shapes import Ball, Shape
 
@@ -32,7 +32,9 @@ class DivergentField(Environment):
     draws_field = True
 
     def __init__(self, center: Point, radius: float, stiffness: float):
-        self.center = np.asarray(center, dtype=float)
+        self.center = checked_point("DivergentField", "center", center)
+        checked_number(radius, "DivergentField radius [m]", low=0.0, low_open=True)
+        checked_number(stiffness, "DivergentField stiffness [N/m]", low=0.0)
         self.dim = len(self.center)
         if self.dim not in (2, 3) or not 0 < radius < np.inf or not 0 <= stiffness < np.inf:
             raise IlcPinError(

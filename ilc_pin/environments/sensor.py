@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..arrays import Vector
-from ..errors import IlcPinError
+from ..arrays import Vector, checked_number, show
+from ..errors import InputError
 
 
 class ForceSensor:
@@ -18,10 +18,17 @@ class ForceSensor:
     """
 
     def __init__(self, noise_std: float = 0.0, bias: Vector = 0.0, seed: int | None = 0):
-        if noise_std < 0:
-            raise IlcPinError(f"noise_std must be >= 0, got {noise_std}")
-        self.noise_std = float(noise_std)
-        self.bias = np.asarray(bias, dtype=float)
+        self.noise_std = checked_number(noise_std, "ForceSensor noise_std [N]", low=0.0)
+        try:
+            self.bias = np.asarray(bias, dtype=float)
+        except (TypeError, ValueError):
+            raise InputError(f"ForceSensor bias must be numbers [N]; got {show(bias)}") from None
+        if self.bias.ndim > 1 or not np.all(np.isfinite(self.bias)):
+            raise InputError(f"ForceSensor bias must be finite numbers [N]; got {show(bias)}")
+        if seed is not None and (
+            isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0
+        ):
+            raise InputError(f"ForceSensor seed must be an integer >= 0 or None; got {show(seed)}")
         self.seed = seed
         self.rng = np.random.default_rng(seed)
 

@@ -7,7 +7,7 @@ import numpy as np
 
 from ..arrays import Point
 from ..errors import IlcPinError
-from .base import Environment, check_material
+from .base import Environment, check_material, checked_point
 from .registry import register_environment
 from .shapes import Box, Shape
 
@@ -36,8 +36,8 @@ class SoftBody(Environment):
         stiffness: float,
         damping: float = 0.0,
     ):
-        self.lower = np.asarray(lower, dtype=float)
-        self.upper = np.asarray(upper, dtype=float)
+        self.lower = checked_point("SoftBody", "lower", lower)
+        self.upper = checked_point("SoftBody", "upper", upper)
         self.dim = len(self.lower)
         if self.upper.shape != self.lower.shape or np.any(self.upper <= self.lower):
             raise IlcPinError(

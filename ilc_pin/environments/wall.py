@@ -7,7 +7,7 @@ import numpy as np
 
 from ..arrays import Point
 from ..errors import IlcPinError
-from .base import Environment, check_material
+from .base import Environment, check_material, checked_point
 from .registry import register_environment
 from .shapes import Plane, Shape
 
@@ -36,8 +36,8 @@ class Wall(Environment):
         stiffness: float,
         damping: float = 0.0,
     ):
-        self.point = np.asarray(point, dtype=float)
-        normal_array = np.asarray(normal, dtype=float)
+        self.point = checked_point("Wall", "point", point)
+        normal_array = checked_point("Wall", "normal", normal)
         self.dim = len(self.point)
         norm = np.linalg.norm(normal_array)
         if normal_array.shape != self.point.shape or norm == 0:

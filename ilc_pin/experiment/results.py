@@ -36,7 +36,7 @@ import numpy as np
 import pinocchio as pin
 from filelock import FileLock, Timeout
 
-from ..atomic import strict, write_json
+from ..atomic import checked_path, strict, write_json
 from ..errors import ResultsError, StorageError
 from ..learning.outcome import TrialOutcome, best_index
 from ..sim.rollout import Rollout
@@ -96,7 +96,7 @@ def claim_folder(folder: str | Path, resume: bool = False) -> Iterator[Path]:
             another run, or is being written by another process.
         StorageError: It cannot be created (permissions, read-only, full).
     """
-    folder = Path(folder).absolute()
+    folder = checked_path(folder, "a results folder").absolute()
     if folder in _held:
         yield folder
         return
@@ -130,7 +130,7 @@ def claim_folder(folder: str | Path, resume: bool = False) -> Iterator[Path]:
 
 def check_folder(folder: str | Path, resume: bool = False) -> None:
     """Refuse a folder a run cannot claim (see :func:`claim_folder`), without writing anything."""
-    folder = Path(folder)
+    folder = checked_path(folder, "a results folder")
     if folder.exists() and not folder.is_dir():
         raise ResultsError(f"{folder} is a file, not a folder; choose a folder for the results")
     has_summary = (folder / "summary.json").is_file()
@@ -211,7 +211,7 @@ def load_results(folder: str | Path) -> tuple[Scenario, dict, list[Rollout]]:
         ResultsError: The folder holds no run of this version, or its summary
             and trial files do not belong together (:func:`verify_folder`).
     """
-    folder = Path(folder)
+    folder = checked_path(folder, "a results folder")
     summary = read_summary(folder)
     verify_folder(folder, summary)
     scenario = Scenario.from_dict(summary["config"])
@@ -224,7 +224,7 @@ def read_summary(folder: str | Path) -> dict:
     Raises:
         ResultsError: No summary, an unreadable one, or one of another results format.
     """
-    path = Path(folder) / "summary.json"
+    path = checked_path(folder, "a results folder") / "summary.json"
     if not path.is_file():
         raise ResultsError(
             f"{folder}: not a results folder (no summary.json); make one with ilc-pin run"

@@ -17,8 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import checked_path
 from ..control.stability import check_sampled_stability
-from ..errors import ConfigError, ResultsError, StorageError
+from ..errors import ConfigError, InputError, ResultsError, StorageError
 from ..learning.loop import learn
 from ..learning.outcome import LearningHistory, TrialOutcome
 from ..sim.rollout import Rollout
@@ -89,7 +90,11 @@ def run(
     """
     if workers is not None and workers < 1:
         raise ConfigError(f"workers must be at least 1, got {workers}")
-    folder = Path(folder)
+    folder = checked_path(folder, "a results folder")
+    if not isinstance(scenario, Scenario):
+        raise InputError(
+            f"run needs a Scenario (Scenario.load(name)); got {type(scenario).__name__}"
+        )
     check_folder(folder, resume)  # refused before the build's time is spent
     setup = setup or build(scenario)
     runner = TrialRunner(setup, scenario.learning.plant)

@@ -18,7 +18,7 @@ from ..control.impedance import TargetImpedance
 from ..cost import Cost
 from ..environments.base import Environment
 from ..environments.sensor import ForceSensor
-from ..errors import ConfigError
+from ..errors import ConfigError, InputError
 from ..model.arm import Arm
 from ..model.posture import check_start, default_start
 from ..model.structure import TASK_COORDINATES
@@ -108,6 +108,10 @@ def build(scenario: Scenario) -> Setup:
         UnstableGains: An environment too stiff for the plant's RK4 step
             (:func:`check_contact_step`).
     """
+    if not isinstance(scenario, Scenario):
+        raise InputError(
+            f"build needs a Scenario (Scenario.load(name)); got {type(scenario).__name__}"
+        )
     arm = load_arm(scenario)
     scenario.check_size(arm.nv, 10 * arm.n_bodies)  # exact now that the arm is known
     q0 = default_start(arm) if scenario.arm.q0 is None else np.asarray(scenario.arm.q0, dtype=float)

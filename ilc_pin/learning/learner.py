@@ -6,8 +6,8 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
+from ..arrays import checked_vector, show
 from ..errors import InputError
-from ..trajectory import checked_vector, show
 from .outcome import TrialOutcome
 
 

@@ -6,8 +6,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ..arrays import checked_number
 from ..errors import InputError
-from ..trajectory import checked_number
 from .learner import Learner
 from .outcome import LearningHistory, TrialOutcome
 

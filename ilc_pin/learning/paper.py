@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..arrays import checked_number
 from ..errors import InputError
-from ..trajectory import checked_number
 from .learner import Learner
 from .outcome import TrialOutcome
 

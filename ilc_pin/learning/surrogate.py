@@ -29,13 +29,13 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..arrays import checked_number
 from ..control.impedance import TargetImpedance
 from ..cost import Cost
 from ..environments.base import Environment
 from ..errors import IlcPinError, InputError
 from ..sim.ideal import divergence_bound, inside, integrate_ideal
 from ..sim.rollout import Rollout
-from ..trajectory import checked_number
 
 SAMPLE_PERIOD = 0.01
 """Spacing of the samples the model keeps from a trial [s]."""

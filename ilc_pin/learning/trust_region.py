@@ -6,8 +6,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ..arrays import checked_number
 from ..environments.base import Environment
-from ..trajectory import checked_number
 from .learner import Learner
 from .outcome import TrialOutcome
 from .surrogate import LearnedEnvironment

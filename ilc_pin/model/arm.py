@@ -11,6 +11,7 @@ checked against these.
 from __future__ import annotations
 
 import copy
+import os
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -18,6 +19,9 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from ..arrays import checked_vector, show
+from ..atomic import checked_path
+from ..errors import InputError
 from . import parameters, task
 from .frames import frame_index, unique_frame_names
 from .loading import LoadedChain, find_robot, is_urdf_path, load_chain
@@ -98,7 +102,9 @@ class Arm:
                 ``UnsupportedJoint``), an unknown frame or joint, or a task the
                 chain cannot do (``TaskError``).
         """
-        path = Path(path)
+        path = checked_path(path, "a URDF path")
+        lock, package_dirs = _checked_load(ee_frame, task, lock, gravity, package_dirs)
+        _check_lock_configuration(lock_configuration)
         chain = load_chain(
             path, ee_frame, lock=lock, lock_configuration=lock_configuration, gravity=gravity,
             effort_limit=effort_limit,
@@ -129,6 +135,8 @@ class Arm:
         Raises:
             RobotNotFound: With the list of names that exist.
         """
+        checked_path(name, "a robot name such as 'panda'")
+        lock, package_dirs = _checked_load(ee_frame, task, lock, gravity, package_dirs)
         path, dirs = find_robot(name)
         return cls.from_urdf(
             path, ee_frame, task, package_dirs=[*package_dirs, *dirs], lock=lock,
@@ -147,6 +155,7 @@ class Arm:
 
         ``options`` are the keyword arguments of :meth:`from_urdf`.
         """
+        checked_path(robot_or_urdf, "an arm (a robot name or a URDF path)")
         load = cls.from_urdf if is_urdf_path(robot_or_urdf) else cls.from_robot
         return load(str(robot_or_urdf), ee_frame, task, **options)
 
@@ -244,7 +253,7 @@ class Arm:
 
     def frame_placement(self, q: np.ndarray) -> pin.SE3:
         """World placement of the end-effector frame at ``q``."""
-        pin.forwardKinematics(self.model, self.data, np.asarray(q, dtype=float))
+        pin.forwardKinematics(self.model, self.data, _joints(self, q))
         return pin.updateFramePlacement(self.model, self.data, self.ee_frame_id).copy()
 
     def task_position(self, q: np.ndarray) -> np.ndarray:
@@ -253,7 +262,7 @@ class Arm:
 
     def task_jacobian(self, q: np.ndarray) -> np.ndarray:
         """Task Jacobian ``J = ∂φ/∂q``, shape (m, n); see :func:`ilc_pin.model.task.jacobian`."""
-        q = np.asarray(q, dtype=float)
+        q = _joints(self, q)
         return task.jacobian(self.model, self.data, self.ee_frame_id, self.task, q)
 
     def task_position_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -263,36 +272,36 @@ class Arm:
 
     def task_jacobian_dot(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """``J̇(q, q̇)``, shape (m, n); see :func:`ilc_pin.model.task.jacobian_dot`."""
-        q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
+        q, v = _joints(self, q), _joints(self, v, "v")
         return task.jacobian_dot(self.model, self.data, self.ee_frame_id, self.task, q, v)
 
     def task_velocity(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Task velocity ``ẋ = J q̇``, shape (m,)."""
-        return self.task_jacobian(q) @ np.asarray(v, dtype=float)
+        return self.task_jacobian(q) @ _joints(self, v, "v")
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """Joint-space inertia ``M(q)``, shape (n, n)."""
-        M = pin.crba(self.model, self.data, np.asarray(q, dtype=float))
+        M = pin.crba(self.model, self.data, _joints(self, q))
         return np.triu(M) + np.triu(M, 1).T
 
     def coriolis_matrix(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Christoffel-consistent Coriolis matrix ``C(q, q̇)`` (``Ṁ − 2C`` skew), shape (n, n)."""
-        q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
+        q, v = _joints(self, q), _joints(self, v, "v")
         return np.array(pin.computeCoriolisMatrix(self.model, self.data, q, v))
 
     def gravity_torque(self, q: np.ndarray) -> np.ndarray:
         """Generalised gravity ``G(q)``, shape (n,)."""
-        q = np.asarray(q, dtype=float)
+        q = _joints(self, q)
         return np.array(pin.computeGeneralizedGravity(self.model, self.data, q))
 
     def inverse_dynamics(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """``M(q) q̈ + C(q, q̇) q̇ + G(q)`` by RNEA, shape (n,)."""
-        q, v, a = (np.asarray(x, dtype=float) for x in (q, v, a))
+        q, v, a = _joints(self, q), _joints(self, v, "v"), _joints(self, a, "a")
         return np.array(pin.rnea(self.model, self.data, q, v, a))
 
     def forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Joint accelerations ``q̈`` under torques ``tau`` by ABA, shape (n,)."""
-        q, v, tau = (np.asarray(x, dtype=float) for x in (q, v, tau))
+        q, v, tau = _joints(self, q), _joints(self, v, "v"), _joints(self, tau, "tau")
         return np.array(pin.aba(self.model, self.data, q, v, tau))
 
     def operational_space(
@@ -303,7 +312,7 @@ class Arm:
         max_damping: float = 1e-3,
     ) -> OperationalSpace:
         """Operational-space dynamics at ``(q, q̇)`` (n,); see :mod:`.operational_space`."""
-        q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
+        q, v = _joints(self, q), _joints(self, v, "v")
         return operational_space(
             self.mass_matrix(q),
             self.coriolis_matrix(q, v),
@@ -319,3 +328,86 @@ class Arm:
             f"Arm({self.name!r}, ee_frame={self.ee_frame!r}, task={self.task!r}, "
             f"nv={self.nv}, task_dim={self.task_dim})"
         )
+
+
+def _check_load_arguments(ee_frame: Any, task: Any, lock: Any, gravity: Any) -> tuple[str, ...]:
+    """Refuse arguments of :meth:`Arm.from_urdf` of the wrong type, before anything is read.
+
+    Returns:
+        The joints to lock, as a tuple (``lock`` may be a generator).
+
+    Raises:
+        InputError: ``ee_frame`` or ``task`` not a str, ``lock`` not a list of
+            joint names, ``gravity`` not numbers.
+    """
+    if ee_frame is not None and not isinstance(ee_frame, str):
+        raise InputError(f"ee_frame must be a frame name (str) or None; got {show(ee_frame)}")
+    if not isinstance(task, str):
+        raise InputError(f"task must be one of {', '.join(TASK_DIMENSIONS)}; got {show(task)}")
+    if isinstance(lock, str) or not isinstance(lock, Iterable):
+        raise InputError(f"lock must be a list of joint names, e.g. lock=['j1']; got {show(lock)}")
+    names = list(lock)
+    if not all(isinstance(n, str) for n in names):
+        raise InputError(f"lock must be a list of joint names (str); got {show(names)}")
+    try:
+        np.asarray(gravity, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(
+            f"gravity must be 3 finite numbers [m/s²] in the world frame, got {show(gravity)}"
+        ) from None
+    return tuple(names)
+
+
+def _checked_folders(folders: Any) -> tuple[Path, ...]:
+    """``package_dirs`` as paths.
+
+    Raises:
+        InputError: Not a list of paths.
+    """
+    if isinstance(folders, (str, os.PathLike)) or not isinstance(folders, Iterable):
+        raise InputError(f"package_dirs must be a list of folders; got {show(folders)}")
+    return tuple(checked_path(f, "each of package_dirs") for f in folders)
+
+
+def _check_lock_configuration(values: Any) -> None:
+    """Refuse a ``lock_configuration`` that is not joint names mapped to finite numbers.
+
+    Raises:
+        InputError: Naming what was given.
+    """
+    if values is None:
+        return
+    if not isinstance(values, Mapping) or not all(
+        isinstance(k, str)
+        and isinstance(v, (int, float))
+        and not isinstance(v, bool)
+        and np.isfinite(v)
+        for k, v in values.items()
+    ):
+        raise InputError(
+            "lock_configuration must map joint names to finite values [rad] or [m], e.g. "
+            f"{{'j1': 0.5}}; got {show(values)}"
+        )
+
+
+def _joints(arm: Arm, value: Any, name: str = "q") -> np.ndarray:
+    """``value`` as one joint vector (n,) of floats; NaN passes (it gives NaN, not a crash).
+
+    Raises:
+        InputError: Another shape, or not numbers (Pinocchio's own error is
+            a multi-line C++ signature).
+    """
+    if type(value) is np.ndarray and value.shape == (arm.nv,) and value.dtype == np.float64:
+        return value
+    return checked_vector(value, arm.nv, f"{name} of {arm.name!r}", finite=False)
+
+
+def _checked_load(
+    ee_frame: Any, task: Any, lock: Any, gravity: Any, package_dirs: Any
+) -> tuple[tuple[str, ...], tuple[Path, ...]]:
+    """The joints to lock and the package folders, once the arguments of a load are checked.
+
+    Raises:
+        InputError: See :func:`_check_load_arguments` and :func:`_checked_folders`.
+    """
+    return _check_load_arguments(ee_frame, task, lock, gravity), _checked_folders(package_dirs)

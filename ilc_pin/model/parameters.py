@@ -27,7 +27,12 @@ def with_parameters(model: pin.Model, pi: np.ndarray) -> pin.Model:
         ParameterError: Wrong shape, or a body that is not physical (see :func:`check_physical`).
     """
     n_bodies = model.njoints - 1
-    pi = np.asarray(pi, dtype=float)
+    try:
+        pi = np.asarray(pi, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError(
+            f"expected {10 * n_bodies} inertial parameters (numbers), got {pi!r:.60}"
+        ) from None
     if pi.shape != (10 * n_bodies,):
         raise ParameterError(
             f"expected {10 * n_bodies} inertial parameters (10 per body, "
@@ -59,7 +64,10 @@ def scaled_parameters(
     Returns:
         The estimate π̂, shape (10 · n_bodies,).
     """
-    if not scale > 0 or not 0 <= spread < 1:
+    numbers_given = all(
+        isinstance(v, (int, float, np.number)) and not isinstance(v, bool) for v in (scale, spread)
+    )
+    if not numbers_given or not scale > 0 or not 0 <= spread < 1:
         raise ParameterError(
             f"need scale > 0 and 0 <= spread < 1, got scale={scale}, spread={spread}"
         )

@@ -18,13 +18,14 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ..arrays import checked_number, checked_vector
 from ..control.impedance import TargetImpedance
 from ..control.stability import check_rk4_step
 from ..environments.base import Environment
 from ..environments.coerce import as_environment
 from ..errors import InputError
 from ..integrators import rk4_step
-from ..trajectory import checked_number, checked_samples, checked_vector, vectorised
+from ..trajectory import checked_samples, vectorised
 from .rollout import Rollout, Trajectory
 from .trial import contact_constants, trial_size
 

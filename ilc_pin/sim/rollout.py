@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_path
+from ..atomic import atomic_path, checked_path
 from ..control.state import ControllerState
 from ..cost import Cost, CostParts
 from ..errors import IlcPinError
@@ -120,6 +120,7 @@ class Rollout:
     @classmethod
     def load(cls, path: str | Path) -> Rollout:
         """Read a rollout written by :meth:`save`."""
+        path = checked_path(path, "a rollout file")
         try:
             with np.load(path) as data:
                 header = json.loads(str(data["header"]))

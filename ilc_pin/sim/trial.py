@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from ..arrays import checked_duration, checked_number, checked_vector, show
 from ..control.controller import AdaptiveImpedanceController
 from ..control.excitation import Excitation
 from ..control.stability import check_rk4_step
@@ -25,14 +26,7 @@ from ..environments.base import Environment
 from ..environments.sensor import ForceSensor
 from ..errors import InputError
 from ..model.arm import Arm
-from ..trajectory import (
-    checked_duration,
-    checked_number,
-    checked_samples,
-    checked_vector,
-    show,
-    vectorised,
-)
+from ..trajectory import checked_samples, vectorised
 from .rollout import Rollout, Trajectory
 
 MAX_SAMPLES = 10_000_000

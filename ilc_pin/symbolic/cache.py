@@ -43,7 +43,7 @@ from typing import TypeVar
 import casadi as ca
 from filelock import FileLock, Timeout
 
-from ..atomic import write_json
+from ..atomic import checked_path, write_json
 from ..errors import BuildError
 
 T = TypeVar("T")
@@ -125,7 +125,8 @@ def cache_folder(structure: str, cache_dir: str | Path | None = None) -> Path:
         cache_dir: Cache root; default :func:`default_cache_dir`.
     """
     key = f"ilc-pin-symbolic-{SYMBOLIC_VERSION}|casadi-{ca.CasadiMeta.version()}|{structure}"
-    root = private_folder(Path(cache_dir).absolute() if cache_dir else default_cache_dir())
+    chosen = None if cache_dir is None else checked_path(cache_dir, "cache_dir").absolute()
+    root = private_folder(chosen or default_cache_dir())
     return private_folder(root / hashlib.sha256(key.encode()).hexdigest()[:20])
 
 
