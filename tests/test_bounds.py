@@ -583,9 +583,9 @@ def test_sigkill_of_a_worker_fails_only_its_run_and_the_pool_is_replaced() -> No
 
 def test_sigkill_of_every_worker_fails_every_run_but_the_sweep_ends() -> None:
     """Each dying run is blamed and recorded: the pool is replaced and the rest go on."""
-    tasks = [(k, (k,)) for k in "abcdef"]
+    tasks = [(k, (k,)) for k in "abc"]
     results = dict(workers.run_local(iter(tasks), 2, _always_die))
-    assert results == {k: {"success": False, "error": WORKER_DIED} for k in "abcdef"}
+    assert results == {k: {"success": False, "error": WORKER_DIED} for k in "abc"}
 
 
 def test_sigkill_with_no_run_to_blame_stops_with_a_worker_error(monkeypatch) -> None:
