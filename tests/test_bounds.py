@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from test_sweep import SMALL  # 3 stiffnesses × 2 (Q, R) pairs = 6 runs, 2 ideal-plant trials each
 
 from ilc_pin.app import sweep_runs, workers
 from ilc_pin.app.cli import build_parser, main
@@ -595,19 +596,6 @@ def test_sigkill_with_no_run_to_blame_stops_with_a_worker_error(monkeypatch) -> 
     with pytest.raises(WorkerError) as error:
         list(workers.run_local(iter(tasks), 2, _always_die))
     _one_line(error.value, "worker processes died 3 times in a row with no run to blame")
-
-
-SMALL = """
-base = "paper-s1-ks100"
-[set]
-"learning.trials" = 2
-"learning.plant" = "ideal"
-[axes]
-environment.stiffness = [10.0, 100.0, 500.0]
-[zip]
-"cost.Q" = [1.0, 100.0]
-"cost.R" = [1.0, 0.5]
-"""
 
 
 def _children(pid: int) -> list[int]:

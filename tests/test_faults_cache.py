@@ -50,6 +50,24 @@ def _build(root: Path) -> tuple[Regressors, Path]:
     return reg, reg.folder
 
 
+def _plant_foreign_library(tmp_path: Path, targets: list[Path]) -> Path:
+    """Compile a library whose constructor writes a file to each of ``targets``; the file's path.
+
+    The file exists afterwards only if something loaded one of the libraries.
+    """
+    marker = tmp_path / "foreign-code-ran"
+    source = tmp_path / "evil.c"
+    source.write_text(
+        "#include <stdio.h>\n"
+        "__attribute__((constructor)) static void evil(void) {\n"
+        f'  FILE *f = fopen("{marker}", "w"); if (f) {{ fputs("ran", f); fclose(f); }}\n'
+        "}\n"
+    )
+    for so in targets:
+        subprocess.run([c_compiler(), "-shared", "-fPIC", "-o", str(so), str(source)], check=True)
+    return marker
+
+
 def _rebuilt_with_warning(root: Path, fragment: str) -> Regressors:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -98,16 +116,7 @@ def test_a_foreign_library_in_the_cache_never_runs(tmp_path: Path) -> None:
     reg, folder = _build(tmp_path)
     if reg.backend != "compiled":
         pytest.skip("no C compiler")
-    marker = tmp_path / "foreign-code-ran"
-    source = tmp_path / "evil.c"
-    source.write_text(
-        "#include <stdio.h>\n"
-        "__attribute__((constructor)) static void evil(void) {\n"
-        f'  FILE *f = fopen("{marker}", "w"); if (f) {{ fputs("ran", f); fclose(f); }}\n'
-        "}\n"
-    )
-    so = folder / "regressors.so"
-    subprocess.run([c_compiler(), "-shared", "-fPIC", "-o", str(so), str(source)], check=True)
+    marker = _plant_foreign_library(tmp_path, [folder / "regressors.so"])
     rebuilt = _rebuilt_with_warning(tmp_path, "does not match")
     assert not marker.exists()
     assert _agrees_with_pinocchio(rebuilt, _arm()) < 1e-9
@@ -168,16 +177,7 @@ def test_a_foreign_closed_loop_library_never_runs(tmp_path: Path, monkeypatch) -
     loops = sorted((tmp_path / "cache").glob("*/closed_loop*.so"))
     if not loops:
         pytest.skip("no C compiler")
-    marker = tmp_path / "foreign-code-ran"
-    source = tmp_path / "evil.c"
-    source.write_text(
-        "#include <stdio.h>\n"
-        "__attribute__((constructor)) static void evil(void) {\n"
-        f'  FILE *f = fopen("{marker}", "w"); if (f) {{ fputs("ran", f); fclose(f); }}\n'
-        "}\n"
-    )
-    for so in loops:
-        subprocess.run([c_compiler(), "-shared", "-fPIC", "-o", str(so), str(source)], check=True)
+    marker = _plant_foreign_library(tmp_path, loops)
     monkeypatch.setattr(compiled_step, "_LOOPS", {})  # a new process would start empty
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")

@@ -22,6 +22,7 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from test_reliability import _toml
 
 from ilc_pin.app.cli import _default_folder, main
 from ilc_pin.errors import IlcPinError, ResultsError, StorageError
@@ -39,15 +40,16 @@ def _scenario(trials: int = TRIALS) -> Scenario:
 
 def _config(tmp_path: Path, trials: int = TRIALS) -> Path:
     path = tmp_path / "scenario.toml"
-    data = _scenario(trials).data
-    top = [f"{k} = {json.dumps(v)}" for k, v in data.items() if not isinstance(v, dict)]
-    tables = [
-        "\n".join([f"[{k}]", *(f"{key} = {json.dumps(x)}" for key, x in v.items())])
-        for k, v in data.items()
-        if isinstance(v, dict)
-    ]
-    path.write_text("\n".join(top + tables) + "\n")
+    path.write_text(_toml(_scenario(trials).data))
     return path
+
+
+def _cli_run(tmp_path: Path, folder: Path) -> list[str]:
+    """``ilc-pin run`` of the test scenario into ``folder``, as its own process."""
+    config = str(_config(tmp_path))
+    return [sys.executable, "-m", "ilc_pin", "run", "--config", config, "--out", str(folder)] + [
+        "--no-viewer-html"
+    ]
 
 
 def _one_line(capsys, argv: list[str], *fragments: str) -> str:
@@ -184,8 +186,7 @@ def test_a_held_folder_is_refused_to_another_process(tmp_path: Path) -> None:
     folder = tmp_path / "busy"
     with claim_folder(folder):
         done = subprocess.run(
-            [sys.executable, "-m", "ilc_pin", "run", "--config", str(_config(tmp_path))]
-            + ["--out", str(folder), "--no-viewer-html"],
+            _cli_run(tmp_path, folder),
             capture_output=True,
             text=True,
             timeout=600,
@@ -198,12 +199,11 @@ def test_a_held_folder_is_refused_to_another_process(tmp_path: Path) -> None:
 
 def test_two_runs_into_one_folder_at_once_never_interleave(tmp_path: Path, unbroken) -> None:
     folder = tmp_path / "shared"
-    command = [sys.executable, "-m", "ilc_pin", "run", "--config", str(_config(tmp_path))]
-    command += ["--out", str(folder), "--no-viewer-html"]
-    runs = [subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)]
-    runs.append(
+    command = _cli_run(tmp_path, folder)
+    runs = [
         subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    )
+        for _ in range(2)
+    ]
     outputs = [p.communicate(timeout=600) for p in runs]
     codes = sorted(p.returncode for p in runs)
     assert codes == [0, 2], outputs
@@ -262,8 +262,7 @@ def test_a_full_filesystem_is_one_line_and_loses_nothing(tmp_path: Path, unbroke
     try:
         folder = mount / "run"
         done = subprocess.run(
-            [sys.executable, "-m", "ilc_pin", "run", "--config", str(_config(tmp_path))]
-            + ["--out", str(folder), "--no-viewer-html"],
+            _cli_run(tmp_path, folder),
             capture_output=True,
             text=True,
             timeout=600,
