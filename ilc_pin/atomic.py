@@ -9,6 +9,7 @@ never sees half a file, and a failed write leaves nothing behind.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import math
 import os
@@ -84,3 +85,12 @@ def checked_path(value: Any, what: str) -> Path:
     if not isinstance(value, str) or not value.strip():
         raise InputError(f"{what} must be a str or a Path; got {value!r:.60}")
     return Path(value)
+
+
+def file_hash(path: str | Path) -> str:
+    """SHA-256 of a file's bytes, in hex (read in blocks: a large file is not held in memory)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()

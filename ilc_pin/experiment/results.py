@@ -36,7 +36,7 @@ import numpy as np
 import pinocchio as pin
 from filelock import FileLock, Timeout
 
-from ..atomic import checked_path, strict, write_json
+from ..atomic import checked_path, file_hash, strict, write_json
 from ..errors import ResultsError, StorageError
 from ..learning.outcome import TrialOutcome, best_index
 from ..sim.rollout import Rollout
@@ -68,11 +68,6 @@ def summary_hash(summary: dict) -> str:
     content = {k: v for k, v in summary.items() if k != "summary_sha256"}
     text = json.dumps(content, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()
-
-
-def file_hash(path: Path) -> str:
-    """SHA-256 of a file's bytes, in hex."""
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 LOCK = ".ilc-pin.lock"

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import checked_path
+from ..atomic import checked_path, file_hash
 from ..control.stability import check_sampled_stability
 from ..errors import ConfigError, InputError, ResultsError, StorageError
 from ..learning.loop import learn
@@ -26,7 +26,6 @@ from ..sim.rollout import Rollout
 from .results import (
     check_folder,
     claim_folder,
-    file_hash,
     load_trials,
     read_summary,
     trial_path,

@@ -43,7 +43,7 @@ from typing import TypeVar
 import casadi as ca
 from filelock import FileLock, Timeout
 
-from ..atomic import checked_path, write_json
+from ..atomic import checked_path, file_hash, write_json
 from ..errors import BuildError
 
 T = TypeVar("T")
@@ -132,15 +132,6 @@ def cache_folder(structure: str, cache_dir: str | Path | None = None) -> Path:
 
 MANIFEST = "manifest.json"
 """The record, in each arm folder, of every file ilc-pin built there and its SHA-256."""
-
-
-def file_hash(path: Path) -> str:
-    """SHA-256 of a file's bytes, in hex."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def _manifest(folder: Path) -> dict[str, str]:
