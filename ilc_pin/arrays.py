@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError
+from .errors import IlcPinError, InputError
 
 Point = Sequence[float]
 """A position or direction: a list of finite numbers, e.g. ``[0.05, 0.0]`` [m]."""
@@ -32,13 +32,9 @@ def as_matrix(value: float | np.ndarray | Matrix, dim: int, name: str) -> np.nda
     Raises:
         InputError: Not numbers, or another shape.
     """
-    try:
-        array = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise InputError(
-            f"{name} must be a number, a ({dim},) diagonal or a ({dim}, {dim}) matrix of "
-            f"numbers; got {show(value)}"
-        ) from None
+    array = floats(
+        value, f"{name} must be a number, a ({dim},) diagonal or a ({dim}, {dim}) matrix of numbers"
+    )
     if array.ndim == 0:
         return float(array) * np.eye(dim)
     if array.shape == (dim,):
@@ -66,6 +62,18 @@ def positive_definite(value: float | np.ndarray | Matrix, dim: int, name: str) -
     return matrix
 
 
+def floats(value: Any, wanted: str, error: type[IlcPinError] = InputError) -> np.ndarray:
+    """``value`` as an array of floats, or ``error`` saying ``wanted`` and what was given.
+
+    Raises:
+        IlcPinError: ``error("{wanted}; got ...")``, when ``value`` is not numbers.
+    """
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise error(f"{wanted}; got {show(value)}") from None
+
+
 def show(value: Any, limit: int = 6) -> str:
     """A short description of a value for a message: its numbers, or its type."""
     try:
@@ -91,12 +99,7 @@ def checked_vector(value: Any, size: int, name: str, *, finite: bool = True) -> 
         InputError: Another shape, something that is not numbers, or (with
             ``finite``) a NaN or inf; naming ``name``, the shape and what it got.
     """
-    try:
-        array = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise InputError(
-            f"{name} must be {size} numbers, shape ({size},); got {show(value)}"
-        ) from None
+    array = floats(value, f"{name} must be {size} numbers, shape ({size},)")
     if array.shape != (size,):
         raise InputError(
             f"{name} must have shape ({size},); got shape {array.shape}"

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .arrays import checked_duration, checked_number, show
+from .arrays import checked_duration, checked_number, floats, show
 from .errors import InputError
 
 MAX_DEGREE = 1000
@@ -72,12 +72,7 @@ class Reference(ABC):
         Raises:
             InputError: θ of another size, or not finite.
         """
-        try:
-            array = np.asarray(theta, dtype=float)
-        except (TypeError, ValueError):
-            raise InputError(
-                f"θ must be {self.n_params} numbers for this reference; got {show(theta)}"
-            ) from None
+        array = floats(theta, f"θ must be {self.n_params} numbers for this reference")
         if array.ndim not in ((1, 2) if batch else (1,)) or array.shape[-1] != self.n_params:
             raise InputError(
                 f"this reference has {self.n_params} parameters: θ must have shape "
@@ -276,10 +271,7 @@ def checked_times(t: Any, keep_shape: bool = False) -> np.ndarray:
     Raises:
         InputError: Times that are not numbers, not finite, or not a vector.
     """
-    try:
-        times = np.asarray(t, dtype=float)
-    except (TypeError, ValueError):
-        raise InputError(f"sample times must be numbers [s]; got {show(t)}") from None
+    times = floats(t, "sample times must be numbers [s]")
     if not keep_shape:
         if times.ndim > 1:
             raise InputError(f"sample times must be a vector (K,); got shape {times.shape}")
@@ -326,12 +318,7 @@ def end_points(
     """
     arrays = []
     for name, value in ((first, start), (second, end)):
-        try:
-            array = np.asarray(value, dtype=float)
-        except (TypeError, ValueError):
-            raise InputError(
-                f"{kind} {name} must be a vector of numbers; got {show(value)}"
-            ) from None
+        array = floats(value, f"{kind} {name} must be a vector of numbers")
         if array.ndim != 1 or array.size == 0:
             raise InputError(f"{kind} {name} must be a non-empty vector; got shape {array.shape}")
         if not np.all(np.isfinite(array)):

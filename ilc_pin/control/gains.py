@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..arrays import Matrix, Vector, as_matrix, positive_definite
+from ..arrays import Matrix, Vector, as_matrix, floats, positive_definite
 from ..errors import InputError
 
 
@@ -97,13 +97,8 @@ class ControllerGains:
             if not value >= 0:
                 raise InputError(f"controller {name} must be >= 0, got {value}")
         for name in ("adaptation", "K1", "null_damping"):
-            value = getattr(self, name)
-            try:
-                np.asarray(value, dtype=float)
-            except (TypeError, ValueError):
-                raise InputError(
-                    f"controller {name} must be a number or an array of numbers, got {value!r}"
-                ) from None
+            wanted = f"controller {name} must be a number or an array of numbers"
+            floats(getattr(self, name), wanted)
         if self.adaptation is not None and not np.all(np.asarray(self.adaptation, dtype=float) > 0):
             raise InputError(
                 f"controller adaptation (Γ⁻¹) must be positive, got {self.adaptation}: "

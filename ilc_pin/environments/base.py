@@ -32,7 +32,7 @@ from typing import Any, ClassVar
 import casadi as ca
 import numpy as np
 
-from ..arrays import checked_number, show
+from ..arrays import checked_number, floats, show
 from ..errors import IlcPinError, InputError
 from .shapes import Shape
 
@@ -179,10 +179,8 @@ def checked_point(kind: str, name: str, value: Any) -> np.ndarray:
     Raises:
         InputError: Not numbers, another shape, or not finite; naming the environment.
     """
-    try:
-        point = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        point = np.full(0, np.nan)
+    wanted = f"{kind} {name} must be 1 to 3 finite numbers [m]"
+    point = floats(value, wanted)
     if point.ndim != 1 or not 1 <= point.size <= 3 or not np.all(np.isfinite(point)):
-        raise InputError(f"{kind} {name} must be 1 to 3 finite numbers [m]; got {show(value)}")
+        raise InputError(f"{wanted}; got {show(value)}")
     return point

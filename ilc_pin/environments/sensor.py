@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..arrays import Vector, checked_number, show
+from ..arrays import Vector, checked_number, floats, show
 from ..errors import InputError
 
 
@@ -19,10 +19,7 @@ class ForceSensor:
 
     def __init__(self, noise_std: float = 0.0, bias: Vector = 0.0, seed: int | None = 0):
         self.noise_std = checked_number(noise_std, "ForceSensor noise_std [N]", low=0.0)
-        try:
-            self.bias = np.asarray(bias, dtype=float)
-        except (TypeError, ValueError):
-            raise InputError(f"ForceSensor bias must be numbers [N]; got {show(bias)}") from None
+        self.bias = floats(bias, "ForceSensor bias must be numbers [N]")
         if self.bias.ndim > 1 or not np.all(np.isfinite(self.bias)):
             raise InputError(f"ForceSensor bias must be finite numbers [N]; got {show(bias)}")
         if seed is not None and (

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from ..arrays import checked_vector, show
+from ..arrays import checked_vector, floats, show
 from ..atomic import checked_path
 from ..errors import InputError
 from . import parameters, task
@@ -349,12 +349,7 @@ def _check_load_arguments(ee_frame: Any, task: Any, lock: Any, gravity: Any) -> 
     names = list(lock)
     if not all(isinstance(n, str) for n in names):
         raise InputError(f"lock must be a list of joint names (str); got {show(names)}")
-    try:
-        np.asarray(gravity, dtype=float)
-    except (TypeError, ValueError):
-        raise InputError(
-            f"gravity must be 3 finite numbers [m/s²] in the world frame, got {show(gravity)}"
-        ) from None
+    floats(gravity, "gravity must be 3 finite numbers [m/s²] in the world frame")
     return tuple(names)
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from ..arrays import floats
 from ..errors import ParameterError
 
 
@@ -27,12 +28,7 @@ def with_parameters(model: pin.Model, pi: np.ndarray) -> pin.Model:
         ParameterError: Wrong shape, or a body that is not physical (see :func:`check_physical`).
     """
     n_bodies = model.njoints - 1
-    try:
-        pi = np.asarray(pi, dtype=float)
-    except (TypeError, ValueError):
-        raise ParameterError(
-            f"expected {10 * n_bodies} inertial parameters (numbers), got {pi!r:.60}"
-        ) from None
+    pi = floats(pi, f"expected {10 * n_bodies} inertial parameters (numbers)", ParameterError)
     if pi.shape != (10 * n_bodies,):
         raise ParameterError(
             f"expected {10 * n_bodies} inertial parameters (10 per body, "
