@@ -6,7 +6,6 @@ import argparse
 import contextlib
 import logging
 import os
-import re
 import sys
 import time
 import warnings
@@ -40,10 +39,12 @@ def _progress(total: int):
 def _default_folder(name: str) -> Path:
     """``results/<name>``, or ``results/<name>-2``, ... : the first that does not exist yet.
 
-    The name is reduced to one plain path component, so the folder is always
-    inside ``results/``.
+    The name is made a plain name (:func:`~ilc_pin.experiment.limits.plain_name`),
+    one path component, so the folder is always inside ``results/``.
     """
-    plain = re.sub(r"[^\w.\- ]+", "-", name).strip(" .-") or "run"
+    from ..experiment.limits import plain_name
+
+    plain = plain_name(name, fallback="run")
     folder = Path("results") / plain
     k = 2
     while folder.exists():
