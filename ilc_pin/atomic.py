@@ -14,7 +14,7 @@ import json
 import math
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -22,8 +22,14 @@ from .errors import InputError, StorageError
 
 
 @contextlib.contextmanager
-def atomic_path(path: str | Path) -> Iterator[Path]:
+def atomic_path(
+    path: str | Path, commit: Callable[[Path, Path], None] | None = None
+) -> Iterator[Path]:
     """A temporary path beside ``path``; renamed to ``path`` if the block succeeds.
+
+    ``commit(tmp, path)`` does the rename (default :func:`os.replace`); a
+    caller may wrap it (the cache records the file's hash under a lock as it
+    renames it).
 
     Example::
 
@@ -45,7 +51,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     tmp = Path(name)
     try:
         yield tmp
-        os.replace(tmp, path)
+        (commit or os.replace)(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise

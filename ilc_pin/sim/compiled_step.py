@@ -39,7 +39,7 @@ from ..errors import BuildError, IlcPinError
 from ..integrators import rk4_step
 from ..model.arm import Arm
 from ..symbolic.aba import build_plant_functions
-from ..symbolic.cache import compile_library, load_or_build, load_trusted
+from ..symbolic.cache import compile_library, load_or_build, load_or_compile
 from ..symbolic.evaluate import Kernel
 from .trial import interaction, plant_acceleration
 
@@ -252,13 +252,11 @@ class CompiledLoop:
         self._kernels: dict[bool, Kernel] = {}
 
     def _load(self, folder: Path) -> ctypes.CDLL:
-        so = folder / f"{self.name}.so"
-        library = load_trusted(so, lambda copy: ctypes.CDLL(str(copy)))
-        if library is None:
-            _compile_with_drivers(self._functions, self.layouts, folder, self.name)
-            library = load_trusted(so, lambda copy: ctypes.CDLL(str(copy)))
-        if library is None:
-            raise BuildError(f"could not load the compiled closed loop {so} just built")
+        library, _ = load_or_compile(
+            folder / f"{self.name}.so",
+            lambda copy: ctypes.CDLL(str(copy)),
+            lambda: _compile_with_drivers(self._functions, self.layouts, folder, self.name),
+        )
         for reg, f in self._functions.items():
             run = getattr(library, f"{f.name()}_run")
             pointer = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")

@@ -43,7 +43,7 @@ from typing import TypeVar
 import casadi as ca
 from filelock import FileLock, Timeout
 
-from ..atomic import checked_path, file_hash, write_json
+from ..atomic import atomic_path, checked_path, file_hash, write_json
 from ..errors import BuildError
 
 T = TypeVar("T")
@@ -161,16 +161,16 @@ def built_file(path: Path) -> Iterator[Path]:
     reader never sees a built file without its record. If the block raises,
     nothing is left behind.
     """
-    tmp = Path(tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")[1])
-    try:
+
+    def record_and_replace(tmp: Path, target: Path) -> None:
+        with _manifest_lock(target.parent):
+            manifest = _manifest(target.parent)
+            manifest[target.name] = file_hash(tmp)
+            write_json(target.parent / MANIFEST, manifest)
+            os.replace(tmp, target)
+
+    with atomic_path(path, commit=record_and_replace) as tmp:
         yield tmp
-        with _manifest_lock(path.parent):
-            manifest = _manifest(path.parent)
-            manifest[path.name] = file_hash(tmp)
-            write_json(path.parent / MANIFEST, manifest)
-            os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def trusted_bytes(path: Path) -> bytes | None:
@@ -310,12 +310,29 @@ def load_compiled(
     def external(so: Path) -> dict[str, ca.Function]:
         return {k: ca.external(f.name(), str(so)) for k, f in functions.items()}
 
-    so = folder / f"{name}.so"
-    loaded = load_trusted(so, external)
+    return load_or_compile(
+        folder / f"{name}.so",
+        external,
+        lambda: compile_library(list(functions.values()), folder, name),
+    )
+
+
+def load_or_compile(
+    so: Path, load: Callable[[Path], T], compile: Callable[[], object]
+) -> tuple[T, bool]:
+    """``load`` of the trusted library ``so``, compiled first if it is missing or untrusted.
+
+    Returns:
+        What ``load`` gave, and whether the library had to be compiled now.
+
+    Raises:
+        BuildError: It could not be compiled, or the library just built does not load.
+    """
+    loaded = load_trusted(so, load)
     if loaded is not None:
         return loaded, False
-    compile_library(list(functions.values()), folder, name)
-    loaded = load_trusted(so, external)
+    compile()
+    loaded = load_trusted(so, load)
     if loaded is None:
         raise BuildError(f"could not load the compiled library {so} just built")
     return loaded, True
