@@ -23,11 +23,18 @@ def _die_on(key: str, folder: str) -> dict:
 
 
 def test_a_dask_worker_killed_by_its_run_fails_only_that_run() -> None:
-    """The nanny restarts the worker; after its retries the scheduler gives up on that task."""
+    """The nanny restarts the worker; after its retries the scheduler gives up on that task.
+
+    Dask also counts a death against the tasks queued on that worker at the
+    time, so a run queued beside the dying one may be blamed as well; the run
+    submitted after it is over always succeeds, and the sweep goes on.
+    """
     tasks = [(k, (k, f"/runs/{k}")) for k in ("a", "die", "b", "c")]
     results = dict(workers.run_dask(iter(tasks), 1, None, _die_on))
-    assert results.pop("die") == {"success": False, "error": WORKER_DIED}
-    assert results == {k: {"success": True, "key": k} for k in "abc"}
+    died = {"success": False, "error": WORKER_DIED}
+    assert sorted(results) == ["a", "b", "c", "die"] and results.pop("die") == died
+    assert results.pop("c") == {"success": True, "key": "c"}
+    assert all(r in (died, {"success": True, "key": k}) for k, r in results.items())
 
 
 def test_a_trial_worker_killed_mid_run_is_one_line() -> None:
