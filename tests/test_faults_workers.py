@@ -22,7 +22,7 @@ def _die_on(key: str, folder: str) -> dict:
     return {"success": True, "key": key}
 
 
-def test_a_dask_worker_killed_by_its_run_fails_only_that_run() -> None:
+def test_a_dask_worker_killed_by_its_run_fails_it_and_the_sweep_goes_on() -> None:
     """The nanny restarts the worker; after its retries the scheduler gives up on that task.
 
     Dask also counts a death against the tasks queued on that worker at the
