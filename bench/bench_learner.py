@@ -21,7 +21,7 @@ from ilc_pin.experiment.scenario import Scenario
 from ilc_pin.experiment.setup import build
 from ilc_pin.experiment.trials import TrialRunner, make_learner
 from ilc_pin.learning import learn
-from ilc_pin.learning.surrogate import predicted_costs
+from ilc_pin.learning.prediction import predicted_costs
 
 TRIALS = 10
 LEARNERS = {

@@ -12,7 +12,7 @@ from ilc_pin.experiment.scenario import Scenario
 from ilc_pin.experiment.setup import build
 from ilc_pin.experiment.trials import TrialRunner, make_learner
 from ilc_pin.learning import PaperLearner, TrialOutcome, TrustRegionLearner, learn, residual_vector
-from ilc_pin.learning.surrogate import predicted_costs
+from ilc_pin.learning.prediction import predicted_costs
 from ilc_pin.sim.ideal import simulate_ideal
 from ilc_pin.trajectory import Bezier, PointToPoint
 

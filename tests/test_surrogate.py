@@ -13,7 +13,8 @@ from ilc_pin.errors import IlcPinError
 from ilc_pin.experiment.scenario import Scenario
 from ilc_pin.experiment.setup import build
 from ilc_pin.experiment.trials import ideal_rollout, predicted_costs_of
-from ilc_pin.learning.surrogate import LearnedEnvironment, predicted_costs
+from ilc_pin.learning.prediction import predicted_costs
+from ilc_pin.learning.surrogate import LearnedEnvironment
 from ilc_pin.trajectory import Bezier, PointToPoint
 
 

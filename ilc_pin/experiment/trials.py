@@ -23,9 +23,9 @@ from ..environments.base import Environment
 from ..environments.free import NoEnvironment
 from ..errors import WorkerError
 from ..learning.learner import Learner
-from ..learning.outcome import TrialOutcome, residual_vector, trial_outcome
+from ..learning.outcome import TrialOutcome, residual_vectors, trial_outcome
 from ..learning.paper import PaperLearner
-from ..learning.surrogate import predicted_costs
+from ..learning.prediction import ideal_batch, predicted_costs
 from ..learning.trust_region import TrustRegionLearner
 from ..model.posture import reach
 from ..sim.engines import simulate
@@ -63,14 +63,33 @@ def free_space_residuals(setup: Setup) -> Callable[[np.ndarray], np.ndarray]:
 
     It needs no trial: only the known target impedance, reference, task and cost.
     Sampled like the scenario's trials (the ideal plant at 1 kHz, the arm at
-    the control rate), so that its residuals line up with theirs.
+    the control rate), so that its residuals line up with theirs. It takes
+    θ (n_θ,) → ρ, or a batch (k, n_θ) → (k, len ρ), integrated at once
+    (:func:`~ilc_pin.learning.prediction.ideal_batch`). A trial that leaves
+    the :func:`divergence_region` has residuals of inf.
     """
     arm = setup.scenario.learning.plant == "arm"
     dt = 1.0 / setup.gains.rate if arm else IDEAL_PERIOD
+    steps = int(round(setup.task.duration / dt))
+    times = dt * np.arange(steps + 1)
+    x_t = setup.task.sample(times)
     free = NoEnvironment(setup.arm.task_dim)
+    bound = divergence_region(setup)
 
     def residuals(theta: np.ndarray) -> np.ndarray:
-        return residual_vector(ideal_rollout(setup, free, theta, dt), setup.cost)
+        thetas = np.atleast_2d(theta)
+        x, f, kept = ideal_batch(
+            setup.impedance,
+            free,
+            lambda t: setup.reference.sample(t, thetas),
+            steps,
+            dt,
+            setup.scenario.learning.substeps,
+            bound,
+        )
+        rho = residual_vectors(times, x, x_t, f, setup.cost)
+        rho[~kept] = np.inf
+        return rho if np.ndim(theta) == 2 else rho[0]
 
     return residuals
 
@@ -78,7 +97,7 @@ def free_space_residuals(setup: Setup) -> Callable[[np.ndarray], np.ndarray]:
 def predicted_costs_of(setup: Setup) -> Callable[[np.ndarray, Environment], np.ndarray]:
     """``(θ batch, environment) ↦ V``: the target impedance's trials in a model environment.
 
-    The learner's prediction of a trial (see :mod:`ilc_pin.learning.surrogate`): only
+    The learner's prediction of a trial (see :mod:`ilc_pin.learning.prediction`): only
     the known target impedance, reference, task and cost, and the
     environment the learner fitted to its trials.
     """

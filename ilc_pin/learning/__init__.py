@@ -4,7 +4,8 @@ from .learner import Learner
 from .loop import learn
 from .outcome import LearningHistory, TrialOutcome, best_index, residual_vector
 from .paper import PaperLearner
-from .surrogate import LearnedEnvironment, predicted_costs
+from .prediction import predicted_costs
+from .surrogate import LearnedEnvironment
 from .trust_region import TrustRegionLearner
 
 __all__ = [

@@ -91,13 +91,21 @@ def residual_vector(rollout: Rollout, cost: Cost) -> np.ndarray:
     ``ρ = [√w_k Lᵀ_Q (x_k − x_t,k); √w_k Lᵀ_R f_k]`` with ``Q = L_Q L_Qᵀ``,
     ``R = L_R L_Rᵀ`` and ``w_k`` the trapezoidal weights of the sample times.
     """
-    Q, R = cost.matrices(rollout.x.shape[1])
-    w = _trapezoid_weights(rollout.t)
+    x, f = rollout.x[:, None, :], rollout.f_ext[:, None, :]
+    return residual_vectors(rollout.t, x, rollout.x_t, f, cost)[0]
+
+
+def residual_vectors(
+    t: np.ndarray, x: np.ndarray, x_t: np.ndarray, f: np.ndarray, cost: Cost
+) -> np.ndarray:
+    """:func:`residual_vector` of a batch: ``x``, ``f`` (K, P, m), ``x_t`` (K, m) → (P, 2 K m)."""
+    Q, R = cost.matrices(x.shape[2])
     L_Q, L_R = np.linalg.cholesky(Q), np.linalg.cholesky(R)
-    sw = np.sqrt(w)[:, None]
-    return np.concatenate(
-        [(sw * ((rollout.x - rollout.x_t) @ L_Q)).ravel(), (sw * (rollout.f_ext @ L_R)).ravel()]
-    )
+    sw = np.sqrt(_trapezoid_weights(t))[:, None, None]
+    tracking = (sw * ((x - x_t[:, None, :]) @ L_Q)).transpose(1, 0, 2)
+    force = (sw * (f @ L_R)).transpose(1, 0, 2)
+    P = x.shape[1]
+    return np.concatenate([tracking.reshape(P, -1), force.reshape(P, -1)], axis=1)
 
 
 def _trapezoid_weights(t: np.ndarray) -> np.ndarray:

@@ -1,12 +1,13 @@
-"""A model of the environment learned from the trials, and the costs it predicts.
+"""A model of the environment learned from the trials.
 
 The learner knows the target impedance (eq. 6) but not the environment. Yet
 every trial samples the environment along its path: the position and the
 measured force at each tick. :class:`LearnedEnvironment` regresses the
-force on those samples, and :func:`predicted_costs` integrates eq. (6) with
-it for a batch of θ. That predicts how a new reference would fare, including
-the nonlinearity that a quadratic fit of V over a handful of trials cannot
-capture (a field entered or left, a wall touched).
+force on those samples, and :func:`~ilc_pin.learning.prediction.predicted_costs`
+integrates eq. (6) with it for a batch of θ, in compiled code. That predicts
+how a new reference would fare, including the nonlinearity that a
+quadratic fit of V over a handful of trials cannot capture (a field entered
+or left, a wall touched).
 
 The regression is local linear in the position: at a query point ``x``, an
 affine fit to the ``k`` nearest samples, weighted by distance, evaluated at
@@ -24,17 +25,14 @@ optimum, against 0.0 % with the position alone).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from ..arrays import checked_number
-from ..control.impedance import TargetImpedance
-from ..cost import Cost
 from ..environments.base import Environment
 from ..errors import IlcPinError, InputError
-from ..sim.ideal import divergence_bound, inside, integrate_ideal
 from ..sim.rollout import Rollout
 
 SAMPLE_PERIOD = 0.01
@@ -135,63 +133,3 @@ def local_linear_fit(
     normal += (ridge * w.sum(1) * reach[:, 0] ** 2)[:, None, None] * slopes
     coefficients = np.linalg.solve(normal, np.einsum("qki,qkj->qij", weighted, f[index]))
     return coefficients[:, 0, :]
-
-
-def predicted_costs(
-    impedance: TargetImpedance,
-    environment: Environment,
-    reference: Callable[[np.ndarray], np.ndarray],
-    task: Callable[[np.ndarray], np.ndarray],
-    cost: Cost,
-    duration: float,
-    batch: int,
-    dt: float,
-) -> np.ndarray:
-    """V (eq. 7) of a batch of trials of the target impedance in ``environment``.
-
-    Args:
-        impedance: The target model (eq. 6).
-        environment: The environment, e.g. a :class:`LearnedEnvironment`.
-        reference: Vectorised batch reference: times (N,) → (N, P, m).
-        task: Vectorised task trajectory: times (N,) → (N, m).
-        cost: The cost.
-        duration: Trial length [s].
-        batch: P, the number of trials.
-        dt: Sampling period [s].
-
-    Returns:
-        V of each trial, shape (P,); +inf where the prediction diverged (its
-        state became non-finite or left the region of
-        :func:`~ilc_pin.sim.ideal.integrate_ideal`) or its V is not finite.
-    """
-    values = np.full(batch, np.inf)
-    alive = np.arange(batch)
-    steps = int(round(duration / dt))
-    table = np.asarray(reference(dt * np.arange(steps + 1)), dtype=float)
-    bound = divergence_bound(table, task(dt * np.arange(steps + 1)))  # one region for the batch
-    while alive.size:
-
-        def reference_kept(times: np.ndarray, alive: np.ndarray = alive) -> np.ndarray:
-            return reference(times)[:, alive]
-
-        with np.errstate(over="ignore", invalid="ignore"):  # a diverging prediction is inf
-            t, x, v, _, f = integrate_ideal(
-                impedance,
-                environment,
-                reference_kept,
-                duration,
-                np.zeros((alive.size, impedance.dim)),
-                dt=dt,
-                substeps=1,
-                bound=bound,
-            )
-        kept = inside(x[-1], v[-1], bound)
-        if len(t) == steps + 1 and kept.all():
-            with np.errstate(over="ignore", invalid="ignore"):
-                tracking, force = cost.evaluate_batch(t, x, task(t), f)
-            total = tracking + force
-            values[alive] = np.where(np.isfinite(total), total, np.inf)  # never a NaN to choose
-            break
-        assert not kept.all(), "integrate_ideal stops early only on a state it cannot keep"
-        alive = alive[kept]  # drop the trials that diverged, run the others again
-    return values

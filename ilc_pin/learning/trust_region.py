@@ -59,8 +59,9 @@ class TrustRegionLearner(Learner):
 
     Args:
         theta0: Initial θ.
-        free_space: ``θ ↦ ρ`` of the target impedance without environment
-            (see :func:`ilc_pin.experiment.trials.free_space_residuals`), or None.
+        free_space: ``θ ↦ ρ`` of the target impedance without environment, for
+            a batch of θ (k, n_θ) → (k, len ρ) (see
+            :func:`ilc_pin.experiment.trials.free_space_residuals`), or None.
         radius: Trust-region radius Δ after the Gauss–Newton steps (θ units).
         difference: Relative forward-difference step, ``h_j = difference ·
             max(1, |θ_j|)``.
@@ -131,8 +132,8 @@ class TrustRegionLearner(Learner):
         assert self.current.residual is not None
         if self.stage == "free-space":
             assert self.free_space is not None
-            rho0 = self.free_space(np.zeros_like(theta))
-            J_free = np.column_stack([self.free_space(e) - rho0 for e in np.eye(len(theta))])
+            rho = self.free_space(np.vstack([np.zeros_like(theta), np.eye(len(theta))]))
+            J_free = (rho[1:] - rho[0]).T  # exact: ρ is affine in θ in free space
             self.prior_hessian = 2.0 * J_free.T @ J_free
             return (theta + _gauss_newton(J_free, self.current.residual))[None, :]
         if self.stage == "probe":

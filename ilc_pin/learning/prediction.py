@@ -1,0 +1,256 @@
+"""Batches of ideal trials from rest: eq. (6) by RK4, compiled for learned environments.
+
+The learner's predictions and its free-space model run here. In a
+:class:`~ilc_pin.learning.surrogate.LearnedEnvironment` (or in free space)
+the batch is integrated in C, ``prediction.c`` next to this file: the same
+nearest samples and local linear fit as the NumPy model, found by a k-d tree
+and a per-trial cache of nearby samples, so that a query costs about 0.1 µs
+instead of 130 µs. In any other environment, or without a C compiler (with
+a warning), by :func:`~ilc_pin.sim.ideal.integrate_ideal` in NumPy.
+
+``prediction.c`` is compiled once per cache with the C compiler the
+symbolic code uses. It is kept and trusted like every other library of the
+cache (:mod:`ilc_pin.symbolic.cache`). Its name carries the hash of its
+source, so a changed source is compiled anew.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import subprocess
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from ..control.impedance import TargetImpedance
+from ..cost import Cost
+from ..environments.base import Environment
+from ..environments.free import NoEnvironment
+from ..errors import BuildError, InputError
+from ..sim.ideal import divergence_bound, inside, integrate_ideal
+from ..symbolic.cache import (
+    built_file,
+    c_compiler,
+    cache_folder,
+    compiler_summary,
+    default_cache_dir,
+    load_or_compile,
+)
+from .surrogate import LearnedEnvironment
+
+SOURCE = Path(__file__).with_name("prediction.c")
+MAX_TASK = 6
+"""Task coordinates the kernel handles (``MAX_TASK`` in the C source)."""
+
+_doubles = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
+_ints = np.ctypeslib.ndpointer(dtype=np.int32, flags="C_CONTIGUOUS")
+
+
+def predicted_costs(
+    impedance: TargetImpedance,
+    environment: Environment,
+    reference: Callable[[np.ndarray], np.ndarray],
+    task: Callable[[np.ndarray], np.ndarray],
+    cost: Cost,
+    duration: float,
+    batch: int,
+    dt: float,
+) -> np.ndarray:
+    """V (eq. 7) of a batch of trials of the target impedance in ``environment``.
+
+    In a :class:`~ilc_pin.learning.surrogate.LearnedEnvironment` (the
+    learner's predictions) the batch runs in compiled code, in any other
+    environment in NumPy (:func:`ideal_batch`). Both integrate eq. (6) from
+    rest with one RK4 step per sample.
+
+    Args:
+        impedance: The target model (eq. 6).
+        environment: The environment, e.g. a learned one.
+        reference: Vectorised batch reference: times (N,) → (N, P, m).
+        task: Vectorised task trajectory: times (N,) → (N, m).
+        cost: The cost.
+        duration: Trial length [s].
+        batch: P, the number of trials.
+        dt: Sampling period [s].
+
+    Returns:
+        V of each trial, shape (P,); +inf where the prediction diverged (its
+        state became non-finite or left the region of
+        :func:`~ilc_pin.sim.ideal.integrate_ideal`) or its V is not finite.
+
+    Raises:
+        InputError: A reference that is not finite.
+    """
+    steps = int(round(duration / dt))
+    times = dt * np.arange(steps + 1)
+    references = np.asarray(reference(times), dtype=float)
+    if not np.all(np.isfinite(references)):
+        raise InputError("the references of a prediction must be finite")
+    x_t = task(times)
+    bound = divergence_bound(references, x_t)  # one region for the batch
+    x, f, kept = ideal_batch(impedance, environment, reference, steps, dt, 1, bound)
+    with np.errstate(over="ignore", invalid="ignore"):
+        tracking, force = cost.evaluate_batch(times, x, x_t, f)
+    total = tracking + force
+    return np.where(kept & np.isfinite(total), total, np.inf)  # never a NaN to choose
+
+
+def ideal_batch(
+    impedance: TargetImpedance,
+    environment: Environment,
+    reference: Callable[[np.ndarray], np.ndarray],
+    steps: int,
+    dt: float,
+    substeps: int,
+    bound: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """P ideal trials of ``steps`` samples from rest at 0, ``substeps`` RK4 steps per sample.
+
+    Args:
+        impedance: The target impedance (eq. 6).
+        environment: The force field; a learned one, or free space, runs compiled.
+        reference: Vectorised batch reference: times (N,) → (N, P, m).
+        steps: Samples after the first.
+        dt: Sampling period [s].
+        substeps: RK4 steps per sample.
+        bound: A trial is kept only while its state is finite with ``max_i |x_i| ≤ bound``.
+
+    Returns:
+        ``(x, f, kept)``: positions and forces at the samples (steps + 1, P, m),
+        and which trials stayed inside (P,); the samples of the others are 0
+        from their exit on.
+    """
+    h = dt / substeps
+    if isinstance(environment, (LearnedEnvironment, NoEnvironment)):
+        references = np.asarray(reference(0.5 * h * np.arange(2 * steps * substeps + 1)))
+        try:
+            x, f, kept = compiled_batch(impedance, environment, references, h, bound)
+            return x[::substeps], f[::substeps], kept
+        except BuildError as error:
+            warnings.warn(f"ideal trials run in NumPy, slowly: {error}", stacklevel=2)
+    return _numpy_batch(impedance, environment, reference, steps, dt, substeps, bound)
+
+
+def _numpy_batch(
+    impedance: TargetImpedance,
+    environment: Environment,
+    reference: Callable[[np.ndarray], np.ndarray],
+    steps: int,
+    dt: float,
+    substeps: int,
+    bound: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`ideal_batch` by :func:`~ilc_pin.sim.ideal.integrate_ideal`.
+
+    ``integrate_ideal`` stops a whole batch at the first trial to leave;
+    the trials still inside then run again without it.
+    """
+    alive = np.arange(len(np.asarray(reference(np.zeros(1)))[0]))
+    x_all = np.zeros((steps + 1, alive.size, impedance.dim))
+    f_all = np.zeros_like(x_all)
+    kept_all = np.zeros(alive.size, dtype=bool)
+    while alive.size:
+
+        def reference_kept(times: np.ndarray, alive: np.ndarray = alive) -> np.ndarray:
+            return reference(times)[:, alive]
+
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverging trial is dropped
+            t, x, v, _, f = integrate_ideal(
+                impedance, environment, reference_kept, steps * dt,
+                np.zeros((alive.size, impedance.dim)), dt=dt, substeps=substeps, bound=bound,
+            )  # fmt: skip
+        kept = inside(x[-1], v[-1], bound)
+        if len(t) == steps + 1 and kept.all():
+            x_all[:, alive], f_all[:, alive], kept_all[alive] = x, f, True
+            break
+        assert not kept.all(), "integrate_ideal stops early only on a state it cannot keep"
+        alive = alive[kept]  # drop the trials that left, run the others again
+    return x_all, f_all, kept_all
+
+
+def compiled_batch(
+    impedance: TargetImpedance,
+    environment: LearnedEnvironment | NoEnvironment,
+    reference: np.ndarray,
+    h: float,
+    bound: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """P trials of eq. (6) from rest at 0, one RK4 step of ``h`` per sample, in C.
+
+    Args:
+        impedance: The target impedance, of dimension m ≤ :data:`MAX_TASK`.
+        environment: A learned environment (on the first ``dim`` coordinates), or free space.
+        reference: ``x_r`` at every half step, shape (2 K − 1, P, m) for K samples.
+        h: Step and sampling period [s].
+        bound: A trial is kept only while its state is finite with ``max_i |x_i| ≤ bound``.
+
+    Returns:
+        ``(x, f, kept)``: positions and forces (K, P, m), and whether each trial
+        stayed inside (P,) (the samples of one that did not are 0 after its exit).
+
+    Raises:
+        BuildError: The kernel could not be compiled or loaded, or refused the sizes.
+    """
+    reference = np.ascontiguousarray(reference, dtype=float)
+    half_steps, P, m = reference.shape
+    steps = (half_steps - 1) // 2
+    if isinstance(environment, LearnedEnvironment):
+        points, forces = environment.tree.data, environment.f
+        d, k, ridge = environment.dim, environment.neighbours, environment.ridge
+    else:
+        points = forces = np.zeros((0, 1))
+        d, k, ridge = 1, 1, 0.0
+    x = np.zeros((steps + 1, P, m))
+    f = np.zeros((steps + 1, P, m))
+    kept = np.zeros(P, dtype=np.int32)
+    status = _kernel()(
+        P, m, steps, h,
+        *(np.ascontiguousarray(a, dtype=float) for a in
+          (impedance.F_prime, impedance.C_D, impedance.G_D)),
+        reference, len(points), d,
+        np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(forces, dtype=float),
+        k, ridge, bound, x, f, kept,
+    )  # fmt: skip
+    if status != 0:
+        raise BuildError(
+            f"the prediction kernel refused m = {m}, d = {d}, {len(points)} samples, k = {k}"
+            if status == -1
+            else "the prediction kernel ran out of memory"
+        )
+    return x, f, kept.astype(bool)
+
+
+def _kernel() -> ctypes._CFuncPtr:  # type: ignore[name-defined]
+    """The compiled ``ilc_pin_predict`` of the current cache root."""
+    return _load(str(default_cache_dir()))
+
+
+@functools.cache
+def _load(root: str) -> ctypes._CFuncPtr:  # type: ignore[name-defined]
+    source = SOURCE.read_bytes()
+    folder = cache_folder("prediction-kernel", root)
+    so = folder / f"prediction_{hashlib.sha256(source).hexdigest()[:16]}.so"
+
+    def compile_kernel() -> None:
+        with built_file(so) as tmp:
+            command = [c_compiler(), "-O2", "-shared", "-fPIC", "-o", str(tmp), str(SOURCE), "-lm"]
+            result = subprocess.run(command, capture_output=True, text=True)
+            if result.returncode != 0:
+                why = compiler_summary(result.stderr)
+                raise BuildError(f"compiling {SOURCE.name} failed: {why}")
+
+    library, _ = load_or_compile(so, lambda copy: ctypes.CDLL(str(copy)), compile_kernel)
+    function = library.ilc_pin_predict
+    function.restype = ctypes.c_int
+    function.argtypes = [
+        ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_double,  # P, m, steps, h
+        _doubles, _doubles, _doubles, _doubles,  # F', C_D, G_D, reference
+        ctypes.c_int, ctypes.c_int, _doubles, _doubles,  # S, d, points, forces
+        ctypes.c_int, ctypes.c_double, ctypes.c_double,  # k, ridge, bound
+        _doubles, _doubles, _ints,  # x, f, kept
+    ]  # fmt: skip
+    return function
