@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import IlcPinError
+from ..threads import one_blas_thread
 
 TIME_TOLERANCE = 1e-9
 """Clock jitter [s] below which a tick counts as on time for an excitation check."""
@@ -219,7 +220,9 @@ class CompositeLearning:
         y = rows[:, n * r :]
         if whole:
             A = W.transpose(1, 0, 2).reshape(r, count * n)
-            return self.record(times[-1], dt * (A @ A.T), dt * np.einsum("krn,kn->r", W, y), count)
+            with one_blas_thread():  # r × r from r × (count n): BLAS would thread it
+                dQ = dt * (A @ A.T)
+            return self.record(times[-1], dQ, dt * np.einsum("krn,kn->r", W, y), count)
         reached = False
         for i in range(count):
             reached |= self.record(times[i], dt * (W[i] @ W[i].T), dt * (W[i] @ y[i]))
@@ -323,7 +326,8 @@ class EstimateBound:
 def excited(Q: np.ndarray, threshold: float) -> bool:
     """``λ_min(Q) ≥ λ̄`` (eq. 31), as ``Q − λ̄ I`` having a Cholesky factor (cheaper than eigh)."""
     try:
-        np.linalg.cholesky(0.5 * (Q + Q.T) - threshold * np.eye(len(Q)))
+        with one_blas_thread():
+            np.linalg.cholesky(0.5 * (Q + Q.T) - threshold * np.eye(len(Q)))
     except np.linalg.LinAlgError:
         return False
     return True

@@ -27,6 +27,7 @@ from ..environments.sensor import ForceSensor
 from ..errors import InputError
 from ..model.arm import Arm
 from ..model.posture import singular_manipulability
+from ..threads import one_blas_thread
 from .compiled_engine import CompiledEngine
 from .python_engine import PythonEngine
 from .rollout import Rollout, Trajectory
@@ -146,7 +147,8 @@ def simulate(
         keep_estimate, manipulability_threshold, record_lyapunov,
         friction_vector(friction, arm.nv), backend,
     )  # fmt: skip
-    return engine_for(trial, engine).run(trial)
+    with one_blas_thread():  # small products: threads only wait (see ilc_pin.threads)
+        return engine_for(trial, engine).run(trial)
 
 
 def engine_for(trial: Trial, name: str = "auto") -> Engine:

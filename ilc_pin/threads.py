@@ -1,0 +1,45 @@
+"""One BLAS thread for the control loop's matrix products.
+
+NumPy's OpenBLAS spreads a product over every core. In a control loop that
+costs more than it gains: the matrices are small (a 12-joint chain has
+r = 78 base parameters), and when another process holds a core, the BLAS
+threads wait for it. The 78 × 78 product of an excitation check then took
+7.3 ms instead of 0.29 ms. So the loops ilc-pin runs pin BLAS to one
+thread while they run (:func:`one_blas_thread`, with ``threadpoolctl``):
+each trial, and each excitation check of the controller, however it is
+called. NumPy work outside them keeps its threads.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import threading
+from collections.abc import Iterator
+
+from threadpoolctl import ThreadpoolController
+
+_state = threading.local()
+
+
+@functools.cache
+def _pools() -> ThreadpoolController:
+    return ThreadpoolController()
+
+
+@contextlib.contextmanager
+def one_blas_thread() -> Iterator[None]:
+    """BLAS on one thread inside the block; nested blocks cost nothing more (about 0.2 µs).
+
+    Setting the limit costs about 8 µs, so it belongs around a loop or an
+    occasional step (an excitation check), not around every tick.
+    """
+    if getattr(_state, "limited", False):
+        yield
+        return
+    _state.limited = True
+    try:
+        with _pools().limit(limits=1, user_api="blas"):
+            yield
+    finally:
+        _state.limited = False
