@@ -105,6 +105,9 @@ def _run(args: argparse.Namespace) -> int:
     for row in result.summary["trials"]:
         if row["status"] != "ok":
             print(f"trial {row['trial'] + 1} {row['status']}: {row['reason']}")
+    for outcome in result.history.screened:
+        theta = ", ".join(f"{v:.4f}" for v in outcome.theta)
+        print(f"not run, θ = [{theta}]: {outcome.screened}")
     best = result.summary["best"]
     if best is None:
         print("no trial succeeded")

@@ -23,6 +23,7 @@ from ..errors import ConfigError, InputError, ResultsError, StorageError
 from ..learning.loop import learn
 from ..learning.outcome import LearningHistory, TrialOutcome
 from ..sim.rollout import Rollout
+from .feasibility import ReachCheck
 from .results import (
     check_folder,
     claim_folder,
@@ -174,7 +175,10 @@ def _run(
         return results
 
     try:
-        history = learn(learner, None, options.trials, on_trial=on_trial, batch=evaluate)
+        screen = ReachCheck(setup) if options.plant == "arm" else None
+        history = learn(
+            learner, None, options.trials, on_trial=on_trial, batch=evaluate, screen=screen
+        )
     finally:
         if pool is not None:
             pool.close()

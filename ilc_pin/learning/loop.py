@@ -11,6 +11,9 @@ from ..errors import InputError
 from .learner import Learner
 from .outcome import LearningHistory, TrialOutcome
 
+MAX_SCREENED = 40
+"""Proposals in a row that may all be screened out before the learner is stopped."""
+
 
 def learn(
     learner: Learner,
@@ -19,11 +22,18 @@ def learn(
     on_trial: Callable[[int, TrialOutcome], None] | None = None,
     *,
     batch: Callable[[np.ndarray], list[TrialOutcome]] | None = None,
+    screen: Callable[[np.ndarray], str] | None = None,
 ) -> LearningHistory:
     """Run ``learner`` for at most ``trials`` trials (fewer once it has converged).
 
     No θ that is not finite is ever run: a learner that proposes one is
     stopped there (its ``stop_reason`` and the history's ``stopped`` say so).
+
+    With ``screen``, every proposed θ is checked first. One it refuses is not
+    run and costs no trial: the learner is told it failed (an outcome with
+    ``screened`` set, kept in the history's ``screened``), and backs off as
+    from a failed trial. After :data:`MAX_SCREENED` proposals in a row with
+    nothing run, the learner is stopped.
 
     Args:
         learner: The learner.
@@ -32,6 +42,8 @@ def learn(
         on_trial: Called after each trial with its index and outcome.
         batch: Instead of ``evaluate``: runs a whole proposal, shape (k, n_θ),
             e.g. in parallel (see :func:`ilc_pin.experiment.run.run`).
+        screen: ``θ ↦ ""`` to run it, or why not (e.g.
+            :class:`~ilc_pin.experiment.feasibility.ReachCheck`).
 
     Raises:
         InputError: Not exactly one of ``evaluate`` and ``batch``, or a
@@ -41,6 +53,7 @@ def learn(
         raise InputError("learn needs exactly one of evaluate and batch")
     trials = int(checked_number(trials, "trials", low=0, integer=True))
     history = LearningHistory()
+    idle = 0  # proposals in a row with nothing run
     while len(history.outcomes) < trials and not learner.converged:
         proposal = np.asarray(learner.propose(), dtype=float)
         if learner.converged:
@@ -48,18 +61,33 @@ def learn(
         if not np.all(np.isfinite(proposal)):
             learner.stop(f"{type(learner).__name__} proposed a θ that is not finite; stopped")
             break
+        reasons = [screen(theta) if screen is not None else "" for theta in proposal]
+        runnable = proposal[[not why for why in reasons]]
         budget = trials - len(history.outcomes)
         if evaluate is not None:
-            outcomes = [evaluate(theta) for theta in proposal[:budget]]
+            ran = [evaluate(theta) for theta in runnable[:budget]]
         else:
             assert batch is not None
-            outcomes = batch(proposal[:budget])
-        for outcome in outcomes:
+            ran = batch(runnable[:budget]) if len(runnable) else []
+        for outcome in ran:
             history.outcomes.append(outcome)
             if on_trial is not None:
                 on_trial(len(history.outcomes) - 1, outcome)
-        if budget < len(proposal):
+        if budget < len(runnable):
             break  # the budget ran out in the middle of an iteration
+        results = iter(ran)
+        outcomes = [
+            TrialOutcome(theta, None, screened=why) if why else next(results)
+            for theta, why in zip(proposal, reasons, strict=True)
+        ]
+        history.screened.extend(o for o in outcomes if o.screened)
+        idle = 0 if ran else idle + 1
+        if idle >= MAX_SCREENED:
+            learner.stop(
+                f"the last {MAX_SCREENED} proposals were all refused before a trial; the "
+                f"last: θ = {proposal[-1].tolist()}: {reasons[-1]}"
+            )
+            break
         learner.tell(outcomes)
     history.stopped = learner.stop_reason
     return history

@@ -28,12 +28,15 @@ class TrialOutcome:
         residual: Residual vector ``ρ`` with ``|ρ|² = V`` (see
             :func:`residual_vector`), or None if the trial failed.
         rollout: The trial's record, if kept.
+        screened: Why θ was not run at all (it failed a check before the
+            trial, see :func:`~ilc_pin.learning.loop.learn`), or ``""``.
     """
 
     theta: np.ndarray
     cost: CostParts | None
     residual: np.ndarray | None = None
     rollout: Rollout | None = None
+    screened: str = ""
 
     @property
     def feasible(self) -> bool:
@@ -130,10 +133,13 @@ class LearningHistory:
         outcomes: Trial outcomes, in order.
         stopped: Why the learner stopped before the budget (see
             :attr:`~ilc_pin.learning.learner.Learner.stop_reason`), or ``""``.
+        screened: The θ the learner proposed but that were not run, each
+            with why (:attr:`TrialOutcome.screened`), in order.
     """
 
     outcomes: list[TrialOutcome] = field(default_factory=list)
     stopped: str = ""
+    screened: list[TrialOutcome] = field(default_factory=list)
 
     @property
     def values(self) -> np.ndarray:

@@ -1,0 +1,111 @@
+"""References the arm cannot follow, found before a trial is spent on them.
+
+A reference ``x_r(t; θ)`` that leaves the arm's workspace makes a trial fail
+or degrade: the arm stretches into a singularity and the adaptation
+diverges. The paper's θ₀ = [5, 3] puts the 0.9 m arm's reference 2.5 m out.
+The learner can tell this without a trial. The target impedance's path in
+free space (eq. 6 with f = 0, a batch of the compiled predictions) is where
+the controller will try to take the end effector. :class:`ReachCheck`
+follows that path by inverse kinematics from ``q0``, inside the joint
+limits. The path is refused when it cannot be followed: a residual above
+:data:`RESIDUAL` × the arm's reach, or a manipulability below
+:data:`SINGULAR_MARGIN` × the arm's singular threshold. The learner is
+then told that θ failed, and it backs off with no trial run (see
+:func:`ilc_pin.learning.loop.learn`).
+
+The environment is left out: a field or a wall moves the path (by 1–10 cm
+in the paper's cases), not the workspace it must stay in.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..environments.free import NoEnvironment
+from ..learning.prediction import ideal_batch
+from ..model.posture import reach, singular_manipulability
+from .setup import Setup
+
+PATH_PERIOD = 0.02
+"""Spacing of the points of the path the inverse kinematics follows [s]."""
+RESIDUAL = 1e-3
+"""A path point the inverse kinematics misses by more than this × the reach is unreachable."""
+SINGULAR_MARGIN = 10.0
+"""A path point needs this × the arm's singular manipulability (:mod:`ilc_pin.model.posture`)."""
+ITERATIONS = 50
+"""Damped least-squares iterations per path point, at most (a few from the previous point)."""
+DAMPING = 1e-6
+"""Damping of the least-squares steps, times the reach squared."""
+
+
+class ReachCheck:
+    """Whether the arm can follow the free-space path of the target impedance at θ.
+
+    Args:
+        setup: The built scenario: its arm, ``q0``, target impedance, reference and task.
+
+    Calling it with θ returns ``""`` for a path the arm can follow, else why not.
+    """
+
+    def __init__(self, setup: Setup):
+        self.setup = setup
+        self.arm = setup.arm
+        self.origin = setup.origin
+        self.reach = reach(self.arm)
+        self.tolerance = RESIDUAL * self.reach
+        self.singular = SINGULAR_MARGIN * singular_manipulability(self.arm)
+        self.steps = max(1, int(round(setup.task.duration / PATH_PERIOD)))
+        self.period = setup.task.duration / self.steps
+        substeps = max(1, int(np.ceil(self.period * setup.gains.rate)))
+        self.substeps = substeps
+
+    def __call__(self, theta: np.ndarray) -> str:
+        """``""`` if the arm can follow the path of θ, else the first point it cannot, and why."""
+        s = self.setup
+        thetas = np.asarray(theta, dtype=float)[None, :]
+        x, _, kept = ideal_batch(
+            s.impedance,
+            NoEnvironment(self.arm.task_dim),
+            lambda t: s.reference.sample(t, thetas),
+            self.steps,
+            self.period,
+            self.substeps,
+            1e3 * max(self.reach, 1.0),
+        )
+        if not kept[0]:
+            return "its free-space path diverges"
+        q = np.array(s.q0, dtype=float)
+        for k, target in enumerate(x[:, 0] + self.origin):
+            q, miss, manipulability = self._follow(q, target)
+            t = k * self.period
+            if miss > self.tolerance:
+                return (
+                    f"its free-space path leaves the arm's reach at t = {t:.2f} s (missed by "
+                    f"{miss:.3g} m; reach {self.reach:.3g} m, inside the joint limits)"
+                )
+            if manipulability < self.singular:
+                return (
+                    f"its free-space path comes near a singularity at t = {t:.2f} s "
+                    f"(manipulability {manipulability:.2e} < {self.singular:.2e})"
+                )
+        return ""
+
+    def _follow(self, q: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, float, float]:
+        """Damped least squares from ``q`` to ``target`` within the joint limits.
+
+        Returns:
+            The configuration, the distance it leaves to the target, and its manipulability.
+        """
+        arm = self.arm
+        damping = DAMPING * self.reach**2
+        for _ in range(ITERATIONS):
+            x, J = arm.task_position_and_jacobian(q)
+            error = target - x
+            if float(np.linalg.norm(error)) <= 0.01 * self.tolerance:
+                break
+            A = J @ J.T
+            step = J.T @ np.linalg.solve(A + damping * np.eye(len(A)), error)
+            q = np.clip(q + step, arm.lower_limit, arm.upper_limit)
+        x, J = arm.task_position_and_jacobian(q)
+        manipulability = float(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
+        return q, float(np.linalg.norm(target - x)), manipulability

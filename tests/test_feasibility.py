@@ -1,0 +1,89 @@
+"""References the arm cannot follow are refused before a trial (experiment.feasibility)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ilc_pin.cost import CostParts
+from ilc_pin.environments.free import NoEnvironment
+from ilc_pin.experiment.feasibility import ReachCheck
+from ilc_pin.experiment.run import run
+from ilc_pin.experiment.scenario import Scenario
+from ilc_pin.experiment.setup import build
+from ilc_pin.learning import learn
+from ilc_pin.learning.outcome import TrialOutcome
+from ilc_pin.learning.paper import PaperLearner
+from ilc_pin.learning.prediction import ideal_batch
+from ilc_pin.model.posture import reach
+
+
+@pytest.fixture(scope="module")
+def paper_arm():
+    setup = build(Scenario.load("paper-s1-ks100"))
+    return setup, ReachCheck(setup)
+
+
+def free_path(setup, theta: np.ndarray) -> np.ndarray:
+    """The free-space path of the target impedance, in world coordinates, every 10 ms."""
+    thetas = np.asarray(theta, dtype=float)[None, :]
+    x, _, _ = ideal_batch(
+        setup.impedance, NoEnvironment(2), lambda t: setup.reference.sample(t, thetas),
+        400, 0.01, 10, 1e3,
+    )  # fmt: skip
+    return x[:, 0] + setup.origin
+
+
+@pytest.mark.parametrize("theta", [[5.0, 3.0], [2.5, 1.5], [1.25, 0.75]])
+def test_the_paper_start_and_its_first_back_offs_leave_the_reach(paper_arm, theta) -> None:
+    """Refused by inverse kinematics, and by geometry: the path passes farther from the
+    shoulder (the base joint, at the world origin) than the two 0.45 m links reach."""
+    setup, check = paper_arm
+    why = check(np.array(theta))
+    assert "leaves the arm's reach" in why
+    assert np.linalg.norm(free_path(setup, theta), axis=1).max() > reach(setup.arm) == 0.9
+
+
+@pytest.mark.parametrize("theta", [[0.625, 0.375], [0.41, 0.30], [0.0, 0.0]])
+def test_references_inside_the_workspace_pass(paper_arm, theta) -> None:
+    setup, check = paper_arm
+    assert check(np.array(theta)) == ""
+    assert np.linalg.norm(free_path(setup, theta), axis=1).max() < 0.9
+
+
+def test_three_trials_from_the_paper_start_all_run_on_the_arm(tmp_path: Path) -> None:
+    """θ₀ = [5, 3]: no trial is spent on a reference out of reach; all three trials are ok."""
+    scenario = Scenario.load("paper-s1-ks100").with_overrides(**{"learning.trials": 3})
+    result = run(scenario, tmp_path / "out", workers=1)
+    assert [row["status"] for row in result.summary["trials"]] == ["ok"] * 3
+    refused = [o.theta.tolist() for o in result.history.screened]
+    assert refused == [[5.0, 3.0], [2.5, 1.5], [1.25, 0.75]]
+    assert result.summary["trials"][0]["theta"] == [0.625, 0.375]  # the first back-off inside
+
+
+def test_a_learner_whose_every_proposal_is_refused_stops_without_a_trial() -> None:
+    ran: list[np.ndarray] = []
+
+    def evaluate(theta: np.ndarray) -> TrialOutcome:
+        ran.append(theta)
+        raise AssertionError("nothing may run")
+
+    history = learn(PaperLearner(np.array([1.0])), evaluate, 10, screen=lambda theta: "no")
+    assert not ran and not history.outcomes
+    assert len(history.screened) == 40
+    assert "were all refused before a trial" in history.stopped
+
+
+def test_a_partly_refused_proposal_runs_the_rest_and_tells_all_in_order() -> None:
+    """The paper law's two candidates: the refused one is told as failed, the other as run."""
+    learner = PaperLearner(np.array([1.0]), sigma0=0.5)
+
+    def evaluate(theta: np.ndarray) -> TrialOutcome:
+        return TrialOutcome(theta, CostParts(float(theta[0] ** 2), 0.0))
+
+    history = learn(learner, evaluate, 2, screen=lambda theta: "too far" if theta[0] > 1 else "")
+    assert [o.theta.tolist() for o in history.outcomes] == [[1.0], [0.5]]
+    assert [o.theta.tolist() for o in history.screened] == [[1.5]]
+    assert history.screened[0].screened == "too far" and not history.screened[0].feasible
