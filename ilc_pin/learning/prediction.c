@@ -49,7 +49,7 @@ typedef struct {
     double r_k, r_cached; /* distances from the centre to its k-th and last cached sample */
 } Cache;
 
-static double distance2(const double *a, const double *b, int d) {
+static inline double distance2(const double *a, const double *b, int d) {
     double s = 0.0;
     for (int j = 0; j < d; ++j) s += (a[j] - b[j]) * (a[j] - b[j]);
     return s;
@@ -143,74 +143,115 @@ static void search(const Model *mo, int n, const double *q, double *r2, int *id,
 /* ------------------------------------------------------- local linear fit */
 
 /* The force at q: an affine fit to the k nearest samples (ilc_pin.learning.
- * surrogate.local_linear_coefficients), evaluated at q. */
-static void fit(const Model *mo, const double *q, const int *id, const double *r2, double *f) {
-    const int d = mo->d, k = mo->k, b = d + 1;
-    double normal[(MAX_POSITION + 1) * (MAX_POSITION + 1)] = {0};
-    double rhs[(MAX_POSITION + 1) * MAX_POSITION] = {0};
-    const double reach = fmax(sqrt(r2[k - 1]), 1e-12);
-    const double scale = 1.0 / (1.0001 * reach * 1.0001 * reach);
-    double total = 0.0;
-    for (int n = 0; n < k; ++n) {
-        const double ratio2 = r2[n] * scale; /* (distance / (1.0001 reach))^2 */
-        const double w = (1.0 - ratio2) * (1.0 - ratio2) + 1e-6;
-        const double *point = mo->points + (size_t)id[n] * d, *force = mo->forces + (size_t)id[n] * d;
-        double basis[MAX_POSITION + 1] = {1.0};
-        for (int j = 0; j < d; ++j) basis[1 + j] = point[j] - q[j];
-        for (int i = 0; i < b; ++i) {
-            const double wb = w * basis[i];
-            for (int j = i; j < b; ++j) normal[i * b + j] += wb * basis[j];
-            for (int j = 0; j < d; ++j) rhs[i * d + j] += wb * force[j];
-        }
-        total += w;
+ * surrogate.local_linear_coefficients), evaluated at q. Written once per
+ * dimension D (the macro), so that the compiler unrolls the small loops. */
+#define DEFINE_FIT(D)                                                                         \
+    static void fit_##D(const Model *mo, const double *q, const int *id, const double *r2,   \
+                        double reach2, double *f) {                                          \
+        enum { B = D + 1 };                                                                   \
+        double normal[B][B] = {{0}}, rhs[B][D] = {{0}};                                       \
+        const double reach = fmax(sqrt(reach2), 1e-12);                                       \
+        const double scale = 1.0 / (1.0001 * reach * 1.0001 * reach);                         \
+        double total = 0.0;                                                                   \
+        for (int n = 0; n < mo->k; ++n) {                                                     \
+            const double ratio2 = r2[n] * scale; /* (distance / (1.0001 reach))^2 */          \
+            const double w = (1.0 - ratio2) * (1.0 - ratio2) + 1e-6;                          \
+            const double *point = mo->points + (size_t)id[n] * D;                             \
+            const double *force = mo->forces + (size_t)id[n] * D;                             \
+            double basis[B];                                                                  \
+            basis[0] = 1.0;                                                                   \
+            for (int j = 0; j < D; ++j) basis[1 + j] = point[j] - q[j];                       \
+            for (int i = 0; i < B; ++i) {                                                     \
+                const double wb = w * basis[i];                                               \
+                for (int j = i; j < B; ++j) normal[i][j] += wb * basis[j];                    \
+                for (int j = 0; j < D; ++j) rhs[i][j] += wb * force[j];                       \
+            }                                                                                 \
+            total += w;                                                                       \
+        }                                                                                     \
+        for (int i = 0; i < B; ++i)                                                           \
+            for (int j = 0; j < i; ++j) normal[i][j] = normal[j][i];                          \
+        for (int i = 1; i < B; ++i) normal[i][i] += mo->ridge * total * reach * reach;        \
+        /* Gaussian elimination with partial pivoting; row 0 of the solution is the force */ \
+        for (int c = 0; c < B; ++c) {                                                         \
+            int pivot = c;                                                                    \
+            for (int r = c + 1; r < B; ++r)                                                   \
+                if (fabs(normal[r][c]) > fabs(normal[pivot][c])) pivot = r;                   \
+            if (pivot != c) {                                                                 \
+                for (int j = 0; j < B; ++j) {                                                 \
+                    const double t = normal[c][j];                                            \
+                    normal[c][j] = normal[pivot][j];                                          \
+                    normal[pivot][j] = t;                                                     \
+                }                                                                             \
+                for (int j = 0; j < D; ++j) {                                                 \
+                    const double t = rhs[c][j];                                               \
+                    rhs[c][j] = rhs[pivot][j];                                                \
+                    rhs[pivot][j] = t;                                                        \
+                }                                                                             \
+            }                                                                                 \
+            for (int r = c + 1; r < B; ++r) {                                                 \
+                const double factor = normal[r][c] / normal[c][c];                            \
+                for (int j = c; j < B; ++j) normal[r][j] -= factor * normal[c][j];            \
+                for (int j = 0; j < D; ++j) rhs[r][j] -= factor * rhs[c][j];                  \
+            }                                                                                 \
+        }                                                                                     \
+        for (int r = B - 1; r >= 0; --r)                                                      \
+            for (int j = 0; j < D; ++j) {                                                     \
+                double s = rhs[r][j];                                                         \
+                for (int c = r + 1; c < B; ++c) s -= normal[r][c] * rhs[c][j];                \
+                rhs[r][j] = s / normal[r][r];                                                 \
+            }                                                                                 \
+        for (int j = 0; j < D; ++j) f[j] = rhs[0][j];                                         \
     }
-    for (int i = 0; i < b; ++i)
-        for (int j = 0; j < i; ++j) normal[i * b + j] = normal[j * b + i];
-    for (int i = 1; i < b; ++i) normal[i * b + i] += mo->ridge * total * reach * reach;
-    /* Gaussian elimination with partial pivoting; row 0 of the solution is the force */
-    for (int c = 0; c < b; ++c) {
-        int pivot = c;
-        for (int r = c + 1; r < b; ++r)
-            if (fabs(normal[r * b + c]) > fabs(normal[pivot * b + c])) pivot = r;
-        if (pivot != c) {
-            for (int j = 0; j < b; ++j) {
-                const double t = normal[c * b + j];
-                normal[c * b + j] = normal[pivot * b + j];
-                normal[pivot * b + j] = t;
-            }
-            for (int j = 0; j < d; ++j) {
-                const double t = rhs[c * d + j];
-                rhs[c * d + j] = rhs[pivot * d + j];
-                rhs[pivot * d + j] = t;
+DEFINE_FIT(1)
+DEFINE_FIT(2)
+DEFINE_FIT(3)
+
+static void fit(const Model *mo, const double *q, const int *id, const double *r2, double reach2,
+                double *f) {
+    if (mo->d == 1) fit_1(mo, q, id, r2, reach2, f);
+    else if (mo->d == 2) fit_2(mo, q, id, r2, reach2, f);
+    else fit_3(mo, q, id, r2, reach2, f);
+}
+
+/* Move the k smallest of r2[0..size) (with their ids) to the front, the k-th at k - 1. */
+static void select_smallest(double *r2, int *id, int size, int k) {
+    int lo = 0, hi = size;
+    while (hi - lo > 1) {
+        const double pivot = r2[(lo + hi) / 2];
+        int i = lo, j = hi - 1;
+        while (i <= j) {
+            while (r2[i] < pivot) ++i;
+            while (r2[j] > pivot) --j;
+            if (i <= j) {
+                const double t = r2[i];
+                r2[i] = r2[j];
+                r2[j] = t;
+                const int u = id[i];
+                id[i] = id[j];
+                id[j] = u;
+                ++i;
+                --j;
             }
         }
-        for (int r = c + 1; r < b; ++r) {
-            const double factor = normal[r * b + c] / normal[c * b + c];
-            for (int j = c; j < b; ++j) normal[r * b + j] -= factor * normal[c * b + j];
-            for (int j = 0; j < d; ++j) rhs[r * d + j] -= factor * rhs[c * d + j];
-        }
+        if (k - 1 <= j) hi = j + 1;
+        else if (k - 1 >= i) lo = i;
+        else return;
     }
-    for (int r = b - 1; r >= 0; --r)
-        for (int j = 0; j < d; ++j) {
-            double s = rhs[r * d + j];
-            for (int c = r + 1; c < b; ++c) s -= normal[r * b + c] * rhs[c * d + j];
-            rhs[r * d + j] = s / normal[r * b + r];
-        }
-    for (int j = 0; j < d; ++j) f[j] = rhs[j];
 }
 
 /* The learned force at p: the k nearest from the trial's cache when it holds
  * them, else from the tree (which refills the cache around p). */
 static void learned_force(const Model *mo, Cache *cache, const double *p, double *f) {
     const int d = mo->d, k = mo->k, size = mo->cached;
-    double r2[2 * MAX_NEIGHBOURS];
+    double r2[2 * MAX_NEIGHBOURS] = {0};
     int id[2 * MAX_NEIGHBOURS], count = 0;
     const double delta = sqrt(distance2(p, cache->centre, d));
     if (cache->valid && cache->r_k + 2.0 * delta < cache->r_cached) {
         for (int n = 0; n < size; ++n) {
-            const int s = cache->index[n];
-            insert(r2, id, &count, k, distance2(p, mo->points + (size_t)s * d, d), s);
+            id[n] = cache->index[n];
+            r2[n] = distance2(p, mo->points + (size_t)id[n] * d, d);
         }
+        select_smallest(r2, id, size, k);
     } else {
         search(mo, 0, p, r2, id, &count, size);
         memcpy(cache->centre, p, sizeof(double) * d);
@@ -219,7 +260,7 @@ static void learned_force(const Model *mo, Cache *cache, const double *p, double
         cache->r_cached = size == mo->S ? INFINITY : sqrt(r2[size - 1]);
         cache->valid = 1;
     }
-    fit(mo, p, id, r2, f);
+    fit(mo, p, id, r2, r2[k - 1], f);
 }
 
 /* ------------------------------------------------------------ integration */

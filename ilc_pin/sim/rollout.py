@@ -107,14 +107,18 @@ class Rollout:
         return ControllerState.at_trial_end(self.psi[-1], self.T_e, self.Q_e, self.r_e, self.t[-1])
 
     def save(self, path: str | Path) -> Path:
-        """Write the rollout to a compressed ``.npz`` file; returns its path."""
+        """Write the rollout to an ``.npz`` file; returns its path.
+
+        Not compressed: the samples are floats that deflate by a third only,
+        at 30 ms a trial, longer than the trial itself (0.7 ms stored).
+        """
         path = Path(path)
         arrays = {
             f.name: getattr(self, f.name) for f in fields(self) if f.name not in self._SCALARS
         }
         header = {k: getattr(self, k) for k in self._SCALARS}
         with atomic_path(path) as tmp, open(tmp, "wb") as f:
-            np.savez_compressed(f, header=np.array(json.dumps(header)), **arrays)
+            np.savez(f, header=np.array(json.dumps(header)), **arrays)
         return path
 
     @classmethod
