@@ -26,7 +26,7 @@ from ..learning.prediction import ideal_batch
 from ..model.posture import reach, singular_manipulability
 from .setup import Setup
 
-PATH_PERIOD = 0.02
+PATH_PERIOD = 0.04
 """Spacing of the points of the path the inverse kinematics follows [s]."""
 RESIDUAL = 1e-3
 """A path point the inverse kinematics misses by more than this × the reach is unreachable."""

@@ -300,11 +300,14 @@ static int inside(int m, const double *x, const double *v, double bound) {
 }
 
 /* Returns 0, or -1 for sizes out of range, -2 when out of memory. */
-int ilc_pin_predict(int P, int m, int steps, double h, const double *inverse_inertia,
+/* Trials first .. last - 1 of the batch (callers may run disjoint ranges at once). */
+int ilc_pin_predict(int P, int first, int last, int m, int steps, double h,
+                    const double *inverse_inertia,
                     const double *damping, const double *stiffness, const double *reference,
                     int S, int d, const double *points, const double *forces, int k,
                     double ridge, double bound, double *x_out, double *f_out, int *kept) {
     if (m < 1 || m > MAX_TASK || d < 1 || d > MAX_POSITION || d > m || S < 0) return -1;
+    if (first < 0 || last > P || first > last) return -1;
     if (S > 0 && (k < 1 || k > MAX_NEIGHBOURS || k > S)) return -1;
     Model mo = {S, d, k, 2 * k < S ? 2 * k : S, points, forces, ridge, NULL, 0,
                 NULL, NULL, NULL, NULL};
@@ -321,7 +324,7 @@ int ilc_pin_predict(int P, int m, int steps, double h, const double *inverse_ine
     }
     for (int s = 0; s < S; ++s) mo.index[s] = s;
     if (S > 0) build(&mo, 0, S);
-    for (int p = 0; p < P; ++p) {
+    for (int p = first; p < last; ++p) {
         Cache cache = {{0}, 0, {0}, 0.0, 0.0};
         const Problem pr = {m, inverse_inertia, damping, stiffness, &mo, &cache};
         double x[MAX_TASK] = {0}, v[MAX_TASK] = {0};

@@ -19,9 +19,11 @@ from __future__ import annotations
 import ctypes
 import functools
 import hashlib
+import os
 import subprocess
 import warnings
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -207,14 +209,24 @@ def compiled_batch(
     x = np.zeros((steps + 1, P, m))
     f = np.zeros((steps + 1, P, m))
     kept = np.zeros(P, dtype=np.int32)
-    status = _kernel()(
-        P, m, steps, h,
+    kernel = _kernel()
+    arrays = [
         *(np.ascontiguousarray(a, dtype=float) for a in
           (impedance.F_prime, impedance.C_D, impedance.G_D)),
         reference, len(points), d,
         np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(forces, dtype=float),
         k, ridge, bound, x, f, kept,
-    )  # fmt: skip
+    ]  # fmt: skip
+
+    def trials(first: int, last: int) -> int:  # the kernel releases the GIL while it runs
+        return kernel(P, first, last, m, steps, h, *arrays)
+
+    bounds = np.linspace(0, P, min(P, 2 * _THREADS) + 1).astype(int)
+    if _THREADS == 1 or P < 2 * _THREADS:
+        statuses = [trials(0, P)]
+    else:
+        statuses = list(_pool().map(trials, bounds[:-1], bounds[1:]))
+    status = min(statuses)
     if status != 0:
         raise BuildError(
             f"the prediction kernel refused m = {m}, d = {d}, {len(points)} samples, k = {k}"
@@ -222,6 +234,19 @@ def compiled_batch(
             else "the prediction kernel ran out of memory"
         )
     return x, f, kept.astype(bool)
+
+
+_THREADS = min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1)
+"""Threads a batch of predictions is split over: the cores this process may use, at most 4.
+
+Each takes disjoint trials of the batch, in chunks (two per thread) so that
+a thread on a core another process holds takes fewer of them.
+"""
+
+
+@functools.cache
+def _pool() -> ThreadPoolExecutor:
+    return ThreadPoolExecutor(_THREADS, thread_name_prefix="ilc-pin-prediction")
 
 
 def _kernel() -> ctypes._CFuncPtr:  # type: ignore[name-defined]
@@ -247,7 +272,8 @@ def _load(root: str) -> ctypes._CFuncPtr:  # type: ignore[name-defined]
     function = library.ilc_pin_predict
     function.restype = ctypes.c_int
     function.argtypes = [
-        ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_double,  # P, m, steps, h
+        ctypes.c_int, ctypes.c_int, ctypes.c_int,  # P, and the trials first .. last - 1
+        ctypes.c_int, ctypes.c_int, ctypes.c_double,  # m, steps, h
         _doubles, _doubles, _doubles, _doubles,  # F', C_D, G_D, reference
         ctypes.c_int, ctypes.c_int, _doubles, _doubles,  # S, d, points, forces
         ctypes.c_int, ctypes.c_double, ctypes.c_double,  # k, ridge, bound
