@@ -1,0 +1,93 @@
+"""Benchmark: one proposal's predicted trials, compiled against NumPy, in one run.
+
+The trust-region learner predicts 46 trials per proposal (38 candidates,
+then 8 around the best; ``ilc_pin/learning/trust_region.py``) in the
+environment it learned from its past trials. On paper-s1-ks100 (ideal plant,
+2-link arm, 4 s trials predicted every 4 ms), with a model of 5, 15 and 30
+past trials, this prints the median wall time of those 46 predictions:
+
+* compiled: ``predicted_costs`` (the C kernel of ``ilc_pin/learning/prediction.c``);
+* NumPy: the same model and integration in NumPy (``integrate_ideal`` with
+  the ``LearnedEnvironment``), the implementation before the kernel, timed
+  once per size;
+
+and the largest relative difference of their V. Target of the learner
+issue: ≤ 0.1 s per proposal, 30× cheaper than before.
+
+Run: ``python bench/bench_predictions.py [--repeats N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+from ilc_pin.experiment.scenario import Scenario
+from ilc_pin.experiment.setup import build
+from ilc_pin.experiment.trials import PREDICTION_PERIOD, TrialRunner, predicted_costs_of
+from ilc_pin.learning.prediction import _numpy_batch
+from ilc_pin.learning.surrogate import LearnedEnvironment
+from ilc_pin.learning.trust_region import _directions
+from ilc_pin.sim.ideal import divergence_bound
+
+
+def proposal(center: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """The learner's two batches around ``center``: 38 coarse candidates, then 8 fine."""
+    coarse = np.vstack(
+        [np.zeros(2), 0.5 * radius * np.ones(2) / np.sqrt(2)]
+        + [fraction * radius * _directions(2, 12) for fraction in (1 / 3, 2 / 3, 1.0)]
+    )
+    fine = coarse[5] + radius / 6 * _directions(2, 8)
+    return center + coarse, center + fine
+
+
+def numpy_costs(setup, thetas: np.ndarray, model: LearnedEnvironment) -> np.ndarray:  # noqa: ANN001
+    steps = int(round(setup.task.duration / PREDICTION_PERIOD))
+    times = PREDICTION_PERIOD * np.arange(steps + 1)
+
+    def reference(t: np.ndarray) -> np.ndarray:
+        return setup.reference.sample(t, thetas)
+
+    x_t = setup.task.sample(times)
+    bound = divergence_bound(reference(times), x_t)
+    x, f, kept = _numpy_batch(setup.impedance, model, reference, steps, PREDICTION_PERIOD, 1, bound)
+    tracking, force = setup.cost.evaluate_batch(times, x, x_t, f)
+    return np.where(kept, tracking + force, np.inf)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args()
+    setup = build(Scenario.load("paper-s1-ks100").with_overrides(**{"learning.plant": "ideal"}))
+    runner = TrialRunner(setup, "ideal")
+    rng = np.random.default_rng(0)
+    center = np.array([0.4, 0.3])
+    rollouts = [runner(center + 0.15 * rng.normal(size=2)).rollout for _ in range(30)]
+    predict = predicted_costs_of(setup)
+    print("paper-s1-ks100, 46 predicted 4 s trials per proposal, medians [s]")
+    print(f"{'past trials':>11}{'samples':>9}{'compiled':>10}{'NumPy':>9}{'ratio':>8}  max |ΔV|/V")
+    for count in (5, 15, 30):
+        model = LearnedEnvironment.from_rollouts(rollouts[:count])
+        coarse, fine = proposal(center, 0.2)
+        samples = []
+        for _ in range(args.repeats):
+            start = time.perf_counter()
+            fast = np.concatenate([predict(coarse, model), predict(fine, model)])
+            samples.append(time.perf_counter() - start)
+        compiled = statistics.median(samples)
+        start = time.perf_counter()
+        slow = np.concatenate([numpy_costs(setup, coarse, model), numpy_costs(setup, fine, model)])
+        numpy_seconds = time.perf_counter() - start
+        difference = float(np.max(np.abs(fast - slow) / slow))
+        print(
+            f"{count:>11}{len(model.f):>9}{compiled:10.3f}{numpy_seconds:9.2f}"
+            f"{numpy_seconds / compiled:7.0f}×  {difference:.1e}"
+        )
+
+
+if __name__ == "__main__":
+    main()
