@@ -1,4 +1,4 @@
-"""Shared fixtures: the arms every test runs on, and a fresh regressor cache per session."""
+"""Shared fixtures: the arms every test runs on, a fresh cache per session, its compiler."""
 
 from __future__ import annotations
 
@@ -33,6 +33,75 @@ def fresh_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
         os.environ.pop("ILC_PIN_CACHE")
     else:
         os.environ["ILC_PIN_CACHE"] = previous
+
+
+QUICK_COMPILE_ABOVE = 200_000
+"""Generated C files larger than this [bytes] are compiled at ``-O0`` in the tests.
+
+gcc at ``-O1`` on the 1–2 MB closed loops (and the 0.2–0.8 MB regressors and
+ticks) of the 5–7 joint arms was about two thirds of the suite's CPU time:
+register allocation on one huge straight-line function. At ``-O0`` a closed
+loop compiles in a third of the time (jaco2: 7.6 s → 2.7 s) and runs the
+tests' short trials about 1.5 times slower (jaco2's eight trials: 1.4 s →
+2.1 s). It is the same C source, compiled without fast-math and, on the
+baseline x86-64 target, without FMA contraction, so the numbers are those of
+the ``-O1`` build bit for bit: the eight learning arms of ``test_arms.py``
+give identical statuses and V, trial for trial. Every file of the paper's
+two-link arm (all below 200 kB), on which most compiled-against-reference
+comparisons run, keeps the flags ilc-pin ships.
+"""
+
+_QUICK_CC = """#!/bin/sh
+# Written by tests/conftest.py (quick_compiles): -O* becomes -O0 for a large generated file.
+big=0
+for a in "$@"; do
+  case "$a" in
+    *.c) if [ -f "$a" ] && [ "$(wc -c < "$a" | tr -d ' ')" -gt {limit} ]; then big=1; fi ;;
+  esac
+done
+if [ "$big" = 1 ]; then
+  for a in "$@"; do
+    shift
+    case "$a" in
+      -O*) set -- "$@" -O0 ;;
+      *) set -- "$@" "$a" ;;
+    esac
+  done
+fi
+exec "{compiler}" "$@"
+"""
+
+
+@pytest.fixture(scope="session", autouse=True)
+def quick_compiles(tmp_path_factory: pytest.TempPathFactory):
+    """``$CC`` for this session: the real compiler, at ``-O0`` for large files (see above).
+
+    Subprocesses (the ``ilc-pin`` command runs) inherit it. Without a C
+    compiler nothing changes: ilc-pin falls back to CasADi's virtual machine.
+    ``ILC_PIN_TEST_SHIPPED_FLAGS=1`` compiles everything as ilc-pin ships it
+    (the suite then takes about 1.7 times as long).
+    """
+    from ilc_pin.errors import BuildError
+    from ilc_pin.symbolic.cache import c_compiler
+
+    try:
+        compiler = c_compiler()
+    except BuildError:
+        compiler = None
+    if compiler is None or os.environ.get("ILC_PIN_TEST_SHIPPED_FLAGS", "") not in ("", "0"):
+        yield None
+        return
+    folder = tmp_path_factory.mktemp("cc")
+    wrapper = folder / Path(compiler).name  # build messages still say "with gcc"
+    wrapper.write_text(_QUICK_CC.format(limit=QUICK_COMPILE_ABOVE, compiler=compiler))
+    wrapper.chmod(0o755)
+    previous = os.environ.get("CC")
+    os.environ["CC"] = str(wrapper)
+    yield wrapper
+    if previous is None:
+        os.environ.pop("CC")
+    else:
+        os.environ["CC"] = previous
 
 
 def load_arm(key: str) -> ilc_pin.Arm:

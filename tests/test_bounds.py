@@ -23,6 +23,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from test_sweep import SMALL  # 3 stiffnesses × 2 (Q, R) pairs = 6 runs, 2 ideal-plant trials each
+from worker_tasks import always_die, die_on  # runs that kill their pool process
 
 from ilc_pin.app import sweep_runs, workers
 from ilc_pin.app.cli import build_parser, main
@@ -562,22 +563,9 @@ def test_a_sweep_that_stops_on_dead_workers_keeps_its_finished_runs(monkeypatch,
     assert [r["success"] for r in read_csv(tmp_path / "out" / "sweep.csv")] == ["True"]
 
 
-def _die_on(key: str) -> dict:
-    """A run for the pool tests: ``"die"`` kills its own process, as the OOM killer would."""
-    if key == "die":
-        os.kill(os.getpid(), signal.SIGKILL)
-    time.sleep(0.2)
-    return {"success": True, "key": key}
-
-
-def _always_die(key: str) -> dict:
-    os.kill(os.getpid(), signal.SIGKILL)
-    return {}
-
-
 def test_sigkill_of_a_worker_fails_only_its_run_and_the_pool_is_replaced() -> None:
     tasks = [(k, (k,)) for k in ("a", "b", "die", "c", "d", "e")]
-    results = dict(workers.run_local(iter(tasks), 2, _die_on))
+    results = dict(workers.run_local(iter(tasks), 2, die_on))
     assert results.pop("die") == {"success": False, "error": WORKER_DIED}
     assert results == {k: {"success": True, "key": k} for k in "abcde"}
 
@@ -585,7 +573,7 @@ def test_sigkill_of_a_worker_fails_only_its_run_and_the_pool_is_replaced() -> No
 def test_sigkill_of_every_worker_fails_every_run_but_the_sweep_ends() -> None:
     """Each dying run is blamed and recorded: the pool is replaced and the rest go on."""
     tasks = [(k, (k,)) for k in "abc"]
-    results = dict(workers.run_local(iter(tasks), 2, _always_die))
+    results = dict(workers.run_local(iter(tasks), 2, always_die))
     assert results == {k: {"success": False, "error": WORKER_DIED} for k in "abc"}
 
 
@@ -594,7 +582,7 @@ def test_sigkill_with_no_run_to_blame_stops_with_a_worker_error(monkeypatch) -> 
     monkeypatch.setattr(workers, "_drain", lambda started: {})  # no worker said what it ran
     tasks = [(k, (k,)) for k in "abcdefgh"]
     with pytest.raises(WorkerError) as error:
-        list(workers.run_local(iter(tasks), 2, _always_die))
+        list(workers.run_local(iter(tasks), 2, always_die))
     _one_line(error.value, "worker processes died 3 times in a row with no run to blame")
 
 

@@ -4,22 +4,14 @@ from __future__ import annotations
 
 import os
 import signal
-import time
 
 import pytest
+from worker_tasks import die_on_dask  # a run that kills its worker process
 
 from ilc_pin.app import workers
 from ilc_pin.app.workers import WORKER_DIED
 
 pytest.importorskip("distributed")
-
-
-def _die_on(key: str, folder: str) -> dict:
-    """A run that kills its own worker process when asked to, as the OOM killer would."""
-    if key == "die":
-        os.kill(os.getpid(), signal.SIGKILL)
-    time.sleep(0.1)
-    return {"success": True, "key": key}
 
 
 def test_a_dask_worker_killed_by_its_run_fails_it_and_the_sweep_goes_on() -> None:
@@ -30,7 +22,7 @@ def test_a_dask_worker_killed_by_its_run_fails_it_and_the_sweep_goes_on() -> Non
     submitted after it is over always succeeds, and the sweep goes on.
     """
     tasks = [(k, (k, f"/runs/{k}")) for k in ("a", "die", "b", "c")]
-    results = dict(workers.run_dask(iter(tasks), 1, None, _die_on))
+    results = dict(workers.run_dask(iter(tasks), 1, None, die_on_dask))
     died = {"success": False, "error": WORKER_DIED}
     assert sorted(results) == ["a", "b", "c", "die"] and results.pop("die") == died
     assert results.pop("c") == {"success": True, "key": "c"}
@@ -59,3 +51,21 @@ def test_a_trial_worker_killed_mid_run_is_one_line() -> None:
         pool.close()
     message = str(error.value)
     assert "worker process died" in message and "--resume" in message and "\n" not in message
+
+
+def test_a_dask_cluster_without_workers_fails_the_sweep_instead_of_hanging(monkeypatch) -> None:
+    """A scheduler whose workers are all gone: a WorkerError after NO_WORKERS, not a hang."""
+    import time
+
+    from distributed import LocalCluster
+
+    from ilc_pin.errors import WorkerError
+
+    monkeypatch.setattr(workers, "POLL", 0.2)
+    monkeypatch.setattr(workers, "NO_WORKERS", 1.0)
+    with LocalCluster(n_workers=0, processes=True, dashboard_address=None) as cluster:
+        start = time.monotonic()
+        runs = workers.run_dask(iter([(("a",), (0, "/tmp/x"))]), 1, cluster.scheduler_address, len)
+        with pytest.raises(WorkerError, match="has had no workers for 1 s with 1 runs left"):
+            list(runs)
+        assert time.monotonic() - start < 30
