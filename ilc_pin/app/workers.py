@@ -19,6 +19,7 @@ import os
 import re
 import signal
 import socket
+import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -216,6 +217,20 @@ def check_scheduler(address: Any) -> tuple[str, int]:
     return host, port
 
 
+POLL = 5.0
+"""How often a Dask sweep with nothing finished checks that its cluster still has workers [s]."""
+NO_WORKERS = 60.0
+"""A Dask sweep whose cluster has had no workers this long fails instead of waiting forever [s]."""
+
+
+def _worker_count(client: Any) -> int:
+    """Workers the client's scheduler knows of (0 when it cannot tell)."""
+    try:
+        return len(client.nthreads())
+    except Exception:  # noqa: BLE001 - a scheduler that does not answer has no workers for us
+        return 0
+
+
 def run_dask(
     source: Iterator[tuple[Key, tuple]],
     n: int,
@@ -226,7 +241,7 @@ def run_dask(
     try:
         import dask
         from distributed import Client, KilledWorker, LocalCluster
-        from distributed import as_completed as dask_completed
+        from distributed import wait as dask_wait
     except ImportError as e:
         raise ConfigError(
             f"the dask backend needs distributed ({e}): pip install 'ilc-pin[dask]'"
@@ -269,22 +284,38 @@ def run_dask(
             keys[future] = key
             return future
 
-        running = dask_completed([submit(t) for t in itertools.islice(source, IN_FLIGHT * slots)])
-        for future in running:
-            key = keys.pop(future)
+        pending = {submit(t) for t in itertools.islice(source, IN_FLIGHT * slots)}
+        without_workers: float | None = None  # since when the cluster has had none
+        while pending:
             try:
-                metrics = future.result()
-            except KilledWorker:
-                metrics = {"success": False, "error": WORKER_DIED}
-            except Exception as e:  # noqa: BLE001 - the scheduler or its comms went away
-                raise WorkerError(
-                    f"lost the Dask scheduler {show(scheduler) if scheduler else ''} "
-                    f"({type(e).__name__}: {' '.join(str(e).split())})"
-                ) from e
-            yield key, metrics
-            task = next(source, None)
-            if task is not None:
-                running.add(submit(task))
+                done, pending = dask_wait(pending, timeout=POLL, return_when="FIRST_COMPLETED")
+            except TimeoutError:  # nothing finished: a long run, or nobody left to run it
+                if _worker_count(client):
+                    without_workers = None
+                    continue
+                without_workers = without_workers or time.monotonic()
+                if time.monotonic() - without_workers > NO_WORKERS:
+                    raise WorkerError(
+                        f"the Dask cluster {show(scheduler) if scheduler else ''} has had no "
+                        f"workers for {NO_WORKERS:.0f} s with {len(pending)} runs left; "
+                        f"{_HOW}"
+                    ) from None
+                continue
+            for future in done:
+                key = keys.pop(future)
+                try:
+                    metrics = future.result()
+                except KilledWorker:
+                    metrics = {"success": False, "error": WORKER_DIED}
+                except Exception as e:  # noqa: BLE001 - the scheduler or its comms went away
+                    raise WorkerError(
+                        f"lost the Dask scheduler {show(scheduler) if scheduler else ''} "
+                        f"({type(e).__name__}: {' '.join(str(e).split())})"
+                    ) from e
+                yield key, metrics
+                task = next(source, None)
+                if task is not None:
+                    pending.add(submit(task))
     finally:
         if client is not None:
             client.close()
