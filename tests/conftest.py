@@ -26,13 +26,9 @@ def fresh_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
         root = root.parent  # the run's folder, above each worker's own
     folder = root / "ilc-pin-cache"
     folder.mkdir(exist_ok=True)
-    previous = os.environ.get("ILC_PIN_CACHE")
-    os.environ["ILC_PIN_CACHE"] = str(folder)
-    yield folder
-    if previous is None:
-        os.environ.pop("ILC_PIN_CACHE")
-    else:
-        os.environ["ILC_PIN_CACHE"] = previous
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("ILC_PIN_CACHE", str(folder))
+        yield folder
 
 
 QUICK_COMPILE_ABOVE = 200_000
@@ -95,13 +91,9 @@ def quick_compiles(tmp_path_factory: pytest.TempPathFactory):
     wrapper = folder / Path(compiler).name  # build messages still say "with gcc"
     wrapper.write_text(_QUICK_CC.format(limit=QUICK_COMPILE_ABOVE, compiler=compiler))
     wrapper.chmod(0o755)
-    previous = os.environ.get("CC")
-    os.environ["CC"] = str(wrapper)
-    yield wrapper
-    if previous is None:
-        os.environ.pop("CC")
-    else:
-        os.environ["CC"] = previous
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("CC", str(wrapper))
+        yield wrapper
 
 
 def load_arm(key: str) -> ilc_pin.Arm:

@@ -98,14 +98,14 @@ class ReachCheck:
         """
         arm = self.arm
         damping = DAMPING * self.reach**2
+        x, J = arm.task_position_and_jacobian(q)
         for _ in range(ITERATIONS):
-            x, J = arm.task_position_and_jacobian(q)
             error = target - x
             if float(np.linalg.norm(error)) <= 0.01 * self.tolerance:
                 break
             A = J @ J.T
             step = J.T @ np.linalg.solve(A + damping * np.eye(len(A)), error)
             q = np.clip(q + step, arm.lower_limit, arm.upper_limit)
-        x, J = arm.task_position_and_jacobian(q)
+            x, J = arm.task_position_and_jacobian(q)
         manipulability = float(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
         return q, float(np.linalg.norm(target - x)), manipulability
