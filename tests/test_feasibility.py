@@ -87,3 +87,11 @@ def test_a_partly_refused_proposal_runs_the_rest_and_tells_all_in_order() -> Non
     assert [o.theta.tolist() for o in history.outcomes] == [[1.0], [0.5]]
     assert [o.theta.tolist() for o in history.screened] == [[1.5]]
     assert history.screened[0].screened == "too far" and not history.screened[0].feasible
+
+
+@pytest.mark.parametrize("size", [1, 2, 3, 4])
+def test_the_closed_form_determinants_are_numpys(size: int) -> None:
+    from ilc_pin.experiment.feasibility import _determinant
+
+    J = np.random.default_rng(size).normal(size=(size, 7))
+    assert _determinant(J @ J.T) == pytest.approx(np.linalg.det(J @ J.T), rel=1e-12)

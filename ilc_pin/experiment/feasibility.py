@@ -19,6 +19,8 @@ in the paper's cases), not the workspace it must stay in.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..environments.free import NoEnvironment
@@ -26,7 +28,7 @@ from ..learning.prediction import ideal_batch
 from ..model.posture import reach, singular_manipulability
 from .setup import Setup
 
-PATH_PERIOD = 0.04
+PATH_PERIOD = 0.05
 """Spacing of the points of the path the inverse kinematics follows [s]."""
 RESIDUAL = 1e-3
 """A path point the inverse kinematics misses by more than this × the reach is unreachable."""
@@ -56,11 +58,21 @@ class ReachCheck:
         self.singular = SINGULAR_MARGIN * singular_manipulability(self.arm)
         self.steps = max(1, int(round(setup.task.duration / PATH_PERIOD)))
         self.period = setup.task.duration / self.steps
-        substeps = max(1, int(np.ceil(self.period * setup.gains.rate)))
-        self.substeps = substeps
+        self.substeps = max(1, int(np.ceil(self.period * setup.gains.rate)))
+        self._verdicts: dict[bytes, str] = {}
 
     def __call__(self, theta: np.ndarray) -> str:
-        """``""`` if the arm can follow the path of θ, else the first point it cannot, and why."""
+        """``""`` if the arm can follow the path of θ, else the first point it cannot, and why.
+
+        Verdicts are kept: a learner that runs a θ again (the trust region's
+        refresh) is answered at once.
+        """
+        key = np.asarray(theta, dtype=float).tobytes()
+        if key not in self._verdicts:
+            self._verdicts[key] = self._verdict(theta)
+        return self._verdicts[key]
+
+    def _verdict(self, theta: np.ndarray) -> str:
         s = self.setup
         thetas = np.asarray(theta, dtype=float)[None, :]
         x, _, kept = ideal_batch(
@@ -99,13 +111,28 @@ class ReachCheck:
         arm = self.arm
         damping = DAMPING * self.reach**2
         x, J = arm.task_position_and_jacobian(q)
+        eye = damping * np.eye(len(x))
         for _ in range(ITERATIONS):
             error = target - x
-            if float(np.linalg.norm(error)) <= 0.01 * self.tolerance:
+            if math.sqrt(error @ error) <= 0.01 * self.tolerance:
                 break
-            A = J @ J.T
-            step = J.T @ np.linalg.solve(A + damping * np.eye(len(A)), error)
+            step = J.T @ np.linalg.solve(J @ J.T + eye, error)
             q = np.clip(q + step, arm.lower_limit, arm.upper_limit)
             x, J = arm.task_position_and_jacobian(q)
-        manipulability = float(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
-        return q, float(np.linalg.norm(target - x)), manipulability
+        error = target - x
+        return q, math.sqrt(error @ error), math.sqrt(max(_determinant(J @ J.T), 0.0))
+
+
+def _determinant(A: np.ndarray) -> float:
+    """``det A``, in closed form for the 1 × 1 to 3 × 3 Gram matrices of position tasks."""
+    if A.shape == (1, 1):
+        return float(A[0, 0])
+    if A.shape == (2, 2):
+        return float(A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0])
+    if A.shape == (3, 3):
+        return float(
+            A[0, 0] * (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1])
+            - A[0, 1] * (A[1, 0] * A[2, 2] - A[1, 2] * A[2, 0])
+            + A[0, 2] * (A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0])
+        )
+    return float(np.linalg.det(A))

@@ -201,7 +201,7 @@ def compiled_batch(
     half_steps, P, m = reference.shape
     steps = (half_steps - 1) // 2
     if isinstance(environment, LearnedEnvironment):
-        points, forces = environment.tree.data, environment.f
+        points, forces = environment.p, environment.f
         d, k, ridge = environment.dim, environment.neighbours, environment.ridge
     else:
         points = forces = np.zeros((0, 1))

@@ -25,15 +25,19 @@ optimum, against 0.0 % with the position alone).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..arrays import checked_number
 from ..environments.base import Environment
 from ..errors import IlcPinError, InputError
 from ..sim.rollout import Rollout
+
+if TYPE_CHECKING:
+    from scipy.spatial import cKDTree
 
 SAMPLE_PERIOD = 0.01
 """Spacing of the samples the model keeps from a trial [s]."""
@@ -68,11 +72,18 @@ class LearnedEnvironment(Environment):
         if len(p) < neighbours:
             raise InputError(f"{len(p)} samples are fewer than the {neighbours} neighbours")
         self.dim = p.shape[1]
-        self.tree = cKDTree(p)
+        self.p = p
         self.f = f
         self.neighbours = neighbours
         self.ridge = ridge
         self._last: tuple[np.ndarray, np.ndarray] | None = None
+
+    @functools.cached_property
+    def tree(self) -> cKDTree:
+        """The k-d tree of the sample positions, for the NumPy queries (built on first use)."""
+        from scipy.spatial import cKDTree  # the compiled predictions do not need it
+
+        return cKDTree(self.p)
 
     @classmethod
     def from_rollouts(cls, rollouts: Sequence[Rollout], **options: float) -> LearnedEnvironment:
