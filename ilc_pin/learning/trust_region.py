@@ -63,6 +63,10 @@ class TrustRegionLearner(Learner):
             a batch of θ (k, n_θ) → (k, len ρ) (see
             :func:`ilc_pin.experiment.trials.free_space_residuals`), or None.
         radius: Trust-region radius Δ after the Gauss–Newton steps (θ units).
+            0.4 rather than 0.2: with predicted steps, the ten paper
+            case/start pairs reach 1 % of the grid best in 6–9 ideal trials
+            (median 7) instead of 7–10 (median 8); 0.3, 0.6 and 0.8 each
+            missed one pair or took longer.
         difference: Relative forward-difference step, ``h_j = difference ·
             max(1, |θ_j|)``.
         fit_points: Trials the model is fitted to (nearest first).
@@ -80,7 +84,7 @@ class TrustRegionLearner(Learner):
         self,
         theta0: np.ndarray,
         free_space: Callable[[np.ndarray], np.ndarray] | None = None,
-        radius: float = 0.2,
+        radius: float = 0.4,
         difference: float = 1e-2,
         fit_points: int = 6,
         prior_weight: float = 0.3,
