@@ -62,11 +62,13 @@ class TrustRegionLearner(Learner):
         free_space: ``θ ↦ ρ`` of the target impedance without environment, for
             a batch of θ (k, n_θ) → (k, len ρ) (see
             :func:`ilc_pin.experiment.trials.free_space_residuals`), or None.
-        radius: Trust-region radius Δ after the Gauss–Newton steps (θ units).
-            0.4 rather than 0.2: with predicted steps, the ten paper
-            case/start pairs reach 1 % of the grid best in 6–9 ideal trials
-            (median 7) instead of 7–10 (median 8); 0.3, 0.6 and 0.8 each
-            missed one pair or took longer.
+        radius: Trust-region radius Δ after the Gauss–Newton steps (θ units);
+            default 0.4 with ``predict``, else 0.2. Predicted steps can be
+            trusted further: with 0.4 the ten paper case/start pairs reach 1 %
+            of the grid best in 6–9 ideal trials (median 7) instead of 7–10
+            (median 8), where 0.3, 0.6 and 0.8 each missed a pair or took
+            longer; the quadratic model alone ends 1.5 % above it on one pair
+            with 0.4 and within 1 % on all with 0.2.
         difference: Relative forward-difference step, ``h_j = difference ·
             max(1, |θ_j|)``.
         fit_points: Trials the model is fitted to (nearest first).
@@ -84,7 +86,7 @@ class TrustRegionLearner(Learner):
         self,
         theta0: np.ndarray,
         free_space: Callable[[np.ndarray], np.ndarray] | None = None,
-        radius: float = 0.4,
+        radius: float | None = None,
         difference: float = 1e-2,
         fit_points: int = 6,
         prior_weight: float = 0.3,
@@ -96,6 +98,8 @@ class TrustRegionLearner(Learner):
         super().__init__(theta0, neutral)
         self.free_space = free_space
         self.predict = predict
+        if radius is None:
+            radius = 0.4 if predict is not None else 0.2
         self.radius = checked_number(radius, "radius", low=0.0, low_open=True)
         self.difference = checked_number(difference, "difference", low=0.0, low_open=True)
         self.fit_points = int(checked_number(fit_points, "fit_points", low=1, integer=True))
