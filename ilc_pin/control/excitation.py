@@ -220,9 +220,10 @@ class CompositeLearning:
         y = rows[:, n * r :]
         if whole:
             A = W.transpose(1, 0, 2).reshape(r, count * n)
-            with one_blas_thread():  # r × r from r × (count n): BLAS would thread it
-                dQ = dt * (A @ A.T)
-            return self.record(times[-1], dQ, dt * np.einsum("krn,kn->r", W, y), count)
+            with one_blas_thread():  # the r × r product and the check, once per block
+                return self.record(
+                    times[-1], dt * (A @ A.T), dt * np.einsum("krn,kn->r", W, y), count
+                )
         reached = False
         for i in range(count):
             reached |= self.record(times[i], dt * (W[i] @ W[i].T), dt * (W[i] @ y[i]))
