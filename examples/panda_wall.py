@@ -20,7 +20,7 @@ def main(trials: int = 8, out: str = "results/example-panda-wall") -> float:
     scenario = Scenario.load("panda-wall").with_overrides(**{"learning.trials": trials})
     result = run(scenario, out)
     for row in result.summary["trials"]:
-        print(f"trial {row['trial'] + 1}: {row['status']}, V = {row['V']}, θ = {row['theta']}")
+        print(f"trial {row['trial']}: {row['status']}, V = {row['V']}, θ = {row['theta']}")
     return result.summary["best"]["V"]
 
 

@@ -17,7 +17,7 @@ def main(trials: int = 20, plant: str = "arm", out: str = "results/example-s1") 
     )
     result = run(scenario, out)
     best = result.summary["best"]
-    print(f"best V = {best['V']:.4f} at θ = {best['theta']} (trial {best['trial'] + 1})")
+    print(f"best V = {best['V']:.4f} at θ = {best['theta']} (trial {best['trial']})")
     print(f"figures and trials in {out}/")
     return best["V"]
 

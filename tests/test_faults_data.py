@@ -88,7 +88,7 @@ def unbroken(tmp_path_factory) -> dict:
 def test_a_folder_that_is_not_a_results_folder_is_never_written(tmp_path: Path, capsys) -> None:
     folder = tmp_path / "mine"
     (folder / "trials").mkdir(parents=True)
-    precious = {"notes.txt": b"do not lose me", "trials/000.npz": b"my own data"}
+    precious = {"notes.txt": b"do not lose me", "trials/001.npz": b"my own data"}
     for name, data in precious.items():
         (folder / name).write_bytes(data)
     stamps = {name: (folder / name).stat().st_mtime_ns for name in precious}
@@ -141,15 +141,15 @@ def test_default_folders_stay_inside_results(tmp_path: Path, monkeypatch) -> Non
 def test_stray_and_changed_trial_files(tmp_path: Path) -> None:
     folder = tmp_path / "run"
     result = run(_scenario(2), folder, workers=1)
-    shutil.copy(folder / "trials" / "000.npz", folder / "trials" / "005.npz")  # a stray
+    shutil.copy(folder / "trials" / "001.npz", folder / "trials" / "005.npz")  # a stray
     _, summary, rollouts = load_results(folder)
     assert len(rollouts) == 2 == len(summary["trials"])  # the stray is not read
     assert [r.meta["theta"] for r in rollouts] == [r.meta["theta"] for r in result.rollouts]
-    shutil.copy(folder / "trials" / "000.npz", folder / "trials" / "001.npz")  # a changed one
-    with pytest.raises(ResultsError, match=r"001.npz was changed after the run wrote it"):
+    shutil.copy(folder / "trials" / "001.npz", folder / "trials" / "002.npz")  # a changed one
+    with pytest.raises(ResultsError, match=r"002.npz was changed after the run wrote it"):
         load_results(folder)
-    (folder / "trials" / "001.npz").unlink()
-    with pytest.raises(ResultsError, match=r"001.npz is missing"):
+    (folder / "trials" / "002.npz").unlink()
+    with pytest.raises(ResultsError, match=r"002.npz is missing"):
         load_results(folder)
 
 
@@ -250,7 +250,7 @@ def test_a_full_filesystem_is_one_line_and_loses_nothing(tmp_path: Path, unbroke
     mount = tmp_path / "small"
     mount.mkdir()
     reference = run(_scenario(1), tmp_path / "reference", workers=1).folder
-    trial_size = (reference / "trials" / "000.npz").stat().st_size
+    trial_size = (reference / "trials" / "001.npz").stat().st_size
     size = int(2.5 * trial_size) + 16 * 1024
     if (
         os.geteuid() != 0
@@ -292,7 +292,7 @@ from pathlib import Path
 import ilc_pin.atomic as atomic
 real = os.replace
 def slow(src, dst):
-    if str(dst).endswith("summary.json") and "trial\\": 1" in Path(src).read_text():
+    if str(dst).endswith("summary.json") and "trial\\": 2" in Path(src).read_text():
         Path({str(marker)!r}).write_text("now")
         time.sleep(60)
     real(src, dst)

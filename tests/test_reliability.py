@@ -387,9 +387,9 @@ def test_results_of_another_format_are_refused(tmp_path: Path, capsys) -> None:
         load_results(folder)
     _one_line_error(capsys, ["run", "--resume", str(folder)], "Rerun the scenario")
     _one_line_error(capsys, ["view", str(folder), "--html", str(tmp_path / "v.html")], "format")
-    (folder / "trials" / "000.npz").write_bytes(b"PK\x03\x04 truncated")
+    (folder / "trials" / "001.npz").write_bytes(b"PK\x03\x04 truncated")
     with pytest.raises(IlcPinError, match="not a rollout file"):
-        Rollout.load(folder / "trials" / "000.npz")
+        Rollout.load(folder / "trials" / "001.npz")
 
 
 def test_sigkill_at_random_moments_keeps_every_finished_trial(tmp_path: Path) -> None:

@@ -59,6 +59,7 @@ def _run(args: argparse.Namespace) -> int:
     from ..experiment.scenario import Scenario
     from ..experiment.setup import build
     from .outputs import write_outputs
+    from .run_report import print_run
 
     if args.resume:
         summary = read_summary(args.resume)
@@ -89,36 +90,8 @@ def _run(args: argparse.Namespace) -> int:
                 setup=setup,
                 workers=args.workers,
             )
-        write_outputs(result, viewer=not args.no_viewer_html)
-    print(
-        f"{'trial':>5}  {'status':<8} {'V':>10} {'tracking':>10} {'force':>10} {'saturated':>9}  θ"
-    )
-    for row in result.summary["trials"]:
-        V = "" if row["V"] is None else f"{row['V']:.5g}"
-        tr = "" if row["tracking"] is None else f"{row['tracking']:.4g}"
-        fo = "" if row["force"] is None else f"{row['force']:.4g}"
-        theta = ", ".join(f"{v:.4f}" for v in row["theta"])
-        print(
-            f"{row['trial'] + 1:>5}  {row['status']:<8} {V:>10} {tr:>10} {fo:>10} "
-            f"{row['saturated_samples']:>9}  [{theta}]"
-        )
-    for row in result.summary["trials"]:
-        if row["status"] != "ok":
-            print(f"trial {row['trial'] + 1} {row['status']}: {row['reason']}")
-    for outcome in result.history.screened:
-        theta = ", ".join(f"{v:.4f}" for v in outcome.theta)
-        print(f"not run, θ = [{theta}]: {outcome.screened}")
-    best = result.summary["best"]
-    if best is None:
-        print("no trial succeeded")
-        return 1
-    print(f"best: trial {best['trial'] + 1}, V = {best['V']:.5g}, θ = {best['theta']}")
-    viewer = "" if args.no_viewer_html else ", viewer.html"
-    print(
-        f"results in {folder}/ (summary.json, trials/, trajectories.png, force.png, "
-        f"learning.png{viewer})"
-    )
-    return 0
+        written = write_outputs(result, viewer=not args.no_viewer_html)
+    return print_run(result, written)
 
 
 def _live_view(stack: contextlib.ExitStack, setup, trials: int, on_trial):
@@ -313,7 +286,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--learner", choices=["paper", "trust-region"], help="learning law")
     run.add_argument("--plant", choices=["arm", "ideal"], help="true arm or ideal impedance")
     add_scenario_options(run)
-    run.add_argument("--out", help="results folder (default: results/SCENARIO)")
+    run.add_argument(
+        "--out",
+        help="results folder (default: results/SCENARIO, or results/SCENARIO-2, -3, ... "
+        "when that exists: a run never writes into another run's folder)",
+    )
     run.add_argument("--resume", metavar="DIR", help="continue the run in DIR")
     run.add_argument(
         "--workers",

@@ -1,8 +1,9 @@
 """``ilc-pin reproduce``: the paper's five simulation cases, both learners, one report.
 
 For every case and learner it runs the scenario on the chosen plant and
-records the best trial's V, its RMS distance from the task, its peak force
-and the trials used; then it checks the paper's qualitative claims one by one
+records the best trial's V, its RMS distance from the task, its forces
+(the start burst and the peak after it), how far the arm was from its
+target impedance, and the trials used; then it checks the paper's qualitative claims one by one
 and writes ``report.md``, saying plainly where a claim fails.
 """
 
@@ -45,7 +46,9 @@ class CaseResult:
     best_adapted_V: float
     best_V: float
     rms_distance: float
+    start_force: float
     peak_force: float
+    impedance_rms: float
     trials_used: int
     best_trial: int
 
@@ -142,13 +145,14 @@ def _summarise(case: str, learner: str, outcomes: list[TrialOutcome]) -> CaseRes
     values = [o.value for o in outcomes]
     best = best_index(values)
     if best is None:
-        return CaseResult(case, learner, nan, nan, nan, nan, nan, nan, len(outcomes), -1)
+        return CaseResult(case, learner, nan, nan, nan, nan, nan, nan, nan, nan, len(outcomes), -1)
     feasible = [i for i, o in enumerate(outcomes) if o.feasible]
     # the best trial on the adapted arm: after the first feasible one (see CaseResult.decreased)
     adapted = best_index([v if i > feasible[0] else np.inf for i, v in enumerate(values)])
     chosen = best if adapted is None else adapted
     rollout = outcomes[chosen].rollout
     assert rollout is not None
+    metrics = rollout.meta["metrics"]
     return CaseResult(
         case,
         learner,
@@ -157,7 +161,9 @@ def _summarise(case: str, learner: str, outcomes: list[TrialOutcome]) -> CaseRes
         best_adapted_V=values[adapted] if adapted is not None else nan,
         best_V=values[best],
         rms_distance=rollout.rms_distance(),
-        peak_force=rollout.peak_force(),
+        start_force=metrics["start_force"],
+        peak_force=metrics["peak_force"],
+        impedance_rms=metrics["impedance_rms"],
         trials_used=len(outcomes),
         best_trial=chosen,
     )
@@ -198,18 +204,23 @@ def _markdown(results: list[CaseResult], trials: int | None, plant: str | None) 
         f"{trials or 'as in each scenario'}. Each row is the best trial of one run. "
         "'first V' is the first feasible trial, run with the controller's initial estimate; "
         "'first adapted V' the next one, the first on the adapted arm; the decrease claim "
-        "compares the best adapted V against it. Distance, force and trial number are those "
-        "of the best adapted trial.",
+        "compares the best adapted V against it. Distance, forces, impedance error and trial "
+        "number are those of the best adapted trial: 'start burst' is the largest force "
+        "while the force only falls from its value at t = 0, which no reference can change; "
+        "'peak force' the largest after it; 'impedance error' the RMS of "
+        "M_D ẍ + C_D ẋ + G_D (x − x_r) − f_ext, zero for an arm that obeys its target.",
         "",
         "| case | learner | first V | first adapted V | best adapted V | best V "
-        "| RMS distance from task [m] | peak force [N] | best adapted trial | trials used |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| RMS distance from task [m] | start burst [N] | peak force [N] "
+        "| impedance error [N] | best adapted trial | trials used |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     rows = [
         f"| {r.case} | {r.learner} | {r.first_V:.4f} | {r.adapted_V:.4f} "
         f"| {r.best_adapted_V:.4f} | {r.best_V:.4f} "
         f"| {r.rms_distance:.4f} "
-        f"| {r.peak_force:.3f} | {r.best_trial + 1} | {r.trials_used} |"
+        f"| {r.start_force:.3f} | {r.peak_force:.3f} | {r.impedance_rms:.3f} "
+        f"| {r.best_trial + 1} | {r.trials_used} |"
         for r in results
     ]
     claims = ["", "## The paper's claims, checked", "", *_claims(results), ""]

@@ -52,7 +52,18 @@ from .workers import WORKER_DIED as WORKER_DIED  # the error of a run whose work
 from .workers import check_scheduler, check_workers, run_dask, run_local
 
 Key = TypeVar("Key")
-METRICS = ("success", "V", "tracking", "force", "rms_distance", "peak_force", "trials_used")
+METRICS = (
+    "success",
+    "V",
+    "tracking",
+    "force",
+    "rms_distance",
+    "start_force",
+    "peak_force",
+    "impedance_rms",
+    "estimate_error",
+    "trials_used",
+)
 """Result columns of ``sweep.csv`` after the swept values (then ``error`` and ``folder``)."""
 
 
@@ -196,10 +207,14 @@ def run_point(data: dict[str, Any], folder: str, plots: bool, viewer: bool) -> d
 
 
 def read_run(folder: Path) -> dict[str, Any]:
-    """Metrics of a finished run folder: its best trial's V, parts, distance and force.
+    """Metrics of a finished run folder: its best trial's V, parts, distance, force and fit.
 
-    ``rms_distance`` is the RMS of ``|x − x_t|`` over the best trial,
-    ``peak_force`` the largest ``|f_ext|`` in it.
+    ``rms_distance`` is the RMS of ``|x − x_t|`` over the best trial;
+    ``start_force`` the largest ``|f_ext|`` of its start burst and
+    ``peak_force`` the largest after it; ``impedance_rms`` how far the arm
+    was from its target impedance [N]; ``estimate_error`` the relative error
+    of the final parameter estimate (empty on the ideal plant). See
+    :func:`~ilc_pin.sim.metrics.trial_metrics`.
     """
     summary = read_summary(folder)
     verify_folder(folder, summary)  # its best trial is read from a file the summary vouches for
@@ -210,7 +225,7 @@ def read_run(folder: Path) -> dict[str, Any]:
             "trials_used": summary["trials_used"],
             "error": "no trial succeeded",
         }
-    trial = summary["trials"][best["trial"]]
+    trial = summary["trials"][best["trial"] - 1]
     rollout = Rollout.load(trial_path(folder, best["trial"]))
     return {
         "success": True,
@@ -218,7 +233,7 @@ def read_run(folder: Path) -> dict[str, Any]:
         "tracking": trial["tracking"],
         "force": trial["force"],
         "rms_distance": rollout.rms_distance(),
-        "peak_force": rollout.peak_force(),
+        **{k: trial[k] for k in ("start_force", "peak_force", "impedance_rms", "estimate_error")},
         "trials_used": summary["trials_used"],
         "error": "",
     }

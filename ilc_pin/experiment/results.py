@@ -2,8 +2,9 @@
 
 Results folder::
 
-    summary.json        config, versions, every trial's V and parts, θ, status, best
-    trials/NNN.npz      each trial's Rollout
+    summary.json        config, versions, every trial's V and parts, θ, status,
+                        metrics (ilc_pin.sim.metrics), best
+    trials/NNN.npz      each trial's Rollout, numbered from 001 like the summary's trials
 
 (the app layer adds figures and ``viewer.html``). The summary is rewritten
 atomically after every trial, so a killed run keeps every finished trial.
@@ -43,7 +44,7 @@ from ..sim.rollout import Rollout
 from ..version import __version__
 from .scenario import Scenario
 
-RESULTS_FORMAT = 3
+RESULTS_FORMAT = 4
 """Version of the results folder layout, bumped whenever an older reader would misread it."""
 
 
@@ -58,9 +59,9 @@ def versions() -> dict[str, str]:
     }
 
 
-def trial_path(folder: Path, index: int) -> Path:
-    """Where trial ``index`` (from 0) of a results folder is saved."""
-    return folder / "trials" / f"{index:03d}.npz"
+def trial_path(folder: Path, number: int) -> Path:
+    """Where trial ``number`` (counted from 1, as everywhere a user sees) is saved."""
+    return folder / "trials" / f"{number:03d}.npz"
 
 
 def summary_hash(summary: dict) -> str:
@@ -175,7 +176,7 @@ def verify_folder(folder: str | Path, summary: dict) -> None:
             "the scenario into a new folder"
         )
     for i, row in enumerate(rows):
-        path = trial_path(folder, i)
+        path = trial_path(folder, i + 1)
         if row["file_sha256"] is None:
             raise ResultsError(
                 f"{folder}/summary.json records no hash for trial {i + 1}, so {path.name} cannot "
@@ -196,7 +197,7 @@ def verify_folder(folder: str | Path, summary: dict) -> None:
 def load_trials(folder: str | Path, summary: dict) -> list[Rollout]:
     """The trials a verified summary lists, in order (files it does not list are not read)."""
     folder = Path(folder)
-    return [Rollout.load(trial_path(folder, i)) for i in range(len(summary["trials"]))]
+    return [Rollout.load(trial_path(folder, i + 1)) for i in range(len(summary["trials"]))]
 
 
 def load_results(folder: str | Path) -> tuple[Scenario, dict, list[Rollout]]:
@@ -270,6 +271,10 @@ _ROW = {
     "tracking": _NUMBER,
     "force": _NUMBER,
     "best_V_so_far": _NUMBER,
+    "start_force": _NUMBER,
+    "peak_force": _NUMBER,
+    "impedance_rms": _NUMBER,
+    "estimate_error": _NUMBER,
     "file_sha256": (str, type(None)),
 }
 
@@ -296,11 +301,11 @@ def _shape_problem(summary: dict) -> str:
         problem = wrong(row, f"trial {i + 1}: ", _ROW)
         if problem:
             return problem
-        if row["trial"] != i or not all(isinstance(v, _NUMBER) for v in row["theta"]):
+        if row["trial"] != i + 1 or not all(isinstance(v, _NUMBER) for v in row["theta"]):
             return f"trial {i + 1}: its index or θ"
     best = summary["best"]
     if best is not None and not (
-        isinstance(best.get("trial"), int) and 0 <= best["trial"] < len(summary["trials"])
+        isinstance(best.get("trial"), int) and 1 <= best["trial"] <= len(summary["trials"])
     ):
         return "'best' names no trial of the run"
     return ""
@@ -309,6 +314,16 @@ def _shape_problem(summary: dict) -> str:
 def _finite(value: float | None) -> float | None:
     """``value`` as a float, or None when it is missing or not finite (strict JSON)."""
     return float(value) if value is not None and np.isfinite(value) else None
+
+
+METRICS = ("start_force", "peak_force", "impedance_rms", "estimate_error")
+"""The trial metrics (:func:`~ilc_pin.sim.metrics.trial_metrics`) a summary row carries."""
+
+
+def _metrics(outcome: TrialOutcome) -> dict[str, float | None]:
+    """The row's metrics: None for a trial without a record or run before they were kept."""
+    found = outcome.rollout.meta.get("metrics", {}) if outcome.rollout is not None else {}
+    return {k: _finite(found.get(k)) for k in METRICS}
 
 
 def write_summary(
@@ -337,7 +352,7 @@ def write_summary(
         so_far = best_index(values[: i + 1])
         trials.append(
             {
-                "trial": i,
+                "trial": i + 1,
                 "theta": [_finite(v) for v in o.theta],
                 "status": o.rollout.status if o.rollout is not None else "failed",
                 "reason": o.rollout.reason if o.rollout is not None else "",
@@ -347,6 +362,7 @@ def write_summary(
                 "tracking": _finite(o.cost.tracking) if o.cost else None,
                 "force": _finite(o.cost.force) if o.cost else None,
                 "best_V_so_far": _finite(values[so_far]) if so_far is not None else None,
+                **_metrics(o),
                 "file_sha256": files[i],
             }
         )
@@ -361,7 +377,11 @@ def write_summary(
         "trials": trials,
         "best": None
         if best is None
-        else {"trial": best, "theta": trials[best]["theta"], "V": _finite(outcomes[best].value)},
+        else {
+            "trial": best + 1,
+            "theta": trials[best]["theta"],
+            "V": _finite(outcomes[best].value),
+        },
     }
     summary = strict(summary)  # as it reads back, so that its hash does
     summary["summary_sha256"] = summary_hash(summary)

@@ -43,7 +43,7 @@ SLOW_TRIAL = 0.3
 
 @dataclass
 class RunResult:
-    """What :func:`run` returns.
+    """What :func:`~.experiment.run.run` returns.
 
     Attributes:
         folder: The results folder.
@@ -165,7 +165,7 @@ def _run(
         clock = time.perf_counter()
         for outcome in runner.batch(fresh, start, pool):
             assert outcome.rollout is not None
-            files[len(outcomes) :] = [_save_trial(outcome.rollout, folder, len(outcomes))]
+            files[len(outcomes) :] = [_save_trial(outcome.rollout, folder, len(outcomes) + 1)]
             outcomes.append(outcome)
             results.append(outcome)
             write_summary(summary_path, scenario, outcomes, files=files)
@@ -186,19 +186,19 @@ def _run(
     return RunResult(folder, history, summary, setup)
 
 
-def _save_trial(rollout: Rollout, folder: Path, index: int) -> str:
-    """Save trial ``index``; returns its file's SHA-256 for the summary.
+def _save_trial(rollout: Rollout, folder: Path, number: int) -> str:
+    """Save trial ``number`` (from 1); returns its file's SHA-256 for the summary.
 
     Raises:
         StorageError: It could not be written; the trials before it are kept.
     """
-    path = trial_path(folder, index)
+    path = trial_path(folder, number)
     try:
         rollout.save(path)
         return file_hash(path)
     except OSError as e:
         raise StorageError(
-            f"could not write {path}: {e.strerror}; the {index} trials before it are kept in "
+            f"could not write {path}: {e.strerror}; the {number - 1} trials before it are kept in "
             f"{folder}. Free space or fix permissions, then continue with ilc-pin run "
             f"--resume {folder}"
         ) from e

@@ -30,6 +30,7 @@ from ..learning.trust_region import TrustRegionLearner
 from ..model.posture import reach
 from ..sim.engines import simulate
 from ..sim.ideal import DIVERGED, simulate_ideal
+from ..sim.metrics import trial_metrics
 from ..sim.rollout import Rollout
 from .scenario import Scenario
 from .setup import IDEAL_PERIOD, Setup, build
@@ -166,6 +167,11 @@ class TrialRunner:
         self.controller: AdaptiveImpedanceController | None = (
             setup.controller() if plant == "arm" else None
         )
+        self.psi_true = (  # known in a simulation: the metrics compare the estimate with it
+            None
+            if self.controller is None
+            else self.controller.reg.base.project(setup.true_arm.inertial_parameters())
+        )
 
     def __call__(self, theta: np.ndarray) -> TrialOutcome:
         """One trial at θ."""
@@ -186,7 +192,10 @@ class TrialRunner:
                 friction=s.friction,
                 substeps=s.substeps,
             )
-        rollout.meta.update(theta=[float(v) for v in theta])
+        rollout.meta.update(
+            theta=[float(v) for v in theta],
+            metrics=trial_metrics(rollout, s.impedance, self.psi_true),
+        )
         return self.outcome(theta, rollout)
 
     def outcome(self, theta: np.ndarray, rollout: Rollout) -> TrialOutcome:

@@ -82,7 +82,7 @@ def integrate_ideal(
 
     Returns:
         ``(t, x, xdot, x_r, f_ext)`` with ``t`` of shape (K,) and the others
-        (K, *x0.shape).
+        ``(K, *x0.shape)``.
 
     Raises:
         InputError: A reference that is not finite, or of another shape.
@@ -198,6 +198,7 @@ def simulate_ideal(
         dq=empty,
         tau=empty,
         eps=np.zeros((K, m)),
+        s=empty,
         psi=empty,
         saturated=np.zeros(K, dtype=bool),
         sensor_fault=np.zeros(K, dtype=bool),

@@ -22,7 +22,7 @@ from ..cost import Cost, CostParts
 from ..errors import IlcPinError
 
 Trajectory = Callable[[float], np.ndarray]
-"""A task-space trajectory: time [s] → position, shape (m,)."""
+"""A task-space trajectory, time [s] → position, shape (m,)."""
 
 
 @dataclass
@@ -42,10 +42,12 @@ class Rollout:
         q, dq: Joint positions and velocities, (K, n).
         tau: Joint torques applied (after saturation) [N·m], (K, n).
         eps: Impedance error ε, (K, m).
+        s: Sliding variable ``s = q̇ − q̇_r`` of the controller, (K, n).
         psi: Base-parameter estimate Ψ̂_b, (K, r).
         saturated: Whether the torque hit an effort limit, (K,).
         sensor_fault: Whether the force sensor gave a non-finite sample, (K,).
-        lyapunov: ``[½ sᵀ M s, ½ Ψ̃ᵀ Γ Ψ̃]`` with the true M and Ψ, (K, 2).
+        lyapunov: ``[½ sᵀ M s, ½ Ψ̃ᵀ Γ Ψ̃]`` with the true M and Ψ, (K, 2),
+            NaN unless the trial recorded it (see :mod:`ilc_pin.sim.lyapunov`).
         Q_e, r_e: The controller's frozen excitation data at the end, (r, r)
             and (r,), or empty before excitation.
         plant: ``"arm"`` or ``"ideal"``.
@@ -73,6 +75,7 @@ class Rollout:
     saturated: np.ndarray
     lyapunov: np.ndarray
     sensor_fault: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    s: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     Q_e: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     r_e: np.ndarray = field(default_factory=lambda: np.zeros(0))
     plant: str = "arm"
@@ -82,12 +85,12 @@ class Rollout:
     meta: dict = field(default_factory=dict)
 
     _SCALARS = ("plant", "status", "reason", "T_e", "meta")
-    ARRAYS = ("x", "xdot", "x_r", "f_ext", "f_measured", "q", "dq", "tau", "eps", "psi")
+    ARRAYS = ("x", "xdot", "x_r", "f_ext", "f_measured", "q", "dq", "tau", "eps", "s", "psi")
     """The per-sample arrays an engine records (beside ``t``, ``x_t`` and the flags)."""
 
     @property
     def failed(self) -> bool:
-        """True if the trial does not count: it stopped early or is degraded."""
+        """True if the trial does not count (it stopped early or is degraded)."""
         return self.status != "ok"
 
     def cost(self, cost: Cost) -> CostParts:
@@ -97,10 +100,6 @@ class Rollout:
     def rms_distance(self) -> float:
         """RMS over the trial of the distance ``|x − x_t|`` from the task [m]."""
         return float(np.sqrt(np.mean(np.sum((self.x - self.x_t) ** 2, axis=1))))
-
-    def peak_force(self) -> float:
-        """The largest interaction-force magnitude ``|f_ext|`` of the trial [N]."""
-        return float(np.linalg.norm(self.f_ext, axis=1).max(initial=0.0))
 
     def final_state(self) -> ControllerState:
         """The controller's learning state this trial left (its last estimate and excitation)."""

@@ -27,6 +27,7 @@ from ..environments.sensor import ForceSensor
 from ..errors import InputError
 from ..model.arm import Arm
 from ..trajectory import checked_samples, vectorised
+from .lyapunov import lyapunov_terms
 from .rollout import Rollout, Trajectory
 
 MAX_SAMPLES = 10_000_000
@@ -276,7 +277,7 @@ def assemble_rollout(
     excitation: Excitation | None,
     engine: str,
 ) -> Rollout:
-    """The :class:`Rollout` of an arm trial from its per-tick arrays.
+    """The :class:`~.Rollout` of an arm trial from its per-tick arrays.
 
     Args:
         trial: The trial.
@@ -291,21 +292,14 @@ def assemble_rollout(
     arm, controller = trial.arm, trial.controller
     t = np.asarray(record["t"], dtype=float)
     K, m = len(t), arm.task_dim
-    lyapunov = np.full((K, 2), np.nan)
-    if trial.record_lyapunov:
-        psi_true = controller.reg.base.project(arm.inertial_parameters())
-        e = record["psi"] - psi_true
-        lyapunov[:, 1] = 0.5 * np.einsum("ki,ki->k", e, e / controller.adaptation)
-        for k, (qk, sk) in enumerate(zip(record["q"], record["s"], strict=True)):
-            lyapunov[k, 0] = 0.5 * sk @ arm.mass_matrix(qk) @ sk
     x_t = np.zeros((K, m)) if trial.task is None else vectorised(trial.task)(t)
     arrays = {k: np.array(record[k], dtype=float) for k in Rollout.ARRAYS if k in record}
-    return Rollout(
+    rollout = Rollout(
         t=t,
         x_t=np.asarray(x_t, dtype=float).reshape(K, m),
         saturated=np.asarray(record["saturated"], dtype=bool),
         sensor_fault=np.asarray(record["sensor_fault"], dtype=bool),
-        lyapunov=lyapunov,
+        lyapunov=np.full((K, 2), np.nan),
         plant="arm",
         status=status,
         reason=reason,
@@ -323,3 +317,7 @@ def assemble_rollout(
         },
         **arrays,
     )
+    if trial.record_lyapunov:
+        psi_true = controller.reg.base.project(arm.inertial_parameters())
+        rollout.lyapunov = lyapunov_terms(rollout, arm, psi_true, controller.adaptation)
+    return rollout

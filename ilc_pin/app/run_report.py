@@ -1,0 +1,80 @@
+"""What ``ilc-pin run`` prints when a run ends: every trial, and how the best one went.
+
+One row per trial (numbered from 1, like ``summary.json`` and
+``trials/NNN.npz``) with V and its parts, the peak force after the start
+burst, how far the arm was from its target impedance and how often the
+torque saturated; then the trials that did not count and why, the θ the
+learner refused before running them, and a sentence on the best trial.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..experiment.run import RunResult
+
+
+def _number(value: float | None, digits: int) -> str:
+    return "" if value is None else f"{value:.{digits}g}"
+
+
+def trial_table(summary: dict) -> list[str]:
+    """The lines of the trial table of a run's summary."""
+    lines = [
+        f"{'trial':>5}  {'status':<8} {'V':>10} {'tracking':>10} {'force':>10} "
+        f"{'peak [N]':>9} {'imp. [N]':>9} {'saturated':>9}  θ"
+    ]
+    for row in summary["trials"]:
+        theta = ", ".join(f"{v:.4f}" for v in row["theta"])
+        lines.append(
+            f"{row['trial']:>5}  {row['status']:<8} {_number(row['V'], 5):>10} "
+            f"{_number(row['tracking'], 4):>10} {_number(row['force'], 4):>10} "
+            f"{_number(row['peak_force'], 3):>9} {_number(row['impedance_rms'], 3):>9} "
+            f"{row['saturated_samples']:>9}  [{theta}]"
+        )
+    return lines
+
+
+def best_trial_lines(summary: dict, period: float) -> list[str]:
+    """What the best trial was, and how far its arm was from the target impedance.
+
+    Args:
+        summary: The run's summary.
+        period: The control period [s], to say how long the torque saturated.
+    """
+    best = summary["best"]
+    if best is None:
+        return ["no trial succeeded"]
+    row = summary["trials"][best["trial"] - 1]
+    lines = [f"best: trial {best['trial']}, V = {best['V']:.5g}, θ = {best['theta']}"]
+    if row["impedance_rms"] is None:
+        return lines
+    parts = [
+        f"  its arm missed the target impedance by {row['impedance_rms']:.3g} N RMS; "
+        f"peak force {row['peak_force']:.3g} N after a start burst of {row['start_force']:.3g} N"
+    ]
+    if row["saturated_samples"]:
+        parts.append(
+            f"the torque limit held it back for {row['saturated_samples']} samples "
+            f"({row['saturated_samples'] * period:.3g} s)"
+        )
+    if row["estimate_error"] is not None:
+        parts.append(f"its parameter estimate ended {100 * row['estimate_error']:.2g} % off")
+    lines.append("; ".join(parts))
+    return lines
+
+
+def print_run(result: RunResult, written: list[Path]) -> int:
+    """Print the end of a run; returns the command's exit status (1 if no trial succeeded)."""
+    summary = result.summary
+    print("\n".join(trial_table(summary)))
+    for row in summary["trials"]:
+        if row["status"] != "ok":
+            print(f"trial {row['trial']} {row['status']}: {row['reason']}")
+    for outcome in result.history.screened:
+        theta = ", ".join(f"{v:.4f}" for v in outcome.theta)
+        print(f"not run, θ = [{theta}]: {outcome.screened}")
+    print("\n".join(best_trial_lines(summary, 1.0 / result.setup.gains.rate)))
+    names = ["summary.json", "trials/", *(p.name for p in written)]
+    print(f"results in {result.folder}/ ({', '.join(names)})")
+    return 0 if summary["best"] is not None else 1
