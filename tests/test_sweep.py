@@ -4,14 +4,17 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
+import tomllib
 
 from ilc_pin.app.cli import main
 from ilc_pin.app.sweep import Sweep, sweep_names
@@ -70,6 +73,7 @@ def test_ranges_and_seed() -> None:
         {
             "name": "r",
             "base": "paper-s1-ks100",
+            "set": {"arm.estimate_spread": 0.1},
             "axes": {
                 "cost": {"R": {"start": 0.1, "stop": 100.0, "num": 4, "scale": "log"}},
                 "impedance.G_D": {"start": 0.5, "stop": 1.0, "num": 3},
@@ -91,6 +95,39 @@ def test_ranges_and_seed() -> None:
         }
     )
     assert noisy.scenario(noisy.points()[0]).data["sensor"] == {"noise_std": 0.1, "seed": 7}
+
+
+@pytest.mark.parametrize(
+    ("fixed", "key", "warns"),
+    [
+        ({}, "seed", True),  # the paper's scenarios have nothing random
+        ({"arm.estimate_spread": 0.1}, "seed", False),
+        ({"sensor.noise_std": 0.1}, "seed", False),
+        ({"sensor.noise_std": 0.1}, "arm.estimate_seed", True),  # the noise is the sensor's
+        ({"arm.estimate_spread": 0.1}, "sensor.seed", True),
+        ({"sensor.noise_std": 0.1}, "sensor.seed", False),
+    ],
+)
+def test_a_seed_of_nothing_random_warns(fixed: dict, key: str, warns: bool) -> None:
+    data = {"base": "paper-s1-ks100", "set": fixed, "axes": {key: [0, 1, 2]}}
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        Sweep.from_dict(data)
+    idle = [w for w in caught if "repeat the same runs" in str(w.message)]
+    assert len(idle) == int(warns), [str(w.message) for w in caught]
+    if warns:
+        assert repr(key) in str(idle[0].message)
+
+
+def test_shipped_sweeps_and_the_readme_sweep_vary_only_what_matters() -> None:
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    example = re.search(r"```toml\n(base = .*?)```", readme, flags=re.S)
+    assert example is not None and "seed" in example.group(1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        Sweep.from_dict(tomllib.loads(example.group(1)))
+        for name in sweep_names():
+            Sweep.load(name)
 
 
 @pytest.mark.parametrize(

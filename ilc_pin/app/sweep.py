@@ -7,6 +7,7 @@ A sweep file (TOML) names a base scenario and the values to vary::
 
     [set]                            # the same override for every run
     "learning.trials" = 10
+    "arm.estimate_spread" = 0.1      # something random, so that the seeds differ
 
     [axes]                           # the cartesian product of these
     "environment.stiffness" = [10, 30, 100, 300, 500]
@@ -19,7 +20,9 @@ A sweep file (TOML) names a base scenario and the values to vary::
 
 Keys are ``section.key`` of the scenario (see :mod:`ilc_pin.experiment.scenario`);
 the bare key ``seed`` sets every seed of the scenario (``arm.estimate_seed``
-and, when the scenario has a sensor, ``sensor.seed``). With both ``[axes]``
+and, when the scenario has a sensor, ``sensor.seed``); a sweep that varies a
+seed of scenarios with nothing random warns that its runs repeat one
+another. With both ``[axes]``
 and ``[zip]`` the runs are the product of the axes with the zipped points.
 Running a sweep is :mod:`ilc_pin.app.sweep_runs`.
 
@@ -42,6 +45,7 @@ import hashlib
 import itertools
 import math
 import re
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -89,7 +93,7 @@ class SweepPoint:
 
     @property
     def label(self) -> str:
-        """Folder name: the index and the values, e.g. ``003-stiffness=100-seed=0``."""
+        """The folder name, the index and the values, e.g. ``003-stiffness=100-seed=0``."""
         leaves = [key.split(".")[-1] for key in self.values]
         names = [
             leaf if leaves.count(leaf) == 1 else key
@@ -245,11 +249,10 @@ class Sweep:
     def _check_points(self) -> None:
         """Every point as a scenario (small sweeps), or every swept value (see the module)."""
         if self.count <= FULL_CHECK:
-            for point in self.iter_points():
-                self.scenario(point)
+            _warn_idle_seeds(self.keys, [self.scenario(p) for p in self.iter_points()])
             return
         first = self.point(0)
-        self.scenario(first)
+        checked = [self.scenario(first)]
         columns = zip(*self.zipped.values(), strict=True)
         for row in (dict(zip(self.zipped, r, strict=True)) for r in columns):
             _check_sections(self.base.data, row)
@@ -257,7 +260,35 @@ class Sweep:
             for value in values:
                 _check_sections(self.base.data, {key: value})
             for value in (values[0], values[-1]):
-                self.scenario(SweepPoint(0, {**first.values, key: value}))
+                checked.append(self.scenario(SweepPoint(0, {**first.values, key: value})))
+        _warn_idle_seeds(self.keys, checked)
+
+
+SEEDS = {"seed": {"arm", "sensor"}, "arm.estimate_seed": {"arm"}, "sensor.seed": {"sensor"}}
+"""The swept keys that set a seed, and the parts of a scenario each one seeds."""
+
+
+def _random_parts(scenario: Scenario) -> set[str]:
+    """Which seeded parts of a scenario draw random numbers: ``arm`` and ``sensor``."""
+    parts = set()
+    if scenario.arm.estimate_spread > 0:
+        parts.add("arm")
+    if scenario.sensor is not None and scenario.sensor.values.get("noise_std", 0.0) > 0:
+        parts.add("sensor")
+    return parts
+
+
+def _warn_idle_seeds(keys: list[str], scenarios: list[Scenario]) -> None:
+    """Warn when a swept seed seeds nothing random: its runs would all be the same run."""
+    random = set().union(*(_random_parts(s) for s in scenarios))
+    for key in keys:
+        if key in SEEDS and not SEEDS[key] & random:
+            warnings.warn(
+                f"the sweep varies {key!r}, but nothing it seeds is random (arm.estimate_spread "
+                "is 0 and the sensor has no noise), so its values repeat the same runs; set "
+                "arm.estimate_spread or sensor.noise_std, or drop the key",
+                stacklevel=4,
+            )
 
 
 def _table(data: dict, key: str) -> dict:
