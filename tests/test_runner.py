@@ -119,7 +119,7 @@ def test_reproduce_writes_a_report_that_checks_the_claims(tmp_path: Path) -> Non
         assert all(
             ("holds" in line or "FAILS" in line) for line in text.splitlines() if claim in line
         )
-    # the initial force burst K_s (r₀ − |c|) is θ-independent: it is each run's peak force
+    # the initial force burst K_s (r₀ − |c|) is θ-independent: the report names it apart
     centre = np.array([-0.1, 0.25])
     burst = 100.0 * (0.3 - np.linalg.norm(centre))
     assert f"| {burst:.3f} |" in text

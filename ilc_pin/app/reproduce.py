@@ -49,6 +49,7 @@ class CaseResult:
     start_force: float
     peak_force: float
     impedance_rms: float
+    saturated_samples: int
     trials_used: int
     best_trial: int
 
@@ -145,7 +146,9 @@ def _summarise(case: str, learner: str, outcomes: list[TrialOutcome]) -> CaseRes
     values = [o.value for o in outcomes]
     best = best_index(values)
     if best is None:
-        return CaseResult(case, learner, nan, nan, nan, nan, nan, nan, nan, nan, len(outcomes), -1)
+        return CaseResult(
+            case, learner, nan, nan, nan, nan, nan, nan, nan, nan, 0, len(outcomes), -1
+        )
     feasible = [i for i, o in enumerate(outcomes) if o.feasible]
     # the best trial on the adapted arm: after the first feasible one (see CaseResult.decreased)
     adapted = best_index([v if i > feasible[0] else np.inf for i, v in enumerate(values)])
@@ -164,6 +167,7 @@ def _summarise(case: str, learner: str, outcomes: list[TrialOutcome]) -> CaseRes
         start_force=metrics["start_force"],
         peak_force=metrics["peak_force"],
         impedance_rms=metrics["impedance_rms"],
+        saturated_samples=metrics["saturated_samples"],
         trials_used=len(outcomes),
         best_trial=chosen,
     )
@@ -208,19 +212,20 @@ def _markdown(results: list[CaseResult], trials: int | None, plant: str | None) 
         "number are those of the best adapted trial: 'start burst' is the largest force "
         "while the force only falls from its value at t = 0, which no reference can change; "
         "'peak force' the largest after it; 'impedance error' the RMS of "
-        "M_D ẍ + C_D ẋ + G_D (x − x_r) − f_ext, zero for an arm that obeys its target.",
+        "M_D ẍ + C_D ẋ + G_D (x − x_r) − f_ext, zero for an arm that obeys its target; "
+        "'saturated' the control ticks at a torque limit, the usual reason for that error.",
         "",
         "| case | learner | first V | first adapted V | best adapted V | best V "
         "| RMS distance from task [m] | start burst [N] | peak force [N] "
-        "| impedance error [N] | best adapted trial | trials used |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| impedance error [N] | saturated | best adapted trial | trials used |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     rows = [
         f"| {r.case} | {r.learner} | {r.first_V:.4f} | {r.adapted_V:.4f} "
         f"| {r.best_adapted_V:.4f} | {r.best_V:.4f} "
         f"| {r.rms_distance:.4f} "
         f"| {r.start_force:.3f} | {r.peak_force:.3f} | {r.impedance_rms:.3f} "
-        f"| {r.best_trial + 1} | {r.trials_used} |"
+        f"| {r.saturated_samples} | {r.best_trial + 1} | {r.trials_used} |"
         for r in results
     ]
     claims = ["", "## The paper's claims, checked", "", *_claims(results), ""]
