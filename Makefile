@@ -4,12 +4,12 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.ilc-pin-installed
 
-.PHONY: run test lint bench clean chromium
+.PHONY: run test lint docs bench clean chromium
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet -e '.[dev,docs]'
 	touch $(STAMP)
 
 run: $(STAMP)
@@ -25,7 +25,14 @@ chromium:
 	@command -v chromium >/dev/null || { $(SUDO) apt-get install -y --no-install-recommends chromium \
 	  || { $(SUDO) apt-get update && $(SUDO) apt-get install -y --no-install-recommends chromium; }; }
 
-test: lint chromium
+# The user guide and the API reference, in docs/_build/html (index.html). -E rereads every
+# page so that no warning hides in a cached one; with -n -W any warning, an unresolved
+# cross-reference included, fails the build.
+docs: $(STAMP)
+	$(BIN)/sphinx-build -E -n -W --keep-going -q -b html docs docs/_build/html
+	@echo "docs: docs/_build/html/index.html"
+
+test: lint docs chromium
 	$(BIN)/python -m pytest -q -n auto --dist worksteal
 
 bench: $(STAMP)
@@ -38,4 +45,4 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_arms.py
 
 clean:
-	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache docs/_build

@@ -17,7 +17,7 @@ import numpy as np
 from .errors import IlcPinError, InputError
 
 Point = Sequence[float]
-"""A position or direction: a list of finite numbers, e.g. ``[0.05, 0.0]`` [m]."""
+"""A position or direction, a list of finite numbers, e.g. ``[0.05, 0.0]`` [m]."""
 
 Vector = float | Sequence[float]
 """A scalar (the same on every axis) or one number per axis."""

@@ -4,7 +4,7 @@ Every reference here is affine in its parameters: ``x_r(t; θ) = a(t) + B(t) θ`
 Learners only need ``x_r(t; θ)``; the trial-efficient learner also uses the
 basis ``B(t)`` to predict, from the target impedance, how θ moves the arm.
 
-The checks at the end (:func:`checked_vector`, :func:`checked_number`,
+The checks at the end (:func:`~.arrays.checked_vector`, :func:`~.arrays.checked_number`,
 :func:`checked_samples`) turn a value of the wrong shape, not finite or out
 of range, passed anywhere in the library, into a one-line
 :class:`~ilc_pin.errors.InputError` that names the argument, what it should
@@ -25,7 +25,7 @@ from .arrays import checked_duration, checked_number, floats, show
 from .errors import InputError
 
 MAX_DEGREE = 1000
-"""Highest Bézier degree: above it the binomial coefficients overflow a float."""
+"""Highest Bézier degree; above it the binomial coefficients overflow a float."""
 
 
 class Reference(ABC):
@@ -133,7 +133,8 @@ class Bezier(Reference):
     ``ρ = (t − t₀)/(t_f − t₀)``, with ``P_0 = start`` and ``P_N = end`` fixed
     and θ the free control points ``P_1 … P_{N−1}`` stacked, ``(N − 1) · m``
     parameters. The paper's simulation (eq. 42) is N = 2, start 0, end
-    [0, 0.5], t_f = 4 s: ``x_r = (t/2 − t²/8) θ + t²/16 · [0, 0.5]``.
+    [0, 0.5], t_f = 4 s: ``x_r = (t/2 − t²/8) θ + t²/16 · [0, 0.5]``. Eq. (8)
+    counts every control point in θ; docs/method.md §9 says why the ends are fixed.
 
     Args:
         start: ``P_0`` [m], shape (m,).
@@ -179,7 +180,8 @@ class QuinticBlend(Reference):
     """The paper's experiment reference ``x_r = base + p(t) θ · direction`` (§VI.A).
 
     ``p(t) = 6 s⁵ − 15 s⁴ + 10 s³`` with ``s = t / t_f``: a smooth 0 → 1 blend.
-    The paper uses base [0.60, 0], direction [0.05, 0], t_f = 5 s, θ₀ = 1.
+    The paper uses base [0.60, 0], direction [0.05, 0], t_f = 5 s, θ₀ = 1: its
+    base is the task's end, not its start (docs/method.md §9).
     θ is a scalar (one parameter).
 
     Args:

@@ -1,7 +1,8 @@
-"""Every README snippet and every example runs."""
+"""Every README snippet and every example runs; the docs, LICENSE and CHANGELOG stay in step."""
 
 from __future__ import annotations
 
+import importlib
 import re
 import runpy
 import subprocess
@@ -69,3 +70,75 @@ def test_every_test_the_reliability_table_names_exists() -> None:
         if not any(re.search(rf"^def {test}\(", src, flags=re.M) for src in candidates):
             missing.append(f"{file}::{test}" if file else test)
     assert not missing, missing
+
+
+def _toml(path: Path) -> dict:
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib
+    return tomllib.loads(path.read_text())
+
+
+API = ROOT / "docs" / "api"
+
+
+def test_every_module_is_in_the_api_reference() -> None:
+    """Each module of ilc_pin has its ``automodule`` in docs/api (``make docs`` builds it)."""
+    text = "".join(p.read_text() for p in sorted(API.glob("*.rst")))
+    documented = set(re.findall(r"^\.\. automodule:: ([\w.]+)$", text, flags=re.M))
+    modules = set()
+    for path in (ROOT / "ilc_pin").rglob("*.py"):
+        parts = path.relative_to(ROOT).with_suffix("").parts
+        if parts[-1] == "__main__":  # running it is the command, documented with the CLI
+            continue
+        modules.add(".".join(parts[:-1] if parts[-1] == "__init__" else parts))
+    assert not modules - documented, f"add to docs/api/*.rst: {sorted(modules - documented)}"
+    assert not documented - modules, f"no such module: {sorted(documented - modules)}"
+
+
+def test_every_top_level_name_is_in_the_api_index() -> None:
+    """docs/api/index.rst lists each name of ``ilc_pin.__all__`` where it is defined."""
+    import ilc_pin
+
+    entries = re.findall(r"^   ~(ilc_pin[\w.]*)$", (API / "index.rst").read_text(), flags=re.M)
+    listed = {}
+    for entry in entries:
+        module, name = entry.rsplit(".", 1)
+        listed[name] = getattr(importlib.import_module(module), name)
+    missing = sorted(set(ilc_pin.__all__) - set(listed) - {"__version__"})
+    assert not missing, f"add to docs/api/index.rst: {missing}"
+    assert all(getattr(ilc_pin, name, None) is obj for name, obj in listed.items())
+
+
+def test_license_is_bsd_3_clause_as_pyproject_declares() -> None:
+    project = _toml(ROOT / "pyproject.toml")["project"]
+    assert project["license"] == "BSD-3-Clause"
+    assert project["license-files"] == ["LICENSE"]
+    text = (ROOT / "LICENSE").read_text()
+    assert text.startswith("BSD 3-Clause License\n")
+    assert "Copyright (c) 2026, the ilc-pin developers" in text
+    assert "3. Neither the name of the copyright holder nor the names of its" in text
+    assert "4. " not in text  # not the 4-clause license
+
+
+def test_changelog_has_the_current_version() -> None:
+    from ilc_pin.version import __version__
+
+    assert _toml(ROOT / "pyproject.toml")["project"]["version"] == __version__
+    text = (ROOT / "CHANGELOG.md").read_text()
+    assert re.search(r"^## \[Unreleased\]$", text, flags=re.M)
+    assert re.search(rf"^## \[{re.escape(__version__)}\] - \d{{4}}-\d\d-\d\d$", text, flags=re.M)
+
+
+def test_version_and_help() -> None:
+    from ilc_pin.version import __version__
+
+    result = subprocess.run(
+        [sys.executable, "-m", "ilc_pin", "--version"], capture_output=True, text=True
+    )
+    assert result.returncode == 0 and result.stdout.strip() == f"ilc-pin {__version__}"
+    result = subprocess.run(
+        [sys.executable, "-m", "ilc_pin", "--help"], capture_output=True, text=True
+    )
+    assert result.returncode == 0 and result.stdout.startswith("usage: ilc-pin")

@@ -5,7 +5,7 @@ read as TOML (``3``, ``1.5``, ``[0.1, 0.2]``, ``true``, ``"tool0"``), and a
 bare word that is not TOML is taken as a string (``--set arm.ee_frame=tool0``).
 ``--set name=NAME`` and ``--set description=TEXT`` set the scenario's own.
 The result is checked like a scenario file (a name must be a plain name, see
-:func:`~ilc_pin.experiment.scenario.check_name`), once, with every option applied.
+:func:`~ilc_pin.experiment.limits.check_name`), once, with every option applied.
 ``--urdf`` / ``--robot`` with no scenario named make the generic scenario of that arm
 (:mod:`ilc_pin.experiment.generic`); with one, they replace its arm.
 """

@@ -14,7 +14,7 @@ with the expectation over states drawn within the joint limits (joint
 velocities and reference velocities and accelerations standard normal), puts
 every direction at about ``ω² = γ``: the loop's speed no longer depends on
 link sizes. Γ stays constant and positive definite, so the Lyapunov argument
-of eq. (36–37) is untouched.
+of eq. (36–37) is untouched. docs/method.md §11 has the derivation.
 """
 
 from __future__ import annotations

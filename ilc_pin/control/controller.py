@@ -2,7 +2,7 @@
 
 The law is written in the joint-space Slotine–Li form that works for square
 and redundant arms alike (see :mod:`ilc_pin.control.law` for the torque and
-docs/method.md for why). On top of the torque of one tick, the controller
+docs/method.md §4 for why). On top of the torque of one tick, the controller
 
 * propagates the auxiliary filter ``ẋ_a = −Ω x_a + G' x_r + F' f_ext``
   (eq. 16, corrected) exactly over each period, its input held;
@@ -10,12 +10,14 @@ docs/method.md for why). On top of the torque of one tick, the controller
   ``Ψ̂̇ = −Γ⁻¹ (Yᵀ s + K₂ e_p)`` (eq. 34 in joint-space form), with the
   prediction error ``e_p = Q_e Ψ̂ − r_e`` of the composite learning of
   :mod:`ilc_pin.control.excitation` (eq. 29–35) integrated implicitly;
-* keeps Ψ̂ in a Γ-ellipsoid around its start (:meth:`~AdaptiveImpedanceController.project`).
+* keeps Ψ̂ in a Γ-ellipsoid around its start (:meth:`~AdaptiveImpedanceController.project`,
+  docs/method.md §8).
 
 With this law ``L = ½ sᵀ M s + ½ Ψ̃ᵀ Γ Ψ̃`` satisfies
 ``L̇ = −sᵀ (Jᵀ K₁ J + K_N) s − K₂ Ψ̃ᵀ Q_e Ψ̃ ≤ 0`` (eq. 36–37). The
 controller sees only ``q, q̇``, the measured force, the reference and its own
-estimate: never the true parameters.
+estimate: never the true parameters. Γ is the adaptation gain the paper
+also calls Ω (docs/method.md §3).
 """
 
 from __future__ import annotations
@@ -52,7 +54,9 @@ class AdaptiveImpedanceController:
         origin: Task origin ``x₀`` [m], shape (m,); default 0 (world frame).
         regressors: Regressors to use; default those of ``arm``.
 
-    Attributes (read them; the controller alone writes them):
+    Read its attributes; the controller alone writes them.
+
+    Attributes:
         psi: Base-parameter estimate Ψ̂_b, shape (r,).
         eps, s: Impedance error ε (m,) and joint sliding variable (n,).
         x, xdot, x_a: Task position, velocity and auxiliary filter state, (m,).

@@ -17,6 +17,9 @@ the prediction error is zero.
 
 Filters are integrated exactly over each control period with trapezoidal
 inputs, except the torque, which the plant holds (zero-order hold).
+
+The paper gives ``W`` no construction and ``e_p`` as ``Q_e Ψ̃``, which needs
+the unknown Ψ; docs/method.md §5–6 explain the forms used here.
 """
 
 from __future__ import annotations

@@ -2,7 +2,8 @@
 
 The paper gives K₁ = K₂ = 1 and leaves the filter cut-off α, the window
 τ_d, the excitation threshold λ̄ and the adaptation gain open; the defaults
-below are documented with each attribute.
+below are documented with each attribute, and docs/method.md §5, §11 and §12
+give the reasoning.
 """
 
 from __future__ import annotations

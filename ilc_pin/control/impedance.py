@@ -8,7 +8,7 @@ impedance error ``e = ẍ + C'ẋ + G'(x − x_r) − F' f_ext`` equals
 
 * the auxiliary filter ``ẋ_a = −Ω x_a + G' x_r + F' f_ext`` (the paper's
   eq. 16 writes Ξ here, a typo: with Ξ, ``e`` would not equal ``ε̇ + Ω ε``;
-  see docs/method.md), and
+  see docs/method.md §2), and
 * ``ε = ẋ + Ξ x − x_a`` (eq. 18), whose reference velocity is
   ``x_e = x_a − Ξ x`` with ``ẋ_e = ẋ_a − Ξ ẋ``.
 

@@ -15,7 +15,7 @@ the joint-space Slotine–Li form that serves square and redundant arms alike:
 * torque ``τ = Y(q, q̇, q̇_r, q̈_r) Ψ̂ − Jᵀ f_ext − Jᵀ K₁ J s − K_N s``; for a
   square ``J`` and ``K_N = 0`` this is ``Jᵀ u`` with the paper's eq. (27).
 
-See docs/method.md for why this form, and :mod:`ilc_pin.control.controller`
+See docs/method.md §4 for why this form, and :mod:`ilc_pin.control.controller`
 for the update law.
 """
 
@@ -53,7 +53,7 @@ class Damping:
 
     @property
     def key(self) -> str:
-        """For cache names: which terms are shaped."""
+        """Which terms are shaped, for cache names."""
         return f"t{int(self.task_shaped)}n{int(self.null_shaped)}"
 
 
@@ -165,9 +165,9 @@ def build_update(
     (eq. 29–30, ``regression=True`` only) and saturate.
 
     Inputs: ``t``, ``q, dq`` (n), ``f`` (m, measured), ``x_r`` (m), ``state``
-    (:func:`state_layout`), ``params`` (:func:`parameter_layout`).
+    (:func:`~.state_layout`), ``params`` (:func:`~.parameter_layout`).
     Outputs: ``next_state``, ``tau`` (n, saturated), ``record``
-    (:func:`record_layout`) and, with ``regression``, ``regression`` =
+    (:func:`~.record_layout`) and, with ``regression``, ``regression`` =
     ``[vec W, y]`` (n·r + n), the sample of the window integrals (eq. 33).
     """
     r = reg.n_base

@@ -47,7 +47,7 @@ class Layout:
 
 
 def state_layout(n: int, m: int, r: int, regression: bool) -> Layout:
-    """The controller state carried from tick to tick by :func:`build_update`.
+    """The controller state carried from tick to tick by :func:`~.law.build_update`.
 
     The lean state (``regression=False``) is a prefix of the full one: after
     excitation the regression filters are no longer needed (eq. 32 freezes
@@ -74,7 +74,7 @@ def state_layout(n: int, m: int, r: int, regression: bool) -> Layout:
 
 
 def parameter_layout(n: int, m: int, r: int) -> Layout:
-    """The constants of :func:`build_update` for one fixed-rate run."""
+    """The constants of :func:`~.law.build_update` for one fixed-rate run."""
     return Layout(
         [
             ("origin", m),
@@ -101,11 +101,11 @@ def parameter_layout(n: int, m: int, r: int) -> Layout:
 
 
 UPDATE_OUTPUTS = ("eps", "s", "x", "dx", "psi", "saturated", "sensor_fault", "projected")
-"""The per-tick record of :func:`build_update`, in the order of its ``record`` output."""
+"""The per-tick record of :func:`~.law.build_update`, in the order of its ``record`` output."""
 
 
 def record_layout(n: int, m: int, r: int) -> Layout:
-    """The ``record`` output of :func:`build_update`."""
+    """The ``record`` output of :func:`~.law.build_update`."""
     sizes = dict(eps=m, s=n, x=m, dx=m, psi=r, saturated=1, sensor_fault=1, projected=1)
     return Layout([(k, sizes[k]) for k in UPDATE_OUTPUTS])
 

@@ -8,7 +8,7 @@ eigenproblem ``D v = μ M v`` the discrete pole is ``1 − μ dt``. It is
 unstable (the torque flips sign and grows every tick) when ``μ dt > 2`` and
 rings when ``μ dt > 1``. The target impedance's own rate Ξ and the posture
 gain ``k₀`` enter the loop the same way, scaled by the inertia, so they need
-``Ξ dt``, ``k₀ dt`` well below 1 too.
+``Ξ dt``, ``k₀ dt`` well below 1 too (docs/method.md §11).
 
 :func:`sampled_margin` computes the worst of these with the arm's URDF
 inertia (the best knowledge of the real robot) and names the joint and the

@@ -73,7 +73,7 @@ class Environment(ABC):
 
     @property
     def symbolic_key(self) -> str:
-        """What a symbolic function of this field depends on: its class and ``dim``.
+        """What a symbolic function of this field depends on (its class and ``dim``).
 
         Two fields with the same key differ only in :meth:`parameter_vector`.
 

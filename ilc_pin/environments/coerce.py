@@ -11,7 +11,7 @@ from .free import NoEnvironment
 
 
 def as_environment(env: Environment | Callable | None, dim: int) -> Environment:
-    """An :class:`Environment` from one, a callable ``f(x, xdot, t)``, or None (free space)."""
+    """An :class:`~.Environment` from one, a callable ``f(x, xdot, t)``, or None (free space)."""
     if env is None:
         return NoEnvironment(dim)
     if isinstance(env, Environment):

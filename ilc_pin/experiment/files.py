@@ -88,10 +88,10 @@ def _file_kind(path: Path) -> str:
 
 
 def read_toml(path: Path, kind: str = "TOML") -> dict[str, Any]:
-    """The table of a TOML file; any problem reading it is one :class:`ConfigError` line.
+    """The table of a TOML file; any problem reading it is one :class:`~.ConfigError` line.
 
-    The file must be a regular file of UTF-8 TOML, at most :data:`MAX_FILE_BYTES`
-    long and nested at most :data:`MAX_DEPTH` levels.
+    The file must be a regular file of UTF-8 TOML, at most :data:`~.limits.MAX_FILE_BYTES`
+    long and nested at most :data:`~.limits.MAX_DEPTH` levels.
     """
     path = Path(path)
     found = _file_kind(path)

@@ -75,7 +75,7 @@ MAX_FILE_BYTES = 16 * 2**20
 MAX_DEPTH = 16
 """Deepest nesting of tables and lists in a scenario or sweep file."""
 IDEAL_PERIOD = 1e-3
-"""Sampling period of ideal-plant trials [s] (as :data:`ilc_pin.experiment.trials.IDEAL_PERIOD`)."""
+"""Sampling period of ideal-plant trials [s] (as :data:`ilc_pin.experiment.setup.IDEAL_PERIOD`)."""
 
 
 SECTION_LIMITS: dict[str, dict[str, Limit]] = {
@@ -91,7 +91,7 @@ SECTION_LIMITS: dict[str, dict[str, Limit]] = {
     "sensor": {"seed": Limit(0, MAX_SEED), "noise_std": Limit(0)},
 }  # fmt: skip
 """Limits of the keys of sections whose records live elsewhere (``[controller]``:
-:class:`~ilc_pin.control.gains.ControllerGains`; ``[sensor]``: :class:`ForceSensor`):
+:class:`~ilc_pin.control.gains.ControllerGains`; ``[sensor]``: :class:`~.ForceSensor`):
 ``rate`` at most :data:`MAX_RATE` Hz, the sensor's ``seed`` from 0 to :data:`MAX_SEED`.
 The keys of this module's records carry theirs in their fields."""
 

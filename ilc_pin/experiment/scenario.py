@@ -130,7 +130,7 @@ class PlantSection:
         friction: Unmodelled viscous joint friction [N·m·s/rad], one or per
             joint, >= 0.
         substeps: RK4 steps of the plant per control period, from 1 to 64
-            (:data:`MAX_SUBSTEPS`: each is unrolled into the generated code
+            (:data:`~.limits.MAX_SUBSTEPS`: each is unrolled into the generated code
             of the compiled step).
     """
 
@@ -159,7 +159,7 @@ class TaskTrajectorySection:
         end: End point [m].
         duration: Trial length [s], > 0; its samples (``rate × duration`` on
             the arm, ``duration / 1 ms`` on the ideal plant) at most
-            :data:`MAX_SAMPLES` (10⁷).
+            :data:`~.limits.MAX_SAMPLES` (10⁷).
         profile: ``"quadratic"`` (the paper's eq. 43), ``"linear"`` or ``"quintic"``.
     """
 
@@ -174,7 +174,7 @@ class BezierSection:
     """``[reference]`` of ``type = "bezier"``: eq. (8–9) with fixed end points.
 
     Attributes:
-        degree: N from 2 to 20 (:data:`MAX_DEGREE`); θ holds the N − 1 free
+        degree: N from 2 to 20 (:data:`~.limits.MAX_DEGREE`); θ holds the N − 1 free
             control points.
         theta0: Initial θ: (N − 1) · m numbers, the free control points one
             after another.
@@ -219,7 +219,7 @@ class LearningSection:
 
     Attributes:
         learner: ``"trust-region"`` or ``"paper"``.
-        trials: Trial budget, from 1 to 10000 (:data:`MAX_TRIALS`).
+        trials: Trial budget, from 1 to 10000 (:data:`~.limits.MAX_TRIALS`).
         plant: ``"arm"`` (the true arm under the controller) or ``"ideal"``
             (the target impedance itself).
         sigma0: Paper law: learning rate of the first iteration (> 0).
@@ -230,8 +230,8 @@ class LearningSection:
         predict: Trust region: choose steps by predicted trials.
         substeps: RK4 steps per sample of the ideal plant (1 ms; on the arm,
             of the learner's model at the control rate), from 1 to 64
-            (:data:`MAX_SUBSTEPS`); samples × substeps at most
-            :data:`MAX_MODEL_STEPS` (10⁷).
+            (:data:`~.limits.MAX_SUBSTEPS`); samples × substeps at most
+            :data:`~.limits.MAX_MODEL_STEPS` (10⁷).
     """
 
     learner: Literal["paper", "trust-region"] = "trust-region"

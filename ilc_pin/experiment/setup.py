@@ -33,7 +33,7 @@ IDEAL_PERIOD = 1e-3
 
 @dataclass
 class Setup:
-    """Everything a scenario builds (see :func:`build`).
+    """Everything a scenario builds (see :func:`~.setup.build`).
 
     Attributes:
         scenario: The scenario.
@@ -71,7 +71,7 @@ class Setup:
 
     @property
     def origin(self) -> np.ndarray:
-        """Task origin: the end effector at ``q0``."""
+        """The task origin (the end effector at ``q0``)."""
         return self.arm.task_position(self.q0)
 
     def controller(self) -> AdaptiveImpedanceController:

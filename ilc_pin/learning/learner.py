@@ -52,7 +52,7 @@ class Learner(ABC):
         """Report the outcomes of the proposed trials, in order.
 
         Raises:
-            InputError: Not a list of :class:`TrialOutcome` of θ of this size.
+            InputError: Not a list of :class:`~.TrialOutcome` of θ of this size.
         """
         n = len(self.theta0)
         if not isinstance(outcomes, (list, tuple)) or not all(

@@ -21,7 +21,7 @@ class PaperLearner(Learner):
     around the current θ. The first iteration uses ``σ = ±σ₀``.
 
     **Vector θ.** ``θ − σ V`` is ill-posed for a vector θ with a scalar σ
-    (see docs/method.md). The interpretation implemented here applies the scalar
+    (see docs/method.md §9). The interpretation implemented here applies the scalar
     law to one coordinate per iteration, cycling through the coordinates;
     each coordinate keeps its own secant estimate ``|g_j|`` from its last
     pair of trials (σ₀ before its first visit).

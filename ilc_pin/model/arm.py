@@ -218,7 +218,7 @@ class Arm:
 
     @property
     def sampling_range(self) -> tuple[np.ndarray, np.ndarray]:
-        """The joint limits, ±π where wider (an unlimited revolute joint): (lower, upper)."""
+        """The joint limits ``(lower, upper)``, ±π where wider (an unlimited revolute joint)."""
         return np.maximum(self.lower_limit, -np.pi), np.minimum(self.upper_limit, np.pi)
 
     def random_configuration(self, rng: np.random.Generator) -> np.ndarray:

@@ -310,7 +310,7 @@ def _largest_moment(inertia: np.ndarray) -> float:
 
 
 def located(error: E, path: str | None, line: int | None = None) -> E:
-    """``error`` with its message led by the file (and line), as a :class:`URDFError`'s is."""
+    """``error`` with its message led by the file (and line), as a :class:`~.URDFError`'s is."""
     if path is not None:
         where = f"{path}:{line}" if line is not None else path
         error.args = (f"{where}: {error}",)

@@ -430,7 +430,7 @@ def urdfdom_errors(lines: list[str]) -> tuple[list[str], dict[str, tuple[set[str
 def build_failure(
     path: str, reason: str, facts: UrdfFacts, context: Sequence[str] = ()
 ) -> URDFError:
-    """A :class:`URDFError` for a message of Pinocchio's reader, at the line of what it names.
+    """A :class:`~.URDFError` for a message of Pinocchio's reader, at the line of what it names.
 
     Args:
         path: The URDF file.

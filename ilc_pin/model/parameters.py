@@ -73,7 +73,7 @@ def scaled_parameters(
 
 
 def check_physical(block: np.ndarray, body: str, strict: bool = True) -> None:
-    """Raise :class:`ParameterError` if a body's 10 parameters are not physical.
+    """Raise :class:`~.ParameterError` if a body's 10 parameters are not physical.
 
     Physical means a positive mass (or none at all, as URDFs give for
     pure-rotor links) and an inertia about the centre of mass that is

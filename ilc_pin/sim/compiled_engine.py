@@ -39,7 +39,7 @@ class CompiledEngine:
         """Why this trial has no compiled form, or ``""``.
 
         The compiled step needs an environment with a CasADi form (the
-        built-in fields; not a user callable) and the plain :class:`ForceSensor`.
+        built-in fields; not a user callable) and the plain :class:`~.ForceSensor`.
         """
         if not trial.environment.supports_symbolic:
             return f"the environment {type(trial.environment).__name__} has no CasADi form"
@@ -48,7 +48,7 @@ class CompiledEngine:
         return ""
 
     def run(self, trial: Trial) -> Rollout:
-        """The trial's :class:`Rollout`, equal to the reference engine's to 1e-9."""
+        """The trial's :class:`~.Rollout`, equal to the reference engine's to 1e-9."""
         arm, controller, sensor = trial.arm, trial.controller, trial.sensor
         loop = compiled_loop(controller, arm, trial.environment, trial.substeps, trial.backend)
         m = arm.task_dim

@@ -109,7 +109,7 @@ def build_step(
     """One closed-loop step as a CasADi function ``(z, u, params) -> (z⁺, record[, regression])``.
 
     From the state ``z`` after tick ``k − 1`` (joint state and controller
-    state, see :func:`_layouts`): the plant's ``substeps`` RK4 steps under the
+    state, see ``_layouts()``): the plant's ``substeps`` RK4 steps under the
     held torque plus ``Jᵀ f_ext − b ⊙ q̇``, the environment's force at the new
     state, the sensor (``f + bias + noise``), and the controller tick ``k``
     of :func:`~ilc_pin.control.law.build_update`.
@@ -278,7 +278,7 @@ class CompiledLoop:
 
         Args:
             regression: Use the step with the regression filters.
-            z: State, :attr:`layouts`'s ``state``.
+            z: State, laid out as the ``state`` of ``self.layouts``.
             U: Per-tick inputs, (N, tick size), C-contiguous.
             P: Constants.
             record: (N, record size) output, C-contiguous.

@@ -130,7 +130,7 @@ def simulate(
             ``"vm"`` (CasADi's virtual machine).
 
     Returns:
-        The trial's :class:`Rollout`.
+        The trial's :class:`~.Rollout`.
 
     Raises:
         InputError: A value of the wrong shape, not finite or out of range

@@ -25,7 +25,7 @@ class PythonEngine:
         return ""
 
     def run(self, trial: Trial) -> Rollout:
-        """The trial's :class:`Rollout`."""
+        """The trial's :class:`~.Rollout`."""
         arm, controller, sensor = trial.arm, trial.controller, trial.sensor
         q, dq = trial.q0.copy(), trial.dq0.copy()
         sensor.reset()

@@ -211,7 +211,7 @@ def build_plant_functions(model: pin.Model, ee_frame_id: int, task: str) -> dict
 
     Args:
         model: Model whose joints are all 1-DoF revolute or prismatic (an
-            :class:`~ilc_pin.Arm`'s ``model``). Only its structure, joint
+            :class:`~ilc_pin.model.arm.Arm`'s ``model``). Only its structure, joint
             placements and gravity are used; inertias and armature are inputs.
         ee_frame_id: Index of the end-effector frame.
         task: ``"xy"``, ``"xyz"`` or ``"pose"``.

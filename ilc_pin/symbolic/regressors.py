@@ -14,7 +14,7 @@ Jacobian with respect to π of a torque of :class:`~ilc_pin.symbolic.spatial.Sym
   computed as ``−∂T/∂q + G`` since ``C(q, v)ᵀ v = ∂T/∂q`` for the kinetic
   energy ``T = ½ vᵀ M v`` (with ``p = M q̇`` and ``Ṁ = C + Cᵀ``:
   ``M q̈ + C q̇ + G = ṗ − Cᵀ q̇ + G``, which needs no acceleration; see
-  docs/method.md);
+  docs/method.md §6);
 * task space ``Y_x(q, v, a, b)`` for square ``J`` (paper Property 3, eq. 25):
   ``Y_x π = M_x a + C_x b + G_x = J⁻ᵀ Y(q, v, J⁻¹ b, J⁻¹(a − J̇ J⁻¹ b)) π``.
 
@@ -60,7 +60,7 @@ from .spatial import SymbolicArm
 
 @dataclass(frozen=True)
 class BaseParameters:
-    """Map from the full inertial parameters π to the base parameters Ψ_b.
+    """Map from the full inertial parameters π to the base parameters Ψ_b (docs/method.md §7).
 
     Attributes:
         independent: Indices of π whose regressor columns form a basis, shape (r,).
