@@ -75,14 +75,15 @@ def test_the_start_burst_is_the_fields_force_at_the_start_point(case) -> None:
     assert metrics["start_force"] == pytest.approx(np.linalg.norm(at_start), rel=1e-9)
     assert metrics["start_force"] > 10.0  # K_s = 500, 0.27 m inside a 0.3 m field
     force = np.linalg.norm(rollout.f_ext, axis=1)
-    assert start_burst_end(force) == len(force)  # it leaves the field and never comes back
+    left = start_burst_end(force)  # it leaves the field and never comes back
+    assert 0 < left < len(force) and force[left] <= 1e-3 * force[0] < force[left - 1]
     assert metrics["peak_force"] == 0.0
     back = ideal_rollout(setup, setup.environment, np.array([0.0, 0.3]), dt=IDEAL_PERIOD)
     force = np.linalg.norm(back.f_ext, axis=1)  # a reference that brushes the field again
     burst = start_burst_end(force)
     assert 0 < burst < len(force)
     assert np.all(np.diff(force[:burst]) <= 1e-3 * force[0])  # the force only falls in it
-    assert force[burst] > force[burst - 1]
+    assert force[burst] > force[burst - 1] or force[burst] <= 1e-3 * force[0]  # rises or vanished
     peak = trial_metrics(back, setup.impedance)["peak_force"]
     assert peak == pytest.approx(force[burst:].max())
     assert 0.0 < peak < force[0]
@@ -92,7 +93,9 @@ def test_start_bursts_of_made_up_forces() -> None:
     assert start_burst_end(np.array([0.0, 1.0, 2.0])) == 0  # no force at the start: no burst
     assert start_burst_end(np.array([3.0, 2.0, 1.0])) == 3  # only falling: all of it
     assert start_burst_end(np.array([3.0, 2.0, 1.0, 1.5, 4.0])) == 3  # ends where it rises
-    assert start_burst_end(np.array([3.0, 3.001, 2.0, 2.5])) == 3  # a ripple within tolerance
+    assert start_burst_end(np.array([3.0, 3.001, 2.0, 2.5])) == 3  # a rise from rest, then a fall
+    assert start_burst_end(np.array([3.0, 2.0, 0.0, 0.0, 1.0])) == 2  # it vanished
+    assert start_burst_end(np.array([3.0, 3.0, 3.5])) == 3  # it never falls: all burst
 
 
 def test_the_estimate_error_is_relative_to_the_truth(case) -> None:

@@ -1,9 +1,15 @@
-"""The paper's figures for a results folder (matplotlib, the ``plots`` extra).
+"""The figures of a results folder (matplotlib, the ``plots`` extra).
 
-* ``trajectories.png`` (paper Fig. 2): the end-effector path of every trial
-  over the environment, coloured by trial, with the task trajectory;
-* ``force.png`` (Fig. 3): interaction-force magnitude over time, per trial;
-* ``learning.png`` (Fig. 4): V and its parts, and θ, against the trial number.
+* ``trajectories.png`` (paper Fig. 2): the end-effector paths of every trial
+  and their references over the environment, coloured by trial, with the task;
+* ``axes.png`` (Fig. 10): x, x_r and x_t per task coordinate against time,
+  first and best trial;
+* ``force.png`` (Fig. 3): the interaction force per component, every trial;
+* ``impedance_error.png`` (arm plant): ε and the impedance residual, first
+  and best trial, with the torque saturation shaded;
+* ``estimates.png`` (arm plant): the best trial's base-parameter estimates
+  against the truth, and the Lyapunov function;
+* ``learning.png`` (Fig. 4): V and its parts, and θ, against the trial number;
 
 and, for a sweep, ``sweep.png``: best V and RMS distance from the task
 against each swept key (:func:`sweep_figure`).
@@ -17,125 +23,142 @@ from typing import Any
 
 import numpy as np
 
-from ..environments.base import Environment
-from ..environments.shapes import Ball, Box, Plane
-from ..errors import IlcPinError
 from ..experiment.setup import Setup
 from ..learning.outcome import LearningHistory
+from ..trajectory import Bezier, QuinticBlend
+from .figures_common import Figure, Trials, coordinates, integer_ticks, new_figure, save, unit
+from .figures_space import trajectories_figure
+from .figures_time import axes_figure, estimates_figure, force_figure, impedance_figure
+
+UNITS = {
+    "environment.stiffness": "N/m",
+    "environment.damping": "N·s/m",
+    "environment.radius": "m",
+    "impedance.M_D": "kg",
+    "impedance.C_D": "N·s/m",
+    "impedance.G_D": "N/m",
+    "controller.rate": "Hz",
+    "controller.K1": "N·s/m",
+    "controller.task_damping": "1/s",
+    "controller.adaptation_rate": "1/s²",
+    "controller.null_damping": "N·m·s/rad",
+    "controller.null_damping_rate": "1/s",
+    "controller.posture_gain": "1/s",
+    "controller.alpha": "1/s",
+    "controller.window": "s",
+    "controller.excitation_check_period": "s",
+    "plant.friction": "N·m·s/rad",
+    "task_trajectory.duration": "s",
+    "sensor.noise_std": "N",
+    "sensor.bias": "N",
+}
+"""The units of the scenario keys a sweep may vary (keys not listed are shown bare)."""
 
 
-def _pyplot():
-    try:
-        import matplotlib
+V_LABEL = "V (eq. 7) [Q·m²·s + R·N²·s]"
+"""V weighs squared metres and squared newtons over time: its unit is that of its weights."""
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError as e:
-        raise IlcPinError("figures need matplotlib: pip install 'ilc-pin[plots]'") from e
-    return plt
+
+def key_label(key: str) -> str:
+    """A swept key with its unit, e.g. ``environment.stiffness [N/m]``."""
+    return f"{key} [{UNITS[key]}]" if key in UNITS else key
 
 
 def write_figures(folder: Path, setup: Setup, history: LearningHistory) -> list[Path]:
-    """Write the three figures into ``folder``; returns their paths."""
-    plt = _pyplot()
-    rollouts = [o.rollout for o in history.outcomes if o.rollout is not None]
-    colours = plt.cm.Reds(np.linspace(0.25, 1.0, max(len(rollouts), 1)))
-    paths = []
+    """Write a run's figures into ``folder``; returns their paths.
 
-    fig, ax = plt.subplots(figsize=(6.4, 6.0))
-    _draw_environment(ax, setup.environment)
-    task = setup.task.sample(np.linspace(0, setup.task.duration, 200))
-    for rollout, colour in zip(rollouts, colours, strict=False):
-        style = ":" if rollout.failed else "-"
-        ax.plot(rollout.x[:, 0], rollout.x[:, 1], style, color=colour, lw=1.2)
-    ax.plot(task[:, 0], task[:, 1], "-.", color="purple", lw=2, label="task $x_t$")
-    sm = plt.cm.ScalarMappable(cmap="Reds", norm=plt.Normalize(1, max(len(rollouts), 1)))
-    fig.colorbar(sm, ax=ax, label="trial")
-    ax.set(xlabel="x [m]", ylabel="y [m]", title=f"{setup.scenario.name}: end-effector paths")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(loc="best")
-    paths.append(_save(fig, folder / "trajectories.png"))
+    ``impedance_error.png`` and ``estimates.png`` are written only for
+    trials on the arm plant (an ideal-plant trial has no joints).
+    """
+    folder = Path(folder)
+    trials = Trials.from_history(history)
+    figures: dict[str, Figure] = {"learning.png": learning_figure(setup, history, trials)}
+    if not len(trials):
+        return [save(fig, folder / name) for name, fig in figures.items()]
+    figures["trajectories.png"] = trajectories_figure(setup, trials)
+    figures["axes.png"] = axes_figure(setup, trials)
+    figures["force.png"] = force_figure(setup, trials)
+    if any(trials.rollout(n).plant == "arm" for n in trials.highlighted()):
+        figures["impedance_error.png"] = impedance_figure(setup, trials)
+    estimated = estimated_trial(trials)
+    if estimated is not None:
+        figures["estimates.png"] = estimates_figure(setup, trials, estimated)
+    order = ["trajectories.png", "axes.png", "force.png", "impedance_error.png",
+             "estimates.png", "learning.png"]  # fmt: skip
+    return [save(figures[name], folder / name) for name in order if name in figures]
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    for rollout, colour in zip(rollouts, colours, strict=False):
-        ax.plot(rollout.t, np.linalg.norm(rollout.f_ext, axis=1), color=colour, lw=1.0)
-    ax.set(xlabel="t [s]", ylabel="|f_ext| [N]", title="interaction force per trial")
-    fig.colorbar(sm, ax=ax, label="trial")
-    paths.append(_save(fig, folder / "force.png"))
 
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(6.4, 6.0), sharex=True)
-    trials = np.arange(1, len(history.outcomes) + 1)
+def estimated_trial(trials: Trials) -> int | None:
+    """The trial whose estimates ``estimates.png`` shows: the best arm trial, else the last."""
+    arm = [n for n, r in trials if r.plant == "arm" and r.psi.ndim == 2 and r.psi.shape[1] > 0]
+    if not arm:
+        return None
+    return trials.best if trials.best in arm else arm[-1]
+
+
+def learning_figure(setup: Setup, history: LearningHistory, trials: Trials) -> Figure:
+    """V and its parts (log scale), and θ, against the trial number."""
+    fig = new_figure(9.0, 6.4)
+    top, bottom = fig.subplots(2, 1, sharex=True)
+    count = len(history.outcomes)
+    numbers = np.arange(1, count + 1)
     values = history.values
     ok = np.isfinite(values)
-    top.semilogy(trials[ok], values[ok], "o-", label="V")
-    top.semilogy(trials, history.best_so_far, "k--", lw=1, label="best so far")
-    tracking = [o.cost.tracking if o.cost else np.nan for o in history.outcomes]
-    force = [o.cost.force if o.cost else np.nan for o in history.outcomes]
-    top.semilogy(trials, tracking, ".:", label="tracking part")
-    top.semilogy(trials, force, ".:", label="force part")
+    top.set_yscale("log")
+    if ok.any():
+        top.plot(numbers[ok], values[ok], "o-", color="tab:red", label="V")
+        top.plot(numbers, history.best_so_far, "k--", lw=1, label="best so far")
+        tracking = [o.cost.tracking if o.cost else np.nan for o in history.outcomes]
+        force = [o.cost.force if o.cost else np.nan for o in history.outcomes]
+        top.plot(numbers, tracking, ".:", color="tab:blue", label="tracking part")
+        top.plot(numbers, force, ".:", color="tab:green", label="force part")
+    if trials.best is not None:
+        top.plot(trials.best, values[trials.best - 1], "*", color="gold", ms=16, mec="black",
+                 zorder=5, label=trials.best_label())  # fmt: skip
     if (~ok).any():
-        top.plot(
-            trials[~ok],
-            np.full((~ok).sum(), np.nanmax(values[ok]) if ok.any() else 1.0),
-            "rx",
-            label="failed trial",
-        )
-    top.set(ylabel="V", title="cost and reference parameters per trial")
-    top.legend(fontsize=8)
+        top.plot(numbers[~ok], np.full((~ok).sum(), 0.95), "x", color="red", ms=9, mew=2,
+                 transform=top.get_xaxis_transform(), label="failed/degraded trial")  # fmt: skip
+    top.set_ylabel(V_LABEL)
+    verdict = "" if ok.any() else " (no trial counts)"
+    top.set_title(f"{setup.scenario.name}: cost and reference parameters per trial{verdict}")
+    top.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    top.grid(True, which="both", alpha=0.25)
     thetas = history.thetas
-    for j in range(thetas.shape[1]):
-        bottom.plot(trials, thetas[:, j], "o-", ms=3, label=f"θ[{j}]")
-    bottom.set(xlabel="trial", ylabel="θ")
-    bottom.legend(fontsize=8)
-    paths.append(_save(fig, folder / "learning.png"))
-    return paths
+    labels = theta_labels(setup, thetas.shape[1] if thetas.ndim == 2 else 0)
+    for j, label in enumerate(labels):
+        bottom.plot(numbers, thetas[:, j], "o-", ms=3, label=label)
+    bottom.set_xlabel("trial")
+    bottom.set_ylabel(_theta_axis(setup))
+    if labels:
+        bottom.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    bottom.grid(True, alpha=0.25)
+    bottom.set_xticks(integer_ticks(max(count, 1)))
+    bottom.set_xlim(0.5, max(count, 1) + 0.5)
+    return fig
 
 
-def _draw_environment(ax, environment: Environment) -> None:
-    """The environment's shapes in the x–y plane, and arrows of its force if it is a field."""
-    colours = {Ball: "b", Plane: "b", Box: "blue"}
-    for shape in environment.shapes():
-        colour = colours[type(shape)]
-        if isinstance(shape, Ball):
-            c, r = shape.center[:2], shape.radius
-            angle = np.linspace(0, 2 * np.pi, 200)
-            ax.plot(c[0] + r * np.cos(angle), c[1] + r * np.sin(angle), "--", color=colour,
-                    lw=1, label=shape.label)  # fmt: skip
-        elif isinstance(shape, Plane):
-            p, n = shape.point[:2], shape.normal[:2]
-            tangent = np.array([-n[1], n[0]]) / max(float(np.linalg.norm(n)), 1e-12)
-            ends = np.array([p - 0.5 * shape.size * tangent, p + 0.5 * shape.size * tangent])
-            ax.plot(ends[:, 0], ends[:, 1], "-", color=colour, lw=3, alpha=0.5, label=shape.label)
-        else:
-            lo, hi = shape.lower[:2], shape.upper[:2]
-            ax.fill([lo[0], hi[0], hi[0], lo[0]], [lo[1], lo[1], hi[1], hi[1]], color=colour,
-                    alpha=0.15, label=shape.label)  # fmt: skip
-    if environment.draws_field and environment.shapes():
-        lower, upper = _extent(environment)
-        X, Y = np.meshgrid(np.linspace(lower[0], upper[0], 9), np.linspace(lower[1], upper[1], 9))
-        points = np.stack([X, Y], axis=-1)
-        if environment.dim == 3:  # the field's slice through the middle of its extent
-            points = np.concatenate(
-                [points, np.full((*X.shape, 1), 0.5 * (lower[2] + upper[2]))], -1
-            )
-        F = environment.position_force(points, np.zeros_like(points), 0.0)
-        ax.quiver(X, Y, F[..., 0], F[..., 1], color="green", alpha=0.6, width=0.003)
+def theta_labels(setup: Setup, n: int) -> list[str]:
+    """The name (and unit) of each entry of θ."""
+    reference = setup.reference
+    if isinstance(reference, Bezier):
+        names = coordinates(reference.dim)
+        return [
+            f"$P_{j // reference.dim + 1}$ {names[j % reference.dim][0]} "
+            f"[{unit(names[j % reference.dim][1], 'position')}]"
+            for j in range(n)
+        ]
+    if isinstance(reference, QuinticBlend):
+        return ["θ (multiple of the direction) [–]"] * n
+    return [f"θ[{j}]" for j in range(n)]
 
 
-def _extent(environment: Environment) -> tuple[np.ndarray, np.ndarray]:
-    """Lower and upper corners of the box around every shape of an environment."""
-    bounds = [shape.bounds() for shape in environment.shapes()]
-    return np.min([b[0] for b in bounds], axis=0), np.max([b[1] for b in bounds], axis=0)
-
-
-def _save(fig, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    fig.clf()
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
-    return path
+def _theta_axis(setup: Setup) -> str:
+    if isinstance(setup.reference, Bezier):
+        units = "m, rad" if setup.reference.dim > 3 else "m"
+        return f"θ: free Bézier control points [{units}]"
+    if isinstance(setup.reference, QuinticBlend):
+        return "θ [–]"
+    return "θ"
 
 
 def sweep_figure(
@@ -158,6 +181,17 @@ def sweep_figure(
         zipped: Those of them that vary together.
         rows: One row per run (see :mod:`ilc_pin.app.sweep_runs`).
     """
+    fig = sweep_plot(sweep_name, swept, zipped, rows)
+    return None if fig is None else save(fig, path)
+
+
+def sweep_plot(
+    sweep_name: str,
+    swept: Sequence[str],
+    zipped: Collection[str],
+    rows: Sequence[dict[str, Any]],
+) -> Figure | None:
+    """The figure of :func:`sweep_figure` (None when no key takes two numeric values)."""
     ok = [r for r in rows if r["success"]]
     keys = [
         k
@@ -166,8 +200,8 @@ def sweep_figure(
     ]
     if not keys:
         return None
-    plt = _pyplot()
-    fig, axes = plt.subplots(len(keys), 2, figsize=(10.0, 3.4 * len(keys)), squeeze=False)
+    fig = new_figure(10.0, 3.4 * len(keys))
+    axes = fig.subplots(len(keys), 2, squeeze=False)
     for (ax_v, ax_d), key in zip(axes, keys, strict=True):
         fixed = set(zipped) if key in zipped else {key}
         others = [k for k in swept if k not in fixed and k != "seed"]
@@ -176,20 +210,23 @@ def sweep_figure(
             groups.setdefault(tuple(str(r[k]) for k in others), []).append(r)
         for label, members in groups.items():
             xs = sorted({float(r[key]) for r in members})
-            name = ", ".join(f"{k}={v}" for k, v in zip(others, label, strict=True)) or None
+            name = ", ".join(
+                f"{k} = {v}" + (f" {UNITS[k]}" if k in UNITS else "")
+                for k, v in zip(others, label, strict=True)
+            )
             for ax, metric in ((ax_v, "V"), (ax_d, "rms_distance")):
                 ys = [[float(r[metric]) for r in members if float(r[key]) == x] for x in xs]
                 mean = np.array([np.mean(y) for y in ys])
                 spread = np.array([[mean[i] - min(y), max(y) - mean[i]] for i, y in enumerate(ys)])
-                ax.errorbar(xs, mean, yerr=spread.T, marker="o", capsize=3, label=name)
+                ax.errorbar(xs, mean, yerr=spread.T, marker="o", capsize=3, label=name or None)
         values = [float(r[key]) for r in ok]
-        for ax, ylabel in ((ax_v, "best V"), (ax_d, "RMS distance from task [m]")):
+        for ax, ylabel in ((ax_v, V_LABEL), (ax_d, "RMS distance from task [m]")):
             if min(values) > 0 and max(values) >= 20 * min(values):
                 ax.set_xscale("log")
-            ax.set_xlabel(key)
+            ax.set_xlabel(key_label(key))
             ax.set_ylabel(ylabel)
             ax.grid(True, alpha=0.3)
         if len(groups) > 1 and len(groups) <= 10:
             ax_v.legend(fontsize=7)
     fig.suptitle(f"sweep {sweep_name}: {len(ok)} of {len(rows)} runs succeeded")
-    return _save(fig, path)
+    return fig

@@ -42,7 +42,7 @@ from .state import ControllerState
 
 
 class AdaptiveImpedanceController:
-    """The adaptive impedance controller of paper §IV for any arm.
+    """The adaptive impedance controller of paper §IV for any arm; it alone writes its attributes.
 
     Args:
         arm: The arm: only its kinematics, regressor structure and effort
@@ -53,8 +53,6 @@ class AdaptiveImpedanceController:
         gains: Controller gains.
         origin: Task origin ``x₀`` [m], shape (m,); default 0 (world frame).
         regressors: Regressors to use; default those of ``arm``.
-
-    Read its attributes; the controller alone writes them.
 
     Attributes:
         psi: Base-parameter estimate Ψ̂_b, shape (r,).

@@ -3,9 +3,9 @@
 * **The start burst.** A trial that starts inside a force field (the paper's
   Scenario 1 starts 0.27 m from the centre of a 0.3 m field) feels a force
   at t = 0 that no reference can change, and it is the trial's largest
-  force. The burst is the first stretch of the trial over which ``|f_ext|``
-  does not rise (it ends at the first local minimum); the peak force after
-  it is the one learning can lower.
+  force. The burst is the first stretch of the trial until ``|f_ext|`` has
+  fallen and then rises again, or has vanished (the arm left the field);
+  the peak force after it is the one learning can lower.
 * **The impedance residual** ``M_D ẍ + C_D ẋ + G_D (x − x_r) − f_ext``: zero
   when the arm obeys its target impedance (eq. 6) exactly, in N. It equals
   ``M_D (ε̇ + Ω ε)`` (eq. 19), which the tests use as a second way to compute it.
@@ -27,15 +27,23 @@ BURST_TOLERANCE = 1e-3
 def start_burst_end(force: np.ndarray) -> int:
     """The index of the first sample after the start burst of ``|f_ext|`` (K,).
 
-    The burst is the stretch from t = 0 over which ``|f|`` keeps within
-    :data:`BURST_TOLERANCE` × ``|f(0)|`` of its running minimum: it ends where
-    the force starts to rise again. A trial that starts without force has no
-    burst (0).
+    From rest the force may first rise for a few samples; from its first
+    fall on, the burst lasts while ``|f|`` keeps within
+    :data:`BURST_TOLERANCE` × ``|f(0)|`` of its running minimum and above
+    that tolerance: it ends where the force rises again or has vanished. A
+    trial that starts without force has no burst (0); one whose force never
+    falls is all burst.
     """
-    if len(force) == 0 or force[0] <= 0.0:
+    if len(force) == 0 or not force[0] > 0.0:
         return 0
-    rising = force > np.minimum.accumulate(force) + BURST_TOLERANCE * force[0]
-    return int(np.argmax(rising)) if rising.any() else len(force)
+    tolerance = BURST_TOLERANCE * force[0]
+    falling = np.diff(force) < 0.0
+    if not falling.any():
+        return len(force)
+    peak = int(np.argmax(falling))
+    after = force[peak:]
+    over = (after > np.minimum.accumulate(after) + tolerance) | (after <= tolerance)
+    return peak + int(np.argmax(over)) if over.any() else len(force)
 
 
 def impedance_residual(rollout: Rollout, impedance: TargetImpedance) -> np.ndarray:

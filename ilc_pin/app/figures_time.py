@@ -1,0 +1,262 @@
+"""The figures against time: task axes, force, impedance error, estimates and L.
+
+* ``axes.png`` (paper Fig. 10): ``x``, ``x_r`` and ``x_t`` per task
+  coordinate, for the first and the best trial;
+* ``force.png`` (Fig. 3): each force component and ``|f_ext|`` for every
+  trial, its y range fitted to the framing trials after their start burst;
+* ``impedance_error.png`` (arm plant): ε per axis and the impedance residual
+  ``M_D ẍ + C_D ẋ + G_D (x − x_r) − f_ext`` of the first and the best trial,
+  with the samples where the torque saturated shaded;
+* ``estimates.png`` (arm plant): the best trial's base-parameter estimates
+  Ψ̂_b against the truth, and the Lyapunov function ``L`` and its two terms.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ..experiment.setup import Setup
+from ..sim.lyapunov import lyapunov_terms
+from ..sim.metrics import impedance_residual, start_burst_end
+from ..sim.rollout import Rollout
+from .figures_common import (
+    Figure,
+    Trials,
+    colormaps,
+    coordinates,
+    fitted_limits,
+    listed,
+    new_figure,
+    note,
+    shade,
+    unit,
+)
+
+FEW_PARAMETERS = 10
+"""Up to this many base parameters, ``estimates.png`` draws each estimate against its truth."""
+
+
+def axes_figure(setup: Setup, trials: Trials) -> Figure:
+    """``x`` (solid), ``x_r`` (dashed) and ``x_t`` per task coordinate, first and best trial."""
+    names = coordinates(setup.arm.task_dim)
+    fig = new_figure(10.0, 1.2 + 1.9 * len(names))
+    axes = fig.subplots(len(names), 1, sharex=True, squeeze=False)[:, 0]
+    shown = trials.highlighted()
+    for row, (ax, (name, orientation)) in enumerate(zip(axes, names, strict=True)):
+        for number in shown:
+            r = trials.rollout(number)
+            style = trials.style(number, label=_trial_label(trials, number) + ": x")
+            style.pop("path_effects", None)
+            ax.plot(r.t, r.x[:, row], **style)
+            ax.plot(r.t, r.x_r[:, row], "--", color=style["color"], lw=1.1,
+                    label=_trial_label(trials, number) + ": $x_r$")  # fmt: skip
+        r = trials.rollout(shown[-1])
+        ax.plot(r.t, r.x_t[:, row], "-.", color="purple", lw=1.6, label="task $x_t$")
+        limits = fitted_limits([trials.rollout(n).x[:, row] for n in shown] + [r.x_t[:, row]])
+        if limits is not None:  # a reference far off the path does not flatten it
+            low, high = limits
+            refs = [trials.rollout(n).x_r[:, row] for n in shown]
+            wide = fitted_limits(refs + [np.array([low, high])])
+            if wide is not None and wide[1] - wide[0] <= 3 * (high - low):
+                low, high = wide
+            ax.set_ylim(low, high)
+        ax.set_ylabel(f"{name} [{unit(orientation, 'position')}]")
+        ax.grid(True, alpha=0.25)
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside right upper", fontsize=8)
+    axes[-1].set_xlabel("t [s]")
+    which = " and ".join(_trial_label(trials, n) for n in shown)
+    fig.suptitle(f"{setup.scenario.name}: task coordinates of {which}", fontsize=11)
+    return fig
+
+
+def _trial_label(trials: Trials, number: int) -> str:
+    return f"best trial {number}" if number == trials.best else f"trial {number}"
+
+
+def force_figure(setup: Setup, trials: Trials) -> Figure:
+    """Each force component and ``|f_ext|`` against time, every trial."""
+    names = coordinates(min(setup.arm.task_dim, 3))
+    p = len(names)
+    acting = [k for k in range(p) if any(np.any(r.f_ext[:, k] != 0.0) for _, r in trials)]
+    labels = [f"$f_{names[k][0]}$ [N]" for k in acting] + ["|$f_{ext}$| [N]"]
+    series = {
+        n: [r.f_ext[:, k] for k in acting] + [np.linalg.norm(r.f_ext[:, :p], axis=1)]
+        for n, r in trials
+    }
+    fig = new_figure(8.0, 1.2 + 1.9 * len(labels))
+    axes = fig.subplots(len(labels), 1, sharex=True, squeeze=False)[:, 0]
+    starts = {n: _after_burst(trials.rollout(n)) for n in trials.framing}
+    burst = max(starts.values(), default=0.0)
+    clipped: set[int] = set()
+    cut = False  # whether the start burst goes off the y range
+    for row, (ax, label) in enumerate(zip(axes, labels, strict=True)):
+        for number, rollout in trials:
+            ax.plot(rollout.t, series[number][row], **trials.style(number))
+        window = [series[n][row][trials.rollout(n).t >= start] for n, start in starts.items()]
+        limits = fitted_limits(window, floor=1e-6)
+        if limits is not None:
+            ax.set_ylim(*limits)
+            clipped |= {n for n, r in trials if _beyond(series[n][row][r.t >= burst], limits)}
+            cut |= any(_beyond(series[n][row][r.t < burst], limits) for n, r in trials)
+        if burst > 0:
+            ax.axvspan(0.0, burst, color="0.8", alpha=0.5, lw=0, label="start burst")
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.25)
+    handles, _ = axes[-1].get_legend_handles_labels()
+    axes[0].legend(handles=handles + trials.proxies(), fontsize=7, loc="best")
+    axes[-1].set_xlabel("t [s]")
+    trials.colorbar(fig, list(axes))
+    if burst > 0:
+        peak = max(float(series[n][-1][r.t < burst].max(initial=0.0)) for n, r in trials)
+        clip = f"; the burst, up to {peak:.3g} N, is clipped" if cut else ""
+        scope = f"after the start burst (t > {burst:.2g} s{clip})"
+    else:
+        scope = "over the whole trial"
+    lines = [f"{setup.scenario.name}: interaction force per trial",
+             f"y range fitted to the feasible trials {scope}"]  # fmt: skip
+    if clipped:
+        lines.append(f"{listed(sorted(clipped))} leave the y range")
+    idle = [names[k][0] for k in range(p) if k not in acting]
+    if idle:
+        lines.append(f"{', '.join('f_' + n for n in idle)} = 0 in every trial (not drawn)")
+    fig.suptitle("\n".join(lines), fontsize=10)
+    return fig
+
+
+def _after_burst(rollout: Rollout) -> float:
+    """The time [s] at which a trial's start burst of force is over (0 without one).
+
+    The burst is the one the metrics name (:func:`~ilc_pin.sim.metrics.start_burst_end`).
+    """
+    end = start_burst_end(np.linalg.norm(rollout.f_ext, axis=1))
+    return float(rollout.t[min(end, len(rollout.t) - 1)]) if end > 0 else 0.0
+
+
+def _beyond(values: np.ndarray, limits: tuple[float, float]) -> bool:
+    """Whether any finite value lies outside ``limits``."""
+    shown = values[np.isfinite(values)]
+    return bool(np.any(shown < limits[0]) or np.any(shown > limits[1]))
+
+
+def impedance_figure(setup: Setup, trials: Trials) -> Figure:
+    """ε per axis and the impedance residual, first and best trial, saturation shaded."""
+    names = coordinates(setup.arm.task_dim)
+    fig = new_figure(11.0, 1.4 + 1.8 * len(names))
+    axes = fig.subplots(len(names), 2, sharex=True, squeeze=False)
+    shown = [n for n in trials.highlighted() if trials.rollout(n).plant == "arm"]
+    eps = {n: trials.rollout(n).eps for n in shown}
+    residuals = {n: impedance_residual(trials.rollout(n), setup.impedance) for n in shown}
+    for row, (name, orientation) in enumerate(names):
+        panels = (
+            (axes[row, 0], eps, "ε", "velocity"),
+            (axes[row, 1], residuals, "residual", "force"),
+        )
+        for ax, data, what, kind in panels:
+            for number in shown:
+                r = trials.rollout(number)
+                style = trials.style(number, label=_trial_label(trials, number))
+                style.pop("path_effects", None)
+                ax.plot(r.t, data[number][:, row], **style)
+                shade(ax, r.t, r.saturated, style["color"],
+                      f"torque saturated ({_trial_label(trials, number)})")  # fmt: skip
+            ax.axhline(0.0, color="0.5", lw=0.6)
+            ax.set_ylabel(f"{what} {name} [{unit(orientation, kind)}]")
+            ax.grid(True, alpha=0.25)
+    axes[0, 0].set_title("impedance error ε = ẋ + Ξx − $x_a$")
+    axes[0, 1].set_title("residual $M_D$ẍ + $C_D$ẋ + $G_D$(x − $x_r$) − $f_{ext}$ (eq. 6)")
+    fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="outside lower center",
+               ncol=4, fontsize=8, frameon=False)  # fmt: skip
+    saturated = [n for n in shown if trials.rollout(n).saturated.any()]
+    status = (f"the torque saturated in {listed(saturated)} (shaded)" if saturated
+              else "the torque never saturated")  # fmt: skip
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    fig.suptitle(f"{setup.scenario.name}: how far the arm is from its target impedance; "
+                 f"{status}", fontsize=11)  # fmt: skip
+    return fig
+
+
+def estimates_figure(setup: Setup, trials: Trials, number: int) -> Figure:
+    """Trial ``number``'s estimates Ψ̂_b against the truth, and ``L`` with its two terms."""
+    rollout = trials.rollout(number)
+    controller = setup.controller()
+    truth = controller.reg.base.project(setup.true_arm.inertial_parameters())
+    psi, t = rollout.psi, rollout.t
+    r = psi.shape[1]
+    few = r <= FEW_PARAMETERS
+    fig = new_figure(10.5, 9.5 if few else 7.0)
+    axes = fig.subplots(3 if few else 2, 1, sharex=True, squeeze=True)
+    colours = _parameter_colours(r)
+    if few:
+        ax = axes[0]
+        for i in range(r):
+            ax.plot(t, psi[:, i], color=colours[i], lw=1.3, label=f"$\\hat\\Psi_{{b,{i + 1}}}$")
+            ax.axhline(truth[i], color=colours[i], ls="--", lw=1.0)
+        ax.set_ylabel(r"$\hat\Psi_b$ [kg, kg·m, kg·m²]")
+        ax.set_title(f"estimates (solid) and true values (dashed) of the {r} base parameters")
+        ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.0, 0.5))
+        ax.grid(True, alpha=0.25)
+    ax = axes[1] if few else axes[0]
+    scale = max(float(np.linalg.norm(truth)), 1e-12)
+    relative = (psi - truth) / scale
+    for i in range(r):
+        ax.plot(t, relative[:, i], color=colours[i], lw=0.9 if few else 0.6, alpha=0.85)
+    ax.plot(t, np.linalg.norm(relative, axis=1), color="black", lw=2.2,
+            label=r"$\|\hat\Psi_b - \Psi_b\| \,/\, \|\Psi_b\|$")  # fmt: skip
+    ax.axhline(0.0, color="0.4", ls="--", lw=0.8)
+    ax.set_ylabel(r"$(\hat\Psi_b - \Psi_b) \,/\, \|\Psi_b\|$ [–]")
+    ax.set_title(f"estimate error per base parameter (thin, {r} of them) and its norm")
+    ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.0, 0.5))
+    ax.grid(True, alpha=0.25)
+    _draw_lyapunov(axes[-1], setup, rollout, truth, controller.adaptation)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(f"{setup.scenario.name}: estimates in {_trial_label(trials, number)}",
+                 fontsize=11)  # fmt: skip
+    return fig
+
+
+def _positive(values: np.ndarray) -> np.ndarray:
+    """``values`` with the samples a log axis cannot show (≤ 0, not finite) as NaN."""
+    values = np.asarray(values, dtype=float)
+    return np.where(np.isfinite(values) & (values > 0), values, np.nan)
+
+
+def _parameter_colours(r: int) -> list[Any]:
+    cmap = colormaps["tab10" if r <= 10 else "viridis"]
+    return [cmap(i if r <= 10 else i / max(r - 1, 1)) for i in range(r)]
+
+
+def lyapunov_of(setup: Setup, rollout: Rollout, truth: np.ndarray, adaptation: Any) -> Any:
+    """A trial's ``[½ sᵀ M s, ½ Ψ̃ᵀ Γ Ψ̃]`` (K, 2): as recorded, or from its ``s``; None without."""
+    if rollout.lyapunov.shape == (len(rollout.t), 2) and np.isfinite(rollout.lyapunov).all():
+        return rollout.lyapunov
+    s = rollout.s
+    if s.ndim != 2 or s.shape != rollout.q.shape or s.shape[1] == 0:
+        return None
+    return lyapunov_terms(rollout, setup.true_arm, truth, adaptation)
+
+
+def _draw_lyapunov(
+    ax: Any, setup: Setup, rollout: Rollout, truth: np.ndarray, adaptation: Any
+) -> None:
+    terms = lyapunov_of(setup, rollout, truth, adaptation)
+    kinetic = r"$\frac{1}{2} s^T M s$"
+    estimate = r"$\frac{1}{2} \tilde\Psi^T \Gamma \tilde\Psi$"
+    ax.set_ylabel("L [J]")
+    ax.set_title(f"Lyapunov function $L$ = {kinetic} + {estimate} (true $M$ and $\\Psi_b$)")
+    ax.grid(True, which="both", alpha=0.25)
+    if terms is None:
+        ax.set_yscale("log")
+        note(ax, "L needs the sliding variable s, which this trial did not record")
+        return
+    total = terms.sum(axis=1)
+    ax.semilogy(rollout.t, _positive(total), color="black", lw=3.0, alpha=0.6, label="L")
+    ax.semilogy(rollout.t, _positive(terms[:, 0]), color="tab:blue", lw=1.1, label=kinetic)
+    ax.semilogy(rollout.t, _positive(terms[:, 1]), color="tab:orange", lw=1.1, label=estimate)
+    values = _positive(terms)
+    if np.isfinite(values).any():  # down to the smallest term, at most 6 decades below L
+        top = float(np.nanmax(_positive(total)))
+        ax.set_ylim(max(float(np.nanmin(values)), 1e-6 * top) / 2, 2 * top)
+    ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.0, 0.5))

@@ -1,0 +1,279 @@
+"""The figures of a results folder: every PNG drawn, not blank, with units, showing the run."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("matplotlib")
+from PIL import Image  # noqa: E402
+
+from ilc_pin.app.figures import (  # noqa: E402
+    key_label,
+    learning_figure,
+    sweep_figure,
+    sweep_plot,
+    write_figures,
+)
+from ilc_pin.app.figures_common import Trials, integer_ticks  # noqa: E402
+from ilc_pin.app.figures_space import trajectories_figure  # noqa: E402
+from ilc_pin.app.figures_time import (  # noqa: E402
+    axes_figure,
+    estimates_figure,
+    force_figure,
+    impedance_figure,
+)
+from ilc_pin.experiment.run import RunResult, run  # noqa: E402
+from ilc_pin.experiment.scenario import Scenario  # noqa: E402
+from ilc_pin.learning.outcome import LearningHistory, TrialOutcome  # noqa: E402
+from ilc_pin.sim.lyapunov import lyapunov_terms  # noqa: E402
+from ilc_pin.sim.metrics import impedance_residual  # noqa: E402
+
+ARM_FIGURES = [
+    "trajectories.png",
+    "axes.png",
+    "force.png",
+    "impedance_error.png",
+    "estimates.png",
+    "learning.png",
+]
+
+
+@pytest.fixture(scope="module")
+def arm_run(tmp_path_factory: pytest.TempPathFactory) -> RunResult:
+    """Four trials of the paper's Scenario 1 on the arm plant (it starts inside the field)."""
+    scenario = Scenario.load("paper-s1-ks100").with_overrides(**{"learning.trials": 4})
+    return run(scenario, tmp_path_factory.mktemp("figures") / "arm")
+
+
+@pytest.fixture(scope="module")
+def written(arm_run: RunResult) -> list[Path]:
+    return write_figures(arm_run.folder, arm_run.setup, arm_run.history)
+
+
+def altered(history: LearningHistory, index: int, **changes) -> LearningHistory:
+    """A copy of ``history`` whose trial ``index`` (from 0) has its rollout changed."""
+    outcomes = list(history.outcomes)
+    o = outcomes[index]
+    assert o.rollout is not None
+    rollout = dataclasses.replace(o.rollout, **changes)
+    cost = None if rollout.failed else o.cost
+    outcomes[index] = TrialOutcome(o.theta, cost, o.residual, rollout)
+    return LearningHistory(outcomes)
+
+
+def labelled(fig) -> list:
+    """The axes that show data (not colourbars), each checked to give the units of its axes.
+
+    Stacked axes share the time axis, labelled on the bottom one; the trial
+    number (learning.png) has no unit.
+    """
+    axes = [ax for ax in fig.axes if ax.get_label() != "<colorbar>" and ax.axison]
+    for ax in axes:
+        assert "[" in ax.get_ylabel() and "]" in ax.get_ylabel(), ax.get_ylabel()
+        assert "[" in ax.get_xlabel() or ax.get_xlabel() in ("", "trial"), ax.get_xlabel()
+    assert any(ax.get_xlabel() for ax in axes)
+    return axes
+
+
+def test_every_figure_is_written_and_shows_something(written: list[Path]) -> None:
+    assert [p.name for p in written] == ARM_FIGURES
+    for path in written:
+        pixels = np.asarray(Image.open(path).convert("RGB")).astype(float)
+        assert pixels.std() > 10, path.name
+        colours = np.unique(pixels.reshape(-1, 3)[::7], axis=0)
+        assert len(colours) > 50, path.name  # lines, text and fills, not a flat image
+
+
+def test_trajectories_show_the_best_path_over_a_fitted_frame(arm_run: RunResult) -> None:
+    trials = Trials.from_history(arm_run.history)
+    fig = trajectories_figure(arm_run.setup, trials)
+    (ax,) = labelled(fig)
+    assert ax.get_xlabel() == "x [m]" and ax.get_ylabel() == "y [m]"
+    best = trials.best
+    assert best is not None
+    (line,) = [li for li in ax.get_lines() if li.get_label().startswith(f"best: trial {best}, V")]
+    assert np.array_equal(line.get_xdata(), trials.rollout(best).x[:, 0])
+    assert line.get_linewidth() > 2
+    references = [li for li in ax.get_lines() if li.get_linestyle() == "--" and li.get_lw() < 1]
+    assert len(references) == len(trials)
+    (low_x, high_x), (low_y, high_y) = ax.get_xlim(), ax.get_ylim()
+    for number in trials.framing:
+        x = trials.rollout(number).x
+        assert low_x <= x[:, 0].min() and x[:, 0].max() <= high_x
+        assert low_y <= x[:, 1].min() and x[:, 1].max() <= high_y
+    (bar,) = [a for a in fig.axes if a.get_label() == "<colorbar>"]
+    assert [float(t) for t in bar.get_yticks()] == [1.0, 2.0, 3.0, 4.0]
+
+
+def test_a_wild_trial_is_clipped_and_named_and_a_failed_one_dotted(arm_run: RunResult) -> None:
+    first = arm_run.history.outcomes[0].rollout
+    assert first is not None
+    wild = altered(arm_run.history, 0, x=first.x * 30.0)
+    history = altered(wild, 1, status="failed", reason="test")
+    trials = Trials.from_history(history)
+    assert 1 not in trials.framing and 2 not in trials.framing
+    fig = trajectories_figure(arm_run.setup, trials)
+    ax = fig.axes[0]
+    assert ax.get_xlim()[1] < 30.0 * np.abs(first.x[:, 0]).max() / 5
+    notes = [t.get_text() for t in ax.texts]
+    assert any("trial 1: path leaves the frame" in t for t in notes), notes
+    dotted = [li for li in ax.get_lines() if li.get_linestyle() == ":"]
+    assert any(np.array_equal(li.get_xdata(), trials.rollout(2).x[:, 0]) for li in dotted)
+    legend = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert "failed/degraded trials (dotted)" in legend
+    assert any(t.startswith("best: trial") for t in legend)
+
+
+def test_a_spatial_task_has_three_views(tmp_path: Path) -> None:
+    scenario = Scenario.load("panda-wall").with_overrides(
+        **{"learning.trials": 2, "learning.plant": "ideal"}
+    )
+    result = run(scenario, tmp_path / "panda")
+    trials = Trials.from_history(result.history)
+    fig = trajectories_figure(result.setup, trials)
+    views = labelled(fig)
+    assert {(ax.get_xlabel(), ax.get_ylabel()) for ax in views} == {
+        ("x [m]", "z [m]"),
+        ("y [m]", "z [m]"),
+        ("x [m]", "y [m]"),
+    }
+    axes = axes_figure(result.setup, trials)
+    assert [ax.get_ylabel() for ax in labelled(axes)] == ["x [m]", "y [m]", "z [m]"]
+    names = [p.name for p in write_figures(tmp_path / "panda", result.setup, result.history)]
+    assert names == ["trajectories.png", "axes.png", "force.png", "learning.png"]  # ideal plant
+
+
+def test_axes_have_one_row_per_task_coordinate(arm_run: RunResult) -> None:
+    trials = Trials.from_history(arm_run.history)
+    fig = axes_figure(arm_run.setup, trials)
+    rows = labelled(fig)
+    assert [ax.get_ylabel() for ax in rows] == ["x [m]", "y [m]"]
+    assert rows[-1].get_xlabel() == "t [s]"
+    best = trials.rollout(trials.best)
+    for k, ax in enumerate(rows):
+        data = [li.get_ydata() for li in ax.get_lines()]
+        assert any(np.array_equal(d, best.x[:, k]) for d in data)
+        assert any(np.array_equal(d, best.x_r[:, k]) for d in data)
+        assert any(np.array_equal(d, best.x_t[:, k]) for d in data)
+
+
+def test_force_components_and_the_start_burst_left_out_of_the_range(arm_run: RunResult) -> None:
+    trials = Trials.from_history(arm_run.history)
+    fig = force_figure(arm_run.setup, trials)
+    rows = labelled(fig)
+    assert [ax.get_ylabel() for ax in rows] == ["$f_x$ [N]", "$f_y$ [N]", "|$f_{ext}$| [N]"]
+    magnitude = rows[-1]
+    start = max(np.linalg.norm(r.f_ext[0]) for r in trials.rollouts)
+    later = max(np.linalg.norm(r.f_ext[r.t > 0.5], axis=1).max() for r in trials.rollouts)
+    assert start > 1.5 * later  # Scenario 1 starts inside the field
+    low, high = magnitude.get_ylim()
+    assert later <= high < start
+    assert "after the start burst" in fig.get_suptitle()
+
+
+def test_impedance_error_and_residual_with_saturation_shaded(arm_run: RunResult) -> None:
+    rollout = arm_run.history.outcomes[0].rollout
+    assert rollout is not None
+    saturated = np.zeros(len(rollout.t), dtype=bool)
+    saturated[500:800] = True
+    history = altered(arm_run.history, 0, saturated=saturated)
+    trials = Trials.from_history(history)
+    fig = impedance_figure(arm_run.setup, trials)
+    panels = labelled(fig)
+    assert [ax.get_ylabel() for ax in panels] == [
+        "ε x [m/s]",
+        "residual x [N]",
+        "ε y [m/s]",
+        "residual y [N]",
+    ]
+    residual = impedance_residual(trials.rollout(1), arm_run.setup.impedance)
+    assert any(np.array_equal(li.get_ydata(), residual[:, 1]) for li in panels[3].get_lines())
+    eps = trials.rollout(1).eps
+    assert any(np.array_equal(li.get_ydata(), eps[:, 0]) for li in panels[0].get_lines())
+    shaded = [c for c in panels[0].collections if "torque saturated" in str(c.get_label())]
+    assert shaded and "the torque saturated in trial 1" in fig.get_suptitle()
+
+
+def test_estimates_against_the_truth_and_the_lyapunov_function(arm_run: RunResult) -> None:
+    trials = Trials.from_history(arm_run.history)
+    best = trials.best
+    assert best is not None
+    fig = estimates_figure(arm_run.setup, trials, best)
+    estimates, errors, lyapunov = labelled(fig)
+    controller = arm_run.setup.controller()
+    truth = controller.reg.base.project(arm_run.setup.true_arm.inertial_parameters())
+    rollout = trials.rollout(best)
+    dashed = [li for li in estimates.get_lines() if li.get_linestyle() == "--"]
+    assert np.allclose(sorted(li.get_ydata()[0] for li in dashed), sorted(truth))
+    assert any(np.array_equal(li.get_ydata(), rollout.psi[:, 0]) for li in estimates.get_lines())
+    assert lyapunov.get_yscale() == "log" and lyapunov.get_ylabel() == "L [J]"
+    terms = lyapunov_terms(rollout, arm_run.setup.true_arm, truth, controller.adaptation)
+    (total,) = [li for li in lyapunov.get_lines() if li.get_label() == "L"]
+    assert np.allclose(total.get_ydata(), terms.sum(axis=1))
+    assert errors.get_ylabel().endswith("[–]")
+
+
+def test_learning_has_integer_trial_ticks_and_marks_failed_trials(arm_run: RunResult) -> None:
+    history = altered(arm_run.history, 2, status="degraded", reason="test")
+    trials = Trials.from_history(history)
+    fig = learning_figure(arm_run.setup, history, trials)
+    top, bottom = labelled(fig)
+    assert bottom.get_xlabel() == "trial"
+    assert [float(t) for t in bottom.get_xticks()] == [1.0, 2.0, 3.0, 4.0]
+    legend = [t.get_text() for t in top.get_legend().get_texts()]
+    assert "failed/degraded trial" in legend
+    assert any(t.startswith("best: trial") for t in legend)
+    (failed,) = [li for li in top.get_lines() if li.get_label() == "failed/degraded trial"]
+    assert list(failed.get_xdata()) == [3]
+    assert [t.get_text() for t in bottom.get_legend().get_texts()] == ["$P_1$ x [m]", "$P_1$ y [m]"]
+
+
+def test_trial_ticks_are_integers() -> None:
+    assert integer_ticks(1) == [1]
+    assert integer_ticks(12) == list(range(1, 13))
+    assert integer_ticks(20) == list(range(1, 21, 2))
+    assert integer_ticks(50) == [1, 5, 10, 15, 20, 25, 30, 35, 40, 45, 50]
+    for count in (13, 99, 101, 2000):
+        ticks = integer_ticks(count)
+        assert all(isinstance(t, int) and 1 <= t <= count for t in ticks) and len(ticks) <= 11
+
+
+def test_sweep_axes_name_their_units(tmp_path: Path) -> None:
+    rows = [
+        {
+            "success": True,
+            "environment.stiffness": k,
+            "cost.Q": q,
+            "seed": s,
+            "V": k * q + s,
+            "rms_distance": 0.01 * k,
+        }  # fmt: skip
+        for k in (10.0, 100.0, 500.0)
+        for q in (1.0, 100.0)
+        for s in (0, 1)
+    ]
+    swept = ["environment.stiffness", "cost.Q", "seed"]
+    fig = sweep_plot("test", swept, set(), rows)
+    assert fig is not None
+    xlabels = [ax.get_xlabel() for ax in fig.axes]
+    assert xlabels == ["environment.stiffness [N/m]"] * 2 + ["cost.Q"] * 2
+    assert key_label("impedance.C_D") == "impedance.C_D [N·s/m]" and key_label("seed") == "seed"
+    path = sweep_figure(tmp_path / "sweep.png", "test", swept, set(), rows)
+    assert path is not None and path.stat().st_size > 20_000
+    assert sweep_figure(tmp_path / "none.png", "test", ["seed"], set(), rows) is None
+
+
+def test_a_trial_without_its_sliding_variable_says_why_l_is_missing(arm_run: RunResult) -> None:
+    rollout = arm_run.history.outcomes[0].rollout
+    assert rollout is not None
+    history = altered(
+        arm_run.history, 0, s=np.zeros((0, 0)), lyapunov=np.full((len(rollout.t), 2), np.nan)
+    )
+    fig = estimates_figure(arm_run.setup, Trials.from_history(history), 1)
+    lyapunov = labelled(fig)[-1]
+    assert not lyapunov.get_lines()
+    assert any("did not record" in t.get_text() for t in lyapunov.texts)
