@@ -155,3 +155,17 @@ def test_parallel_trials_give_the_serial_run(tmp_path: Path, monkeypatch) -> Non
     np.testing.assert_array_equal(trials[2].psi[0], trials[1].psi[-1])
     np.testing.assert_array_equal(trials[3].psi[0], trials[1].psi[-1])
     assert not np.array_equal(trials[3].psi[0], trials[2].psi[-1])
+
+
+def test_the_plant_engine_is_chosen_by_the_scenario_and_recorded(tmp_path: Path) -> None:
+    base = Scenario.load("paper-s1-ks100").with_overrides(**{"learning.trials": 1})
+    python = run(base.with_overrides(**{"plant.engine": "python"}), tmp_path / "py", workers=1)
+    compiled = run(base.with_overrides(**{"plant.engine": "compiled"}), tmp_path / "c", workers=1)
+    assert python.summary["trials"][0]["engine"] == "python"
+    assert compiled.summary["trials"][0]["engine"].startswith("compiled")
+    # two engines, one plant: the same trial to the reference engine's tolerance
+    assert python.summary["trials"][0]["V"] == pytest.approx(
+        compiled.summary["trials"][0]["V"], rel=1e-9
+    )
+    with pytest.raises(ConfigError, match="did you mean 'python'"):
+        base.with_overrides(**{"plant.engine": "pyton"})

@@ -334,7 +334,7 @@ def footprint(scenario: Any, joints: int | None = None, parameters: int | None =
                          ideal(samples, trials), joints is None)  # fmt: skip
     samples = duration * rate + 1
     working = 5 * n + 8 * m + m * n + r + 5  # the compiled loop's rows, ticks, x_r
-    kept = 7 * m + 3 * n + r + 4  # a rollout's arrays
+    kept = 7 * m + 4 * n + r + 4  # a rollout's arrays
     stride = scenario.controller.excitation_check_period * rate  # the regression block
     memory = 8 * samples * (working + kept * trials) + 8 * stride * (n * r + n)
     model = 0.0

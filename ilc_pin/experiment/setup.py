@@ -25,7 +25,8 @@ from ..model.structure import TASK_COORDINATES
 from ..sim.ideal import check_ideal_contact
 from ..sim.trial import check_arm_contact
 from ..trajectory import Bezier, PointToPoint, QuinticBlend, Reference
-from .scenario import BezierSection, Scenario
+from .scenario import Scenario
+from .sections import BezierSection
 
 IDEAL_PERIOD = 1e-3
 """Sampling period of ideal-plant trials [s]."""

@@ -191,6 +191,7 @@ class TrialRunner:
                 record_lyapunov=False,
                 friction=s.friction,
                 substeps=s.substeps,
+                engine=s.scenario.plant.engine,
             )
         rollout.meta.update(
             theta=[float(v) for v in theta],

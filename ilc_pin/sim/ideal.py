@@ -206,7 +206,7 @@ def simulate_ideal(
         plant="ideal",
         status="failed" if reason else "ok",
         reason=reason,
-        meta={"dt": dt, "substeps": substeps},
+        meta={"dt": dt, "substeps": substeps, "engine": "ideal"},
     )
 
 
