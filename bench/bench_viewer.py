@@ -1,17 +1,21 @@
-"""What the live viewer (`ilc-pin run --view`) adds to each trial, beside the trial itself.
+"""What the viewer adds to a run: per trial live, and the files it writes.
 
 For the paper's two-link arm and the Panda: the cost of drawing a finished
 trial (its path and reference) and recording and sending its animation, the
 cost of writing ``viewer.html``, and the trial's own simulation time in the
-same run, with the ratio viewer / trial.
+same run, with the ratio viewer / trial; and the time and size of the
+trial's GIF (``ilc-pin view --gif``) with its frame count.
 """
 
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
+from PIL import Image
 from timing import median_iqr
 
+from ilc_pin.app.animation_export import write_animation
 from ilc_pin.app.viewer import RunScene, meshcat_server, write_html
 from ilc_pin.experiment.scenario import Scenario
 from ilc_pin.experiment.setup import build
@@ -20,7 +24,8 @@ from ilc_pin.experiment.trials import TrialRunner
 
 def main() -> None:
     print(
-        f"{'scenario':<16} {'trial [s]':>10} {'view/trial [ms]':>16} {'ratio':>7} {'html [s]':>9}"
+        f"{'scenario':<16} {'trial [s]':>10} {'view/trial [ms]':>16} {'ratio':>7} {'html [s]':>9} "
+        f"{'gif [s]':>8} {'frames':>7} {'gif [kB]':>9}"
     )
     for name in ("paper-s1-ks100", "panda-wall"):
         setup = build(Scenario.load(name))
@@ -41,9 +46,16 @@ def main() -> None:
         start = time.perf_counter()
         write_html(setup, [rollout] * 5, "/tmp/ilc-pin-bench-viewer.html")
         html = time.perf_counter() - start
+        gif = Path(f"/tmp/ilc-pin-bench-{name}.gif")
+        start = time.perf_counter()
+        write_animation(setup, [rollout], gif, 0)
+        gif_seconds = time.perf_counter() - start
+        with Image.open(gif) as image:
+            frames = image.n_frames
         print(
             f"{name:<16} {trial_seconds:>10.2f} {1e3 * view:>9.1f} ± {1e3 * spread:<4.1f} "
-            f"{view / trial_seconds:>7.1%} {html:>9.2f}"
+            f"{view / trial_seconds:>7.1%} {html:>9.2f} {gif_seconds:>8.2f} {frames:>7} "
+            f"{gif.stat().st_size / 1e3:>9.0f}"
         )
 
 

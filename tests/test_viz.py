@@ -1,24 +1,37 @@
 """The Meshcat viewer, checked in a real headless Chromium: the static HTML and the live page.
 
 Chromium comes from Debian's ``chromium`` package (``make test`` installs it);
-the test fails rather than skips without it, so CI always runs it.
+the test fails rather than skips without it, so CI always runs it. Also the
+GIF export, and that ``ilc-pin view`` leaves no Meshcat server behind.
 """
 
 from __future__ import annotations
 
+import base64
+import os
+import re
+import selectors
 import shutil
+import signal
 import subprocess
+import sys
 import tempfile
+import time
+import urllib.request
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 import pytest
-from PIL import Image
+import umsgpack
+from PIL import Image, ImageSequence
 
 from ilc_pin import Arm
+from ilc_pin.app.cli import main
 from ilc_pin.app.outputs import write_outputs
-from ilc_pin.app.viewer import ArmGeometry, RunScene, meshcat_server
+from ilc_pin.app.scene_layout import frame_scene, joint_positions
+from ilc_pin.app.viewer import ArmGeometry, RunScene, meshcat_server, write_html
 from ilc_pin.experiment.results import load_results
 from ilc_pin.experiment.run import run
 from ilc_pin.experiment.scenario import Scenario
@@ -90,6 +103,49 @@ def viridis_dark(image: np.ndarray) -> np.ndarray:
     return (b > r) & (r > g + 25) & (g < 80) & (b < 160)
 
 
+def red(image: np.ndarray) -> np.ndarray:
+    """Mask of the force arrow's red (214, 39, 40); nothing else in the scenes is red."""
+    r, g, b = image[..., 0], image[..., 1], image[..., 2]
+    return (r > 150) & (g < 90) & (b < 90)
+
+
+def grid(image: np.ndarray) -> np.ndarray:
+    """Mask of the floor grid's grey (176, 176, 176): where it falls shows where the camera is."""
+    return (np.abs(image - 176) < 20).all(axis=-1) & (np.ptp(image, axis=-1) < 10)
+
+
+def scene_commands(html: Path) -> list[dict]:
+    """The Meshcat commands a static viewer page replays, decoded."""
+    blobs = re.findall(r"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)", html.read_text())
+    return [umsgpack.unpackb(base64.b64decode(blob)) for blob in blobs]
+
+
+def camera(commands: list[dict]) -> tuple[np.ndarray, np.ndarray]:
+    """World position of the camera relative to the point it orbits, and that point."""
+    placed = [
+        c["value"]
+        for c in commands
+        if c["type"] == "set_property" and c["path"] == "/Cameras/default/rotated/<object>"
+    ]
+    assert len(placed) == 1, placed  # the camera is placed once: no race between two positions
+    x, y, z = placed[0]  # the camera's frame is y-up: world (x, y, z) is (x, z, −y) there
+    shift = [c for c in commands if c["type"] == "set_transform" and c["path"] == "/meshcat"]
+    matrix = np.array(shift[-1]["matrix"]).reshape(4, 4).T  # three.js stores columns
+    return np.array([x, -z, y]), -matrix[:3, 3]
+
+
+def tracks(commands: list[dict]) -> tuple[float, dict[tuple[str, str], np.ndarray]]:
+    """The animation's frame rate and its keyed values by (node, property)."""
+    (animation,) = [c for c in commands if c["type"] == "set_animation"]
+    clips = animation["animations"]
+    values = {
+        (clip["path"], track["name"]): np.array([key["value"] for key in track["keys"]])
+        for clip in clips
+        for track in clip["clip"]["tracks"]
+    }
+    return clips[0]["clip"]["fps"], values
+
+
 @pytest.fixture(scope="module")
 def paper_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Two arm-plant trials of the paper's Scenario 1, with viewer.html written by run()."""
@@ -119,6 +175,8 @@ def test_static_viewer_renders_the_arm_moving_and_the_trial_paths(
     assert np.linalg.norm(centroid_a - centroid_b) > 20  # pixels
     # the first trial's path is drawn in its viridis colour
     assert viridis_dark(b).sum() > 50
+    # the animated trial 1 touches nothing after its first 50 ms: no force arrow
+    assert red(b).sum() < 10  # (a stray anti-aliased pixel or two)
 
 
 def test_live_viewer_page_shows_the_scene(paper_run: Path, tmp_path: Path) -> None:
@@ -139,15 +197,94 @@ def test_live_viewer_page_shows_the_scene(paper_run: Path, tmp_path: Path) -> No
 
 def test_view_command_writes_html_from_an_existing_folder(paper_run: Path, tmp_path: Path) -> None:
     """`ilc-pin view` replays a saved run without rerunning it, for any chosen trial."""
-    from ilc_pin.app.cli import main
-
     before = sorted(p.stat().st_mtime_ns for p in (paper_run / "trials").iterdir())
-    out = tmp_path / "trial1.html"
-    assert main(["view", str(paper_run), "--trial", "1", "--html", str(out)]) == 0
+    out = tmp_path / "trial2.html"
+    assert main(["view", str(paper_run), "--trial", "2", "--html", str(out)]) == 0
     assert out.stat().st_size > 100_000
     assert sorted(p.stat().st_mtime_ns for p in (paper_run / "trials").iterdir()) == before
+    assert "paper-s1-ks100: trial 2 animated" in out.read_text()  # the page's legend
     assert main(["view", str(paper_run), "--trial", "9", "--html", str(out)]) == 2
     assert main(["view", str(paper_run), "--trial", "0", "--html", str(out)]) == 2
+
+
+def test_each_trial_is_its_own_scene_node_numbered_from_one(paper_run: Path) -> None:
+    commands = scene_commands(paper_run / "viewer.html")
+    drawn = {c["path"] for c in commands if c["type"] == "set_object"}
+    assert {"/meshcat/trials/trial 1/path", "/meshcat/trials/trial 2/path"} <= drawn
+    assert "/meshcat/trials/trial 1/reference" in drawn
+    assert not any("trial 0" in path or "trial 3" in path for path in drawn)
+    assert "trial 1 (the best) animated" in (paper_run / "viewer.html").read_text()
+
+
+def test_planar_camera_looks_straight_down_onto_the_task_plane(paper_run: Path) -> None:
+    scenario, _, rollouts = load_results(paper_run)
+    setup = build(scenario)
+    eye, centre = camera(scene_commands(paper_run / "viewer.html"))
+    tilt = np.degrees(np.arccos(eye[2] / np.linalg.norm(eye)))
+    assert tilt < 0.1  # along the plane's normal, +z
+    plane_height = setup.arm.frame_placement(setup.q0).translation[2]
+    assert centre[2] == pytest.approx(plane_height, abs=1e-9)  # looking at the plane itself
+    # framed on the arm and the paths: all of them within the view, none of it tiny
+    half_view = np.linalg.norm(eye) * np.tan(np.radians(37.5))  # Meshcat's 75° field of view
+    base = joint_positions(setup.arm, setup.q0)[0, :2]
+    paths = np.vstack([r.x + setup.arm.task_position(setup.q0) for r in rollouts])
+    for point in [base, *paths[:: len(paths) // 50]]:
+        assert np.all(np.abs(point - centre[:2]) < half_view)
+    assert np.ptp(paths[:, 1]) > 0.5 * half_view
+
+
+def test_the_camera_frames_feasible_trials_not_a_failed_one_far_off(paper_run: Path) -> None:
+    scenario, _, rollouts = load_results(paper_run)
+    setup = build(scenario)
+    wild = replace(rollouts[0], x=rollouts[0].x * 20.0, status="failed", reason="diverged")
+    alone, with_wild = frame_scene(setup, rollouts), frame_scene(setup, [wild, *rollouts])
+    framed = frame_scene(setup, [r for r in [wild, *rollouts] if not r.failed])
+    assert with_wild.extent > 5 * alone.extent  # framing every path would be dominated by it
+    assert framed.extent == alone.extent and np.allclose(framed.eye, alone.eye)
+
+
+def test_three_d_tasks_keep_an_oblique_view() -> None:
+    framing = frame_scene(build(Scenario.load("panda-wall")))
+    down = np.degrees(np.arccos(-framing.view_direction[2]))
+    assert 25.0 < down < 70.0
+
+
+def test_force_arrow_is_keyed_visible_exactly_while_there_is_a_force(paper_run: Path) -> None:
+    """In viewer.html: hidden at zero force, else at least a visible length, along the force."""
+    scenario, _, rollouts = load_results(paper_run)
+    best = rollouts[0]  # trial 1: pushed out of the field in its first 50 ms
+    commands = scene_commands(paper_run / "viewer.html")
+    eye, _ = camera(commands)
+    view_height = 2 * np.linalg.norm(eye) * np.tan(np.radians(37.5))
+    fps, keyed = tracks(commands)
+    frames = len(keyed[("/meshcat/force", ".scale")])
+    rows = np.searchsorted(best.t, np.arange(frames) / fps).clip(0, len(best.t) - 1)
+    force = best.f_ext[rows]
+    pushed = np.linalg.norm(force, axis=1) > 0
+    assert 0 < pushed.sum() < frames
+    shown = keyed[("/meshcat/force", ".scale")][:, 0] > 0.5
+    assert np.array_equal(shown, pushed)
+    length = (
+        keyed[("/meshcat/force/shaft", ".scale")][:, 1]
+        + keyed[("/meshcat/force/head", ".scale")][:, 1]
+    )
+    assert np.all(length[pushed] > 0.02 * view_height)
+    assert np.all(length[pushed] < 0.5 * view_height)
+    for k in np.nonzero(pushed)[0]:
+        x, y, z, w = keyed[("/meshcat/force", ".quaternion")][k]
+        along = pin.Quaternion(w, x, y, z).matrix() @ np.array([0.0, 1.0, 0.0])
+        assert np.allclose(along[:2], force[k] / np.linalg.norm(force[k]), atol=1e-6)
+
+
+def test_force_arrow_is_on_screen_while_the_arm_is_pushed(paper_run: Path, tmp_path: Path) -> None:
+    scenario, _, rollouts = load_results(paper_run)
+    pushed_trial = rollouts[1]  # trial 2 enters the field for good after ~1.5 s
+    window = (pushed_trial.t > 1.8) & (pushed_trial.t < 3.2)
+    assert np.all(np.linalg.norm(pushed_trial.f_ext[window], axis=1) > 0)
+    html = write_html(build(scenario), rollouts, tmp_path / "trial2.html", trial=1)
+    png = tmp_path / "pushed.png"
+    assert javascript_errors(browse(html.as_uri(), png, 2500)) == []
+    assert red(pixels(png)).sum() > 60
 
 
 def test_core_library_does_not_import_meshcat_or_matplotlib() -> None:
@@ -185,3 +322,217 @@ def test_missing_mesh_warns_and_draws_a_skeleton_on_the_true_joint_positions(
     assert np.allclose(placed["link2"][:3, 3], 0.5 * (elbow.oMi[2].translation + tip), atol=1e-12)
     # the shipped arm's own primitives are used when they load
     assert not ArmGeometry(Arm.from_robot("two_link_planar", "ee", "xy")).skeleton
+
+
+# ---------------------------------------------------------------------- GIF and MP4
+
+
+def gif_frames(path: Path) -> list[np.ndarray]:
+    with Image.open(path) as image:
+        return [np.asarray(f.convert("RGB")).astype(int) for f in ImageSequence.Iterator(image)]
+
+
+def test_gif_export_animates_the_chosen_trial_with_its_force_arrow(
+    paper_run: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "trial2.gif"
+    assert main(["view", str(paper_run), "--trial", "2", "--gif", str(out)]) == 0
+    frames = gif_frames(out)
+    with Image.open(out) as image:
+        assert image.size == (640, 480)
+        duration = image.info["duration"]
+    _, _, rollouts = load_results(paper_run)
+    seconds = rollouts[1].t[-1]
+    assert len(frames) == int(seconds * 12) + 1  # 12 frames per second of the 4 s trial
+    assert 70 <= duration <= 90  # ms: played in real time
+    assert np.mean(np.any(frames[0] != frames[-1], axis=-1)) > 0.002  # the arm moved
+    # trial 2 is pushed at its start, not at 0.5 s, and for good from ~1.5 s
+    assert red(frames[0]).sum() > 100
+    assert red(frames[6]).sum() == 0
+    assert red(frames[30]).sum() > 20
+
+
+@pytest.mark.parametrize(
+    "name, message",
+    [
+        ("out.png", "written as .gif or .mp4"),
+        ("no-such-folder/out.gif", "there is no folder"),
+        ("folder.gif/", "is a folder"),
+    ],
+)
+def test_gif_export_refuses_a_bad_path_in_one_line(
+    paper_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], name: str, message: str
+) -> None:
+    out = tmp_path / name
+    if name.endswith("/"):
+        out.mkdir()
+    assert main(["view", str(paper_run), "--gif", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1, err
+
+
+@pytest.mark.parametrize(
+    "option, missing, hint",
+    [("--mp4", "imageio_ffmpeg", "pip install imageio-ffmpeg"), ("--gif", "imageio.v3", "[plots]")],
+)
+def test_animation_export_names_the_missing_package(
+    paper_run: Path,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    option: str,
+    missing: str,
+    hint: str,
+) -> None:
+    monkeypatch.setitem(sys.modules, missing, None)  # import fails as if not installed
+    out = tmp_path / f"out.{option[2:]}"
+    assert main(["view", str(paper_run), option, str(out)]) == 2
+    err = capsys.readouterr().err
+    assert hint in err and err.count("\n") == 1, err
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_mp4_export_when_imageio_ffmpeg_is_installed(paper_run: Path, tmp_path: Path) -> None:
+    pytest.importorskip("imageio_ffmpeg")
+    import imageio.v3 as iio
+
+    out = tmp_path / "trial1.mp4"
+    assert main(["view", str(paper_run), "--mp4", str(out)]) == 0
+    video = iio.imread(out, plugin="FFMPEG", index=None)
+    assert video.shape[0] == 49 and video.shape[1:3] == (480, 640)
+
+
+# ---------------------------------------------------------------------- the live command
+
+
+def children(pid: int) -> set[int]:
+    """Processes whose parent is ``pid`` (from /proc)."""
+    found = set()
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue  # it ended meanwhile
+        if int(fields[1]) == pid:
+            found.add(int(stat.parent.name))
+    return found
+
+
+def alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def listeners(port: int) -> set[int]:
+    """Processes with a socket listening on TCP ``port`` (from /proc).
+
+    Other tests and other people's runs start Meshcat servers too, on the
+    first free port from 7000: a freed port may be someone else's a moment
+    later, so who holds it is what counts.
+    """
+    inodes = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        for row in Path(table).read_text().splitlines()[1:]:
+            fields = row.split()
+            if int(fields[1].rsplit(":", 1)[1], 16) == port and fields[3] == "0A":  # LISTEN
+                inodes.add(f"socket:[{fields[9]}]")
+    holders = set()
+    for fd in Path("/proc").glob("[0-9]*/fd/*"):
+        try:
+            if os.readlink(fd) in inodes:
+                holders.add(int(fd.parts[2]))
+        except OSError:
+            continue  # closed or ended meanwhile
+    return holders
+
+
+AS_FROM_A_TERMINAL = (
+    "import runpy, signal, sys; "
+    "signal.signal(signal.SIGINT, signal.default_int_handler); "
+    "signal.signal(signal.SIGTERM, signal.SIG_DFL); signal.signal(signal.SIGHUP, signal.SIG_DFL); "
+    "runpy.run_module('ilc_pin', run_name='__main__', alter_sys=True)"
+)
+"""``python -m ilc_pin`` with the signal dispositions of a terminal (a runner may ignore some)."""
+
+
+def start_live_view(folder: Path) -> tuple[subprocess.Popen, str]:
+    """``python -m ilc_pin view FOLDER`` serving its page; returns it and the page's URL."""
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    command = [sys.executable, "-c", AS_FROM_A_TERMINAL, "view", str(folder)]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    assert process.stdout is not None
+    with selectors.DefaultSelector() as selector:
+        selector.register(process.stdout, selectors.EVENT_READ)
+        if not selector.select(timeout=60):
+            process.kill()
+            raise AssertionError("ilc-pin view printed no URL in 60 s")
+    line = process.stdout.readline().decode()
+    match = re.search(r"http://127\.0\.0\.1:\d+/static/", line)
+    assert match, (line, process.stderr.read().decode() if process.poll() is not None else "")
+    with urllib.request.urlopen(match.group(0), timeout=10) as page:
+        assert page.status == 200
+    return process, match.group(0)
+
+
+def assert_stops_cleanly(process: subprocess.Popen, url: str, stop: signal.Signals) -> None:
+    """Stop ``process`` with ``stop``: it ends at once, and its server and port with it."""
+    servers = children(process.pid)
+    port = int(re.search(r":(\d+)/", url).group(1))  # type: ignore[union-attr]
+    held = listeners(port)
+    assert held and held <= servers  # meshcat's server serves the page
+    ours = servers | {process.pid}
+    try:
+        process.send_signal(stop)
+        _, err = process.communicate(timeout=10)
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline and (any(map(alive, ours)) or listeners(port) & ours):
+            time.sleep(0.1)
+        assert not any(map(alive, servers)), "the meshcat server outlived ilc-pin view"
+        assert not listeners(port) & ours, f"port {port} is still held"
+        assert process.returncode == 0, err.decode()  # a clean exit, not killed by the signal
+    finally:  # a failed check leaves nothing running either
+        process.kill()
+        for pid in filter(alive, servers):
+            if b"meshcat" in Path(f"/proc/{pid}/cmdline").read_bytes():  # not a reused pid
+                os.kill(pid, signal.SIGKILL)
+
+
+def test_live_view_is_framed_like_viewer_html_and_sigterm_stops_its_server(
+    paper_run: Path, tmp_path: Path
+) -> None:
+    process, url = start_live_view(paper_run)
+    try:
+        live, static = tmp_path / "live.png", tmp_path / "static.png"
+        assert javascript_errors(browse(url, live, 3000)) == []
+        browse((paper_run / "viewer.html").as_uri(), static, 3000)
+        a, b = grid(pixels(live)), grid(pixels(static))
+        assert a.sum() > 2000
+        assert (a & b).sum() / (a | b).sum() > 0.8  # the same camera: the grid falls alike
+        assert orange(pixels(live)).sum() > 2000  # the arm fills the view, not a speck
+    finally:
+        if process.poll() is None:
+            assert_stops_cleanly(process, url, signal.SIGTERM)
+
+
+@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGHUP])
+def test_live_view_leaves_no_server_after_ctrl_c_or_a_hangup(
+    paper_run: Path, stop: signal.Signals
+) -> None:
+    process, url = start_live_view(paper_run)
+    assert_stops_cleanly(process, url, stop)
+
+
+def test_meshcat_server_is_stopped_when_the_block_raises() -> None:
+    previous = signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    try:
+        with pytest.raises(RuntimeError), meshcat_server() as vis:
+            server = vis.window.server_proc
+            assert signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL
+            raise RuntimeError("boom")
+        assert server.poll() is not None
+        assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the default is put back
+    finally:
+        signal.signal(signal.SIGTERM, previous)

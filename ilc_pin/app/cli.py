@@ -95,17 +95,24 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _live_view(stack: contextlib.ExitStack, setup, trials: int, on_trial):
-    """Start a Meshcat server; every finished trial is drawn and animated there."""
+    """Start a Meshcat server; every finished trial is drawn and animated there.
+
+    The camera is framed on the workspace once, before the first trial, and
+    then left where the person looking puts it.
+    """
     from .viewer import RunScene, meshcat_server
 
     vis = stack.enter_context(meshcat_server())
     scene = RunScene(setup, vis)
-    print(f"viewer: open {vis.url()} in a browser")
+    print(f"viewer: open {vis.url()} in a browser", flush=True)
+    feasible = []
 
     def show(index: int, outcome) -> None:
         if outcome.rollout is not None:
+            if not outcome.rollout.failed:
+                feasible.append(outcome.rollout)
             scene.add_trial(index, outcome.rollout, trials)
-            scene.animate(outcome.rollout)
+            scene.animate(outcome.rollout, scaled_on=feasible)
         on_trial(index, outcome)
 
     return show
@@ -114,7 +121,7 @@ def _live_view(stack: contextlib.ExitStack, setup, trials: int, on_trial):
 def _view(args: argparse.Namespace) -> int:
     from ..experiment.results import load_results
     from ..experiment.setup import build
-    from .viewer import RunScene, meshcat_server, pick_trial, write_html
+    from .scene_layout import pick_trial, trial_name
 
     scenario, summary, rollouts = load_results(args.run_dir)
     if not rollouts:
@@ -122,22 +129,32 @@ def _view(args: argparse.Namespace) -> int:
         return 2
     setup = build(scenario)
     trial = None if args.trial is None else args.trial - 1  # the run's table counts from 1
-    if args.html:
-        path = write_html(setup, rollouts, args.html, trial)
-        print(f"wrote {path} (open it in a browser; no server needed)")
-        return 0
     chosen = pick_trial(setup, rollouts, trial)
-    with meshcat_server() as vis:
-        scene = RunScene(setup, vis)
-        for i, rollout in enumerate(rollouts):
-            scene.add_trial(i, rollout, len(rollouts))
-        scene.animate(rollouts[chosen])
-        print(f"viewer: open {vis.url()} in a browser (trial {chosen + 1} animated); Ctrl-C ends")
-        try:
+    exports = [out for out in (args.gif, args.mp4) if out]
+    if exports:
+        from .animation_export import write_animation
+
+        for out in exports:
+            path = write_animation(setup, rollouts, out, chosen)
+            print(f"wrote {path} ({trial_name(chosen)} animated)")
+    if args.html:
+        from .viewer import write_html
+
+        path = write_html(setup, rollouts, args.html, chosen)
+        print(f"wrote {path} (open it in a browser; no server needed)")
+    if exports or args.html:
+        return 0
+    from .viewer import meshcat_server, replay
+
+    with meshcat_server() as vis:  # stopped on Ctrl-C, SIGTERM and SIGHUP too
+        replay(setup, vis, rollouts, chosen)
+        print(
+            f"viewer: open {vis.url()} in a browser ({trial_name(chosen)} animated); Ctrl-C ends",
+            flush=True,
+        )
+        with contextlib.suppress(KeyboardInterrupt):
             while True:
                 time.sleep(3600)
-        except KeyboardInterrupt:
-            pass
     return 0
 
 
@@ -311,6 +328,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="trial to animate, as numbered in the run's table (default: the best)",
     )
     view.add_argument("--html", metavar="OUT", help="write a self-contained HTML file and exit")
+    view.add_argument("--gif", metavar="OUT", help="write the animation as a GIF and exit")
+    view.add_argument(
+        "--mp4", metavar="OUT", help="write the animation as an MP4 (needs imageio-ffmpeg) and exit"
+    )
     view.set_defaults(handler=_view)
 
     scenarios = sub.add_parser("scenarios", help="list the shipped scenarios")
@@ -405,9 +426,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         if args.debug:
             raise
-        print(
-            "ilc-pin: interrupted (finished trials are kept; --resume continues)", file=sys.stderr
-        )
+        kept = {
+            "run": " (finished trials are kept; --resume continues)",
+            "sweep": " (finished runs are kept; rerun the sweep into its folder to go on)",
+        }
+        print(f"ilc-pin: interrupted{kept.get(args.command, '')}", file=sys.stderr)
         return 130
     except BrokenPipeError:  # the reader left (e.g. `ilc-pin scenarios | head -1`): quietly
         with contextlib.suppress(OSError):

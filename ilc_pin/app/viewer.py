@@ -9,15 +9,17 @@ A :class:`RunScene` draws, for one scenario,
   with a few force arrows, a wall as a translucent plane, a soft body as a
   translucent box;
 * the task trajectory (black), and each trial's end-effector path coloured by
-  trial number (viridis, the paper's Fig. 2 in 3D) with its reference (grey);
+  trial number (viridis, the paper's Fig. 2 in 3D) with its reference (grey),
+  as the scene-tree node ``trials/trial N`` (numbered from 1), which the
+  control panel shows and hides;
 * an animation of one trial: the arm moving and the interaction-force arrow
-  at the end effector.
+  (red, drawn over everything) at the end effector.
 
-Task coordinates are relative to the end effector at ``q0``; a planar (xy)
-task lies in the horizontal plane at the end-effector height, so the floor
-grid is the plane of motion, and the camera starts above it, looking down on
-the whole workspace. The scene is shifted so that the workspace centre is the
-viewer's origin, which the camera orbits.
+Where the camera looks from and how long the arrow is are decided in
+:mod:`ilc_pin.app.scene_layout`: a planar task is seen straight down onto
+its plane, a 3-D one obliquely, framed on the feasible trials. The scene is
+shifted so that the framed centre is the viewer's origin, which the camera
+orbits.
 
 This module imports meshcat (the ``viewer`` extra); the rest of the
 library never imports it.
@@ -26,8 +28,12 @@ library never imports it.
 from __future__ import annotations
 
 import contextlib
+import html
 import io
-import warnings
+import os
+import signal
+import subprocess
+import threading
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
@@ -39,24 +45,41 @@ from ..environments.base import Environment
 from ..environments.shapes import Ball, Box, Plane
 from ..errors import ViewerError
 from ..experiment.setup import Setup
-from ..learning.outcome import best_index
-from ..model.arm import Arm
 from ..sim.rollout import Rollout
+from .scene_layout import (
+    ForceArrowScale,
+    Framing,
+    TaskSpace,
+    frame_scene,
+    pick_trial,
+    shown_trials,
+    trial_name,
+)
 
 try:
-    import coal
     import meshcat
     import meshcat.geometry as mg
     import meshcat.transformations as mtf
-    from meshcat.animation import Animation
+    from meshcat.animation import Animation, AnimationFrameVisualizer
     from pinocchio.visualize import MeshcatVisualizer
+
+    from .arm_geometry import ArmGeometry  # needs coal
 except ImportError as e:  # pragma: no cover - the viewer extra is not installed
     raise ViewerError(
         f"the viewer needs meshcat and coal ({e}): pip install 'ilc-pin[viewer]'"
     ) from e
 
 FRAME_RATE = 30  # animation frames per second of trial time
-FORCE_ARROW_LENGTH = 0.15  # [m] drawn for the largest force of the animated trial
+ARROW_COLOUR = 0xD62728
+SHAFT_RADIUS = 0.008  # of the force arrow, as fractions of the framed scene
+HEAD_RADIUS = 0.022
+HEAD_LENGTH = 0.06
+HIDDEN = 1e-6  # the scale of a hidden arrow (a zero scale would make three.js divide by zero)
+TERMINATING_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
+LEGEND_STYLE = (
+    "position:fixed;left:8px;bottom:8px;padding:3px 8px;font:12px sans-serif;"
+    "background:rgba(255,255,255,0.8);border-radius:4px;pointer-events:none"
+)
 
 VIRIDIS = np.array(
     [
@@ -83,155 +106,103 @@ def viridis(u: float) -> int:
 
 @contextlib.contextmanager
 def meshcat_server() -> Iterator[meshcat.Visualizer]:
-    """A Meshcat visualiser with its own server subprocess, stopped on exit."""
-    with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints its URL
-        vis = meshcat.Visualizer()
-    try:
-        yield vis
-    finally:
-        process = vis.window.server_proc
-        if process is not None:
-            process.kill()
-            process.wait()
+    """A Meshcat visualiser with its own server subprocess, stopped on every way out.
 
-
-class ArmGeometry:
-    """The arm's visual geometry and how chain configurations place it.
-
-    Geometry hangs on the full URDF model (locked joints at their locked
-    values), so grippers and other off-chain links are drawn too. Without
-    usable visuals it falls back to a skeleton on the chain itself.
-
-    Attributes:
-        model: Model the geometry is attached to.
-        visual: Its visual geometry.
-        skeleton: True if the URDF visuals were not usable.
+    The server is stopped when the block ends, raises, or is interrupted: in
+    the main thread, SIGTERM and SIGHUP raise :class:`KeyboardInterrupt` inside
+    the block (as Ctrl-C does) while it runs, so a ``kill`` leaves no server
+    holding its ports. A signal that already has a handler, or is ignored
+    (``nohup``), is left alone.
     """
-
-    def __init__(self, arm: Arm):
-        self.arm = arm
-        self.skeleton = False
-        loaded = self._urdf_visuals(arm)
-        if loaded is None:
-            self.skeleton = True
-            self.model, self.visual = arm.model, _skeleton(arm)
-        else:
-            self.model, self.visual = loaded
-        self.data = self.model.createData()
-        self.visual_data = pin.GeometryData(self.visual)
-        self._q = pin.neutral(self.model)
-        self._chain_index = []  # (index in arm q, index in model q)
-        for jid in range(1, arm.model.njoints):
-            target = self.model.getJointId(arm.model.names[jid])
-            self._chain_index.append((arm.model.joints[jid].idx_q, self.model.joints[target].idx_q))
-        for name, value in arm.locked_joints.items():
-            if np.isfinite(value) and self.model.existJointName(name):
-                self._q[self.model.joints[self.model.getJointId(name)].idx_q] = value
-
-    @staticmethod
-    def _urdf_visuals(arm: Arm) -> tuple[pin.Model, pin.GeometryModel] | None:
-        if arm.urdf_text is None:
-            return None
-        text = arm.urdf_text
-        full = pin.buildModelFromXML(text)
-        dirs = [str(p) for p in arm.package_dirs]
+    with _signals_interrupt():
+        with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints its URL
+            vis = meshcat.Visualizer()
         try:
-            visual = pin.buildGeomFromUrdfString(full, text, pin.GeometryType.VISUAL, None, dirs)
-        except (RuntimeError, ValueError) as e:
-            warnings.warn(
-                f"{arm.source}: visual geometry not loaded ({e}); drawing a skeleton instead. "
-                "Pass package_dirs to Arm.from_urdf if meshes use package:// URIs.",
-                stacklevel=3,
-            )
-            return None
-        if visual.ngeoms == 0:
-            return None
-        return full, visual
-
-    def placements(self, q: np.ndarray) -> list[tuple[str, np.ndarray]]:
-        """(name, 4×4 transform with mesh scale) of every visual at chain configuration ``q``."""
-        full = self._q.copy()
-        for i_arm, i_model in self._chain_index:
-            full[i_model] = q[i_arm]
-        pin.forwardKinematics(self.model, self.data, full)
-        pin.updateGeometryPlacements(self.model, self.data, self.visual, self.visual_data)
-        out = []
-        for k, obj in enumerate(self.visual.geometryObjects):
-            T = self.visual_data.oMg[k].homogeneous.copy()
-            T[:3, :3] = T[:3, :3] @ np.diag(obj.meshScale)  # as Pinocchio's viewer scales meshes
-            out.append((obj.name, T))
-        return out
+            yield vis
+        finally:
+            _stop_server(vis.window.server_proc)
 
 
-def _skeleton(arm: Arm) -> pin.GeometryModel:
-    """Cylinders from each joint to the next (and to the end effector), spheres at joints."""
-    model, data = arm.model, arm.model.createData()
-    pin.forwardKinematics(model, data, pin.neutral(model))
-    pin.updateFramePlacements(model, data)
-    geometry = pin.GeometryModel()
-    tip = arm.ee_frame_id
-    children = {model.parents[j]: j for j in range(1, model.njoints)}
-    for jid in range(1, model.njoints):
-        start = data.oMi[jid]
-        end = data.oMi[children[jid]] if jid in children else data.oMf[tip]
-        offset = start.actInv(end).translation  # next joint in this joint's frame
-        length = float(np.linalg.norm(offset))
-        joint_ball = pin.GeometryObject(f"joint{jid}", jid, pin.SE3.Identity(), coal.Sphere(0.03))
-        joint_ball.meshColor = np.array([0.3, 0.3, 0.3, 1.0])
-        geometry.addGeometryObject(joint_ball)
-        if length < 1e-6:
-            continue
-        axis = offset / length
-        rotation = pin.Quaternion.FromTwoVectors(np.array([0.0, 0.0, 1.0]), axis).matrix()
-        placement = pin.SE3(rotation, 0.5 * offset)
-        link = pin.GeometryObject(f"link{jid}", jid, placement, coal.Cylinder(0.02, length))
-        link.meshColor = np.array([0.2, 0.4, 0.8, 1.0])
-        geometry.addGeometryObject(link)
-    return geometry
+@contextlib.contextmanager
+def _signals_interrupt() -> Iterator[None]:
+    """Raise KeyboardInterrupt on SIGTERM and SIGHUP while the block runs (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt(f"stopped by {signal.Signals(signum).name}")
+
+    defaults = [s for s in TERMINATING_SIGNALS if signal.getsignal(s) is signal.SIG_DFL]
+    previous = {s: signal.signal(s, interrupt) for s in defaults}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+def _stop_server(process: subprocess.Popen | None) -> None:
+    """Kill the server and every process of its group (meshcat gives it a session of its own)."""
+    if process is None:
+        return
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(process.pid, signal.SIGKILL)
+    process.kill()
+    process.wait()
+    for stream in (process.stdout, process.stderr):
+        if stream is not None:
+            stream.close()
 
 
 class RunScene:
     """A scenario's scene in a Meshcat visualiser.
 
+    The camera is placed once, framed on the arm, the task, the environment
+    and ``framed_on`` (see :func:`~ilc_pin.app.scene_layout.frame_scene`); a
+    saved run is shown by :func:`replay`.
+
     Args:
         setup: The built scenario.
         vis: A Meshcat visualiser (see :func:`meshcat_server`).
+        framed_on: Trials the camera frames besides the workspace.
+
+    Attributes:
+        framing: Where the camera looks from (see :func:`~ilc_pin.app.scene_layout.frame_scene`).
     """
 
-    def __init__(self, setup: Setup, vis: meshcat.Visualizer):
+    def __init__(self, setup: Setup, vis: meshcat.Visualizer, framed_on: Sequence[Rollout] = ()):
         self.setup = setup
         self.vis = vis
         self.arm = setup.arm
+        self.space = TaskSpace(setup)
         self.geometry = ArmGeometry(self.arm)
-        placement = self.arm.frame_placement(setup.q0)
-        self.origin = np.array(placement.translation)  # world position of task x = 0
-        self.dim = min(self.arm.task_dim, 3)
-        self._force_scale: float | None = None
+        self._arrow_scale = ForceArrowScale(0.0, 1.0)
         self._draw_arm()
         self._draw_environment(setup.environment)
         task = setup.task.sample(np.linspace(0.0, setup.task.duration, 200))
         self._line("task", task, 0x000000)
-        self._place_camera()
         vis["/Axes"].set_property("visible", False)  # it would mark the shifted origin
         vis["/Background"].set_property("top_color", [1.0, 1.0, 1.0])
         vis["/Background"].set_property("bottom_color", [0.82, 0.85, 0.9])
+        self.framing = self._frame(framed_on)
         self.show_configuration(setup.q0)
 
     # ------------------------------------------------------------------ geometry
 
     def world(self, x: np.ndarray) -> np.ndarray:
         """World points of task positions ``x`` (..., m) → (..., 3)."""
-        x = np.asarray(x, dtype=float)
-        out = np.broadcast_to(self.origin, (*x.shape[:-1], 3)).copy()
-        out[..., : self.dim] += x[..., : self.dim]
-        return out
+        return self.space.world(x)
 
     def _draw_arm(self) -> None:
         loader = MeshcatVisualizer(self.geometry.model, None, self.geometry.visual)
         loader.initViewer(viewer=self.vis)
         loader.loadViewerModel(rootNodeName="arm")  # nodes arm/visuals/<name>
-        arrow = mg.Cylinder(1.0, 0.006)
-        self.vis["force"].set_object(arrow, mg.MeshLambertMaterial(color=0xD62728))
+        # drawn after the opaque scene and over it, front faces only: never hidden by the arm
+        material = {"color": ARROW_COLOUR, "emissive": 0x6B1414, "side": 0, "depthTest": False}
+        arrow = mg.MeshLambertMaterial(transparent=True, **material)
+        self.vis["force/shaft"].set_object(mg.Cylinder(1.0, 1.0), arrow)
+        self.vis["force/head"].set_object(mg.Cylinder(1.0, radiusTop=0.0, radiusBottom=1.0), arrow)
 
     def _draw_environment(self, env: Environment) -> None:
         """Each of the environment's shapes, and a few arrows of its force for a field."""
@@ -249,11 +220,9 @@ class RunScene:
                 ring = shape.center + shape.radius * np.stack([np.cos(angle), np.sin(angle)], 1)
                 self._line(f"environment/{name}", ring, 0x9467BD)
             elif isinstance(shape, Plane):
-                normal = np.zeros(3)
-                normal[: len(shape.normal)] = shape.normal
                 T = np.eye(4)
                 T[:3, :3] = pin.Quaternion.FromTwoVectors(
-                    np.array([0.0, 0.0, 1.0]), normal
+                    np.array([0.0, 0.0, 1.0]), self.space.vector(shape.normal)
                 ).matrix()
                 T[:3, 3] = self.world(shape.point)
                 box = mg.Box([shape.size, shape.size, 0.002])
@@ -301,42 +270,26 @@ class RunScene:
             )
         )
 
-    def _place_camera(self) -> None:
-        """Look at the workspace: from above for a planar task, from the front-side otherwise."""
-        q = self.setup.q0
-        task = self.setup.task.sample(np.linspace(0.0, self.setup.task.duration, 50))
-        points = [self.world(task), self.world(np.zeros(self.arm.task_dim))[None]]
-        points.append(np.array([T[:3, 3] for _, T in self.geometry.placements(q)]))
-        env = self.setup.environment
-        points += [
-            self.world(np.asarray(b)[None]) for shape in env.shapes() for b in shape.bounds()
-        ]
-        cloud = np.vstack(points)
-        centre = 0.5 * (cloud.min(0) + cloud.max(0))
-        extent = float(np.max(cloud.max(0) - cloud.min(0))) + 0.2
-        distance = 1.1 * extent
-        planes = [shape for shape in env.shapes() if isinstance(shape, Plane)]
-        if self.arm.task == "xy":
-            offset = np.array([0.0, -0.35, 1.0])  # above, tilted towards −y
-        elif planes and len(planes[0].normal) == 3:
-            normal = planes[0].normal
-            side = np.cross([0.0, 0.0, 1.0], normal)  # from the free side, a little askew
-            offset = normal + 0.7 * side + np.array([0.0, 0.0, 1.0])
-        else:
-            offset = np.array([1.0, -0.8, 1.0])
-        offset = distance * offset / np.linalg.norm(offset)
+    # ------------------------------------------------------------------ camera
+
+    def _frame(self, rollouts: Sequence[Rollout]) -> Framing:
+        """Point the camera at the arm, task and environment and at ``rollouts``."""
+        framing = frame_scene(self.setup, rollouts)
         # The orbit controls turn about the viewer's origin (moving the camera node
-        # breaks them), so the scene is shifted to put the workspace centre there.
-        self.vis.set_transform(mtf.translation_matrix(-centre))
-        self._floor(centre, extent)
+        # breaks them), so the scene is shifted to put the framed centre there.
+        self.vis.set_transform(mtf.translation_matrix(-framing.centre))
+        self._floor(framing)
+        eye = framing.eye
         # the camera node sits in a y-up frame: world (x, y, z) is (x, z, −y) there
         self.vis["/Cameras/default/rotated/<object>"].set_property(
-            "position", [float(offset[0]), float(offset[2]), float(-offset[1])]
+            "position", [float(eye[0]), float(eye[2]), float(-eye[1])]
         )
+        return framing
 
-    def _floor(self, centre: np.ndarray, extent: float) -> None:
+    def _floor(self, framing: Framing) -> None:
         """A 0.1 m grid: the plane of motion of a planar task, else the floor z = 0."""
-        height = self.origin[2] if self.arm.task == "xy" else 0.0
+        centre, extent = framing.centre, framing.extent
+        height = self.space.origin[2] if self.space.planar else 0.0
         half = 0.1 * np.ceil(0.6 * extent / 0.1)
         ticks = np.arange(-half, half + 1e-9, 0.1)
         x0, y0 = np.round(centre[:2], 1)
@@ -354,53 +307,109 @@ class RunScene:
     # ------------------------------------------------------------------ trials
 
     def show_configuration(self, q: np.ndarray, force: np.ndarray | None = None) -> None:
-        """Place the arm at ``q`` and the force arrow at the end effector."""
+        """Place the arm at ``q`` and the force arrow at the end effector (as last animated)."""
         for name, T in self.geometry.placements(q):
             self.vis["arm/visuals"][name].set_transform(T)
-        self.vis["force"].set_transform(self._arrow(q, force))
+        tip = self.arm.frame_placement(q).translation
+        for node, T in self._arrow(tip, force).items():
+            self.vis[node].set_transform(T)
 
     def add_trial(self, index: int, rollout: Rollout, total: int) -> None:
-        """Draw trial ``index`` of ``total``: its end-effector path and reference."""
-        rgb = viridis(index / max(total - 1, 1))
-        self._line(f"trials/{index:03d}/path", rollout.x, rgb, 3.0)
-        self._line(f"trials/{index:03d}/reference", rollout.x_r, 0x999999, 1.0)
+        """Draw trial ``index`` (0-based) of ``total``, node ``trials/trial N``: path, reference."""
+        node = f"trials/{trial_name(index)}"
+        self._line(f"{node}/path", rollout.x, viridis(index / max(total - 1, 1)), 3.0)
+        self._line(f"{node}/reference", rollout.x_r, 0x999999, 1.0)
 
-    def animate(self, rollout: Rollout) -> Animation:
-        """Record an animation of one trial (arm motion and force arrow) and play it once."""
-        peak = float(np.max(np.linalg.norm(rollout.f_ext, axis=1), initial=0.0))
-        self._force_scale = FORCE_ARROW_LENGTH / peak if peak > 0 else 0.0
+    def animate(self, rollout: Rollout, scaled_on: Sequence[Rollout] = ()) -> Animation:
+        """Record an animation of one trial (arm motion and force arrow) and play it once.
+
+        Args:
+            rollout: The trial.
+            scaled_on: Trials whose typical force sets the arrow's scale (default ``rollout``).
+        """
+        extent = self.framing.extent
+        self._arrow_scale = ForceArrowScale.of_run(scaled_on or [rollout], extent)
         animation = Animation(default_framerate=FRAME_RATE)
         times = np.arange(0.0, rollout.t[-1] + 1e-9, 1.0 / FRAME_RATE)
         rows = np.searchsorted(rollout.t, times).clip(0, len(rollout.t) - 1)
         moving = rollout.q.shape[1] == self.arm.model.nq
         for frame, k in enumerate(rows):
-            q = rollout.q[k] if moving else self.setup.q0
             with animation.at_frame(self.vis, frame) as f:
                 if moving:
-                    for name, T in self.geometry.placements(q):
-                        f["arm/visuals"][name].set_transform(T)
-                f["force"].set_transform(self._arrow(q, rollout.f_ext[k], rollout.x[k]))
+                    for name, T in self.geometry.placements(rollout.q[k]):
+                        _key(f["arm/visuals"][name], T, rotates=True, scales=False)
+                for node, T in self._arrow(self.world(rollout.x[k]), rollout.f_ext[k]).items():
+                    _key(f[node], T, rotates=node == "force", scales=True)
         self.vis.set_animation(animation, play=True, repetitions=1)
         return animation
 
-    def _arrow(
-        self, q: np.ndarray, force: np.ndarray | None, x: np.ndarray | None = None
-    ) -> np.ndarray:
-        """Transform of the force arrow (a unit cylinder along y) at the end effector."""
-        tip = self.arm.frame_placement(q).translation if x is None else self.world(x)
-        f = np.zeros(3)
-        if force is not None:
-            f[: self.dim] = np.asarray(force)[: self.dim]
+    def _arrow(self, tip: np.ndarray, force: np.ndarray | None) -> dict[str, np.ndarray]:
+        """Transforms (with scale) of the arrow's nodes for ``force`` at the end effector ``tip``.
+
+        The node ``force`` sits at the tip with its y axis along the force; its
+        unit-sized ``shaft`` and ``head`` are scaled to the arrow's length.
+        """
+        f = self.space.vector(np.zeros(3) if force is None else force)
         norm = float(np.linalg.norm(f))
-        scale = self._force_scale or 0.0
-        length = norm * scale
-        if length < 1e-5:
-            return mtf.translation_matrix(tip) @ np.diag([1.0, 1e-6, 1.0, 1.0])
-        direction = f / norm
-        T = np.eye(4)
-        T[:3, :3] = pin.Quaternion.FromTwoVectors(np.array([0.0, 1.0, 0.0]), direction).matrix()
-        T[:3, 3] = tip + 0.5 * length * direction
-        return T @ np.diag([1.0, length, 1.0, 1.0])
+        length = self._arrow_scale.length(norm)
+        T = mtf.translation_matrix(tip)
+        if length == 0.0:
+            T[:3, :3] *= HIDDEN
+            return {"force": T, "force/shaft": np.eye(4), "force/head": np.eye(4)}
+        T[:3, :3] = pin.Quaternion.FromTwoVectors(np.array([0.0, 1.0, 0.0]), f / norm).matrix()
+        extent = self.framing.extent
+        head = min(HEAD_LENGTH * extent, 0.5 * length)
+        shaft = length - head
+        radius, head_radius = SHAFT_RADIUS * extent, HEAD_RADIUS * extent
+        return {
+            "force": T,
+            "force/shaft": _placed([0.0, 0.5 * shaft, 0.0], [radius, shaft, radius]),
+            "force/head": _placed([0.0, shaft + 0.5 * head, 0.0], [head_radius, head, head_radius]),
+        }
+
+
+def replay(
+    setup: Setup, vis: meshcat.Visualizer, rollouts: Sequence[Rollout], animated: int
+) -> RunScene:
+    """A saved run's scene: every trial drawn, framed on the feasible ones, one animated.
+
+    Args:
+        setup: The run's built scenario.
+        vis: A Meshcat visualiser (see :func:`meshcat_server`).
+        rollouts: The run's trials, in order.
+        animated: The trial to animate, 0-based (see :func:`~ilc_pin.app.scene_layout.pick_trial`).
+
+    Returns:
+        The scene.
+    """
+    shown = shown_trials(rollouts, animated)
+    scene = RunScene(setup, vis, framed_on=shown)
+    for i, rollout in enumerate(rollouts):
+        scene.add_trial(i, rollout, len(rollouts))
+    scene.animate(rollouts[animated], scaled_on=shown)
+    return scene
+
+
+def _placed(position: Sequence[float], scale: Sequence[float]) -> np.ndarray:
+    """Translation by ``position`` of a node scaled by ``scale`` along its axes."""
+    return mtf.translation_matrix(position) @ np.diag([*scale, 1.0])
+
+
+def _key(node: AnimationFrameVisualizer, T: np.ndarray, rotates: bool, scales: bool) -> None:
+    """Key a node's transform ``T`` in an animation frame: its position, and as asked.
+
+    Meshcat's own ``set_transform`` keys position and rotation and no scale;
+    the rotation is taken from ``T`` without its scale.
+    """
+    factors = np.linalg.norm(T[:3, :3], axis=0)
+    if rotates:
+        rigid = T.copy()
+        rigid[:3, :3] = T[:3, :3] / factors
+        node.set_transform(rigid)
+    else:
+        node.set_property("position", "vector3", T[:3, 3].tolist())
+    if scales:
+        node.set_property("scale", "vector3", factors.tolist())
 
 
 def write_html(
@@ -412,26 +421,30 @@ def write_html(
         setup: The run's built scenario.
         rollouts: Its trials, in order.
         path: HTML file to write.
-        trial: Trial to animate; default the best feasible one (else the last).
+        trial: Trial to animate, 0-based; default the best feasible one (else the last).
+
+    Returns:
+        The file written.
     """
     if not rollouts:
         raise ViewerError("no trials to show")
     chosen = pick_trial(setup, rollouts, trial)
-    path = Path(path)
     with meshcat_server() as vis:
-        scene = RunScene(setup, vis)
-        for i, rollout in enumerate(rollouts):
-            scene.add_trial(i, rollout, len(rollouts))
-        scene.animate(rollouts[chosen])
-        html = vis.static_html()
-    return write_text(path, html)
+        replay(setup, vis, rollouts, chosen)
+        page = vis.static_html()
+    caption = html.escape(legend(setup, rollouts, chosen))
+    overlay = f'<div id="ilc-pin-legend" style="{LEGEND_STYLE}">{caption}</div>\n</body>'
+    return write_text(Path(path), page.replace("</body>", overlay, 1))
 
 
-def pick_trial(setup: Setup, rollouts: Sequence[Rollout], trial: int | None) -> int:
-    """The trial to animate: ``trial`` if given, else the lowest-V feasible one."""
-    if trial is not None:
-        if not 0 <= trial < len(rollouts):
-            raise ViewerError(f"no trial {trial + 1}: the run has trials 1 to {len(rollouts)}")
-        return trial
-    best = best_index([r.cost(setup.cost).total if not r.failed else np.inf for r in rollouts])
-    return len(rollouts) - 1 if best is None else best
+def legend(setup: Setup, rollouts: Sequence[Rollout], animated: int) -> str:
+    """One line: the trial animated, how trials are told apart, and how to show or hide them."""
+    best = " (the best)" if animated == pick_trial(setup, rollouts, None) else ""
+    notes = [f"{setup.scenario.name}: {trial_name(animated)}{best} animated", "red arrow: force"]
+    if len(rollouts) > 1:
+        notes.append(f"paths: {trial_name(0)} dark → {trial_name(len(rollouts) - 1)} yellow")
+    failed = [trial_name(i) for i, r in enumerate(rollouts) if r.failed]
+    if failed:
+        notes.append(f"not feasible: {', '.join(failed)}")
+    notes.append("Open Controls › Scene › trials toggles each")
+    return " · ".join(notes)
