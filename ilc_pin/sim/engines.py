@@ -5,7 +5,10 @@ An engine runs a :class:`~ilc_pin.sim.trial.Trial` and returns its
 
 * ``"compiled"``: the closed loop in generated C (:mod:`ilc_pin.sim.compiled_engine`);
 * ``"python"``: the reference, tick by tick in NumPy and Pinocchio
-  (:mod:`ilc_pin.sim.python_engine`).
+  (:mod:`ilc_pin.sim.python_engine`);
+* ``"mujoco"``, when MuJoCo is installed (``pip install 'ilc-pin[mujoco]'``):
+  the same trial on MuJoCo, a second plant with real contacts
+  (:mod:`ilc_pin.sim.mujoco_engine`); never chosen by ``"auto"``.
 
 ``engine="auto"`` takes the first engine of :data:`AUTO_ORDER` that supports
 the trial (a user callable environment or a sensor of one's own has no
@@ -15,6 +18,7 @@ registers with :func:`register_engine`.
 
 from __future__ import annotations
 
+import importlib.util
 from collections.abc import Callable
 from typing import Protocol
 
@@ -48,6 +52,10 @@ class Engine(Protocol):
 
 ENGINES: dict[str, Engine] = {"compiled": CompiledEngine(), "python": PythonEngine()}
 """Engines by name."""
+if importlib.util.find_spec("mujoco") is not None:  # imported on first use, not with ilc_pin
+    from .mujoco_engine import MujocoEngine
+
+    ENGINES["mujoco"] = MujocoEngine()
 
 AUTO_ORDER = ["compiled", "python"]
 """The engines ``engine="auto"`` tries, in order."""

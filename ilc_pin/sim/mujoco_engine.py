@@ -1,0 +1,347 @@
+"""The MuJoCo engine: the same trial on a second, independent plant with real contacts.
+
+The true arm is rebuilt as a MuJoCo model (:mod:`ilc_pin.sim.mujoco_model`)
+and integrated by MuJoCo's RK4 at ``dt / substeps``; the controller's Python
+tick runs once per control period, as in the reference engine, and sees only
+``q, q̇`` and the force sensor's reading. Per tick:
+
+1. ``mj_forward`` at the state; the tool's task position, velocity and
+   Jacobian are read from MuJoCo's site (not from Pinocchio);
+2. the force on the end effector: for a contact geom (a wall, a soft body),
+   the tool's force and torque sensors, turned from the site frame into the
+   world and negated (they read the force of the arm on the massless tool,
+   minus the contact's force); for a field without a geom, the environment's
+   force at the tool's task state, which the engine applies itself
+   (``mj_applyFT``) at each physics step and holds over it (MuJoCo's force
+   sensor does not see it). The controller gets ``sensor.measure(f)``;
+3. the torque, held over the ``substeps`` MuJoCo steps in ``qfrc_applied``.
+
+A field held over each physics step differs from the Pinocchio plant, which
+evaluates it at every RK4 stage, to first order in the step: on the paper's
+Scenario 1 V differs by 4·10⁻⁵ (relative) at 1 kHz, and the difference halves
+with each doubling of ``substeps``. A contact geom is evaluated by MuJoCo at
+every stage.
+
+In task coordinates a force is the tool's force in the world (its x, y for
+``"xy"``); for ``"pose"`` the last three entries are the torque about the end
+effector expressed as conjugate to ``log₃(R)`` rates, ``Jlog₃⁻ᵀ Rᵀ τ``, so
+that ``Jᵀ f`` is the joint torque of the wrench.
+
+A trial fails, with the reason, at the checks of :func:`~.checks.first_problem`
+and when MuJoCo goes wrong: a warning (bad acceleration, velocity or position,
+too many contacts or constraints), or a penetration deeper than both
+:data:`DEEP_PENETRATION` and ten times what the contact's stiffness explains
+at the largest force so far (``10 · max|f| / K``) — the contact no longer
+holds the tool. No exception of a trial escapes :meth:`MujocoEngine.run`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable, Iterator
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import pinocchio as pin
+
+from ..environments.base import Environment
+from ..environments.free import NoEnvironment
+from ..errors import IlcPinError
+from ..model.arm import Arm
+from .checks import conclude_trial, first_problem
+from .rollout import Rollout
+from .trial import Trial, assemble_rollout, friction_vector
+
+if TYPE_CHECKING:
+    from .mujoco_model import Plant
+
+DEEP_PENETRATION = 0.05
+"""A contact deeper than this [m] (and than ``10 · max|f| / K``) fails the trial."""
+WARNINGS = ("BADQACC", "BADQVEL", "BADQPOS", "CONTACTFULL", "CNSTRFULL", "INERTIA")
+"""The MuJoCo warnings that fail a trial (``mjWARN_…``)."""
+
+
+def plant_for(trial: Trial) -> Plant:
+    """The trial's MuJoCo model, built once per process (:func:`.mujoco_model.build_plant`).
+
+    Raises:
+        IlcPinError: MuJoCo refused the model.
+    """
+    from .mujoco_model import build_plant
+
+    controller = trial.controller
+    return build_plant(
+        trial.arm, trial.environment, controller.origin, controller.dt / trial.substeps,
+        trial.friction, trial.q0,
+    )  # fmt: skip
+
+
+class Tool:
+    """Reads the tool of a :class:`~.mujoco_model.Plant`: its task state and the force on it.
+
+    Args:
+        plant: The plant.
+        data: Its data, which holds the state read.
+        task: The arm's task, ``"xy"``, ``"xyz"`` or ``"pose"``.
+        origin: The task origin ``x₀``, (m,).
+    """
+
+    def __init__(self, plant: Plant, data: Any, task: str, origin: np.ndarray):
+        import mujoco
+
+        self.mujoco = mujoco
+        self.plant, self.data, self.task = plant, data, task
+        self.origin = np.asarray(origin, dtype=float)
+        n = plant.model.nv
+        self.jacp, self.jacr = np.zeros((3, n)), np.zeros((3, n))
+        self.rows = {"xy": 2, "xyz": 3, "pose": 6}[task]
+
+    def rotation(self) -> np.ndarray:
+        """The end-effector frame's rotation in the world, (3, 3)."""
+        return self.data.site_xmat[self.plant.site].reshape(3, 3).copy()
+
+    def state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(x, ẋ, J)`` of the end effector in task coordinates, from MuJoCo's kinematics."""
+        plant, data = self.plant, self.data
+        self.mujoco.mj_jacSite(plant.model, data, self.jacp, self.jacr, plant.site)
+        position = data.site_xpos[plant.site]
+        if self.task == "pose":
+            R = self.rotation()
+            x = np.concatenate([position, pin.log3(R)])
+            J = np.vstack([self.jacp, pin.Jlog3(R) @ R.T @ self.jacr])
+        else:
+            x, J = position[: self.rows].copy(), self.jacp[: self.rows].copy()
+        return x - self.origin, J @ data.qvel, J
+
+    def sensed(self) -> np.ndarray:
+        """The force and torque sensors' reading as the task force on the end effector, (m,)."""
+        plant, data = self.plant, self.data
+        R = self.rotation()
+        force = -R @ data.sensordata[plant.force_adr : plant.force_adr + 3]
+        if self.task != "pose":
+            return force[: self.rows].copy()
+        torque = -R @ data.sensordata[plant.torque_adr : plant.torque_adr + 3]
+        return np.concatenate([force, np.linalg.solve(pin.Jlog3(R).T, R.T @ torque)])
+
+    def apply(self, f: np.ndarray) -> None:
+        """Add the task force ``f`` on the end effector to ``qfrc_applied``."""
+        plant, data = self.plant, self.data
+        force, torque = np.zeros(3), np.zeros(3)
+        force[: min(self.rows, 3)] = f[:3]
+        if self.task == "pose":
+            R = self.rotation()
+            torque = R @ pin.Jlog3(R).T @ f[3:]
+        point = data.site_xpos[plant.site].copy()
+        self.mujoco.mj_applyFT(
+            plant.model, data, force, torque, point, plant.tool_body, data.qfrc_applied
+        )
+
+    def penetration(self) -> float:
+        """The deepest contact now [m] (0 without contact)."""
+        contact = self.data.contact
+        return float(max(0.0, -np.min(contact.dist, initial=0.0)))
+
+
+class MujocoEngine:
+    """Runs a :class:`~ilc_pin.sim.trial.Trial` on MuJoCo (see the module docstring)."""
+
+    name = "mujoco"
+
+    def unsupported(self, trial: Trial) -> str:
+        """Why MuJoCo cannot run ``trial`` (it does not import, a geometry it lacks), or ``""``."""
+        try:
+            from .mujoco_model import unsupported_environment
+        except ImportError as e:  # installed but broken
+            return f"MuJoCo does not import ({e}); pip install 'ilc-pin[mujoco]'"
+        why = unsupported_environment(trial.environment)
+        if why:
+            return why
+        try:
+            plant_for(trial)
+        except IlcPinError as e:
+            return str(e)
+        return ""
+
+    def run(self, trial: Trial) -> Rollout:
+        """The trial's :class:`~.Rollout` (``meta["mujoco"]``: MuJoCo's version)."""
+        import mujoco
+
+        controller = trial.controller
+        plant = plant_for(trial)
+        data = mujoco.MjData(plant.model)
+        data.qpos[:], data.qvel[:] = trial.q0, trial.dq0
+        trial.sensor.reset()
+        start = controller.export_state()
+        controller.reset(trial.q0.copy(), trial.dq0.copy(), 0.0, keep_estimate=trial.keep_estimate)
+        rows: dict[str, list] = {k: [] for k in (*RECORDED, "saturated", "sensor_fault")}
+        try:
+            with _warnings_kept_in_memory():
+                status, reason = _run_ticks(trial, plant, data, rows)
+        except mujoco.FatalError as e:  # MuJoCo's own error: the trial fails, nothing escapes
+            t = rows["t"][-1] if rows["t"] else 0.0
+            status, reason = "failed", f"t = {t:.3f} s: MuJoCo stopped: {' '.join(str(e).split())}"
+        record = {k: np.array(v) for k, v in rows.items()}
+        status, reason, excitation = conclude_trial(
+            controller, start, status, reason, record["t"], record["sensor_fault"]
+        )
+        rollout = assemble_rollout(trial, record, status, reason, excitation, self.name)
+        rollout.meta["mujoco"] = mujoco.__version__
+        return rollout
+
+
+@contextlib.contextmanager
+def _warnings_kept_in_memory() -> Iterator[list[str]]:
+    """MuJoCo's warnings into a list while the block runs, not into ``MUJOCO_LOG.TXT``.
+
+    By default MuJoCo appends every warning to a log file in the working
+    directory; the trial reads the warnings from ``data.warning`` instead
+    (:func:`mujoco_problem`) and says them in its reason.
+    """
+    import mujoco
+
+    previous = mujoco.get_mju_user_warning()
+    heard: list[str] = []
+    mujoco.set_mju_user_warning(heard.append)
+    try:
+        yield heard
+    finally:
+        mujoco.set_mju_user_warning(previous)
+
+
+RECORDED = ("t", "x", "xdot", "x_r", "f_ext", "f_measured", "q", "dq", "tau", "eps", "s", "psi")
+"""The per-tick arrays of the record, beside the flags."""
+
+
+def _run_ticks(trial: Trial, plant: Plant, data: Any, rows: dict[str, list]) -> tuple[str, str]:
+    """Tick after tick of ``trial`` into ``rows``; returns ``(status, reason)``."""
+    import mujoco
+
+    model, controller, sensor = plant.model, trial.controller, trial.sensor
+    dt, h = controller.dt, controller.dt / trial.substeps
+    tool = Tool(plant, data, trial.arm.task, controller.origin)
+    force = task_force(plant, tool, trial.environment)
+    largest = 0.0
+    for k in range(trial.steps + 1):
+        t = k * dt
+        mujoco.mj_forward(model, data)
+        q, dq = data.qpos.copy(), data.qvel.copy()
+        x, xdot, J = tool.state()
+        f = force(x, xdot, t)
+        f_measured = sensor.measure(f)
+        x_r = trial.reference_samples[k]
+        finite = bool(np.all(np.isfinite(q)) and np.all(np.isfinite(dq)))
+        tau = controller.tick(t, q, dq, f_measured, x_r) if finite else np.full(len(q), np.nan)
+        values = (t, x, xdot, x_r, f, f_measured, q, dq, tau, controller.eps, controller.s,
+                  controller.psi.copy())  # fmt: skip
+        for key, value in zip(RECORDED, values, strict=True):
+            rows[key].append(value)
+        rows["saturated"].append(controller.saturated)
+        rows["sensor_fault"].append(controller.sensor_fault)
+        if finite and np.all(np.isfinite(f)):
+            largest = max(largest, float(np.linalg.norm(f[:3])))
+        problem = first_problem(
+            q[None], dq[None], tau[None], J[None], trial.limits,
+            trial.manipulability_threshold, trial.joint_names,
+        )  # fmt: skip
+        why = mujoco_problem(plant, tool, largest) or (problem[1] if problem is not None else "")
+        if why:
+            return "failed", f"t = {t:.3f} s: {why}"
+        if k == trial.steps:
+            break
+        for i in range(trial.substeps):  # τ held over the control period
+            data.qfrc_applied[:] = tau
+            if plant.applied:
+                if i > 0:  # the field at this physics step's state
+                    mujoco.mj_kinematics(model, data)
+                    mujoco.mj_comPos(model, data)
+                    f = force(*tool.state()[:2], t + i * h)
+                tool.apply(f)
+            mujoco.mj_step(model, data)
+    return "ok", ""
+
+
+def task_force(
+    plant: Plant, tool: Tool, environment: Environment
+) -> Callable[[np.ndarray, np.ndarray, float], np.ndarray]:
+    """``(x, ẋ, t) ↦ f``: the sensors' reading for a contact geom, else the environment's force."""
+    if plant.applied:
+        return environment.force
+    if plant.contact >= 0:
+        return lambda x, xdot, t: tool.sensed()
+    return lambda x, xdot, t: np.zeros(len(x))
+
+
+def mujoco_problem(plant: Plant, tool: Tool, largest_force: float) -> str:
+    """Why MuJoCo's state can no longer be trusted, or ``""`` (see the module docstring)."""
+    import mujoco
+
+    data = tool.data
+    for name in WARNINGS:
+        warning = data.warning[getattr(mujoco.mjtWarning, f"mjWARN_{name}")]
+        if warning.number:
+            return (
+                f"MuJoCo warned {name} ({warning.number} times, info {warning.lastinfo}): the "
+                "simulation went unstable or out of its sizes"
+            )
+    if plant.contact < 0:
+        return ""
+    depth = tool.penetration()
+    explained = 10.0 * largest_force / plant.stiffness if plant.stiffness > 0 else np.inf
+    if depth > max(DEEP_PENETRATION, explained):
+        return (
+            f"the tool is {depth * 100:.1f} cm deep in the contact, more than "
+            f"{DEEP_PENETRATION * 100:g} cm and 10 × max|f| / K = {explained * 100:.2g} cm: "
+            "the contact no longer holds it"
+        )
+    return ""
+
+
+def replay_torques(
+    arm: Arm,
+    torques: np.ndarray,
+    dt: float,
+    q0: np.ndarray,
+    dq0: np.ndarray | None = None,
+    substeps: int = 1,
+    friction: Any = 0.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The arm in free space on MuJoCo under a torque sequence held ``dt`` each, open loop.
+
+    For comparing the plants: the torques of a trial of another engine,
+    replayed.
+
+    Args:
+        arm: The true arm.
+        torques: ``τ`` of each period, (K, n); the last one is not applied.
+        dt: The period [s].
+        q0: Initial joint positions, (n,).
+        dq0: Initial joint velocities (default zero).
+        substeps: MuJoCo steps per period.
+        friction: Viscous joint friction [N·m·s/rad], scalar or (n,).
+
+    Returns:
+        ``(q, q̇, p)`` at the start of each period: (K, n), (K, n) and the
+        end effector's world position (K, 3).
+    """
+    import mujoco
+
+    from .mujoco_model import build_plant
+
+    n = arm.nv
+    friction = friction_vector(friction, n)
+    free = NoEnvironment(min(arm.task_dim, 3))
+    plant = build_plant(arm, free, np.zeros(arm.task_dim), dt / substeps, friction)
+    model = plant.model
+    data = mujoco.MjData(model)
+    data.qpos[:] = q0
+    data.qvel[:] = np.zeros(n) if dq0 is None else dq0
+    K = len(torques)
+    q, dq, p = np.zeros((K, n)), np.zeros((K, n)), np.zeros((K, 3))
+    for k in range(K):
+        mujoco.mj_forward(model, data)
+        q[k], dq[k], p[k] = data.qpos, data.qvel, data.site_xpos[plant.site]
+        if k < K - 1:
+            data.qfrc_applied[:] = torques[k]
+            for _ in range(substeps):
+                mujoco.mj_step(model, data)
+    return q, dq, p
