@@ -157,7 +157,9 @@ def test_parallel_trials_give_the_serial_run(tmp_path: Path, monkeypatch) -> Non
     assert not np.array_equal(trials[3].psi[0], trials[2].psi[-1])
 
 
-def test_the_plant_engine_is_chosen_by_the_scenario_and_recorded(tmp_path: Path) -> None:
+def test_the_plant_engine_is_chosen_by_the_scenario_and_recorded(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     base = Scenario.load("paper-s1-ks100").with_overrides(**{"learning.trials": 1})
     python = run(base.with_overrides(**{"plant.engine": "python"}), tmp_path / "py", workers=1)
     compiled = run(base.with_overrides(**{"plant.engine": "compiled"}), tmp_path / "c", workers=1)
@@ -169,3 +171,8 @@ def test_the_plant_engine_is_chosen_by_the_scenario_and_recorded(tmp_path: Path)
     )
     with pytest.raises(ConfigError, match="did you mean 'python'"):
         base.with_overrides(**{"plant.engine": "pyton"})
+    from ilc_pin.sim.engines import ENGINES
+
+    monkeypatch.delitem(ENGINES, "mujoco", raising=False)  # as on a machine without MuJoCo
+    with pytest.raises(ConfigError, match=r"needs MuJoCo: pip install 'ilc-pin\[mujoco\]'"):
+        base.with_overrides(**{"plant.engine": "mujoco"})
