@@ -43,6 +43,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_run.py
 	$(BIN)/python bench/bench_blas.py
 	$(BIN)/python bench/bench_arms.py
+	$(BIN)/python bench/bench_mujoco.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache docs/_build
