@@ -26,16 +26,25 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..arrays import checked_number, checked_vector, show
-from ..errors import IlcPinError, InputError, ParameterError
+from ..arrays import checked_number, checked_vector
+from ..errors import IlcPinError
 from ..model.arm import Arm
 from ..symbolic.evaluate import Evaluator
 from ..symbolic.regressors import Regressors
-from .adaptation import normalized_adaptation
 from .excitation import CompositeLearning, EstimateBound, Excitation
 from .fixed_rate import FixedRateRun
 from .gains import ControllerGains
 from .impedance import TargetImpedance
+from .inputs import (
+    adaptation_vector,
+    base_estimate,
+    checked_impedance,
+    checked_setup,
+    checked_start,
+    reset_inputs,
+    step_inputs,
+    tick_inputs,
+)
 from .law import Damping, gain_vector, tick_function
 from .layouts import record_layout, state_layout
 from .state import ControllerState
@@ -80,28 +89,23 @@ class AdaptiveImpedanceController:
         regressors: Regressors | None = None,
     ):
         self.gains = g = gains or ControllerGains()
-        self.origin = _checked_setup(arm, impedance, g, origin)
+        self.origin = checked_setup(arm, impedance, g, origin)
         self.n, self.m = arm.nv, arm.task_dim
         self.reg = regressors or Regressors.for_arm(arm)
         self.r = self.reg.n_base
         self.impedance = impedance
         self.dt = 1.0 / g.rate
         self.effort_limit = np.where(arm.effort_limit > 0, arm.effort_limit, np.inf)
-        self.psi_initial = _base_estimate(self.reg, initial_parameters)
-        self.adaptation = _adaptation_vector(g, self.reg, self.psi_initial, arm)
+        self.psi_initial = base_estimate(self.reg, initial_parameters)
+        self.adaptation = adaptation_vector(g, self.reg, self.psi_initial, arm)
         self.bound = EstimateBound.around(self.psi_initial, self.adaptation, g.estimate_radius)
         self.estimate_radius = self.bound.radius
         self.damping = Damping(g.K1 is None, g.null_damping is None and arm.is_redundant)
-        K1, K_N = g.explicit_dampings(self.m, self.n)
-        rates = (g.posture_gain, g.task_damping, g.null_damping_rate)
-        self.gain_vector = gain_vector(impedance, K1, K_N, rates, self.psi_initial, self.n)
+        self.gain_vector = controller_gains(impedance, g, self.n, self.psi_initial)
         self.tick_function = tick_function(self.reg, self.n, self.m, self.damping)
         self._tick = Evaluator(self.tick_function)
         self.psi = self.psi_initial.copy()
-        window = round(g.window / self.dt)
-        self.learning = CompositeLearning(
-            self.n, self.r, g.alpha, window, g.excitation_threshold, g.excitation_check_period
-        )
+        self.learning = _composite_learning(g, self.n, self.r, self.dt)
         self._filter: tuple[float, np.ndarray, np.ndarray] | None = None
         self._record_slices = _record_slices(self.n, self.m, self.r)
         self.reset(np.zeros(self.n), np.zeros(self.n))
@@ -133,18 +137,12 @@ class AdaptiveImpedanceController:
         Raises:
             InputError: ``q``, ``dq``, ``q_rest`` not finite (n,), or ``t`` not finite.
         """
-        q, dq = joint_state(self, q, dq)
-        t = checked_number(t, "t [s]")
-        q_rest = None if q_rest is None else checked_vector(q_rest, self.n, "q_rest")
+        q, dq, t, self.q_rest = reset_inputs(self, q, dq, t, q_rest)
         if not keep_estimate:
             self.psi = self.psi_initial.copy()
         if not keep_excitation:
             self.learning.excitation = None
-        self.q_rest = q.copy() if q_rest is None else q_rest
-        self.x = self.reg.task_position(q) - self.origin
-        self.xdot = self.reg.task_jacobian(q) @ dq
-        self.x_a = self.xdot + self.impedance.Xi @ self.x
-        self.x_a_input = self.impedance.Omega @ self.x_a  # ẋ_a = 0 until the first tick
+        self.x, self.xdot, self.x_a, self.x_a_input = filter_start(self, q, dq)
         self.eps, self.s, self.tau = np.zeros(self.m), np.zeros(self.n), np.zeros(self.n)
         self.saturated = self.sensor_fault = False
         self.projected = 0
@@ -165,6 +163,27 @@ class AdaptiveImpedanceController:
         if state.window is not None:
             self.learning.window = state.window.copy()
 
+    def set_impedance(self, impedance: TargetImpedance) -> None:
+        """Obey another target impedance from the next :meth:`reset` (trial) on; nothing compiles.
+
+        The impedance enters the compiled tick and the closed loop only as
+        runtime inputs, so this replaces ``impedance``, ``gain_vector``
+        and the cached filter step (Φ, Γ_u); Ψ̂, the excitation data and the
+        window carry over. Meant between trials: mid-trial the next tick uses
+        it (ε jumps), and a fixed-rate run of :meth:`start` ends (start again).
+        Check a candidate first with :func:`~ilc_pin.control.stability.impedance_problem`.
+
+        Raises:
+            InputError: Not a :class:`.TargetImpedance`, or of another dimension.
+        """
+        checked_impedance(impedance, self.m, "the controller's task")
+        run, self._run = self._run, None
+        if run is not None:  # the run's constants hold the old impedance
+            run.hand_back()
+        self.impedance = impedance
+        self.gain_vector = controller_gains(impedance, self.gains, self.n, self.psi_initial)
+        self._filter = None
+
     def _propagate(self, dt: float) -> None:
         """Advance x_a exactly (eq. 16, input held) and Ψ̂ by one step of eq. (34).
 
@@ -174,12 +193,7 @@ class AdaptiveImpedanceController:
         """
         Phi, Gamma_u = self.filter_step(dt)
         self.x_a = Phi @ self.x_a + Gamma_u @ self.x_a_input
-        rhs = self.psi + dt * self.psi_rate
-        if self.excitation is None or self.gains.K2 == 0:
-            self.psi = self.project(rhs)
-            return
-        A_inv, b = self.implicit_step(dt)
-        self.psi = self.project(A_inv @ (rhs + b))
+        self.psi = self.project(_estimate_step(self, dt))
 
     def filter_step(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """``(Φ, Γ_u)`` of eq. (16) over ``dt`` (:meth:`.TargetImpedance.filter_step`), cached."""
@@ -229,9 +243,7 @@ class AdaptiveImpedanceController:
         dt = t - self.t
         if dt > 0:
             self._propagate(dt)
-        self.sensor_fault = not bool(np.all(np.isfinite(f_ext)))
-        if self.sensor_fault:  # hold the last finite force; the estimate skips this sample
-            f_ext = self.last_force
+        self.sensor_fault, f_ext = _held_force(f_ext, self.last_force)
         self.last_force = f_ext
         tau, eps, s, _, Y, Y_p, Y_b, J, x, dx, _, _ = self._tick(
             q, dq, f_ext, x_r, self.x_a, self.origin, self.psi, self.q_rest, self.gain_vector
@@ -267,7 +279,7 @@ class AdaptiveImpedanceController:
             InputError: Bad ``q``, ``dq``, ``t`` (see :meth:`reset`), an unknown
                 keyword, or a reference that is not a function of time giving (m,).
         """
-        run = FixedRateRun(self, _checked_start(reference, reset), checked_number(t, "t [s]"))
+        run = FixedRateRun(self, checked_start(reference, reset), checked_number(t, "t [s]"))
         self.reset(q, dq, t, **reset)  # type: ignore[arg-type]
         self._run = run
 
@@ -330,11 +342,7 @@ class AdaptiveImpedanceController:
             t: That tick's time [s].
             ticks: Ticks of the stretch at which the estimate was projected.
         """
-        regression = state.size == state_layout(self.n, self.m, self.r, True).size
-        S = {
-            k: v.copy()
-            for k, v in state_layout(self.n, self.m, self.r, regression).split(state).items()
-        }
+        regression, S = _compiled_state(state, self.n, self.m, self.r)
         self.take_record(record.copy(), S["tau"], t, ticks)
         self.x_a, self.x_a_input, self.psi_rate = S["x_a"], S["x_a_input"], S["psi_rate"]
         self.psi, self.last_force = S["psi"], S["last_force"]
@@ -342,112 +350,66 @@ class AdaptiveImpedanceController:
             self.learning.load_filter_values(S)
 
 
-def joint_state(
+def filter_start(
     controller: AdaptiveImpedanceController, q: np.ndarray, dq: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """``(q, q̇)`` checked: each finite, shape (n,).
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(x, ẋ, x_a, ẋ_a input)`` at the start of a trial under the controller's impedance.
 
-    Raises:
-        InputError: Naming the argument, the shape it needs and what it got.
+    ``x_a = ẋ + Ξ x`` makes ε(0) = 0; the held input ``Ω x_a`` makes
+    ``ẋ_a = 0`` until the first tick.
     """
-    n = controller.n
-    return checked_vector(q, n, "q (joint positions)"), checked_vector(
-        dq, n, "dq (joint velocities)"
-    )
+    reg, impedance = controller.reg, controller.impedance
+    x = reg.task_position(q) - controller.origin
+    xdot = reg.task_jacobian(q) @ dq
+    x_a = xdot + impedance.Xi @ x
+    return x, xdot, x_a, impedance.Omega @ x_a
 
 
-def step_inputs(
-    controller: AdaptiveImpedanceController, q: np.ndarray, dq: np.ndarray, f_ext: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(q, q̇, f_ext)`` checked: ``q, q̇`` finite (n,), ``f_ext`` (m,) (NaN is a sensor fault).
-
-    Raises:
-        InputError: Naming the argument, the shape it needs and what it got.
-    """
-    q, dq = joint_state(controller, q, dq)
-    return q, dq, checked_vector(f_ext, controller.m, "f_ext (measured force)", finite=False)
-
-
-def tick_inputs(
-    controller: AdaptiveImpedanceController,
-    t: float,
-    q: np.ndarray,
-    dq: np.ndarray,
-    f_ext: np.ndarray,
-    x_r: np.ndarray,
-) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The inputs of :meth:`AdaptiveImpedanceController.tick`, checked before anything changes.
-
-    A non-finite force is let through: it is a sensor fault, which the tick handles.
-
-    Raises:
-        InputError: A time that is not finite or goes backwards, or a bad vector.
-    """
-    t = checked_number(t, "t [s]")
-    if t < controller.t:
-        raise InputError(f"time went backwards: step at t = {t} after t = {controller.t}")
-    q, dq, f_ext = step_inputs(controller, q, dq, f_ext)
-    return t, q, dq, f_ext, checked_vector(x_r, controller.m, "x_r (reference)")
-
-
-def _base_estimate(reg: Regressors, parameters: np.ndarray) -> np.ndarray:
-    """Base parameters Ψ̂_b from the full π̂ (10 per body) or from Ψ̂_b itself."""
-    try:
-        p = np.asarray(parameters, dtype=float).ravel()
-    except (TypeError, ValueError):
-        raise ParameterError(
-            f"initial parameters must be numbers; got {show(parameters)}"
-        ) from None
-    if not np.all(np.isfinite(p)):
-        raise ParameterError(f"initial parameters must be finite; got {show(p)}")
-    if p.size == reg.n_params:
-        return reg.base.project(p)
-    if p.size == reg.n_base:
-        return p.copy()
-    raise ParameterError(
-        f"initial parameters must have {reg.n_params} entries (full π) or "
-        f"{reg.n_base} (base Ψ_b); got {p.size}"
-    )
-
-
-def _checked_setup(
-    arm: Arm, impedance: TargetImpedance, gains: ControllerGains, origin: np.ndarray | None
+def controller_gains(
+    impedance: TargetImpedance, gains: ControllerGains, n: int, psi_prior: np.ndarray
 ) -> np.ndarray:
-    """The task origin (m,), once the impedance, the rate and the origin fit the arm.
+    """The ``gains`` input of the compiled tick (:func:`~.law.gain_vector`) for this impedance."""
+    K1, K_N = gains.explicit_dampings(impedance.dim, n)
+    rates = (gains.posture_gain, gains.task_damping, gains.null_damping_rate)
+    return gain_vector(impedance, K1, K_N, rates, psi_prior, n)
 
-    Raises:
-        InputError: An impedance of another dimension, a rate that is not a
-            finite positive number, or an origin that is not finite (m,).
+
+def _estimate_step(controller: AdaptiveImpedanceController, dt: float) -> np.ndarray:
+    """Ψ̂ after one step of eq. (34) over ``dt``, before projection.
+
+    ``−Γ⁻¹ Yᵀ s`` (``psi_rate``) explicitly; after excitation, with ``K₂ > 0``,
+    the prediction-error term ``−Γ⁻¹ K₂ e_p`` implicitly.
     """
-    for value, kind in ((arm, Arm), (impedance, TargetImpedance), (gains, ControllerGains)):
-        if not isinstance(value, kind):
-            raise InputError(f"the controller needs a {kind.__name__}; got {show(value)}")
-    checked_number(gains.rate, "the controller rate [Hz]", low=0.0, low_open=True)
-    m = arm.task_dim
-    if impedance.dim != m:
-        raise InputError(
-            f"the impedance is {impedance.dim}-dimensional but the arm's task "
-            f"{arm.task!r} has {m} dimensions"
-        )
-    return np.zeros(m) if origin is None else checked_vector(origin, m, "origin")
+    c = controller
+    rhs = c.psi + dt * c.psi_rate
+    if c.excitation is None or c.gains.K2 == 0:
+        return rhs
+    A_inv, b = c.implicit_step(dt)
+    return A_inv @ (rhs + b)
 
 
-def _checked_start(
-    reference: Callable[[float], np.ndarray], reset: dict
-) -> Callable[[float], np.ndarray]:
-    """The reference of :meth:`AdaptiveImpedanceController.start`, once its keywords are known.
+def _held_force(f_ext: np.ndarray, last_force: np.ndarray) -> tuple[bool, np.ndarray]:
+    """``(sensor fault, force used)``: a sample that is not finite is a fault; hold the last."""
+    fault = not bool(np.all(np.isfinite(f_ext)))
+    return fault, last_force if fault else f_ext  # the estimate skips a faulty sample
 
-    Raises:
-        InputError: A keyword :meth:`~AdaptiveImpedanceController.reset` does
-            not take, or a reference that is not callable.
-    """
-    unknown = sorted(set(reset) - {"keep_estimate", "keep_excitation", "q_rest"})
-    if unknown or not callable(reference):
-        raise InputError(
-            "start takes a reference x_r(t) and keep_estimate, keep_excitation, q_rest; "
-            f"got {'unknown ' + ', '.join(unknown) if unknown else show(reference)}"
-        )
-    return reference
+
+def _composite_learning(gains: ControllerGains, n: int, r: int, dt: float) -> CompositeLearning:
+    """The composite learning of eq. (29–35) for these gains at the control period ``dt``."""
+    window = round(gains.window / dt)
+    return CompositeLearning(
+        n, r, gains.alpha, window, gains.excitation_threshold, gains.excitation_check_period
+    )
+
+
+def _compiled_state(
+    state: np.ndarray, n: int, m: int, r: int
+) -> tuple[bool, dict[str, np.ndarray]]:
+    """Whether a compiled state vector carries the regression filters, and its parts (copies)."""
+    regression = state.size == state_layout(n, m, r, True).size
+    return regression, {
+        k: v.copy() for k, v in state_layout(n, m, r, regression).split(state).items()
+    }
 
 
 def _record_slices(n: int, m: int, r: int) -> tuple:
@@ -457,21 +419,3 @@ def _record_slices(n: int, m: int, r: int) -> tuple:
         *(sl[k] for k in ("psi", "eps", "s", "x", "dx")),
         *(sl[k].start for k in ("saturated", "sensor_fault")),
     )
-
-
-def _adaptation_vector(
-    gains: ControllerGains, reg: Regressors, psi: np.ndarray, arm: Arm
-) -> np.ndarray:
-    """Γ⁻¹ as an (r,) diagonal: the explicit gain, or scaled per base parameter."""
-    if gains.adaptation is None:
-        return normalized_adaptation(reg, psi, arm, gains.adaptation_rate)
-    adaptation, r = gains.adaptation, reg.n_base
-    a = np.asarray(adaptation, dtype=float)
-    if a.ndim == 0:
-        a = np.full(r, float(a))
-    if a.shape != (r,) or np.any(a <= 0):
-        raise IlcPinError(
-            f"adaptation (Γ⁻¹) must be a positive scalar or ({r},) vector; "
-            f"got {np.asarray(adaptation).tolist()}"
-        )
-    return a

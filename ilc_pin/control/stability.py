@@ -13,6 +13,9 @@ gain ``k₀`` enter the loop the same way, scaled by the inertia, so they need
 :func:`sampled_margin` computes the worst of these with the arm's URDF
 inertia (the best knowledge of the real robot) and names the joint and the
 gain; :func:`check_sampled_stability` turns a short margin into one line.
+:func:`impedance_problem` asks the same of a candidate target impedance
+before a trial (one that learning proposes, say): can it be factorised, can
+its filter be stepped, and does the sampled loop hold with it at this rate?
 
 The plant's own integrator has a limit too. A contact of stiffness ``k`` and
 damping ``c`` on an apparent mass ``m`` is the mode ``m ẍ + c ẋ + k x = 0``,
@@ -28,14 +31,19 @@ of stops pushing), but its V depends on the step size.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.linalg
 
-from ..errors import UnstableGains
+from ..arrays import show
+from ..errors import IlcPinError, InputError, UnstableGains
 from ..model.arm import Arm
 from .controller import AdaptiveImpedanceController
+from .gains import ControllerGains
+from .impedance import TargetImpedance
 
 RINGING = 1.0
 """``μ dt`` above which the sampled pole is negative (the torque alternates)."""
@@ -98,8 +106,33 @@ def damping_matrices(
     return {"K1": task, "null_damping": null}
 
 
-def sampled_margin(controller: AdaptiveImpedanceController, arm: Arm, q: np.ndarray) -> Margin:
-    """The worst sampled mode at ``q`` of the controller's gains on ``arm``'s inertia."""
+def rate_margins(impedance: TargetImpedance, gains: ControllerGains) -> list[Margin]:
+    """The modes that are rates alone, on every joint: ``Ξ dt`` (Ξ's largest eigenvalue), ``k₀ dt``.
+
+    Both are rates of the reference velocity, which the torque realises
+    through the estimated inertia, so their sampled pole is about ``1 − k dt``
+    on every link: the impedance (Ξ) and the gains (rate, ``k₀``) decide it alone.
+    """
+    rate, dt = gains.rate, 1.0 / gains.rate
+    Xi = float(np.max(np.real(np.linalg.eigvals(impedance.Xi))))
+    rates = (("Xi", Xi), ("posture_gain", gains.posture_gain))
+    return [Margin(value * dt, name, "every joint", rate) for name, value in rates]
+
+
+def sampled_margin(
+    controller: AdaptiveImpedanceController,
+    arm: Arm,
+    q: np.ndarray,
+    impedance: TargetImpedance | None = None,
+) -> Margin:
+    """The worst sampled mode at ``q`` of the controller's gains on ``arm``'s inertia.
+
+    Args:
+        controller: The controller (its gains, damping form and initial estimate).
+        arm: The arm whose URDF inertia the modes are computed on.
+        q: Joint positions, (n,).
+        impedance: A target impedance in place of the controller's (its Ξ enters).
+    """
     dt, rate = controller.dt, controller.gains.rate
     M = arm.mass_matrix(q)
     parts = damping_matrices(controller, q)
@@ -111,10 +144,9 @@ def sampled_margin(controller: AdaptiveImpedanceController, arm: Arm, q: np.ndar
     joint = arm.joint_names[int(np.argmax(np.abs(energy)))]
     gain = max(parts, key=lambda name: float(v @ parts[name] @ v))
     worst = Margin(float(mu[k] * dt), gain, joint, rate)
-    Xi = float(np.max(np.real(np.linalg.eigvals(controller.impedance.Xi))))
-    for name, value in (("Xi", Xi), ("posture_gain", controller.gains.posture_gain)):
-        if value * dt > worst.mu_dt:
-            worst = Margin(value * dt, name, "every joint", rate)
+    for margin in rate_margins(impedance or controller.impedance, controller.gains):
+        if margin.mu_dt > worst.mu_dt:
+            worst = margin
     return worst
 
 
@@ -130,6 +162,15 @@ def check_sampled_stability(
     margin = sampled_margin(controller, arm, q)
     if margin.mu_dt <= RINGING:
         return margin
+    line = margin_line(margin)
+    if margin.mu_dt > UNSTABLE:
+        raise UnstableGains(line)
+    warnings.warn(line, stacklevel=2)
+    return margin
+
+
+def margin_line(margin: Margin) -> str:
+    """One line on a short margin: the rate, the gain, the joint, and a rate or gain that holds."""
     fix = {
         "K1": "lower K1, or leave it out: the default task damping scales with the inertia",
         "null_damping": "lower null_damping, or leave it out: the default scales with the inertia",
@@ -137,16 +178,131 @@ def check_sampled_stability(
         "posture_gain": "lower posture_gain",
     }[margin.gain]
     scale = RINGING / margin.mu_dt
-    line = (
+    return (
         f"at {margin.rate:g} Hz the {margin.gain} gain acts on joint {margin.joint!r} with "
         f"k·dt/m = {margin.mu_dt:.3g} (the sampled loop needs < {UNSTABLE:g}, and < {RINGING:g} "
         f"not to ring): run at ≥ {margin.stable_rate:.0f} Hz, or scale the gain by ≤ {scale:.2g} "
         f"({fix})"
     )
-    if margin.mu_dt > UNSTABLE:
-        raise UnstableGains(line)
-    warnings.warn(line, stacklevel=2)
-    return margin
+
+
+def impedance_problem(
+    impedance: TargetImpedance | Mapping[str, Any],
+    rate: float | ControllerGains | AdaptiveImpedanceController,
+    arm: Arm | None = None,
+    q: np.ndarray | None = None,
+    limit: float = UNSTABLE,
+) -> str:
+    """Why a candidate target impedance cannot be realised at the control rate, or ``""``.
+
+    For a check before a trial, say before
+    :meth:`~ilc_pin.control.controller.AdaptiveImpedanceController.set_impedance`.
+    The first of these that fails is named in one line:
+
+    1. Ξ, Ω real and positive: gains (``M_D, C_D, G_D``) are factorised by
+       :meth:`.TargetImpedance.create`, whose refusal is the reason (``C'² <
+       4 G'``, a ``C'`` or ``G'`` not positive, an ``M_D`` not positive
+       definite, gains that are not numbers of the task's shape); for a
+       :class:`.TargetImpedance`, the eigenvalues of Ξ and Ω must be finite,
+       real and positive.
+    2. With a controller, the controller's task dimension.
+    3. The exact filter step of eq. (16) at ``dt = 1 / rate``: Φ = e^{−Ω dt}
+       and Γ_u finite, Φ's poles inside the unit circle.
+    4. The sampled loop (docs/method.md §11): the largest ``μ dt`` of
+       :func:`rate_margins` (``Ξ dt``, and ``k₀ dt`` when gains are given)
+       or, with a controller, an ``arm`` and ``q``, of :func:`sampled_margin`
+       with this impedance (the dampings on the arm's inertia as well) is at
+       most ``limit``: by default :data:`UNSTABLE`, where
+       :func:`check_sampled_stability` refuses; :data:`RINGING` refuses
+       ringing as well. The reason is :func:`margin_line`'s.
+
+    Args:
+        impedance: A :class:`.TargetImpedance`, or the keywords of
+            :meth:`.TargetImpedance.create` (``dim`` defaults to the controller's).
+        rate: The control rate [Hz], the :class:`.ControllerGains` (rate and
+            ``k₀``) or the controller.
+        arm: The arm for the damping modes (with a controller and ``q``).
+        q: Joint positions there, (n,).
+        limit: The largest ``μ dt`` accepted.
+
+    Raises:
+        InputError: Keywords :meth:`.TargetImpedance.create` does not take, or
+            no ``dim`` for them; a rate that is not a positive number. Nothing
+            else raises: every other problem is the returned reason.
+    """
+    controller = rate if isinstance(rate, AdaptiveImpedanceController) else None
+    gains = controller.gains if controller is not None else rate
+    if not isinstance(gains, ControllerGains):
+        gains = ControllerGains(rate=gains, posture_gain=0.0)  # type: ignore[arg-type]
+    if not isinstance(impedance, TargetImpedance):
+        try:
+            impedance = _candidate(impedance, controller)
+        except UnstableGains as e:
+            return str(e)
+    problem = _factor_problem(impedance)
+    if not problem and controller is not None and impedance.dim != controller.m:
+        m = controller.m
+        problem = f"the impedance is {impedance.dim}-dimensional; the controller's task has {m}"
+    problem = problem or _filter_problem(impedance, gains.rate)
+    if problem:
+        return problem
+    if controller is not None and arm is not None and q is not None:
+        worst = sampled_margin(controller, arm, q, impedance)
+    else:
+        worst = max(rate_margins(impedance, gains), key=lambda margin: margin.mu_dt)
+    return margin_line(worst) if worst.mu_dt > limit else ""
+
+
+def _factor_problem(impedance: TargetImpedance) -> str:
+    """Why Ξ or Ω of ``impedance`` is not real positive definite (its eigenvalues), or ``""``."""
+    for name, factor in (("Xi", impedance.Xi), ("Omega", impedance.Omega)):
+        finite = bool(np.all(np.isfinite(factor)))
+        values = np.linalg.eigvals(factor) if finite else np.full(len(factor), np.nan)
+        if not (finite and np.all(values.real > 0) and np.all(values.imag == 0)):
+            shown = ", ".join(f"{v:.4g}" for v in values)
+            return (
+                f"{name} of the target impedance has eigenvalues [{shown}]: they must be real "
+                "and positive (Ξ + Ω = M_D⁻¹C_D, ΞΩ = M_D⁻¹G_D)"
+            )
+    return ""
+
+
+def _filter_problem(impedance: TargetImpedance, rate: float) -> str:
+    """Why the exact filter step at ``rate`` is not finite or not contracting, or ``""``."""
+    Phi, Gamma_u = impedance.filter_step(1.0 / rate)
+    finite = bool(np.all(np.isfinite(Phi)) and np.all(np.isfinite(Gamma_u)))
+    poles = np.abs(np.linalg.eigvals(Phi)) if finite else np.full(len(Phi), np.inf)
+    if finite and np.all(poles < 1.0):
+        return ""
+    return (
+        f"the auxiliary filter's step Φ = e^(−Ω dt) at {rate:g} Hz has poles of modulus "
+        f"{show(poles)}: it needs finite poles inside the unit circle (a better-conditioned Ω)"
+    )
+
+
+def _candidate(
+    gains: Mapping[str, Any], controller: AdaptiveImpedanceController | None
+) -> TargetImpedance:
+    """The :class:`.TargetImpedance` of ``gains`` (the keywords of ``create``).
+
+    Raises:
+        UnstableGains: What ``create`` refuses (the reason of :func:`impedance_problem`).
+        InputError: Other keywords, or no ``dim``.
+    """
+    keywords = dict(gains)
+    if "dim" not in keywords and controller is not None:
+        keywords["dim"] = controller.m
+    if not {"M_D", "C_D", "G_D", "dim"} <= set(keywords) <= {"M_D", "C_D", "G_D", "dim", "xi"}:
+        raise InputError(
+            "a candidate impedance needs M_D, C_D, G_D and dim (or a controller), and may "
+            f"give xi; got {sorted(keywords)}"
+        )
+    try:
+        return TargetImpedance.create(**keywords)
+    except UnstableGains:
+        raise
+    except IlcPinError as e:  # not numbers, or another shape
+        raise UnstableGains(str(e)) from None
 
 
 def contact_mode(mass: float, damping: float, stiffness: float) -> float:
