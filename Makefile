@@ -44,6 +44,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_blas.py
 	$(BIN)/python bench/bench_arms.py
 	$(BIN)/python bench/bench_mujoco.py
+	$(BIN)/python bench/bench_impedance.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache docs/_build

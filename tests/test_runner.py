@@ -106,10 +106,26 @@ def test_reproduce_writes_a_report_that_checks_the_claims(tmp_path: Path) -> Non
     from ilc_pin.app.reproduce import reproduce
 
     path = reproduce(tmp_path / "repro", trials=3, plant="ideal", plots=False)
-    text = path.read_text()
-    parallel = reproduce(tmp_path / "parallel", trials=3, plant="ideal", plots=False, workers=2)
-    assert parallel.read_text() == text  # the same ten runs, two at a time
-    assert text.count("| paper-s") == 10  # five cases × two learners
+    text, beyond = path.read_text().split("## Learning the target impedance")
+    parallel = reproduce(
+        tmp_path / "parallel", trials=3, plant="ideal", plots=False, workers=2, impedance=False
+    )
+    ten = "\n".join(line for line in text.splitlines() if "+impedance" not in line)
+    assert parallel.read_text().strip() == ten.strip()  # the same ten runs, two at a time
+    assert text.count("| paper-s") == 15  # five cases × two learners, and with the impedance
+    assert text.count("| trust-region+impedance |") == 5 and beyond.count("| paper-s") == 5
+
+    def rows(part: str) -> list[list[str]]:
+        return [[c.strip() for c in line.split("|")] for line in part.splitlines()
+                if line.startswith("| paper-s")]  # fmt: skip
+
+    best = {(cells[1], cells[2]): float(cells[6]) for cells in rows(text)}
+    for cells in rows(beyond):  # case | V alone | V with the impedance | change
+        alone, joint = float(cells[2]), float(cells[3])
+        assert alone == pytest.approx(best[(cells[1], "trust-region")], abs=1e-4)
+        assert joint == pytest.approx(best[(cells[1], "trust-region+impedance")], abs=1e-4)
+        change = float(cells[4].rstrip(" %"))
+        assert change == pytest.approx(100 * (joint / alone - 1), abs=0.06)
     for claim in (
         "V decreases over trials",
         "Stiffer K_s ends farther",

@@ -220,7 +220,7 @@ def _reproduce(args: argparse.Namespace) -> int:
     from .reproduce import CASES, LEARNERS, reproduce
 
     if args.workers > 1:  # runs end in other processes: a bar over runs
-        bar = tqdm(total=len(CASES) * len(LEARNERS), unit="run", dynamic_ncols=True)
+        bar = tqdm(total=len(CASES) * (len(LEARNERS) + 1), unit="run", dynamic_ncols=True)
     else:
         bar = tqdm(unit="trial", dynamic_ncols=True)
 
@@ -337,7 +337,10 @@ def build_parser() -> argparse.ArgumentParser:
     scenarios = sub.add_parser("scenarios", help="list the shipped scenarios")
     scenarios.set_defaults(handler=_scenarios)
 
-    reproduce = sub.add_parser("reproduce", help="the paper's five cases, both learners, a report")
+    reproduce = sub.add_parser(
+        "reproduce",
+        help="the paper's five cases, both learners (and the impedance learned too), a report",
+    )
     reproduce.add_argument("--out", default="results/reproduce", help="output folder")
     reproduce.add_argument("--trials", type=int, help="trial budget per run")
     reproduce.add_argument("--plant", choices=["arm", "ideal"], help="plant for every run")

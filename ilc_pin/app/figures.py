@@ -97,9 +97,10 @@ def estimated_trial(trials: Trials) -> int | None:
 
 
 def learning_figure(setup: Setup, history: LearningHistory, trials: Trials) -> Figure:
-    """V and its parts (log scale), and θ, against the trial number."""
-    fig = new_figure(9.0, 6.4)
-    top, bottom = fig.subplots(2, 1, sharex=True)
+    """V and its parts (log scale), θ and a learned impedance, against the trial number."""
+    search = setup.search
+    fig = new_figure(9.0, 6.4 if search is None else 8.8)
+    top, bottom, *rest = fig.subplots(2 if search is None else 3, 1, sharex=True)
     count = len(history.outcomes)
     numbers = np.arange(1, count + 1)
     values = history.values
@@ -124,17 +125,42 @@ def learning_figure(setup: Setup, history: LearningHistory, trials: Trials) -> F
     top.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     top.grid(True, which="both", alpha=0.25)
     thetas = history.thetas
-    labels = theta_labels(setup, thetas.shape[1] if thetas.ndim == 2 else 0)
+    n_theta = len(setup.theta0)
+    labels = theta_labels(setup, min(thetas.shape[1], n_theta) if thetas.ndim == 2 else 0)
     for j, label in enumerate(labels):
         bottom.plot(numbers, thetas[:, j], "o-", ms=3, label=label)
-    bottom.set_xlabel("trial")
     bottom.set_ylabel(_theta_axis(setup))
     if labels:
         bottom.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     bottom.grid(True, alpha=0.25)
-    bottom.set_xticks(integer_ticks(max(count, 1)))
-    bottom.set_xlim(0.5, max(count, 1) + 0.5)
+    if search is not None and thetas.ndim == 2 and len(thetas):
+        _impedance_panel(rest[0], setup, numbers, thetas)
+    last = rest[0] if rest else bottom
+    last.set_xlabel("trial")
+    last.set_xticks(integer_ticks(max(count, 1)))
+    last.set_xlim(0.5, max(count, 1) + 0.5)
     return fig
+
+
+IMPEDANCE_UNITS = {"M_D": "kg", "C_D": "N·s/m", "G_D": "N/m"}
+"""Units of the target impedance's parameters."""
+
+
+def _impedance_panel(ax: Any, setup: Setup, numbers: np.ndarray, zs: np.ndarray) -> None:
+    """The learned impedance's parameters per trial (each axis's value, log scale)."""
+    assert setup.search is not None
+    search = setup.search
+    _, etas = search.split(zs)
+    values = [search.describe(eta) for eta in etas]
+    for name in search.names:
+        for axis in range(search.base.dim if search.per_axis else 1):
+            suffix = f", axis {axis + 1}" if search.per_axis else ""
+            ax.plot(numbers, [v[name][axis] for v in values], "o-", ms=3,
+                    label=f"{name}{suffix} [{IMPEDANCE_UNITS[name]}]")  # fmt: skip
+    ax.set_yscale("log")
+    ax.set_ylabel("learned impedance")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    ax.grid(True, which="both", alpha=0.25)
 
 
 def theta_labels(setup: Setup, n: int) -> list[str]:

@@ -4,7 +4,9 @@ For every case and learner it runs the scenario on the chosen plant and
 records the best trial's V, its RMS distance from the task, its forces
 (the start burst and the peak after it), how far the arm was from its
 target impedance, and the trials used; then it checks the paper's qualitative claims one by one
-and writes ``report.md``, saying plainly where a claim fails.
+and writes ``report.md``, saying plainly where a claim fails. With
+``impedance`` it also learns the target impedance with the reference
+(beyond the paper; :mod:`ilc_pin.app.impedance_report`).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from ..experiment.results import load_results
 from ..experiment.run import run
 from ..experiment.scenario import Scenario
 from ..learning.outcome import TrialOutcome, best_index
+from .impedance_report import JOINT, JOINT_OVERRIDES, impedance_figure, impedance_lines
 from .outputs import write_outputs
 from .sweep_runs import run_points
 
@@ -52,6 +55,7 @@ class CaseResult:
     saturated_samples: int
     trials_used: int
     best_trial: int
+    impedance: dict[str, list[float]] | None = None
 
     @property
     def decreased(self) -> bool:
@@ -73,6 +77,7 @@ def reproduce(
     workers: int = 1,
     on_run: Callable[[str], None] | None = None,
     overrides: dict[str, Any] | None = None,
+    impedance: bool = True,
 ) -> Path:
     """Run every case with both learners and write ``folder/report.md``; returns its path.
 
@@ -86,6 +91,9 @@ def reproduce(
             :func:`ilc_pin.app.sweep_runs.run_points`).
         on_run: Called with a run's label when it ends (``workers > 1``).
         overrides: ``section.key`` values set in every case (``--set``).
+        impedance: Also run every case learning the target impedance with
+            the reference (:data:`~ilc_pin.app.impedance_report.JOINT`), and
+            write ``impedance.png`` (with ``plots``).
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -97,6 +105,12 @@ def reproduce(
         for case in CASES
         for learner in LEARNERS
     }
+    if impedance:
+        for case in CASES:
+            runs[(case, JOINT)] = Scenario.load(case).with_overrides(
+                **(overrides or {}),
+                **{**JOINT_OVERRIDES, "learning.trials": trials, "learning.plant": plant},
+            )
     if workers == 1:
         for (case, learner), scenario in runs.items():
             label = f"{case}/{learner}"
@@ -122,11 +136,17 @@ def reproduce(
                 on_run(f"{case}/{learner}")
         if errors:
             raise ConfigError("; ".join(errors))
-    results = [
-        _summarise(case, learner, _outcomes(folder / case / learner)) for case, learner in runs
-    ]
+    outcomes = {key: _outcomes(folder / key[0] / key[1]) for key in runs}
+    results = [_summarise(case, learner, outcomes[(case, learner)]) for case, learner in runs]
+    text = _markdown(results, trials, plant)
+    if impedance:
+        best = {(r.case, r.learner): r.best_V for r in results}
+        found = {r.case: r.impedance for r in results if r.learner == JOINT}
+        text += "\n".join(["", *impedance_lines(CASES, best, found), ""])
+        if plots:
+            impedance_figure(folder / "impedance.png", CASES, outcomes)
     path = folder / "report.md"
-    write_text(path, _markdown(results, trials, plant))
+    write_text(path, text)
     return path
 
 
@@ -139,6 +159,10 @@ def _outcomes(folder: Path) -> list[TrialOutcome]:
         )
         for r in rollouts
     ]
+
+
+def _meta(outcome: TrialOutcome) -> dict:
+    return outcome.rollout.meta if outcome.rollout is not None else {}
 
 
 def _summarise(case: str, learner: str, outcomes: list[TrialOutcome]) -> CaseResult:
@@ -170,6 +194,7 @@ def _summarise(case: str, learner: str, outcomes: list[TrialOutcome]) -> CaseRes
         saturated_samples=metrics["saturated_samples"],
         trials_used=len(outcomes),
         best_trial=chosen,
+        impedance=_meta(outcomes[best]).get("impedance"),
     )
 
 

@@ -20,9 +20,11 @@ in the paper's cases), not the workspace it must stay in.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
+from ..control.stability import impedance_problem
 from ..environments.free import NoEnvironment
 from ..learning.prediction import ideal_batch
 from ..model.posture import reach, singular_manipulability
@@ -72,11 +74,12 @@ class ReachCheck:
             self._verdicts[key] = self._verdict(theta)
         return self._verdicts[key]
 
-    def _verdict(self, theta: np.ndarray) -> str:
+    def _verdict(self, z: np.ndarray) -> str:
         s = self.setup
+        theta, impedance = s.trial_of(z)  # with a learned impedance, the candidate's
         thetas = np.asarray(theta, dtype=float)[None, :]
         x, _, kept = ideal_batch(
-            s.impedance,
+            impedance,
             NoEnvironment(self.arm.task_dim),
             lambda t: s.reference.sample(t, thetas),
             self.steps,
@@ -136,3 +139,36 @@ def _determinant(A: np.ndarray) -> float:
             + A[0, 2] * (A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0])
         )
     return float(np.linalg.det(A))
+
+
+def trial_screen(setup: Setup, plant: str) -> Callable[[np.ndarray], str] | None:
+    """What the learner checks before each trial, or None: ``z ↦ ""`` or why it is not run.
+
+    On the arm plant: the :class:`ReachCheck`. With a learned impedance, first
+    whether its impedance can be run at all
+    (:meth:`~ilc_pin.experiment.impedance_search.ImpedanceSearch.problem`),
+    then whether the controller can realise it at its rate
+    (:func:`~ilc_pin.control.stability.impedance_problem`; on the arm plant
+    with the arm's inertia at ``q0``; the ideal plant stands for the arm, so
+    it is checked at the same rate).
+    """
+    reach = ReachCheck(setup) if plant == "arm" else None
+    search = setup.search
+    if search is None:
+        return reach
+    controller = setup.controller() if plant == "arm" else None
+
+    def screen(z: np.ndarray) -> str:
+        eta = search.split(z)[1]
+        problem = search.problem(eta)
+        if not problem:
+            impedance = search.impedance(eta)
+            if controller is None:
+                problem = impedance_problem(impedance, setup.gains)
+            else:
+                problem = impedance_problem(impedance, controller, setup.arm, setup.q0)
+        if problem or reach is None:
+            return problem
+        return reach(z)
+
+    return screen

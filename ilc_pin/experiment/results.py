@@ -327,6 +327,16 @@ def _metrics(outcome: TrialOutcome) -> dict[str, float | None]:
     return {k: _finite(found.get(k)) for k in METRICS}
 
 
+def _learned_impedance(outcome: TrialOutcome) -> dict[str, dict]:
+    """``{"impedance": {...}}`` for a trial whose impedance was learned with θ, else nothing.
+
+    Its θ then is the learned vector: the reference's θ, then the impedance's
+    log factors (:mod:`~ilc_pin.experiment.impedance_search`).
+    """
+    found = outcome.rollout.meta.get("impedance") if outcome.rollout is not None else None
+    return {"impedance": found} if found else {}
+
+
 def write_summary(
     path: Path,
     scenario: Scenario,
@@ -365,6 +375,7 @@ def write_summary(
                 "force": _finite(o.cost.force) if o.cost else None,
                 "best_V_so_far": _finite(values[so_far]) if so_far is not None else None,
                 **_metrics(o),
+                **_learned_impedance(o),
                 "file_sha256": files[i],
             }
         )

@@ -23,7 +23,7 @@ from ..errors import ConfigError, InputError, ResultsError, StorageError
 from ..learning.loop import learn
 from ..learning.outcome import LearningHistory, TrialOutcome
 from ..sim.rollout import Rollout
-from .feasibility import ReachCheck
+from .feasibility import trial_screen
 from .results import (
     check_folder,
     claim_folder,
@@ -175,7 +175,7 @@ def _run(
         return results
 
     try:
-        screen = ReachCheck(setup) if options.plant == "arm" else None
+        screen = trial_screen(setup, options.plant)
         history = learn(
             learner, None, options.trials, on_trial=on_trial, batch=evaluate, screen=screen
         )

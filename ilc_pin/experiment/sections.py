@@ -212,6 +212,12 @@ class LearningSection:
             of the learner's model at the control rate), from 1 to 64
             (:data:`~.limits.MAX_SUBSTEPS`); samples × substeps at most
             :data:`~.limits.MAX_MODEL_STEPS` (10⁷).
+        impedance: Trust region: target-impedance parameters learned with
+            the reference, any of ``"M_D"``, ``"C_D"``, ``"G_D"``
+            (:mod:`ilc_pin.experiment.impedance_search`); empty: the
+            reference alone, as in the paper.
+        impedance_per_axis: Learn each task axis's value of them (diagonal
+            impedances only) instead of one factor per parameter.
     """
 
     learner: Literal["paper", "trust-region"] = "trust-region"
@@ -236,11 +242,25 @@ class LearningSection:
         ),
     )  # fmt: skip
 
+    impedance: list[str] = field(default_factory=list)
+    impedance_per_axis: bool = False
+
     def __post_init__(self) -> None:
         if self.trials < 1:
             raise ConfigError(f"[learning] trials must be at least 1, got {self.trials}")
         if self.substeps < 1:
             raise ConfigError(f"[learning] substeps must be at least 1, got {self.substeps}")
+        names = ("M_D", "C_D", "G_D")
+        for name in self.impedance:
+            if name not in names:
+                raise ConfigError("[learning] impedance: " + suggest(str(name), names, "parameter"))
+        if len(set(self.impedance)) != len(self.impedance):
+            raise ConfigError(f"[learning] impedance names a parameter twice: {self.impedance}")
+        if self.impedance and self.learner != "trust-region":
+            raise ConfigError(
+                "[learning] impedance is learned by the trust-region learner only; set "
+                'learner = "trust-region" or drop impedance'
+            )
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,7 @@ from ..model.structure import TASK_COORDINATES
 from ..sim.ideal import check_ideal_contact
 from ..sim.trial import check_arm_contact
 from ..trajectory import Bezier, PointToPoint, QuinticBlend, Reference
+from .impedance_search import ImpedanceSearch
 from .scenario import Scenario
 from .sections import BezierSection
 
@@ -52,6 +53,8 @@ class Setup:
         true_arm: The plant.
         friction: The plant's viscous joint friction [N·m·s/rad], (n,).
         substeps: The plant's RK4 steps per control period.
+        search: The target-impedance parameters learned with θ
+            (``[learning] impedance``), or None.
     """
 
     scenario: Scenario
@@ -69,6 +72,7 @@ class Setup:
     true_arm: Arm
     friction: np.ndarray
     substeps: int = 1
+    search: ImpedanceSearch | None = None
 
     @property
     def origin(self) -> np.ndarray:
@@ -84,6 +88,37 @@ class Setup:
     def neutral_theta(self) -> np.ndarray:
         """θ whose reference is closest to the task (learners back off towards it)."""
         return self.reference.fit(self.task)
+
+    def learned_start(self, theta: np.ndarray) -> np.ndarray:
+        """The learner's vector for θ with the scenario's impedance: θ, then η = 0 if searched."""
+        return theta if self.search is None else self.search.start(theta)
+
+    def trial_of(self, z: np.ndarray) -> tuple[np.ndarray, TargetImpedance]:
+        """The reference's θ and the target impedance of a learned vector ``z``.
+
+        Raises:
+            UnstableGains: The impedance of ``z`` has no real factorisation.
+        """
+        if self.search is None:
+            return np.asarray(z, dtype=float), self.impedance
+        theta, eta = self.search.split(z)
+        return theta, self.search.impedance(eta)
+
+
+def _impedance_search(
+    scenario: Scenario, impedance: TargetImpedance, n_theta: int
+) -> ImpedanceSearch | None:
+    """What of the target impedance the learner searches with θ, or None (θ alone)."""
+    learning = scenario.learning
+    if not learning.impedance:
+        return None
+    return ImpedanceSearch(
+        impedance,
+        tuple(learning.impedance),
+        learning.impedance_per_axis,
+        scenario.impedance.xi,
+        n_theta,
+    )
 
 
 def load_arm(scenario: Scenario) -> Arm:
@@ -163,6 +198,7 @@ def build(scenario: Scenario) -> Setup:
         task=task,
         reference=reference,
         theta0=theta0,
+        search=_impedance_search(scenario, impedance, len(theta0)),
         cost=scenario.cost,
         initial_estimate=estimate,
         true_arm=true_arm,

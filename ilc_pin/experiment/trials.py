@@ -18,6 +18,7 @@ from concurrent.futures.process import BrokenProcessPool
 import numpy as np
 
 from ..control.controller import AdaptiveImpedanceController
+from ..control.impedance import TargetImpedance
 from ..control.state import ControllerState
 from ..environments.base import Environment
 from ..environments.free import NoEnvironment
@@ -42,7 +43,7 @@ PREDICTION_PERIOD = 4e-3
 def make_learner(setup: Setup) -> Learner:
     """The scenario's learner, starting at θ₀."""
     options = setup.scenario.learning
-    neutral = setup.neutral_theta()
+    neutral = setup.learned_start(setup.neutral_theta())
 
     def given(*names: str) -> dict:  # the learner's own defaults for the options not given
         return {k: getattr(options, k) for k in names if getattr(options, k) is not None}
@@ -50,8 +51,9 @@ def make_learner(setup: Setup) -> Learner:
     if options.learner == "paper":
         return PaperLearner(setup.theta0, neutral=neutral, **given("sigma0", "kappa", "safeguard"))
     return TrustRegionLearner(
-        setup.theta0,
+        setup.learned_start(setup.theta0),
         free_space=free_space_residuals(setup),
+        affine=len(setup.theta0),
         neutral=neutral,
         refresh=options.plant == "arm",  # the adapting controller makes V drift
         predict=predicted_costs_of(setup) if options.predict else None,
@@ -67,7 +69,10 @@ def free_space_residuals(setup: Setup) -> Callable[[np.ndarray], np.ndarray]:
     the control rate), so that its residuals line up with theirs. It takes
     θ (n_θ,) → ρ, or a batch (k, n_θ) → (k, len ρ), integrated at once
     (:func:`~ilc_pin.learning.prediction.ideal_batch`). A trial that leaves
-    the :func:`divergence_region` has residuals of inf.
+    the :func:`divergence_region` has residuals of inf. With a learned
+    impedance θ is the learned vector ``z`` and each impedance in the batch
+    is integrated on its own (:func:`per_impedance`); one that cannot be
+    realised has residuals of inf.
     """
     arm = setup.scenario.learning.plant == "arm"
     dt = 1.0 / setup.gains.rate if arm else IDEAL_PERIOD
@@ -77,10 +82,9 @@ def free_space_residuals(setup: Setup) -> Callable[[np.ndarray], np.ndarray]:
     free = NoEnvironment(setup.arm.task_dim)
     bound = divergence_region(setup)
 
-    def residuals(theta: np.ndarray) -> np.ndarray:
-        thetas = np.atleast_2d(theta)
+    def integrate(impedance: TargetImpedance, thetas: np.ndarray) -> np.ndarray:
         x, f, kept = ideal_batch(
-            setup.impedance,
+            impedance,
             free,
             lambda t: setup.reference.sample(t, thetas),
             steps,
@@ -90,9 +94,47 @@ def free_space_residuals(setup: Setup) -> Callable[[np.ndarray], np.ndarray]:
         )
         rho = residual_vectors(times, x, x_t, f, setup.cost)
         rho[~kept] = np.inf
+        return rho
+
+    def residuals(theta: np.ndarray) -> np.ndarray:
+        thetas = np.atleast_2d(theta)
+        rho = per_impedance(setup, thetas, integrate)
         return rho if np.ndim(theta) == 2 else rho[0]
 
     return residuals
+
+
+def per_impedance(
+    setup: Setup,
+    zs: np.ndarray,
+    evaluate: Callable[[TargetImpedance, np.ndarray], np.ndarray],
+) -> np.ndarray:
+    """``evaluate(impedance, θ batch)`` over a batch of learned vectors, one impedance at a time.
+
+    Without a learned impedance ``zs`` are θ and the batch is one call. With
+    one, rows that share an impedance are evaluated together, and a row whose
+    impedance cannot be run (:meth:`~ilc_pin.experiment.impedance_search.ImpedanceSearch.problem`)
+    gets inf.
+    """
+    search = setup.search
+    if search is None:
+        return evaluate(setup.impedance, zs)
+    thetas, etas = search.split(zs)
+    unique, which = np.unique(etas, axis=0, return_inverse=True)
+    out: np.ndarray | None = None
+    refused = []
+    for k, eta in enumerate(unique):
+        rows = np.flatnonzero(which.ravel() == k)
+        if search.problem(eta):
+            refused.append(rows)
+            continue
+        values = evaluate(search.impedance(eta), thetas[rows])
+        if out is None:
+            out = np.full((len(zs), *values.shape[1:]), np.inf)
+        out[rows] = values
+    if out is None:  # every impedance refused: the shape of one evaluation, all inf
+        out = np.full_like(evaluate(setup.impedance, thetas[:1]), np.inf).repeat(len(zs), 0)
+    return out
 
 
 def predicted_costs_of(setup: Setup) -> Callable[[np.ndarray, Environment], np.ndarray]:
@@ -103,23 +145,34 @@ def predicted_costs_of(setup: Setup) -> Callable[[np.ndarray, Environment], np.n
     environment the learner fitted to its trials.
     """
 
-    def costs(thetas: np.ndarray, environment: Environment) -> np.ndarray:
-        return predicted_costs(
-            setup.impedance,
-            environment,
-            lambda times: setup.reference.sample(times, thetas),
-            setup.task.sample,
-            setup.cost,
-            setup.task.duration,
-            len(thetas),
-            dt=PREDICTION_PERIOD,
-        )
+    def costs(zs: np.ndarray, environment: Environment) -> np.ndarray:
+        def predict(impedance: TargetImpedance, thetas: np.ndarray) -> np.ndarray:
+            return predicted_costs(
+                impedance,
+                environment,
+                lambda times: setup.reference.sample(times, thetas),
+                setup.task.sample,
+                setup.cost,
+                setup.task.duration,
+                len(thetas),
+                dt=PREDICTION_PERIOD,
+            )
+
+        return per_impedance(setup, zs, predict)
 
     return costs
 
 
-def ideal_rollout(setup: Setup, environment: Environment, theta: np.ndarray, dt: float) -> Rollout:
+def ideal_rollout(
+    setup: Setup,
+    environment: Environment,
+    theta: np.ndarray,
+    dt: float,
+    impedance: TargetImpedance | None = None,
+) -> Rollout:
     """One trial at θ on the ideal plant (the target impedance) in ``environment``.
+
+    ``impedance`` replaces the scenario's (a learned one).
 
     The ideal plant stands for the scenario's arm, so a trial whose state
     leaves :data:`~ilc_pin.sim.ideal.DIVERGED` × the larger of the arm's
@@ -129,7 +182,7 @@ def ideal_rollout(setup: Setup, environment: Environment, theta: np.ndarray, dt:
     """
     m = setup.arm.task_dim
     return simulate_ideal(
-        setup.impedance,
+        setup.impedance if impedance is None else impedance,
         environment,
         setup.reference.at(theta),
         setup.task.duration,
@@ -173,12 +226,15 @@ class TrialRunner:
             else self.controller.reg.base.project(setup.true_arm.inertial_parameters())
         )
 
-    def __call__(self, theta: np.ndarray) -> TrialOutcome:
-        """One trial at θ."""
+    def __call__(self, z: np.ndarray) -> TrialOutcome:
+        """One trial at the learned vector ``z``: θ, then the learned impedance's η if any."""
         s = self.setup
+        theta, impedance = s.trial_of(z)
         if self.controller is None:
-            rollout = ideal_rollout(s, s.environment, theta, dt=IDEAL_PERIOD)
+            rollout = ideal_rollout(s, s.environment, theta, dt=IDEAL_PERIOD, impedance=impedance)
         else:
+            if s.search is not None:
+                self.controller.set_impedance(impedance)
             rollout = simulate(
                 s.true_arm,
                 self.controller,
@@ -194,10 +250,12 @@ class TrialRunner:
                 engine=s.scenario.plant.engine,
             )
         rollout.meta.update(
-            theta=[float(v) for v in theta],
-            metrics=trial_metrics(rollout, s.impedance, self.psi_true),
+            theta=[float(v) for v in z],
+            metrics=trial_metrics(rollout, impedance, self.psi_true),
         )
-        return self.outcome(theta, rollout)
+        if s.search is not None:
+            rollout.meta.update(impedance=s.search.describe(s.search.split(z)[1]))
+        return self.outcome(z, rollout)
 
     def outcome(self, theta: np.ndarray, rollout: Rollout) -> TrialOutcome:
         """The learner's view of a finished trial (:func:`~ilc_pin.learning.outcome.trial_outcome`).

@@ -80,6 +80,9 @@ class TrustRegionLearner(Learner):
             impedance's trials in a model environment (see
             :func:`ilc_pin.experiment.trials.predicted_costs_of`), or None for the
             quadratic model alone.
+        affine: The leading coordinates in which ``free_space`` is affine
+            (default: all); the others (a learned impedance, see
+            :mod:`ilc_pin.experiment.impedance_search`) are differenced.
     """
 
     def __init__(
@@ -94,9 +97,11 @@ class TrustRegionLearner(Learner):
         neutral: np.ndarray | None = None,
         refresh: bool = False,
         predict: Callable[[np.ndarray, Environment], np.ndarray] | None = None,
+        affine: int | None = None,
     ):
         super().__init__(theta0, neutral)
         self.free_space = free_space
+        self.affine = len(self.theta0) if affine is None else int(affine)
         self.predict = predict
         if radius is None:
             radius = 0.4 if predict is not None else 0.2
@@ -139,9 +144,7 @@ class TrustRegionLearner(Learner):
         theta = self.current.theta
         assert self.current.residual is not None
         if self.stage == "free-space":
-            assert self.free_space is not None
-            rho = self.free_space(np.vstack([np.zeros_like(theta), np.eye(len(theta))]))
-            J_free = (rho[1:] - rho[0]).T  # exact: ρ is affine in θ in free space
+            J_free = self._free_space_jacobian(theta)
             self.prior_hessian = 2.0 * J_free.T @ J_free
             return (theta + _gauss_newton(J_free, self.current.residual))[None, :]
         if self.stage == "probe":
@@ -157,6 +160,30 @@ class TrustRegionLearner(Learner):
         if self.predict is not None:
             step = self._predicted_step(step)
         return (theta + step)[None, :]
+
+    def _free_space_jacobian(self, theta: np.ndarray) -> np.ndarray:
+        """``∂ρ/∂θ`` of the free-space model at θ, without a trial.
+
+        Exact in the first ``affine`` coordinates, in which the model's ρ is
+        affine (the reference's θ: unit steps from 0); forward differences
+        of the model in the others (a learned impedance).
+        """
+        assert self.free_space is not None
+        n = len(theta)
+        base = theta.copy()
+        base[: self.affine] = 0.0
+        rows = [base] + [base + e for e in np.eye(n)[: self.affine]]
+        steps = self.difference * np.maximum(1.0, np.abs(theta[self.affine :]))
+        if len(steps):
+            rows += [theta] + [
+                theta + h * e for h, e in zip(steps, np.eye(n)[self.affine :], strict=True)
+            ]
+        rho = self.free_space(np.vstack(rows))
+        exact = (rho[1 : 1 + self.affine] - rho[0]).T
+        if not len(steps):
+            return exact
+        at = 1 + self.affine
+        return np.hstack([exact, (rho[at + 1 :] - rho[at]).T / steps])
 
     def _predicted_step(self, quadratic_step: np.ndarray) -> np.ndarray:
         """The step within Δ that the learned environment predicts best (stage 4).
