@@ -155,3 +155,21 @@ def test_the_arm_obeys_each_trials_learned_impedance(tmp_path: Path) -> None:
     own = np.sqrt(np.mean(impedance_residual(second, learned) ** 2))
     scenario_s = np.sqrt(np.mean(impedance_residual(second, result.setup.impedance) ** 2))
     assert own < 0.5 * scenario_s  # it obeyed the learned impedance, not the scenario's
+
+
+def test_per_axis_learning_gives_each_axis_its_own_impedance(tmp_path: Path) -> None:
+    scenario = Scenario.load("paper-s1-ks10").with_overrides(
+        **{"learning.plant": "ideal", "learning.trials": 6, "learning.impedance_per_axis": True},
+        **JOINT,
+    )
+    result = run(scenario, tmp_path / "axes", workers=1)
+    search = result.setup.search
+    assert search.size == 4 and search.coordinates == ("Ξ", "Ω")
+    rows = result.summary["trials"]
+    assert all(len(row["theta"]) == 2 + 4 for row in rows)
+    moved = [row["impedance"] for row in rows if row["impedance"]["G_D"][0] != 0.6]
+    assert moved and any(m["G_D"][0] != m["G_D"][1] for m in moved)  # the axes part ways
+    for row in rows:  # the stored values are those of the row's own coordinates
+        assert np.allclose(
+            search.describe(np.array(row["theta"][2:]))["C_D"], row["impedance"]["C_D"]
+        )
