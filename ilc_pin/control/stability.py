@@ -178,8 +178,9 @@ def margin_line(margin: Margin) -> str:
         "posture_gain": "lower posture_gain",
     }[margin.gain]
     scale = RINGING / margin.mu_dt
+    where = "every joint" if margin.joint == "every joint" else f"joint {margin.joint!r}"
     return (
-        f"at {margin.rate:g} Hz the {margin.gain} gain acts on joint {margin.joint!r} with "
+        f"at {margin.rate:g} Hz the {margin.gain} gain acts on {where} with "
         f"k·dt/m = {margin.mu_dt:.3g} (the sampled loop needs < {UNSTABLE:g}, and < {RINGING:g} "
         f"not to ring): run at ≥ {margin.stable_rate:.0f} Hz, or scale the gain by ≤ {scale:.2g} "
         f"({fix})"
