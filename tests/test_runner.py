@@ -105,13 +105,11 @@ def test_cli_scenarios_and_run(tmp_path: Path, capsys) -> None:
 def test_reproduce_writes_a_report_that_checks_the_claims(tmp_path: Path) -> None:
     from ilc_pin.app.reproduce import reproduce
 
-    path = reproduce(tmp_path / "repro", trials=3, plant="ideal", plots=False)
+    path = reproduce(tmp_path / "repro", trials=3, plant="ideal", plots=False, workers=2)
     text, beyond = path.read_text().split("## Learning the target impedance")
-    parallel = reproduce(
-        tmp_path / "parallel", trials=3, plant="ideal", plots=False, workers=2, impedance=False
-    )
+    serial = reproduce(tmp_path / "serial", trials=3, plant="ideal", plots=False, impedance=False)
     ten = "\n".join(line for line in text.splitlines() if "+impedance" not in line)
-    assert parallel.read_text().strip() == ten.strip()  # the same ten runs, two at a time
+    assert serial.read_text().strip() == ten.strip()  # the same ten runs, one at a time
     assert text.count("| paper-s") == 15  # five cases × two learners, and with the impedance
     assert text.count("| trust-region+impedance |") == 5 and beyond.count("| paper-s") == 5
 
