@@ -8,7 +8,8 @@ For each of the paper's five simulation cases:
 * 30 ideal-plant trials of the trust-region learner on the reference alone
   and with ``[learning] impedance = ["G_D", "C_D"]``: best V, and the change
   against the reference-only optimum;
-* the same two on the arm plant (30 trials).
+* the same two on the arm plant (30 trials), the best after the first
+  trial (which runs with the controller's initial estimate).
 
 Target: with 30 ideal-plant trials, the joint learner's best V at or below
 the reference-only optimum in all five cases, and at least 5 % below it for
@@ -57,14 +58,20 @@ def reference_optimum(name: str) -> float:
 
 
 def best_v(name: str, plant: str, impedance: bool, folder: Path) -> tuple[float, dict | None]:
-    """Best V of a 30-trial run, and the impedance it found (None on the reference alone)."""
+    """Best V of a 30-trial run, and the impedance it found (None on the reference alone).
+
+    On the arm, the best after the first feasible trial: that one runs with the
+    controller's initial estimate, so its V belongs to another plant.
+    """
     overrides = {"learning.plant": plant, "learning.trials": TRIALS}
     if impedance:
         overrides["learning.impedance"] = ["G_D", "C_D"]
     result = run(Scenario.load(name).with_overrides(**overrides), folder, workers=1)
-    best = result.summary["best"]
-    row = result.summary["trials"][best["trial"] - 1]
-    return float(best["V"]), row.get("impedance")
+    rows = [r for r in result.summary["trials"] if r["V"] is not None]
+    if plant == "arm":  # the first runs with the initial estimate: another plant
+        rows = rows[1:]
+    row = min(rows, key=lambda r: r["V"])
+    return float(row["V"]), row.get("impedance")
 
 
 def main() -> int:

@@ -117,7 +117,7 @@ def test_reproduce_writes_a_report_that_checks_the_claims(tmp_path: Path) -> Non
         return [[c.strip() for c in line.split("|")] for line in part.splitlines()
                 if line.startswith("| paper-s")]  # fmt: skip
 
-    best = {(cells[1], cells[2]): float(cells[6]) for cells in rows(text)}
+    best = {(cells[1], cells[2]): float(cells[5]) for cells in rows(text)}  # best adapted V
     for cells in rows(beyond):  # case | V alone | V with the impedance | change
         alone, joint = float(cells[2]), float(cells[3])
         assert alone == pytest.approx(best[(cells[1], "trust-region")], abs=1e-4)

@@ -37,16 +37,20 @@ def impedance_lines(
 
     Args:
         cases: The cases, in order.
-        best: Best V by ``(case, learner)``.
-        found: The impedance of each case's best joint trial (its diagonal values).
+        best: Best adapted V by ``(case, learner)``: after the first feasible
+            trial, which on the arm runs with the controller's initial
+            estimate (another plant; see ``reproduce``'s table).
+        found: The impedance of each case's best adapted joint trial (its diagonal values).
     """
     lines = [
         "## Learning the target impedance with the reference (beyond the paper)",
         "",
         f"'{JOINT}' learns θ together with G_D and C_D (M_D fixed), with the same trial "
-        f"budget as '{REFERENCE_ONLY}' on the reference alone.",
+        f"budget as '{REFERENCE_ONLY}' on the reference alone. Both are the best adapted V, "
+        "after the first trial: on the arm that one runs with the controller's initial "
+        "estimate, another plant.",
         "",
-        "| case | best V, reference only | best V, with the impedance | change "
+        "| case | best adapted V, reference only | best adapted V, with the impedance | change "
         "| G_D found [N/m] | C_D found [N·s/m] |",
         "|---|---|---|---|---|---|",
     ]

@@ -140,7 +140,7 @@ def reproduce(
     results = [_summarise(case, learner, outcomes[(case, learner)]) for case, learner in runs]
     text = _markdown(results, trials, plant)
     if impedance:
-        best = {(r.case, r.learner): r.best_V for r in results}
+        best = {(r.case, r.learner): r.best_adapted_V for r in results}
         found = {r.case: r.impedance for r in results if r.learner == JOINT}
         text += "\n".join(["", *impedance_lines(CASES, best, found), ""])
         if plots:
@@ -194,7 +194,7 @@ def _summarise(case: str, learner: str, outcomes: list[TrialOutcome]) -> CaseRes
         saturated_samples=metrics["saturated_samples"],
         trials_used=len(outcomes),
         best_trial=chosen,
-        impedance=_meta(outcomes[best]).get("impedance"),
+        impedance=_meta(outcomes[chosen]).get("impedance"),
     )
 
 
