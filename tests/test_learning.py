@@ -232,3 +232,34 @@ def test_predicting_learner_without_recorded_trials_takes_the_quadratic_step() -
     learner = TrustRegionLearner(np.array([0.0, 0.0]), predict=never)
     history = learn(learner, quadratic_trial, 8)
     assert history.best_so_far[-1] < 1.0 + 1e-6  # V* = 1 at θ = [2, 2]
+
+
+def test_trust_region_gauss_newton_leaves_unfelt_coordinates_and_caps_the_rest() -> None:
+    """Past θ (a learned impedance): no step where ρ does not change, at most Δ where it does.
+
+    ρ(z) = [θ₁ − 1, θ₂ − 2, 10 (η₁ − 3), 10⁻¹⁴ η₂]: the free-space GN step
+    reaches θ = [1, 2] exactly (θ is never capped), moves η₁ by Δ towards 3,
+    and leaves η₂, whose column is rounding, at 0 (the least-squares step
+    would be 10⁻¹⁴ / 10⁻²⁸).
+    """
+
+    def rho(z: np.ndarray) -> np.ndarray:
+        z = np.atleast_2d(z)
+        return np.column_stack([z[:, 0] - 1, z[:, 1] - 2, 10 * (z[:, 2] - 3), 1e-14 * z[:, 3]])
+
+    learner = TrustRegionLearner(np.zeros(4), free_space=rho, affine=2, bound=2.0)
+    start = learner.propose()[0]
+    residual = rho(start)[0]
+    learner.tell([TrialOutcome(start, CostParts(float(residual @ residual), 0.0), residual)])
+    step = learner.propose()[0]
+    assert np.allclose(step[:2], [1.0, 2.0])
+    assert step[2] == pytest.approx(learner.radius) and step[3] == 0.0
+
+    def rho3(z: np.ndarray) -> np.ndarray:  # the same without η₂
+        return rho(np.pad(np.atleast_2d(z), ((0, 0), (0, 1))))[:, :3]
+
+    far = TrustRegionLearner(np.zeros(3), free_space=rho3, affine=2, bound=0.1, radius=5.0)
+    first = far.propose()[0]
+    r = rho3(first)[0]
+    far.tell([TrialOutcome(first, CostParts(float(r @ r), 0.0), r)])
+    assert far.propose()[0][2] == pytest.approx(0.1)  # the bound holds where Δ would not

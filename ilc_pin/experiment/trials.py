@@ -33,11 +33,15 @@ from ..sim.engines import simulate
 from ..sim.ideal import DIVERGED, simulate_ideal
 from ..sim.metrics import trial_metrics
 from ..sim.rollout import Rollout
+from .impedance_search import FACTOR_RANGE
 from .scenario import Scenario
 from .setup import IDEAL_PERIOD, Setup, build
 
 PREDICTION_PERIOD = 4e-3
 """Sampling period of the learner's predicted trials [s]."""
+
+IMPEDANCE_BOUND = 0.999 * np.log(FACTOR_RANGE)
+"""The learner keeps a learned impedance's coordinates within this, inside the allowed range."""
 
 
 def make_learner(setup: Setup) -> Learner:
@@ -54,6 +58,7 @@ def make_learner(setup: Setup) -> Learner:
         setup.learned_start(setup.theta0),
         free_space=free_space_residuals(setup),
         affine=len(setup.theta0),
+        bound=None if setup.search is None else IMPEDANCE_BOUND,
         neutral=neutral,
         refresh=options.plant == "arm",  # the adapting controller makes V drift
         predict=predicted_costs_of(setup) if options.predict else None,

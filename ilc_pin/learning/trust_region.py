@@ -83,6 +83,8 @@ class TrustRegionLearner(Learner):
         affine: The leading coordinates in which ``free_space`` is affine
             (default: all); the others (a learned impedance, see
             :mod:`ilc_pin.experiment.impedance_search`) are differenced.
+        bound: Every proposal keeps the coordinates past the first
+            ``affine`` within ``[−bound, bound]`` (None: unbounded).
     """
 
     def __init__(
@@ -98,10 +100,12 @@ class TrustRegionLearner(Learner):
         refresh: bool = False,
         predict: Callable[[np.ndarray, Environment], np.ndarray] | None = None,
         affine: int | None = None,
+        bound: float | None = None,
     ):
         super().__init__(theta0, neutral)
         self.free_space = free_space
         self.affine = len(self.theta0) if affine is None else int(affine)
+        self.bound = None if bound is None else checked_number(bound, "bound", low=0.0)
         self.predict = predict
         if radius is None:
             radius = 0.4 if predict is not None else 0.2
@@ -128,6 +132,9 @@ class TrustRegionLearner(Learner):
         nothing more; the incumbent is returned in its place.
         """
         proposal = self._proposal()
+        if self.bound is not None:  # the coordinates past θ stay in their box
+            tail = proposal[:, self.affine :]
+            proposal[:, self.affine :] = np.clip(tail, -self.bound, self.bound)
         if np.all(np.isfinite(proposal)) or self.current is None:
             return proposal
         self.stop(
@@ -146,12 +153,16 @@ class TrustRegionLearner(Learner):
         if self.stage == "free-space":
             J_free = self._free_space_jacobian(theta)
             self.prior_hessian = 2.0 * J_free.T @ J_free
-            return (theta + _gauss_newton(J_free, self.current.residual))[None, :]
+            step = self._capped(_gauss_newton(self._informative(J_free), self.current.residual))
+            return (theta + step)[None, :]
         if self.stage == "probe":
             return theta + np.diag(self.difference * np.maximum(1.0, np.abs(theta)))
         if self.stage == "gauss-newton":
             assert self.jacobian is not None
-            return (theta + _gauss_newton(self.jacobian, self.current.residual))[None, :]
+            step = self._capped(
+                _gauss_newton(self._informative(self.jacobian), self.current.residual)
+            )
+            return (theta + step)[None, :]
         if self.stage == "refresh":
             return theta[None, :]
         g, H = self._model()
@@ -160,6 +171,29 @@ class TrustRegionLearner(Learner):
         if self.predict is not None:
             step = self._predicted_step(step)
         return (theta + step)[None, :]
+
+    def _capped(self, step: np.ndarray) -> np.ndarray:
+        """A Gauss–Newton step whose part past θ is at most Δ long (θ's own part is not capped)."""
+        tail = step[self.affine :]
+        length = float(np.linalg.norm(tail))
+        if length > self.radius:
+            step = step.copy()
+            step[self.affine :] *= self.radius / length
+        return step
+
+    def _informative(self, J: np.ndarray) -> np.ndarray:
+        """``J`` without the columns past θ that the residuals barely feel (zeroed).
+
+        A learned impedance on an axis the path never moves along changes ρ
+        by rounding only; its column would make the Gauss–Newton step
+        enormous. With the column zeroed the least-norm step leaves it be.
+        """
+        if self.affine >= J.shape[1]:
+            return J
+        norms = np.linalg.norm(J, axis=0)
+        weak = norms < WEAK_COLUMN * norms.max()
+        weak[: self.affine] = False
+        return np.where(weak[None, :], 0.0, J)
 
     def _free_space_jacobian(self, theta: np.ndarray) -> np.ndarray:
         """``∂ρ/∂θ`` of the free-space model at θ, without a trial.
@@ -310,6 +344,10 @@ class TrustRegionLearner(Learner):
     def converged(self) -> bool:
         """True once the trust region is smaller than ``tolerance`` (or the learner stopped)."""
         return bool(self.stop_reason) or (self.stage == "model" and self.radius < self.tolerance)
+
+
+WEAK_COLUMN = 1e-6
+"""A Jacobian column past θ this much smaller than the largest one is left out of the GN step."""
 
 
 def _directions(n: int, count: int) -> np.ndarray:
