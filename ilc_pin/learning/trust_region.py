@@ -150,19 +150,18 @@ class TrustRegionLearner(Learner):
             return start[None, :]
         theta = self.current.theta
         assert self.current.residual is not None
-        if self.stage == "free-space":
-            J_free = self._free_space_jacobian(theta)
-            self.prior_hessian = 2.0 * J_free.T @ J_free
-            step = self._capped(_gauss_newton(self._informative(J_free), self.current.residual))
-            return (theta + step)[None, :]
+        if self.stage in ("free-space", "gauss-newton"):
+            if self.stage == "free-space":
+                assert self.free_space is not None
+                J = free_space_jacobian(self.free_space, theta, self.affine, self.difference)
+                self.prior_hessian = 2.0 * J.T @ J
+            else:
+                assert self.jacobian is not None
+                J = self.jacobian
+            step = _gauss_newton(informative(J, self.affine), self.current.residual)
+            return (theta + capped(step, self.affine, self.radius))[None, :]
         if self.stage == "probe":
             return theta + np.diag(self.difference * np.maximum(1.0, np.abs(theta)))
-        if self.stage == "gauss-newton":
-            assert self.jacobian is not None
-            step = self._capped(
-                _gauss_newton(self._informative(self.jacobian), self.current.residual)
-            )
-            return (theta + step)[None, :]
         if self.stage == "refresh":
             return theta[None, :]
         g, H = self._model()
@@ -171,53 +170,6 @@ class TrustRegionLearner(Learner):
         if self.predict is not None:
             step = self._predicted_step(step)
         return (theta + step)[None, :]
-
-    def _capped(self, step: np.ndarray) -> np.ndarray:
-        """A Gauss–Newton step whose part past θ is at most Δ long (θ's own part is not capped)."""
-        tail = step[self.affine :]
-        length = float(np.linalg.norm(tail))
-        if length > self.radius:
-            step = step.copy()
-            step[self.affine :] *= self.radius / length
-        return step
-
-    def _informative(self, J: np.ndarray) -> np.ndarray:
-        """``J`` without the columns past θ that the residuals barely feel (zeroed).
-
-        A learned impedance on an axis the path never moves along changes ρ
-        by rounding only; its column would make the Gauss–Newton step
-        enormous. With the column zeroed the least-norm step leaves it be.
-        """
-        if self.affine >= J.shape[1]:
-            return J
-        norms = np.linalg.norm(J, axis=0)
-        weak = norms < WEAK_COLUMN * norms.max()
-        weak[: self.affine] = False
-        return np.where(weak[None, :], 0.0, J)
-
-    def _free_space_jacobian(self, theta: np.ndarray) -> np.ndarray:
-        """``∂ρ/∂θ`` of the free-space model at θ, without a trial.
-
-        Exact in the first ``affine`` coordinates, in which the model's ρ is
-        affine (the reference's θ: unit steps from 0); forward differences
-        of the model in the others (a learned impedance).
-        """
-        assert self.free_space is not None
-        n = len(theta)
-        base = theta.copy()
-        base[: self.affine] = 0.0
-        rows = [base] + [base + e for e in np.eye(n)[: self.affine]]
-        steps = self.difference * np.maximum(1.0, np.abs(theta[self.affine :]))
-        if len(steps):
-            rows += [theta] + [
-                theta + h * e for h, e in zip(steps, np.eye(n)[self.affine :], strict=True)
-            ]
-        rho = self.free_space(np.vstack(rows))
-        exact = (rho[1 : 1 + self.affine] - rho[0]).T
-        if not len(steps):
-            return exact
-        at = 1 + self.affine
-        return np.hstack([exact, (rho[at + 1 :] - rho[at]).T / steps])
 
     def _predicted_step(self, quadratic_step: np.ndarray) -> np.ndarray:
         """The step within Δ that the learned environment predicts best (stage 4).
@@ -348,6 +300,62 @@ class TrustRegionLearner(Learner):
 
 WEAK_COLUMN = 1e-6
 """A Jacobian column past θ this much smaller than the largest one is left out of the GN step."""
+
+
+def capped(step: np.ndarray, affine: int, radius: float) -> np.ndarray:
+    """A Gauss–Newton step whose part past the first ``affine`` entries is at most ``radius`` long.
+
+    θ's own part is never capped: from a θ₀ far from the task the free-space
+    step must travel far. A learned impedance moves by at most a factor
+    ``e^radius`` per trial.
+    """
+    length = float(np.linalg.norm(step[affine:]))
+    if length <= radius:
+        return step
+    step = step.copy()
+    step[affine:] *= radius / length
+    return step
+
+
+def informative(J: np.ndarray, affine: int) -> np.ndarray:
+    """``J`` without the columns past the first ``affine`` that the residuals barely feel.
+
+    A learned impedance on an axis the path never moves along changes ρ by
+    rounding only; its column would make the Gauss–Newton step enormous.
+    Zeroed, the least-norm step leaves it be.
+    """
+    if affine >= J.shape[1]:
+        return J
+    norms = np.linalg.norm(J, axis=0)
+    weak = norms < WEAK_COLUMN * norms.max()
+    weak[:affine] = False
+    return np.where(weak[None, :], 0.0, J)
+
+
+def free_space_jacobian(
+    free_space: Callable[[np.ndarray], np.ndarray],
+    theta: np.ndarray,
+    affine: int,
+    difference: float,
+) -> np.ndarray:
+    """``∂ρ/∂θ`` of the free-space model at θ, without a trial.
+
+    Exact in the first ``affine`` coordinates, in which the model's ρ is
+    affine (the reference's θ: unit steps from 0); forward differences of
+    relative size ``difference`` in the others (a learned impedance).
+    """
+    n = len(theta)
+    base = theta.copy()
+    base[:affine] = 0.0
+    rows = [base] + [base + e for e in np.eye(n)[:affine]]
+    steps = difference * np.maximum(1.0, np.abs(theta[affine:]))
+    if len(steps):
+        rows += [theta] + [theta + h * e for h, e in zip(steps, np.eye(n)[affine:], strict=True)]
+    rho = free_space(np.vstack(rows))
+    exact = (rho[1 : 1 + affine] - rho[0]).T
+    if not len(steps):
+        return exact
+    return np.hstack([exact, (rho[affine + 2 :] - rho[affine + 1]).T / steps])
 
 
 def _directions(n: int, count: int) -> np.ndarray:
