@@ -50,7 +50,7 @@ from ..errors import IlcPinError
 from ..model.arm import Arm
 from .checks import conclude_trial, first_problem
 from .rollout import Rollout
-from .trial import Trial, assemble_rollout, friction_vector
+from .trial import TickRecord, Trial, assemble_rollout, friction_vector
 
 if TYPE_CHECKING:
     from .mujoco_model import Plant
@@ -173,14 +173,14 @@ class MujocoEngine:
         trial.sensor.reset()
         start = controller.export_state()
         controller.reset(trial.q0.copy(), trial.dq0.copy(), 0.0, keep_estimate=trial.keep_estimate)
-        rows: dict[str, list] = {k: [] for k in (*RECORDED, "saturated", "sensor_fault")}
+        rows = TickRecord()
         try:
             with _warnings_kept_in_memory():
                 status, reason = _run_ticks(trial, plant, data, rows)
         except mujoco.FatalError as e:  # MuJoCo's own error: the trial fails, nothing escapes
-            t = rows["t"][-1] if rows["t"] else 0.0
-            status, reason = "failed", f"t = {t:.3f} s: MuJoCo stopped: {' '.join(str(e).split())}"
-        record = {k: np.array(v) for k, v in rows.items()}
+            why = " ".join(str(e).split())
+            status, reason = "failed", f"t = {rows.last_time:.3f} s: MuJoCo stopped: {why}"
+        record = rows.arrays()
         status, reason, excitation = conclude_trial(
             controller, start, status, reason, record["t"], record["sensor_fault"]
         )
@@ -208,11 +208,7 @@ def _warnings_kept_in_memory() -> Iterator[list[str]]:
         mujoco.set_mju_user_warning(previous)
 
 
-RECORDED = ("t", "x", "xdot", "x_r", "f_ext", "f_measured", "q", "dq", "tau", "eps", "s", "psi")
-"""The per-tick arrays of the record, beside the flags."""
-
-
-def _run_ticks(trial: Trial, plant: Plant, data: Any, rows: dict[str, list]) -> tuple[str, str]:
+def _run_ticks(trial: Trial, plant: Plant, data: Any, rows: TickRecord) -> tuple[str, str]:
     """Tick after tick of ``trial`` into ``rows``; returns ``(status, reason)``."""
     import mujoco
 
@@ -231,12 +227,7 @@ def _run_ticks(trial: Trial, plant: Plant, data: Any, rows: dict[str, list]) -> 
         x_r = trial.reference_samples[k]
         finite = bool(np.all(np.isfinite(q)) and np.all(np.isfinite(dq)))
         tau = controller.tick(t, q, dq, f_measured, x_r) if finite else np.full(len(q), np.nan)
-        values = (t, x, xdot, x_r, f, f_measured, q, dq, tau, controller.eps, controller.s,
-                  controller.psi.copy())  # fmt: skip
-        for key, value in zip(RECORDED, values, strict=True):
-            rows[key].append(value)
-        rows["saturated"].append(controller.saturated)
-        rows["sensor_fault"].append(controller.sensor_fault)
+        rows.add(controller, t, x, xdot, x_r, f, f_measured, q, dq, tau)
         if finite and np.all(np.isfinite(f)):
             largest = max(largest, float(np.linalg.norm(f[:3])))
         problem = first_problem(

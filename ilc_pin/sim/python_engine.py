@@ -12,7 +12,7 @@ import numpy as np
 from ..integrators import rk4_step
 from .checks import conclude_trial, first_problem
 from .rollout import Rollout
-from .trial import Trial, assemble_rollout, interaction, plant_acceleration
+from .trial import TickRecord, Trial, assemble_rollout, interaction, plant_acceleration
 
 
 class PythonEngine:
@@ -37,8 +37,7 @@ class PythonEngine:
         contact = interaction(
             arm.task_position_and_jacobian, trial.environment.force, controller.origin
         )
-        keys = ("t", "x", "xdot", "x_r", "f_ext", "f_measured", "q", "dq", "tau", "eps", "s", "psi")
-        rows: dict[str, list] = {k: [] for k in (*keys, "saturated", "sensor_fault")}
+        rows = TickRecord()
         status, reason = "ok", ""
         for k in range(steps + 1):
             t = k * dt
@@ -49,12 +48,7 @@ class PythonEngine:
                 tau = controller.tick(t, q, dq, f_measured, x_r)
             else:  # the controller refuses a non-finite state: the trial fails at this tick
                 tau = np.full(len(q), np.nan)
-            values = (t, x, xdot, x_r, f, f_measured, q.copy(), dq.copy(), tau, controller.eps,
-                      controller.s, controller.psi.copy())  # fmt: skip
-            for key, value in zip(keys, values, strict=True):
-                rows[key].append(value)
-            rows["saturated"].append(controller.saturated)
-            rows["sensor_fault"].append(controller.sensor_fault)
+            rows.add(controller, t, x, xdot, x_r, f, f_measured, q, dq, tau)
             problem = first_problem(
                 q[None], dq[None], tau[None], J[None], trial.limits,
                 trial.manipulability_threshold, trial.joint_names,
@@ -67,7 +61,7 @@ class PythonEngine:
             accel = plant_acceleration(arm.forward_dynamics, contact, tau, trial.friction)
             for i in range(trial.substeps):  # τ held over the control period
                 q, dq = rk4_step(accel, q, dq, t + i * h, h)
-        record = {k: np.array(v) for k, v in rows.items()}
+        record = rows.arrays()
         status, reason, excitation = conclude_trial(
             controller, start, status, reason, record["t"], record["sensor_fault"]
         )

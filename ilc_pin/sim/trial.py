@@ -269,6 +269,39 @@ def plant_acceleration(
     return accel
 
 
+class TickRecord:
+    """The per-tick rows of an arm trial that an engine steps in Python, then its arrays.
+
+    What :func:`assemble_rollout` takes as ``record``: the state, force and
+    reference of each tick, the controller's torque, ε, s and Ψ̂ after it,
+    and its saturation and sensor-fault flags.
+    """
+
+    KEYS = ("t", "x", "xdot", "x_r", "f_ext", "f_measured", "q", "dq", "tau", "eps", "s", "psi")
+    """The per-tick arrays, beside the two flags."""
+
+    def __init__(self) -> None:
+        self.rows: dict[str, list] = {k: [] for k in (*self.KEYS, "saturated", "sensor_fault")}
+
+    def add(self, controller: AdaptiveImpedanceController, *values: Any) -> None:
+        """One tick: ``t, x, ẋ, x_r, f_ext, f_measured, q, q̇, τ`` (copies), then ε, s, Ψ̂."""
+        state = (*(np.array(v, copy=True) for v in values), controller.eps, controller.s,
+                 controller.psi.copy())  # fmt: skip
+        for key, value in zip(self.KEYS, state, strict=True):
+            self.rows[key].append(value)
+        self.rows["saturated"].append(controller.saturated)
+        self.rows["sensor_fault"].append(controller.sensor_fault)
+
+    @property
+    def last_time(self) -> float:
+        """The time of the last tick recorded [s] (0 before any)."""
+        return float(self.rows["t"][-1]) if self.rows["t"] else 0.0
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Every row as one array."""
+        return {k: np.array(v) for k, v in self.rows.items()}
+
+
 def assemble_rollout(
     trial: Trial,
     record: Mapping[str, np.ndarray],
