@@ -161,10 +161,6 @@ def _outcomes(folder: Path) -> list[TrialOutcome]:
     ]
 
 
-def _meta(outcome: TrialOutcome) -> dict:
-    return outcome.rollout.meta if outcome.rollout is not None else {}
-
-
 def _summarise(case: str, learner: str, outcomes: list[TrialOutcome]) -> CaseResult:
     nan = float("nan")
     values = [o.value for o in outcomes]
@@ -194,7 +190,7 @@ def _summarise(case: str, learner: str, outcomes: list[TrialOutcome]) -> CaseRes
         saturated_samples=metrics["saturated_samples"],
         trials_used=len(outcomes),
         best_trial=chosen,
-        impedance=_meta(outcomes[chosen]).get("impedance"),
+        impedance=rollout.meta.get("impedance"),
     )
 
 

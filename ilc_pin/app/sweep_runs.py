@@ -41,6 +41,7 @@ from typing import Any, TypeVar
 
 from ..atomic import atomic_path, write_json, write_text
 from ..errors import ConfigError, IlcPinError, ResultsError, WorkerError
+from ..experiment.results import METRICS as TRIAL_METRICS
 from ..experiment.results import read_summary, trial_path, verify_folder
 from ..experiment.run import run
 from ..experiment.scenario import Scenario
@@ -58,10 +59,7 @@ METRICS = (
     "tracking",
     "force",
     "rms_distance",
-    "start_force",
-    "peak_force",
-    "impedance_rms",
-    "estimate_error",
+    *TRIAL_METRICS,
     "trials_used",
 )
 """Result columns of ``sweep.csv`` after the swept values (then ``error`` and ``folder``)."""
@@ -233,7 +231,7 @@ def read_run(folder: Path) -> dict[str, Any]:
         "tracking": trial["tracking"],
         "force": trial["force"],
         "rms_distance": rollout.rms_distance(),
-        **{k: trial[k] for k in ("start_force", "peak_force", "impedance_rms", "estimate_error")},
+        **{k: trial[k] for k in TRIAL_METRICS},
         "trials_used": summary["trials_used"],
         "error": "",
     }

@@ -127,12 +127,10 @@ def per_impedance(
     thetas, etas = search.split(zs)
     unique, which = np.unique(etas, axis=0, return_inverse=True)
     out: np.ndarray | None = None
-    refused = []
     for k, eta in enumerate(unique):
-        rows = np.flatnonzero(which.ravel() == k)
         if search.problem(eta):
-            refused.append(rows)
             continue
+        rows = np.flatnonzero(which.ravel() == k)
         values = evaluate(search.impedance(eta), thetas[rows])
         if out is None:
             out = np.full((len(zs), *values.shape[1:]), np.inf)
