@@ -39,6 +39,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_regressors.py
 	$(BIN)/python bench/bench_controller.py
 	$(BIN)/python bench/bench_paper_cases.py
+	$(BIN)/python bench/bench_ideal.py
 	$(BIN)/python bench/bench_predictions.py
 	$(BIN)/python bench/bench_run.py
 	$(BIN)/python bench/bench_blas.py

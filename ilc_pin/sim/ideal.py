@@ -14,6 +14,7 @@ end in a V of 1e226 or inf that says nothing about the reference.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 
 import numpy as np
@@ -23,9 +24,10 @@ from ..control.impedance import TargetImpedance
 from ..control.stability import check_rk4_step
 from ..environments.base import Environment
 from ..environments.coerce import as_environment
-from ..errors import InputError
+from ..errors import BuildError, InputError
 from ..integrators import rk4_step
 from ..trajectory import checked_samples, vectorised
+from .ideal_compiled import CompiledIdeal, compiled_ideal
 from .rollout import Rollout, Trajectory
 from .trial import contact_constants, trial_size
 
@@ -101,6 +103,11 @@ def integrate_ideal(
         )
     table = samples.reshape(len(half_steps), *x.shape)
     bound = divergence_bound(x, table) if bound is None else bound
+    compiled = _compiled(environment, x.size) if x.ndim == 1 else None
+    if compiled is not None:  # one trial, in C
+        xs, vs, fs = compiled(impedance, environment, table, steps, substeps, x, v, h, bound)
+        K = len(xs)
+        return dt * np.arange(K), xs, vs, table[:: 2 * substeps][:K].copy(), fs
     M_inv, C, G = impedance.F_prime, impedance.C_D, impedance.G_D
 
     def accel(x_: np.ndarray, v_: np.ndarray, t_: float) -> np.ndarray:
@@ -122,6 +129,15 @@ def integrate_ideal(
     times = dt * np.arange(K)
     x_r = table[:: 2 * substeps][:K]
     return (times, *(np.array(record[k]) for k in ("x", "v")), np.array(x_r), np.array(record["f"]))
+
+
+def _compiled(environment: Environment, m: int) -> CompiledIdeal | None:
+    """The compiled ideal trial of ``environment``, or None (NumPy; a failed build warns)."""
+    try:
+        return compiled_ideal(environment, m)
+    except BuildError as error:
+        warnings.warn(f"ideal trials run in NumPy, slowly: {error}", stacklevel=3)
+        return None
 
 
 def simulate_ideal(
