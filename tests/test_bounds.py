@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from test_sweep import SMALL  # 3 stiffnesses × 2 (Q, R) pairs = 6 runs, 2 ideal-plant trials each
+from test_sweep import KILLABLE  # 6 runs; the third and fourth take seconds
 from worker_tasks import always_die, die_on  # runs that kill their pool process
 
 from ilc_pin.app import sweep_runs, workers
@@ -603,8 +603,8 @@ def _children(pid: int) -> list[int]:
 
 
 def test_sigkill_of_a_pool_process_mid_sweep_records_its_run_and_goes_on(tmp_path: Path) -> None:
-    sweep_file = tmp_path / "small.toml"
-    sweep_file.write_text(SMALL)
+    sweep_file = tmp_path / "killable.toml"
+    sweep_file.write_text(KILLABLE)
     out = tmp_path / "out"
     command = [sys.executable, "-m", "ilc_pin", "sweep", str(sweep_file), "--out", str(out),
                "--workers", "2", "--no-plots", "--no-viewer-html"]  # fmt: skip
@@ -612,8 +612,8 @@ def test_sigkill_of_a_pool_process_mid_sweep_records_its_run_and_goes_on(tmp_pat
     deadline = time.time() + 300
     while time.time() < deadline:
         runs = out / "runs"
-        if runs.is_dir() and len(list(runs.iterdir())) >= 2 and len(_children(process.pid)) == 2:
-            break  # both workers are running a point
+        if runs.is_dir() and len(list(runs.iterdir())) >= 4 and len(_children(process.pid)) == 2:
+            break  # both workers are running one of the two long points
         time.sleep(0.05)
     time.sleep(0.3)
     os.kill(_children(process.pid)[0], signal.SIGKILL)

@@ -14,7 +14,7 @@ last trial, at a period equal to 1e-12 but not bit for bit).
 
 from __future__ import annotations
 
-from pathlib import Path
+import importlib
 
 import numpy as np
 import pytest
@@ -122,14 +122,13 @@ def test_the_trial_after_a_switch_obeys_the_new_impedance(setup, impedance_b) ->
     assert np.max(np.abs(after.x - before.x)) > 0.05  # a stiffer target moves the arm: 8.4 cm
 
 
-def test_a_switch_compiles_nothing(setup, monkeypatch, fresh_cache: Path) -> None:
+def test_a_switch_compiles_nothing(setup, monkeypatch) -> None:
     controller = setup.controller()
     trial(setup, controller, "compiled", 0.2)  # everything this structure needs is built now
     trial(setup, controller, "python", 0.05)
     controller.start(setup.q0, np.zeros(2), setup.reference.at(setup.neutral_theta()))
     for _ in range(3):
         controller.step(setup.q0, np.zeros(2), np.zeros(2))
-    files = sorted(fresh_cache.rglob("*"))
     calls = []
 
     def refuse(name):
@@ -142,6 +141,8 @@ def test_a_switch_compiles_nothing(setup, monkeypatch, fresh_cache: Path) -> Non
     for module, name in [
         (cache, "compile_library"),
         (cache, "load_or_compile"),
+        (cache, "built_file"),  # every file written into the cache goes through one of these
+        (importlib.import_module("ilc_pin.symbolic.regressors"), "built_file"),
         (compiled_step, "compile_library"),
         (compiled_step, "load_or_compile"),
         (compiled_step, "build_step"),
@@ -157,7 +158,6 @@ def test_a_switch_compiles_nothing(setup, monkeypatch, fresh_cache: Path) -> Non
         for _ in range(3):
             controller.step(setup.q0, np.zeros(2), np.zeros(2))
     assert not calls
-    assert sorted(fresh_cache.rglob("*")) == files
 
 
 def test_a_switch_in_a_fixed_rate_run_ends_it(setup, impedance_b) -> None:

@@ -34,6 +34,18 @@ environment.stiffness = [10.0, 100.0, 500.0]
 "cost.R" = [1.0, 0.5]
 """
 
+# 6 runs of 2 ideal-plant trials; the third and fourth trials last 400 s instead of 4 s, a
+# second or two of work each: a sweep can be killed while it runs them
+KILLABLE = """
+base = "paper-s1-ks100"
+[set]
+"learning.trials" = 2
+"learning.plant" = "ideal"
+[zip]
+"environment.stiffness" = [10.0, 10.0, 100.0, 100.0, 500.0, 500.0]
+"task_trajectory.duration" = [4.0, 4.0, 400.0, 400.0, 4.0, 4.0]
+"""
+
 
 @pytest.fixture(scope="module")
 def small_file(tmp_path_factory) -> Path:
@@ -249,37 +261,39 @@ def _sweep_command(sweep_file: Path, out: Path) -> list[str]:
     ]
 
 
-def test_killed_sweep_reruns_only_the_missing_runs(local_sweep, small_file: Path, tmp_path) -> None:
-    """SIGKILL a sweep after two finished runs; the rerun does the other four, and only those."""
+def test_killed_sweep_reruns_only_the_missing_runs(tmp_path: Path) -> None:
+    """SIGKILL a sweep inside its third run; the rerun does the other four, and only those."""
+    killable = tmp_path / "killable.toml"
+    killable.write_text(KILLABLE)
+    whole = tmp_path / "whole"
+    run_sweep(Sweep.load(killable), whole, backend="local", workers=1, plots=False, viewer=False)
     out = tmp_path / "killed"
     process = subprocess.Popen(
-        _sweep_command(small_file, out),
+        _sweep_command(killable, out),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         start_new_session=True,
     )
     deadline = time.time() + 300
-    while time.time() < deadline:
+    while time.time() < deadline:  # the third run (a long one) has started
         if (out / "sweep.csv").is_file() and len(read_csv(out / "sweep.csv")) >= 2:
             break
-        time.sleep(0.05)
-    time.sleep(1.0)  # inside the third run
+        time.sleep(0.02)
     os.killpg(process.pid, signal.SIGKILL)
     process.wait(timeout=60)
     finished = read_csv(out / "sweep.csv")
-    assert 2 <= len(finished) < 6
+    assert len(finished) == 2
     stamps = {
         r["folder"]: (out / r["folder"] / "summary.json").stat().st_mtime_ns for r in finished
     }
     rerun = subprocess.run(
-        _sweep_command(small_file, out), capture_output=True, text=True, timeout=600
+        _sweep_command(killable, out), capture_output=True, text=True, timeout=600
     )
     assert rerun.returncode == 0, rerun.stderr
-    assert f"{len(finished)} of 6 runs already finished" in rerun.stdout
+    assert "2 of 6 runs already finished" in rerun.stdout
     for folder, stamp in stamps.items():
         assert (out / folder / "summary.json").stat().st_mtime_ns == stamp  # not redone
-    whole, _ = local_sweep
-    columns = ["run", "environment.stiffness", "cost.Q", "cost.R", *METRICS, "folder"]
+    columns = ["run", "environment.stiffness", "task_trajectory.duration", *METRICS, "folder"]
     pick = lambda rows: [{k: r[k] for k in columns} for r in rows]  # noqa: E731
     assert pick(read_csv(out / "sweep.csv")) == pick(read_csv(whole / "sweep.csv"))
 
