@@ -3,11 +3,16 @@
 One **closed-loop step** (the plant's RK4 over one control period with the
 torque held, the environment's force at the new state, the force sensor,
 then one controller tick of :func:`ilc_pin.control.law.build_update`) is a
-single CasADi ``SX`` function, built from the same interaction closure, plant
+single CasADi function, built from the same interaction closure, plant
 acceleration and RK4 step as the reference engine (:mod:`ilc_pin.sim.trial`).
 The plant's dynamics are the Articulated Body Algorithm of
 :mod:`ilc_pin.symbolic.aba` with the *true* inertial parameters, an
 independent derivation from the controller's regressors.
+
+The step is an ``MX`` graph of three ``SX`` functions it calls: the plant's
+acceleration (once per RK4 stage), its contact, and the controller's update.
+Inlined into one ``SX`` graph, the four stages copied the Articulated Body
+Algorithm four times over, and gcc spent most of a first run compiling them.
 
 A small C driver generated beside the step runs it tick after tick over a
 stretch of the trial, so Python is out of the inner loop. Why a hand-written
@@ -43,7 +48,7 @@ from ..symbolic.cache import compile_library, load_or_build, load_or_compile
 from ..symbolic.evaluate import Kernel
 from .trial import interaction, plant_acceleration
 
-STEP_VERSION = "2"
+STEP_VERSION = "3"
 """Bumped whenever the generated step or its driver changes, so that caches are rebuilt."""
 
 
@@ -116,29 +121,22 @@ def build_step(
     """
     n, m = controller.n, controller.m
     L = _layouts(controller, environment, plant.n_bodies, regression)
-    functions = build_plant_functions(plant.model, plant.ee_frame_id, plant.task)
-    plant_dynamics, task = functions["plant_dynamics"], functions["plant_task"]
+    accel, contact = _plant_functions(plant, environment, L.params, n, m)
     update = build_update(controller.reg, n, m, regression, controller.damping)
     z, u, p = (
-        ca.SX.sym(k, lay.size) for k, lay in (("z", L.state), ("u", L.tick), ("p", L.params))
+        ca.MX.sym(k, lay.size) for k, lay in (("z", L.state), ("u", L.tick), ("p", L.params))
     )
     Z, U, P = L.state.split(z), L.tick.split(u), L.params.split(p)
-    C = controller_params = P["controller"]
-    origin = C[:m]  # parameter_layout puts the origin first
+    controller_params = P["controller"]
     held = state_layout(n, m, controller.r, regression).split(Z["controller"])["tau"]
 
-    def force(x: ca.SX, xdot: ca.SX, t: ca.SX) -> ca.SX:
-        return environment.symbolic_force(x, xdot, P["environment"])
+    def held_accel(q: ca.MX, dq: ca.MX, t: ca.MX) -> ca.MX:
+        return accel(q, dq, held, p)
 
-    def dynamics(q: ca.SX, dq: ca.SX, torque: ca.SX) -> ca.SX:
-        return plant_dynamics(q, dq, torque, P["pi"], P["armature"])
-
-    contact = interaction(task, force, origin)  # type: ignore[arg-type]
-    accel = plant_acceleration(dynamics, contact, held, P["friction"])
     q, dq, h = Z["q"], Z["dq"], P["h"]
     for _ in range(substeps):  # t is not an input: the built-in fields do not depend on it
-        q, dq = rk4_step(accel, q, dq, 0, h)
-    x, xdot, f, J = contact(q, dq, 0)
+        q, dq = rk4_step(held_accel, q, dq, 0, h)
+    x, xdot, f, J = contact(q, dq, p)
     f_measured = f + P["bias"] + U["noise"]
     outputs = update(U["t"], q, dq, f_measured, U["x_r"], Z["controller"], controller_params)
     state, tau, rec = outputs[0], outputs[1], outputs[2]
@@ -152,6 +150,37 @@ def build_step(
         results.append(outputs[3])
     name = "closed_loop_step" + ("_regression" if regression else "")
     return ca.Function(name, [z, u, p], results)
+
+
+def _plant_functions(
+    plant: Arm, environment: Environment, params: Layout, n: int, m: int
+) -> tuple[ca.Function, ca.Function]:
+    """The true arm's acceleration and contact, as ``SX`` functions the step calls.
+
+    ``plant_accel(q, q̇, τ, params) ↦ q̈`` (:func:`~ilc_pin.sim.trial.plant_acceleration`)
+    and ``plant_contact(q, q̇, params) ↦ (x, ẋ, f_ext, J)``
+    (:func:`~ilc_pin.sim.trial.interaction`), called by the step's ``MX``
+    graph, so that the generated C holds the Articulated Body Algorithm once.
+    """
+    functions = build_plant_functions(plant.model, plant.ee_frame_id, plant.task)
+    plant_dynamics, task = functions["plant_dynamics"], functions["plant_task"]
+    q, dq, tau = (ca.SX.sym(k, n) for k in ("q", "dq", "tau"))
+    p = ca.SX.sym("p", params.size)
+    P = params.split(p)
+    origin = P["controller"][:m]  # parameter_layout puts the origin first
+
+    def force(x: ca.SX, xdot: ca.SX, t: ca.SX) -> ca.SX:
+        return environment.symbolic_force(x, xdot, P["environment"])
+
+    def dynamics(q_: ca.SX, dq_: ca.SX, torque: ca.SX) -> ca.SX:
+        return plant_dynamics(q_, dq_, torque, P["pi"], P["armature"])
+
+    contact = interaction(task, force, origin)  # type: ignore[arg-type]
+    accel = plant_acceleration(dynamics, contact, tau, P["friction"])
+    return (
+        ca.Function("plant_accel", [q, dq, tau, p], [accel(q, dq, 0)]),
+        ca.Function("plant_contact", [q, dq, p], list(contact(q, dq, 0))),
+    )
 
 
 _DRIVER = """
