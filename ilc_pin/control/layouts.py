@@ -14,7 +14,7 @@ from typing import Any, TypeVar
 import casadi as ca
 import numpy as np
 
-V = TypeVar("V", ca.SX, np.ndarray)
+V = TypeVar("V", ca.SX, ca.MX, np.ndarray)
 
 
 class Layout:
