@@ -34,7 +34,7 @@ environment.stiffness = [10.0, 100.0, 500.0]
 "cost.R" = [1.0, 0.5]
 """
 
-# 6 runs of 2 ideal-plant trials; the third and fourth trials last 400 s instead of 4 s, a
+# 6 runs of 2 ideal-plant trials; the third and fourth trials last 200 s instead of 4 s, a
 # second or two of work each: a sweep can be killed while it runs them
 KILLABLE = """
 base = "paper-s1-ks100"
@@ -43,7 +43,7 @@ base = "paper-s1-ks100"
 "learning.plant" = "ideal"
 [zip]
 "environment.stiffness" = [10.0, 10.0, 100.0, 100.0, 500.0, 500.0]
-"task_trajectory.duration" = [4.0, 4.0, 400.0, 400.0, 4.0, 4.0]
+"task_trajectory.duration" = [4.0, 4.0, 200.0, 200.0, 4.0, 4.0]
 """
 
 
