@@ -289,3 +289,28 @@ def test_failed_trial_keeps_partial_record_and_restores_estimate(two_link, paper
     run = simulate(two_link, bounded, NoEnvironment(2), out_of_reach, 2.0, Q0)
     assert run.status == "degraded" and "the adaptation diverged" in run.reason
     assert len(run.t) == 2001 and np.array_equal(bounded.psi, bounded.psi_initial)
+
+
+def test_the_tick_is_compiled_only_for_a_controller_ticked_many_times(tmp_path, monkeypatch):
+    """The compiled loop asks one Python tick per trial: the tick library is never built for it.
+
+    A controller ticked from Python builds it after ``TICKS_BEFORE_COMPILING``
+    ticks in the virtual machine, and the two give the same torques bit for bit.
+    """
+    from ilc_pin.control.law import TICKS_BEFORE_COMPILING
+
+    monkeypatch.setenv("ILC_PIN_CACHE", str(tmp_path))
+    arm = ilc_pin.Arm.from_robot("two_link_planar", "ee", "xy", gravity=(0.0, -9.81, 0.0))
+    impedance = TargetImpedance.create(0.1, 0.5, 0.6, 2)
+    ticks = lambda: sorted(p.name for p in tmp_path.rglob("controller_tick*.so"))  # noqa: E731
+    fast = two_link_controller(arm, impedance, scale=0.5)
+    run = simulate(arm, fast, NoEnvironment(2), paper_task, 0.5, Q0, engine="compiled")
+    assert not run.failed and ticks() == []
+    assert TICKS_BEFORE_COMPILING < 100
+    slow = two_link_controller(arm, impedance, scale=0.5)
+    reference = simulate(arm, slow, NoEnvironment(2), paper_task, 0.1, Q0, engine="python")
+    assert len(ticks()) == 1  # built once its 100 ticks passed the threshold
+    monkeypatch.setattr("ilc_pin.control.law.TICKS_BEFORE_COMPILING", 10**6)  # never compiled
+    again = two_link_controller(arm, impedance, scale=0.5)
+    in_vm = simulate(arm, again, NoEnvironment(2), paper_task, 0.1, Q0, engine="python")
+    assert np.array_equal(in_vm.tau, reference.tau) and np.array_equal(in_vm.q, reference.q)

@@ -24,12 +24,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import casadi as ca
 import numpy as np
 
 from ..arrays import checked_number, checked_vector
 from ..errors import IlcPinError
 from ..model.arm import Arm
-from ..symbolic.evaluate import Evaluator
 from ..symbolic.regressors import Regressors
 from .excitation import CompositeLearning, EstimateBound, Excitation
 from .fixed_rate import FixedRateRun
@@ -45,7 +45,7 @@ from .inputs import (
     step_inputs,
     tick_inputs,
 )
-from .law import Damping, gain_vector, tick_function
+from .law import Damping, gain_vector, tick_evaluator, tick_function
 from .layouts import record_layout, state_layout
 from .state import ControllerState
 
@@ -74,9 +74,6 @@ class AdaptiveImpedanceController:
             first), and the estimate does not learn from that sample.
         projected: Ticks of this trial at which :meth:`project` pulled Ψ̂ back.
         learning: The composite learning (filters, window, excitation data).
-        tick_function: The CasADi function of one tick
-            (:func:`~ilc_pin.control.law.build_tick`); ``gain_vector`` is its
-            ``gains`` input.
     """
 
     def __init__(
@@ -102,13 +99,17 @@ class AdaptiveImpedanceController:
         self.estimate_radius = self.bound.radius
         self.damping = Damping(g.K1 is None, g.null_damping is None and arm.is_redundant)
         self.gain_vector = controller_gains(impedance, g, self.n, self.psi_initial)
-        self.tick_function = tick_function(self.reg, self.n, self.m, self.damping)
-        self._tick = Evaluator(self.tick_function)
+        self._tick = tick_evaluator(self.reg, self.n, self.m, self.damping)
         self.psi = self.psi_initial.copy()
         self.learning = _composite_learning(g, self.n, self.r, self.dt)
         self._filter: tuple[float, np.ndarray, np.ndarray] | None = None
         self._record_slices = _record_slices(self.n, self.m, self.r)
         self.reset(np.zeros(self.n), np.zeros(self.n))
+
+    @property
+    def tick_function(self) -> ca.Function:
+        """The compiled tick (:func:`.law.build_tick`); its ``gains`` input is ``gain_vector``."""
+        return tick_function(self.reg, self.n, self.m, self.damping)
 
     @property
     def excitation(self) -> Excitation | None:

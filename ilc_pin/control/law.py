@@ -27,6 +27,7 @@ import casadi as ca
 import numpy as np
 
 from ..arrays import Matrix, as_matrix
+from ..symbolic.evaluate import CompilingEvaluator
 from ..symbolic.regressors import Regressors
 from .impedance import TargetImpedance
 from .layouts import UPDATE_OUTPUTS, parameter_layout, state_layout
@@ -253,10 +254,36 @@ def build_update(
     )
 
 
-def tick_function(reg: Regressors, n: int, m: int, damping: Damping) -> ca.Function:
-    """:func:`build_tick` for this arm, compiled beside its regressors and cached."""
-    return reg.derived_function(
-        f"controller_tick_v{TICK_VERSION}_{damping.key}", lambda: build_tick(reg, n, m, damping)
+def tick_function(
+    reg: Regressors, n: int, m: int, damping: Damping, compiled: bool = True
+) -> ca.Function:
+    """:func:`build_tick` for this arm, cached beside its regressors and, if ``compiled``, compiled.
+
+    Without ``compiled`` the symbolic function, which evaluates in CasADi's
+    virtual machine: the same numbers, without a compiler's minute.
+    """
+    name = f"controller_tick_v{TICK_VERSION}_{damping.key}"
+    derived = reg.derived_function if compiled else reg.derived_symbolic
+    return derived(name, lambda: build_tick(reg, n, m, damping))
+
+
+TICKS_BEFORE_COMPILING = 50
+"""Ticks a controller evaluates in CasADi's virtual machine before it compiles its tick.
+
+The compiled closed loop asks the Python tick once per trial (its first
+tick), so it never pays the compiler for it; a controller ticked from
+Python (the reference engine, MuJoCo, a user's loop) compiles it after 50
+ticks (about 6 ms of the virtual machine's 0.13 ms per tick on the Panda,
+against 17 µs compiled). Both give the same numbers bit for bit.
+"""
+
+
+def tick_evaluator(reg: Regressors, n: int, m: int, damping: Damping) -> CompilingEvaluator:
+    """The tick on numbers: first in the virtual machine (see :data:`TICKS_BEFORE_COMPILING`)."""
+    return CompilingEvaluator(
+        tick_function(reg, n, m, damping, compiled=False),
+        lambda: tick_function(reg, n, m, damping),
+        TICKS_BEFORE_COMPILING,
     )
 
 

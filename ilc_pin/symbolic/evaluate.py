@@ -3,11 +3,14 @@
 ``Function.__call__`` converts every argument to a ``DM`` and back, which
 costs tens of microseconds; a function buffer reads and writes NumPy memory
 directly. :class:`Evaluator` copies its results out (safe to keep);
-:class:`Kernel` binds arrays to the inputs and outputs once, for hot loops.
+:class:`CompilingEvaluator` starts in CasADi's virtual machine and compiles
+only when it is called often; :class:`Kernel` binds arrays to the inputs and
+outputs once, for hot loops.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import casadi as ca
@@ -64,6 +67,35 @@ class Evaluator:
             for out, vector in zip(self._outputs, self._vector, strict=True)
         ]
         return results[0] if len(results) == 1 else tuple(results)
+
+
+class CompilingEvaluator:
+    """An :class:`Evaluator` of a symbolic function that switches to its compiled form when used.
+
+    The first ``after`` calls evaluate ``symbolic`` in CasADi's virtual
+    machine; the next one asks ``compiled()`` for the compiled function (a
+    build the first time) and uses it from then on. A caller that needs a
+    function a few times never waits for a compiler; one in a loop pays the
+    virtual machine for ``after`` calls. The two give the same numbers.
+
+    Args:
+        symbolic: The ``SX`` function.
+        compiled: Its compiled form (called once, when needed).
+        after: Calls in the virtual machine before compiling.
+    """
+
+    def __init__(self, symbolic: ca.Function, compiled: Callable[[], ca.Function], after: int):
+        self._evaluator = Evaluator(symbolic)
+        self._compiled: Callable[[], ca.Function] | None = compiled
+        self._left = int(after)
+
+    def __call__(self, *args: np.ndarray) -> Any:
+        """Evaluate at NumPy arguments, as :meth:`Evaluator.__call__`."""
+        if self._compiled is not None:
+            if self._left <= 0:
+                self._evaluator, self._compiled = Evaluator(self._compiled()), None
+            self._left -= 1
+        return self._evaluator(*args)
 
 
 class Kernel:

@@ -339,12 +339,20 @@ class Regressors:
         """
         if name in self._functions:
             return self._functions[name]
-        f, _ = load_or_build(self.folder / f"{name}.casadi", build)
-        self._symbolic[name] = f
+        f = self.derived_symbolic(name, build)
         if self.backend == "compiled":
             f = load_compiled({name: f}, self.folder, name)[0][name]
         self._functions[name] = f
         return f
+
+    def derived_symbolic(self, name: str, build: Callable[[], ca.Function]) -> ca.Function:
+        """The symbolic form of :meth:`derived_function` (cached, not compiled).
+
+        Evaluated on numbers it runs in CasADi's virtual machine.
+        """
+        if name not in self._symbolic:
+            self._symbolic[name], _ = load_or_build(self.folder / f"{name}.casadi", build)
+        return self._symbolic[name]
 
     def _task_function(self) -> ca.Function:
         if self.task_dim != self.n:
