@@ -506,11 +506,16 @@ def test_live_view_is_framed_like_viewer_html_and_sigterm_stops_its_server(
     process, url = start_live_view(paper_run)
     try:
         live, static = tmp_path / "live.png", tmp_path / "static.png"
-        assert javascript_errors(browse(url, live, 3000)) == []
         browse((paper_run / "viewer.html").as_uri(), static, 3000)
-        a, b = grid(pixels(live)), grid(pixels(static))
+        b = grid(pixels(static))
+        for budget in (3000, 8000):  # on a loaded machine the live scene can still be arriving
+            assert javascript_errors(browse(url, live, budget)) == []
+            a = grid(pixels(live))
+            overlap = (a & b).sum() / (a | b).sum()
+            if overlap > 0.8:
+                break
         assert a.sum() > 2000
-        assert (a & b).sum() / (a | b).sum() > 0.8  # the same camera: the grid falls alike
+        assert overlap > 0.8  # the same camera: the grid falls alike
         assert orange(pixels(live)).sum() > 2000  # the arm fills the view, not a speck
     finally:
         if process.poll() is None:
