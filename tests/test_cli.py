@@ -100,3 +100,12 @@ def test_info_says_which_efforts_are_estimated(capsys) -> None:
     assert printed.out.count("(estimated)") == 5 and "end effector gripper_tcp" in printed.out
     warning = [line for line in printed.err.splitlines() if "warning" in line]
     assert len(warning) == 1 and warning[0].startswith("ilc-pin: warning: the URDF gives no effort")
+
+
+def test_run_no_plots_writes_every_result_but_the_figures(tmp_path: Path) -> None:
+    folder = tmp_path / "out"
+    argv = ["run", "--plant", "ideal", "--trials", "2", "--no-plots", "--out", str(folder)]
+    assert main(argv) == 0
+    assert list(folder.glob("*.png")) == []
+    assert (folder / "summary.json").is_file() and (folder / "viewer.html").is_file()
+    assert len(list((folder / "trials").glob("*.npz"))) == 2

@@ -396,13 +396,14 @@ def test_sigkill_at_random_moments_keeps_every_finished_trial(tmp_path: Path) ->
     """Two SIGKILLs at random moments: every file left is whole; resume ends as an unbroken run.
 
     The moments are drawn within the wall time of an unbroken run (20 % to
-    95 % of it), so that they fall among the trials, whatever the machine.
+    95 % of it), so that they fall among the trials, whatever the machine;
+    the runs write no figures, which would take half of that time.
     """
     data = Scenario.load("paper-s1-ks100").with_overrides(**{"learning.trials": 8}).data
     config = tmp_path / "s.toml"
     config.write_text(_toml(data))
     whole, broken = tmp_path / "whole", tmp_path / "broken"
-    base = [sys.executable, "-m", "ilc_pin", "run", "--no-viewer-html"]
+    base = [sys.executable, "-m", "ilc_pin", "run", "--no-viewer-html", "--no-plots"]
     clock = time.perf_counter()
     subprocess.run(
         [*base, "--config", str(config), "--out", str(whole)],

@@ -90,7 +90,7 @@ def _run(args: argparse.Namespace) -> int:
                 setup=setup,
                 workers=args.workers,
             )
-        written = write_outputs(result, viewer=not args.no_viewer_html)
+        written = write_outputs(result, plots=not args.no_plots, viewer=not args.no_viewer_html)
     return print_run(result, written)
 
 
@@ -315,6 +315,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="processes for the trials of one proposal (default: the cores, once trials are slow)",
     )
     run.add_argument("--view", action="store_true", help="animate each trial in a Meshcat viewer")
+    run.add_argument("--no-plots", action="store_true", help="do not write the PNG figures")
     run.add_argument(
         "--no-viewer-html", action="store_true", help="do not write viewer.html into the results"
     )
