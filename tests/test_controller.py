@@ -295,9 +295,10 @@ def test_the_tick_is_compiled_only_for_a_controller_ticked_many_times(tmp_path, 
     """The compiled loop asks one Python tick per trial: the tick library is never built for it.
 
     A controller ticked from Python builds it after ``TICKS_BEFORE_COMPILING``
-    ticks in the virtual machine, and the two give the same torques bit for bit.
+    ticks in the virtual machine, the two give the same torques bit for bit,
+    and a controller made after it uses the compiled tick from its first tick.
     """
-    from ilc_pin.control.law import TICKS_BEFORE_COMPILING
+    from ilc_pin.control import law
 
     monkeypatch.setenv("ILC_PIN_CACHE", str(tmp_path))
     arm = ilc_pin.Arm.from_robot("two_link_planar", "ee", "xy", gravity=(0.0, -9.81, 0.0))
@@ -306,11 +307,17 @@ def test_the_tick_is_compiled_only_for_a_controller_ticked_many_times(tmp_path, 
     fast = two_link_controller(arm, impedance, scale=0.5)
     run = simulate(arm, fast, NoEnvironment(2), paper_task, 0.5, Q0, engine="compiled")
     assert not run.failed and ticks() == []
-    assert TICKS_BEFORE_COMPILING < 100
+    assert law.TICKS_BEFORE_COMPILING < 100
+    with monkeypatch.context() as never:
+        never.setattr(law, "TICKS_BEFORE_COMPILING", 10**6)
+        again = two_link_controller(arm, impedance, scale=0.5)
+        in_vm = simulate(arm, again, NoEnvironment(2), paper_task, 0.1, Q0, engine="python")
+    assert ticks() == []  # 100 ticks, all in the virtual machine
     slow = two_link_controller(arm, impedance, scale=0.5)
     reference = simulate(arm, slow, NoEnvironment(2), paper_task, 0.1, Q0, engine="python")
     assert len(ticks()) == 1  # built once its 100 ticks passed the threshold
-    monkeypatch.setattr("ilc_pin.control.law.TICKS_BEFORE_COMPILING", 10**6)  # never compiled
-    again = two_link_controller(arm, impedance, scale=0.5)
-    in_vm = simulate(arm, again, NoEnvironment(2), paper_task, 0.1, Q0, engine="python")
+    later = two_link_controller(arm, impedance, scale=0.5)
+    later.reset(Q0, np.zeros(2))
+    later.tick(0.0, Q0, np.zeros(2), np.zeros(2), np.zeros(2))
+    assert later._tick._compiled is None  # the compiled tick from the first one on
     assert np.array_equal(in_vm.tau, reference.tau) and np.array_equal(in_vm.q, reference.q)

@@ -262,9 +262,12 @@ def tick_function(
     Without ``compiled`` the symbolic function, which evaluates in CasADi's
     virtual machine: the same numbers, without a compiler's minute.
     """
-    name = f"controller_tick_v{TICK_VERSION}_{damping.key}"
     derived = reg.derived_function if compiled else reg.derived_symbolic
-    return derived(name, lambda: build_tick(reg, n, m, damping))
+    return derived(_tick_name(damping), lambda: build_tick(reg, n, m, damping))
+
+
+def _tick_name(damping: Damping) -> str:
+    return f"controller_tick_v{TICK_VERSION}_{damping.key}"
 
 
 TICKS_BEFORE_COMPILING = 50
@@ -274,7 +277,9 @@ The compiled closed loop asks the Python tick once per trial (its first
 tick), so it never pays the compiler for it; a controller ticked from
 Python (the reference engine, MuJoCo, a user's loop) compiles it after 50
 ticks (about 6 ms of the virtual machine's 0.13 ms per tick on the Panda,
-against 17 µs compiled). Both give the same numbers bit for bit.
+against 17 µs compiled). A controller whose arm's tick is already compiled
+(in this process or in the cache) uses it from its first tick. Both give the
+same numbers bit for bit.
 """
 
 
@@ -283,7 +288,7 @@ def tick_evaluator(reg: Regressors, n: int, m: int, damping: Damping) -> Compili
     return CompilingEvaluator(
         tick_function(reg, n, m, damping, compiled=False),
         lambda: tick_function(reg, n, m, damping),
-        TICKS_BEFORE_COMPILING,
+        0 if reg.has_derived(_tick_name(damping)) else TICKS_BEFORE_COMPILING,
     )
 
 

@@ -12,7 +12,7 @@ independent derivation from the controller's regressors.
 The step is an ``MX`` graph of three ``SX`` functions it calls: the plant's
 acceleration (once per RK4 stage), its contact, and the controller's update.
 Inlined into one ``SX`` graph, the four stages copied the Articulated Body
-Algorithm four times over, and gcc spent most of a first run compiling them.
+Algorithm four times over (Panda: 1.8 instead of 1.4 MB of C for gcc).
 
 A small C driver generated beside the step runs it tick after tick over a
 stretch of the trial, so Python is out of the inner loop. Why a hand-written

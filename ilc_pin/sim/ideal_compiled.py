@@ -133,7 +133,7 @@ class CompiledIdeal:
         key = f"{IDEAL_VERSION}|{environment.symbolic_key}|{m}"
         self.m = m
         name = "ideal_" + hashlib.sha256(key.encode()).hexdigest()[:16]
-        folder = cache_folder("ideal-plant", default_cache_dir())
+        folder = cache_folder("ideal-plant")
         driver = _DRIVER.format(m=m)
 
         def build() -> None:

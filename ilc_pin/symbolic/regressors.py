@@ -345,6 +345,16 @@ class Regressors:
         self._functions[name] = f
         return f
 
+    def has_derived(self, name: str) -> bool:
+        """Whether :meth:`derived_function` ``name`` needs no compiler (loaded, or in the cache).
+
+        A library in the cache is still checked when it is loaded (and rebuilt
+        if it does not match its hash).
+        """
+        if name in self._functions or self.backend != "compiled":
+            return True
+        return (self.folder / f"{name}.so").is_file()
+
     def derived_symbolic(self, name: str, build: Callable[[], ca.Function]) -> ca.Function:
         """The symbolic form of :meth:`derived_function` (cached, not compiled).
 
