@@ -19,7 +19,12 @@ import pytest
 from conftest import random_states, relative_error
 
 import ilc_pin
-from ilc_pin.control.stability import check_sampled_stability, sampled_margin
+from ilc_pin.control.stability import (
+    check_sampled_stability,
+    damping_matrices,
+    generalized_eigh,
+    sampled_margin,
+)
 from ilc_pin.errors import UnstableGains
 from ilc_pin.experiment.generic import generic_scenario
 from ilc_pin.experiment.run import run
@@ -160,6 +165,21 @@ def test_scaled_adaptation_puts_every_direction_at_the_chosen_rate() -> None:
     assert np.all(rates[live] > 0.5 * gamma) and np.all(rates[live] < 2 * gamma), rates
     spread = controller.adaptation.max() / controller.adaptation.min()
     assert spread > 1e3  # one scalar would have been wrong by this much somewhere
+
+
+def test_the_sampled_modes_solve_the_generalized_eigenproblem() -> None:
+    """``D v = μ M v`` on the UR5e at q0: residual, M-orthonormality, and scipy's eigenvalues."""
+    import scipy.linalg
+
+    setup = build(generic("ur5e"))
+    controller, M = setup.controller(), setup.true_arm.mass_matrix(setup.q0)
+    parts = damping_matrices(controller, setup.q0)
+    D = parts["K1"] + parts["null_damping"]
+    mu, V = generalized_eigh(D, M)
+    assert np.allclose(D @ V, M @ V * mu, atol=1e-10 * np.abs(D).max())
+    assert np.allclose(V.T @ M @ V, np.eye(len(mu)), atol=1e-10)
+    assert np.allclose(mu, scipy.linalg.eigh(D, M, eigvals_only=True), rtol=1e-10)
+    assert np.all(np.diff(mu) >= 0) and mu[-1] > 2 * mu[0] > 0  # ascending; D is not c M
 
 
 def test_gains_the_rate_cannot_carry_are_refused_and_the_named_rate_holds(tmp_path) -> None:

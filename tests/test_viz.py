@@ -287,15 +287,16 @@ def test_force_arrow_is_on_screen_while_the_arm_is_pushed(paper_run: Path, tmp_p
     assert red(pixels(png)).sum() > 60
 
 
-def test_core_library_does_not_import_meshcat_or_matplotlib() -> None:
+def test_core_library_does_not_import_meshcat_matplotlib_or_scipy() -> None:
+    """None of them is needed before a figure, a viewer or a first build (scipy: 0.2 s a start)."""
     code = (
         "import ilc_pin, ilc_pin.experiment.run, ilc_pin.app.cli, sys; "
-        "print('meshcat' in sys.modules, 'matplotlib' in sys.modules)"
+        "print('meshcat' in sys.modules, 'matplotlib' in sys.modules, 'scipy' in sys.modules)"
     )
     out = subprocess.run(
         [__import__("sys").executable, "-c", code], capture_output=True, text=True, check=True
     )
-    assert out.stdout.strip() == "False False"
+    assert out.stdout.strip() == "False False False"
 
 
 def test_missing_mesh_warns_and_draws_a_skeleton_on_the_true_joint_positions(

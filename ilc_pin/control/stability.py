@@ -36,7 +36,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import scipy.linalg
 
 from ..arrays import show
 from ..errors import IlcPinError, InputError, UnstableGains
@@ -119,6 +118,21 @@ def rate_margins(impedance: TargetImpedance, gains: ControllerGains) -> list[Mar
     return [Margin(value * dt, name, "every joint", rate) for name, value in rates]
 
 
+def generalized_eigh(A: np.ndarray, M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``A v = μ M v`` for symmetric ``A`` and symmetric positive definite ``M``.
+
+    Eigenvalues ascending, eigenvectors M-orthonormal (``Vᵀ M V = I``), as
+    LAPACK's ``sygv`` computes them: with ``M = L Lᵀ``, the standard problem
+    ``L⁻¹ A L⁻ᵀ w = μ w``, and ``v = L⁻ᵀ w``. In NumPy, so that a run does
+    not import scipy.linalg (0.2 s of every process's start) for it.
+    """
+    L = np.linalg.cholesky(M)
+    half = np.linalg.solve(L, A)  # L⁻¹ A
+    C = np.linalg.solve(L, half.T).T  # L⁻¹ A L⁻ᵀ (A symmetric)
+    mu, W = np.linalg.eigh(0.5 * (C + C.T))
+    return mu, np.linalg.solve(L.T, W)
+
+
 def sampled_margin(
     controller: AdaptiveImpedanceController,
     arm: Arm,
@@ -137,7 +151,7 @@ def sampled_margin(
     M = arm.mass_matrix(q)
     parts = damping_matrices(controller, q)
     D = parts["K1"] + parts["null_damping"]
-    mu, V = scipy.linalg.eigh(0.5 * (D + D.T), M)
+    mu, V = generalized_eigh(0.5 * (D + D.T), M)
     k = int(np.argmax(mu))
     v = V[:, k]
     energy = v * (M @ v)

@@ -40,7 +40,6 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import pinocchio as pin
-import scipy.linalg
 
 from ..errors import BuildError, IlcPinError, TaskError
 from ..model.arm import Arm
@@ -91,6 +90,8 @@ class BaseParameters:
         numerical rank (pivoted QR, diagonal entries above ``rtol`` times the
         largest) is the number of base parameters.
         """
+        import scipy.linalg  # only a first build needs it: 0.2 s of every process's start
+
         _, R, perm = scipy.linalg.qr(stacked, mode="economic", pivoting=True)
         diag = np.abs(np.diag(R))
         rank = int(np.sum(diag > rtol * diag[0]))
