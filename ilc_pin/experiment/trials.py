@@ -10,7 +10,6 @@ depend on the number of processes.
 
 from __future__ import annotations
 
-import multiprocessing
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -29,6 +28,7 @@ from ..learning.paper import PaperLearner
 from ..learning.prediction import ideal_batch, predicted_costs
 from ..learning.trust_region import TrustRegionLearner
 from ..model.posture import reach
+from ..processes import adopt_environment, environment, worker_context
 from ..sim.engines import simulate
 from ..sim.ideal import DIVERGED, simulate_ideal
 from ..sim.metrics import trial_metrics
@@ -330,9 +330,9 @@ class TrialPool:
         self.workers = workers
         self._executor = ProcessPoolExecutor(
             workers,
-            mp_context=multiprocessing.get_context("spawn"),
+            mp_context=worker_context(),
             initializer=_start_trial_worker,
-            initargs=(scenario.data, plant),
+            initargs=(scenario.data, plant, environment()),
         )
 
     def trials(self, thetas: np.ndarray, start: ControllerState | None) -> Iterator[Rollout]:
@@ -359,8 +359,9 @@ class TrialPool:
 _WORKER_RUNNER: TrialRunner | None = None
 
 
-def _start_trial_worker(data: dict, plant: str) -> None:
+def _start_trial_worker(data: dict, plant: str, environ: dict[str, str]) -> None:
     global _WORKER_RUNNER
+    adopt_environment(environ)
     _WORKER_RUNNER = TrialRunner(build(Scenario.from_dict(data)), plant)
 
 
