@@ -12,9 +12,10 @@ contact), prints the median and interquartile range of
   on ``engine="compiled"`` (the closed loop in C, cached), later trials of one
   controller, at the scenario's neutral θ [ms];
 
-and the ratio of the trials. The MuJoCo trial runs the controller's Python
-tick at every period (as the reference engine does), which is most of its
-time: the physics is the smaller part, as the per-step figures show.
+and the ratio of the trials. The MuJoCo trial steps the controller from
+Python at every period (``controller.step``, one compiled call), which with
+the engine's own per-tick reads and checks is most of its time: the physics
+is the smaller part, as the per-step figures show.
 
 Run: ``python bench/bench_mujoco.py [--repeats N]``.
 """

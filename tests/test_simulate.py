@@ -13,6 +13,7 @@ from ilc_pin.control.gains import ControllerGains
 from ilc_pin.control.impedance import TargetImpedance
 from ilc_pin.environments import DivergentField, ForceSensor, NoEnvironment
 from ilc_pin.integrators import rk4_step
+from ilc_pin.sim.checks import clear_tick, first_problem
 from ilc_pin.sim.engines import simulate
 from ilc_pin.sim.rollout import Rollout
 from ilc_pin.sim.trial import interaction, plant_acceleration
@@ -94,3 +95,27 @@ def test_rollout_saves_and_loads(tmp_path, two_link) -> None:
     assert np.allclose((run.f_measured - run.f_ext).mean(axis=0), 0.1, atol=0.01)
     with pytest.raises(ilc_pin.IlcPinError, match="not a rollout file"):
         Rollout.load(tmp_path / "missing.npz")
+
+
+def test_the_quick_tick_check_agrees_with_the_full_one() -> None:
+    """``clear_tick`` is True exactly where ``first_problem`` finds nothing, on 2000 ticks.
+
+    The ticks mix every way to fail: a NaN or inf in q, q̇ or τ, a joint just
+    past a limit, and Jacobians near and at the singular threshold.
+    """
+    rng = np.random.default_rng(5)
+    n, m = 3, 2
+    limits = (np.full(n, -2.0), np.full(n, 2.0))
+    threshold = 1e-3
+    agree, clear = 0, 0
+    for _ in range(2000):
+        q, dq, tau = rng.uniform(-2.1, 2.1, n), rng.normal(size=n), rng.normal(size=n)
+        J = rng.normal(size=(m, n)) * rng.choice([1.0, 1e-2, 3e-2])
+        if rng.random() < 0.1:
+            (q, dq, tau)[rng.integers(3)][rng.integers(n)] = rng.choice([np.nan, np.inf, -np.inf])
+        full = first_problem(q[None], dq[None], tau[None], J[None], limits, threshold, "abc")
+        quick = clear_tick(q, dq, tau, J, limits, threshold)
+        agree += quick == (full is None)
+        clear += quick
+    assert agree == 2000
+    assert 200 < clear < 1800  # both outcomes were tried

@@ -10,6 +10,7 @@ controller as it found it.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -61,6 +62,27 @@ def first_problem(
             f"[{lo:.4f}, {hi:.4f}]",
         )
     return k, f"singular configuration: manipulability √det(J Jᵀ) = {w[k]:.2e}"
+
+
+def clear_tick(
+    q: np.ndarray,
+    dq: np.ndarray,
+    tau: np.ndarray,
+    J: np.ndarray,
+    limits: tuple[np.ndarray, np.ndarray],
+    manipulability_threshold: float,
+) -> bool:
+    """True if :func:`first_problem` finds nothing at this one tick: q, dq, tau (n,), J (m, n).
+
+    The same tests in fewer NumPy calls, for an engine that checks tick by
+    tick. It may say False where all is well (a sum that overflows); then
+    :func:`first_problem` decides.
+    """
+    if not math.isfinite(float(q.sum() + dq.sum() + tau.sum())):
+        return False
+    if (q < limits[0]).any() or (q > limits[1]).any():
+        return False
+    return math.sqrt(max(float(np.linalg.det(J @ J.T)), 0.0)) >= manipulability_threshold
 
 
 def conclude_trial(

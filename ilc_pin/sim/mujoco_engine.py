@@ -1,9 +1,10 @@
 """The MuJoCo engine: the same trial on a second, independent plant with real contacts.
 
 The true arm is rebuilt as a MuJoCo model (:mod:`ilc_pin.sim.mujoco_model`)
-and integrated by MuJoCo's RK4 at ``dt / substeps``; the controller's Python
-tick runs once per control period, as in the reference engine, and sees only
-``q, q̇`` and the force sensor's reading. Per tick:
+and integrated by MuJoCo's RK4 at ``dt / substeps``; the controller runs
+once per control period (:meth:`~ilc_pin.control.controller.AdaptiveImpedanceController.step`,
+one compiled call, which computes what its reference tick computes) and sees
+only ``q, q̇`` and the force sensor's reading. Per tick:
 
 1. ``mj_forward`` at the state; the tool's task position, velocity and
    Jacobian are read from MuJoCo's site (not from Pinocchio);
@@ -48,7 +49,7 @@ from ..environments.base import Environment
 from ..environments.free import NoEnvironment
 from ..errors import IlcPinError
 from ..model.arm import Arm
-from .checks import conclude_trial, first_problem
+from .checks import clear_tick, conclude_trial, first_problem
 from .rollout import Rollout
 from .trial import TickRecord, Trial, assemble_rollout, friction_vector
 
@@ -172,7 +173,9 @@ class MujocoEngine:
         data.qpos[:], data.qvel[:] = trial.q0, trial.dq0
         trial.sensor.reset()
         start = controller.export_state()
-        controller.reset(trial.q0.copy(), trial.dq0.copy(), 0.0, keep_estimate=trial.keep_estimate)
+        controller.start(
+            trial.q0.copy(), trial.dq0.copy(), trial.reference, keep_estimate=trial.keep_estimate
+        )
         rows = TickRecord()
         try:
             with _warnings_kept_in_memory():
@@ -226,14 +229,16 @@ def _run_ticks(trial: Trial, plant: Plant, data: Any, rows: TickRecord) -> tuple
         f_measured = sensor.measure(f)
         x_r = trial.reference_samples[k]
         finite = bool(np.all(np.isfinite(q)) and np.all(np.isfinite(dq)))
-        tau = controller.tick(t, q, dq, f_measured, x_r) if finite else np.full(len(q), np.nan)
+        tau = controller.step(q, dq, f_measured) if finite else np.full(len(q), np.nan)
         rows.add(controller, t, x, xdot, x_r, f, f_measured, q, dq, tau)
         if finite and np.all(np.isfinite(f)):
             largest = max(largest, float(np.linalg.norm(f[:3])))
-        problem = first_problem(
-            q[None], dq[None], tau[None], J[None], trial.limits,
-            trial.manipulability_threshold, trial.joint_names,
-        )  # fmt: skip
+        problem = None
+        if not clear_tick(q, dq, tau, J, trial.limits, trial.manipulability_threshold):
+            problem = first_problem(
+                q[None], dq[None], tau[None], J[None], trial.limits,
+                trial.manipulability_threshold, trial.joint_names,
+            )  # fmt: skip
         why = mujoco_problem(plant, tool, largest) or (problem[1] if problem is not None else "")
         if why:
             return "failed", f"t = {t:.3f} s: {why}"
