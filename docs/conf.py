@@ -75,8 +75,7 @@ if isinstance(getattr(autosummary, "WELL_KNOWN_ABBREVIATIONS", None), tuple):
 nitpicky = True
 _EXTERNAL = (
     "numpy np scipy cKDTree casadi ca pinocchio pin meshcat matplotlib distributed dask "
-    "collections abc argparse contextlib concurrent inspect io logging multiprocessing os pathlib "
-    "threading "
+    "collections abc argparse contextlib concurrent inspect io logging os pathlib threading "
     "types typing xml"
 ).split()
 nitpick_ignore_regex = [
