@@ -17,17 +17,7 @@ import ilc_pin
 PACKAGE = Path(ilc_pin.__file__).resolve().parent
 
 LAYERS = [
-    {
-        "errors",
-        "version",
-        "arrays",
-        "atomic",
-        "integrators",
-        "threads",
-        "processes",
-        "trajectory",
-        "cost",
-    },
+    {"errors", "version", "arrays", "atomic", "integrators", "threads", "trajectory", "cost"},
     {"model"},
     {"symbolic"},
     {"control"},

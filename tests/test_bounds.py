@@ -10,7 +10,6 @@ from __future__ import annotations
 import copy
 import json
 import math
-import multiprocessing
 import os
 import signal
 import subprocess
@@ -24,7 +23,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from test_sweep import KILLABLE  # 6 runs; the third and fourth take seconds
-from worker_tasks import always_die, die_on, surroundings  # runs for the pool tests
+from worker_tasks import always_die, die_on  # runs that kill their pool process
 
 from ilc_pin.app import sweep_runs, workers
 from ilc_pin.app.cli import build_parser, main
@@ -571,21 +570,6 @@ def test_sigkill_of_a_worker_fails_only_its_run_and_the_pool_is_replaced() -> No
     assert results == {k: {"success": True, "key": k} for k in "abcde"}
 
 
-def test_pool_workers_see_the_environment_and_folder_of_their_pool_not_of_the_fork_server(
-    monkeypatch, tmp_path
-) -> None:
-    """Workers fork from a server started with the first pool; each pool sends what is now."""
-    monkeypatch.setenv("ILC_PIN_PROBE", "before")
-    first = dict(workers.run_local(iter([("a", ("a",))]), 1, surroundings))["a"]
-    assert first["probe"] == "before"
-    monkeypatch.setenv("ILC_PIN_PROBE", "after")
-    monkeypatch.chdir(tmp_path)
-    second = dict(workers.run_local(iter([("b", ("b",))]), 1, surroundings))["b"]
-    assert second["probe"] == "after" and Path(second["cwd"]) == tmp_path
-    if "forkserver" in multiprocessing.get_all_start_methods():  # forked, not spawned by this one
-        assert second["ppid"] == first["ppid"] != os.getpid()
-
-
 def test_sigkill_of_every_worker_fails_every_run_but_the_sweep_ends() -> None:
     """Each dying run is blamed and recorded: the pool is replaced and the rest go on."""
     tasks = [(k, (k,)) for k in "abc"]
@@ -603,8 +587,8 @@ def test_sigkill_with_no_run_to_blame_stops_with_a_worker_error(monkeypatch) -> 
 
 
 def _children(pid: int) -> list[int]:
-    """The pool processes of process ``pid``: the children of its fork server (or spawned ones)."""
-    processes = {}
+    """The pool processes of process ``pid`` (spawned children)."""
+    found = []
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit():
             continue
@@ -613,13 +597,9 @@ def _children(pid: int) -> list[int]:
             command = (entry / "cmdline").read_bytes()
         except OSError:
             continue
-        processes[int(entry.name)] = (int(stat.rsplit(")", 1)[1].split()[1]), command)
-    servers = {c for c, (up, cmd) in processes.items() if up == pid and b"forkserver" in cmd}
-    return sorted(
-        c
-        for c, (parent, cmd) in processes.items()
-        if parent in servers or (parent == pid and b"spawn_main" in cmd)
-    )
+        if int(stat.rsplit(")", 1)[1].split()[1]) == pid and b"spawn_main" in command:
+            found.append(int(entry.name))
+    return found
 
 
 def test_sigkill_of_a_pool_process_mid_sweep_records_its_run_and_goes_on(tmp_path: Path) -> None:

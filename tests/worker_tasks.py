@@ -32,8 +32,3 @@ def die_on_dask(key: str, folder: str) -> dict:
         os.kill(os.getpid(), signal.SIGKILL)
     time.sleep(0.1)
     return {"success": True, "key": key}
-
-
-def surroundings(key: str) -> dict:
-    """What a pool worker sees of its parent: an environment variable, the folder, its parent."""
-    return {"probe": os.environ.get("ILC_PIN_PROBE", ""), "cwd": os.getcwd(), "ppid": os.getppid()}

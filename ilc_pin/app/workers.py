@@ -28,7 +28,6 @@ from typing import Any, TypeVar
 
 from ..errors import ConfigError, WorkerError
 from ..experiment.schema import show
-from ..processes import adopt_environment, environment, worker_context
 
 Key = TypeVar("Key")
 WORKER_DIED = "worker process died (killed or out of memory)"
@@ -59,9 +58,8 @@ def check_workers(workers: int | None) -> None:
 _STARTED: Any = None  # a worker's queue of (pid, token) of the runs it starts
 
 
-def _start_worker(started: Any, environ: dict[str, str]) -> None:
+def _start_worker(started: Any) -> None:
     global _STARTED
-    adopt_environment(environ)
     _STARTED = started
 
 
@@ -91,17 +89,14 @@ def run_local(
     Raises:
         WorkerError: Pools died :data:`MAX_BROKEN_POOLS` times in a row with no task to blame.
     """
-    context = worker_context()
+    context = multiprocessing.get_context("spawn")  # no fork of a process holding threads
     retry: list[tuple[int, Key, tuple]] = []
     tokens = itertools.count()
     broken_in_a_row = 0
     while True:
         started = context.SimpleQueue()  # written at once: a worker killed right after still told
         pool = ProcessPoolExecutor(
-            max_workers=n,
-            mp_context=context,
-            initializer=_start_worker,
-            initargs=(started, environment()),
+            max_workers=n, mp_context=context, initializer=_start_worker, initargs=(started,)
         )
         flight: dict[Future, tuple[int, Key, tuple]] = {}
 

@@ -10,6 +10,7 @@ depend on the number of processes.
 
 from __future__ import annotations
 
+import multiprocessing
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -28,7 +29,6 @@ from ..learning.paper import PaperLearner
 from ..learning.prediction import ideal_batch, predicted_costs
 from ..learning.trust_region import TrustRegionLearner
 from ..model.posture import reach
-from ..processes import adopt_environment, environment, worker_context
 from ..sim.engines import simulate
 from ..sim.ideal import DIVERGED, simulate_ideal
 from ..sim.metrics import trial_metrics
@@ -330,9 +330,9 @@ class TrialPool:
         self.workers = workers
         self._executor = ProcessPoolExecutor(
             workers,
-            mp_context=worker_context(),
+            mp_context=multiprocessing.get_context("spawn"),
             initializer=_start_trial_worker,
-            initargs=(scenario.data, plant, environment()),
+            initargs=(scenario.data, plant),
         )
 
     def trials(self, thetas: np.ndarray, start: ControllerState | None) -> Iterator[Rollout]:
@@ -359,9 +359,8 @@ class TrialPool:
 _WORKER_RUNNER: TrialRunner | None = None
 
 
-def _start_trial_worker(data: dict, plant: str, environ: dict[str, str]) -> None:
+def _start_trial_worker(data: dict, plant: str) -> None:
     global _WORKER_RUNNER
-    adopt_environment(environ)
     _WORKER_RUNNER = TrialRunner(build(Scenario.from_dict(data)), plant)
 
 
