@@ -32,8 +32,13 @@ docs: $(STAMP)
 	$(BIN)/sphinx-build -E -n -W --keep-going -q -b html docs docs/_build/html
 	@echo "docs: docs/_build/html/index.html"
 
+# Bytecode is cached in .cache/pycache even where PYTHONDONTWRITEBYTECODE is set (this
+# machine sets it): the suite starts about a hundred Python processes, each of which would
+# compile ilc-pin's sources again (0.15 s), and each pytest worker would rewrite the asserts of
+# every test module.
 test: lint docs chromium
-	$(BIN)/python -m pytest -q -n auto --dist worksteal
+	PYTHONDONTWRITEBYTECODE= PYTHONPYCACHEPREFIX=$(CURDIR)/.cache/pycache \
+	  $(BIN)/python -m pytest -q -n auto --dist worksteal
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_regressors.py
