@@ -32,13 +32,13 @@ docs: $(STAMP)
 	$(BIN)/sphinx-build -E -n -W --keep-going -q -b html docs docs/_build/html
 	@echo "docs: docs/_build/html/index.html"
 
-# Bytecode is cached in .cache/pycache even where PYTHONDONTWRITEBYTECODE is set (this
-# machine sets it): the suite starts about a hundred Python processes, each of which would
-# compile ilc-pin's sources again (0.15 s), and each pytest worker would rewrite the asserts of
-# every test module.
+# Bytecode is written (to __pycache__, which git ignores) even where PYTHONDONTWRITEBYTECODE
+# is set, as on this machine: the suite starts about a hundred Python processes, each of which
+# would compile ilc-pin's sources again (0.15 s), and each pytest worker would rewrite the
+# asserts of every test module. (A PYTHONPYCACHEPREFIX would also hide the installed packages'
+# bytecode from Python, which then compiles NumPy, SciPy and matplotlib anew.)
 test: lint docs chromium
-	PYTHONDONTWRITEBYTECODE= PYTHONPYCACHEPREFIX=$(CURDIR)/.cache/pycache \
-	  $(BIN)/python -m pytest -q -n auto --dist worksteal
+	PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest -q -n auto --dist worksteal
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_regressors.py
@@ -54,3 +54,4 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache docs/_build
+	find ilc_pin tests bench examples -name __pycache__ -type d -prune -exec rm -rf {} +
