@@ -45,10 +45,15 @@ def _config(tmp_path: Path, trials: int = TRIALS) -> Path:
 
 
 def _cli_run(tmp_path: Path, folder: Path) -> list[str]:
-    """``ilc-pin run`` of the test scenario into ``folder``, as its own process."""
+    """``ilc-pin run`` of the test scenario into ``folder``, as its own process.
+
+    Without figures or viewer: they come after the last summary, and these
+    tests are about the trials and the summary (test_figures.py has the figures).
+    """
     config = str(_config(tmp_path))
     return [sys.executable, "-m", "ilc_pin", "run", "--config", config, "--out", str(folder)] + [
-        "--no-viewer-html"
+        "--no-viewer-html",
+        "--no-plots",
     ]
 
 
@@ -299,7 +304,7 @@ def slow(src, dst):
 atomic.os.replace = slow
 from ilc_pin.app.cli import main
 sys.exit(main(["run", "--config", {str(_config(tmp_path))!r}, "--out", {str(folder)!r},
-               "--no-viewer-html"]))
+               "--no-viewer-html", "--no-plots"]))
 """
     process = subprocess.Popen([sys.executable, "-c", script])
     deadline = time.monotonic() + 300
@@ -310,7 +315,7 @@ sys.exit(main(["run", "--config", {str(_config(tmp_path))!r}, "--out", {str(fold
     process.wait(timeout=60)
     kept = _strict(folder / "summary.json")  # the previous summary, whole
     assert kept["trials_used"] == 1
-    assert main(["run", "--resume", str(folder), "--no-viewer-html"]) == 0
+    assert main(["run", "--resume", str(folder), "--no-viewer-html", "--no-plots"]) == 0
     final = _strict(folder / "summary.json")
     assert _rows(final) == _rows(unbroken) and final["best"] == unbroken["best"]
 
