@@ -13,7 +13,7 @@ from ilc_pin.control.gains import ControllerGains
 from ilc_pin.control.impedance import TargetImpedance
 from ilc_pin.environments import DivergentField, ForceSensor, NoEnvironment
 from ilc_pin.integrators import rk4_step
-from ilc_pin.sim.checks import clear_tick, first_problem
+from ilc_pin.sim.checks import first_problem
 from ilc_pin.sim.engines import simulate
 from ilc_pin.sim.rollout import Rollout
 from ilc_pin.sim.trial import interaction, plant_acceleration
@@ -97,25 +97,28 @@ def test_rollout_saves_and_loads(tmp_path, two_link) -> None:
         Rollout.load(tmp_path / "missing.npz")
 
 
-def test_the_quick_tick_check_agrees_with_the_full_one() -> None:
-    """``clear_tick`` is True exactly where ``first_problem`` finds nothing, on 2000 ticks.
+def test_one_tick_checked_alone_gets_the_answer_of_a_batch() -> None:
+    """``first_problem`` on one tick (its quick path) equals the batch test of the same tick.
 
-    The ticks mix every way to fail: a NaN or inf in q, q̇ or τ, a joint just
-    past a limit, and Jacobians near and at the singular threshold.
+    2000 ticks mix every way to fail: a NaN or inf in q, q̇ or τ, a joint just
+    past a limit, and Jacobians near and at the singular threshold. Each is
+    also checked as the first of two ticks, the second a clear one, which
+    takes the batch arithmetic: the same verdict and the same reason.
     """
     rng = np.random.default_rng(5)
     n, m = 3, 2
     limits = (np.full(n, -2.0), np.full(n, 2.0))
-    threshold = 1e-3
-    agree, clear = 0, 0
+    threshold, names = 1e-3, "abc"
+    clear_row = (np.zeros(n), np.zeros(n), np.zeros(n), np.eye(m, n))
+    outcomes = []
     for _ in range(2000):
         q, dq, tau = rng.uniform(-2.1, 2.1, n), rng.normal(size=n), rng.normal(size=n)
         J = rng.normal(size=(m, n)) * rng.choice([1.0, 1e-2, 3e-2])
         if rng.random() < 0.1:
             (q, dq, tau)[rng.integers(3)][rng.integers(n)] = rng.choice([np.nan, np.inf, -np.inf])
-        full = first_problem(q[None], dq[None], tau[None], J[None], limits, threshold, "abc")
-        quick = clear_tick(q, dq, tau, J, limits, threshold)
-        agree += quick == (full is None)
-        clear += quick
-    assert agree == 2000
-    assert 200 < clear < 1800  # both outcomes were tried
+        alone = first_problem(q[None], dq[None], tau[None], J[None], limits, threshold, names)
+        rows = [np.stack([a, b]) for a, b in zip((q, dq, tau, J), clear_row, strict=True)]
+        batch = first_problem(*rows, limits, threshold, names)
+        assert alone == batch
+        outcomes.append(alone is None)
+    assert 200 < sum(outcomes) < 1800  # both verdicts were tried

@@ -42,6 +42,8 @@ def first_problem(
         manipulability_threshold: ``√det(J Jᵀ)`` below which a state is singular.
         joint_names: Joint names, for the message.
     """
+    if len(q) == 1 and _clear(q[0], dq[0], tau[0], J[0], limits, manipulability_threshold):
+        return None  # a tick checked on its own: the common answer without the batch arithmetic
     finite = np.isfinite(q).all(1) & np.isfinite(dq).all(1) & np.isfinite(tau).all(1)
     outside = (q < limits[0]) | (q > limits[1])
     with np.errstate(invalid="ignore"):
@@ -64,25 +66,19 @@ def first_problem(
     return k, f"singular configuration: manipulability √det(J Jᵀ) = {w[k]:.2e}"
 
 
-def clear_tick(
-    q: np.ndarray,
-    dq: np.ndarray,
-    tau: np.ndarray,
-    J: np.ndarray,
-    limits: tuple[np.ndarray, np.ndarray],
-    manipulability_threshold: float,
+def _clear(
+    q: np.ndarray, dq: np.ndarray, tau: np.ndarray, J: np.ndarray, limits: tuple, threshold: float
 ) -> bool:
-    """True if :func:`first_problem` finds nothing at this one tick: q, dq, tau (n,), J (m, n).
+    """One tick (q, dq, tau (n,), J (m, n)) passes every test of :func:`first_problem`.
 
-    The same tests in fewer NumPy calls, for an engine that checks tick by
-    tick. It may say False where all is well (a sum that overflows); then
-    :func:`first_problem` decides.
+    In a few scalar operations, for the engines that check tick by tick. It
+    may say False where all is well (a sum that overflows); the full test decides then.
     """
     if not math.isfinite(float(q.sum() + dq.sum() + tau.sum())):
         return False
     if (q < limits[0]).any() or (q > limits[1]).any():
         return False
-    return math.sqrt(max(float(np.linalg.det(J @ J.T)), 0.0)) >= manipulability_threshold
+    return math.sqrt(max(float(np.linalg.det(J @ J.T)), 0.0)) >= threshold
 
 
 def conclude_trial(

@@ -49,7 +49,7 @@ from ..environments.base import Environment
 from ..environments.free import NoEnvironment
 from ..errors import IlcPinError
 from ..model.arm import Arm
-from .checks import clear_tick, conclude_trial, first_problem
+from .checks import conclude_trial, first_problem
 from .rollout import Rollout
 from .trial import TickRecord, Trial, assemble_rollout, friction_vector
 
@@ -233,12 +233,10 @@ def _run_ticks(trial: Trial, plant: Plant, data: Any, rows: TickRecord) -> tuple
         rows.add(controller, t, x, xdot, x_r, f, f_measured, q, dq, tau)
         if finite and np.all(np.isfinite(f)):
             largest = max(largest, float(np.linalg.norm(f[:3])))
-        problem = None
-        if not clear_tick(q, dq, tau, J, trial.limits, trial.manipulability_threshold):
-            problem = first_problem(
-                q[None], dq[None], tau[None], J[None], trial.limits,
-                trial.manipulability_threshold, trial.joint_names,
-            )  # fmt: skip
+        problem = first_problem(
+            q[None], dq[None], tau[None], J[None], trial.limits,
+            trial.manipulability_threshold, trial.joint_names,
+        )  # fmt: skip
         why = mujoco_problem(plant, tool, largest) or (problem[1] if problem is not None else "")
         if why:
             return "failed", f"t = {t:.3f} s: {why}"
