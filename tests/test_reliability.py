@@ -37,6 +37,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def _one_line_error(capsys, argv: list[str], *fragments: str) -> str:
     """``ilc-pin argv`` fails with exit code 2 and one readable line naming the problem."""
+    capsys.readouterr()  # what the test printed before (a first build's note) is not the command's
     assert main(argv) == 2
     captured = capsys.readouterr()
     err = captured.err.strip()
