@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.ilc-pin-installed
 
-.PHONY: run test lint docs bench clean chromium
+.PHONY: run test lint docs bench clean chromium tcc
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -19,11 +19,13 @@ lint: $(STAMP)
 	$(BIN)/ruff check ilc_pin tests bench examples
 	$(BIN)/mypy ilc_pin
 
-# The viewer tests render in Debian's headless Chromium; install it when missing.
+# The viewer tests render in Debian's headless Chromium; the tests compile the large generated
+# C files of 5-7 joint arms with Debian's Tiny C Compiler (tests/conftest.py says why). Each is
+# installed when missing.
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
-chromium:
-	@command -v chromium >/dev/null || { $(SUDO) apt-get install -y --no-install-recommends chromium \
-	  || { $(SUDO) apt-get update && $(SUDO) apt-get install -y --no-install-recommends chromium; }; }
+APT_GET := $(SUDO) apt-get install -y --no-install-recommends
+chromium tcc:
+	@command -v $@ >/dev/null || { $(APT_GET) $@ || { $(SUDO) apt-get update && $(APT_GET) $@; }; }
 
 # The user guide and the API reference, in docs/_build/html (index.html). -E rereads every
 # page so that no warning hides in a cached one; with -n -W any warning, an unresolved
@@ -37,7 +39,7 @@ docs: $(STAMP)
 # would compile ilc-pin's sources again (0.15 s), and each pytest worker would rewrite the
 # asserts of every test module. (A PYTHONPYCACHEPREFIX would also hide the installed packages'
 # bytecode from Python, which then compiles NumPy, SciPy and matplotlib anew.)
-test: lint docs chromium
+test: lint docs chromium tcc
 	PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest -q -n auto --dist worksteal
 
 bench: $(STAMP)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -32,23 +33,27 @@ def fresh_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 QUICK_COMPILE_ABOVE = 200_000
-"""Generated C files larger than this [bytes] are compiled at ``-O0`` in the tests.
+"""Generated C files larger than this [bytes] are compiled quickly in the tests.
 
-gcc at ``-O1`` on the 1–2 MB closed loops (and the 0.2–0.8 MB regressors and
-ticks) of the 5–7 joint arms was about two thirds of the suite's CPU time:
-register allocation on one huge straight-line function. At ``-O0`` a closed
-loop compiles in a third of the time (jaco2: 7.6 s → 2.7 s) and runs the
-tests' short trials about 1.5 times slower (jaco2's eight trials: 1.4 s →
-2.1 s). It is the same C source, compiled without fast-math and, on the
-baseline x86-64 target, without FMA contraction, so the numbers are those of
-the ``-O1`` build bit for bit: the eight learning arms of ``test_arms.py``
-give identical statuses and V, trial for trial. Every file of the paper's
-two-link arm (all below 200 kB), on which most compiled-against-reference
-comparisons run, keeps the flags ilc-pin ships.
+The compiler's optimiser on the 1–2 MB closed loops (and the 0.2–0.8 MB
+regressors and ticks) of the 5–7 joint arms is most of what their tests
+cost: register allocation on one huge straight-line function. So a large
+file is compiled by the Tiny C Compiler when there is one (``make test``
+installs Debian's ``tcc``): fr3's 1.4 MB closed loop takes 0.05 s instead of
+3.9 s at gcc ``-O0`` and 10.5 s at ``-O1``, and the eight learning arms of
+``test_arms.py`` run their eight trials each in 28 s instead of 69 s, one
+after the other. Without tcc, gcc compiles it at ``-O0``. Either way it is
+the same C source, compiled without fast-math and, on the baseline x86-64
+target, without FMA contraction, so the numbers are those of the ``-O1``
+build bit for bit: the eight learning arms give identical statuses and V,
+trial for trial, with tcc, gcc ``-O0`` and gcc ``-O1``. Every file of the
+paper's two-link arm (all below 200 kB), on which most compiled-against-
+reference comparisons run, and the prediction kernel keep the compiler and
+flags ilc-pin ships.
 """
 
 _QUICK_CC = """#!/bin/sh
-# Written by tests/conftest.py (quick_compiles): -O* becomes -O0 for a large generated file.
+# Written by tests/conftest.py (quick_compiles): a large generated file is compiled quickly.
 big=0
 for a in "$@"; do
   case "$a" in
@@ -59,10 +64,11 @@ if [ "$big" = 1 ]; then
   for a in "$@"; do
     shift
     case "$a" in
-      -O*) set -- "$@" -O0 ;;
+      -O*) [ -n "{tcc}" ] || set -- "$@" -O0 ;;
       *) set -- "$@" "$a" ;;
     esac
   done
+  [ -z "{tcc}" ] || exec "{tcc}" "$@"
 fi
 exec "{compiler}" "$@"
 """
@@ -70,12 +76,12 @@ exec "{compiler}" "$@"
 
 @pytest.fixture(scope="session", autouse=True)
 def quick_compiles(tmp_path_factory: pytest.TempPathFactory):
-    """``$CC`` for this session: the real compiler, at ``-O0`` for large files (see above).
+    """``$CC`` for this session: the real compiler, but tcc or ``-O0`` for large files (see above).
 
     Subprocesses (the ``ilc-pin`` command runs) inherit it. Without a C
     compiler nothing changes: ilc-pin falls back to CasADi's virtual machine.
-    ``ILC_PIN_TEST_SHIPPED_FLAGS=1`` compiles everything as ilc-pin ships it
-    (the suite then takes about 1.7 times as long).
+    ``ILC_PIN_TEST_SHIPPED_FLAGS=1`` compiles everything as ilc-pin ships it,
+    large files with gcc ``-O1`` too.
     """
     from ilc_pin.errors import BuildError
     from ilc_pin.symbolic.cache import c_compiler
@@ -89,7 +95,8 @@ def quick_compiles(tmp_path_factory: pytest.TempPathFactory):
         return
     folder = tmp_path_factory.mktemp("cc")
     wrapper = folder / Path(compiler).name  # build messages still say "with gcc"
-    wrapper.write_text(_QUICK_CC.format(limit=QUICK_COMPILE_ABOVE, compiler=compiler))
+    tcc = shutil.which("tcc") or ""
+    wrapper.write_text(_QUICK_CC.format(limit=QUICK_COMPILE_ABOVE, compiler=compiler, tcc=tcc))
     wrapper.chmod(0o755)
     with pytest.MonkeyPatch.context() as patch:
         patch.setenv("CC", str(wrapper))
