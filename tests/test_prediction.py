@@ -10,7 +10,7 @@ import pytest
 from ilc_pin.control.impedance import TargetImpedance
 from ilc_pin.cost import Cost
 from ilc_pin.environments.free import NoEnvironment
-from ilc_pin.errors import BuildError
+from ilc_pin.errors import BuildError, InputError
 from ilc_pin.experiment.scenario import Scenario
 from ilc_pin.experiment.setup import build
 from ilc_pin.experiment.trials import ideal_rollout, predicted_costs_of
@@ -95,6 +95,33 @@ def test_free_space_compiled_is_the_numpy_ideal_plant(paper_model) -> None:
     x_np, _, kept_np = _numpy_batch(setup.impedance, free, reference, steps, 1e-3, 4, bound)
     assert kept.all() and kept_np.all() and not f.any()
     assert np.abs(x - x_np).max() < 1e-12
+
+
+def test_each_trial_of_a_batch_can_have_its_own_impedance(paper_model) -> None:
+    """Three impedances on four trials in one compiled call: each trial is its own impedance's
+    trial run alone, bit for bit, and NumPy (which runs each impedance apart) agrees; a softer
+    stiffness lets the same reference pull the path less far."""
+    setup, model = paper_model
+    soft = TargetImpedance.create(0.1, 0.3, 0.2, 2)
+    stiff = TargetImpedance.create(0.1, 0.9, 2.0, 2)
+    impedances = [soft, setup.impedance, stiff, soft]
+    thetas = np.array([[0.1, 0.3], [0.0, 0.4], [0.1, 0.3], [0.0, 0.4]])
+    reference, steps, bound = batch_of(setup, thetas)
+    x, f, kept = ideal_batch(impedances, model, reference, steps, 4e-3, 1, bound)
+    assert kept.all()
+    for row, impedance in enumerate(impedances):
+        alone, forces, _ = ideal_batch(
+            impedance, model, lambda t, row=row: reference(t)[:, [row]], steps, 4e-3, 1, bound
+        )
+        assert np.array_equal(x[:, row], alone[:, 0]) and np.array_equal(f[:, row], forces[:, 0])
+    x_np, f_np, kept_np = _numpy_batch(impedances, model, reference, steps, 4e-3, 1, bound)
+    assert kept_np.all() and np.abs(x - x_np).max() < 1e-11
+    # the same reference: the softer spring follows it less closely than the stiffer one
+    target = reference(4e-3 * np.arange(steps + 1))
+    lag = [float(np.abs(x[:, row] - target[:, row]).mean()) for row in (0, 2)]
+    assert lag[0] > 2 * lag[1], lag
+    with pytest.raises(InputError, match="3 target impedances for a batch of 4"):
+        ideal_batch(impedances[:3], model, reference, steps, 4e-3, 1, bound)
 
 
 def test_a_trial_that_leaves_the_region_is_not_kept_and_spares_the_others(paper_model) -> None:

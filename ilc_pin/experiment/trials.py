@@ -26,7 +26,7 @@ from ..errors import WorkerError
 from ..learning.learner import Learner
 from ..learning.outcome import TrialOutcome, residual_vectors, trial_outcome
 from ..learning.paper import PaperLearner
-from ..learning.prediction import ideal_batch, predicted_costs
+from ..learning.prediction import Impedances, ideal_batch, predicted_costs
 from ..learning.trust_region import TrustRegionLearner
 from ..model.posture import reach
 from ..sim.engines import simulate
@@ -75,9 +75,9 @@ def free_space_residuals(setup: Setup) -> Callable[[np.ndarray], np.ndarray]:
     θ (n_θ,) → ρ, or a batch (k, n_θ) → (k, len ρ), integrated at once
     (:func:`~ilc_pin.learning.prediction.ideal_batch`). A trial that leaves
     the :func:`divergence_region` has residuals of inf. With a learned
-    impedance θ is the learned vector ``z`` and each impedance in the batch
-    is integrated on its own (:func:`per_impedance`); one that cannot be
-    realised has residuals of inf.
+    impedance θ is the learned vector ``z``, each trial of the batch has its
+    own impedance (:func:`per_impedance`), and one that cannot be realised
+    has residuals of inf.
     """
     arm = setup.scenario.learning.plant == "arm"
     dt = 1.0 / setup.gains.rate if arm else IDEAL_PERIOD
@@ -87,7 +87,7 @@ def free_space_residuals(setup: Setup) -> Callable[[np.ndarray], np.ndarray]:
     free = NoEnvironment(setup.arm.task_dim)
     bound = divergence_region(setup)
 
-    def integrate(impedance: TargetImpedance, thetas: np.ndarray) -> np.ndarray:
+    def integrate(impedance: Impedances, thetas: np.ndarray) -> np.ndarray:
         x, f, kept = ideal_batch(
             impedance,
             free,
@@ -112,13 +112,14 @@ def free_space_residuals(setup: Setup) -> Callable[[np.ndarray], np.ndarray]:
 def per_impedance(
     setup: Setup,
     zs: np.ndarray,
-    evaluate: Callable[[TargetImpedance, np.ndarray], np.ndarray],
+    evaluate: Callable[[Impedances, np.ndarray], np.ndarray],
 ) -> np.ndarray:
-    """``evaluate(impedance, θ batch)`` over a batch of learned vectors, one impedance at a time.
+    """``evaluate(impedances, θ batch)`` over a batch of learned vectors, in one call.
 
-    Without a learned impedance ``zs`` are θ and the batch is one call. With
-    one, rows that share an impedance are evaluated together, and a row whose
-    impedance cannot be run (:meth:`~ilc_pin.experiment.impedance_search.ImpedanceSearch.problem`)
+    Without a learned impedance ``zs`` are θ, all of the scenario's
+    impedance. With one, each row gets the impedance of its own η (rows that
+    share an η share it), and a row whose impedance cannot be run
+    (:meth:`~ilc_pin.experiment.impedance_search.ImpedanceSearch.problem`)
     gets inf.
     """
     search = setup.search
@@ -126,17 +127,14 @@ def per_impedance(
         return evaluate(setup.impedance, zs)
     thetas, etas = search.split(zs)
     unique, which = np.unique(etas, axis=0, return_inverse=True)
-    out: np.ndarray | None = None
-    for k, eta in enumerate(unique):
-        if search.problem(eta):
-            continue
-        rows = np.flatnonzero(which.ravel() == k)
-        values = evaluate(search.impedance(eta), thetas[rows])
-        if out is None:
-            out = np.full((len(zs), *values.shape[1:]), np.inf)
-        out[rows] = values
-    if out is None:  # every impedance refused: the shape of one evaluation, all inf
-        out = np.full_like(evaluate(setup.impedance, thetas[:1]), np.inf).repeat(len(zs), 0)
+    which = which.ravel()
+    runnable = {k: search.impedance(eta) for k, eta in enumerate(unique) if not search.problem(eta)}
+    rows = np.flatnonzero([k in runnable for k in which])
+    if not rows.size:  # every impedance refused: the shape of one evaluation, all inf
+        return np.full_like(evaluate(setup.impedance, thetas[:1]), np.inf).repeat(len(zs), 0)
+    values = evaluate([runnable[k] for k in which[rows]], thetas[rows])
+    out = np.full((len(zs), *values.shape[1:]), np.inf)
+    out[rows] = values
     return out
 
 
@@ -149,7 +147,7 @@ def predicted_costs_of(setup: Setup) -> Callable[[np.ndarray, Environment], np.n
     """
 
     def costs(zs: np.ndarray, environment: Environment) -> np.ndarray:
-        def predict(impedance: TargetImpedance, thetas: np.ndarray) -> np.ndarray:
+        def predict(impedance: Impedances, thetas: np.ndarray) -> np.ndarray:
             return predicted_costs(
                 impedance,
                 environment,

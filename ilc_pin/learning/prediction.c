@@ -13,7 +13,7 @@
  * the cache answers exactly (kept strict, for ties); otherwise the tree answers and c becomes q.
  *
  * Arrays are C-ordered doubles:
- *   inverse_inertia, damping, stiffness   (m, m)   F' = M_D^-1, C_D, G_D
+ *   inverse_inertia, damping, stiffness   (P, m, m) F' = M_D^-1, C_D, G_D of each trial
  *   reference                             (2 steps + 1, P, m), x_r at every half step
  *   points, forces                        (S, d)   the samples (S = 0: free space)
  *   x, f                                  (steps + 1, P, m) outputs: position, force
@@ -326,7 +326,9 @@ int ilc_pin_predict(int P, int first, int last, int m, int steps, double h,
     if (S > 0) build(&mo, 0, S);
     for (int p = first; p < last; ++p) {
         Cache cache = {{0}, 0, {0}, 0.0, 0.0};
-        const Problem pr = {m, inverse_inertia, damping, stiffness, &mo, &cache};
+        const size_t own = (size_t)p * m * m; /* this trial's target impedance */
+        const Problem pr = {m, inverse_inertia + own, damping + own, stiffness + own, &mo,
+                            &cache};
         double x[MAX_TASK] = {0}, v[MAX_TASK] = {0};
         kept[p] = 1;
         for (int k_ = 0; k_ <= steps; ++k_) {

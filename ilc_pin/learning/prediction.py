@@ -22,7 +22,7 @@ import hashlib
 import os
 import subprocess
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -48,12 +48,15 @@ SOURCE = Path(__file__).with_name("prediction.c")
 MAX_TASK = 6
 """Task coordinates the kernel handles (``MAX_TASK`` in the C source)."""
 
+Impedances = TargetImpedance | Sequence[TargetImpedance]
+"""The target impedance of every trial of a batch, or one per trial (a learned impedance)."""
+
 _doubles = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
 _ints = np.ctypeslib.ndpointer(dtype=np.int32, flags="C_CONTIGUOUS")
 
 
 def predicted_costs(
-    impedance: TargetImpedance,
+    impedance: Impedances,
     environment: Environment,
     reference: Callable[[np.ndarray], np.ndarray],
     task: Callable[[np.ndarray], np.ndarray],
@@ -70,7 +73,7 @@ def predicted_costs(
     rest with one RK4 step per sample.
 
     Args:
-        impedance: The target model (eq. 6).
+        impedance: The target model (eq. 6), of every trial or one per trial.
         environment: The environment, e.g. a learned one.
         reference: Vectorised batch reference: times (N,) → (N, P, m).
         task: Vectorised task trajectory: times (N,) → (N, m).
@@ -102,7 +105,7 @@ def predicted_costs(
 
 
 def ideal_batch(
-    impedance: TargetImpedance,
+    impedance: Impedances,
     environment: Environment,
     reference: Callable[[np.ndarray], np.ndarray],
     steps: int,
@@ -113,7 +116,7 @@ def ideal_batch(
     """P ideal trials of ``steps`` samples from rest at 0, ``substeps`` RK4 steps per sample.
 
     Args:
-        impedance: The target impedance (eq. 6).
+        impedance: The target impedance (eq. 6), of every trial or one per trial.
         environment: The force field; a learned one, or free space, runs compiled.
         reference: Vectorised batch reference: times (N,) → (N, P, m).
         steps: Samples after the first.
@@ -138,7 +141,7 @@ def ideal_batch(
 
 
 def _numpy_batch(
-    impedance: TargetImpedance,
+    impedance: Impedances,
     environment: Environment,
     reference: Callable[[np.ndarray], np.ndarray],
     steps: int,
@@ -148,10 +151,32 @@ def _numpy_batch(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`ideal_batch` by :func:`~ilc_pin.sim.ideal.integrate_ideal`.
 
-    ``integrate_ideal`` stops a whole batch at the first trial to leave;
-    the trials still inside then run again without it.
+    ``integrate_ideal`` takes one impedance: trials of different ones run
+    apart. It stops a whole batch at the first trial to leave; the trials
+    still inside then run again without it.
     """
     alive = np.arange(len(np.asarray(reference(np.zeros(1)))[0]))
+    impedances = per_trial(impedance, alive.size)
+    if any(z is not impedances[0] for z in impedances):
+        groups: dict[int, list[int]] = {}
+        for row, z in enumerate(impedances):
+            groups.setdefault(id(z), []).append(row)
+        parts = []
+        for rows in map(np.array, groups.values()):
+
+            def reference_of(times: np.ndarray, rows: np.ndarray = rows) -> np.ndarray:
+                return reference(times)[:, rows]
+
+            parts.append((rows, _numpy_batch(
+                impedances[rows[0]], environment, reference_of, steps, dt, substeps, bound
+            )))  # fmt: skip
+        x_all = np.zeros((steps + 1, alive.size, impedances[0].dim))
+        f_all = np.zeros_like(x_all)
+        kept_all = np.zeros(alive.size, dtype=bool)
+        for rows, (x, f, kept) in parts:
+            x_all[:, rows], f_all[:, rows], kept_all[rows] = x, f, kept
+        return x_all, f_all, kept_all
+    impedance = impedances[0]
     x_all = np.zeros((steps + 1, alive.size, impedance.dim))
     f_all = np.zeros_like(x_all)
     kept_all = np.zeros(alive.size, dtype=bool)
@@ -175,7 +200,7 @@ def _numpy_batch(
 
 
 def compiled_batch(
-    impedance: TargetImpedance,
+    impedance: Impedances,
     environment: LearnedEnvironment | NoEnvironment,
     reference: np.ndarray,
     h: float,
@@ -184,7 +209,8 @@ def compiled_batch(
     """P trials of eq. (6) from rest at 0, one RK4 step of ``h`` per sample, in C.
 
     Args:
-        impedance: The target impedance, of dimension m ≤ :data:`MAX_TASK`.
+        impedance: The target impedance, of dimension m ≤ :data:`MAX_TASK`, of every
+            trial or one per trial.
         environment: A learned environment (on the first ``dim`` coordinates), or free space.
         reference: ``x_r`` at every half step, shape (2 K − 1, P, m) for K samples.
         h: Step and sampling period [s].
@@ -210,9 +236,12 @@ def compiled_batch(
     f = np.zeros((steps + 1, P, m))
     kept = np.zeros(P, dtype=np.int32)
     kernel = _kernel()
+    impedances = per_trial(impedance, P)
+    if impedances and impedances[0].dim != m:
+        raise InputError(f"target impedances of dimension {impedances[0].dim} for a task of {m}")
     arrays = [
-        *(np.ascontiguousarray(a, dtype=float) for a in
-          (impedance.F_prime, impedance.C_D, impedance.G_D)),
+        *(np.ascontiguousarray([getattr(z, name) for z in impedances], dtype=float)
+          for name in ("F_prime", "C_D", "G_D")),  # (P, m, m)
         reference, len(points), d,
         np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(forces, dtype=float),
         k, ridge, bound, x, f, kept,
@@ -234,6 +263,22 @@ def compiled_batch(
             else "the prediction kernel ran out of memory"
         )
     return x, f, kept.astype(bool)
+
+
+def per_trial(impedance: Impedances, trials: int) -> list[TargetImpedance]:
+    """The target impedance of each of ``trials`` trials.
+
+    Raises:
+        InputError: Another number of impedances than trials, or one of another dimension.
+    """
+    if isinstance(impedance, TargetImpedance):
+        return [impedance] * trials
+    impedances = list(impedance)
+    if len(impedances) != trials:
+        raise InputError(f"{len(impedances)} target impedances for a batch of {trials} trials")
+    if len({z.dim for z in impedances}) > 1:
+        raise InputError("the target impedances of a batch must all have one dimension")
+    return impedances
 
 
 _THREADS = min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1)
