@@ -3,16 +3,45 @@
 from __future__ import annotations
 
 import os
+import pickle
 import shutil
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 import pytest
+from filelock import FileLock
 
 import ilc_pin
 
 TEST_URDF = Path(__file__).parent / "urdf"
+T = TypeVar("T")
 PAPER_GRAVITY = (0.0, -9.81, 0.0)  # the paper's arm moves in a vertical plane
+
+
+def run_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The temporary folder of this pytest run, shared by its parallel workers (pytest-xdist)."""
+    root = tmp_path_factory.getbasetemp()
+    return root.parent if "PYTEST_XDIST_WORKER" in os.environ else root  # above each worker's own
+
+
+def made_once(
+    tmp_path_factory: pytest.TempPathFactory, name: str, make: Callable[[Path], T]
+) -> tuple[Path, T]:
+    """``make(folder)`` once per pytest run: its folder and (pickled) value, for every worker.
+
+    A module-scoped fixture runs once in each parallel worker that runs one of
+    its tests. For an expensive one (a whole sweep) the first worker makes it,
+    under a lock; the others wait for it and read it back.
+    """
+    root = run_folder(tmp_path_factory)
+    folder, value = root / name, root / f"{name}.pickle"
+    with FileLock(str(root / f"{name}.lock")):
+        if not value.exists():
+            made = make(folder)
+            value.write_bytes(pickle.dumps(made))
+    return folder, pickle.loads(value.read_bytes())
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -22,10 +51,7 @@ def fresh_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
     Parallel workers (pytest-xdist) share one folder: the cache's files are
     written atomically, so a worker reuses what another has built.
     """
-    root = tmp_path_factory.getbasetemp()
-    if "PYTEST_XDIST_WORKER" in os.environ:
-        root = root.parent  # the run's folder, above each worker's own
-    folder = root / "ilc-pin-cache"
+    folder = run_folder(tmp_path_factory) / "ilc-pin-cache"
     folder.mkdir(exist_ok=True)
     with pytest.MonkeyPatch.context() as patch:
         patch.setenv("ILC_PIN_CACHE", str(folder))

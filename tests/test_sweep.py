@@ -15,10 +15,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import tomllib
+from conftest import made_once
 
 from ilc_pin.app.cli import main
 from ilc_pin.app.sweep import Sweep, sweep_names
-from ilc_pin.app.sweep_runs import METRICS, read_csv, run_sweep
+from ilc_pin.app.sweep_runs import METRICS, SweepResult, read_csv, run_sweep
 from ilc_pin.errors import ConfigError, ResultsError
 
 # 3 stiffnesses × 2 (Q, R) pairs = 6 runs, 2 ideal-plant trials each
@@ -56,10 +57,12 @@ def small_file(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def local_sweep(small_file: Path, tmp_path_factory):
-    """The small sweep on a local pool of 2 processes, with plots."""
-    out = tmp_path_factory.mktemp("local") / "out"
-    result = run_sweep(Sweep.load(small_file), out, backend="local", workers=2, viewer=False)
-    return out, result
+    """The small sweep on a local pool of 2 processes, with plots (once for all workers)."""
+
+    def sweep(out: Path) -> SweepResult:
+        return run_sweep(Sweep.load(small_file), out, backend="local", workers=2, viewer=False)
+
+    return made_once(tmp_path_factory, "local-sweep", sweep)
 
 
 def test_points_are_the_product_of_axes_with_the_zipped_values(small_file: Path) -> None:
