@@ -14,6 +14,14 @@ past trials, this prints the median wall time of those 46 predictions:
 and the largest relative difference of their V. Target of the learner
 issue: ≤ 0.1 s per proposal, 30× cheaper than before.
 
+Then the same with the impedance learned too (``[learning] impedance =
+["G_D", "C_D"]``, 4 coordinates, 77 candidates in the learner's pattern, each with its
+own impedance), with a model of 15 trials:
+
+* one batch: ``predicted_costs_of`` (one compiled call, an impedance per trial);
+* one call per impedance: ``predicted_costs`` for each candidate on its own,
+  as the learner did before a batch could hold several impedances.
+
 Run: ``python bench/bench_predictions.py [--repeats N]``.
 """
 
@@ -28,7 +36,7 @@ import numpy as np
 from ilc_pin.experiment.scenario import Scenario
 from ilc_pin.experiment.setup import build
 from ilc_pin.experiment.trials import PREDICTION_PERIOD, TrialRunner, predicted_costs_of
-from ilc_pin.learning.prediction import _numpy_batch
+from ilc_pin.learning.prediction import _numpy_batch, predicted_costs
 from ilc_pin.learning.surrogate import LearnedEnvironment
 from ilc_pin.learning.trust_region import _directions
 from ilc_pin.sim.ideal import divergence_bound
@@ -87,6 +95,55 @@ def main() -> None:
             f"{count:>11}{len(model.f):>9}{compiled:10.3f}{numpy_seconds:9.2f}"
             f"{numpy_seconds / compiled:7.0f}×  {difference:.1e}"
         )
+
+    joint_proposal(args.repeats)
+
+
+def joint_proposal(repeats: int) -> None:
+    """One proposal of the joint learner: a batch of impedances against one call each."""
+    setup = build(
+        Scenario.load("paper-s1-ks100").with_overrides(
+            **{"learning.plant": "ideal", "learning.impedance": ["G_D", "C_D"]}
+        )
+    )
+    assert setup.search is not None
+    runner = TrialRunner(setup, "ideal")
+    rng = np.random.default_rng(1)
+    center = setup.learned_start(np.array([0.4, 0.3]))
+    model = LearnedEnvironment.from_rollouts(
+        [runner(center + 0.1 * rng.normal(size=4)).rollout for _ in range(15)]
+    )
+    directions = _directions(4, 12)
+    zs = np.vstack(
+        [center] + [center + f * 0.4 * directions for f in (1 / 3, 2 / 3, 1.0)]
+        + [center + 0.4 * directions[0] + 0.4 / 6 * _directions(4, 8)]
+    )  # fmt: skip
+    predict = predicted_costs_of(setup)
+
+    def one_call_each() -> np.ndarray:
+        values = []
+        for z in zs:
+            theta, eta = setup.search.split(z)  # type: ignore[union-attr]
+            values.append(predicted_costs(
+                setup.search.impedance(eta), model,  # type: ignore[union-attr]
+                lambda t, theta=theta: setup.reference.sample(t, theta[None, :]),
+                setup.task.sample, setup.cost, setup.task.duration, 1, PREDICTION_PERIOD,
+            )[0])  # fmt: skip
+        return np.array(values)
+
+    timings = {}
+    for label, how in (("one batch", lambda: predict(zs, model)), ("one call each", one_call_each)):
+        samples = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            values = how()
+            samples.append(time.perf_counter() - start)
+        timings[label] = (statistics.median(samples), values)
+    (batch, fast), (each, slow) = timings["one batch"], timings["one call each"]
+    print(f"\nwith the impedance learned too: {len(zs)} candidates, each its own impedance [s]")
+    print(f"{'one batch':>13}{'one call each':>15}{'ratio':>8}  max |ΔV|/V")
+    difference = float(np.max(np.abs(fast - slow) / slow))
+    print(f"{batch:13.3f}{each:15.3f}{each / batch:7.1f}×  {difference:.1e}")
 
 
 if __name__ == "__main__":
