@@ -68,10 +68,10 @@ file is compiled by the Tiny C Compiler when there is one (``make test``
 installs Debian's ``tcc``): fr3's 1.4 MB closed loop takes 0.05 s instead of
 3.9 s at gcc ``-O0`` and 10.5 s at ``-O1``, and the eight learning arms of
 ``test_arms.py`` run their eight trials each in 28 s instead of 69 s, one
-after the other. Without tcc, gcc compiles it at ``-O0``. Either way it is
-the same C source, compiled without fast-math and, on the baseline x86-64
-target, without FMA contraction, so the numbers are those of the ``-O1``
-build bit for bit: the eight learning arms give identical statuses and V,
+after the other. Without tcc, or for C that tcc refuses, gcc compiles it at
+``-O0``. Either way it is the same C source, compiled without fast-math and,
+on the baseline x86-64 target, without FMA contraction, so the numbers are
+those of the ``-O1`` build bit for bit: the eight learning arms give identical statuses and V,
 trial for trial, with tcc, gcc ``-O0`` and gcc ``-O1``. Every file of the
 paper's two-link arm (all below 200 kB), on which most compiled-against-
 reference comparisons run, and the prediction kernel keep the compiler and
@@ -90,11 +90,12 @@ if [ "$big" = 1 ]; then
   for a in "$@"; do
     shift
     case "$a" in
-      -O*) [ -n "{tcc}" ] || set -- "$@" -O0 ;;
+      -O*) set -- "$@" -O0 ;;
       *) set -- "$@" "$a" ;;
     esac
   done
-  [ -z "{tcc}" ] || exec "{tcc}" "$@"
+  # tcc first; C it cannot compile goes to the real compiler, whose errors are reported
+  if [ -n "{tcc}" ] && "{tcc}" "$@" 2>/dev/null; then exit 0; fi
 fi
 exec "{compiler}" "$@"
 """
