@@ -114,6 +114,25 @@ def grid(image: np.ndarray) -> np.ndarray:
     return (np.abs(image - 176) < 20).all(axis=-1) & (np.ptp(image, axis=-1) < 10)
 
 
+def visible_grid_overlap(first: np.ndarray, second: np.ndarray) -> tuple[float, int]:
+    """How alike the floor grid falls in two screenshots, where neither hides it; and its pixels.
+
+    The arm, the paths, the field and the static page's caption box hide parts of the grid
+    that differ between the pages and along the animation: they are left out (with 2 px
+    around them), in both. The same camera then gives 1; a camera 2 px off gives about 0.17.
+    """
+    hidden = np.zeros(first.shape[:2], dtype=bool)
+    for image in (first, second):
+        hidden |= np.ptp(image, axis=-1) > 40  # coloured: the arm, the paths, the field
+        hidden |= image.max(axis=-1) < 120  # dark: text, the base's shadow
+        hidden |= image.min(axis=-1) > 245  # white: the caption's box
+    for axis in (0, 1):
+        hidden = hidden | np.roll(hidden, 1, axis) | np.roll(hidden, -1, axis)
+        hidden = hidden | np.roll(hidden, 1, axis) | np.roll(hidden, -1, axis)
+    a, b = grid(first) & ~hidden, grid(second) & ~hidden
+    return float((a & b).sum() / max((a | b).sum(), 1)), int(a.sum())
+
+
 def scene_commands(html: Path) -> list[dict]:
     """The Meshcat commands a static viewer page replays, decoded."""
     blobs = re.findall(r"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)", html.read_text())
@@ -508,14 +527,12 @@ def test_live_view_is_framed_like_viewer_html_and_sigterm_stops_its_server(
     try:
         live, static = tmp_path / "live.png", tmp_path / "static.png"
         browse((paper_run / "viewer.html").as_uri(), static, 3000)
-        b = grid(pixels(static))
         for budget in (3000, 8000):  # on a loaded machine the live scene can still be arriving
             assert javascript_errors(browse(url, live, budget)) == []
-            a = grid(pixels(live))
-            overlap = (a & b).sum() / (a | b).sum()
+            overlap, seen = visible_grid_overlap(pixels(live), pixels(static))
             if overlap > 0.8:
                 break
-        assert a.sum() > 2000
+        assert seen > 2000
         assert overlap > 0.8  # the same camera: the grid falls alike
         assert orange(pixels(live)).sum() > 2000  # the arm fills the view, not a speck
     finally:
