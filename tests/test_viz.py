@@ -21,6 +21,8 @@ import urllib.request
 from dataclasses import replace
 from pathlib import Path
 
+import meshcat
+import meshcat.geometry as mg
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -31,7 +33,8 @@ from ilc_pin import Arm
 from ilc_pin.app.cli import main
 from ilc_pin.app.outputs import write_outputs
 from ilc_pin.app.scene_layout import frame_scene, joint_positions
-from ilc_pin.app.viewer import ArmGeometry, RunScene, meshcat_server, write_html
+from ilc_pin.app.static_scene import SceneRecorder
+from ilc_pin.app.viewer import ArmGeometry, RunScene, meshcat_server, replay, write_html
 from ilc_pin.experiment.results import load_results
 from ilc_pin.experiment.run import run
 from ilc_pin.experiment.scenario import Scenario
@@ -233,6 +236,42 @@ def test_each_trial_is_its_own_scene_node_numbered_from_one(paper_run: Path) -> 
     assert "/meshcat/trials/trial 1/reference" in drawn
     assert not any("trial 0" in path or "trial 3" in path for path in drawn)
     assert "trial 1 (the best) animated" in (paper_run / "viewer.html").read_text()
+
+
+def test_the_recorded_page_is_the_page_of_meshcats_server(paper_run: Path, tmp_path: Path) -> None:
+    """``viewer.html`` is recorded without a server: the server's page, byte for byte.
+
+    One replay sends each command to meshcat's own server (a subprocess) and
+    to the in-process recorder alike (the geometries' UUIDs are then the
+    same); both are asked for their page. A property on an object that is
+    then set anew, and a deleted node, exercise the tree's rules beyond the
+    replay.
+    """
+    scenario, _, rollouts = load_results(paper_run)
+    setup = build(scenario)
+    recorder = SceneRecorder()
+    with meshcat_server() as served:
+
+        class Both:
+            def send(self, command) -> None:  # noqa: ANN001
+                served.window.send(command)
+                recorder.send(command)
+
+        vis = meshcat.Visualizer(window=Both())
+        replay(setup, vis, rollouts, 1)
+        vis["extra"].set_object(mg.Sphere(0.1))
+        vis["extra"].set_property("visible", False)
+        vis["extra"].set_object(mg.Box([0.1, 0.2, 0.3]))  # drops the property, as the server does
+        vis["trials/trial 1"].delete()
+        expected = served.static_html()
+    page = recorder.get_scene()
+    assert page == expected
+    (tmp_path / "page.html").write_text(page)
+    paths = [(c["type"], c["path"]) for c in scene_commands(tmp_path / "page.html")]
+    assert ("set_object", "/meshcat/extra") in paths  # the box, set last
+    assert ("set_property", "/meshcat/extra") not in paths  # went with the sphere
+    assert not [p for _, p in paths if p.startswith("/meshcat/trials/trial 1")]  # deleted
+    assert [p for _, p in paths if p.startswith("/meshcat/trials/trial 2")]
 
 
 def test_planar_camera_looks_straight_down_onto_the_task_plane(paper_run: Path) -> None:

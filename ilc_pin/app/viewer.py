@@ -19,7 +19,8 @@ Where the camera looks from and how long the arrow is are decided in
 :mod:`ilc_pin.app.scene_layout`: a planar task is seen straight down onto
 its plane, a 3-D one obliquely, framed on the feasible trials. The scene is
 shifted so that the framed centre is the viewer's origin, which the camera
-orbits.
+orbits. ``viewer.html`` is recorded in this process
+(:mod:`ilc_pin.app.static_scene`); the live viewer runs meshcat's server.
 
 This module imports meshcat (the ``viewer`` extra); the rest of the
 library never imports it.
@@ -64,6 +65,7 @@ try:
     from pinocchio.visualize import MeshcatVisualizer
 
     from .arm_geometry import ArmGeometry  # needs coal
+    from .static_scene import SceneRecorder
 except ImportError as e:  # pragma: no cover - the viewer extra is not installed
     raise ViewerError(
         f"the viewer needs meshcat and coal ({e}): pip install 'ilc-pin[viewer]'"
@@ -429,9 +431,9 @@ def write_html(
     if not rollouts:
         raise ViewerError("no trials to show")
     chosen = pick_trial(setup, rollouts, trial)
-    with meshcat_server() as vis:
-        replay(setup, vis, rollouts, chosen)
-        page = vis.static_html()
+    vis = meshcat.Visualizer(window=SceneRecorder())  # the page without a server
+    replay(setup, vis, rollouts, chosen)
+    page = vis.static_html()
     caption = html.escape(legend(setup, rollouts, chosen))
     overlay = f'<div id="ilc-pin-legend" style="{LEGEND_STYLE}">{caption}</div>\n</body>'
     return write_text(Path(path), page.replace("</body>", overlay, 1))
