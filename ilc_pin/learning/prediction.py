@@ -151,32 +151,46 @@ def _numpy_batch(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`ideal_batch` by :func:`~ilc_pin.sim.ideal.integrate_ideal`.
 
-    ``integrate_ideal`` takes one impedance: trials of different ones run
-    apart. It stops a whole batch at the first trial to leave; the trials
-    still inside then run again without it.
+    ``integrate_ideal`` takes one impedance: the trials of each run apart
+    (:func:`_numpy_one_impedance`).
+    """
+    trials = len(np.asarray(reference(np.zeros(1)))[0])
+    impedances = per_trial(impedance, trials)
+    groups: dict[int, list[int]] = {}
+    for row, z in enumerate(impedances):
+        groups.setdefault(id(z), []).append(row)
+    if len(groups) == 1:
+        one = impedances[0]
+        return _numpy_one_impedance(one, environment, reference, steps, dt, substeps, bound)
+    x_all = np.zeros((steps + 1, trials, impedances[0].dim))
+    f_all = np.zeros_like(x_all)
+    kept_all = np.zeros(trials, dtype=bool)
+    for rows in map(np.array, groups.values()):
+
+        def reference_of(times: np.ndarray, rows: np.ndarray = rows) -> np.ndarray:
+            return reference(times)[:, rows]
+
+        x_all[:, rows], f_all[:, rows], kept_all[rows] = _numpy_one_impedance(
+            impedances[rows[0]], environment, reference_of, steps, dt, substeps, bound
+        )
+    return x_all, f_all, kept_all
+
+
+def _numpy_one_impedance(
+    impedance: TargetImpedance,
+    environment: Environment,
+    reference: Callable[[np.ndarray], np.ndarray],
+    steps: int,
+    dt: float,
+    substeps: int,
+    bound: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_numpy_batch` for trials of one impedance.
+
+    ``integrate_ideal`` stops a whole batch at the first trial to leave;
+    the trials still inside then run again without it.
     """
     alive = np.arange(len(np.asarray(reference(np.zeros(1)))[0]))
-    impedances = per_trial(impedance, alive.size)
-    if any(z is not impedances[0] for z in impedances):
-        groups: dict[int, list[int]] = {}
-        for row, z in enumerate(impedances):
-            groups.setdefault(id(z), []).append(row)
-        parts = []
-        for rows in map(np.array, groups.values()):
-
-            def reference_of(times: np.ndarray, rows: np.ndarray = rows) -> np.ndarray:
-                return reference(times)[:, rows]
-
-            parts.append((rows, _numpy_batch(
-                impedances[rows[0]], environment, reference_of, steps, dt, substeps, bound
-            )))  # fmt: skip
-        x_all = np.zeros((steps + 1, alive.size, impedances[0].dim))
-        f_all = np.zeros_like(x_all)
-        kept_all = np.zeros(alive.size, dtype=bool)
-        for rows, (x, f, kept) in parts:
-            x_all[:, rows], f_all[:, rows], kept_all[rows] = x, f, kept
-        return x_all, f_all, kept_all
-    impedance = impedances[0]
     x_all = np.zeros((steps + 1, alive.size, impedance.dim))
     f_all = np.zeros_like(x_all)
     kept_all = np.zeros(alive.size, dtype=bool)
