@@ -151,65 +151,36 @@ def _numpy_batch(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`ideal_batch` by :func:`~ilc_pin.sim.ideal.integrate_ideal`.
 
-    ``integrate_ideal`` takes one impedance: the trials of each run apart
-    (:func:`_numpy_one_impedance`).
+    ``integrate_ideal`` takes one impedance: the trials of each run apart.
+    It stops a whole batch at the first trial to leave; the trials still
+    inside then run again without it.
     """
     trials = len(np.asarray(reference(np.zeros(1)))[0])
     impedances = per_trial(impedance, trials)
     groups: dict[int, list[int]] = {}
     for row, z in enumerate(impedances):
         groups.setdefault(id(z), []).append(row)
-    if len(groups) == 1:
-        one = impedances[0]
-        return _numpy_one_impedance(one, environment, reference, steps, dt, substeps, bound)
     x_all = np.zeros((steps + 1, trials, impedances[0].dim))
     f_all = np.zeros_like(x_all)
     kept_all = np.zeros(trials, dtype=bool)
-    for rows in map(np.array, groups.values()):
+    for alive in map(np.array, groups.values()):
+        one = impedances[alive[0]]
+        while alive.size:
 
-        def reference_of(times: np.ndarray, rows: np.ndarray = rows) -> np.ndarray:
-            return reference(times)[:, rows]
+            def reference_kept(times: np.ndarray, alive: np.ndarray = alive) -> np.ndarray:
+                return reference(times)[:, alive]
 
-        x_all[:, rows], f_all[:, rows], kept_all[rows] = _numpy_one_impedance(
-            impedances[rows[0]], environment, reference_of, steps, dt, substeps, bound
-        )
-    return x_all, f_all, kept_all
-
-
-def _numpy_one_impedance(
-    impedance: TargetImpedance,
-    environment: Environment,
-    reference: Callable[[np.ndarray], np.ndarray],
-    steps: int,
-    dt: float,
-    substeps: int,
-    bound: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`_numpy_batch` for trials of one impedance.
-
-    ``integrate_ideal`` stops a whole batch at the first trial to leave;
-    the trials still inside then run again without it.
-    """
-    alive = np.arange(len(np.asarray(reference(np.zeros(1)))[0]))
-    x_all = np.zeros((steps + 1, alive.size, impedance.dim))
-    f_all = np.zeros_like(x_all)
-    kept_all = np.zeros(alive.size, dtype=bool)
-    while alive.size:
-
-        def reference_kept(times: np.ndarray, alive: np.ndarray = alive) -> np.ndarray:
-            return reference(times)[:, alive]
-
-        with np.errstate(over="ignore", invalid="ignore"):  # a diverging trial is dropped
-            t, x, v, _, f = integrate_ideal(
-                impedance, environment, reference_kept, steps * dt,
-                np.zeros((alive.size, impedance.dim)), dt=dt, substeps=substeps, bound=bound,
-            )  # fmt: skip
-        kept = inside(x[-1], v[-1], bound)
-        if len(t) == steps + 1 and kept.all():
-            x_all[:, alive], f_all[:, alive], kept_all[alive] = x, f, True
-            break
-        assert not kept.all(), "integrate_ideal stops early only on a state it cannot keep"
-        alive = alive[kept]  # drop the trials that left, run the others again
+            with np.errstate(over="ignore", invalid="ignore"):  # a diverging trial is dropped
+                t, x, v, _, f = integrate_ideal(
+                    one, environment, reference_kept, steps * dt,
+                    np.zeros((alive.size, one.dim)), dt=dt, substeps=substeps, bound=bound,
+                )  # fmt: skip
+            kept = inside(x[-1], v[-1], bound)
+            if len(t) == steps + 1 and kept.all():
+                x_all[:, alive], f_all[:, alive], kept_all[alive] = x, f, True
+                break
+            assert not kept.all(), "integrate_ideal stops early only on a state it cannot keep"
+            alive = alive[kept]  # drop the trials that left, run the others again
     return x_all, f_all, kept_all
 
 
