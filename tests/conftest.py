@@ -71,11 +71,11 @@ installs Debian's ``tcc``): fr3's 1.4 MB closed loop takes 0.05 s instead of
 after the other. Without tcc, or for C that tcc refuses, gcc compiles it at
 ``-O0``. Either way it is the same C source, compiled without fast-math and,
 on the baseline x86-64 target, without FMA contraction, so the numbers are
-those of the ``-O1`` build bit for bit: the eight learning arms give identical statuses and V,
-trial for trial, with tcc, gcc ``-O0`` and gcc ``-O1``. Every file of the
-paper's two-link arm (all below 200 kB), on which most compiled-against-
-reference comparisons run, and the prediction kernel keep the compiler and
-flags ilc-pin ships.
+those of the ``-O1`` build bit for bit: the eight learning arms give
+identical statuses and V, trial for trial, with tcc, gcc ``-O0`` and gcc
+``-O1``. Every file of the paper's two-link arm (all below 200 kB), on which
+most compiled-against-reference comparisons run, and the prediction kernel
+keep the compiler and flags ilc-pin ships.
 """
 
 _QUICK_CC = """#!/bin/sh

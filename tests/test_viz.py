@@ -130,8 +130,8 @@ def visible_grid_overlap(first: np.ndarray, second: np.ndarray) -> tuple[float, 
         hidden |= image.max(axis=-1) < 120  # dark: text, the base's shadow
         hidden |= image.min(axis=-1) > 245  # white: the caption's box
     for axis in (0, 1):
-        hidden = hidden | np.roll(hidden, 1, axis) | np.roll(hidden, -1, axis)
-        hidden = hidden | np.roll(hidden, 1, axis) | np.roll(hidden, -1, axis)
+        for _ in range(2):  # 2 px
+            hidden = hidden | np.roll(hidden, 1, axis) | np.roll(hidden, -1, axis)
     a, b = grid(first) & ~hidden, grid(second) & ~hidden
     return float((a & b).sum() / max((a | b).sum(), 1)), int(a.sum())
 
