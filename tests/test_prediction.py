@@ -60,27 +60,31 @@ def test_compiled_predictions_are_the_numpy_integration_of_the_same_model(paper_
     assert np.abs(f).max() > 0.1  # the paths met the field
 
 
-def test_the_nearest_samples_are_exact_when_the_path_moves_fast() -> None:
-    """A path that crosses the samples quickly must refresh its cache of neighbours.
+@pytest.mark.parametrize(("spread", "speed"), [(6.0, 3.0), (0.3, 0.2)])
+def test_the_nearest_samples_are_exact_at_any_speed(spread: float, speed: float) -> None:
+    """The kernel reuses the last query's neighbours, or its cache of them, only while exact.
 
     The model of f = sin(3 p₁) cos(2 p₂) on scattered samples is queried along
-    paths that travel several metres per second: the compiled force equals the
-    NumPy model at every sample, so no stale neighbour set was used.
+    paths that travel several metres per second (the cache must be refreshed
+    often), and along slow ones (the last neighbours are reused for many
+    steps): the compiled force equals the NumPy model at every sample, so no
+    stale neighbour set was used.
     """
     rng = np.random.default_rng(0)
     p = rng.uniform(-2, 2, size=(3000, 2))
     f = np.column_stack([np.sin(3 * p[:, 0]) * np.cos(2 * p[:, 1]), p[:, 0] * p[:, 1]])
     model = LearnedEnvironment(p, f)
     impedance = TargetImpedance.create(1.0, 40.0, 200.0, 2)  # stiff: the path follows x_r
-    thetas = rng.uniform(-6, 6, size=(12, 2))
-    reference = Bezier([0, 0], [1.5, -1.5], 2, 2.0)
+    thetas = rng.uniform(-spread, spread, size=(12, 2))
+    reference = Bezier([0, 0], [spread / 4, -spread / 4], 2, 2.0)
 
     def sample(t: np.ndarray) -> np.ndarray:
         return reference.sample(t, thetas)
 
     x, forces, kept = ideal_batch(impedance, model, sample, 500, 4e-3, 1, 1e3)
     assert kept.all()
-    assert np.abs(np.diff(x, axis=0)).max() / 4e-3 > 3.0  # m/s: fast
+    top = np.linalg.norm(np.diff(x, axis=0), axis=2).max() / 4e-3  # m/s
+    assert speed < top < 10 * speed
     expected = model.force(x, 0 * x, 0.0)  # NumPy: its own cKDTree search per point
     assert np.abs(forces - expected).max() < 1e-10
 

@@ -39,15 +39,26 @@ class Spring(Environment):
 
 
 @pytest.mark.parametrize("dim", [2, 3])
-def test_an_affine_field_is_reproduced_exactly(dim: int) -> None:
-    """With no slope ridge, the local fits are exact for f = A p + b, also past the samples."""
+def test_an_affine_field_is_reproduced_exactly_and_past_the_samples_held(dim: int) -> None:
+    """With no slope ridge, the local fits are exact for f = A p + b among the samples.
+
+    Past them each component is the affine value held between 0 and that
+    component's extremes over the neighbours: no force the samples did not show.
+    """
     rng = np.random.default_rng(dim)
     A, b = rng.normal(size=(dim, dim)) * 50, rng.normal(size=dim)
-    p = rng.normal(size=(1500, dim)) * 0.2  # samples that span every direction locally
+    p = rng.uniform(-0.5, 0.5, size=(3000, dim))  # samples that span every direction locally
     model = LearnedEnvironment(p, p @ A.T + b, ridge=0.0)
-    low, high = p.min(0), p.max(0)
-    queries = low + rng.random((500, dim)) * (high - low) * 1.4 - 0.2 * (high - low)
-    assert np.allclose(model.force(queries, 0 * queries, 0.0), queries @ A.T + b, atol=1e-8)
+    among = rng.uniform(-0.4, 0.4, size=(500, dim))
+    assert np.allclose(model.force(among, 0 * among, 0.0), among @ A.T + b, atol=1e-8)
+
+    past = rng.uniform(0.6, 0.9, size=(500, dim)) * rng.choice([-1.0, 1.0], size=(500, dim))
+    near = (p @ A.T + b)[model.tree.query(past, k=model.neighbours)[1]]  # (Q, k, d)
+    low, high = np.minimum(near.min(1), 0.0), np.maximum(near.max(1), 0.0)
+    affine = past @ A.T + b
+    held = model.force(past, 0 * past, 0.0)
+    assert np.allclose(held, np.clip(affine, low, high), atol=1e-8)
+    assert np.mean(np.abs(held - affine) > 1e-6) > 0.3  # and the hold did act out there
 
 
 def test_the_divergent_field_is_learned_where_the_trials_went() -> None:
@@ -66,11 +77,63 @@ def test_the_divergent_field_is_learned_where_the_trials_went() -> None:
     assert np.max(np.abs(error)) < 0.25 * peak
 
 
+@pytest.fixture(scope="module")
+def boundary_riders():
+    """Five trials of the paper's learner at K_s = 100, the last ones along the field's edge."""
+    setup = build(Scenario.load("paper-s1-ks100").with_overrides(**{"learning.plant": "ideal"}))
+    thetas = [[5.0, 3.0], [-0.017, 0.311], [-0.017, 0.577], [0.196, 0.239], [0.329, 0.336]]
+    seen = [ideal_rollout(setup, setup.environment, np.array(t), 1e-3) for t in thetas]
+    return setup, seen, LearnedEnvironment.from_rollouts(seen)
+
+
+def test_past_the_edge_of_the_field_the_model_pulls_nowhere(boundary_riders) -> None:
+    """The field pushes outwards inside its disc and is 0 past it; the model never pulls in.
+
+    Probed on the radial lines through the samples the trials left near the
+    edge, from 2 cm inside to 3 cm outside: outside, the learned force pulls
+    inwards by less than 1 mN (an affine fit across the edge carried the inner
+    slope on into a pull of 0.3 N) and pushes by no more than the largest
+    force measured; inside, it pushes outwards like the field.
+    """
+    setup, _, model = boundary_riders
+    field = setup.environment
+    offsets = model.p - field.center
+    r = np.linalg.norm(offsets, axis=1)
+    edge = offsets[np.abs(r - field.radius) < 2e-3]
+    assert len(edge) > 20  # the trials did ride the edge
+    directions = edge / np.linalg.norm(edge, axis=1, keepdims=True)
+    radii = np.linspace(field.radius - 0.02, field.radius + 0.03, 26)
+    points = field.center + radii[None, :, None] * directions[:, None, :]  # (lines, radii, 2)
+    outward = np.einsum("lrd,ld->lr", model.force(points, 0 * points, 0.0), directions)
+    outside = radii > field.radius + 1e-3
+    assert np.all(outward[:, outside] > -1e-3)
+    assert np.all(outward[:, outside] <= np.abs(model.f).max() * np.sqrt(2))
+    assert np.all(outward[:, radii < field.radius - 1e-3] > 0.0)
+
+
+def test_near_the_optimum_the_predicted_best_is_the_true_best(boundary_riders) -> None:
+    """On a 7 × 7 grid of ±0.12 around the last trial, the predictions rank θ as the trials do.
+
+    This is where a learner's next steps go: within 3 % of the grid's true
+    best V everywhere, and the θ predicted best is, on the true field, within
+    0.3 % of the true best.
+    """
+    setup, _, model = boundary_riders
+    predict = predicted_costs_of(setup)
+    steps = np.linspace(-0.12, 0.12, 7)
+    grid = np.array([[0.329 + a, 0.336 + b] for a in steps for b in steps])
+    true = np.array([predict(theta[None, :], setup.environment)[0] for theta in grid])
+    predicted = predict(grid, model)
+    best = true.min()
+    assert np.max(np.abs(predicted - true)) < 0.03 * best
+    assert true[np.argmin(predicted)] < 1.003 * best
+
+
 def test_from_rollouts_drops_sensor_faults_and_keeps_the_position_part() -> None:
     """Non-finite measured forces are left out; a 6D pose task is modelled on its 3 positions."""
-    t = np.arange(0.0, 1.0, 1e-3)
+    t = np.arange(0.0, 4.0, 1e-3)  # a trial's length, at a trial's speed
     x = np.zeros((len(t), 6))
-    x[:, 0], x[:, 1], x[:, 2] = t, np.sin(t), 0.1 * t**2
+    x[:, 0], x[:, 1], x[:, 2] = 0.25 * t, 0.25 * np.sin(t), 0.025 * t**2
     x[:, 3:] = 0.3  # orientation: not a position, must not enter the model
     f = np.zeros((len(t), 6))
     f[:, :3] = -20.0 * x[:, :3]

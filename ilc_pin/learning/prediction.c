@@ -47,6 +47,9 @@ typedef struct {
     int valid;
     int index[2 * MAX_NEIGHBOURS];
     double r_k, r_cached; /* distances from the centre to its k-th and last cached sample */
+    double last[MAX_POSITION]; /* the last query, */
+    int near[MAX_NEIGHBOURS];  /* its k nearest, */
+    double margin;             /* and how much nearer they are than any other sample */
 } Cache;
 
 static inline double distance2(const double *a, const double *b, int d) {
@@ -143,8 +146,9 @@ static void search(const Model *mo, int n, const double *q, double *r2, int *id,
 /* ------------------------------------------------------- local linear fit */
 
 /* The force at q: an affine fit to the k nearest samples (ilc_pin.learning.
- * surrogate.local_linear_coefficients), evaluated at q. Written once per
- * dimension D (the macro), so that the compiler unrolls the small loops. */
+ * surrogate.local_linear_fit), evaluated at q, each component held between 0
+ * and its extremes over those samples. Written once per dimension D (the
+ * macro), so that the compiler unrolls the small loops. */
 #define DEFINE_FIT(D)                                                                         \
     static void fit_##D(const Model *mo, const double *q, const int *id, const double *r2,   \
                         double reach2, double *f) {                                          \
@@ -152,12 +156,16 @@ static void search(const Model *mo, int n, const double *q, double *r2, int *id,
         double normal[B][B] = {{0}}, rhs[B][D] = {{0}};                                       \
         const double reach = fmax(sqrt(reach2), 1e-12);                                       \
         const double scale = 1.0 / (1.0001 * reach * 1.0001 * reach);                         \
-        double total = 0.0;                                                                   \
+        double total = 0.0, low[D] = {0}, high[D] = {0}; /* the hold: 0 and the extremes */  \
         for (int n = 0; n < mo->k; ++n) {                                                     \
             const double ratio2 = r2[n] * scale; /* (distance / (1.0001 reach))^2 */          \
             const double w = (1.0 - ratio2) * (1.0 - ratio2) + 1e-6;                          \
             const double *point = mo->points + (size_t)id[n] * D;                             \
             const double *force = mo->forces + (size_t)id[n] * D;                             \
+            for (int j = 0; j < D; ++j) { /* ternaries: fmin and fmax are calls */            \
+                low[j] = force[j] < low[j] ? force[j] : low[j];                               \
+                high[j] = force[j] > high[j] ? force[j] : high[j];                            \
+            }                                                                                 \
             double basis[B];                                                                  \
             basis[0] = 1.0;                                                                   \
             for (int j = 0; j < D; ++j) basis[1 + j] = point[j] - q[j];                       \
@@ -200,7 +208,8 @@ static void search(const Model *mo, int n, const double *q, double *r2, int *id,
                 for (int c = r + 1; c < B; ++c) s -= normal[r][c] * rhs[c][j];                \
                 rhs[r][j] = s / normal[r][r];                                                 \
             }                                                                                 \
-        for (int j = 0; j < D; ++j) f[j] = rhs[0][j];                                         \
+        for (int j = 0; j < D; ++j)                                                           \
+            f[j] = rhs[0][j] < low[j] ? low[j] : rhs[0][j] > high[j] ? high[j] : rhs[0][j];   \
     }
 DEFINE_FIT(1)
 DEFINE_FIT(2)
@@ -239,12 +248,29 @@ static void select_smallest(double *r2, int *id, int size, int k) {
     }
 }
 
-/* The learned force at p: the k nearest from the trial's cache when it holds
- * them, else from the tree (which refills the cache around p). */
+/* The learned force at p: the k nearest of the last query when they are
+ * still the k nearest, else from the trial's cache when it holds them, else
+ * from the tree (which refills the cache around p).
+ *
+ * Moving by delta changes every distance by at most delta, so the last
+ * query's k nearest stay the k nearest while 2 delta is less than their
+ * margin: the distance of the nearest other sample (a cached one, or a
+ * lower bound for every sample past the cache) less that of the k-th. The
+ * RK4 stages of one step move far less than that, and reuse the set. */
 static void learned_force(const Model *mo, Cache *cache, const double *p, double *f) {
     const int d = mo->d, k = mo->k, size = mo->cached;
     double r2[2 * MAX_NEIGHBOURS] = {0};
     int id[2 * MAX_NEIGHBOURS], count = 0;
+    if (cache->valid && 4.0 * distance2(p, cache->last, d) < cache->margin * cache->margin) {
+        double reach2 = 0.0;
+        for (int n = 0; n < k; ++n) {
+            id[n] = cache->near[n];
+            r2[n] = distance2(p, mo->points + (size_t)id[n] * d, d);
+            reach2 = r2[n] > reach2 ? r2[n] : reach2;
+        }
+        fit(mo, p, id, r2, reach2, f);
+        return;
+    }
     const double delta = sqrt(distance2(p, cache->centre, d));
     if (cache->valid && cache->r_k + 2.0 * delta < cache->r_cached) {
         for (int n = 0; n < size; ++n) {
@@ -260,6 +286,13 @@ static void learned_force(const Model *mo, Cache *cache, const double *p, double
         cache->r_cached = size == mo->S ? INFINITY : sqrt(r2[size - 1]);
         cache->valid = 1;
     }
+    double other2 = INFINITY; /* the nearest other cached sample, squared */
+    for (int n = k; n < size; ++n) other2 = r2[n] < other2 ? r2[n] : other2;
+    const double past = cache->r_cached - sqrt(distance2(p, cache->centre, d));
+    const double other = sqrt(other2) < past ? sqrt(other2) : past;
+    memcpy(cache->last, p, sizeof(double) * d);
+    memcpy(cache->near, id, sizeof(int) * k);
+    cache->margin = other - sqrt(r2[k - 1]);
     fit(mo, p, id, r2, r2[k - 1], f);
 }
 
@@ -325,7 +358,7 @@ int ilc_pin_predict(int P, int first, int last, int m, int steps, double h,
     for (int s = 0; s < S; ++s) mo.index[s] = s;
     if (S > 0) build(&mo, 0, S);
     for (int p = first; p < last; ++p) {
-        Cache cache = {{0}, 0, {0}, 0.0, 0.0};
+        Cache cache = {{0}, 0, {0}, 0.0, 0.0, {0}, {0}, 0.0};
         const size_t own = (size_t)p * m * m; /* this trial's target impedance */
         const Problem pr = {m, inverse_inertia + own, damping + own, stiffness + own, &mo,
                             &cache};

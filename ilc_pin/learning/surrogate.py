@@ -15,12 +15,30 @@ affine fit to the ``k`` nearest samples, weighted by distance, evaluated at
 the local gradient (a field's stiffness) a little way past them; the trust
 region of the learner keeps the predictions close to where the data are.
 
-The model ignores the velocity: a damping force is averaged into it. Fitting
-``f(x, ẋ)`` instead was worse, even for fields of position alone: along a
-trial's path, position and velocity change together, so a handful of paths
-cannot tell a stiffness from a damping, and the slopes it fits extrapolate
-badly (from θ₀ = [0, 0] at K_s = 10 the learner ended 28 % above the
-optimum, against 0.0 % with the position alone).
+Two choices make it trustworthy a few centimetres off the sampled paths,
+where the learner's candidates go:
+
+* **Neighbours from several paths.** A trial's path is sampled every
+  20 ms, 1–5 mm apart, and each fit takes the 24 nearest samples, over about
+  6 cm of path: far enough to reach the paths of neighbouring trials, whose
+  samples measure how the force changes across the paths. Before, 12
+  samples 10 ms apart all lay within a centimetre of one path, and the slope
+  across it was left at the ridge's 0.
+* **No new force.** Each component of the fitted force is held between 0 and
+  the extremes of that component over the neighbours. An affine fit across
+  the edge of a field (a force that falls to 0 at a boundary and stays 0
+  past it) carries the slope inside on past the edge: just outside the
+  paper's field at K_s = 100 N/m it predicted an inward pull of 0.3 N where
+  there is none, which held the predicted paths at the boundary as in a well
+  and misjudged V by up to 13 % of the optimum. Held, the fit can still fall
+  towards 0 (free space) but invents no force larger than, or opposite to,
+  every force measured there.
+
+With both, the trust-region learner reaches 1 % of the optimum of the five
+paper cases in 3–5 ideal trials from θ₀ = [5, 3] and [0, 0]
+(``bench/bench_learner.py``). Without the hold, four of those ten runs are
+still 1–13 % above it after 10 trials; with the hold but 12 samples 10 ms
+apart, K_s = 10 takes 7 and 8 trials.
 """
 
 from __future__ import annotations
@@ -39,8 +57,11 @@ from ..sim.rollout import Rollout
 if TYPE_CHECKING:
     from scipy.spatial import cKDTree
 
-SAMPLE_PERIOD = 0.01
+SAMPLE_PERIOD = 0.02
 """Spacing of the samples the model keeps from a trial [s]."""
+
+NEIGHBOURS = 24
+"""Samples per local fit, by default (see the module's docstring)."""
 
 
 class LearnedEnvironment(Environment):
@@ -48,7 +69,8 @@ class LearnedEnvironment(Environment):
 
     Each query runs its own local fit (:func:`local_linear_fit`). With
     ``ridge = 0`` it reproduces an affine field exactly wherever the nearest
-    samples span the space.
+    samples span the space and the field's value lies between 0 and the
+    samples' values (the fit never extrapolates past them but towards 0).
 
     Args:
         p: Sample positions, shape (S, d) with d = 1, 2 or 3.
@@ -58,7 +80,9 @@ class LearnedEnvironment(Environment):
             weight and neighbourhood size (it keeps sparse directions flat).
     """
 
-    def __init__(self, p: np.ndarray, f: np.ndarray, neighbours: int = 12, ridge: float = 1e-3):
+    def __init__(
+        self, p: np.ndarray, f: np.ndarray, neighbours: int = NEIGHBOURS, ridge: float = 1e-4
+    ):
         p, f = np.asarray(p, dtype=float), np.asarray(f, dtype=float)
         if p.ndim != 2 or p.shape != f.shape or not 1 <= p.shape[1] <= 3:
             raise InputError(
@@ -91,13 +115,15 @@ class LearnedEnvironment(Environment):
 
         Only the position part of the task coordinates counts (the first 3;
         see :mod:`ilc_pin.environments.base`); non-finite samples are dropped.
+        Trials too short to hold ``neighbours`` samples fit all they hold.
         """
         parts = [_samples(r) for r in rollouts]
         if not parts:
             raise IlcPinError("a learned environment needs at least one trial")
         samples = np.concatenate(parts)
         d = samples.shape[1] // 2
-        return cls(samples[:, :d], samples[:, d:], **options)  # type: ignore[arg-type]
+        neighbours = min(int(options.pop("neighbours", NEIGHBOURS)), max(len(samples), 1))
+        return cls(samples[:, :d], samples[:, d:], neighbours, **options)
 
     def position_force(self, p: np.ndarray, pdot: np.ndarray, t: float) -> np.ndarray:
         """The local linear fit at each ``p``, shape of ``p``.
@@ -130,7 +156,9 @@ def local_linear_fit(
     The samples are weighted by a biweight kernel reaching just past the
     farthest neighbour; the slopes are pulled towards 0 with the weight
     ``ridge · Σw · h²`` (``h`` that reach), which keeps a direction the
-    samples do not span flat.
+    samples do not span flat. Each component of the value is then held
+    between 0 and the smallest and largest value of that component among the
+    neighbours: the fit invents no force (see the module's docstring).
     """
     distance, index = tree.query(queries, k=neighbours)
     reach = np.maximum(distance[:, -1:], 1e-12)
@@ -142,5 +170,8 @@ def local_linear_fit(
     slopes = np.eye(basis.shape[2])
     slopes[0, 0] = 0.0  # the value itself is not regularised
     normal += (ridge * w.sum(1) * reach[:, 0] ** 2)[:, None, None] * slopes
-    coefficients = np.linalg.solve(normal, np.einsum("qki,qkj->qij", weighted, f[index]))
-    return coefficients[:, 0, :]
+    near = f[index]  # (Q, k, d)
+    coefficients = np.linalg.solve(normal, np.einsum("qki,qkj->qij", weighted, near))
+    low = np.minimum(near.min(axis=1), 0.0)
+    high = np.maximum(near.max(axis=1), 0.0)
+    return np.clip(coefficients[:, 0, :], low, high)
