@@ -234,6 +234,29 @@ def test_predicting_learner_without_recorded_trials_takes_the_quadratic_step() -
     assert history.best_so_far[-1] < 1.0 + 1e-6  # V* = 1 at θ = [2, 2]
 
 
+def test_a_learner_whose_force_sensor_measured_nothing_probes_instead() -> None:
+    """Trials that recorded no finite force leave no environment to learn: differences instead.
+
+    The run goes on without an error; after θ₀ and the free-space step, the
+    two finite-difference probes run (θ moved by 1 % in one coordinate each).
+    """
+    setup = build(Scenario.load("paper-s1-ks100").with_overrides(**{"learning.plant": "ideal"}))
+    runner = TrialRunner(setup, "ideal")
+
+    def blind(theta: np.ndarray) -> TrialOutcome:
+        outcome = runner(theta)
+        assert outcome.rollout is not None
+        outcome.rollout.f_measured[:] = np.nan  # after V was measured: the sensor log is lost
+        return outcome
+
+    history = learn(make_learner(setup), blind, 6)
+    thetas = np.array([o.theta for o in history.outcomes])
+    assert len(thetas) == 6
+    steps = thetas[2:4] - thetas[1]
+    assert np.allclose(steps, np.diag(1e-2 * np.maximum(1.0, np.abs(thetas[1]))))
+    assert history.best_so_far[-1] < history.values[1]
+
+
 def test_trust_region_gauss_newton_leaves_unfelt_coordinates_and_caps_the_rest() -> None:
     """Past θ (a learned impedance): no step where ρ does not change, at most Δ where it does.
 

@@ -140,11 +140,14 @@ def test_reproduce_writes_a_report_that_checks_the_claims(tmp_path: Path) -> Non
 
 
 def test_parallel_trials_give_the_serial_run(tmp_path: Path, monkeypatch) -> None:
-    """Probes of one proposal on 2 processes: the same summary, trial for trial, as 1 process."""
+    """The two trials of one proposal on 2 processes: the same summary, trial for trial, as 1.
+
+    The paper's law proposes both signs of its learning rate at once.
+    """
     import ilc_pin.experiment.trials as runner_module
 
     scenario = Scenario.load("paper-s1-ks100").with_overrides(
-        **{"learning.trials": 7, "reference.theta0": [0.6, 0.4]}
+        **{"learning.trials": 7, "reference.theta0": [0.6, 0.4], "learning.learner": "paper"}
     )
     pools: list[int] = []
     original = runner_module.TrialPool.__init__
@@ -157,18 +160,18 @@ def test_parallel_trials_give_the_serial_run(tmp_path: Path, monkeypatch) -> Non
     serial = run(scenario, tmp_path / "serial", workers=1)
     assert pools == []
     parallel = run(scenario, tmp_path / "parallel", workers=2)
-    assert pools == [2]  # the trust-region probes (two at once) went to the pool
+    assert pools == [2]  # the law's two candidates went to the pool
     sizes = {len(o.rollout.t) for o in parallel.history.outcomes if o.rollout is not None}
     assert sizes == {4001}
     assert serial.summary["trials"] == parallel.summary["trials"]
     assert serial.summary["best"] == parallel.summary["best"]
-    # trials 2 and 3 are the two probes of one proposal: they start from the same estimate,
-    # which trial 1 left; trial 3 does not start from what trial 2 left
+    # trials 1 and 2 (from 0) are the two candidates of one proposal: they start from the
+    # same estimate, which trial 0 left; trial 2 does not start from what trial 1 left
     trials = [Rollout.load(p) for p in sorted((tmp_path / "parallel" / "trials").glob("*.npz"))]
-    assert trials[2].meta["theta"] != trials[3].meta["theta"]
-    np.testing.assert_array_equal(trials[2].psi[0], trials[1].psi[-1])
-    np.testing.assert_array_equal(trials[3].psi[0], trials[1].psi[-1])
-    assert not np.array_equal(trials[3].psi[0], trials[2].psi[-1])
+    assert trials[1].meta["theta"] != trials[2].meta["theta"]
+    np.testing.assert_array_equal(trials[1].psi[0], trials[0].psi[-1])
+    np.testing.assert_array_equal(trials[2].psi[0], trials[0].psi[-1])
+    assert not np.array_equal(trials[2].psi[0], trials[1].psi[-1])
 
 
 def test_the_plant_engine_is_chosen_by_the_scenario_and_recorded(

@@ -1,7 +1,8 @@
 """Trials of a scenario on its plant, one proposal of the learner at a time, here or on processes.
 
-The trials of one proposal of the learner (finite-difference probes, the
-paper law's two candidate rates) all start from the controller state the
+The trials of one proposal of the learner (the paper law's two candidate
+rates, the trust-region learner's finite-difference probes without
+predictions) all start from the controller state the
 proposal found (a :class:`~ilc_pin.control.state.ControllerState`), so they
 can run at once on as many processes; the run then continues from the state
 left by the proposal's last trial that counts. The results therefore do not

@@ -8,6 +8,7 @@ import numpy as np
 
 from ..arrays import checked_number
 from ..environments.base import Environment
+from ..errors import InputError
 from .learner import Learner
 from .outcome import TrialOutcome
 from .surrogate import LearnedEnvironment
@@ -39,9 +40,10 @@ class TrustRegionLearner(Learner):
        ``|d| ≤ Δ``; accept the trial only if V falls; adjust Δ by the ratio
        of actual to predicted decrease.
 
-    With ``predict`` (the default in scenarios), stage 4 chooses the step by
-    prediction instead. The force of the environment is fitted to the
-    positions and measured forces of every trial so far
+    With ``predict`` (the default in scenarios) and trials that record their
+    path, stage 3 is skipped and stage 4 chooses the step by prediction
+    instead. The force of the environment is fitted to the positions and
+    measured forces of every trial so far
     (:class:`~ilc_pin.learning.surrogate.LearnedEnvironment`); ``predict`` integrates
     the known target impedance in it for candidate θ: the quadratic model's
     step and a pattern of steps of length Δ/3, 2Δ/3 and Δ, then a finer
@@ -49,7 +51,11 @@ class TrustRegionLearner(Learner):
     predicted decrease sets the ratio. Why: a quadratic in θ cannot follow
     the curved valley that the field makes of V at Q = 100, R = 1 (it ended
     9.6 % above the grid's best from [5, 3] after 10 trials); the predicted
-    trials carry the field's nonlinearity, and end within 0.04 % of it.
+    trials carry the field's nonlinearity, and end within 0.04 % of it. The
+    learned environment stands in for the probes' Jacobian too: each
+    predicted step is a trial that may also lower V, where a probe only
+    measures. With the probes kept, the ten paper case/start pairs reach 1 %
+    of the grid's best in 6–9 ideal trials; without them, in 3–5.
 
     The accepted V never increases. A failed trial shrinks Δ and never
     enters the model. On a plant that drifts between trials (the arm under
@@ -64,11 +70,11 @@ class TrustRegionLearner(Learner):
             :func:`ilc_pin.experiment.trials.free_space_residuals`), or None.
         radius: Trust-region radius Δ after the Gauss–Newton steps (θ units);
             default 0.4 with ``predict``, else 0.2. Predicted steps can be
-            trusted further: with 0.4 the ten paper case/start pairs reach 1 %
-            of the grid best in 6–9 ideal trials (median 7) instead of 7–10
-            (median 8), where 0.3, 0.6 and 0.8 each missed a pair or took
-            longer; the quadratic model alone ends 1.5 % above it on one pair
-            with 0.4 and within 1 % on all with 0.2.
+            trusted further: every radius from 0.2 to 0.8 brings the ten
+            paper case/start pairs within 1 % of the grid best in at most 6
+            ideal trials, 0.4 in 3–5 (median 4); the quadratic model alone
+            ends 1.5 % above it on one pair with 0.4 and within 1 % on all
+            with 0.2.
         difference: Relative forward-difference step, ``h_j = difference ·
             max(1, |θ_j|)``.
         fit_points: Trials the model is fitted to (nearest first).
@@ -119,7 +125,7 @@ class TrustRegionLearner(Learner):
         self.points: list[TrialOutcome] = []  # feasible trials, for the model
         self.jacobian: np.ndarray | None = None
         self.prior_hessian = np.zeros((len(self.theta0), len(self.theta0)))
-        self.stage = "start"  # start → free-space → probe → gauss-newton → model (⇄ refresh)
+        self.stage = "start"  # start → free-space → [probe → gauss-newton] → model (⇄ refresh)
         self.rejections = 0
         self._predicted = 0.0
 
@@ -180,10 +186,9 @@ class TrustRegionLearner(Learner):
         any recorded trial to learn from, the quadratic model's step.
         """
         assert self.current is not None and self.predict is not None
-        rollouts = [p.rollout for p in self.points if p.rollout is not None]
-        if not rollouts:
+        environment = self._learned_environment()
+        if environment is None:
             return quadratic_step
-        environment = LearnedEnvironment.from_rollouts(rollouts)
         n, radius = len(self.current.theta), self.radius
         coarse = np.vstack(
             [np.zeros(n), quadratic_step]
@@ -237,7 +242,7 @@ class TrustRegionLearner(Learner):
         if self.current is None:
             if outcomes[0].feasible:
                 self.current = outcomes[0]
-                self.stage = "free-space" if self.free_space is not None else "probe"
+                self.stage = "free-space" if self.free_space is not None else self._after_openings
             return
         if self.stage == "probe":
             self._difference_jacobian(outcomes)
@@ -253,7 +258,7 @@ class TrustRegionLearner(Learner):
         length = float(np.linalg.norm(step))
         improved = outcome.feasible and outcome.value < self.current.value
         if self.stage in ("free-space", "gauss-newton"):
-            self.stage = "probe" if self.stage == "free-space" else "model"
+            self.stage = self._after_openings if self.stage == "free-space" else "model"
             if improved:
                 self.current = outcome
             return
@@ -275,6 +280,29 @@ class TrustRegionLearner(Learner):
         if self.refresh and self.rejections >= 2:
             self.rejections = 0
             self.stage = "refresh"
+
+    def _learned_environment(self) -> LearnedEnvironment | None:
+        """The environment learned from the feasible trials, or None with nothing to learn from.
+
+        Nothing: no trial recorded its path, or none measured a finite force.
+        """
+        rollouts = [p.rollout for p in self.points if p.rollout is not None]
+        if not rollouts:
+            return None
+        try:
+            return LearnedEnvironment.from_rollouts(rollouts)
+        except InputError:  # not one finite sample
+            return None
+
+    @property
+    def _after_openings(self) -> str:
+        """The stage after θ₀ and the free-space step: the model's, with an environment to learn.
+
+        Predictions need the trials' paths and forces: without a trial to
+        learn from, the probes measure the Jacobian.
+        """
+        learnable = self.predict is not None and self._learned_environment() is not None
+        return "model" if learnable else "probe"
 
     def _difference_jacobian(self, outcomes: list[TrialOutcome]) -> None:
         """Forward differences; a probe better than θ becomes the current θ."""
