@@ -122,7 +122,7 @@ def test_near_the_optimum_the_predicted_best_is_the_true_best(boundary_riders) -
     predict = predicted_costs_of(setup)
     steps = np.linspace(-0.12, 0.12, 7)
     grid = np.array([[0.329 + a, 0.336 + b] for a in steps for b in steps])
-    true = np.array([predict(theta[None, :], setup.environment)[0] for theta in grid])
+    true = predict(grid, setup.environment)  # the ideal plant itself, in NumPy
     predicted = predict(grid, model)
     best = true.min()
     assert np.max(np.abs(predicted - true)) < 0.03 * best

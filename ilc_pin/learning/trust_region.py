@@ -186,7 +186,7 @@ class TrustRegionLearner(Learner):
         any recorded trial to learn from, the quadratic model's step.
         """
         assert self.current is not None and self.predict is not None
-        environment = self._learned_environment()
+        environment = learned_environment(self.points)
         if environment is None:
             return quadratic_step
         n, radius = len(self.current.theta), self.radius
@@ -281,19 +281,6 @@ class TrustRegionLearner(Learner):
             self.rejections = 0
             self.stage = "refresh"
 
-    def _learned_environment(self) -> LearnedEnvironment | None:
-        """The environment learned from the feasible trials, or None with nothing to learn from.
-
-        Nothing: no trial recorded its path, or none measured a finite force.
-        """
-        rollouts = [p.rollout for p in self.points if p.rollout is not None]
-        if not rollouts:
-            return None
-        try:
-            return LearnedEnvironment.from_rollouts(rollouts)
-        except InputError:  # not one finite sample
-            return None
-
     @property
     def _after_openings(self) -> str:
         """The stage after θ₀ and the free-space step: the model's, with an environment to learn.
@@ -301,7 +288,7 @@ class TrustRegionLearner(Learner):
         Predictions need the trials' paths and forces: without a trial to
         learn from, the probes measure the Jacobian.
         """
-        learnable = self.predict is not None and self._learned_environment() is not None
+        learnable = self.predict is not None and learned_environment(self.points) is not None
         return "model" if learnable else "probe"
 
     def _difference_jacobian(self, outcomes: list[TrialOutcome]) -> None:
@@ -324,6 +311,20 @@ class TrustRegionLearner(Learner):
     def converged(self) -> bool:
         """True once the trust region is smaller than ``tolerance`` (or the learner stopped)."""
         return bool(self.stop_reason) or (self.stage == "model" and self.radius < self.tolerance)
+
+
+def learned_environment(outcomes: list[TrialOutcome]) -> LearnedEnvironment | None:
+    """The environment learned from these trials, or None when there is nothing to learn from.
+
+    Nothing: no trial recorded its path, or none measured a finite force.
+    """
+    rollouts = [o.rollout for o in outcomes if o.rollout is not None]
+    if not rollouts:
+        return None
+    try:
+        return LearnedEnvironment.from_rollouts(rollouts)
+    except InputError:  # not one finite sample
+        return None
 
 
 WEAK_COLUMN = 1e-6
