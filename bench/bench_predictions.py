@@ -3,7 +3,8 @@
 The trust-region learner predicts 46 trials per proposal (38 candidates,
 then 8 around the best; ``ilc_pin/learning/trust_region.py``) in the
 environment it learned from its past trials. On paper-s1-ks100 (ideal plant,
-2-link arm, 4 s trials predicted every 4 ms), with a model of 5, 15 and 30
+2-link arm, 4 s trials predicted every 8 ms, the step ``prediction_period``
+chooses there), with a model of 5, 15 and 30
 past trials, this prints the median wall time of those 46 predictions:
 
 * compiled: ``predicted_costs`` (the C kernel of ``ilc_pin/learning/prediction.c``);
@@ -35,8 +36,8 @@ import numpy as np
 
 from ilc_pin.experiment.scenario import Scenario
 from ilc_pin.experiment.setup import build
-from ilc_pin.experiment.trials import PREDICTION_PERIOD, TrialRunner, predicted_costs_of
-from ilc_pin.learning.prediction import _numpy_batch, predicted_costs
+from ilc_pin.experiment.trials import TrialRunner, predicted_costs_of
+from ilc_pin.learning.prediction import _numpy_batch, predicted_costs, prediction_period
 from ilc_pin.learning.surrogate import LearnedEnvironment
 from ilc_pin.learning.trust_region import _directions
 from ilc_pin.sim.ideal import divergence_bound
@@ -53,15 +54,16 @@ def proposal(center: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]
 
 
 def numpy_costs(setup, thetas: np.ndarray, model: LearnedEnvironment) -> np.ndarray:  # noqa: ANN001
-    steps = int(round(setup.task.duration / PREDICTION_PERIOD))
-    times = PREDICTION_PERIOD * np.arange(steps + 1)
+    dt = prediction_period(setup.impedance, model)  # the compiled predictions' step
+    steps = int(round(setup.task.duration / dt))
+    times = dt * np.arange(steps + 1)
 
     def reference(t: np.ndarray) -> np.ndarray:
         return setup.reference.sample(t, thetas)
 
     x_t = setup.task.sample(times)
     bound = divergence_bound(reference(times), x_t)
-    x, f, kept = _numpy_batch(setup.impedance, model, reference, steps, PREDICTION_PERIOD, 1, bound)
+    x, f, kept = _numpy_batch(setup.impedance, model, reference, steps, dt, 1, bound)
     tracking, force = setup.cost.evaluate_batch(times, x, x_t, f)
     return np.where(kept, tracking + force, np.inf)
 
@@ -127,7 +129,8 @@ def joint_proposal(repeats: int) -> None:
             values.append(predicted_costs(
                 setup.search.impedance(eta), model,  # type: ignore[union-attr]
                 lambda t, theta=theta: setup.reference.sample(t, theta[None, :]),
-                setup.task.sample, setup.cost, setup.task.duration, 1, PREDICTION_PERIOD,
+                setup.task.sample, setup.cost, setup.task.duration, 1,
+                prediction_period(setup.search.impedance(eta), model),  # type: ignore[union-attr]
             )[0])  # fmt: skip
         return np.array(values)
 

@@ -22,12 +22,12 @@ from ilc_pin.experiment.run import run
 from ilc_pin.experiment.scenario import Scenario
 from ilc_pin.experiment.setup import IDEAL_PERIOD, build
 from ilc_pin.experiment.trials import (
-    PREDICTION_PERIOD,
     free_space_residuals,
     ideal_rollout,
     predicted_costs_of,
 )
 from ilc_pin.learning.outcome import residual_vector
+from ilc_pin.learning.prediction import prediction_period
 from ilc_pin.sim.metrics import impedance_residual
 
 JOINT = {"learning.impedance": ["G_D", "C_D"]}
@@ -112,7 +112,8 @@ def test_predicted_trials_use_the_candidate_impedance() -> None:
     predicted = predicted_costs_of(setup)(zs, NoEnvironment(2))
     for z, value in zip(zs[:2], predicted[:2], strict=True):
         _, impedance = setup.trial_of(z)
-        trial = ideal_rollout(setup, NoEnvironment(2), theta, PREDICTION_PERIOD, impedance)
+        dt = prediction_period(impedance, NoEnvironment(2))
+        trial = ideal_rollout(setup, NoEnvironment(2), theta, dt, impedance)
         assert value == pytest.approx(trial.cost(setup.cost).total, rel=1e-9)
     assert predicted[0] != pytest.approx(predicted[1], rel=1e-3)
     assert predicted[2] == np.inf

@@ -15,7 +15,14 @@ from ilc_pin.experiment.scenario import Scenario
 from ilc_pin.experiment.setup import build
 from ilc_pin.experiment.trials import ideal_rollout, predicted_costs_of
 from ilc_pin.learning import prediction
-from ilc_pin.learning.prediction import _numpy_batch, compiled_batch, ideal_batch
+from ilc_pin.learning.prediction import (
+    PREDICTION_PERIODS,
+    STEP_ACCURACY,
+    _numpy_batch,
+    compiled_batch,
+    ideal_batch,
+    prediction_period,
+)
 from ilc_pin.learning.surrogate import LearnedEnvironment
 from ilc_pin.sim.ideal import divergence_bound
 from ilc_pin.trajectory import Bezier
@@ -193,12 +200,49 @@ def test_the_cost_of_a_compiled_prediction_is_the_cost_of_its_paths(paper_model)
     """V from predicted_costs is eq. (7) of the returned paths, by the trapezoid rule."""
     setup, model = paper_model
     thetas = np.array([[0.1, 0.3], [0.0, 0.4]])
-    reference, steps, bound = batch_of(setup, thetas)
-    x, f, _ = ideal_batch(setup.impedance, model, reference, steps, 4e-3, 1, bound)
-    t = 4e-3 * np.arange(steps + 1)
+    dt = prediction_period(setup.impedance, model)
+    reference, steps, bound = batch_of(setup, thetas, dt)
+    x, f, _ = ideal_batch(setup.impedance, model, reference, steps, dt, 1, bound)
+    t = dt * np.arange(steps + 1)
     cost: Cost = setup.cost
     Q, R = cost.matrices(2)
     for j, value in enumerate(predicted_costs_of(setup)(thetas, model)):
         e, g = x[:, j] - setup.task.sample(t), f[:, j]
         integrand = np.einsum("ki,ij,kj->k", e, Q, e) + np.einsum("ki,ij,kj->k", g, R, g)
         assert value == pytest.approx(np.trapezoid(integrand, t), rel=1e-12)
+
+
+def test_the_prediction_step_resolves_the_stiffest_field_the_samples_show(paper_model) -> None:
+    """8 ms in the paper's field at K_s = 100; a shorter step where the samples show a stiffer one.
+
+    The step is the longest that keeps ρ h within STEP_ACCURACY (ρ the
+    fastest rate of eq. 6 in the field). In a field 100× as stiff, a spring of
+    that stiffness integrated at the chosen step follows a 16× finer
+    integration to 1 %, and at 8 ms it does not.
+    """
+    setup, model = paper_model
+    assert 50.0 < model.stiffness < 110.0  # the field is K_s = 100 N/m: its samples show that
+    assert prediction_period(setup.impedance, model) == PREDICTION_PERIODS[0]
+    stiff = LearnedEnvironment(model.p, 1000.0 * model.f)
+    h = prediction_period(setup.impedance, stiff)
+    rate = 0.5 / 0.1 + np.sqrt((0.6 + stiff.stiffness) / 0.1)  # |C_D| / m + √((|G_D| + K) / m)
+    assert h < PREDICTION_PERIODS[0]
+    assert rate * h <= STEP_ACCURACY or h == PREDICTION_PERIODS[-1]
+    assert h == PREDICTION_PERIODS[0] or rate * 2 * h > STEP_ACCURACY  # the longest that does
+
+    # eq. (6) with the stiff field as a spring, critically damped: its own step
+    stiffness = 0.6 + stiff.stiffness
+    spring = TargetImpedance.create(0.1, 2.0 * np.sqrt(0.1 * stiffness), stiffness, 2)
+    h = prediction_period(spring, NoEnvironment(2))
+    thetas = np.array([[0.1, 0.3]])
+
+    def path(dt: float) -> np.ndarray:  # the spring's positions every 8 ms
+        reference, steps, _ = batch_of(setup, thetas, dt)
+        x, _, kept = ideal_batch(spring, NoEnvironment(2), reference, steps, dt, 1, 1e3)
+        every = int(round(PREDICTION_PERIODS[0] / dt))
+        return x[::every, 0] if kept[0] else np.full((501, 2), np.inf)
+
+    fine = path(h / 16)
+    scale = np.abs(fine).max()
+    assert np.abs(path(h) - fine).max() < 0.01 * scale
+    assert not np.all(np.isfinite(path(PREDICTION_PERIODS[0])))  # diverged: not kept

@@ -27,7 +27,7 @@ from ..errors import WorkerError
 from ..learning.learner import Learner
 from ..learning.outcome import TrialOutcome, residual_vectors, trial_outcome
 from ..learning.paper import PaperLearner
-from ..learning.prediction import Impedances, ideal_batch, predicted_costs
+from ..learning.prediction import Impedances, ideal_batch, predicted_costs, prediction_period
 from ..learning.trust_region import TrustRegionLearner
 from ..model.posture import reach
 from ..sim.engines import simulate
@@ -37,9 +37,6 @@ from ..sim.rollout import Rollout
 from .impedance_search import FACTOR_RANGE
 from .scenario import Scenario
 from .setup import IDEAL_PERIOD, Setup, build
-
-PREDICTION_PERIOD = 4e-3
-"""Sampling period of the learner's predicted trials [s]."""
 
 IMPEDANCE_BOUND = 0.999 * np.log(FACTOR_RANGE)
 """The learner keeps a learned impedance's coordinates within this, inside the allowed range."""
@@ -157,7 +154,7 @@ def predicted_costs_of(setup: Setup) -> Callable[[np.ndarray, Environment], np.n
                 setup.cost,
                 setup.task.duration,
                 len(thetas),
-                dt=PREDICTION_PERIOD,
+                dt=prediction_period(impedance, environment),
             )
 
         return per_impedance(setup, zs, predict)

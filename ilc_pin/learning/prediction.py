@@ -51,6 +51,12 @@ MAX_TASK = 6
 Impedances = TargetImpedance | Sequence[TargetImpedance]
 """The target impedance of every trial of a batch, or one per trial (a learned impedance)."""
 
+PREDICTION_PERIODS = (8e-3, 4e-3, 2e-3, 1e-3)
+"""The sampling periods a prediction may take [s], longest first (:func:`prediction_period`)."""
+
+STEP_ACCURACY = 0.6
+"""Largest ``ρ h`` of a predicted trial's RK4 step, ``ρ`` the fastest rate of its dynamics."""
+
 _doubles = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
 _ints = np.ctypeslib.ndpointer(dtype=np.int32, flags="C_CONTIGUOUS")
 
@@ -102,6 +108,31 @@ def predicted_costs(
         tracking, force = cost.evaluate_batch(times, x, x_t, f)
     total = tracking + force
     return np.where(kept & np.isfinite(total), total, np.inf)  # never a NaN to choose
+
+
+def prediction_period(impedance: Impedances, environment: Environment) -> float:
+    """The longest of :data:`PREDICTION_PERIODS` that resolves the predicted dynamics.
+
+    Eq. (6) in a field of stiffness ``K`` (a learned environment's
+    :attr:`~ilc_pin.learning.surrogate.LearnedEnvironment.stiffness`, 0 in free
+    space) has no rate faster than ``ρ = |C_D| / m + √((|G_D| + K) / m)``,
+    ``m`` the smallest eigenvalue of ``M_D`` (norms: the largest singular
+    value), for every impedance of the batch. The period keeps
+    ``ρ h ≤`` :data:`STEP_ACCURACY`, where RK4 loses less than 10⁻⁴ of an
+    oscillation's amplitude per step; the shortest if none does. The paper's
+    cases and a generic arm's field get 8 ms, the Panda's 2 kN/m wall 4 ms,
+    a field that the samples show at 10⁵ N/m under M_D = 0.1 kg 1 ms. On
+    the ten paper case/start pairs the learner takes the same trials at 4 ms
+    and 8 ms.
+    """
+    stiffness = environment.stiffness if isinstance(environment, LearnedEnvironment) else 0.0
+    rate = 0.0
+    for z in [impedance] if isinstance(impedance, TargetImpedance) else impedance:
+        mass = float(np.linalg.eigvalsh(z.M_D)[0])
+        damping, spring = (float(np.linalg.norm(a, 2)) for a in (z.C_D, z.G_D))
+        rate = max(rate, damping / mass + np.sqrt((spring + stiffness) / mass))
+    fits = [h for h in PREDICTION_PERIODS if rate * h <= STEP_ACCURACY]
+    return fits[0] if fits else PREDICTION_PERIODS[-1]
 
 
 def ideal_batch(

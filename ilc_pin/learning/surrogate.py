@@ -103,6 +103,23 @@ class LearnedEnvironment(Environment):
         self._last: tuple[np.ndarray, np.ndarray] | None = None
 
     @functools.cached_property
+    def stiffness(self) -> float:
+        """How fast the force changes with the position, as the samples show [N/m].
+
+        The 99th percentile of ``|Δf| / |Δp|`` between consecutive samples
+        that are more than 1 µm apart (along each trial's path; the few pairs
+        that join two trials count as any other): the paper's field at
+        K_s = 500 N/m shows 126 N/m in two trials, its largest ratio 500 N/m.
+        It sets the step of the predictions
+        (:func:`~ilc_pin.learning.prediction.prediction_period`): a stiff
+        field needs short steps.
+        """
+        dp = np.linalg.norm(np.diff(self.p, axis=0), axis=1)
+        df = np.linalg.norm(np.diff(self.f, axis=0), axis=1)
+        moved = dp > 1e-6
+        return float(np.percentile(df[moved] / dp[moved], 99)) if moved.any() else 0.0
+
+    @functools.cached_property
     def tree(self) -> cKDTree:
         """The k-d tree of the sample positions, for the NumPy queries (built on first use)."""
         from scipy.spatial import cKDTree  # the compiled predictions do not need it
