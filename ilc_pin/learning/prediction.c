@@ -271,7 +271,7 @@ static void learned_force(const Model *mo, Cache *cache, const double *p, double
         fit(mo, p, id, r2, reach2, f);
         return;
     }
-    const double delta = sqrt(distance2(p, cache->centre, d));
+    double delta = sqrt(distance2(p, cache->centre, d)); /* from the cache's centre */
     if (cache->valid && cache->r_k + 2.0 * delta < cache->r_cached) {
         for (int n = 0; n < size; ++n) {
             id[n] = cache->index[n];
@@ -285,10 +285,11 @@ static void learned_force(const Model *mo, Cache *cache, const double *p, double
         cache->r_k = sqrt(r2[k - 1]);
         cache->r_cached = size == mo->S ? INFINITY : sqrt(r2[size - 1]);
         cache->valid = 1;
+        delta = 0.0; /* p is the centre now */
     }
     double other2 = INFINITY; /* the nearest other cached sample, squared */
     for (int n = k; n < size; ++n) other2 = r2[n] < other2 ? r2[n] : other2;
-    const double past = cache->r_cached - sqrt(distance2(p, cache->centre, d));
+    const double past = cache->r_cached - delta;
     const double other = sqrt(other2) < past ? sqrt(other2) : past;
     memcpy(cache->last, p, sizeof(double) * d);
     memcpy(cache->near, id, sizeof(int) * k);

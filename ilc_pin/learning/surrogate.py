@@ -39,6 +39,13 @@ paper cases in 3–5 ideal trials from θ₀ = [5, 3] and [0, 0]
 (``bench/bench_learner.py``). Without the hold, four of those ten runs are
 still 1–13 % above it after 10 trials; with the hold but 12 samples 10 ms
 apart, K_s = 10 takes 7 and 8 trials.
+
+The model ignores the velocity: a damping force is averaged into it. Fitting
+``f(x, ẋ)`` instead was worse, even for fields of position alone: along a
+trial's path, position and velocity change together, so a handful of paths
+cannot tell a stiffness from a damping, and the slopes it fits extrapolate
+badly (from θ₀ = [0, 0] at K_s = 10 the learner ended 28 % above the
+optimum, against 0.0 % with the position alone).
 """
 
 from __future__ import annotations
