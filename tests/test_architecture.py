@@ -23,6 +23,7 @@ LAYERS = [
     {"control"},
     {"environments"},
     {"sim"},
+    {"hardware"},
     {"learning"},
     {"experiment"},
     {"app", "__main__"},

@@ -1,0 +1,9 @@
+"""Running the controller on a robot: the robot boundary, the paced trial, the stand-in robot.
+
+Beside :mod:`ilc_pin.sim`: a trial run on a robot instead of a simulated
+plant, handing back the same :class:`~ilc_pin.sim.rollout.Rollout`.
+"""
+
+from .robot import Measurement, Robot
+
+__all__ = ["Measurement", "Robot"]
