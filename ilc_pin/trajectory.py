@@ -117,6 +117,11 @@ class FixedReference:
         self.reference = reference
         self.theta = theta
 
+    @property
+    def duration(self) -> float:
+        """``t_f − t₀`` [s] of the reference."""
+        return self.reference.duration
+
     def __call__(self, t: float) -> np.ndarray:
         """``x_r(t; θ)``, shape (m,)."""
         return self.reference(t, self.theta)

@@ -103,24 +103,31 @@ def test_start_refuses_what_is_no_reference(setup) -> None:
     q, dq = setup.q0, np.zeros(2)
     for reference, message in [
         (5.0, "start takes a reference"),
-        (lambda t: np.zeros(3), r"must give shape \(2,\); got \(3,\)"),
+        (lambda t: np.zeros(3), r"must give shape \(2,\) at each time; got \(3,\)"),
         (lambda t: np.array([np.nan, 0.0]), r"not finite at t = 0 s"),
     ]:
         with pytest.raises(InputError, match=message):
-            controller.start(q, dq, reference)
+            controller.start(q, dq, reference, duration=1.0)
+    with pytest.raises(InputError, match=r"give duration= \[s\], or stream x_r"):
+        controller.start(q, dq, lambda t: np.zeros(2))  # a plain function has no duration
     with pytest.raises(InputError, match="unknown keep_estimat"):
         controller.start(q, dq, setup.task, keep_estimat=True)
 
     def late_nan(t: float) -> np.ndarray:  # finite for 2 ticks, then NaN
         return np.zeros(2) if t < 1.5e-3 else np.array([np.nan, 0.0])
 
-    controller.start(q, dq, late_nan)
-    controller.step(q, dq, np.zeros(2))
-    controller.step(q, dq, np.zeros(2))
+    # the whole reference is sampled at start: its NaN is found there, not at a tick
+    with pytest.raises(InputError, match=r"reference x_r\(t\) is not finite at t = 0.002 s"):
+        controller.start(q, dq, late_nan, duration=0.01)
+    controller.start(q, dq)  # a streamed reference: a NaN sample is refused at its step
+    controller.step(q, dq, np.zeros(2), x_r=np.zeros(2))
+    controller.step(q, dq, np.zeros(2), x_r=np.zeros(2))
     for _ in range(2):  # the tick is not run, nor counted
-        with pytest.raises(InputError, match=r"reference x_r\(t\) is not finite at t = 0.002 s"):
-            controller.step(q, dq, np.zeros(2))
+        with pytest.raises(InputError, match=r"x_r \(reference\) must be finite"):
+            controller.step(q, dq, np.zeros(2), x_r=np.array([np.nan, 0.0]))
     assert controller.t == pytest.approx(0.001)
+    with pytest.raises(InputError, match="this run has no reference"):
+        controller.step(q, dq, np.zeros(2))
 
 
 def test_controller_construction_refuses_bad_values(setup) -> None:

@@ -22,17 +22,13 @@ also calls Ω (docs/method.md §3).
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import casadi as ca
 import numpy as np
 
-from ..arrays import checked_number, checked_vector
-from ..errors import IlcPinError
+from ..arrays import checked_vector
 from ..model.arm import Arm
 from ..symbolic.regressors import Regressors
 from .excitation import CompositeLearning, EstimateBound, Excitation
-from .fixed_rate import FixedRateRun
 from .gains import ControllerGains
 from .impedance import TargetImpedance
 from .inputs import (
@@ -40,35 +36,51 @@ from .inputs import (
     base_estimate,
     checked_impedance,
     checked_setup,
-    checked_start,
     reset_inputs,
-    step_inputs,
     tick_inputs,
 )
-from .law import Damping, gain_vector, tick_evaluator, tick_function
+from .law import (
+    Damping,
+    gain_vector,
+    tick_evaluator,
+    tick_function,
+)
 from .layouts import record_layout, state_layout
+from .readable import ReadableState
+from .realtime import CompiledRun
 from .state import ControllerState
+from .stepping import RealTimeStepping
 
 
-class AdaptiveImpedanceController:
+class AdaptiveImpedanceController(ReadableState, RealTimeStepping):
     """The adaptive impedance controller of paper §IV for any arm; it alone writes its attributes.
+
+    Two ways to run it: :meth:`tick` at any times (the reference law, in
+    NumPy around one compiled tick), or :meth:`start` and then :meth:`step`
+    once per control period: the hard real-time path, one compiled call per
+    tick, for a robot's loop.
 
     Args:
         arm: The arm: only its kinematics, regressor structure and effort
-            limits are used, never its inertial parameters.
+            limits are used, and, with ``gravity = "robot"``, the gravity of
+            its nominal inertial parameters (the robot's own compensation),
+            never as the controller's estimate.
         impedance: Target impedance (eq. 6) of the task dimension.
         initial_parameters: The controller's initial estimate: the full π̂
             (10 per body) or base parameters Ψ̂_b.
-        gains: Controller gains.
+        gains: Controller gains (with the torque-rate limit and the gravity mode).
         origin: Task origin ``x₀`` [m], shape (m,); default 0 (world frame).
         regressors: Regressors to use; default those of ``arm``.
 
     Attributes:
         psi: Base-parameter estimate Ψ̂_b, shape (r,).
         eps, s: Impedance error ε (m,) and joint sliding variable (n,).
-        x, xdot, x_a: Task position, velocity and auxiliary filter state, (m,).
-        tau: Last torque sent (after saturation), shape (n,).
+        x, xdot: Task position and velocity, (m,).
+        tau: Last torque returned (after the limits), shape (n,).
+        tau_held: The joint torque the arm holds until the next tick: ``tau``,
+            plus ``g(q)`` with ``gravity = "robot"`` (the robot adds it).
         saturated: Whether the last torque hit an effort limit.
+        rate_limited: Whether the torque-rate limit held the last torque back.
         sensor_fault: Whether the last force sample was not finite. The
             controller then uses the last finite force (zero before the
             first), and the estimate does not learn from that sample.
@@ -93,6 +105,13 @@ class AdaptiveImpedanceController:
         self.impedance = impedance
         self.dt = 1.0 / g.rate
         self.effort_limit = np.where(arm.effort_limit > 0, arm.effort_limit, np.inf)
+        self.rate_limit = g.rate_limits(self.n)
+        self.robot_gravity = g.gravity == "robot"
+        self.psi_gravity = (
+            self.reg.base.project(arm.inertial_parameters())
+            if self.robot_gravity
+            else np.zeros(self.r)
+        )
         self.psi_initial = base_estimate(self.reg, initial_parameters)
         self.adaptation = adaptation_vector(g, self.reg, self.psi_initial, arm)
         self.bound = EstimateBound.around(self.psi_initial, self.adaptation, g.estimate_radius)
@@ -100,10 +119,12 @@ class AdaptiveImpedanceController:
         self.damping = Damping(g.K1 is None, g.null_damping is None and arm.is_redundant)
         self.gain_vector = controller_gains(impedance, g, self.n, self.psi_initial)
         self._tick = tick_evaluator(self.reg, self.n, self.m, self.damping)
-        self.psi = self.psi_initial.copy()
+        self._functions: dict | None = None
+        self._psi = self.psi_initial.copy()
         self.learning = _composite_learning(g, self.n, self.r, self.dt)
         self._filter: tuple[float, np.ndarray, np.ndarray] | None = None
         self._record_slices = _record_slices(self.n, self.m, self.r)
+        self._run: CompiledRun | None = None
         self.reset(np.zeros(self.n), np.zeros(self.n))
 
     @property
@@ -139,19 +160,28 @@ class AdaptiveImpedanceController:
             InputError: ``q``, ``dq``, ``q_rest`` not finite (n,), or ``t`` not finite.
         """
         q, dq, t, self.q_rest = reset_inputs(self, q, dq, t, q_rest)
+        self._leave_run()
         if not keep_estimate:
-            self.psi = self.psi_initial.copy()
+            self._psi = self.psi_initial.copy()
         if not keep_excitation:
             self.learning.excitation = None
-        self.x, self.xdot, self.x_a, self.x_a_input = filter_start(self, q, dq)
-        self.eps, self.s, self.tau = np.zeros(self.m), np.zeros(self.n), np.zeros(self.n)
-        self.saturated = self.sensor_fault = False
+        x, xdot, self.x_a, self.x_a_input = filter_start(self, q, dq)
+        self._x, self._xdot = x, xdot
+        self._eps, self._s = np.zeros(self.m), np.zeros(self.n)
+        self._tau, self._tau_held = np.zeros(self.n), np.zeros(self.n)
+        self._saturated = self._sensor_fault = self._rate_limited = False
+        self.q_last, self.dq_last = q.copy(), dq.copy()
         self.projected = 0
         self.last_force = np.zeros(self.m)
         self.psi_rate = np.zeros(self.r)
-        self.t = float(t)
+        self._t = float(t)
         self.learning.reset(t, self.reg.momentum_base(q, dq))
-        self._run: FixedRateRun | None = None
+
+    def _leave_run(self) -> None:
+        """End a compiled run, handing its last state back to the reference tick."""
+        run, self._run = self._run, None
+        if run is not None:
+            run.hand_back()
 
     def export_state(self) -> ControllerState:
         """The learning state now: Ψ̂, the excitation data, the window and the time."""
@@ -159,7 +189,8 @@ class AdaptiveImpedanceController:
 
     def load_state(self, state: ControllerState) -> None:
         """Take a learning state back (undo a trial, start a trial in another process, resume)."""
-        self.psi = checked_vector(state.psi, self.r, "the state's estimate psi")
+        self._leave_run()
+        self._psi = checked_vector(state.psi, self.r, "the state's estimate psi")
         self.learning.excitation = state.excitation
         if state.window is not None:
             self.learning.window = state.window.copy()
@@ -171,16 +202,14 @@ class AdaptiveImpedanceController:
         runtime inputs, so this replaces ``impedance``, ``gain_vector``
         and the cached filter step (Φ, Γ_u); Ψ̂, the excitation data and the
         window carry over. Meant between trials: mid-trial the next tick uses
-        it (ε jumps), and a fixed-rate run of :meth:`start` ends (start again).
+        it (ε jumps), and a run of :meth:`start` ends (start again).
         Check a candidate first with :func:`~ilc_pin.control.stability.impedance_problem`.
 
         Raises:
             InputError: Not a :class:`.TargetImpedance`, or of another dimension.
         """
         checked_impedance(impedance, self.m, "the controller's task")
-        run, self._run = self._run, None
-        if run is not None:  # the run's constants hold the old impedance
-            run.hand_back()
+        self._leave_run()  # the run's constants hold the old impedance
         self.impedance = impedance
         self.gain_vector = controller_gains(impedance, self.gains, self.n, self.psi_initial)
         self._filter = None
@@ -194,7 +223,10 @@ class AdaptiveImpedanceController:
         """
         Phi, Gamma_u = self.filter_step(dt)
         self.x_a = Phi @ self.x_a + Gamma_u @ self.x_a_input
-        self.psi = self.project(_estimate_step(self, dt))
+        gain = self.gains.K2 * self.adaptation
+        self._psi = self.project(
+            self.learning.implicit_step(self._psi + dt * self.psi_rate, dt, gain)
+        )
 
     def filter_step(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """``(Φ, Γ_u)`` of eq. (16) over ``dt`` (:meth:`.TargetImpedance.filter_step`), cached."""
@@ -202,15 +234,21 @@ class AdaptiveImpedanceController:
             self._filter = (dt, *self.impedance.filter_step(dt))
         return self._filter[1], self._filter[2]
 
-    def implicit_step(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """``(A⁻¹, b)`` of the implicit prediction-error step over ``dt`` (eq. 34)."""
-        return self.learning.implicit_step(dt, self.gains.K2 * self.adaptation)
-
     def project(self, psi: np.ndarray) -> np.ndarray:
         """``Ψ̂`` brought back into its bound (:meth:`.EstimateBound.project`), counted."""
         psi, pulled = self.bound.project(psi)
         self.projected += pulled
         return psi
+
+    def gravity_torque(self, q: np.ndarray) -> np.ndarray:
+        """``g(q)`` [N·m], (n,), the robot adds with ``gravity = "robot"`` (zeros in ``"command"``).
+
+        The gravity torque of the nominal inertial parameters of the arm the
+        controller was given, as the robot's own compensation knows it.
+        """
+        if not self.robot_gravity:
+            return np.zeros(self.n)
+        return self.reg.filtered_bias_base(q, np.zeros(self.n)) @ self.psi_gravity
 
     def tick(
         self, t: float, q: np.ndarray, dq: np.ndarray, f_ext: np.ndarray, x_r: np.ndarray
@@ -218,9 +256,8 @@ class AdaptiveImpedanceController:
         """One control tick at any time ``t`` (the reference law): the torque until the next.
 
         NumPy around the CasADi tick of :func:`~ilc_pin.control.law.build_tick`;
-        ticks may come at any times. For a fixed-rate loop, :meth:`step`
-        computes the same with one compiled call; a tick after steps goes on
-        from where they left.
+        ticks may come at any times. :meth:`step` computes the same in one
+        compiled call; a tick after steps goes on from where they left.
 
         Args:
             t: Time [s]; must not decrease.
@@ -230,7 +267,8 @@ class AdaptiveImpedanceController:
             x_r: Reference ``x_r(t)`` of the target impedance, shape (m,).
 
         Returns:
-            Joint torques, saturated at the URDF effort limits, shape (n,).
+            Joint torques after the torque-rate and effort limits (without
+            ``g(q)`` in ``"robot"`` gravity mode), shape (n,).
 
         Raises:
             InputError: ``t`` before the last tick or not finite; ``q``, ``dq``,
@@ -238,101 +276,30 @@ class AdaptiveImpedanceController:
                 shape (a NaN or inf force is a sensor fault: see ``sensor_fault``).
         """
         t, q, dq, f_ext, x_r = tick_inputs(self, t, q, dq, f_ext, x_r)  # before any change
-        run, self._run = self._run, None
-        if run is not None:  # take the state back from the compiled steps
-            run.hand_back()
-        dt = t - self.t
+        self._leave_run()  # take the state back from the compiled steps
+        dt = t - self._t
         if dt > 0:
             self._propagate(dt)
-        self.sensor_fault, f_ext = _held_force(f_ext, self.last_force)
+        self._sensor_fault, f_ext = _held_force(f_ext, self.last_force)
         self.last_force = f_ext
         tau, eps, s, _, Y, Y_p, Y_b, J, x, dx, _, _ = self._tick(
-            q, dq, f_ext, x_r, self.x_a, self.origin, self.psi, self.q_rest, self.gain_vector
+            q, dq, f_ext, x_r, self.x_a, self.origin, self._psi, self.q_rest, self.gain_vector
         )
-        self.learning.update(t, dt, Y_p, Y_b, J.T @ f_ext, self.tau)
+        self.learning.update(t, dt, Y_p, Y_b, J.T @ f_ext, self._tau_held)
         # eq. (34) without K₂ e_p (see _propagate)
-        self.psi_rate = np.zeros(self.r) if self.sensor_fault else -self.adaptation * (Y.T @ s)
+        self.psi_rate = np.zeros(self.r) if self._sensor_fault else -self.adaptation * (Y.T @ s)
         self.x_a_input = self.impedance.G_prime @ x_r + self.impedance.F_prime @ f_ext
-        self.tau = np.clip(tau, -self.effort_limit, self.effort_limit)
-        self.saturated = bool(np.any(self.tau != tau))
-        self.eps, self.s, self.x, self.xdot = eps, s, x, dx
-        self.t = t
-        return self.tau
-
-    def start(
-        self,
-        q: np.ndarray,
-        dq: np.ndarray,
-        reference: Callable[[float], np.ndarray],
-        t: float = 0.0,
-        **reset: bool | np.ndarray | None,
-    ) -> None:
-        """Begin a fixed-rate run at ``(q, q̇)`` for :meth:`step`: reset and take ``x_r(t)``.
-
-        Args:
-            q: Joint positions, shape (n,).
-            dq: Joint velocities, shape (n,).
-            reference: ``x_r(t)`` of the target impedance (sampled ahead in blocks).
-            t: Time of the first step [s].
-            reset: Keyword arguments of :meth:`reset` (``keep_estimate``...).
-
-        Raises:
-            InputError: Bad ``q``, ``dq``, ``t`` (see :meth:`reset`), an unknown
-                keyword, or a reference that is not a function of time giving (m,).
-        """
-        run = FixedRateRun(self, checked_start(reference, reset), checked_number(t, "t [s]"))
-        self.reset(q, dq, t, **reset)  # type: ignore[arg-type]
-        self._run = run
-
-    def step(self, q: np.ndarray, dq: np.ndarray, f_ext: np.ndarray) -> np.ndarray:
-        """One tick of the run begun by :meth:`start`: ``τ`` for the next ``1 / rate``.
-
-        Computes what :meth:`tick` computes at ``t = t₀ + k / rate``, in one
-        compiled call (see :mod:`ilc_pin.control.fixed_rate`). Between steps
-        the readable state (``psi``, ``eps``, ``s``, ``x``...) is that of the
-        last step.
-
-        Args:
-            q: Joint positions, shape (n,).
-            dq: Joint velocities, shape (n,).
-            f_ext: Measured task-space force, shape (m,).
-
-        Returns:
-            Joint torques, saturated at the effort limits, shape (n,).
-
-        Raises:
-            InputError: ``q``, ``dq`` not finite (n,), ``f_ext`` not (m,), or
-                the reference not finite at this tick; the run is left as it
-                was, so the next valid step goes on from there.
-        """
-        run = self._run
-        if run is None:
-            raise IlcPinError("call controller.start(q, dq, reference) before controller.step")
-        q, dq, f_ext = step_inputs(self, q, dq, f_ext)  # before the run counts a tick
-        if run.started:
-            return run.step(q, dq, f_ext)
-        t, x_r = run.next_tick()
-        self._run = None  # the first tick, with nothing to propagate, is the reference's
-        tau = self.tick(t, q, dq, f_ext, x_r)
-        self._run = run
-        run.begin()
-        return tau
-
-    def take_record(self, record: np.ndarray, tau: np.ndarray, t: float, projected: int) -> None:
-        """Take the readable state of a tick that a compiled loop computed.
-
-        Args:
-            record: That tick's record (:func:`~ilc_pin.control.layouts.record_layout`).
-            tau: The torque it sent, (n,).
-            t: Its time [s].
-            projected: Ticks at which the estimate was projected, since the last record.
-        """
-        psi, eps, s, x, dx, saturated, fault = self._record_slices
-        self.psi, self.eps, self.s = record[psi], record[eps], record[s]
-        self.x, self.xdot = record[x], record[dx]
-        self.saturated, self.sensor_fault = bool(record[saturated]), bool(record[fault])
-        self.projected += projected
-        self.tau, self.t = tau, t
+        gravity = self.gravity_torque(q)
+        step = self.rate_limit * (dt if dt > 0 else self.dt)  # law.limited_torque
+        rated = np.clip(tau - gravity, self._tau - step, self._tau + step)
+        self._tau = np.clip(rated, -self.effort_limit, self.effort_limit)
+        self._tau_held = self._tau + gravity
+        self._saturated = bool(np.any(self._tau != rated))
+        self._rate_limited = bool(np.any(rated != tau - gravity))
+        self._eps, self._s, self._x, self._xdot = eps, s, x, dx
+        self.q_last, self.dq_last = q, dq
+        self._t = t
+        return self._tau
 
     def resume_compiled(self, state: np.ndarray, record: np.ndarray, t: float, ticks: int) -> None:
         """Take over what compiled ticks left: the inverse of :func:`.layouts.pack_state`.
@@ -344,9 +311,18 @@ class AdaptiveImpedanceController:
             ticks: Ticks of the stretch at which the estimate was projected.
         """
         regression, S = _compiled_state(state, self.n, self.m, self.r)
-        self.take_record(record.copy(), S["tau"], t, ticks)
+        R = {k: record[sl] for k, sl in self._record_slices.items()}
+        eps, s, x, dx = R["eps"], R["s"], R["x"], R["dx"]
+        saturated, rate_limited, fault = R["saturated"], R["rate_limited"], R["sensor_fault"]
+        self._eps, self._s, self._x, self._xdot = eps.copy(), s.copy(), x.copy(), dx.copy()
+        self._saturated, self._rate_limited = bool(saturated[0]), bool(rate_limited[0])
+        self._sensor_fault = bool(fault[0])
+        self.projected += ticks
+        self._t = t
+        self._tau, self._tau_held = S["command"], S["tau"]
         self.x_a, self.x_a_input, self.psi_rate = S["x_a"], S["x_a_input"], S["psi_rate"]
-        self.psi, self.last_force = S["psi"], S["last_force"]
+        self._psi, self.last_force = S["psi"], S["last_force"]
+        self.q_last, self.dq_last = S["q_last"], S["dq_last"]
         if regression:
             self.learning.load_filter_values(S)
 
@@ -375,20 +351,6 @@ def controller_gains(
     return gain_vector(impedance, K1, K_N, rates, psi_prior, n)
 
 
-def _estimate_step(controller: AdaptiveImpedanceController, dt: float) -> np.ndarray:
-    """Ψ̂ after one step of eq. (34) over ``dt``, before projection.
-
-    ``−Γ⁻¹ Yᵀ s`` (``psi_rate``) explicitly; after excitation, with ``K₂ > 0``,
-    the prediction-error term ``−Γ⁻¹ K₂ e_p`` implicitly.
-    """
-    c = controller
-    rhs = c.psi + dt * c.psi_rate
-    if c.excitation is None or c.gains.K2 == 0:
-        return rhs
-    A_inv, b = c.implicit_step(dt)
-    return A_inv @ (rhs + b)
-
-
 def _held_force(f_ext: np.ndarray, last_force: np.ndarray) -> tuple[bool, np.ndarray]:
     """``(sensor fault, force used)``: a sample that is not finite is a fault; hold the last."""
     fault = not bool(np.all(np.isfinite(f_ext)))
@@ -413,10 +375,6 @@ def _compiled_state(
     }
 
 
-def _record_slices(n: int, m: int, r: int) -> tuple:
-    """Where a record keeps ``psi, eps, s, x, dx`` (slices) and the two flags (indices)."""
-    sl = record_layout(n, m, r).slices
-    return (
-        *(sl[k] for k in ("psi", "eps", "s", "x", "dx")),
-        *(sl[k].start for k in ("saturated", "sensor_fault")),
-    )
+def _record_slices(n: int, m: int, r: int) -> dict[str, slice]:
+    """Where a compiled record keeps each of its entries."""
+    return record_layout(n, m, r).slices

@@ -29,7 +29,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import IlcPinError
 from ..threads import one_blas_thread
 
 TIME_TOLERANCE = 1e-9
@@ -92,6 +91,14 @@ class ExcitationWindow:
 class CompositeLearning:
     """The filtered regression, its sliding window and the frozen excitation data of one controller.
 
+    Window samples are summed tick by tick into a block, and each block
+    enters the window whole at the excitation check that ends it (every
+    ``check_period``), so the window holds whole check periods: with the
+    defaults (1 s, 20 ms) exactly the last second. The work of a tick is then
+    a fixed amount, wherever the tick runs (here, or in compiled code that
+    keeps the block in its state), and the check's Cholesky factor is the
+    only matrix work, once per check period.
+
     Args:
         n: Joints.
         r: Base parameters.
@@ -103,6 +110,8 @@ class CompositeLearning:
     Attributes:
         excitation: The frozen data, or None before ``T_e``.
         window: The sliding window of the current trial.
+        block_Q, block_r, block_count: The sums ``Σ dt WᵀW`` (r, r), ``Σ dt Wᵀy``
+            (r,) of the ticks since the last check, and their number.
     """
 
     def __init__(
@@ -120,11 +129,11 @@ class CompositeLearning:
         self.threshold = threshold
         self.check_period = check_period
         self.excitation: Excitation | None = None
-        self._implicit: tuple[float, Excitation, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._factors: tuple[Excitation, np.ndarray, tuple] | None = None
         self.reset(0.0, np.zeros((n, r)))
 
     def reset(self, t0: float, Y_p0: np.ndarray) -> None:
-        """Start a trial at ``t0``: empty filters and window; the frozen data stays.
+        """Start a trial at ``t0``: empty filters, block and window; the frozen data stays.
 
         Args:
             t0: Trial start [s].
@@ -137,6 +146,8 @@ class CompositeLearning:
         self.y = np.zeros(self.n)
         self.previous: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # Y_p, Y_b, τ_ext
         self.window = ExcitationWindow.empty(self.window_samples, self.r)
+        self.block_Q, self.block_r = np.zeros((self.r, self.r)), np.zeros(self.r)
+        self.block_count = 0
         self.next_check = self.t0 + self.check_period
 
     def update(
@@ -156,7 +167,7 @@ class CompositeLearning:
             Y_p: Momentum regressor at this tick, (n, r).
             Y_b: Bias regressor at this tick, (n, r).
             tau_ext: ``Jᵀ f_ext`` at this tick, (n,).
-            tau_held: The torque the plant held since the last tick, (n,).
+            tau_held: The joint torque the plant held since the last tick, (n,).
         """
         if self.previous is not None and dt > 0:
             a = np.exp(-self.alpha * dt)
@@ -169,108 +180,106 @@ class CompositeLearning:
             return  # Q_e, r_e are frozen (or no time has passed): nothing to integrate
         decay = np.exp(-self.alpha * (t - self.t0))
         W = self.alpha * (Y_p - self.W_p) - self.alpha * decay * self.Y_p0 + self.W_b  # eq. (30)
-        self.record(t, dt * (W.T @ W), dt * (W.T @ self.y))
+        self.block_Q += dt * (W.T @ W)
+        self.block_r += dt * (W.T @ self.y)
+        self.block_count += 1
+        self.check(t)
 
-    def record(self, t: float, dQ: np.ndarray, dr: np.ndarray, count: int = 1) -> bool:
-        """Add window samples ending at ``t`` (eq. 33); freeze ``Q_e, r_e`` once excited (eq. 32).
+    def due(self, t: float) -> bool:
+        """Whether a tick at ``t`` ends the current block (an excitation check is due)."""
+        return t >= self.next_check - TIME_TOLERANCE
+
+    def check(self, t: float) -> bool:
+        """At a check time, push the block into the window; freeze ``Q_e, r_e`` once excited.
+
+        The check of eq. (31) at ``t``; ``Q_e, r_e`` are frozen at the first
+        check with ``λ_min(Q) ≥ λ̄`` (eq. 32).
 
         Args:
-            t: Time of the last sample [s].
-            dQ: ``Σ dt WᵀW`` of the samples, shape (r, r).
-            dr: ``Σ dt Wᵀy`` of the samples, shape (r,).
-            count: Number of samples (ticks) summed in ``dQ, dr``.
+            t: Time of the tick [s].
 
         Returns:
             True if excitation was reached at this check.
         """
-        self.window.push(dQ, dr, count)
-        if t < self.next_check - TIME_TOLERANCE:
+        if self.excitation is not None or not self.due(t):
             return False
         self.next_check += self.check_period
+        if self.next_check <= t:  # a tick later than a whole check period: the next one after it
+            self.next_check = t + self.check_period
+        if self.block_count:
+            self.window.push(self.block_Q.copy(), self.block_r.copy(), self.block_count)
+            self.block_Q[:] = 0.0
+            self.block_r[:] = 0.0
+            self.block_count = 0
         if not excited(self.window.Q, self.threshold):
             return False
         self.excitation = Excitation(t - self.t0, self.window.Q.copy(), self.window.r.copy())
         return True
 
-    def blocks(self, dt: float) -> tuple[int, bool]:
-        """How compiled ticks feed the window: ``(ticks per block, whole blocks?)``.
+    def implicit_factors(
+        self, gain: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The factors of the implicit prediction-error step of eq. (34), for any period.
 
-        A block ends at every excitation check; when the check period is a
-        whole number of ticks that divides the window, the window takes each
-        block's sums at once (:meth:`record_rows`), else tick by tick.
-        """
-        ticks = self.check_period / dt
-        if abs(ticks - round(ticks)) > 1e-9 or round(ticks) < 1:
-            return 1, False
-        stride = int(round(ticks))
-        return stride, self.window.length % stride == 0
-
-    def record_rows(self, times: np.ndarray, rows: np.ndarray, dt: float, whole: bool) -> bool:
-        """Window samples of consecutive compiled ticks, from their ``regression`` outputs.
+        The prediction-error term ``−Γ⁻¹ K₂ (Q_e Ψ̂ − r_e)`` is linear in Ψ̂
+        and stiff (``Q_e`` grows with the excitation), so it is integrated
+        implicitly: ``(I + dt G Q_e) Ψ̂⁺ = Ψ̂ + dt (… + G r_e)`` with the
+        diagonal ``G = K₂ Γ⁻¹``, stable for any ``dt`` and with the same fixed
+        point. With ``G^½ Q_e G^½ = U Λ Uᵀ`` (symmetric, so one eigen-
+        decomposition at ``T_e``), ``(I + dt G Q_e)⁻¹ = G^½ U (I + dt Λ)⁻¹ Uᵀ G^-½``:
+        a tick of any length costs two (r, r) products and no factorisation.
 
         Args:
-            times: Tick times [s], (k,).
-            rows: One ``regression`` output ``[vec W, y]`` per tick, (k, n·r + n).
-            dt: Control period [s].
-            whole: Push the ticks as one block (see :meth:`blocks`).
+            gain: The diagonal of ``G``, (r,).
 
         Returns:
-            True if excitation was reached at a check among them.
+            ``(G^½ U, Uᵀ G^-½, Λ, G r_e)``: (r, r), (r, r), (r,), (r,); the
+            identity, the identity, zeros and zeros before excitation.
         """
-        n, r = self.n, self.r
-        count = len(rows)
-        W = rows[:, : n * r].reshape(count, r, n)  # Wᵀ of each tick (W is stored column-major)
-        y = rows[:, n * r :]
-        if whole:
-            A = W.transpose(1, 0, 2).reshape(r, count * n)
-            with one_blas_thread():  # the r × r product and the check, once per block
-                return self.record(
-                    times[-1], dt * (A @ A.T), dt * np.einsum("krn,kn->r", W, y), count
-                )
-        reached = False
-        for i in range(count):
-            reached |= self.record(times[i], dt * (W[i] @ W[i].T), dt * (W[i] @ y[i]))
-        return reached
+        e, r = self.excitation, self.r
+        if e is None or not np.all(gain > 0):  # K₂ = 0: no prediction-error term
+            return np.eye(r), np.eye(r), np.zeros(r), np.zeros(r)
+        cached = self._factors  # one per excitation and gain: every later trial reuses it
+        if cached is None or cached[0] is not e or not np.array_equal(cached[1], gain):
+            root = np.sqrt(gain)
+            with one_blas_thread():
+                lam, U = np.linalg.eigh(root[:, None] * (0.5 * (e.Q_e + e.Q_e.T)) * root)
+            factors = (root[:, None] * U, U.T / root, np.maximum(lam, 0.0), gain * e.r_e)
+            cached = self._factors = (e, gain.copy(), factors)
+        return cached[2]
 
-    def implicit_step(self, dt: float, gain: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``((I + dt G Q_e)⁻¹, dt G r_e)`` for the diagonal ``G = K₂ Γ⁻¹`` (shape (r,)).
+    def implicit_step(self, v: np.ndarray, dt: float, gain: np.ndarray) -> np.ndarray:
+        """``(I + dt G Q_e)⁻¹ (v + dt G r_e)``: Ψ̂ after the implicit step (``v`` before; eq. 34).
 
-        The prediction-error term of eq. (34), ``−Γ⁻¹ K₂ (Q_e Ψ̂ − r_e)``, is
-        linear in Ψ̂ and stiff (``Q_e`` grows with the excitation), so it is
-        integrated implicitly: ``(I + dt G Q_e) Ψ̂⁺ = Ψ̂ + dt (… + G r_e)``,
-        stable for any ``dt`` and with the same fixed point. Identity and 0
-        before excitation.
+        Args:
+            v: ``Ψ̂ + dt Ψ̂̇`` of the explicit terms, (r,).
+            dt: The period [s].
+            gain: The diagonal of ``G = K₂ Γ⁻¹``, (r,).
         """
-        e = self.excitation
-        if e is None:
-            return np.eye(self.r), np.zeros(self.r)
-        cached = self._implicit  # one per period, excitation and gain: a trial reuses it
-        if (
-            cached is None
-            or cached[1] is not e
-            or abs(cached[0] - dt) > 1e-12 * dt
-            or not np.array_equal(cached[2], gain)
-        ):
-            A = np.eye(self.r) + dt * gain[:, None] * e.Q_e
-            cached = self._implicit = (dt, e, gain.copy(), np.linalg.inv(A), dt * gain * e.r_e)
-        return cached[3], cached[4]
+        left, right, lam, b = self.implicit_factors(gain)
+        return left @ ((right @ (v + dt * b)) / (1.0 + dt * lam))
 
     def filter_values(self) -> dict[str, np.ndarray]:
-        """The filters as the compiled update's state names them (after a first tick)."""
-        if self.previous is None:
-            raise IlcPinError("the controller has not ticked yet: no filter state to pack")
-        Y_p, Y_b, tau_ext = self.previous
+        """The filters and the open block as the compiled update's state names them.
+
+        Before the first tick of a trial every entry is zero (the first tick,
+        with nothing to propagate, leaves the filters empty).
+        """
+        n, r = self.n, self.r
+        Y_p, Y_b, tau_ext = self.previous or (np.zeros((n, r)), np.zeros((n, r)), np.zeros(n))
         return dict(
-            W_p=self.W_p, W_b=self.W_b, y=self.y, Y_p_prev=Y_p, Y_b_prev=Y_b, tau_ext_prev=tau_ext
-        )
+            W_p=self.W_p, W_b=self.W_b, y=self.y, Y_p_prev=Y_p, Y_b_prev=Y_b,
+            tau_ext_prev=tau_ext, block_Q=pack_upper(self.block_Q), block_r=self.block_r,
+        )  # fmt: skip
 
     def load_filter_values(self, values: dict[str, np.ndarray]) -> None:
-        """Take back the filters a compiled update left (the inverse of :meth:`filter_values`)."""
+        """Take back the filters and the block a compiled update left (:meth:`filter_values`)."""
         n, r = self.n, self.r
         self.W_p, self.W_b = values["W_p"].reshape(r, n).T, values["W_b"].reshape(r, n).T
         self.y = values["y"]
         Y_p, Y_b = values["Y_p_prev"].reshape(r, n).T, values["Y_b_prev"].reshape(r, n).T
         self.previous = (Y_p, Y_b, values["tau_ext_prev"])
+        self.block_Q, self.block_r = unpack_upper(values["block_Q"], r), values["block_r"].copy()
 
     def prediction_error(self, psi: np.ndarray) -> np.ndarray:
         """``e_p = Q_e Ψ̂ − r_e`` (zero before excitation), shape (r,)."""
@@ -282,6 +291,25 @@ class CompositeLearning:
     def level(self) -> float:
         """``λ_min(Q)`` of the current window (of ``Q_e`` once frozen)."""
         return lambda_min(self.window.Q if self.excitation is None else self.excitation.Q_e)
+
+
+def upper_indices(r: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rows and columns of the upper triangle of an (r, r) matrix, in the order it is stored."""
+    return np.triu_indices(r)
+
+
+def pack_upper(Q: np.ndarray) -> np.ndarray:
+    """The upper triangle of a symmetric (r, r) matrix, as the compiled state keeps it."""
+    return Q[upper_indices(len(Q))]
+
+
+def unpack_upper(v: np.ndarray, r: int) -> np.ndarray:
+    """The symmetric (r, r) matrix of a packed upper triangle (:func:`pack_upper`)."""
+    Q = np.zeros((r, r))
+    rows, cols = upper_indices(r)
+    Q[rows, cols] = v
+    Q[cols, rows] = v
+    return Q
 
 
 @dataclass(frozen=True)

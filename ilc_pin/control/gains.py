@@ -15,6 +15,9 @@ import numpy as np
 from ..arrays import Matrix, Vector, as_matrix, floats, positive_definite
 from ..errors import InputError
 
+GRAVITY_MODES = ("command", "robot")
+"""Who compensates gravity (:attr:`ControllerGains.gravity`)."""
+
 
 @dataclass(frozen=True)
 class ControllerGains:
@@ -63,6 +66,17 @@ class ControllerGains:
             None means ``100 · max(|Ψ̂₀|, 1)``: a guard against divergence,
             not a prior. See
             :meth:`~ilc_pin.control.controller.AdaptiveImpedanceController.project`.
+        torque_rate_limit: The largest change of the commanded torque per
+            second [N·m/s], one number or one per joint; None: unlimited.
+            Every torque the controller returns moves from the last one by at
+            most ``torque_rate_limit · dt`` (libfranka refuses more than 1000
+            N·m/s), and then the effort limits clip it.
+        gravity: Who compensates gravity: ``"command"`` (the returned torque
+            holds the whole law, gravity included) or ``"robot"`` (the robot
+            adds its own gravity compensation to every command, as libfranka
+            does, so the returned torque leaves out the gravity torque ``g(q)``
+            of the arm model the controller was given). The limits apply to
+            the returned torque.
     """
 
     K1: Matrix | np.ndarray | None = None
@@ -79,8 +93,22 @@ class ControllerGains:
     excitation_check_period: float = 0.02
     rate: float = 1000.0
     estimate_radius: float | None = None
+    torque_rate_limit: Vector | np.ndarray | None = None
+    gravity: str = "command"
 
     def __post_init__(self) -> None:
+        if self.gravity not in GRAVITY_MODES:
+            raise InputError(
+                f"controller gravity must be one of {', '.join(map(repr, GRAVITY_MODES))}, got "
+                f"{self.gravity!r}: 'robot' when the robot adds its own gravity compensation"
+            )
+        if self.torque_rate_limit is not None:
+            limit = floats(self.torque_rate_limit, "controller torque_rate_limit must be numbers")
+            if limit.ndim > 1 or not np.all(limit > 0):
+                raise InputError(
+                    "controller torque_rate_limit must be a positive number or one per joint "
+                    f"[N·m/s], got {self.torque_rate_limit}"
+                )
         positive = {
             "rate": self.rate,
             "alpha": self.alpha,
@@ -123,6 +151,24 @@ class ControllerGains:
             "null_damping_rate": self.null_damping_rate,
             "excitation_threshold": self.excitation_threshold,
         }
+
+    def rate_limits(self, n: int) -> np.ndarray:
+        """The torque-rate limit per joint [N·m/s], (n,); ``inf`` where there is none.
+
+        Raises:
+            InputError: Per-joint limits of another length than ``n``.
+        """
+        if self.torque_rate_limit is None:
+            return np.full(n, np.inf)
+        limit = np.asarray(self.torque_rate_limit, dtype=float)
+        if limit.ndim == 0:
+            return np.full(n, float(limit))
+        if limit.shape != (n,):
+            raise InputError(
+                f"controller torque_rate_limit has {limit.size} entries for {n} joints; give "
+                "one number or one per joint"
+            )
+        return limit.copy()
 
     def explicit_dampings(self, m: int, n: int) -> tuple[np.ndarray, np.ndarray]:
         """The explicit ``K₁`` (m, m) and ``K_N`` (n, n); zeros for one left to the shaped form.

@@ -106,6 +106,17 @@ class TargetImpedance:
         Xi, Omega = factorise(Cp, Gp, larger_xi=(xi == "larger"))
         return cls(M, C, G, Cp, Gp, F, Xi, Omega)
 
+    def filter_factors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``Ω = V diag(ω) V⁻¹``: ``(ω (m,), V (m, m), V⁻¹ (m, m))``, real (Ω is diagonalisable).
+
+        Ω is built from real eigenvectors with positive roots (:func:`factorise`),
+        so the decomposition is real; the filter step over any period follows
+        from it (:meth:`filter_step`).
+        """
+        omega, V = np.linalg.eig(self.Omega)
+        V = np.real(V)
+        return np.real(omega), V, np.linalg.inv(V)
+
     def filter_step(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """The auxiliary filter ``ẋ_a = −Ω x_a + u`` (eq. 16) over ``dt`` with ``u`` held, exactly.
 
@@ -115,11 +126,9 @@ class TargetImpedance:
         Returns:
             ``(Φ, Γ_u)``, each (m, m).
         """
-        omega, V = np.linalg.eig(self.Omega)
+        omega, V, V_inv = self.filter_factors()
         decay = np.exp(-omega * dt)
-        V_inv = np.linalg.inv(V)
-        Phi = V @ np.diag(decay) @ V_inv
-        return np.real(Phi), np.real(V @ np.diag((1 - decay) / omega) @ V_inv)
+        return (V * decay) @ V_inv, (V * ((1 - decay) / omega)) @ V_inv
 
 
 def factorise(

@@ -28,7 +28,10 @@ class Dimensions(Protocol):
 
     n: int
     m: int
-    t: float
+
+    @property
+    def t(self) -> float:
+        """Time of the last tick [s]."""
 
 
 def checked_setup(

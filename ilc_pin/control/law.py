@@ -29,10 +29,11 @@ import numpy as np
 from ..arrays import Matrix, as_matrix
 from ..symbolic.evaluate import CompilingEvaluator
 from ..symbolic.regressors import Regressors
+from .excitation import upper_indices
 from .impedance import TargetImpedance
 from .layouts import UPDATE_OUTPUTS, parameter_layout, state_layout
 
-TICK_VERSION = "4"
+TICK_VERSION = "5"
 """Bumped whenever :func:`build_tick` or :func:`build_update` changes, so caches are rebuilt."""
 
 
@@ -154,26 +155,39 @@ def build_tick(reg: Regressors, n: int, m: int, damping: Damping = Damping()) ->
 
 
 def build_update(
-    reg: Regressors, n: int, m: int, regression: bool, damping: Damping = Damping()
+    reg: Regressors,
+    n: int,
+    m: int,
+    regression: bool,
+    damping: Damping = Damping(),
+    robot_gravity: bool = False,
 ) -> ca.Function:
-    """One fixed-rate controller tick as a CasADi function of the controller state.
+    """One controller tick as a CasADi function of the controller state, for a tick of any length.
 
     The same law as the controller's reference tick
-    (:meth:`~ilc_pin.control.controller.AdaptiveImpedanceController.tick`), from the second
-    tick of a run on (the first has nothing to propagate): propagate ``x_a``
-    (eq. 16) and Ψ̂ (eq. 34, its prediction-error part implicit), project
-    Ψ̂, take the tick of :func:`build_tick`, update the regression filters
-    (eq. 29–30, ``regression=True`` only) and saturate.
+    (:meth:`~ilc_pin.control.controller.AdaptiveImpedanceController.tick`):
+    propagate ``x_a`` (eq. 16, exactly over ``dt``) and Ψ̂ (eq. 34, its
+    prediction-error part implicit), project Ψ̂, take the tick of
+    :func:`build_tick`, update the regression filters (eq. 29–30) and sum the
+    window sample (eq. 33) into the open block (``regression=True`` only),
+    then bound the torque: first its change since the last command to
+    ``rate_limit · dt``, then its size to the effort limits. A first tick
+    (``dt = 0``) propagates nothing, as the reference tick does.
 
-    Inputs: ``t``, ``q, dq`` (n), ``f`` (m, measured), ``x_r`` (m), ``state``
+    With ``robot_gravity`` the returned torque leaves out ``g(q)`` of the
+    base parameters ``psi_gravity`` (the robot adds it), and the filters use
+    the joint torque the robot then applies, command plus ``g(q)``.
+
+    Inputs: ``t``, ``dt`` (the period since the last tick [s], 0 on the
+    first), ``q, dq`` (n), ``f`` (m, measured), ``x_r`` (m), ``state``
     (:func:`~.state_layout`), ``params`` (:func:`~.parameter_layout`).
-    Outputs: ``next_state``, ``tau`` (n, saturated), ``record``
-    (:func:`~.record_layout`) and, with ``regression``, ``regression`` =
-    ``[vec W, y]`` (n·r + n), the sample of the window integrals (eq. 33).
+    Outputs: ``next_state``, ``tau`` (n, the command after the limits),
+    ``record`` (:func:`~.record_layout`) and ``ok``: 1 if ``t, dt, q, dq,
+    x_r`` are all finite (else the caller keeps the old state).
     """
     r = reg.n_base
     states, params = state_layout(n, m, r, regression), parameter_layout(n, m, r)
-    t = ca.SX.sym("t")
+    t, dt = ca.SX.sym("t"), ca.SX.sym("dt")
     q, dq = ca.SX.sym("q", n), ca.SX.sym("dq", n)
     f, x_r = ca.SX.sym("f", m), ca.SX.sym("x_r", m)
     z, p = ca.SX.sym("state", states.size), ca.SX.sym("params", params.size)
@@ -182,35 +196,35 @@ def build_update(
     def square(v: ca.SX, k: int) -> ca.SX:
         return ca.reshape(v, k, k)
 
-    dt = P["dt"]
-    x_a = ca.mtimes(square(P["Phi"], m), S["x_a"]) + ca.mtimes(
-        square(P["Gamma_u"], m), S["x_a_input"]
-    )
-    psi_next = ca.mtimes(square(P["A_inv"], r), S["psi"] + dt * S["psi_rate"] + P["b"])  # eq. (34)
+    x_a = filter_propagation(P, S, dt, m)  # eq. (16)
+    if regression:  # before T_e: no prediction error, the implicit step is the identity
+        psi_next = S["psi"] + dt * S["psi_rate"]  # eq. (34)
+    else:
+        psi_next = implicit_propagation(P, S, dt, r)  # eq. (34)
     d = psi_next - P["psi0"]
     size = ca.sqrt(ca.dot(d, P["metric"] * d))
     projected = size > P["radius"]
     psi = ca.if_else(
         projected, P["psi0"] + d * (P["radius"] / ca.fmax(size, P["radius"])), psi_next
     )
-    finite = ca.SX(1)
-    for i in range(m):
-        finite = ca.logic_and(finite, ca.fabs(f[i]) < ca.inf)
-    f_used = ca.if_else(finite, f, S["last_force"])
+    finite_force = all_finite(f)
+    f_used = ca.if_else(finite_force, f, S["last_force"])
     tick = build_tick(reg, n, m, damping)
-    tau_raw, eps, s, _, Y, Y_p, Y_b, J, x, dx, _, _ = tick(
+    tau_law, eps, s, _, Y, Y_p, Y_b, J, x, dx, _, _ = tick(
         q, dq, f_used, x_r, x_a, P["origin"], psi, P["q_rest"], P["gains"]
     )
     tau_ext = ca.mtimes(J.T, f_used)
-    psi_rate = ca.if_else(finite, -P["adaptation"] * ca.mtimes(Y.T, s), ca.SX.zeros(r))
+    psi_rate = ca.if_else(finite_force, -P["adaptation"] * ca.mtimes(Y.T, s), ca.SX.zeros(r))
     x_a_input = ca.mtimes(square(P["G_prime"], m), x_r) + ca.mtimes(square(P["F_prime"], m), f_used)
-    tau = ca.fmin(ca.fmax(tau_raw, -P["effort"]), P["effort"])
-    saturated = ca.SX(0)
-    for i in range(n):
-        saturated = ca.logic_or(saturated, tau[i] != tau_raw[i])
-    nxt = dict(x_a=x_a, x_a_input=x_a_input, psi=psi, psi_rate=psi_rate, tau=tau, last_force=f_used)
+    gravity = robot_gravity_torque(reg, q, P["psi_gravity"]) if robot_gravity else ca.SX.zeros(n)
+    command, saturated, rate_limited = limited_torque(tau_law - gravity, S["command"], dt, P)
+    applied = command + gravity  # what the joints get once the robot adds its gravity
+    nxt = dict(
+        x_a=x_a, x_a_input=x_a_input, psi=psi, psi_rate=psi_rate, tau=applied, command=command,
+        last_force=f_used, q_last=q, dq_last=dq,
+    )  # fmt: skip
     if regression:
-        a = P["filter_decay"]
+        a = ca.exp(-P["alpha"] * dt)
         W_p = a * ca.reshape(S["W_p"], n, r) + (1 - a) * 0.5 * (
             ca.reshape(S["Y_p_prev"], n, r) + Y_p
         )
@@ -221,37 +235,122 @@ def build_update(
         alpha = P["alpha"]
         decay = ca.exp(-alpha * (t - P["t0"]))
         W = alpha * (Y_p - W_p) - alpha * decay * ca.reshape(P["Y_p0"], n, r) + W_b  # eq. (30)
+        WtW = ca.mtimes(W.T, W)
+        rows, cols = upper_indices(r)
+        upper = ca.vertcat(*(WtW[int(i), int(j)] for i, j in zip(rows, cols, strict=True)))
         nxt.update(
-            W_p=ca.vec(W_p), W_b=ca.vec(W_b), y=y, Y_p_prev=ca.vec(Y_p), Y_b_prev=ca.vec(Y_b)
-        )
-        nxt.update(tau_ext_prev=tau_ext)
+            W_p=ca.vec(W_p), W_b=ca.vec(W_b), y=y, Y_p_prev=ca.vec(Y_p), Y_b_prev=ca.vec(Y_b),
+            tau_ext_prev=tau_ext, block_Q=S["block_Q"] + dt * upper,  # eq. (33), summed
+            block_r=S["block_r"] + dt * ca.mtimes(W.T, y),
+        )  # fmt: skip
     record = dict(
-        eps=eps,
-        s=s,
-        x=x,
-        dx=dx,
-        psi=psi,
-        saturated=saturated,
-        sensor_fault=1 - finite,
-        projected=projected,
-    )
-    names_in = ["t", "q", "dq", "f", "x_r", "state", "params"]
-    names_out = ["next_state", "tau", "record"]
-    outs = [
-        ca.vertcat(*(nxt[k] for k in states.slices)),
-        tau,
-        ca.vertcat(*(record[k] for k in UPDATE_OUTPUTS)),
-    ]
-    if regression:
-        outs.append(ca.vertcat(ca.vec(W), y))
-        names_out.append("regression")
+        eps=eps, s=s, x=x, dx=dx, psi=psi, saturated=saturated, rate_limited=rate_limited,
+        sensor_fault=1 - finite_force, projected=projected,
+    )  # fmt: skip
+    ok = ca.logic_and(all_finite(ca.vertcat(t, dt, q, dq, x_r)), dt >= 0)
     return ca.Function(
         "controller_update" + ("_regression" if regression else ""),
-        [t, q, dq, f, x_r, z, p],
-        outs,
-        names_in,
-        names_out,
+        [t, dt, q, dq, f, x_r, z, p],
+        [
+            ca.vertcat(*(nxt[k] for k in states.slices)),
+            command,
+            ca.vertcat(*(record[k] for k in UPDATE_OUTPUTS)),
+            ok,
+        ],
+        ["t", "dt", "q", "dq", "f", "x_r", "state", "params"],
+        ["next_state", "tau", "record", "ok"],
     )
+
+
+def filter_propagation(P: dict, S: dict, dt: ca.SX, m: int) -> ca.SX:
+    """``x_a`` after ``dt`` of eq. (16) with its input held: ``V e^{−ω dt} V⁻¹ x_a + V …``.
+
+    ``Φ = V diag(e^{−ω dt}) V⁻¹`` and ``Γ_u = V diag((1 − e^{−ω dt}) / ω) V⁻¹``
+    (:meth:`~ilc_pin.control.impedance.TargetImpedance.filter_step`), from the
+    eigen-decomposition of Ω in the parameters; ``dt = 0`` leaves ``x_a``.
+    """
+    omega = P["omega"]
+    V, V_inv = ca.reshape(P["omega_V"], m, m), ca.reshape(P["omega_V_inv"], m, m)
+    decay = ca.exp(-omega * dt)
+    modal = decay * ca.mtimes(V_inv, S["x_a"]) + (1 - decay) / omega * ca.mtimes(
+        V_inv, S["x_a_input"]
+    )
+    return ca.mtimes(V, modal)
+
+
+def implicit_propagation(P: dict, S: dict, dt: ca.SX, r: int) -> ca.SX:
+    """Ψ̂ after ``dt`` of eq. (34): the regressor term explicit, the prediction error implicit.
+
+    ``(I + dt G Q_e)⁻¹ (Ψ̂ + dt Ψ̂̇ + dt G r_e)`` through the eigen-factors
+    of :meth:`~ilc_pin.control.excitation.CompositeLearning.implicit_factors`
+    (the identity before ``T_e``).
+    """
+    left, right = ca.reshape(P["implicit_left"], r, r), ca.reshape(P["implicit_right"], r, r)
+    v = S["psi"] + dt * (S["psi_rate"] + P["implicit_b"])
+    return ca.mtimes(left, ca.mtimes(right, v) / (1 + dt * P["implicit_lambda"]))
+
+
+def all_finite(v: ca.SX) -> ca.SX:
+    """1 if every entry of ``v`` is finite (neither NaN nor ±inf), else 0."""
+    finite = ca.SX(1)
+    for i in range(v.numel()):
+        finite = ca.logic_and(finite, ca.fabs(v[i]) < ca.inf)
+    return finite
+
+
+def robot_gravity_torque(reg: Regressors, q: ca.SX, psi_gravity: ca.SX) -> ca.SX:
+    """``g(q)`` of the base parameters ``psi_gravity``: ``Y_b(q, 0) Ψ`` (the bias at rest)."""
+    zero = ca.SX.zeros(q.numel())
+    return ca.mtimes(reg.symbolic_function("filtered_bias_base")(q, zero), psi_gravity)
+
+
+def limited_torque(tau: ca.SX, previous: ca.SX, dt: ca.SX, P: dict) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """The command after the torque-rate and effort limits, and whether each acted.
+
+    The change from the last command is bounded by ``rate_limit · dt`` (over
+    the nominal period on a first tick, ``dt = 0``), then the size by the
+    effort limits; since the last command was within them, the result obeys
+    both (a clip towards a value inside the effort box stays within the rate
+    bound). This is libfranka's ``limitRate`` for the torque.
+
+    Returns:
+        ``(command (n,), effort limit acted, rate limit acted)``.
+    """
+    step = P["rate_limit"] * ca.if_else(dt > 0, dt, P["dt"])
+    rated = ca.fmin(ca.fmax(tau, previous - step), previous + step)
+    command = ca.fmin(ca.fmax(rated, -P["effort"]), P["effort"])
+    saturated, rate_limited = ca.SX(0), ca.SX(0)
+    for i in range(tau.numel()):
+        saturated = ca.logic_or(saturated, command[i] != rated[i])
+        rate_limited = ca.logic_or(rate_limited, rated[i] != tau[i])
+    return command, saturated, rate_limited
+
+
+def build_hold(reg: Regressors, n: int, m: int, robot_gravity: bool) -> ca.Function:
+    """The safe command of :meth:`~ilc_pin.control.controller.AdaptiveImpedanceController.hold`.
+
+    ``τ = −k_N M̂(q) q̇ (+ ĝ(q) in "command" mode)``, with the mass matrix and
+    gravity of the current estimate Ψ̂ (``M̂ q̇ = Y_p(q, q̇) Ψ̂``,
+    ``ĝ = Y_b(q, 0) Ψ̂``): the joint velocities decay at the rate ``k_N``
+    (the null-space damping rate) whatever the link inertias, so it is
+    stable at the control rate; then the torque-rate and effort limits of
+    :func:`limited_torque`. Inputs ``q, dq`` (n), ``dt``, the lean ``state``
+    and the ``params``; outputs the command and the joint torque applied.
+    """
+    r = reg.n_base
+    states, params = state_layout(n, m, r, False), parameter_layout(n, m, r)
+    q, dq, dt = ca.SX.sym("q", n), ca.SX.sym("dq", n), ca.SX.sym("dt")
+    z, p = ca.SX.sym("state", states.size), ca.SX.sym("params", params.size)
+    S, P = states.split(z), params.split(p)
+    k_N = P["gains"][5 * m * m + n * n + 2]  # see gain_vector
+    momentum = ca.mtimes(reg.symbolic_function("momentum_base")(q, dq), S["psi"])
+    gravity = robot_gravity_torque(reg, q, P["psi_gravity"]) if robot_gravity else ca.SX.zeros(n)
+    own_gravity = ca.SX.zeros(n) if robot_gravity else robot_gravity_torque(reg, q, S["psi"])
+    command, _, _ = limited_torque(-k_N * momentum + own_gravity, S["command"], dt, P)
+    return ca.Function(
+        "controller_hold", [q, dq, dt, z, p], [command, command + gravity],
+        ["q", "dq", "dt", "state", "params"], ["tau", "applied"],
+    )  # fmt: skip
 
 
 def tick_function(
@@ -293,11 +392,19 @@ def tick_evaluator(reg: Regressors, n: int, m: int, damping: Damping) -> Compili
 
 
 def update_function(
-    reg: Regressors, n: int, m: int, regression: bool, damping: Damping
+    reg: Regressors, n: int, m: int, regression: bool, damping: Damping, robot_gravity: bool
 ) -> ca.Function:
     """:func:`build_update` for this arm, compiled beside its regressors and cached."""
     kind = "regression" if regression else "lean"
     return reg.derived_function(
-        f"controller_update_v{TICK_VERSION}_{damping.key}_{kind}",
-        lambda: build_update(reg, n, m, regression, damping),
+        f"controller_update_v{TICK_VERSION}_{damping.key}_g{int(robot_gravity)}_{kind}",
+        lambda: build_update(reg, n, m, regression, damping, robot_gravity),
+    )
+
+
+def hold_function(reg: Regressors, n: int, m: int, robot_gravity: bool) -> ca.Function:
+    """:func:`build_hold` for this arm, compiled beside its regressors and cached."""
+    return reg.derived_function(
+        f"controller_hold_v{TICK_VERSION}_g{int(robot_gravity)}",
+        lambda: build_hold(reg, n, m, robot_gravity),
     )

@@ -4,8 +4,9 @@ The closed-loop step of :mod:`ilc_pin.sim.compiled_step` runs tick after
 tick in C; Python keeps what is not a fixed-size algebra, once per stretch:
 
 * before excitation, stretches end at the excitation checks (every
-  ``excitation_check_period``); their window samples are pushed into the
-  controller's window as a block and ``λ_min(Q)`` is checked (eq. 31–33);
+  ``excitation_check_period``); the window samples the compiled step summed
+  into its state are pushed into the controller's window as a block and
+  ``λ_min(Q)`` is checked (eq. 31–33);
 * after excitation (and in every later trial, which keeps ``Q_e, r_e``) the
   lean step without the regression filters runs the rest of the trial in one
   call;
@@ -22,7 +23,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..control.layouts import pack_parameters, pack_state, record_layout
+from ..control.excitation import TIME_TOLERANCE, unpack_upper
+from ..control.layouts import pack_parameters, pack_state, record_layout, state_layout
 from ..environments.sensor import ForceSensor
 from .checks import conclude_trial, first_problem
 from .compiled_step import CompiledLoop, compiled_loop
@@ -66,14 +68,16 @@ class CompiledEngine:
         )
         x, xdot, f, J = contact(q, dq, 0.0)
         f_measured = sensor.measure(f)
-        tau = controller.tick(0.0, q, dq, f_measured, x_r[0])
+        controller.tick(0.0, q, dq, f_measured, x_r[0])
+        tau = controller.tau_held  # the joint torque: the command, + g(q) if the robot adds it
         lean = loop.layouts[False]
         rows = np.zeros((steps + 1, lean.record.size))
         rows[0] = lean.record.pack(
             dict(
                 q=q, dq=dq, x=x, xdot=xdot, f=f, f_measured=f_measured, tau=tau, J=J,
                 eps=controller.eps, s=controller.s, psi=controller.psi,
-                saturated=float(controller.saturated), sensor_fault=float(controller.sensor_fault),
+                saturated=float(controller.saturated), rate_limited=float(controller.rate_limited),
+                sensor_fault=float(controller.sensor_fault),
                 projected=float(controller.projected),
             )
         )  # fmt: skip
@@ -115,7 +119,6 @@ def _run_stretches(
     """Ticks 1 … K−1 in stretches; returns ``(status, reason, last tick recorded)``."""
     arm, controller, environment = trial.arm, trial.controller, trial.environment
     n, m, r = controller.n, controller.m, controller.r
-    dt = controller.dt
     steps = len(ticks) - 1
     regression = controller.excitation is None
     lean = loop.layouts[False]
@@ -127,22 +130,27 @@ def _run_stretches(
             armature=np.asarray(arm.model.armature, dtype=float),
             friction=trial.friction,
             bias=np.broadcast_to(trial.sensor.bias, (m,)),
-            h=dt / trial.substeps,
+            h=controller.dt / trial.substeps,
         )
     )
     z = np.concatenate([rows[0, : 2 * n], pack_state(controller, regression)])
-    stride, whole = controller.learning.blocks(dt)
-    regression_rows = np.zeros((stride, n * r + n))
+    learning = controller.learning
+    full = state_layout(n, m, r, True).slices
+    block = {k: slice(2 * n + full[k].start, 2 * n + full[k].stop) for k in ("block_Q", "block_r")}
     S = lean.record.slices
+    times = ticks[:, 0]
     k = 1
     while k <= steps:
         if regression and controller.excitation is not None:  # excited at the last check
             regression = False
             P[lean.params.slices["controller"]] = pack_parameters(controller)
             z = z[: lean.state.size].copy()
-        count = min(stride - (k - 1) % stride, steps - k + 1) if regression else steps - k + 1
+        count = steps - k + 1
+        if regression:  # up to the tick of the next excitation check
+            due = int(np.searchsorted(times, learning.next_check - TIME_TOLERANCE))
+            count = min(max(due, k) - k + 1, count)
         record = rows[k : k + count]
-        loop.run(regression, z, ticks[k : k + count], P, record, regression_rows[:count])
+        loop.run(regression, z, ticks[k : k + count], P, record)
         J = record[:, S["J"]].reshape(-1, n, m).transpose(0, 2, 1)
         problem = first_problem(
             record[:, S["q"]], record[:, S["dq"]], record[:, S["tau"]], J, trial.limits,
@@ -151,10 +159,13 @@ def _run_stretches(
         if problem is not None:
             bad, why = problem
             return "failed", f"t = {ticks[k + bad, 0]:.3f} s: {why}", k + bad
-        if regression:
-            controller.learning.record_rows(
-                ticks[k : k + count, 0], regression_rows[:count], dt, whole
-            )
+        if regression:  # the block the compiled ticks summed, into the window
+            learning.block_Q += unpack_upper(z[block["block_Q"]], r)
+            learning.block_r += z[block["block_r"]]
+            learning.block_count += count
+            z[block["block_Q"]] = 0.0
+            z[block["block_r"]] = 0.0
+            learning.check(times[k + count - 1])
         k += count
     last = {key: rows[steps, sl] for key, sl in S.items()}
     last["dx"] = last["xdot"]  # the controller's record names ẋ so

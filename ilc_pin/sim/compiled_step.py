@@ -38,7 +38,13 @@ import numpy as np
 
 from ..control.controller import AdaptiveImpedanceController
 from ..control.law import TICK_VERSION, build_update
-from ..control.layouts import Layout, pack_parameters, record_layout, state_layout
+from ..control.layouts import (
+    Layout,
+    pack_parameters,
+    parameter_layout,
+    record_layout,
+    state_layout,
+)
 from ..environments.base import Environment
 from ..errors import BuildError, IlcPinError
 from ..integrators import rk4_step
@@ -48,7 +54,7 @@ from ..symbolic.cache import compile_library, load_or_build, load_or_compile
 from ..symbolic.evaluate import Kernel
 from .trial import interaction, plant_acceleration
 
-STEP_VERSION = "3"
+STEP_VERSION = "4"
 """Bumped whenever the generated step or its driver changes, so that caches are rebuilt."""
 
 
@@ -60,7 +66,6 @@ class _Layouts:
     tick: Layout
     params: Layout
     record: Layout
-    regression: int  # entries of the regression output (0 for the lean step)
 
 
 def _layouts(
@@ -97,11 +102,12 @@ def _layouts(
             ("J", m * n),
             *((k, rec[k].stop - rec[k].start) for k in ("eps", "s", "psi")),
             ("saturated", 1),
+            ("rate_limited", 1),
             ("sensor_fault", 1),
             ("projected", 1),
         ]
     )
-    return _Layouts(state, tick, params, record, n * r + n if regression else 0)
+    return _Layouts(state, tick, params, record)
 
 
 def build_step(
@@ -111,24 +117,31 @@ def build_step(
     substeps: int,
     regression: bool,
 ) -> ca.Function:
-    """One closed-loop step as a CasADi function ``(z, u, params) -> (z⁺, record[, regression])``.
+    """One closed-loop step as a CasADi function ``(z, u, params) -> (z⁺, record)``.
 
     From the state ``z`` after tick ``k − 1`` (joint state and controller
     state, see ``_layouts()``): the plant's ``substeps`` RK4 steps under the
     held torque plus ``Jᵀ f_ext − b ⊙ q̇``, the environment's force at the new
     state, the sensor (``f + bias + noise``), and the controller tick ``k``
-    of :func:`~ilc_pin.control.law.build_update`.
+    of :func:`~ilc_pin.control.law.build_update` over the nominal period
+    (before excitation it sums the window sample into the state's open block).
+    The plant holds the joint torque ``tau`` of the controller state: the
+    command, plus ``g(q)`` when the robot compensates gravity.
     """
-    n, m = controller.n, controller.m
+    n, m, r = controller.n, controller.m, controller.r
     L = _layouts(controller, environment, plant.n_bodies, regression)
     accel, contact = _plant_functions(plant, environment, L.params, n, m)
-    update = build_update(controller.reg, n, m, regression, controller.damping)
+    update = build_update(
+        controller.reg, n, m, regression, controller.damping, controller.robot_gravity
+    )
     z, u, p = (
         ca.MX.sym(k, lay.size) for k, lay in (("z", L.state), ("u", L.tick), ("p", L.params))
     )
     Z, U, P = L.state.split(z), L.tick.split(u), L.params.split(p)
     controller_params = P["controller"]
-    held = state_layout(n, m, controller.r, regression).split(Z["controller"])["tau"]
+    states = state_layout(n, m, r, regression)
+    held = states.split(Z["controller"])["tau"]
+    period = controller_params[parameter_layout(n, m, r).slices["dt"]]
 
     def held_accel(q: ca.MX, dq: ca.MX, t: ca.MX) -> ca.MX:
         return accel(q, dq, held, p)
@@ -138,16 +151,18 @@ def build_step(
         q, dq = rk4_step(held_accel, q, dq, 0, h)
     x, xdot, f, J = contact(q, dq, p)
     f_measured = f + P["bias"] + U["noise"]
-    outputs = update(U["t"], q, dq, f_measured, U["x_r"], Z["controller"], controller_params)
-    state, tau, rec = outputs[0], outputs[1], outputs[2]
-    R = record_layout(n, m, controller.r).split(rec)
+    outputs = update(
+        U["t"], period, q, dq, f_measured, U["x_r"], Z["controller"], controller_params
+    )
+    state, rec = outputs[0], outputs[2]
+    tau = states.split(state)["tau"]
+    R = record_layout(n, m, r).split(rec)
     record = ca.vertcat(
         q, dq, x, xdot, f, f_measured, tau, ca.vec(J),
-        R["eps"], R["s"], R["psi"], R["saturated"], R["sensor_fault"], R["projected"],
+        R["eps"], R["s"], R["psi"], R["saturated"], R["rate_limited"], R["sensor_fault"],
+        R["projected"],
     )  # fmt: skip
     results = [ca.vertcat(q, dq, state), record]
-    if regression:
-        results.append(outputs[3])
     name = "closed_loop_step" + ("_regression" if regression else "")
     return ca.Function(name, [z, u, p], results)
 
@@ -185,24 +200,21 @@ def _plant_functions(
 
 _DRIVER = """
 /* ilc-pin: run {name} over N ticks; z (in/out) is the state, U the per-tick inputs
-   (N columns of {nu}), P the constants; record and regression get N rows each. */
+   (N columns of {nu}), P the constants; record gets N rows. */
 #include <stdlib.h>
 #include <string.h>
-int {name}_run(double* z, const double* U, const double* P, long long N,
-               double* record, double* regression) {{
+int {name}_run(double* z, const double* U, const double* P, long long N, double* record) {{
     casadi_int sz_arg, sz_res, sz_iw, sz_w, k;
     {name}_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
     casadi_int* iw = (casadi_int*) malloc(sizeof(casadi_int) * (sz_iw + 1));
-    double* w = (double*) malloc(sizeof(double) * (sz_w + 2 * {nz}));
+    double* w = (double*) malloc(sizeof(double) * (sz_w + {nz}));
     double* next = w + sz_w;
-    double* scratch = next + {nz};
     const double** arg = (const double**) malloc(sizeof(double*) * (sz_arg + 3));
     double** res = (double**) malloc(sizeof(double*) * (sz_res + 3));
     int flag = 0;
     for (k = 0; k < N && !flag; ++k) {{
         arg[0] = z; arg[1] = U + k * {nu}; arg[2] = P;
         res[0] = next; res[1] = record + k * {nrec};
-        res[2] = {nreg} ? regression + k * {nreg} : scratch;
         flag = {name}(arg, res, iw, w, 0);
         memcpy(z, next, sizeof(double) * {nz});
     }}
@@ -249,6 +261,7 @@ class CompiledLoop:
                 STEP_VERSION,
                 TICK_VERSION,
                 controller.damping.key,
+                f"g{int(controller.robot_gravity)}",
                 plant.model_hash(),
                 environment.symbolic_key,
                 str(substeps),
@@ -289,7 +302,7 @@ class CompiledLoop:
         for reg, f in self._functions.items():
             run = getattr(library, f"{f.name()}_run")
             pointer = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
-            run.argtypes = [pointer, pointer, pointer, ctypes.c_longlong, pointer, pointer]
+            run.argtypes = [pointer, pointer, pointer, ctypes.c_longlong, pointer]
             run.restype = ctypes.c_int
             setattr(self, f"_run_{int(reg)}", run)
         return library
@@ -301,7 +314,6 @@ class CompiledLoop:
         U: np.ndarray,
         P: np.ndarray,
         record: np.ndarray,
-        regression_out: np.ndarray,
     ) -> None:
         """Advance ``z`` (in place) over ``len(U)`` ticks, writing one record row per tick.
 
@@ -311,12 +323,11 @@ class CompiledLoop:
             U: Per-tick inputs, (N, tick size), C-contiguous.
             P: Constants.
             record: (N, record size) output, C-contiguous.
-            regression_out: (N, regression size) output (ignored by the lean step).
         """
         N = len(U)
         if self._library is not None:
             run = getattr(self, f"_run_{int(regression)}")
-            if run(z, U, P, N, record, regression_out) != 0:
+            if run(z, U, P, N, record) != 0:
                 raise BuildError("the compiled closed loop failed to evaluate")
             return
         kernel = self._kernels.get(regression)
@@ -330,8 +341,6 @@ class CompiledLoop:
             kernel.bind_input(2, P)
             kernel.bind_output(0, next_z)
             kernel.bind_output(1, record[k])
-            if regression:
-                kernel.bind_output(2, regression_out[k])
             kernel()
             z[:] = next_z
 
@@ -346,7 +355,6 @@ def _compile_with_drivers(
             nz=layouts[reg].state.size,
             nu=layouts[reg].tick.size,
             nrec=layouts[reg].record.size,
-            nreg=layouts[reg].regression,
         )
         for reg, f in functions.items()
     )
@@ -367,6 +375,7 @@ def compiled_loop(
     key = (
         str(controller.reg.folder),
         controller.damping.key,
+        controller.robot_gravity,
         plant.model_hash(),
         environment.symbolic_key,
         substeps,

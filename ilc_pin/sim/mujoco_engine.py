@@ -173,9 +173,7 @@ class MujocoEngine:
         data.qpos[:], data.qvel[:] = trial.q0, trial.dq0
         trial.sensor.reset()
         start = controller.export_state()
-        controller.start(
-            trial.q0.copy(), trial.dq0.copy(), trial.reference, keep_estimate=trial.keep_estimate
-        )
+        controller.start(trial.q0.copy(), trial.dq0.copy(), keep_estimate=trial.keep_estimate)
         rows = TickRecord()
         try:
             with _warnings_kept_in_memory():
@@ -229,7 +227,11 @@ def _run_ticks(trial: Trial, plant: Plant, data: Any, rows: TickRecord) -> tuple
         f_measured = sensor.measure(f)
         x_r = trial.reference_samples[k]
         finite = bool(np.all(np.isfinite(q)) and np.all(np.isfinite(dq)))
-        tau = controller.step(q, dq, f_measured) if finite else np.full(len(q), np.nan)
+        if finite:  # the reference streamed: its samples are the trial's
+            controller.step(q, dq, f_measured, x_r=x_r)
+            tau = controller.tau_held  # the command, + g(q) where the robot adds it
+        else:
+            tau = np.full(len(q), np.nan)
         rows.add(controller, t, x, xdot, x_r, f, f_measured, q, dq, tau)
         if finite and np.all(np.isfinite(f)):
             largest = max(largest, float(np.linalg.norm(f[:3])))

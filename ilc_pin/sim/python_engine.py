@@ -45,7 +45,8 @@ class PythonEngine:
             f_measured = sensor.measure(f)
             x_r = trial.reference_samples[k]
             if np.all(np.isfinite(q)) and np.all(np.isfinite(dq)):
-                tau = controller.tick(t, q, dq, f_measured, x_r)
+                controller.tick(t, q, dq, f_measured, x_r)
+                tau = controller.tau_held  # the command, + g(q) where the robot adds it
             else:  # the controller refuses a non-finite state: the trial fails at this tick
                 tau = np.full(len(q), np.nan)
             rows.add(controller, t, x, xdot, x_r, f, f_measured, q, dq, tau)

@@ -1,0 +1,252 @@
+"""The hard real-time run behind ``controller.step``: one compiled call per tick, nothing else.
+
+:class:`CompiledRun` holds what a run needs between ticks, all of it made in
+``controller.start``: the compiled updates (with and without the regression
+filters) bound to preallocated buffers, the reference sampled over the whole
+trial, and two state buffers used in turn, so that a tick writes the next
+state beside the last one and a refused tick (a flag the compiled code
+returns) leaves the last one as it was. The window samples of eq. (33) are
+summed by the compiled code into its state; Python pushes that block into
+the window at each excitation check (every ``excitation_check_period``: one
+Cholesky factor of an (r, r) matrix), and once at ``T_e`` takes the
+eigen-factors of the implicit step. No tick samples, allocates or checks more
+than its own inputs.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+from ..arrays import checked_number, checked_vector, show
+from ..errors import InputError
+from ..symbolic.evaluate import Kernel
+from .excitation import CompositeLearning, Excitation, unpack_upper
+from .layouts import pack_parameters, pack_state, parameter_layout, record_layout, state_layout
+
+PERIOD_RANGE = (0.05, 20.0)
+"""The measured periods a step takes, as multiples of ``1 / rate``; others are refused.
+
+A period of 0 or less is a stale time stamp; one far longer than the rate's
+(a clock in milliseconds read as seconds, a loop that stalled) is no tick of
+this run. A late tick, such as 2 ms after a lost packet at 1 kHz, is
+integrated over its real length.
+"""
+
+
+class Compiled(Protocol):
+    """What a run uses of its controller (an ``AdaptiveImpedanceController``)."""
+
+    n: int
+    m: int
+    r: int
+    dt: float
+    learning: CompositeLearning
+    adaptation: np.ndarray
+
+    @property
+    def excitation(self) -> Excitation | None:
+        """The frozen excitation data, or None."""
+
+    def compiled_functions(self) -> dict:
+        """The compiled update (per regime) and hold functions."""
+
+
+class CompiledRun:
+    """The ticks of one run of ``controller.step``.
+
+    Args:
+        controller: The controller, just reset at the run's start.
+        table: The reference at ``t₀ + k / rate``, (K, m), or None (every step streams ``x_r``).
+        t0: Time of the first tick [s].
+        tau0: The torque the robot holds at the start [N·m], (n,) (the first
+            command moves from it within the torque-rate limit).
+    """
+
+    def __init__(self, controller: Compiled, table: np.ndarray | None, t0: float, tau0: np.ndarray):
+        c = self.c = controller
+        n, m, r = c.n, c.m, c.r
+        functions = c.compiled_functions()
+        self.table = table
+        self.t0 = t0
+        self.t_last = t0
+        self.k = 0
+        self.regression = c.excitation is None
+        full = state_layout(n, m, r, True)
+        self.lean_size = state_layout(n, m, r, False).size
+        self.sizes = {True: full.size, False: self.lean_size}
+        self.slices = full.slices
+        self.record_slices = record_layout(n, m, r).slices
+        self.params = pack_parameters(c)
+        self.param_slices = parameter_layout(n, m, r).slices
+        self.states = [np.zeros(full.size), np.zeros(full.size)]
+        packed = pack_state(c, self.regression)
+        self.states[0][: packed.size] = packed
+        self.states[0][self.slices["command"]] = tau0
+        self.states[0][self.slices["tau"]] = tau0
+        c.learning.block_Q[:] = 0.0  # the open block now lives in the compiled state
+        c.learning.block_r[:] = 0.0
+        self.records = [np.zeros(record_layout(n, m, r).size) for _ in range(2)]
+        self.taus = [tau0.copy(), tau0.copy()]
+        self.time, self.period = np.zeros(1), np.zeros(1)
+        self.q, self.dq, self.f, self.x_r = np.zeros(n), np.zeros(n), np.zeros(m), np.zeros(m)
+        self.ok = np.zeros(1)
+        self.p = 0  # which state buffer holds the last tick's state
+        self.kernels = {
+            reg: [self._bind(functions[reg], reg, p) for p in (0, 1)] for reg in (False, True)
+        }
+        self.hold_kernel = Kernel(functions["hold"])
+        self.hold_q, self.hold_dq, self.hold_dt = np.zeros(n), np.zeros(n), np.zeros(1)
+        self.hold_tau, self.hold_applied = np.zeros(n), np.zeros(n)
+        self.shape_n, self.shape_m = (n,), (m,)
+        self.min_period, self.max_period = (c.dt * k for k in PERIOD_RANGE)
+
+    def _bind(self, function: object, regression: bool, p: int) -> Kernel:
+        """The update kernel reading state buffer ``p`` and writing the other one."""
+        kernel = Kernel(function)  # type: ignore[arg-type]
+        size = self.sizes[regression]
+        inputs = (self.time, self.period, self.q, self.dq, self.f, self.x_r)
+        for i, a in enumerate((*inputs, self.states[p][:size], self.params)):
+            kernel.bind_input(i, a)
+        kernel.bind_output(0, self.states[1 - p][:size])
+        kernel.bind_output(1, self.taus[1 - p])
+        kernel.bind_output(2, self.records[1 - p])
+        kernel.bind_output(3, self.ok)
+        return kernel
+
+    @property
+    def ticked(self) -> bool:
+        """Whether a step has run."""
+        return self.k > 0
+
+    @property
+    def state(self) -> np.ndarray:
+        """The state after the last tick (a view)."""
+        return self.states[self.p]
+
+    @property
+    def record(self) -> np.ndarray:
+        """The record of the last tick (a view)."""
+        return self.records[self.p]
+
+    @property
+    def tau(self) -> np.ndarray:
+        """The last command (a view)."""
+        return self.taus[self.p]
+
+    def step(
+        self,
+        q: np.ndarray,
+        dq: np.ndarray,
+        f: np.ndarray,
+        x_r: np.ndarray | None,
+        dt: float | None,
+    ) -> np.ndarray:
+        """One tick; the command (a copy). See ``AdaptiveImpedanceController.step``."""
+        k = self.k
+        if k == 0:
+            period, t = 0.0, self.t0  # the first tick has nothing to propagate
+        elif dt is None:
+            period, t = self.c.dt, self.t0 + k * self.c.dt
+        else:
+            if not self.min_period <= dt <= self.max_period:  # also False for NaN
+                raise InputError(self._period_problem(dt))
+            period, t = dt, self.t_last + dt
+        self._take(self.q, q, self.shape_n, "q (joint positions)")
+        self._take(self.dq, dq, self.shape_n, "dq (joint velocities)")
+        self._take(self.f, f, self.shape_m, "f_ext (measured force)")
+        if x_r is not None:
+            self._take(self.x_r, x_r, self.shape_m, "x_r (reference)")
+        elif self.table is None:
+            raise InputError(
+                "this run has no reference: give one to controller.start, or x_r to every step"
+            )
+        else:
+            self.x_r[:] = self.table[min(k, len(self.table) - 1)]
+        self.time[0], self.period[0] = t, period
+        self.kernels[self.regression][self.p]()
+        if self.ok[0] != 1.0:
+            raise InputError(self._input_problem(t))
+        self.p ^= 1
+        self.k = k + 1
+        self.t_last = t
+        if self.regression:
+            learning = self.c.learning
+            learning.block_count += period > 0
+            if learning.due(t):
+                self._check(t)
+        return self.taus[self.p].copy()
+
+    @staticmethod
+    def _take(buffer: np.ndarray, value: np.ndarray, shape: tuple[int], name: str) -> None:
+        """Copy an input into its buffer: at once for an array of the right shape, else checked."""
+        if type(value) is not np.ndarray or value.shape != shape:
+            value = checked_vector(value, shape[0], name, finite=False)
+        buffer[:] = value
+
+    def _check(self, t: float) -> None:
+        """The excitation check at ``t``: the block into the window, and at ``T_e`` the freeze."""
+        learning, state, S = self.c.learning, self.states[self.p], self.slices
+        learning.block_Q += unpack_upper(state[S["block_Q"]], self.c.r)
+        learning.block_r += state[S["block_r"]]
+        state[S["block_Q"]] = 0.0
+        state[S["block_r"]] = 0.0
+        if learning.check(t):  # excited: the lean update from the next tick on
+            gain = self.c.gains.K2 * self.c.adaptation  # type: ignore[attr-defined]
+            factors = learning.implicit_factors(gain)
+            for name, value in zip(
+                ("implicit_left", "implicit_right", "implicit_lambda", "implicit_b"),
+                factors,
+                strict=True,
+            ):
+                self.params[self.param_slices[name]] = value.ravel(order="F")
+            self.regression = False
+
+    def _period_problem(self, dt: float) -> str:
+        rate = 1.0 / self.c.dt
+        low, high = self.min_period, self.max_period
+        what = "a stale time stamp" if not dt > 0 else "no tick of this run"
+        return (
+            f"the measured period dt = {show(dt)} s is {what}: at {rate:g} Hz a step takes "
+            f"{low:g} to {high:g} s (seconds, not milliseconds); the tick was not run"
+        )
+
+    def _input_problem(self, t: float) -> str:
+        """Why the compiled tick refused its inputs: the first of them that is not finite."""
+        n, m = len(self.q), len(self.x_r)
+        checked_number(t, "t [s]")
+        checked_vector(self.q, n, "q (joint positions)")
+        checked_vector(self.dq, n, "dq (joint velocities)")
+        checked_vector(self.x_r, m, "x_r (reference)")
+        return f"the tick at t = {t:.6g} s was refused: its inputs are not finite"
+
+    def hold(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """The safe command at ``(q, q̇)`` (the last finite ones if these are not); a copy."""
+        state = self.states[self.p]
+        S = self.slices
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+            q, dq = state[S["q_last"]], state[S["dq_last"]]
+        self.hold_q[:] = q
+        self.hold_dq[:] = dq
+        self.hold_dt[0] = self.c.dt
+        kernel = self.hold_kernel
+        for i, a in enumerate((self.hold_q, self.hold_dq, self.hold_dt, state[: self.lean_size])):
+            kernel.bind_input(i, a)
+        kernel.bind_input(4, self.params)
+        kernel.bind_output(0, self.hold_tau)
+        kernel.bind_output(1, self.hold_applied)
+        kernel()
+        state[S["command"]] = self.hold_tau  # the next command moves on from this one
+        state[S["tau"]] = self.hold_applied
+        self.taus[self.p][:] = self.hold_tau
+        return self.hold_tau.copy()
+
+    def hand_back(self) -> None:
+        """Give the state of the last tick back to the controller (its reference tick goes on)."""
+        if not self.ticked:
+            return
+        c = self.c
+        state = self.states[self.p]
+        size = self.sizes[self.regression]
+        c.resume_compiled(state[:size].copy(), self.records[self.p].copy(), self.t_last, 0)  # type: ignore[attr-defined]
