@@ -27,9 +27,10 @@ from .frames import frame_index, unique_frame_names
 from .loading import LoadedChain, find_robot, is_urdf_path, load_chain
 from .operational_space import OperationalSpace, operational_space
 from .structure import SUPPORTED_JOINTS, TASK_DIMENSIONS, check_chain, structure_hash
+from .wrench import WrenchSensing
 
 
-class Arm:
+class Arm(WrenchSensing):
     """A serial arm with an end-effector frame and a task space.
 
     Build one with :meth:`from_urdf`, :meth:`from_robot` or :meth:`load`.
