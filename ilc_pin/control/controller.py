@@ -295,7 +295,7 @@ class AdaptiveImpedanceController:
         Args:
             q: Joint positions, shape (n,).
             dq: Joint velocities, shape (n,).
-            f_ext: Measured task-space force, shape (m,).
+            f_ext: Measured task-space force, shape (m,): ``Arm.wrench_to_task`` of a wrench.
 
         Returns:
             Joint torques, saturated at the effort limits, shape (n,).
