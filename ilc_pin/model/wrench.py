@@ -86,8 +86,9 @@ class WrenchSensing:
         rates of ``log₃(R)``, ``Jexp₃(log₃ R)ᵀ Rᵀ m`` [N·m] with ``m`` the
         moment about the end-effector frame's origin in world axes (``Rᵀ m``
         at ``R = I``). One forward-kinematics pass by Pinocchio, no CasADi:
-        11–15 µs a call on a Panda or a UR5 for a link's frame (35 µs for a
-        joint's, looked up by :func:`~ilc_pin.model.frames.frame_index`).
+        11–23 µs a call on a Panda or a UR5 for a link's frame (35 µs for a
+        joint's, looked up by :func:`~ilc_pin.model.frames.frame_index`), on a
+        busy two-core machine.
 
         Args:
             q: Joint positions, shape (n,) [rad] or [m].
