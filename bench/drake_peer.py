@@ -98,8 +98,8 @@ class DrakeOperationalSpace:
     """One operational-space impedance step of the Panda's hand (xyz) per :meth:`step` call.
 
     Args:
-        stiffness: ``K`` [N/m], a number or (3, 3).
-        damping: ``D`` [N·s/m], a number or (3, 3).
+        stiffness: ``K`` [N/m], a number, a diagonal (3,) or (3, 3).
+        damping: ``D`` [N·s/m], a number, a diagonal (3,) or (3, 3).
         null_damping: ``k_N`` [N·m·s/rad] of the null-space damping ``−k_N q̇``.
         ee_frame: The task frame (its origin is the task point).
 
