@@ -90,7 +90,7 @@ def main() -> None:
         return
     drake, _ = drake_step_us(repeats=20)
     ours = min(cold["median"], warm["median"])
-    print(f"  Drake operational-space step from Python: {drake:.1f} µs median, {drake / ours:.2f}x ours")
+    print(f"  Drake's operational-space step from Python: {drake:.1f} µs, {drake / ours:.2f}x ours")
 
 
 if __name__ == "__main__":

@@ -43,3 +43,26 @@ def one_blas_thread() -> Iterator[None]:
             yield
     finally:
         _state.limited = False
+
+
+class PinnedBlas:
+    """BLAS on one thread from creation until :meth:`release`: for a run that spans many calls.
+
+    A real-time run (``controller.start`` to its end) pins BLAS once, so that
+    its excitation work (:func:`one_blas_thread` blocks, nested inside) pays
+    nothing per call. While pinned, every BLAS call of the process runs on
+    one thread.
+    """
+
+    def __init__(self) -> None:
+        self._limiter = None
+        if not getattr(_state, "limited", False):
+            self._limiter = _pools().limit(limits=1, user_api="blas")
+            _state.limited = True
+
+    def release(self) -> None:
+        """Give BLAS its threads back (once; later calls do nothing)."""
+        if self._limiter is not None:
+            self._limiter.restore_original_limits()
+            self._limiter = None
+            _state.limited = False

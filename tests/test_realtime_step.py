@@ -48,7 +48,7 @@ def closed_loop(setup: Setup, ticks: int, step, theta=None):
 
 
 def test_the_torque_rate_limit_holds_on_every_tick_of_a_wall_pressing_trial(panda) -> None:
-    """1000 N·m/s as libfranka's, and 100 N·m/s, which the law would exceed: every Δτ/dt obeys it."""
+    """1000 N·m/s as libfranka's, and 100 N·m/s, which the law exceeds: every Δτ/dt obeys it."""
     reference = panda.reference.at(np.array([0.06, 0.0, 0.0]))  # deeper into the wall
     for limit in (1000.0, 100.0):
         setup = with_gains(panda, torque_rate_limit=limit)
@@ -60,7 +60,7 @@ def test_the_torque_rate_limit_holds_on_every_tick_of_a_wall_pressing_trial(pand
             c.step(q, dq, f)
             return c.tau_held
 
-        for _, _, _, f, _ in closed_loop(setup, 1500, step):
+        for _ in closed_loop(setup, 1500, step):
             taus.append(c.tau)
             limited += c.rate_limited
         taus = np.array(taus)
@@ -204,9 +204,11 @@ def test_hold_ramps_within_the_torque_rate_limit(panda) -> None:
 def test_gains_refuse_bad_limits_and_modes() -> None:
     from ilc_pin.control.gains import ControllerGains
 
-    for bad, match in [(dict(gravity="firmware"), "gravity must be one of"),
-                       (dict(torque_rate_limit=-1.0), "torque_rate_limit must be a positive"),
-                       (dict(torque_rate_limit="fast"), "torque_rate_limit must be numbers")]:  # fmt: skip
+    for bad, match in [
+        (dict(gravity="firmware"), "gravity must be one of"),
+        (dict(torque_rate_limit=-1.0), "torque_rate_limit must be a positive"),
+        (dict(torque_rate_limit="fast"), "torque_rate_limit must be numbers"),
+    ]:
         with pytest.raises(InputError, match=match):
             ControllerGains(**bad)
     with pytest.raises(InputError, match="3 entries for 7 joints"):

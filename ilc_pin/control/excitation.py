@@ -28,6 +28,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.linalg.lapack import dpotrf
 
 from ..threads import one_blas_thread
 
@@ -94,10 +95,11 @@ class CompositeLearning:
     Window samples are summed tick by tick into a block, and each block
     enters the window whole at the excitation check that ends it (every
     ``check_period``), so the window holds whole check periods: with the
-    defaults (1 s, 20 ms) exactly the last second. The work of a tick is then
-    a fixed amount, wherever the tick runs (here, or in compiled code that
-    keeps the block in its state), and the check's Cholesky factor is the
-    only matrix work, once per check period.
+    defaults (1 s, 20 ms) exactly the last second. A tick here adds its
+    sample to the block; compiled ticks hand their samples over as rows at
+    the check (:meth:`add_rows`), so their own work stays a fixed amount, and
+    the block's product and the check's Cholesky factor are the only matrix
+    work, once per check period.
 
     Args:
         n: Joints.
@@ -185,6 +187,18 @@ class CompositeLearning:
         self.block_count += 1
         self.check(t)
 
+    def add_rows(self, rows: np.ndarray) -> None:
+        """Window samples of compiled ticks into the open block, from their ``regression`` outputs.
+
+        Args:
+            rows: One ``regression`` output ``√dt [W, y]`` per tick, (k, n·r + n)
+                (W row by row), so that ``Σ (√dt W)ᵀ(√dt W) = Σ dt WᵀW``.
+        """
+        dQ, dr = block_sums(rows, self.n, self.r)
+        self.block_Q += dQ
+        self.block_r += dr
+        self.block_count += len(rows)
+
     def due(self, t: float) -> bool:
         """Whether a tick at ``t`` ends the current block (an excitation check is due)."""
         return t >= self.next_check - TIME_TOLERANCE
@@ -260,7 +274,7 @@ class CompositeLearning:
         return left @ ((right @ (v + dt * b)) / (1.0 + dt * lam))
 
     def filter_values(self) -> dict[str, np.ndarray]:
-        """The filters and the open block as the compiled update's state names them.
+        """The filters as the compiled update's state names them.
 
         Before the first tick of a trial every entry is zero (the first tick,
         with nothing to propagate, leaves the filters empty).
@@ -268,18 +282,16 @@ class CompositeLearning:
         n, r = self.n, self.r
         Y_p, Y_b, tau_ext = self.previous or (np.zeros((n, r)), np.zeros((n, r)), np.zeros(n))
         return dict(
-            W_p=self.W_p, W_b=self.W_b, y=self.y, Y_p_prev=Y_p, Y_b_prev=Y_b,
-            tau_ext_prev=tau_ext, block_Q=pack_upper(self.block_Q), block_r=self.block_r,
+            W_p=self.W_p, W_b=self.W_b, y=self.y, Y_p_prev=Y_p, Y_b_prev=Y_b, tau_ext_prev=tau_ext
         )  # fmt: skip
 
     def load_filter_values(self, values: dict[str, np.ndarray]) -> None:
-        """Take back the filters and the block a compiled update left (:meth:`filter_values`)."""
+        """Take back the filters a compiled update left (the inverse of :meth:`filter_values`)."""
         n, r = self.n, self.r
         self.W_p, self.W_b = values["W_p"].reshape(r, n).T, values["W_b"].reshape(r, n).T
         self.y = values["y"]
         Y_p, Y_b = values["Y_p_prev"].reshape(r, n).T, values["Y_b_prev"].reshape(r, n).T
         self.previous = (Y_p, Y_b, values["tau_ext_prev"])
-        self.block_Q, self.block_r = unpack_upper(values["block_Q"], r), values["block_r"].copy()
 
     def prediction_error(self, psi: np.ndarray) -> np.ndarray:
         """``e_p = Q_e Ψ̂ − r_e`` (zero before excitation), shape (r,)."""
@@ -291,25 +303,6 @@ class CompositeLearning:
     def level(self) -> float:
         """``λ_min(Q)`` of the current window (of ``Q_e`` once frozen)."""
         return lambda_min(self.window.Q if self.excitation is None else self.excitation.Q_e)
-
-
-def upper_indices(r: int) -> tuple[np.ndarray, np.ndarray]:
-    """Rows and columns of the upper triangle of an (r, r) matrix, in the order it is stored."""
-    return np.triu_indices(r)
-
-
-def pack_upper(Q: np.ndarray) -> np.ndarray:
-    """The upper triangle of a symmetric (r, r) matrix, as the compiled state keeps it."""
-    return Q[upper_indices(len(Q))]
-
-
-def unpack_upper(v: np.ndarray, r: int) -> np.ndarray:
-    """The symmetric (r, r) matrix of a packed upper triangle (:func:`pack_upper`)."""
-    Q = np.zeros((r, r))
-    rows, cols = upper_indices(r)
-    Q[rows, cols] = v
-    Q[cols, rows] = v
-    return Q
 
 
 @dataclass(frozen=True)
@@ -355,14 +348,39 @@ class EstimateBound:
         return self.center + d * (self.radius / size), True
 
 
+def block_sums(rows: np.ndarray, n: int, r: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(Σ dt WᵀW, Σ dt Wᵀy)`` of compiled ticks' ``regression`` outputs ``√dt [W, y]``.
+
+    With W stored row by row, the rows of a block stack into one (k·n, r)
+    matrix A and one vector Y of k·n: the sums are ``AᵀA`` and ``AᵀY``, two
+    BLAS calls on views, nothing copied.
+
+    Args:
+        rows: One output per tick, (k, n·r + n), C-contiguous.
+        n: Joints.
+        r: Base parameters.
+
+    Returns:
+        (r, r) and (r,).
+    """
+    count = len(rows)
+    A = rows[:, : n * r].reshape(count * n, r)
+    Y = rows[:, n * r :].reshape(count * n)
+    with one_blas_thread():
+        return A.T @ A, A.T @ Y
+
+
 def excited(Q: np.ndarray, threshold: float) -> bool:
-    """``λ_min(Q) ≥ λ̄`` (eq. 31), as ``Q − λ̄ I`` having a Cholesky factor (cheaper than eigh)."""
-    try:
-        with one_blas_thread():
-            np.linalg.cholesky(0.5 * (Q + Q.T) - threshold * np.eye(len(Q)))
-    except np.linalg.LinAlgError:
-        return False
-    return True
+    """``λ_min(Q) ≥ λ̄`` (eq. 31), as ``Q − λ̄ I`` having a Cholesky factor (cheaper than eigh).
+
+    LAPACK's ``dpotrf`` on the upper triangle of a copy: about 10 µs for
+    r = 43, no more than the factorisation itself.
+    """
+    A = np.array(Q, dtype=float, order="F")
+    A.flat[:: len(A) + 1] -= threshold
+    with one_blas_thread():
+        info = dpotrf(A, lower=0, clean=0, overwrite_a=1)[1]
+    return info == 0
 
 
 def lambda_min(Q: np.ndarray) -> float:

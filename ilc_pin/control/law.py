@@ -29,11 +29,10 @@ import numpy as np
 from ..arrays import Matrix, as_matrix
 from ..symbolic.evaluate import CompilingEvaluator
 from ..symbolic.regressors import Regressors
-from .excitation import upper_indices
 from .impedance import TargetImpedance
 from .layouts import UPDATE_OUTPUTS, parameter_layout, state_layout
 
-TICK_VERSION = "5"
+TICK_VERSION = "7"
 """Bumped whenever :func:`build_tick` or :func:`build_update` changes, so caches are rebuilt."""
 
 
@@ -168,11 +167,11 @@ def build_update(
     (:meth:`~ilc_pin.control.controller.AdaptiveImpedanceController.tick`):
     propagate ``x_a`` (eq. 16, exactly over ``dt``) and Ψ̂ (eq. 34, its
     prediction-error part implicit), project Ψ̂, take the tick of
-    :func:`build_tick`, update the regression filters (eq. 29–30) and sum the
-    window sample (eq. 33) into the open block (``regression=True`` only),
-    then bound the torque: first its change since the last command to
-    ``rate_limit · dt``, then its size to the effort limits. A first tick
-    (``dt = 0``) propagates nothing, as the reference tick does.
+    :func:`build_tick`, update the regression filters (eq. 29–30) and give
+    the window sample (eq. 33; ``regression=True`` only), then bound the
+    torque: first its change since the last command to ``rate_limit · dt``,
+    then its size to the effort limits. A first tick (``dt = 0``) propagates
+    nothing, as the reference tick does.
 
     With ``robot_gravity`` the returned torque leaves out ``g(q)`` of the
     base parameters ``psi_gravity`` (the robot adds it), and the filters use
@@ -183,7 +182,8 @@ def build_update(
     (:func:`~.state_layout`), ``params`` (:func:`~.parameter_layout`).
     Outputs: ``next_state``, ``tau`` (n, the command after the limits),
     ``record`` (:func:`~.record_layout`) and ``ok``: 1 if ``t, dt, q, dq,
-    x_r`` are all finite (else the caller keeps the old state).
+    x_r`` are all finite (else the caller keeps the old state), and with
+    ``regression`` the window sample ``√dt [W row by row, y]`` (n·r + n).
     """
     r = reg.n_base
     states, params = state_layout(n, m, r, regression), parameter_layout(n, m, r)
@@ -235,30 +235,31 @@ def build_update(
         alpha = P["alpha"]
         decay = ca.exp(-alpha * (t - P["t0"]))
         W = alpha * (Y_p - W_p) - alpha * decay * ca.reshape(P["Y_p0"], n, r) + W_b  # eq. (30)
-        WtW = ca.mtimes(W.T, W)
-        rows, cols = upper_indices(r)
-        upper = ca.vertcat(*(WtW[int(i), int(j)] for i, j in zip(rows, cols, strict=True)))
         nxt.update(
             W_p=ca.vec(W_p), W_b=ca.vec(W_b), y=y, Y_p_prev=ca.vec(Y_p), Y_b_prev=ca.vec(Y_b),
-            tau_ext_prev=tau_ext, block_Q=S["block_Q"] + dt * upper,  # eq. (33), summed
-            block_r=S["block_r"] + dt * ca.mtimes(W.T, y),
+            tau_ext_prev=tau_ext,
         )  # fmt: skip
     record = dict(
         eps=eps, s=s, x=x, dx=dx, psi=psi, saturated=saturated, rate_limited=rate_limited,
         sensor_fault=1 - finite_force, projected=projected,
     )  # fmt: skip
     ok = ca.logic_and(all_finite(ca.vertcat(t, dt, q, dq, x_r)), dt >= 0)
+    outputs = [
+        ca.vertcat(*(nxt[k] for k in states.slices)),
+        command,
+        ca.vertcat(*(record[k] for k in UPDATE_OUTPUTS)),
+        ok,
+    ]
+    names_out = ["next_state", "tau", "record", "ok"]
+    if regression:  # the window sample (eq. 33): Σ (√dt W)ᵀ(√dt W) = Σ dt WᵀW
+        outputs.append(ca.sqrt(dt) * ca.vertcat(ca.vec(W.T), y))  # W row by row
+        names_out.append("regression")
     return ca.Function(
         "controller_update" + ("_regression" if regression else ""),
         [t, dt, q, dq, f, x_r, z, p],
-        [
-            ca.vertcat(*(nxt[k] for k in states.slices)),
-            command,
-            ca.vertcat(*(record[k] for k in UPDATE_OUTPUTS)),
-            ok,
-        ],
+        outputs,
         ["t", "dt", "q", "dq", "f", "x_r", "state", "params"],
-        ["next_state", "tau", "record", "ok"],
+        names_out,
     )
 
 

@@ -72,8 +72,6 @@ def state_layout(n: int, m: int, r: int, regression: bool) -> Layout:
             ("Y_p_prev", n * r),
             ("Y_b_prev", n * r),
             ("tau_ext_prev", n),
-            ("block_Q", r * (r + 1) // 2),  # Σ dt WᵀW since the last check (eq. 33), upper triangle
-            ("block_r", r),  # Σ dt Wᵀy since the last check
         ]
     return Layout(sizes)
 

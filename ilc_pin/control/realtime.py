@@ -5,12 +5,12 @@
 filters) bound to preallocated buffers, the reference sampled over the whole
 trial, and two state buffers used in turn, so that a tick writes the next
 state beside the last one and a refused tick (a flag the compiled code
-returns) leaves the last one as it was. The window samples of eq. (33) are
-summed by the compiled code into its state; Python pushes that block into
-the window at each excitation check (every ``excitation_check_period``: one
-Cholesky factor of an (r, r) matrix), and once at ``T_e`` takes the
-eigen-factors of the implicit step. No tick samples, allocates or checks more
-than its own inputs.
+returns) leaves the last one as it was. Each tick's window sample of eq. (33) is
+copied into a preallocated buffer; at each excitation check (every
+``excitation_check_period``) the buffer's (r, r) product ``AᵀA`` enters the
+window as one block and one Cholesky factor checks it, and once at ``T_e``
+the eigen-factors of the implicit step are taken. No tick samples, allocates
+or checks more than its own inputs; BLAS runs on one thread for the whole run.
 """
 
 from __future__ import annotations
@@ -18,11 +18,13 @@ from __future__ import annotations
 from typing import Protocol
 
 import numpy as np
+from numpy import ndarray
 
 from ..arrays import checked_number, checked_vector, show
 from ..errors import InputError
 from ..symbolic.evaluate import Kernel
-from .excitation import CompositeLearning, Excitation, unpack_upper
+from ..threads import PinnedBlas
+from .excitation import TIME_TOLERANCE, CompositeLearning, Excitation, block_sums, excited
 from .layouts import pack_parameters, pack_state, parameter_layout, record_layout, state_layout
 
 PERIOD_RANGE = (0.05, 20.0)
@@ -85,8 +87,13 @@ class CompiledRun:
         self.states[0][: packed.size] = packed
         self.states[0][self.slices["command"]] = tau0
         self.states[0][self.slices["tau"]] = tau0
-        c.learning.block_Q[:] = 0.0  # the open block now lives in the compiled state
-        c.learning.block_r[:] = 0.0
+        ticks = int(np.ceil(c.learning.check_period / c.dt))  # a block's, with room for jitter
+        self.rows = np.zeros((2 * ticks + 2, n * r + n))  # the window samples of the open block
+        self.sample = np.zeros(n * r + n)  # the regression output of the last tick
+        self.buffered = 0
+        self.blas = PinnedBlas()  # one BLAS thread for the run (released by hand_back)
+        block_sums(self.rows, n, r)  # first calls of BLAS and LAPACK here, not at a tick
+        excited(np.eye(r), 0.5)
         self.records = [np.zeros(record_layout(n, m, r).size) for _ in range(2)]
         self.taus = [tau0.copy(), tau0.copy()]
         self.time, self.period = np.zeros(1), np.zeros(1)
@@ -96,6 +103,9 @@ class CompiledRun:
         self.kernels = {
             reg: [self._bind(functions[reg], reg, p) for p in (0, 1)] for reg in (False, True)
         }
+        self.calls = {reg: [k.evaluate for k in pair] for reg, pair in self.kernels.items()}
+        self.nominal = c.dt
+        self.last_row = 0 if table is None else len(table) - 1
         self.hold_kernel = Kernel(functions["hold"])
         self.hold_q, self.hold_dq, self.hold_dt = np.zeros(n), np.zeros(n), np.zeros(1)
         self.hold_tau, self.hold_applied = np.zeros(n), np.zeros(n)
@@ -113,6 +123,8 @@ class CompiledRun:
         kernel.bind_output(1, self.taus[1 - p])
         kernel.bind_output(2, self.records[1 - p])
         kernel.bind_output(3, self.ok)
+        if regression:
+            kernel.bind_output(4, self.sample)
         return kernel
 
     @property
@@ -148,14 +160,25 @@ class CompiledRun:
         if k == 0:
             period, t = 0.0, self.t0  # the first tick has nothing to propagate
         elif dt is None:
-            period, t = self.c.dt, self.t0 + k * self.c.dt
+            period = self.nominal
+            t = self.t0 + k * period
         else:
             if not self.min_period <= dt <= self.max_period:  # also False for NaN
                 raise InputError(self._period_problem(dt))
             period, t = dt, self.t_last + dt
-        self._take(self.q, q, self.shape_n, "q (joint positions)")
-        self._take(self.dq, dq, self.shape_n, "dq (joint velocities)")
-        self._take(self.f, f, self.shape_m, "f_ext (measured force)")
+        shape_n = self.shape_n  # the inputs: copied at once when arrays of their shapes
+        if type(q) is ndarray and q.shape == shape_n:
+            self.q[:] = q
+        else:
+            self._take(self.q, q, shape_n, "q (joint positions)")
+        if type(dq) is ndarray and dq.shape == shape_n:
+            self.dq[:] = dq
+        else:
+            self._take(self.dq, dq, shape_n, "dq (joint velocities)")
+        if type(f) is ndarray and f.shape == self.shape_m:
+            self.f[:] = f
+        else:
+            self._take(self.f, f, self.shape_m, "f_ext (measured force)")
         if x_r is not None:
             self._take(self.x_r, x_r, self.shape_m, "x_r (reference)")
         elif self.table is None:
@@ -163,43 +186,39 @@ class CompiledRun:
                 "this run has no reference: give one to controller.start, or x_r to every step"
             )
         else:
-            self.x_r[:] = self.table[min(k, len(self.table) - 1)]
-        self.time[0], self.period[0] = t, period
-        self.kernels[self.regression][self.p]()
+            self.x_r[:] = self.table[k if k < self.last_row else self.last_row]
+        self.time[0] = t
+        self.period[0] = period
+        p = self.p
+        self.calls[self.regression][p]()
         if self.ok[0] != 1.0:
             raise InputError(self._input_problem(t))
-        self.p ^= 1
+        self.p = p = 1 - p
         self.k = k + 1
         self.t_last = t
-        if self.regression:
-            learning = self.c.learning
-            learning.block_count += period > 0
-            if learning.due(t):
+        if self.regression and period > 0:  # the window sample, into the block's rows
+            self.rows[self.buffered] = self.sample
+            self.buffered += 1
+            if self.buffered == len(self.rows) or t >= self.c.learning.next_check - TIME_TOLERANCE:
                 self._check(t)
-        return self.taus[self.p].copy()
+        return self.taus[p].copy()
 
     @staticmethod
     def _take(buffer: np.ndarray, value: np.ndarray, shape: tuple[int], name: str) -> None:
         """Copy an input into its buffer: at once for an array of the right shape, else checked."""
-        if type(value) is not np.ndarray or value.shape != shape:
+        if type(value) is not ndarray or value.shape != shape:
             value = checked_vector(value, shape[0], name, finite=False)
         buffer[:] = value
 
     def _check(self, t: float) -> None:
-        """The excitation check at ``t``: the block into the window, and at ``T_e`` the freeze."""
-        learning, state, S = self.c.learning, self.states[self.p], self.slices
-        learning.block_Q += unpack_upper(state[S["block_Q"]], self.c.r)
-        learning.block_r += state[S["block_r"]]
-        state[S["block_Q"]] = 0.0
-        state[S["block_r"]] = 0.0
+        """The buffered samples into the block; at a check time the check; at ``T_e`` the freeze."""
+        learning = self.c.learning
+        learning.add_rows(self.rows[: self.buffered])
+        self.buffered = 0
         if learning.check(t):  # excited: the lean update from the next tick on
             gain = self.c.gains.K2 * self.c.adaptation  # type: ignore[attr-defined]
-            factors = learning.implicit_factors(gain)
-            for name, value in zip(
-                ("implicit_left", "implicit_right", "implicit_lambda", "implicit_b"),
-                factors,
-                strict=True,
-            ):
+            names = ("implicit_left", "implicit_right", "implicit_lambda", "implicit_b")
+            for name, value in zip(names, learning.implicit_factors(gain), strict=True):
                 self.params[self.param_slices[name]] = value.ravel(order="F")
             self.regression = False
 
@@ -247,6 +266,10 @@ class CompiledRun:
         if not self.ticked:
             return
         c = self.c
+        if self.buffered:  # the open block's samples stay with the controller's window
+            c.learning.add_rows(self.rows[: self.buffered])
+            self.buffered = 0
+        self.blas.release()
         state = self.states[self.p]
         size = self.sizes[self.regression]
         c.resume_compiled(state[:size].copy(), self.records[self.p].copy(), self.t_last, 0)  # type: ignore[attr-defined]

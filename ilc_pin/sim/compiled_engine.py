@@ -4,9 +4,8 @@ The closed-loop step of :mod:`ilc_pin.sim.compiled_step` runs tick after
 tick in C; Python keeps what is not a fixed-size algebra, once per stretch:
 
 * before excitation, stretches end at the excitation checks (every
-  ``excitation_check_period``); the window samples the compiled step summed
-  into its state are pushed into the controller's window as a block and
-  ``λ_min(Q)`` is checked (eq. 31–33);
+  ``excitation_check_period``); their window samples are pushed into the
+  controller's window as a block and ``λ_min(Q)`` is checked (eq. 31–33);
 * after excitation (and in every later trial, which keeps ``Q_e, r_e``) the
   lean step without the regression filters runs the rest of the trial in one
   call;
@@ -23,8 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..control.excitation import TIME_TOLERANCE, unpack_upper
-from ..control.layouts import pack_parameters, pack_state, record_layout, state_layout
+from ..control.excitation import TIME_TOLERANCE
+from ..control.layouts import pack_parameters, pack_state, record_layout
 from ..environments.sensor import ForceSensor
 from .checks import conclude_trial, first_problem
 from .compiled_step import CompiledLoop, compiled_loop
@@ -135,8 +134,8 @@ def _run_stretches(
     )
     z = np.concatenate([rows[0, : 2 * n], pack_state(controller, regression)])
     learning = controller.learning
-    full = state_layout(n, m, r, True).slices
-    block = {k: slice(2 * n + full[k].start, 2 * n + full[k].stop) for k in ("block_Q", "block_r")}
+    rows_per_check = int(np.ceil(learning.check_period / controller.dt)) + 1
+    regression_rows = np.zeros((min(rows_per_check, steps), n * r + n))
     S = lean.record.slices
     times = ticks[:, 0]
     k = 1
@@ -148,9 +147,9 @@ def _run_stretches(
         count = steps - k + 1
         if regression:  # up to the tick of the next excitation check
             due = int(np.searchsorted(times, learning.next_check - TIME_TOLERANCE))
-            count = min(max(due, k) - k + 1, count)
+            count = min(max(due, k) - k + 1, count, len(regression_rows))
         record = rows[k : k + count]
-        loop.run(regression, z, ticks[k : k + count], P, record)
+        loop.run(regression, z, ticks[k : k + count], P, record, regression_rows[:count])
         J = record[:, S["J"]].reshape(-1, n, m).transpose(0, 2, 1)
         problem = first_problem(
             record[:, S["q"]], record[:, S["dq"]], record[:, S["tau"]], J, trial.limits,
@@ -159,12 +158,8 @@ def _run_stretches(
         if problem is not None:
             bad, why = problem
             return "failed", f"t = {ticks[k + bad, 0]:.3f} s: {why}", k + bad
-        if regression:  # the block the compiled ticks summed, into the window
-            learning.block_Q += unpack_upper(z[block["block_Q"]], r)
-            learning.block_r += z[block["block_r"]]
-            learning.block_count += count
-            z[block["block_Q"]] = 0.0
-            z[block["block_r"]] = 0.0
+        if regression:  # the stretch's window samples, into the block; the check if due
+            learning.add_rows(regression_rows[:count])
             learning.check(times[k + count - 1])
         k += count
     last = {key: rows[steps, sl] for key, sl in S.items()}

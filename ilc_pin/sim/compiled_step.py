@@ -54,7 +54,7 @@ from ..symbolic.cache import compile_library, load_or_build, load_or_compile
 from ..symbolic.evaluate import Kernel
 from .trial import interaction, plant_acceleration
 
-STEP_VERSION = "4"
+STEP_VERSION = "6"
 """Bumped whenever the generated step or its driver changes, so that caches are rebuilt."""
 
 
@@ -66,6 +66,7 @@ class _Layouts:
     tick: Layout
     params: Layout
     record: Layout
+    regression: int  # entries of the regression output (0 for the lean step)
 
 
 def _layouts(
@@ -107,7 +108,7 @@ def _layouts(
             ("projected", 1),
         ]
     )
-    return _Layouts(state, tick, params, record)
+    return _Layouts(state, tick, params, record, n * r + n if regression else 0)
 
 
 def build_step(
@@ -117,14 +118,14 @@ def build_step(
     substeps: int,
     regression: bool,
 ) -> ca.Function:
-    """One closed-loop step as a CasADi function ``(z, u, params) -> (z⁺, record)``.
+    """One closed-loop step as a CasADi function ``(z, u, params) -> (z⁺, record[, regression])``.
 
     From the state ``z`` after tick ``k − 1`` (joint state and controller
     state, see ``_layouts()``): the plant's ``substeps`` RK4 steps under the
     held torque plus ``Jᵀ f_ext − b ⊙ q̇``, the environment's force at the new
     state, the sensor (``f + bias + noise``), and the controller tick ``k``
     of :func:`~ilc_pin.control.law.build_update` over the nominal period
-    (before excitation it sums the window sample into the state's open block).
+    (before excitation, with its window sample as the ``regression`` output).
     The plant holds the joint torque ``tau`` of the controller state: the
     command, plus ``g(q)`` when the robot compensates gravity.
     """
@@ -163,6 +164,8 @@ def build_step(
         R["projected"],
     )  # fmt: skip
     results = [ca.vertcat(q, dq, state), record]
+    if regression:
+        results.append(outputs[4])
     name = "closed_loop_step" + ("_regression" if regression else "")
     return ca.Function(name, [z, u, p], results)
 
@@ -200,21 +203,24 @@ def _plant_functions(
 
 _DRIVER = """
 /* ilc-pin: run {name} over N ticks; z (in/out) is the state, U the per-tick inputs
-   (N columns of {nu}), P the constants; record gets N rows. */
+   (N columns of {nu}), P the constants; record and regression get N rows each. */
 #include <stdlib.h>
 #include <string.h>
-int {name}_run(double* z, const double* U, const double* P, long long N, double* record) {{
+int {name}_run(double* z, const double* U, const double* P, long long N,
+               double* record, double* regression) {{
     casadi_int sz_arg, sz_res, sz_iw, sz_w, k;
     {name}_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
     casadi_int* iw = (casadi_int*) malloc(sizeof(casadi_int) * (sz_iw + 1));
-    double* w = (double*) malloc(sizeof(double) * (sz_w + {nz}));
+    double* w = (double*) malloc(sizeof(double) * (sz_w + 2 * {nz}));
     double* next = w + sz_w;
+    double* scratch = next + {nz};
     const double** arg = (const double**) malloc(sizeof(double*) * (sz_arg + 3));
     double** res = (double**) malloc(sizeof(double*) * (sz_res + 3));
     int flag = 0;
     for (k = 0; k < N && !flag; ++k) {{
         arg[0] = z; arg[1] = U + k * {nu}; arg[2] = P;
         res[0] = next; res[1] = record + k * {nrec};
+        res[2] = {nreg} ? regression + k * {nreg} : scratch;
         flag = {name}(arg, res, iw, w, 0);
         memcpy(z, next, sizeof(double) * {nz});
     }}
@@ -302,7 +308,7 @@ class CompiledLoop:
         for reg, f in self._functions.items():
             run = getattr(library, f"{f.name()}_run")
             pointer = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
-            run.argtypes = [pointer, pointer, pointer, ctypes.c_longlong, pointer]
+            run.argtypes = [pointer, pointer, pointer, ctypes.c_longlong, pointer, pointer]
             run.restype = ctypes.c_int
             setattr(self, f"_run_{int(reg)}", run)
         return library
@@ -314,6 +320,7 @@ class CompiledLoop:
         U: np.ndarray,
         P: np.ndarray,
         record: np.ndarray,
+        regression_out: np.ndarray,
     ) -> None:
         """Advance ``z`` (in place) over ``len(U)`` ticks, writing one record row per tick.
 
@@ -323,11 +330,12 @@ class CompiledLoop:
             U: Per-tick inputs, (N, tick size), C-contiguous.
             P: Constants.
             record: (N, record size) output, C-contiguous.
+            regression_out: (N, regression size) output (ignored by the lean step).
         """
         N = len(U)
         if self._library is not None:
             run = getattr(self, f"_run_{int(regression)}")
-            if run(z, U, P, N, record) != 0:
+            if run(z, U, P, N, record, regression_out) != 0:
                 raise BuildError("the compiled closed loop failed to evaluate")
             return
         kernel = self._kernels.get(regression)
@@ -341,6 +349,8 @@ class CompiledLoop:
             kernel.bind_input(2, P)
             kernel.bind_output(0, next_z)
             kernel.bind_output(1, record[k])
+            if regression:
+                kernel.bind_output(2, regression_out[k])
             kernel()
             z[:] = next_z
 
@@ -355,6 +365,7 @@ def _compile_with_drivers(
             nz=layouts[reg].state.size,
             nu=layouts[reg].tick.size,
             nrec=layouts[reg].record.size,
+            nreg=layouts[reg].regression,
         )
         for reg, f in functions.items()
     )

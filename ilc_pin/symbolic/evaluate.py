@@ -131,6 +131,11 @@ class Kernel:
         """Evaluate: read the bound inputs, write the bound outputs."""
         self._evaluate()
 
+    @property
+    def evaluate(self) -> Callable[[], None]:
+        """The evaluation itself, to call without this object's frame (a hot loop's ~0.1 µs)."""
+        return self._evaluate
+
     def _check(self, array: np.ndarray, size: int, what: str) -> None:
         if array.dtype != np.float64 or not array.flags.c_contiguous or array.size != size:
             raise IlcPinError(
