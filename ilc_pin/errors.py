@@ -14,7 +14,9 @@ who catch them apart:
   not finite, or out of range (also a :class:`ValueError`);
 * :class:`StorageError`: a file that could not be written or read (disk
   full, read-only, permissions), saying what was kept;
-* :class:`WorkerError`: a worker process or a Dask cluster that failed.
+* :class:`WorkerError`: a worker process or a Dask cluster that failed;
+* :class:`HardwareFault`: a robot that refused a command and stopped (a
+  torque rate or an effort beyond its limits, a plant that died).
 
 Every message says what was wrong, what would have been valid, and how to fix
 it, on one line.
@@ -139,3 +141,11 @@ class StorageError(IlcPinError):
 
 class WorkerError(IlcPinError):
     """A worker process died, or a Dask scheduler could not be reached or used."""
+
+
+class HardwareFault(IlcPinError):
+    """A robot that stopped in a fault: a command beyond its limits, or its own failure.
+
+    Raised by the write that caused it and by every call after it, with the
+    same one-line reason (what, on which joint, the limit, the robot's time).
+    """
