@@ -5,5 +5,6 @@ plant, handing back the same :class:`~ilc_pin.sim.rollout.Rollout`.
 """
 
 from .robot import Measurement, Robot
+from .simulated import PlantTiming, SimulatedRobot
 
-__all__ = ["Measurement", "Robot"]
+__all__ = ["Measurement", "PlantTiming", "Robot", "SimulatedRobot"]
