@@ -190,3 +190,10 @@ def test_the_sensor_noise_and_the_one_tick_delay() -> None:
     for k, m in ticks.items():
         assert m.q == pytest.approx(path[max(k - 1, 0)], abs=1e-12)  # the state a period before
     assert np.abs(samples[-1].q - Q0).max() > 1e-2  # it does fall without compensation
+
+
+def test_a_plant_too_slow_for_real_time_refuses_to_start_and_says_why() -> None:
+    robot = SimulatedRobot(two_link(), Q0, substeps=200)
+    with pytest.raises(HardwareFault, match=r"substeps = 200\): it cannot run in real time"):
+        robot.start()
+    assert not multiprocessing.active_children()

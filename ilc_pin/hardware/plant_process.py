@@ -17,8 +17,9 @@ integrates the true arm with RK4 as :mod:`ilc_pin.sim.trial` does, and
 publishes sample ``k``, normally before tick ``k``. So a controller that reads
 at tick ``k`` gets sample ``k``, and has until tick ``k + 1`` minus ``lead``
 to write its torque, as a robot wants its command before its next cycle.
-``lead`` is set from the plant's own cost, measured on a few periods before
-tick 0. A sample published after its tick is a late period of the plant.
+``lead`` is set from the plant's own cost with its wake-up, measured on a
+few periods before tick 0, and is at most half a period. A sample published
+after its tick is a late period of the plant.
 """
 
 from __future__ import annotations
@@ -139,16 +140,21 @@ class Plant:
         return self.spec.sensor.measure(self.contact(q, dq, t)[2])
 
     def lead(self, q: np.ndarray, dq: np.ndarray, t: float) -> float:
-        """How long before its tick a period starts [s], from the cost of a few periods.
+        """How long before its tick a period starts [s]: 1.5 times its longest of a few.
+
+        Each trial period, like a real one, sleeps to a deadline first, so the
+        lateness of the wake-up counts with the cost of the period itself.
 
         Raises:
-            InputError: The plant takes more than half a period: it cannot run in real time.
+            InputError: The plant's period takes more than half a period: it
+                cannot run in real time.
         """
         costs = []
         for _ in range(WARMUP_PERIODS):
-            begin = time.monotonic()
+            deadline = time.monotonic() + 0.5 * self.dt
+            time.sleep(0.5 * self.dt)
             self.measured_force(*self.step(q, dq, t, np.zeros(len(q))), t)
-            costs.append(time.monotonic() - begin)
+            costs.append(time.monotonic() - deadline)
         cost = statistics.median(costs)
         if cost > 0.5 * self.dt:
             raise InputError(
@@ -156,7 +162,7 @@ class Plant:
                 f"{self.dt * 1e3:.3g} ms (substeps = {self.spec.substeps}): it cannot run in "
                 "real time; lower the substeps or the rate"
             )
-        return min(0.5 * self.dt, 2.0 * cost + 1e-4)
+        return min(0.5 * self.dt, 1.5 * max(costs))
 
 
 def locked(lock: Any) -> bool:

@@ -343,7 +343,9 @@ class SimulatedRobot:
         """
         deadline = time.monotonic() + self.startup_timeout
         while run.block["status"] != READY:
-            if run.block["status"] in (FAILED, ENDED) or not run.process.is_alive():
+            if run.block["status"] == FAILED:
+                raise self._fail("the plant process failed to start")
+            if run.block["status"] == ENDED or not run.process.is_alive():
                 raise self._fail(
                     "the plant process failed to start (a script that starts a SimulatedRobot "
                     'needs an `if __name__ == "__main__":` guard: the process is spawned)'
@@ -398,7 +400,7 @@ class SimulatedRobot:
         """Enter the fault ``reason`` (with the plant's own, if it failed); the exception."""
         run = self._run
         if run is not None and run.block["status"] == FAILED:
-            message = bytes(run.block["message"]).decode(errors="replace")
+            message = run.block["message"].item().decode(errors="replace")
             reason = f"{reason} at t = {self._robot_time():.3f} s: {message}"
         self.fault = HardwareFault(reason)
         return self.fault
