@@ -197,3 +197,13 @@ def test_a_plant_too_slow_for_real_time_refuses_to_start_and_says_why() -> None:
     with pytest.raises(HardwareFault, match=r"substeps = 200\): it cannot run in real time"):
         robot.start()
     assert not multiprocessing.active_children()
+
+
+def test_a_scenarios_plant_as_a_robot() -> None:
+    setup = ilc_pin.build(ilc_pin.Scenario.load("panda-wall"))
+    with SimulatedRobot.from_setup(setup, adds_gravity=True) as robot:
+        first = robot.start()
+        assert robot.rate == setup.gains.rate and robot.spec.environment is setup.environment
+    assert first.t == 0.0 and first.q == pytest.approx(setup.q0)
+    at_rest = np.zeros(3)  # at the task origin, not moving
+    assert first.force == pytest.approx(setup.environment.force(at_rest, at_rest, 0.0))
