@@ -3,7 +3,8 @@
 The layers, bottom to top (each imports only from those below it):
 :mod:`~ilc_pin.model` (the arm), :mod:`~ilc_pin.symbolic` (CasADi code and
 its cache), :mod:`~ilc_pin.control` (the controller), :mod:`~ilc_pin.environments`,
-:mod:`~ilc_pin.sim` (trials), :mod:`~ilc_pin.learning` (the learners),
+:mod:`~ilc_pin.sim` (trials), :mod:`~ilc_pin.hardware` (trials on a robot),
+:mod:`~ilc_pin.learning` (the learners),
 :mod:`~ilc_pin.experiment` (scenarios, runs, results folders) and
 :mod:`~ilc_pin.app` (command line, figures, viewer, sweeps). The names below
 are the public API.
@@ -48,6 +49,7 @@ from .errors import (
     WorkerError,
 )
 from .experiment import RunResult, Scenario, Setup, build, load_results, run
+from .hardware import Measurement, Robot, SimulatedRobot
 from .learning import (
     LearnedEnvironment,
     LearningHistory,
@@ -86,6 +88,7 @@ __all__ = [
     "JointNotFound",
     "LearnedEnvironment",
     "LearningHistory",
+    "Measurement",
     "ModelError",
     "NoEnvironment",
     "OperationalSpace",
@@ -96,12 +99,14 @@ __all__ = [
     "Reference",
     "Regressors",
     "ResultsError",
+    "Robot",
     "StorageError",
     "RobotNotFound",
     "Rollout",
     "RunResult",
     "Scenario",
     "Setup",
+    "SimulatedRobot",
     "SoftBody",
     "TargetImpedance",
     "TaskError",

@@ -72,18 +72,11 @@ class AdaptiveImpedanceController(ReadableState, RealTimeStepping):
         origin: Task origin ``x₀`` [m], shape (m,); default 0 (world frame).
         regressors: Regressors to use; default those of ``arm``.
 
+    The readable state of the last tick (``psi``, ``eps``, ``s``, ``x``,
+    ``xdot``, ``tau``, ``tau_held``, ``saturated``, ``rate_limited``,
+    ``sensor_fault``, ``t``) is documented with its properties.
+
     Attributes:
-        psi: Base-parameter estimate Ψ̂_b, shape (r,).
-        eps, s: Impedance error ε (m,) and joint sliding variable (n,).
-        x, xdot: Task position and velocity, (m,).
-        tau: Last torque returned (after the limits), shape (n,).
-        tau_held: The joint torque the arm holds until the next tick: ``tau``,
-            plus ``g(q)`` with ``gravity = "robot"`` (the robot adds it).
-        saturated: Whether the last torque hit an effort limit.
-        rate_limited: Whether the torque-rate limit held the last torque back.
-        sensor_fault: Whether the last force sample was not finite. The
-            controller then uses the last finite force (zero before the
-            first), and the estimate does not learn from that sample.
         projected: Ticks of this trial at which :meth:`project` pulled Ψ̂ back.
         learning: The composite learning (filters, window, excitation data).
     """

@@ -81,12 +81,14 @@ class RealTimeStepping:
                 ``duration`` (a :class:`~ilc_pin.trajectory.Reference`'s).
             tau: The torque the robot holds now [N·m], (n,); default zeros.
                 The first command moves from it within the torque-rate limit.
-            reset: Keyword arguments of :meth:`reset` (``keep_estimate``...).
+            reset: Keyword arguments of the controller's
+                :meth:`~.AdaptiveImpedanceController.reset` (``keep_estimate``...).
 
         Raises:
-            InputError: Bad ``q``, ``dq``, ``t``, ``tau`` (see :meth:`reset`), an
-                unknown keyword, or a reference that is not a finite function
-                of time giving (m,), or without a duration.
+            InputError: Bad ``q``, ``dq``, ``t``, ``tau`` (see
+                :meth:`~.AdaptiveImpedanceController.reset`), an unknown keyword,
+                or a reference that is not a finite function of time giving
+                (m,), or without a duration.
         """
         t = checked_number(t, "t [s]")
         table = (
@@ -127,7 +129,8 @@ class RealTimeStepping:
     ) -> np.ndarray:
         """One tick of the run begun by :meth:`start`: the torque until the next tick.
 
-        The same law as :meth:`tick`, in one compiled call (see
+        The same law as the reference tick
+        (:meth:`~.AdaptiveImpedanceController.tick`), in one compiled call (see
         :mod:`ilc_pin.control.realtime`), for a robot's 1 kHz loop: nothing
         is compiled, sampled or allocated here. Between steps the readable
         state (``psi``, ``eps``, ``s``, ``x``...) is that of the last step.

@@ -111,7 +111,7 @@ class PlantSpec:
     gravity_model: Arm | None
 
 
-class Plant:
+class PeriodPlant:
     """The true arm under a held torque, one control period at a time."""
 
     def __init__(self, spec: PlantSpec):
@@ -183,7 +183,7 @@ def run_plant(
     Args:
         name: The shared memory: the block (:func:`block_dtype`), then the pickled spec.
         shape: Joints ``n``, task coordinates ``m`` and the pickle's size [bytes].
-        start: Plant time [s], joint positions (n,) and velocities (n,) of tick 0.
+        start: PeriodPlant time [s], joint positions (n,) and velocities (n,) of tick 0.
         lock: The lock of the block.
     """
     shm = SharedMemory(name=name)
@@ -193,7 +193,7 @@ def run_plant(
     try:
         spec = pickle.loads(np.ndarray(size, np.uint8, shm.buf, dtype.itemsize).tobytes())
         with one_blas_thread():
-            run_periods(Plant(spec), start, block, lock)
+            run_periods(PeriodPlant(spec), start, block, lock)
         block["status"] = ENDED
     except Exception as error:  # the reason goes back to the controller's side, in one line
         reason = " ".join(f"{type(error).__name__}: {error}".split())
@@ -205,7 +205,7 @@ def run_plant(
 
 
 def run_periods(
-    plant: Plant, start: tuple[float, np.ndarray, np.ndarray], block: np.ndarray, lock: Any
+    plant: PeriodPlant, start: tuple[float, np.ndarray, np.ndarray], block: np.ndarray, lock: Any
 ) -> None:
     """Publish tick 0, then one period per tick until the request is no longer to run."""
     t0, q, dq = start

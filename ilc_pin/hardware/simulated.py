@@ -5,13 +5,13 @@ the way hardware does: the plant (the true arm, the environment, friction,
 RK4 at ``substeps`` steps per period, as :mod:`ilc_pin.sim.trial` integrates
 it) advances at ``rate`` Hz by the wall clock in a spawned process
 (:mod:`ilc_pin.hardware.plant_process`), whether or not the controller keeps
-up. Measurements and torques go through shared memory: :meth:`read` hands
+up. Measurements and torques go through shared memory: :meth:`SimulatedRobot.read` hands
 out the latest sample at once (``paced = False``: the caller paces its loop
-by the clock), :meth:`write` sets the torque the plant holds from its next
+by the clock), :meth:`SimulatedRobot.write` sets the torque the plant holds from its next
 period on (zero-order hold; a period without a new write keeps the last
 torque and counts a missed command).
 
-Like libfranka, :meth:`write` checks each command: a torque beyond the arm's
+Like libfranka, :meth:`SimulatedRobot.write` checks each command: a torque beyond the arm's
 effort limit, a non-finite one, or (with ``torque_rate_limit``) a change
 faster than the limit since the previous command stops the robot. The plant
 then stops integrating: the brakes hold the joints where they are. The
@@ -148,7 +148,7 @@ class SimulatedRobot:
 
     Attributes:
         rate, adds_gravity: As given.
-        paced: False: :meth:`read` returns the latest sample at once.
+        paced: False: :meth:`SimulatedRobot.read` returns the latest sample at once.
         wrench_frame: None: the force is reported in task coordinates.
         fault: The :class:`~ilc_pin.errors.HardwareFault` the robot stopped on, or None.
 
