@@ -7,7 +7,8 @@ On the Panda pressing a wall (panda-wall, θ 3 cm into it), with the plant
   and again with a warm one;
 * 10,000 consecutive steps, the first after ``start`` included: median,
   p99, p99.9 and max [µs], and the median of the ticks before excitation
-  (with the regression filters) and after it (lean);
+  (with the regression filters) and after it (lean); for a first trial
+  (cold and warm cache) and a later one (excitation reached before);
 * a Drake user's operational-space step on the same Panda from Python
   (``bench/drake_peer.py``), timed in the same run, and the ratio of its
   median to ours.
@@ -28,16 +29,29 @@ import time
 
 import numpy as np
 
+from ilc_pin.control.excitation import Excitation
+from ilc_pin.control.state import ControllerState
 from ilc_pin.experiment.scenario import Scenario
 from ilc_pin.experiment.setup import build
 from ilc_pin.integrators import rk4_step
 from ilc_pin.sim.trial import interaction, plant_acceleration
 
 
-def closed_loop_step_times(steps: int) -> dict[str, float]:
-    """Time ``start`` and every ``step`` of one long wall-pressing run; the plant is not timed."""
+def closed_loop_step_times(steps: int, excited: bool = False) -> dict[str, float]:
+    """Time ``start`` and every ``step`` of one long wall-pressing run; the plant is not timed.
+
+    With ``excited``, the controller starts with excitation data (as every
+    trial after the one that reached ``T_e``): the lean update throughout.
+    A wall push alone does not excite the Panda's 43 base parameters, so the
+    data are set here (an identity ``Q_e``; the step's cost does not depend
+    on their values).
+    """
     setup = build(Scenario.load("panda-wall"))
     arm, controller = setup.true_arm, setup.controller()
+    if excited:
+        r = controller.r
+        data = Excitation(1.0, np.eye(r), np.zeros(r))
+        controller.load_state(ControllerState(controller.psi, data))
     reference = setup.reference.at(np.array([0.06, 0.0, 0.0]))
     q, dq = setup.q0.copy(), np.zeros(arm.nv)
     contact = interaction(arm.task_position_and_jacobian, setup.environment.force, setup.origin)
@@ -75,10 +89,11 @@ def main() -> None:
             os.environ["ILC_PIN_CACHE"] = cache
         cold = closed_loop_step_times(args.steps)
         warm = closed_loop_step_times(args.steps)
+        later = closed_loop_step_times(args.steps, excited=True)
     print(f"controller.step on the Panda, {args.steps} steps of a wall-pressing run [µs]")
     print(f"  start: {cold['start_s']:.1f} s cold cache, {warm['start_s'] * 1e3:.0f} ms warm")
     print("  run    median    p99  p99.9     max  first  regression  lean  (T_e)")
-    for name, r in (("cold", cold), ("warm", warm)):
+    for name, r in (("cold", cold), ("warm", warm), ("later", later)):
         print(
             f"  {name:5} {r['median']:7.1f} {r['p99']:6.1f} {r['p999']:6.1f} {r['max']:7.1f} "
             f"{r['first']:6.1f} {r['regression']:11.1f} {r['lean']:5.1f}  ({r['excited_at']:.2f} s)"
@@ -89,7 +104,7 @@ def main() -> None:
         print(f"  Drake peer skipped: {e}")
         return
     drake, _ = drake_step_us(repeats=20)
-    ours = min(cold["median"], warm["median"])
+    ours = max(cold["median"], later["median"])
     print(f"  Drake's operational-space step from Python: {drake:.1f} µs, {drake / ours:.2f}x ours")
 
 

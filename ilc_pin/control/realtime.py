@@ -104,6 +104,8 @@ class CompiledRun:
             reg: [self._bind(functions[reg], reg, p) for p in (0, 1)] for reg in (False, True)
         }
         self.calls = {reg: [k.evaluate for k in pair] for reg, pair in self.kernels.items()}
+        for regression in (False, True):  # page the compiled code in: each writes buffer 1,
+            self.calls[regression][0]()  # which the first step overwrites
         self.nominal = c.dt
         self.last_row = 0 if table is None else len(table) - 1
         self.hold_kernel = Kernel(functions["hold"])

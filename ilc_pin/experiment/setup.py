@@ -156,6 +156,13 @@ def build(scenario: Scenario) -> Setup:
     imp = scenario.impedance
     impedance = TargetImpedance.create(imp.M_D, imp.C_D, imp.G_D, m, xi=imp.xi)
     gains = scenario.controller
+    limit = 0.0 if gains.torque_rate_limit is None else gains.torque_rate_limit
+    limits = np.atleast_1d(np.asarray(limit, dtype=float))
+    if limits.size not in (1, arm.nv):
+        raise ConfigError(
+            f"[controller] torque_rate_limit has {limits.size} entries for the arm's {arm.nv} "
+            "joints; give one number [N·m/s] or one per joint"
+        )
     t = scenario.task_trajectory
     task = PointToPoint(t.start, t.end, t.duration, t.profile)
     if task.dim != m:
