@@ -45,6 +45,7 @@ test: lint docs chromium tcc
 bench: $(STAMP)
 	$(BIN)/python bench/bench_regressors.py
 	$(BIN)/python bench/bench_controller.py
+	$(BIN)/python bench/bench_realtime.py
 	$(BIN)/python bench/bench_paper_cases.py
 	$(BIN)/python bench/bench_ideal.py
 	$(BIN)/python bench/bench_predictions.py
