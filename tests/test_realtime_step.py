@@ -213,3 +213,17 @@ def test_gains_refuse_bad_limits_and_modes() -> None:
             ControllerGains(**bad)
     with pytest.raises(InputError, match="3 entries for 7 joints"):
         ControllerGains(torque_rate_limit=[1.0, 2.0, 3.0]).rate_limits(7)
+
+
+def test_a_late_tick_moves_the_torque_no_further_than_an_on_time_one(panda) -> None:
+    """The robot compares consecutive commands at its own cycle: the bound is limit / rate."""
+    setup = with_gains(panda, torque_rate_limit=200.0)
+    c = setup.controller()
+    c.start(setup.q0, np.zeros(7), setup.reference.at(np.array([0.06, 0.0, 0.0])))
+    previous = np.zeros(7)
+    far = setup.q0 + 0.05  # far from where the impedance wants the arm: the law asks for a lot
+    for k in range(50):
+        tau = c.step(far, np.zeros(7), np.zeros(3), dt=2e-3 if k % 2 else 1e-3)
+        assert np.max(np.abs(tau - previous)) <= 200.0 / setup.gains.rate * (1 + 1e-9)
+        previous = tau
+    assert c.rate_limited

@@ -283,7 +283,7 @@ class AdaptiveImpedanceController(ReadableState, RealTimeStepping):
         self.psi_rate = np.zeros(self.r) if self._sensor_fault else -self.adaptation * (Y.T @ s)
         self.x_a_input = self.impedance.G_prime @ x_r + self.impedance.F_prime @ f_ext
         gravity = self.gravity_torque(q)
-        step = self.rate_limit * (dt if dt > 0 else self.dt)  # law.limited_torque
+        step = self.rate_limit * self.dt  # per command, at the nominal period (law.limited_torque)
         rated = np.clip(tau - gravity, self._tau - step, self._tau + step)
         self._tau = np.clip(rated, -self.effort_limit, self.effort_limit)
         self._tau_held = self._tau + gravity

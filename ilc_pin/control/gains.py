@@ -69,8 +69,9 @@ class ControllerGains:
         torque_rate_limit: The largest change of the commanded torque per
             second [N·m/s], one number or one per joint; None: unlimited.
             Every torque the controller returns moves from the last one by at
-            most ``torque_rate_limit · dt`` (libfranka refuses more than 1000
-            N·m/s), and then the effort limits clip it.
+            most ``torque_rate_limit / rate`` (libfranka compares consecutive
+            commands at its 1 kHz cycle and refuses more than 1000 N·m/s),
+            and then the effort limits clip it.
         gravity: Who compensates gravity: ``"command"`` (the returned torque
             holds the whole law, gravity included) or ``"robot"`` (the robot
             adds its own gravity compensation to every command, as libfranka

@@ -32,7 +32,7 @@ from ..symbolic.regressors import Regressors
 from .impedance import TargetImpedance
 from .layouts import UPDATE_OUTPUTS, parameter_layout, state_layout
 
-TICK_VERSION = "7"
+TICK_VERSION = "8"
 """Bumped whenever :func:`build_tick` or :func:`build_update` changes, so caches are rebuilt."""
 
 
@@ -169,7 +169,7 @@ def build_update(
     prediction-error part implicit), project Ψ̂, take the tick of
     :func:`build_tick`, update the regression filters (eq. 29–30) and give
     the window sample (eq. 33; ``regression=True`` only), then bound the
-    torque: first its change since the last command to ``rate_limit · dt``,
+    torque: first its change since the last command to ``rate_limit / rate``,
     then its size to the effort limits. A first tick (``dt = 0``) propagates
     nothing, as the reference tick does.
 
@@ -217,7 +217,7 @@ def build_update(
     psi_rate = ca.if_else(finite_force, -P["adaptation"] * ca.mtimes(Y.T, s), ca.SX.zeros(r))
     x_a_input = ca.mtimes(square(P["G_prime"], m), x_r) + ca.mtimes(square(P["F_prime"], m), f_used)
     gravity = robot_gravity_torque(reg, q, P["psi_gravity"]) if robot_gravity else ca.SX.zeros(n)
-    command, saturated, rate_limited = limited_torque(tau_law - gravity, S["command"], dt, P)
+    command, saturated, rate_limited = limited_torque(tau_law - gravity, S["command"], P)
     applied = command + gravity  # what the joints get once the robot adds its gravity
     nxt = dict(
         x_a=x_a, x_a_input=x_a_input, psi=psi, psi_rate=psi_rate, tau=applied, command=command,
@@ -305,19 +305,20 @@ def robot_gravity_torque(reg: Regressors, q: ca.SX, psi_gravity: ca.SX) -> ca.SX
     return ca.mtimes(reg.symbolic_function("filtered_bias_base")(q, zero), psi_gravity)
 
 
-def limited_torque(tau: ca.SX, previous: ca.SX, dt: ca.SX, P: dict) -> tuple[ca.SX, ca.SX, ca.SX]:
+def limited_torque(tau: ca.SX, previous: ca.SX, P: dict) -> tuple[ca.SX, ca.SX, ca.SX]:
     """The command after the torque-rate and effort limits, and whether each acted.
 
-    The change from the last command is bounded by ``rate_limit · dt`` (over
-    the nominal period on a first tick, ``dt = 0``), then the size by the
-    effort limits; since the last command was within them, the result obeys
-    both (a clip towards a value inside the effort box stays within the rate
-    bound). This is libfranka's ``limitRate`` for the torque.
+    The change from the last command is bounded by ``rate_limit / rate``
+    (the nominal period, whatever the measured one: a robot compares
+    consecutive commands at its own cycle, so a late tick may not move
+    further), then the size by the effort limits; since the last command was
+    within them, the result obeys both (a clip towards a value inside the
+    effort box stays within the rate bound). This is libfranka's ``limitRate`` for the torque.
 
     Returns:
         ``(command (n,), effort limit acted, rate limit acted)``.
     """
-    step = P["rate_limit"] * ca.if_else(dt > 0, dt, P["dt"])
+    step = P["rate_limit"] * P["dt"]
     rated = ca.fmin(ca.fmax(tau, previous - step), previous + step)
     command = ca.fmin(ca.fmax(rated, -P["effort"]), P["effort"])
     saturated, rate_limited = ca.SX(0), ca.SX(0)
@@ -335,22 +336,22 @@ def build_hold(reg: Regressors, n: int, m: int, robot_gravity: bool) -> ca.Funct
     ``ĝ = Y_b(q, 0) Ψ̂``): the joint velocities decay at the rate ``k_N``
     (the null-space damping rate) whatever the link inertias, so it is
     stable at the control rate; then the torque-rate and effort limits of
-    :func:`limited_torque`. Inputs ``q, dq`` (n), ``dt``, the lean ``state``
+    :func:`limited_torque`. Inputs ``q, dq`` (n), the lean ``state``
     and the ``params``; outputs the command and the joint torque applied.
     """
     r = reg.n_base
     states, params = state_layout(n, m, r, False), parameter_layout(n, m, r)
-    q, dq, dt = ca.SX.sym("q", n), ca.SX.sym("dq", n), ca.SX.sym("dt")
+    q, dq = ca.SX.sym("q", n), ca.SX.sym("dq", n)
     z, p = ca.SX.sym("state", states.size), ca.SX.sym("params", params.size)
     S, P = states.split(z), params.split(p)
     k_N = P["gains"][5 * m * m + n * n + 2]  # see gain_vector
     momentum = ca.mtimes(reg.symbolic_function("momentum_base")(q, dq), S["psi"])
     gravity = robot_gravity_torque(reg, q, P["psi_gravity"]) if robot_gravity else ca.SX.zeros(n)
     own_gravity = ca.SX.zeros(n) if robot_gravity else robot_gravity_torque(reg, q, S["psi"])
-    command, _, _ = limited_torque(-k_N * momentum + own_gravity, S["command"], dt, P)
+    command, _, _ = limited_torque(-k_N * momentum + own_gravity, S["command"], P)
     return ca.Function(
-        "controller_hold", [q, dq, dt, z, p], [command, command + gravity],
-        ["q", "dq", "dt", "state", "params"], ["tau", "applied"],
+        "controller_hold", [q, dq, z, p], [command, command + gravity],
+        ["q", "dq", "state", "params"], ["tau", "applied"],
     )  # fmt: skip
 
 

@@ -109,7 +109,7 @@ class CompiledRun:
         self.nominal = c.dt
         self.last_row = 0 if table is None else len(table) - 1
         self.hold_kernel = Kernel(functions["hold"])
-        self.hold_q, self.hold_dq, self.hold_dt = np.zeros(n), np.zeros(n), np.zeros(1)
+        self.hold_q, self.hold_dq = np.zeros(n), np.zeros(n)
         self.hold_tau, self.hold_applied = np.zeros(n), np.zeros(n)
         self.shape_n, self.shape_m = (n,), (m,)
         self.min_period, self.max_period = (c.dt * k for k in PERIOD_RANGE)
@@ -250,11 +250,9 @@ class CompiledRun:
             q, dq = state[S["q_last"]], state[S["dq_last"]]
         self.hold_q[:] = q
         self.hold_dq[:] = dq
-        self.hold_dt[0] = self.c.dt
         kernel = self.hold_kernel
-        for i, a in enumerate((self.hold_q, self.hold_dq, self.hold_dt, state[: self.lean_size])):
+        for i, a in enumerate((self.hold_q, self.hold_dq, state[: self.lean_size], self.params)):
             kernel.bind_input(i, a)
-        kernel.bind_input(4, self.params)
         kernel.bind_output(0, self.hold_tau)
         kernel.bind_output(1, self.hold_applied)
         kernel()
