@@ -17,6 +17,7 @@ from .control import (
     Excitation,
     TargetImpedance,
 )
+from .control.c_export import export_c
 from .cost import Cost, CostParts
 from .environments import (
     CallableEnvironment,
@@ -121,6 +122,7 @@ __all__ = [
     "Wall",
     "__version__",
     "build",
+    "export_c",
     "learn",
     "load_results",
     "regressors",

@@ -17,6 +17,7 @@ import numpy as np
 from ..errors import ConfigError, IlcPinError
 from ..model.structure import TASK_DIMENSIONS
 from ..version import __version__
+from .export_command import add_export_parser
 from .info import show_info
 from .options import add_scenario_options, parse_sets, scenario_from_args
 
@@ -320,6 +321,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-viewer-html", action="store_true", help="do not write viewer.html into the results"
     )
     run.set_defaults(handler=_run)
+    add_export_parser(sub)
 
     view = sub.add_parser("view", help="replay a results folder in Meshcat, or write an HTML file")
     view.add_argument("run_dir", help="results folder of ilc-pin run")

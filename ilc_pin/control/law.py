@@ -394,11 +394,21 @@ def tick_evaluator(reg: Regressors, n: int, m: int, damping: Damping) -> Compili
 
 
 def update_function(
-    reg: Regressors, n: int, m: int, regression: bool, damping: Damping, robot_gravity: bool
+    reg: Regressors,
+    n: int,
+    m: int,
+    regression: bool,
+    damping: Damping,
+    robot_gravity: bool,
+    compiled: bool = True,
 ) -> ca.Function:
-    """:func:`build_update` for this arm, compiled beside its regressors and cached."""
+    """:func:`build_update` for this arm, compiled beside its regressors and cached.
+
+    Without ``compiled`` the symbolic function (cached too), as the C export generates it.
+    """
     kind = "regression" if regression else "lean"
-    return reg.derived_function(
+    derived = reg.derived_function if compiled else reg.derived_symbolic
+    return derived(
         f"controller_update_v{TICK_VERSION}_{damping.key}_g{int(robot_gravity)}_{kind}",
         lambda: build_update(reg, n, m, regression, damping, robot_gravity),
     )

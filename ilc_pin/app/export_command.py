@@ -1,0 +1,41 @@
+"""``ilc-pin export SCENARIO --c DIR``: the scenario's controller as self-contained C99.
+
+The scenario options are those of ``run`` (``--urdf``, ``--robot``, ``--set``...);
+see :func:`ilc_pin.control.c_export.export_c` and docs/c_export.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from ..model.structure import TASK_DIMENSIONS
+from .options import add_scenario_options, scenario_from_args
+
+
+def add_export_parser(sub: argparse._SubParsersAction) -> None:
+    """The ``export`` subcommand of ``ilc-pin``."""
+    export = sub.add_parser(
+        "export",
+        help="write the scenario's controller as self-contained C99 (no heap, no Python)",
+    )
+    export.add_argument(
+        "scenario", nargs="?", help="shipped scenario name (default paper-s1-ks100)"
+    )
+    export.add_argument("--c", required=True, metavar="DIR", help="the folder to write")
+    export.add_argument("--config", help="a scenario TOML file instead of a shipped name")
+    export.add_argument("--urdf", help="an arm's URDF: alone, its generic scenario")
+    export.add_argument("--robot", help="an example-robot-data or shipped robot name")
+    export.add_argument("--ee-frame", help="end-effector frame of the arm")
+    export.add_argument("--task", choices=list(TASK_DIMENSIONS), help="task space of the arm")
+    add_scenario_options(export)
+    export.set_defaults(handler=_export, trials=None, learner=None, plant=None)
+
+
+def _export(args: argparse.Namespace) -> int:
+    from ..control.c_export import export_c
+    from ..experiment.setup import build
+
+    setup = build(scenario_from_args(args))
+    for path in export_c(setup, args.c):
+        print(path)
+    return 0

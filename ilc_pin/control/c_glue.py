@@ -1,0 +1,344 @@
+"""The hand-written C of the export (:mod:`ilc_pin.control.c_export`): the glue around the updates.
+
+Plain C99 with no heap, no globals that change and no library but ``libm``:
+the caller's state buffer holds everything, so several controllers may run
+side by side and a state may be copied byte for byte. The text is a
+:class:`string.Template`; ``$``-names are filled in by the exporter.
+"""
+
+from __future__ import annotations
+
+from string import Template
+
+HEADER = Template(
+    r"""/* ilc_controller.h: the adaptive impedance controller of scenario $scenario, exported by
+ * ilc-pin $version. Plain C99; no heap; the caller owns the state (see README.md). */
+#ifndef ILC_CONTROLLER_H
+#define ILC_CONTROLLER_H
+
+#include <stddef.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define ILC_NQ $n                 /* joints */
+#define ILC_TASK_DIM $m           /* task coordinates */
+#define ILC_N_BASE $r             /* base parameters of the estimate psi */
+#define ILC_RATE $rate          /* control rate [Hz]; every step is 1 / ILC_RATE s */
+
+#define ILC_OK 0
+#define ILC_NOT_FINITE 1          /* q, dq or x_r not finite: the state is unchanged */
+#define ILC_NOT_STARTED 2         /* ilc_step before ilc_start: the state is unchanged */
+
+size_t ilc_state_size(void);
+int ilc_init(void *state);
+int ilc_start(void *state, const double *q, const double *dq);
+int ilc_step(void *state, const double *q, const double *dq,
+             const double *f_ext, const double *x_r, double *tau);
+int ilc_nq(void);
+int ilc_task_dim(void);
+const double *ilc_psi(const void *state);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif
+"""
+)
+
+SOURCE = Template(
+    r"""/* ilc_controller.c: the glue of the exported controller (scenario $scenario, ilc-pin
+ * $version): the two state slots, the excitation window, the check and the freeze. The law of
+ * one tick is in the generated files ilc_update_*.c; the layout of the state is in README.md. */
+#include "ilc_controller.h"
+
+#include <float.h>
+#include <math.h>
+#include <string.h>
+
+int ilc_update_lean(const double **arg, double **res, int *iw, double *w, int mem);
+int ilc_update_regression(const double **arg, double **res, int *iw, double *w, int mem);
+int ilc_start_terms(const double **arg, double **res, int *iw, double *w, int mem);
+
+#define NQ ILC_NQ
+#define MT ILC_TASK_DIM
+#define RB ILC_N_BASE
+$defines
+/* the parts of the state buffer, in doubles from its start */
+#define H_SLOT 0          /* which slot holds the state of the last tick (0 or 1) */
+#define H_TICKS 1         /* ticks since ilc_start */
+#define H_REGRESSION 2    /* 1 before T_e: the regression filters and the window run */
+#define H_STARTED 3       /* 1 once ilc_start ran */
+#define H_NEXT_CHECK 4    /* time of the next excitation check [s] */
+#define H_BLOCK_COUNT 5   /* window samples in the open block */
+#define H_WIN_HEAD 6      /* ring index of the oldest block of the window */
+#define H_WIN_BLOCKS 7    /* blocks in the window */
+#define H_WIN_COUNT 8     /* window samples in the window */
+#define H_T_E 9           /* trial time at which excitation was reached [s], -1 before */
+#define HEADER_SIZE 10
+#define SLOT0 HEADER_SIZE
+#define SLOT1 (SLOT0 + STATE_FULL)
+#define PARAMS (SLOT1 + STATE_FULL)
+#define BLOCK_Q (PARAMS + PARAM_SIZE)
+#define BLOCK_R (BLOCK_Q + RB * RB)
+#define WIN_Q (BLOCK_R + RB)
+#define WIN_R (WIN_Q + RB * RB)
+#define RING (WIN_R + RB)
+#define RING_ENTRY (RB * RB + RB + 1) /* a block: its Q (r x r), its r and its count */
+#define SCRATCH (RING + RING_CAPACITY * RING_ENTRY)
+#define SCRATCH_SIZE (RB * RB + NQ * RB + 2 * NQ + RECORD_SIZE + WORK_SIZE)
+#define STATE_DOUBLES (SCRATCH + SCRATCH_SIZE)
+#define WORK (STATE_DOUBLES - WORK_SIZE) /* the work of the generated functions */
+
+static const double EXPORTED_PARAMS[PARAM_SIZE] = {
+$params
+};
+static const double EXPORTED_PSI[RB] = {
+$psi
+};
+
+size_t ilc_state_size(void) { return sizeof(double) * STATE_DOUBLES; }
+int ilc_nq(void) { return NQ; }
+int ilc_task_dim(void) { return MT; }
+
+static int finite(const double *v, int k) {
+    int i;
+    for (i = 0; i < k; ++i) {
+        if (!(fabs(v[i]) <= DBL_MAX)) return 0;
+    }
+    return 1;
+}
+
+static double *slot(double *z, int p) { return z + (p ? SLOT1 : SLOT0); }
+
+int ilc_init(void *state) {
+    double *z = (double *)state;
+    memset(z, 0, sizeof(double) * STATE_DOUBLES);
+    memcpy(z + PARAMS, EXPORTED_PARAMS, sizeof EXPORTED_PARAMS);
+    memcpy(z + SLOT0 + S_PSI, EXPORTED_PSI, sizeof EXPORTED_PSI);
+    z[H_REGRESSION] = EXPORTED_REGRESSION;
+    z[H_T_E] = EXPORTED_T_E;
+    return ILC_OK;
+}
+
+int ilc_start(void *state, const double *q, const double *dq) {
+    double *z = (double *)state, *params = z + PARAMS, *s0 = z + SLOT0, *scratch = z + SCRATCH;
+    double psi[RB];
+    const double *arg[3];
+    double *res[3];
+    int iw[1];
+    if (!finite(q, NQ) || !finite(dq, NQ)) return ILC_NOT_FINITE;
+    memcpy(psi, slot(z, (int)z[H_SLOT]) + S_PSI, sizeof psi); /* the estimate carries over */
+    arg[0] = q; arg[1] = dq; arg[2] = params;
+    res[0] = s0 + S_X_A; res[1] = s0 + S_X_A_INPUT; res[2] = scratch;
+    memset(s0, 0, sizeof(double) * STATE_FULL);
+    memset(z + BLOCK_Q, 0, sizeof(double) * (RING - BLOCK_Q));
+    ilc_start_terms(arg, res, iw, z + WORK, 0); /* J dq + Xi x, Omega x_a, Y_p(q, dq) */
+    memcpy(params + P_Y_P0, scratch, sizeof(double) * NQ * RB);
+    memcpy(s0 + S_PSI, psi, sizeof psi);
+    memcpy(s0 + S_Q_LAST, q, sizeof(double) * NQ);
+    memcpy(s0 + S_DQ_LAST, dq, sizeof(double) * NQ);
+    memcpy(params + P_Q_REST, q, sizeof(double) * NQ);
+    params[P_T0] = 0.0;
+    z[H_SLOT] = 0.0;
+    z[H_TICKS] = 0.0;
+    z[H_REGRESSION] = z[H_T_E] < 0.0 ? 1.0 : 0.0;
+    z[H_STARTED] = 1.0;
+    z[H_NEXT_CHECK] = CHECK_PERIOD;
+    z[H_BLOCK_COUNT] = z[H_WIN_HEAD] = z[H_WIN_BLOCKS] = z[H_WIN_COUNT] = 0.0;
+    return ILC_OK;
+}
+
+/* lambda_min(Q) >= threshold, as Q - threshold I having a Cholesky factor (upper, as LAPACK) */
+static int excited(const double *Q, double *U) {
+    int i, j, k;
+    for (j = 0; j < RB; ++j) {
+        double d = Q[j + j * RB] - THRESHOLD;
+        for (k = 0; k < j; ++k) d -= U[k + j * RB] * U[k + j * RB];
+        if (!(d > 0.0)) return 0;
+        d = sqrt(d);
+        U[j + j * RB] = d;
+        for (i = j + 1; i < RB; ++i) {
+            double a = Q[j + i * RB];
+            for (k = 0; k < j; ++k) a -= U[k + j * RB] * U[k + i * RB];
+            U[j + i * RB] = a / d;
+        }
+    }
+    return 1;
+}
+
+/* the eigenvalues lam and eigenvectors V (columns) of the symmetric A (destroyed): cyclic
+ * Jacobi in long double, so that the factors are as accurate as LAPACK's in double */
+static void eigen(long double *A, long double *V, long double *lam) {
+    int i, j, p, q, sweep;
+    for (i = 0; i < RB; ++i) {
+        for (j = 0; j < RB; ++j) V[i + j * RB] = i == j ? 1.0L : 0.0L;
+    }
+    for (sweep = 0; sweep < 100; ++sweep) {
+        long double off = 0.0L, scale = 0.0L;
+        for (p = 0; p < RB; ++p) {
+            scale += A[p + p * RB] * A[p + p * RB];
+            for (q = p + 1; q < RB; ++q) off += A[p + q * RB] * A[p + q * RB];
+        }
+        if (!(off > 1e-44L * scale)) break; /* off-diagonal below 1e-22 of the diagonal */
+        for (p = 0; p < RB - 1; ++p) {
+            for (q = p + 1; q < RB; ++q) {
+                long double apq = A[p + q * RB], theta, t, c, s;
+                if (apq == 0.0L) continue;
+                theta = (A[q + q * RB] - A[p + p * RB]) / (2.0L * apq);
+                t = (theta >= 0.0L ? 1.0L : -1.0L) / (fabsl(theta) + sqrtl(theta * theta + 1.0L));
+                c = 1.0L / sqrtl(t * t + 1.0L);
+                s = t * c;
+                for (i = 0; i < RB; ++i) { /* A <- A G: columns p and q */
+                    long double aip = A[i + p * RB], aiq = A[i + q * RB];
+                    A[i + p * RB] = c * aip - s * aiq;
+                    A[i + q * RB] = s * aip + c * aiq;
+                }
+                for (i = 0; i < RB; ++i) { /* A <- G^T A: rows p and q */
+                    long double api = A[p + i * RB], aqi = A[q + i * RB];
+                    A[p + i * RB] = c * api - s * aqi;
+                    A[q + i * RB] = s * api + c * aqi;
+                }
+                A[p + q * RB] = A[q + p * RB] = 0.0L;
+                for (i = 0; i < RB; ++i) { /* V <- V G */
+                    long double vip = V[i + p * RB], viq = V[i + q * RB];
+                    V[i + p * RB] = c * vip - s * viq;
+                    V[i + q * RB] = s * vip + c * viq;
+                }
+            }
+        }
+    }
+    for (i = 0; i < RB; ++i) lam[i] = A[i + i * RB];
+}
+
+/* at T_e: the factors of the implicit step, (G^1/2 U, U^T G^-1/2, max(Lambda, 0), G r_e);
+ * the one tick that uses 2 r^2 + r long doubles of stack (the rest of the export uses O(r)) */
+static void freeze(double *z) {
+    double *params = z + PARAMS;
+    const double *Q = z + WIN_Q, *r_e = z + WIN_R;
+    long double A[RB * RB], V[RB * RB], lam[RB];
+    double gain[RB], root[RB];
+    int i, j;
+    for (i = 0; i < RB; ++i) {
+        gain[i] = K2 * params[P_ADAPTATION + i];
+        if (!(gain[i] > 0.0)) return; /* K2 = 0: no prediction-error term, the factors stay */
+        root[i] = sqrt(gain[i]);
+    }
+    for (j = 0; j < RB; ++j) {
+        for (i = 0; i < RB; ++i) {
+            long double sym = 0.5L * ((long double)Q[i + j * RB] + Q[j + i * RB]);
+            A[i + j * RB] = root[i] * sym * root[j];
+        }
+    }
+    eigen(A, V, lam);
+    for (j = 0; j < RB; ++j) {
+        for (i = 0; i < RB; ++i) {
+            params[P_IMPLICIT_LEFT + i + j * RB] = (double)(root[i] * V[i + j * RB]);
+            params[P_IMPLICIT_RIGHT + i + j * RB] = (double)(V[j + i * RB] / root[j]);
+        }
+        params[P_IMPLICIT_LAMBDA + j] = lam[j] > 0.0L ? (double)lam[j] : 0.0;
+        params[P_IMPLICIT_B + j] = gain[j] * r_e[j];
+    }
+}
+
+/* the open block into the window; the oldest blocks out while the rest fill the window */
+static void push(double *z) {
+    double *ring = z + RING, *entry;
+    int i, head = (int)z[H_WIN_HEAD], blocks = (int)z[H_WIN_BLOCKS];
+    entry = ring + ((head + blocks) % RING_CAPACITY) * RING_ENTRY;
+    for (i = 0; i < RB * RB + RB; ++i) {
+        z[WIN_Q + i] += z[BLOCK_Q + i];
+        entry[i] = z[BLOCK_Q + i];
+        z[BLOCK_Q + i] = 0.0;
+    }
+    entry[RB * RB + RB] = z[H_BLOCK_COUNT];
+    z[H_WIN_COUNT] += z[H_BLOCK_COUNT];
+    z[H_BLOCK_COUNT] = 0.0;
+    blocks += 1;
+    for (;;) {
+        const double *old = ring + head * RING_ENTRY;
+        if (z[H_WIN_COUNT] - old[RB * RB + RB] < WINDOW_SAMPLES) break;
+        for (i = 0; i < RB * RB + RB; ++i) z[WIN_Q + i] -= old[i];
+        z[H_WIN_COUNT] -= old[RB * RB + RB];
+        head = (head + 1) % RING_CAPACITY;
+        blocks -= 1;
+    }
+    z[H_WIN_HEAD] = head;
+    z[H_WIN_BLOCKS] = blocks;
+}
+
+/* the excitation check at t (eq. 31) and, the first time it passes, the freeze (eq. 32) */
+static void check(double *z, double t) {
+    z[H_NEXT_CHECK] += CHECK_PERIOD;
+    if (z[H_NEXT_CHECK] <= t) z[H_NEXT_CHECK] = t + CHECK_PERIOD;
+    if (z[H_BLOCK_COUNT] > 0.0) push(z);
+    if (!excited(z + WIN_Q, z + SCRATCH)) return;
+    freeze(z);
+    z[H_T_E] = t;
+    z[H_REGRESSION] = 0.0;
+}
+
+/* the window sample sqrt(dt) [W row by row, y] (eq. 33) into the open block: A^T A, A^T y */
+static void add_sample(double *z, const double *sample) {
+    double *Q = z + BLOCK_Q, *r = z + BLOCK_R;
+    const double *y = sample + NQ * RB;
+    int i, j, k;
+    for (j = 0; j < RB; ++j) {
+        for (i = 0; i < RB; ++i) {
+            double a = 0.0;
+            for (k = 0; k < NQ; ++k) a += sample[k * RB + i] * sample[k * RB + j];
+            Q[i + j * RB] += a;
+        }
+        {
+            double a = 0.0;
+            for (k = 0; k < NQ; ++k) a += sample[k * RB + j] * y[k];
+            r[j] += a;
+        }
+    }
+    z[H_BLOCK_COUNT] += 1.0;
+}
+
+int ilc_step(void *state, const double *q, const double *dq,
+             const double *f_ext, const double *x_r, double *tau) {
+    double *z = (double *)state, *scratch = z + SCRATCH;
+    double *command = scratch + RB * RB, *sample = command + NQ;
+    double *record = sample + NQ * RB + NQ, *work = z + WORK;
+    double t, period, ok;
+    const double *arg[8];
+    double *res[5];
+    int iw[1], p = (int)z[H_SLOT], regression = z[H_REGRESSION] != 0.0;
+    double ticks = z[H_TICKS];
+    if (z[H_STARTED] == 0.0) return ILC_NOT_STARTED;
+    if (!finite(q, NQ) || !finite(dq, NQ) || !finite(x_r, MT)) return ILC_NOT_FINITE;
+    period = ticks > 0.0 ? DT : 0.0; /* the first tick propagates nothing */
+    t = ticks * DT;
+    arg[0] = &t; arg[1] = &period; arg[2] = q; arg[3] = dq; arg[4] = f_ext; arg[5] = x_r;
+    arg[6] = slot(z, p); arg[7] = z + PARAMS;
+    res[0] = slot(z, 1 - p); res[1] = command; res[2] = record; res[3] = &ok; res[4] = sample;
+    (regression ? ilc_update_regression : ilc_update_lean)(arg, res, iw, work, 0);
+    memcpy(tau, command, sizeof(double) * NQ);
+    z[H_SLOT] = 1 - p;
+    z[H_TICKS] = ticks + 1.0;
+    if (regression && period > 0.0) {
+        add_sample(z, sample);
+        if (t >= z[H_NEXT_CHECK] - TIME_TOLERANCE) check(z, t);
+    }
+    return ILC_OK;
+}
+
+const double *ilc_psi(const void *state) {
+    const double *z = (const double *)state;
+    return z + (z[H_SLOT] != 0.0 ? SLOT1 : SLOT0) + S_PSI;
+}
+"""
+)
+
+PRAGMAS = (
+    "/* ilc-pin: CasADi's generated code takes work arguments a function may not use */\n"
+    "#if defined(__GNUC__)\n"
+    '#pragma GCC diagnostic ignored "-Wunused-parameter"\n'
+    "#endif\n"
+)
+"""Put before a generated file: the one warning of CasADi's output that cannot be avoided."""
