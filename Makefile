@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.ilc-pin-installed
 
-.PHONY: run test lint docs bench clean chromium tcc
+.PHONY: run test lint docs bench clean chromium tcc g++
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -20,11 +20,11 @@ lint: $(STAMP)
 	$(BIN)/mypy ilc_pin
 
 # The viewer tests render in Debian's headless Chromium; the tests compile the large generated
-# C files of 5-7 joint arms with Debian's Tiny C Compiler (tests/conftest.py says why). Each is
-# installed when missing.
+# C files of 5-7 joint arms with Debian's Tiny C Compiler (tests/conftest.py says why); the C
+# export's C++ example is built with g++ (tests/test_c_export.py). Each is installed when missing.
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 APT_GET := $(SUDO) apt-get install -y --no-install-recommends
-chromium tcc:
+chromium tcc g++:
 	@command -v $@ >/dev/null || { $(APT_GET) $@ || { $(SUDO) apt-get update && $(APT_GET) $@; }; }
 
 # The user guide and the API reference, in docs/_build/html (index.html). -E rereads every
@@ -39,7 +39,7 @@ docs: $(STAMP)
 # would compile ilc-pin's sources again (0.15 s), and each pytest worker would rewrite the
 # asserts of every test module. (A PYTHONPYCACHEPREFIX would also hide the installed packages'
 # bytecode from Python, which then compiles NumPy, SciPy and matplotlib anew.)
-test: lint docs chromium tcc
+test: lint docs chromium tcc g++
 	PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest -q -n auto --dist worksteal
 
 bench: $(STAMP)

@@ -232,3 +232,30 @@ def test_the_layout_offsets_of_the_readme_match_the_layouts(tmp_path: Path) -> N
     params = parameter_layout(c.n, c.m, c.r)
     assert f"the parameters ({params.size})" in text
     assert f"double {HEADER_DOUBLES + full.slices['psi'].start}" in text
+
+
+def test_the_cpp_example_runs_the_export_as_the_python_controller_runs(tmp_path: Path) -> None:
+    """examples/c/two_link_loop.cpp against its closed-form plant, and the Python controller
+    against Pinocchio's dynamics of the same arm: the same tracking error and estimate."""
+    gxx = shutil.which("g++")
+    if gxx is None:
+        pytest.skip("no g++ (make test installs it)")
+    setup = build(Scenario.load("paper-s1-ks100"))
+    export_c(setup, tmp_path / "export")
+    objects = build_export(tmp_path / "export")
+    program = tmp_path / "two_link_loop"
+    flags = ["-std=c++17", "-O1", "-Wall", "-Wextra", "-Werror"]
+    cmd = [gxx, *flags, "-I", str(tmp_path / "export"), str(EXAMPLE), *map(str, objects)]
+    subprocess.run([*cmd, "-o", str(program)], check=True)
+    words = subprocess.run([str(program)], capture_output=True, text=True, check=True).stdout
+    worst, psi0 = float(words.split()[6]), float(words.split()[-1])
+    c, arm, dt = setup.controller(), setup.true_arm, 1.0 / setup.gains.rate
+    q, v, largest = setup.q0.copy(), np.zeros(2), 0.0
+    c.start(q, v)
+    for k in range(4000):
+        x_r = np.array([0.0, 0.5 * (k * dt / 4.0) ** 2])
+        tau = c.step(q, v, np.zeros(2), x_r=x_r).copy()
+        q, v = rk4_step(lambda q_, v_, _, tau=tau: arm.forward_dynamics(q_, v_, tau), q, v, 0, dt)
+        largest = max(largest, float(np.linalg.norm(arm.task_position(q) - setup.origin - x_r)))
+    assert worst == pytest.approx(largest, rel=1e-9)
+    assert psi0 == pytest.approx(c.psi[0], rel=1e-9)
