@@ -12,6 +12,7 @@ are compiled quickly (tests/conftest.py, ``quick_compiles``).
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import shutil
 import subprocess
@@ -174,6 +175,13 @@ def test_the_two_link_export_reproduces_step_through_the_freeze_and_a_second_tri
         exact = np.linalg.solve(np.eye(r) + dt * gain[:, None] * e.Q_e, np.eye(r))
         assert np.abs(F - exact).max() <= 1e-13
     assert np.abs(b - b_py).max() <= 1e-13 * np.abs(b_py).max()
+
+
+def test_the_robot_gravity_mode_is_exported(tmp_path: Path) -> None:
+    """With ``gravity = "robot"`` the command leaves out g(q); the plant gets it added."""
+    setup = build(Scenario.load("paper-s1-ks100"))
+    setup = dataclasses.replace(setup, gains=dataclasses.replace(setup.gains, gravity="robot"))
+    check_replay(setup, "auto", 1, tmp_path / "robot", (5e-12,))
 
 
 def test_the_panda_export_reproduces_a_whole_wall_trial(tmp_path: Path) -> None:

@@ -2,8 +2,8 @@
 
 Plain C99 with no heap, no globals that change and no library but ``libm``:
 the caller's state buffer holds everything, so several controllers may run
-side by side and a state may be copied byte for byte. The text is a
-:class:`string.Template`; ``$``-names are filled in by the exporter.
+side by side and a state may be copied byte for byte. The text is
+a ``string.Template``: its ``$``-names are filled in by the exporter.
 """
 
 from __future__ import annotations
