@@ -44,9 +44,16 @@ def compiler() -> str:
 
 
 def build_export(folder: Path) -> list[Path]:
-    """The export's objects, compiled two at a time."""
+    """The export's objects, and gcc's warnings checked on every file.
+
+    ``$CC`` may compile a large file with tcc (tests/conftest.py), so gcc
+    reads each one too, with ``-pedantic`` on top of the flags.
+    """
     sources = [folder / f for f in FILES if f.endswith(".c")]
+    gcc = shutil.which("gcc") or "gcc"
     jobs = [
+        subprocess.Popen([gcc, *FLAGS, "-pedantic", "-fsyntax-only", str(s)]) for s in sources
+    ] + [
         subprocess.Popen([compiler(), *FLAGS, "-c", str(s), "-o", str(s.with_suffix(".o"))])
         for s in sources
     ]
@@ -145,7 +152,19 @@ def check_replay(setup: Setup, backend: str, trials: int, folder: Path, bounds=(
     for (psi, T_e), (c_psi, c_T_e) in zip(ends, c_ends, strict=True):
         assert np.abs(c_psi - psi).max() <= 1e-12 * np.abs(psi).max()
         assert c_T_e == pytest.approx(T_e, abs=1e-12)
+    z = np.fromfile(program.with_suffix(".state"))  # ilc_state_size() bytes, as README says
+    assert f"## The state ({z.nbytes} bytes, doubles)" in (folder / "README.md").read_text()
+    window, (Q, count) = c.learning.window, window_sums(z, c)
+    assert count == window.count  # the ring of blocks: the window's samples
+    assert np.abs(Q - window.Q).max() <= 1e-12 * max(np.abs(window.Q).max(), 1e-300)
     return c, ends, program.with_suffix(".state")
+
+
+def window_sums(z: np.ndarray, c: AdaptiveImpedanceController) -> tuple[np.ndarray, float]:
+    """The window's ``Σ dt WᵀW`` (r, r) and sample count in a state, at README.md's offsets."""
+    full, params, r = state_layout(c.n, c.m, c.r, True), parameter_layout(c.n, c.m, c.r), c.r
+    start = HEADER_DOUBLES + 2 * full.size + params.size + r * r + r  # after the open block
+    return z[start : start + r * r].reshape(r, r, order="F"), z[8]
 
 
 def test_the_two_link_export_reproduces_step_through_the_freeze_and_a_second_trial(

@@ -75,7 +75,7 @@ def export_c(source: Any, folder: str | Path, name: str | None = None) -> list[P
         **{f"{k}.c": _generated_c(f) for k, f in functions.items()},
         "ilc_controller.mk": MAKEFILE,
         "ilc_controller.cmake": CMAKE,
-        "README.md": readme(controller, arm, label if name is None else name),
+        "README.md": readme(controller, arm, label if name is None else name, work_size(functions)),
     }
     written = []
     try:
@@ -166,6 +166,11 @@ def _generated_c(function: ca.Function) -> str:
     return PRAGMAS + gen.dump()
 
 
+def work_size(functions: dict[str, ca.Function]) -> int:
+    """Doubles of work the generated functions need (at least 1: no empty array)."""
+    return max(1, *(f.sz_w() for f in functions.values()))
+
+
 def ring_capacity(controller: AdaptiveImpedanceController) -> int:
     """Blocks the window of an export holds at most, the one just pushed included.
 
@@ -206,7 +211,7 @@ def _template_values(
     c: AdaptiveImpedanceController, label: str, functions: dict[str, ca.Function]
 ) -> dict[str, str]:
     n, m, r = c.n, c.m, c.r
-    work = max(f.sz_w() for f in functions.values())
+    work = work_size(functions)
     state, params = state_layout(n, m, r, True), parameter_layout(n, m, r)
     defines = [f"#define STATE_FULL {state.size}", f"#define PARAM_SIZE {params.size}"]
     defines += [f"#define S_{k.upper()} {sl.start}" for k, sl in state.slices.items()]
@@ -214,7 +219,7 @@ def _template_values(
     excitation = c.excitation
     constants = {
         "RECORD_SIZE": record_layout(n, m, r).size,
-        "WORK_SIZE": max(work, 1),
+        "WORK_SIZE": work,
         "RING_CAPACITY": ring_capacity(c),
         "WINDOW_SAMPLES": f"{max(1, c.learning.window_samples)}.0",
         "CHECK_PERIOD": _c_number(c.learning.check_period),
@@ -274,8 +279,15 @@ target_link_libraries(ilc_controller PUBLIC m)
 """
 
 
-def readme(c: AdaptiveImpedanceController, arm: Any, label: str) -> str:
-    """The README of an export: the interface, the units, the coordinates and the state layout."""
+def readme(c: AdaptiveImpedanceController, arm: Any, label: str, work: int) -> str:
+    """The README of an export: the interface, the units, the coordinates and the state layout.
+
+    Args:
+        c: The exported controller.
+        arm: Its arm (joint names, frame, task), or None.
+        label: What the export is called.
+        work: Doubles of work of the generated functions (:func:`work_size`).
+    """
     n, m, r = c.n, c.m, c.r
     task = next(k for k, v in TASK_DIMENSIONS.items() if v == m) if arm is None else arm.task
     joints = "" if arm is None else f" ({', '.join(arm.joint_names)})"
@@ -295,7 +307,7 @@ def readme(c: AdaptiveImpedanceController, arm: Any, label: str) -> str:
     return README.format(
         label=label, version=__version__, n=n, m=m, r=r, rate=1.0 / c.dt, joints=joints,
         task=task, coordinates=TASK_COORDINATES[task], frame=frame, gravity=gravity,
-        size=8 * state_doubles(c), ring=ring_capacity(c), rows=rows, prows=prows,
+        size=8 * state_doubles(c, work), ring=ring_capacity(c), rows=rows, prows=prows,
         check=c.learning.check_period, window=c.learning.window_samples * c.dt,
         full=state.size, lean=state_layout(n, m, r, False).size, nparams=params.size,
         psi0=10 + state.slices["psi"].start,
