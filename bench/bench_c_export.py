@@ -14,7 +14,8 @@ does not depend on their values).
 Against it, in the same C++ program, the sum of the Pinocchio primitives
 the step replaces, on the same recorded states: 4 ABA, 5 frame Jacobians
 (the end effector, ``LOCAL_WORLD_ALIGNED``) and 1 joint-torque regressor,
-timed the same way around each sum. The pip ``pin`` wheel's C++ headers
+timed the same way around each sum, tick by tick after each exported step
+(so that both see the same load of the machine). The pip ``pin`` wheel's C++ headers
 and libraries are usable: its ``cmeel.prefix`` has Pinocchio's headers and
 ``libpinocchio_default``, CasADi's wheel has Eigen 3.4's headers, and the
 compile definitions are those of Pinocchio's CMake targets; the model is
@@ -95,20 +96,17 @@ int main(int, char **argv) {  // rows (q, dq, f, x_r, tau per tick), model, fram
     std::vector<double> state(ilc_state_size() / sizeof(double)), times(2 * steps);
     double tau[ILC_NQ], sink = 0.0;
     ilc_init(state.data());
-    for (long i = 0; i < steps; ++i) {
+    Eigen::MatrixXd J(6, n);
+    for (long i = 0; i < steps; ++i) {  // the two, tick by tick: both see the same machine
         const double *row = rows.data() + (i % ticks) * width;
         if (i % ticks == 0 && ilc_start(state.data(), row, row + n) != 0) return 3;
-        const double start = now();
+        double start = now();
         const int code = ilc_step(state.data(), row, row + n, row + 2 * n, row + 2 * n + m, tau);
         times[i] = now() - start;
         if (code != 0) return 4;
         sink += tau[0];
-    }
-    Eigen::MatrixXd J(6, n);
-    for (long i = 0; i < steps; ++i) {
-        const double *row = rows.data() + (i % ticks) * width;
         Eigen::Map<const Eigen::VectorXd> q(row, n), v(row + n, n), t(row + 2 * n + 2 * m, n);
-        const double start = now();
+        start = now();
         for (int k = 0; k < 4; ++k) pinocchio::aba(model, data, q, v, t);
         for (int k = 0; k < 5; ++k) {
             J.setZero();
@@ -163,7 +161,13 @@ def compile_all(folder: Path, c_dirs: dict[str, Path]) -> dict[str, Path]:
     """Each export built as its Makefile snippet builds it, linked into the timing program."""
     source = folder / "bench_step.cpp"
     source.write_text(PROGRAM)
-    pinocchio = [*DEFINES, "-Wno-deprecated-declarations", f"-I{PREFIX / 'include'}", f"-I{EIGEN}"]
+    pinocchio = [
+        *DEFINES,
+        "-DNDEBUG",
+        "-Wno-deprecated-declarations",
+        f"-I{PREFIX / 'include'}",
+        f"-I{EIGEN}",
+    ]
     main_object = folder / "bench_step.o"
     jobs = [subprocess.Popen(["g++", "-std=c++17", "-O2", *pinocchio, "-I", str(next(iter(
         c_dirs.values()))), "-c", str(source), "-o", str(main_object)])]  # fmt: skip

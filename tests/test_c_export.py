@@ -12,6 +12,7 @@ are compiled quickly (tests/conftest.py, ``quick_compiles``).
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import os
 import shutil
@@ -25,6 +26,7 @@ import ilc_pin
 from ilc_pin.app.cli import main
 from ilc_pin.control.c_export import FILES, HEADER_DOUBLES, export_c
 from ilc_pin.control.controller import AdaptiveImpedanceController
+from ilc_pin.control.excitation import Excitation
 from ilc_pin.control.layouts import parameter_layout, state_layout
 from ilc_pin.errors import StorageError
 from ilc_pin.experiment.generic import generic_scenario
@@ -35,6 +37,7 @@ from ilc_pin.sim.trial import interaction, plant_acceleration
 from ilc_pin.symbolic.regressors import Regressors
 
 HARNESS = Path(__file__).parent / "c" / "harness.c"
+FREEZE = Path(__file__).parent / "c" / "freeze.c"
 EXAMPLE = Path(__file__).parents[1] / "examples" / "c" / "two_link_loop.cpp"
 FLAGS = ["-std=c99", "-O1", "-Wall", "-Wextra", "-Werror"]
 
@@ -61,11 +64,11 @@ def build_export(folder: Path) -> list[Path]:
     return [s.with_suffix(".o") for s in sources]
 
 
-def harness(folder: Path) -> Path:
-    """The harness linked with the export in ``folder``."""
+def harness(folder: Path, source: Path = HARNESS) -> Path:
+    """The harness (or another program of tests/c) linked with the export in ``folder``."""
     objects = build_export(folder)
-    program = folder.parent / f"{folder.name}-harness"
-    cmd = ["gcc", *FLAGS, "-I", str(folder), str(HARNESS), *map(str, objects), "-lm"]
+    program = folder.parent / f"{folder.name}-{source.stem}"
+    cmd = ["gcc", *FLAGS, "-I", str(folder), str(source), *map(str, objects), "-lm"]
     subprocess.run([*cmd, "-o", str(program)], check=True)
     return program
 
@@ -190,7 +193,7 @@ def test_the_two_link_export_reproduces_step_through_the_freeze_and_a_second_tri
     for dt in (c.dt, 0.1, 10.0):  # the implicit step (I + dt G Q_e)⁻¹ as a matrix function
         F = left @ np.diag(1 / (1 + dt * lam)) @ right
         F_py = L @ np.diag(1 / (1 + dt * lam_py)) @ R
-        assert np.abs(F - F_py).max() <= 1e-13
+        assert np.abs(F - F_py).max() <= 1e-13 * max(1.0, np.abs(F_py).max())
         exact = np.linalg.solve(np.eye(r) + dt * gain[:, None] * e.Q_e, np.eye(r))
         assert np.abs(F - exact).max() <= 1e-13
     assert np.abs(b - b_py).max() <= 1e-13 * np.abs(b_py).max()
@@ -209,6 +212,41 @@ def test_the_panda_export_reproduces_a_whole_wall_trial(tmp_path: Path) -> None:
 
 def test_the_ur5_export_reproduces_a_whole_trial(tmp_path: Path) -> None:
     check_replay(build(Scenario.from_dict(generic_scenario("ur5"))), "vm", 1, tmp_path / "ur5")
+
+
+def test_the_jacobi_freeze_of_43_parameters_is_numpys_eigh_as_a_matrix_function(
+    tmp_path: Path,
+) -> None:
+    """The Panda's window given a sum with eigenvalues from 0.1 to 1e3: the factors at T_e.
+
+    (The wall trial does not excite the Panda's 43 base parameters, so the
+    window is written into the state: its offset is README.md's.)
+    """
+    c = build(Scenario.load("panda-wall")).controller()
+    export_c(c, tmp_path / "panda")
+    program = harness(tmp_path / "panda", FREEZE)
+    r, rng = c.r, np.random.default_rng(3)
+    U = np.linalg.qr(rng.normal(size=(r, r)))[0]
+    (U @ np.diag(np.geomspace(0.1, 1e3, r)) @ U.T).T.tofile(tmp_path / "Q")
+    full = state_layout(c.n, c.m, c.r, True).size
+    offset = HEADER_DOUBLES + 2 * full + parameter_layout(c.n, c.m, r).size + r * r + r
+    state = tmp_path / "state"
+    subprocess.run([str(program), str(tmp_path / "Q"), str(offset), str(state)], check=True)
+    z = np.fromfile(state)
+    assert z[9] == c.dt and z[2] == 0.0  # T_e: the second tick; the lean update next
+    Q, _ = window_sums(z, c)  # the given sum and the tick's sample
+    r_e = z[offset + r * r : offset + r * r + r]
+    learning = copy.deepcopy(c.learning)
+    learning.excitation = Excitation(c.dt, Q, r_e)
+    gain = c.gains.K2 * c.adaptation
+    L, R, lam_py, b_py = learning.implicit_factors(gain)
+    left, right, lam, b = frozen_factors(state, c)
+    assert np.abs(np.sort(lam) - lam_py).max() <= 1e-13 * lam_py.max()
+    for dt in (c.dt, 0.1, 10.0):
+        F = left @ np.diag(1 / (1 + dt * lam)) @ right
+        F_py = L @ np.diag(1 / (1 + dt * lam_py)) @ R
+        assert np.abs(F - F_py).max() <= 1e-13 * max(1.0, np.abs(F_py).max())
+    assert np.array_equal(b, b_py)
 
 
 def frozen_factors(path: Path, c: AdaptiveImpedanceController) -> list[np.ndarray]:

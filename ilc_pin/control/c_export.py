@@ -358,8 +358,8 @@ Counters first (stored as doubles): 0 the slot of the last tick, 1 ticks since t
 Then two slots of the controller state ({full} doubles each, used in turn; after T_e only the
 first {lean} are read), the parameters ({nparams}), the open block's sums (r×r, r), the
 window's sums (r×r, r), a ring of {ring} blocks (r×r, r, count) and scratch. All matrices are
-column-major. Copying the bytes copies the controller. The estimate of a fresh state starts at
-double {psi0}.
+column-major. Copying the bytes copies the controller. `ilc_psi` points into the slot of the
+last tick (in a fresh state, slot 0: the estimate from double {psi0}).
 
 | slot entry | offset | size |
 |---|---|---|
