@@ -181,7 +181,7 @@ def test_the_two_link_export_reproduces_step_through_the_freeze_and_a_second_tri
     implicit step), and the estimate's fixed point amplifies that by the
     conditioning of Q_e (λ_max / λ_min ≈ 4400) and the slowest mode of the
     implicit step (1.5e-4 per tick): the estimates differ by ~1e-13 and the
-    torques by 2.0e-12 and 2.3e-12 of the largest (150 N·m) at ticks where
+    torques by 2.1e-12 and 2.2e-12 of the largest (150 N·m) at ticks where
     the law swings from +150 to -150 N·m within 3 ms. The bound is 5e-12.
     """
     setup = build(Scenario.load("paper-s1-ks100"))
@@ -301,16 +301,21 @@ def test_the_layout_offsets_of_the_readme_match_the_layouts(tmp_path: Path) -> N
 
 def test_the_cpp_example_runs_the_export_as_the_python_controller_runs(tmp_path: Path) -> None:
     """examples/c/two_link_loop.cpp against its closed-form plant, and the Python controller
-    against Pinocchio's dynamics of the same arm: the same tracking error and estimate."""
+    against Pinocchio's dynamics of the same arm: the same tracking error and estimate.
+
+    The export is built by its own Makefile snippet (ilc_controller.mk).
+    """
     gxx = shutil.which("g++")
     if gxx is None:
         pytest.skip("no g++ (make test installs it)")
     setup = build(Scenario.load("paper-s1-ks100"))
     export_c(setup, tmp_path / "export")
-    objects = build_export(tmp_path / "export")
+    (tmp_path / "Makefile").write_text("include export/ilc_controller.mk\nall: $(ILC_LIB)\n")
+    subprocess.run(["make", "-s", "-C", str(tmp_path), "ILC_CFLAGS=" + " ".join(FLAGS)], check=True)
+    library = tmp_path / "ilc_build" / "libilc_controller.a"  # built by the export's snippet
     program = tmp_path / "two_link_loop"
     flags = ["-std=c++17", "-O1", "-Wall", "-Wextra", "-Werror"]
-    cmd = [gxx, *flags, "-I", str(tmp_path / "export"), str(EXAMPLE), *map(str, objects)]
+    cmd = [gxx, *flags, "-I", str(tmp_path / "export"), str(EXAMPLE), str(library), "-lm"]
     subprocess.run([*cmd, "-o", str(program)], check=True)
     words = subprocess.run([str(program)], capture_output=True, text=True, check=True).stdout
     worst, psi0 = float(words.split()[6]), float(words.split()[-1])

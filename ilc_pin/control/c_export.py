@@ -25,6 +25,7 @@ from ..errors import InputError, StorageError
 from ..model.structure import TASK_COORDINATES, TASK_DIMENSIONS
 from ..version import __version__
 from .c_glue import HEADER, PRAGMAS, SOURCE
+from .c_window import WINDOW
 from .controller import AdaptiveImpedanceController
 from .excitation import TIME_TOLERANCE
 from .law import update_function
@@ -234,7 +235,7 @@ def _template_values(
     lean = pack_state(c, False)  # psi is the only part ilc_init keeps
     return dict(
         scenario=label, version=__version__, n=str(n), m=str(m), r=str(r),
-        rate=_c_number(1.0 / c.dt), defines="\n".join(defines),
+        rate=_c_number(1.0 / c.dt), defines="\n".join(defines), window=WINDOW,
         params=_c_array(pack_parameters(c)),
         psi=_c_array(lean[state_layout(n, m, r, False).slices["psi"]]),
     )  # fmt: skip
