@@ -21,7 +21,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..errors import InputError, StorageError
+from ..errors import BuildError, InputError, StorageError
 from ..model.structure import TASK_COORDINATES, TASK_DIMENSIONS
 from ..version import __version__
 from .c_glue import HEADER, PRAGMAS, SOURCE
@@ -65,6 +65,7 @@ def export_c(source: Any, folder: str | Path, name: str | None = None) -> list[P
     Raises:
         InputError: ``source`` is neither a setup nor a controller.
         StorageError: ``folder`` holds other files, or cannot be written.
+        BuildError: A generated function the glue cannot call (see :func:`export_functions`).
     """
     controller, arm, label = _source(source)
     target = _checked_folder(Path(folder))
@@ -120,7 +121,12 @@ def _checked_folder(folder: Path) -> Path:
 
 
 def export_functions(controller: AdaptiveImpedanceController) -> dict[str, ca.Function]:
-    """The CasADi functions of :data:`GENERATED`, named as the C calls them."""
+    """The CasADi functions of :data:`GENERATED`, named as the C calls them.
+
+    Raises:
+        BuildError: A function that needs more pointer or integer work than
+            its own arguments (the glue passes none).
+    """
     c = controller
     out = {}
     for regression, name in ((False, GENERATED[0]), (True, GENERATED[1])):
@@ -128,6 +134,9 @@ def export_functions(controller: AdaptiveImpedanceController) -> dict[str, ca.Fu
         inputs = f.sx_in()
         out[name] = ca.Function(name, inputs, f.call(inputs), f.name_in(), f.name_out())
     out[GENERATED[2]] = start_terms(controller)
+    for f in out.values():  # the glue passes exactly one pointer per input and output
+        if f.sz_arg() > f.n_in() or f.sz_res() > f.n_out() or f.sz_iw() > 0:
+            raise BuildError(f"{f.name()} needs more than its own arguments; cannot export it")
     return out
 
 
