@@ -117,7 +117,7 @@ def replay(program: Path, runs, copy_at: int, n: int, r: int):
     state = program.with_suffix(".state")
     subprocess.run([str(program), str(inputs), str(outputs), str(copy_at), str(state)], check=True)
     out = np.fromfile(outputs)
-    ticks, parts, at = sum(len(rows) for _, _, rows in runs), [], 0
+    ticks, at = sum(len(rows) for _, _, rows in runs), 0
     taus, copies, ends = [], [], []
     for _, _, rows in runs:
         block = out[at : at + 2 * n * len(rows)].reshape(len(rows), 2, n)
