@@ -1,0 +1,395 @@
+"""One trial on a robot: read, step the controller, write, at the control rate by the wall clock.
+
+:func:`run_trial` is the hardware counterpart of :func:`~ilc_pin.sim.engines.simulate`:
+it hands back the same :class:`~ilc_pin.sim.rollout.Rollout`, so the learner
+and the results folder take a trial on a robot like a simulated one.
+
+**Pacing.** A robot that paces the loop itself (``robot.paced``, as libfranka
+does) blocks in :meth:`~.Robot.read` until its next cycle; the tick begins
+when the read returns and must have written its torque one period later.
+Otherwise the loop paces itself by ``time.perf_counter``: tick ``k`` is
+released at ``T₀ + k / rate``; the loop sleeps until :data:`SPIN` before the
+release (``time.sleep`` wakes up to ~0.1 ms late on Linux) and spins on the
+clock for the rest, then reads, steps and writes; the write is due at the
+next release. A tick that writes late is a deadline miss, and the schedule
+starts again from that write (the ticks missed are not caught up, which
+would send torques computed for times already past). The garbage collector
+is off during the trial (the record is preallocated, so there is little to
+collect).
+
+**Faults.** On an :class:`~ilc_pin.errors.InputError` of the controller's
+step (a non-finite measurement, a stale or irregular period), an error of the
+robot (:class:`~ilc_pin.errors.IlcPinError` such as a torque-rate fault, or
+an ``OSError`` of its transport), or :data:`MAX_STALE` reads in a row whose
+time stamp did not advance, the loop holds the robot with
+:meth:`~ilc_pin.control.controller.AdaptiveImpedanceController.hold` for
+:data:`HOLD_TIME` (or until the robot refuses), then stops it; the trial
+comes back ``failed`` with a reason naming the tick. Any other exception (a
+bug, Ctrl-C) holds and stops the robot too, then propagates. The robot is
+stopped however the trial ends.
+"""
+
+from __future__ import annotations
+
+import gc
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..control.controller import AdaptiveImpedanceController
+from ..control.state import ControllerState
+from ..errors import IlcPinError, InputError
+from ..model.arm import Arm
+from ..sim.checks import conclude_trial
+from ..sim.rollout import Rollout, Trajectory
+from ..sim.trial import trial_size
+from ..trajectory import checked_samples, vectorised
+from .robot import Measurement, Robot
+
+SPIN = 3e-4
+"""How long before a tick's release the loop stops sleeping and spins on the clock [s]."""
+HOLD_TIME = 0.1
+"""How long a fault holds the robot with the controller's safe torque before stopping it [s]."""
+MAX_STALE = 10
+"""Reads in a row whose time stamp did not advance before the trial fails."""
+
+
+def run_trial(
+    robot: Robot,
+    controller: AdaptiveImpedanceController,
+    reference: Trajectory,
+    duration: float,
+    *,
+    arm: Arm | None = None,
+    task: Trajectory | None = None,
+    keep_estimate: bool = True,
+    hold_time: float = HOLD_TIME,
+    max_stale: int = MAX_STALE,
+    engine: str = "robot",
+) -> Rollout:
+    """One trial of ``controller`` on ``robot``, paced in real time; its record.
+
+    Each tick reads a measurement, takes its task force (``force``, or
+    ``wrench`` mapped by ``arm.wrench_to_task`` in ``robot.wrench_frame``;
+    zero for a robot with no sensor), steps the controller with the measured
+    period and the reference of the tick (``x_r(k / rate)``), and writes the
+    torque. A read whose time stamp did not advance is not stepped: the last
+    torque is written again.
+
+    Args:
+        robot: The robot; it is started here and always stopped.
+        controller: The controller, at the robot's rate; its estimate carries
+            over from the last trial unless ``keep_estimate`` is False, and a
+            trial that does not count leaves it as it was.
+        reference: ``x_r(t)`` of the target impedance, (m,), t [s] from the
+            trial's start.
+        duration: Trial length [s]: ``round(duration · rate) + 1`` ticks.
+        arm: The arm model, to map a measured wrench to task force (needed
+            when ``robot.wrench_frame`` is set).
+        task: ``x_t(t)``, (m,), recorded for the cost (None: zeros).
+        keep_estimate: Carry the controller's estimate over from the last trial.
+        hold_time: How long a fault holds the robot before stopping it [s].
+        max_stale: Reads in a row with a time stamp that did not advance
+            before the trial fails.
+        engine: Recorded as the rollout's ``meta["engine"]``.
+
+    Returns:
+        The trial's :class:`~ilc_pin.sim.rollout.Rollout`: ``t`` is the
+        robot's time stamps from the first [s]; ``f_ext`` is the measured
+        force (the true one is not known on a robot); ``lyapunov`` is NaN;
+        ``meta`` holds ``deadline_misses``, ``late_reads`` (a time stamp that
+        did not advance, or a sample older than one period by the loop's
+        clock) and ``loop_time_max``, ``loop_time_p999`` [s] (from a tick's
+        release to its write). A failed trial ends with the failing tick's
+        row when it had a measurement: the measurement, the first hold torque
+        written (NaN if none) and the controller's state of the tick before.
+
+    Raises:
+        InputError: A duration, reference or task that does not fit the
+            controller, a robot at another rate, a wrench without ``arm``, or a
+            robot that adds gravity to a controller that commands it; before
+            the robot starts.
+        IlcPinError: The robot could not start (it is stopped).
+    """
+    dt = controller.dt
+    steps = trial_size(float(duration), dt, 1, "control ticks")
+    times = dt * np.arange(steps + 1)
+    x_r = checked_samples(reference, times, controller.m, "the reference x_r(t)")
+    if task is not None:
+        checked_samples(task, times, controller.m, "the task x_t(t)")
+    _check_robot(robot, controller, arm)
+    record = TickRecord(steps + 1, controller.n, controller.m, controller.r)
+    loop = Loop(robot, controller, arm, record, x_r, max_stale)
+    start = controller.export_state()
+    reason = ""
+    try:
+        first = robot.start()
+        collecting = gc.isenabled()
+        gc.disable()
+        try:
+            reason = loop.run(first, keep_estimate)
+        except (IlcPinError, OSError) as e:  # the controller refused a tick, or the robot failed
+            reason = str(e).rstrip(".") or type(e).__name__
+        except BaseException:  # a bug or Ctrl-C: the robot is held and stopped all the same
+            loop.hold(hold_time)
+            raise
+        finally:
+            if collecting:
+                gc.enable()
+        if reason:
+            held = loop.hold(hold_time)
+            reason = (
+                f"tick {loop.k} (t = {loop.k * dt:.3f} s): {reason}; the robot was "
+                f"{'held and ' if held else ''}stopped"
+            )
+    finally:
+        robot.stop()
+    return loop.rollout(start, "failed" if reason else "ok", reason, task, engine)
+
+
+def _check_robot(robot: Robot, controller: AdaptiveImpedanceController, arm: Arm | None) -> None:
+    """Refuse a robot the controller cannot run on, before it starts (see :func:`run_trial`)."""
+    if not isinstance(robot, Robot):
+        raise InputError(f"robot must be an ilc_pin.hardware.Robot; got {type(robot).__name__}")
+    rate = controller.gains.rate
+    if abs(float(robot.rate) - rate) > 1e-9 * rate:
+        raise InputError(
+            f"the robot runs at {robot.rate:g} Hz and the controller at {rate:g} Hz; set "
+            f"[controller] rate = {robot.rate:g}"
+        )
+    if robot.wrench_frame is not None and arm is None:
+        raise InputError(
+            f"the robot measures a wrench in frame {robot.wrench_frame!r}: pass arm= to map it "
+            "to task force"
+        )
+    if robot.adds_gravity and controller.gains.gravity != "robot":
+        raise InputError(
+            "the robot adds its own gravity compensation to every torque: run the controller "
+            "with [controller] gravity = 'robot'"
+        )
+
+
+class TickRecord:
+    """The per-tick record of a trial on a robot, preallocated for all its ticks.
+
+    Args:
+        ticks: Most ticks of the trial.
+        n: Joints.
+        m: Task dimension.
+        r: Base parameters of the estimate.
+    """
+
+    def __init__(self, ticks: int, n: int, m: int, r: int):
+        self.rows = 0
+        self.t = np.full(ticks, np.nan)
+        self.loop_time = np.full(ticks, np.nan)
+        shapes = {"x": m, "xdot": m, "x_r": m, "f_measured": m, "eps": m, "q": n, "dq": n,
+                  "tau": n, "s": n, "psi": r}  # fmt: skip
+        self.arrays = {k: np.full((ticks, w), np.nan) for k, w in shapes.items()}
+        self.saturated = np.zeros(ticks, dtype=bool)
+        self.sensor_fault = np.zeros(ticks, dtype=bool)
+
+    def add(
+        self,
+        k: int,
+        t: float,
+        sample: Measurement,
+        force: np.ndarray,
+        x_r: np.ndarray,
+        tau: np.ndarray,
+        controller: AdaptiveImpedanceController,
+    ) -> None:
+        """Tick ``k``: its time [s], measurement, force (m,), reference (m,), torque written (n,).
+
+        The controller's columns (``x``, ``eps``, ``psi``, the flags...) are its state now.
+        """
+        a = self.arrays
+        self.t[k] = t
+        a["q"][k], a["dq"][k], a["f_measured"][k], a["x_r"][k] = sample.q, sample.dq, force, x_r
+        a["tau"][k], a["x"][k], a["xdot"][k] = tau, controller.x, controller.xdot
+        a["eps"][k], a["s"][k], a["psi"][k] = controller.eps, controller.s, controller.psi
+        self.saturated[k], self.sensor_fault[k] = controller.saturated, controller.sensor_fault
+        self.rows = k + 1
+
+
+@dataclass
+class Loop:
+    """The running trial of :func:`run_trial`: its tick, counters and last good measurement.
+
+    Attributes:
+        k: The tick running (or that failed).
+        deadline_misses: Ticks that wrote after their deadline.
+        late_reads: Measurements whose time stamp did not advance, or older
+            than one period by the loop's clock.
+        sample: Tick ``k``'s measurement (None before it is read).
+        good: The last measurement the controller stepped on (None before).
+    """
+
+    robot: Robot
+    controller: AdaptiveImpedanceController
+    arm: Arm | None
+    record: TickRecord
+    x_r: np.ndarray
+    max_stale: int
+    k: int = 0
+    deadline_misses: int = 0
+    late_reads: int = 0
+    t0: float = 0.0
+    sample: Measurement | None = None
+    good: Measurement | None = None
+    tau: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def run(self, first: Measurement, keep_estimate: bool) -> str:
+        """Every tick from the robot's first measurement; ``""`` at the end, else why it stopped.
+
+        Raises:
+            IlcPinError: The controller refused a tick, or the robot failed.
+            OSError: The robot's transport failed.
+        """
+        robot, controller, record, dt = self.robot, self.controller, self.record, self.controller.dt
+        self.t0, self.sample, self.tau = first.t, first, np.full(controller.n, np.nan)
+        controller.start(first.q, first.dq, None, duration=dt * (len(self.x_r) - 1),
+                         keep_estimate=keep_estimate)  # fmt: skip
+        clock = time.perf_counter
+        release = clock()
+        offset = release - first.t  # from the robot's clock to the loop's
+        last, stale, period = first, 0, None
+        for k in range(len(self.x_r)):
+            self.k = k
+            if k:
+                self.sample = None
+                if not robot.paced:
+                    _wait(release)
+                self.sample = sample = robot.read()
+                now = clock()
+                release = now if robot.paced else release
+                stale = 0 if sample.t > last.t else stale + 1  # False for a NaN time stamp too
+                self.late_reads += bool(stale) or now - offset - sample.t > dt
+                if stale >= self.max_stale:
+                    return f"the robot's time stamp did not advance for {stale} reads"
+                period = sample.t - last.t if sample.period is None else sample.period
+            else:
+                sample = first
+            if stale:  # nothing new to step on: the last torque again
+                robot.write(self.tau)
+                force = record.arrays["f_measured"][k - 1]
+            else:
+                force = self.force(sample)
+                self.tau = controller.step(sample.q, sample.dq, force, x_r=self.x_r[k], dt=period)
+                self.good = last = sample
+                robot.write(self.tau)
+            record.add(k, sample.t - first.t, sample, force, self.x_r[k], self.tau, controller)
+            release = self._written(k, release, clock())
+        return ""
+
+    def force(self, sample: Measurement) -> np.ndarray:
+        """The task force of a measurement [N], (m,): its ``force``, its ``wrench`` mapped, or 0."""
+        if sample.force is not None:
+            return sample.force
+        if sample.wrench is not None and self.arm is not None:
+            return self.arm.wrench_to_task(sample.q, sample.wrench, self.robot.wrench_frame)
+        return np.zeros(self.controller.m)
+
+    def _written(self, k: int, release: float, written: float) -> float:
+        """Count tick ``k``'s write at ``written`` [s] against its deadline; the next release."""
+        deadline = release + self.controller.dt
+        self.record.loop_time[k] = written - release
+        if written <= deadline:
+            return deadline
+        self.deadline_misses += 1
+        return written  # the schedule starts again from the late write: no catching up
+
+    def hold(self, seconds: float) -> bool:
+        """Hold the robot with the controller's safe torque for ``seconds``; whether it took one.
+
+        Each hold tick holds at the robot's measurement (at the last good one
+        when it is not finite, or the read failed) and reads the next; the
+        first refusal of the robot ends the hold. A failing tick that had a
+        measurement gets its row, with the first hold torque (NaN if none).
+        """
+        controller, robot = self.controller, self.robot
+        sample, held = self.sample, 0
+        release = time.perf_counter()
+        tau = np.full(controller.n, np.nan)
+        for _ in range(max(1, round(seconds * controller.gains.rate))):
+            try:
+                if held:
+                    if not robot.paced:
+                        _wait(release)
+                    sample = robot.read()
+                at = sample if sample is not None and _finite(sample) else self.good or sample
+                if at is None:
+                    break
+                tau = controller.hold(at.q, at.dq)
+                robot.write(tau)
+            except (IlcPinError, OSError):
+                break
+            held += 1
+            release += controller.dt
+        if self.sample is not None and self.record.rows == self.k:
+            nan = np.full(controller.m, np.nan)
+            self.record.add(self.k, self.sample.t - self.t0, self.sample, nan, self.x_r[self.k],
+                            tau if held else np.full(controller.n, np.nan), controller)  # fmt: skip
+        return held > 0
+
+    def rollout(
+        self, start: ControllerState, status: str, reason: str, task: Trajectory | None, engine: str
+    ) -> Rollout:
+        """The trial's :class:`~ilc_pin.sim.rollout.Rollout` (see :func:`run_trial`).
+
+        Args:
+            start: ``controller.export_state()`` from before the trial.
+            status: ``"ok"`` or ``"failed"``.
+            reason: Why it failed.
+            task: ``x_t(t)``, or None.
+            engine: The rollout's ``meta["engine"]``.
+        """
+        controller, record, arm = self.controller, self.record, self.arm
+        K, m = record.rows, controller.m
+        t = record.t[:K].copy()
+        faults = record.sensor_fault[:K].copy()
+        status, reason, excitation = conclude_trial(controller, start, status, reason, t, faults)
+        loop_time = record.loop_time[:K][np.isfinite(record.loop_time[:K])]
+        meta: dict = {"arm": arm.name, "ee_frame": arm.ee_frame, "task": arm.task} if arm else {}
+        meta.update(
+            dt=controller.dt,
+            projected=controller.projected,
+            engine=engine,
+            deadline_misses=self.deadline_misses,
+            late_reads=self.late_reads,
+            loop_time_max=float(loop_time.max(initial=0.0)),
+            loop_time_p999=float(np.quantile(loop_time, 0.999)) if loop_time.size else 0.0,
+        )
+        x_t = np.zeros((K, m)) if task is None else vectorised(task)(t)
+        arrays = {k: v[:K].copy() for k, v in record.arrays.items()}
+        return Rollout(
+            t=t,
+            x_t=np.asarray(x_t, dtype=float).reshape(K, m),
+            f_ext=arrays["f_measured"].copy(),
+            saturated=record.saturated[:K].copy(),
+            sensor_fault=faults,
+            lyapunov=np.full((K, 2), np.nan),
+            plant="arm",
+            status=status,
+            reason=reason,
+            Q_e=excitation.Q_e if excitation is not None else np.zeros((0, 0)),
+            r_e=excitation.r_e if excitation is not None else np.zeros(0),
+            T_e=excitation.T_e if excitation is not None else float("nan"),
+            meta=meta,
+            **arrays,
+        )
+
+
+def _finite(sample: Measurement) -> bool:
+    """Whether a measurement's joint positions and velocities are all finite."""
+    return bool(np.isfinite(sample.q).all() and np.isfinite(sample.dq).all())
+
+
+def _wait(release: float) -> None:
+    """Return at ``release`` [s] of ``time.perf_counter``: sleep until :data:`SPIN` before, spin."""
+    remaining = release - SPIN - time.perf_counter()
+    if remaining > 0:
+        time.sleep(remaining)
+    while time.perf_counter() < release:
+        pass

@@ -1,0 +1,277 @@
+"""The real-time trial loop (ilc_pin.hardware.loop) against fake robots, then the stand-in robot.
+
+The fakes test the loop on its own: a unit-mass plant per joint stepped on
+each write, stamped by the wall clock, into which a test injects a NaN
+sample, a repeated time stamp or a refusal at a chosen tick; and a
+controller that records what it is given.
+"""
+
+from __future__ import annotations
+
+import time
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from ilc_pin.errors import IlcPinError, InputError
+from ilc_pin.hardware.loop import run_trial
+from ilc_pin.hardware.robot import Measurement
+
+RATE = 1000.0
+HOLD = np.array([0.5, -0.5])
+"""The fake controller's hold torque, told apart from any torque of its law."""
+
+
+class FakeController:
+    """The controller's interface to the loop: a PD law that refuses non-finite inputs."""
+
+    n = m = 2
+    r = 3
+    dt = 1.0 / RATE
+    estimate_radius = 1.0
+    excitation = None
+
+    def __init__(self, gravity: str = "command"):
+        self.gains = SimpleNamespace(rate=RATE, gravity=gravity)
+        self.psi = np.zeros(self.r)
+        self.x = self.xdot = self.eps = np.zeros(self.m)
+        self.s = self.tau = np.zeros(self.n)
+        self.saturated = self.sensor_fault = False
+        self.projected = 0
+        self.periods: list[float | None] = []
+        self.forces: list[np.ndarray] = []
+        self.references: list[np.ndarray] = []
+        self.started: dict = {}
+        self.interrupt_at: int | None = None
+
+    def export_state(self) -> np.ndarray:
+        return self.psi.copy()
+
+    def load_state(self, state: np.ndarray) -> None:
+        self.psi = state.copy()
+
+    def start(self, q, dq, reference=None, t=0.0, duration=None, tau=None, **reset) -> None:
+        self.started = {"q": q.copy(), "reference": reference, "duration": duration, **reset}
+
+    def step(self, q, dq, f_ext, x_r=None, dt=None) -> np.ndarray:
+        if not np.all(np.isfinite(q)):
+            raise InputError("q (joint positions) is not finite")
+        if len(self.periods) == self.interrupt_at:
+            raise KeyboardInterrupt
+        self.periods.append(dt)
+        self.forces.append(np.array(f_ext))
+        self.references.append(np.array(x_r))
+        self.x, self.xdot = q.copy(), dq.copy()
+        self.psi = self.psi + 1.0
+        self.sensor_fault = not bool(np.all(np.isfinite(f_ext)))
+        self.tau = -10.0 * (q - x_r) - 2.0 * dq
+        return self.tau
+
+    def hold(self, q, dq) -> np.ndarray:
+        assert np.all(np.isfinite(q)) and np.all(np.isfinite(dq))
+        return HOLD.copy()
+
+
+class FakeRobot:
+    """Two unit masses, stepped by one period on each write, stamped by the wall clock.
+
+    Args:
+        paced: Block in read until the next period (as libfranka does).
+        nan_at: Read number (= tick) whose q is NaN.
+        stale_at: Reads that repeat the previous time stamp.
+        fail_write_at: Write number at which the robot refuses (and stays refusing).
+        fail_read_at: Read number that raises an OSError (once).
+        wrench_frame: Report a wrench in this frame instead of a force.
+    """
+
+    rate = RATE
+    adds_gravity = False
+
+    def __init__(self, paced=False, nan_at=None, stale_at=(), fail_write_at=None,
+                 fail_read_at=None, wrench_frame=None):  # fmt: skip
+        self.paced = paced
+        self.wrench_frame = wrench_frame
+        self.nan_at, self.stale_at = nan_at, set(stale_at)
+        self.fail_write_at, self.fail_read_at = fail_write_at, fail_read_at
+        self.q, self.dq = np.array([0.1, -0.2]), np.zeros(2)
+        self.reads = 0
+        self.writes: list[np.ndarray] = []
+        self.write_times: list[float] = []
+        self.calls: list[str] = []
+        self.refusing = False
+        self.t_last = 0.0
+
+    def _sample(self) -> Measurement:
+        t = time.perf_counter() - self.t_start
+        if self.reads in self.stale_at:
+            t = self.t_last
+        self.t_last = t
+        q = np.full(2, np.nan) if self.reads == self.nan_at else self.q.copy()
+        force = None if self.wrench_frame else np.array([1.0, 2.0])
+        wrench = np.arange(6.0) if self.wrench_frame else None
+        return Measurement(t, q, self.dq.copy(), wrench=wrench, force=force)
+
+    def start(self) -> Measurement:
+        self.calls.append("start")
+        self.t_start = time.perf_counter()
+        self.next_cycle = self.t_start + 1.0 / RATE
+        return self._sample()
+
+    def read(self) -> Measurement:
+        self.reads += 1
+        if self.reads == self.fail_read_at:
+            raise OSError("the connection dropped")
+        if self.paced:
+            while time.perf_counter() < self.next_cycle:
+                pass
+            self.next_cycle += 1.0 / RATE
+        return self._sample()
+
+    def write(self, tau: np.ndarray) -> None:
+        if self.refusing or len(self.writes) == self.fail_write_at:
+            self.refusing = True
+            raise IlcPinError("torque rate 1e+04 N·m/s above the limit on joint 1")
+        self.writes.append(np.array(tau))
+        self.write_times.append(time.perf_counter())
+        self.dq = self.dq + tau / RATE
+        self.q = self.q + self.dq / RATE
+
+    def stop(self) -> None:
+        self.calls.append("stop")
+
+
+def reference(t: float) -> np.ndarray:
+    return np.array([0.1 + 0.01 * t, -0.2])
+
+
+def trial(robot, controller=None, duration=0.2, **options):
+    controller = controller or FakeController()
+    return run_trial(robot, controller, reference, duration, hold_time=0.01, **options), controller
+
+
+@pytest.mark.parametrize("paced", [False, True])
+def test_a_trial_runs_every_tick_at_the_rate(paced: bool) -> None:
+    robot = FakeRobot(paced=paced)
+    rollout, controller = trial(robot, duration=0.5)
+    assert rollout.status == "ok", rollout.reason
+    assert len(rollout.t) == 501 == len(robot.writes)
+    assert robot.calls == ["start", "stop"]
+    assert rollout.meta["deadline_misses"] <= 5  # < 1 %
+    assert rollout.meta["late_reads"] <= 5
+    gaps = np.diff(robot.write_times)
+    assert abs(np.median(gaps) - 1e-3) < 1e-4
+    assert np.sum(gaps) == pytest.approx(0.5, abs=0.02)  # no catching up, no drift
+    assert 0 < rollout.meta["loop_time_p999"] <= rollout.meta["loop_time_max"]
+    assert controller.periods[0] is None  # the first step has no period before it
+    assert np.allclose(controller.periods[1:], np.diff(rollout.t))
+    assert np.allclose(rollout.x_r, [reference(k / RATE) for k in range(501)])
+    assert np.allclose(rollout.tau, robot.writes)
+    assert np.allclose(rollout.f_ext, [1.0, 2.0]) and np.allclose(rollout.f_measured, [1.0, 2.0])
+    assert np.allclose(rollout.psi[:, 0], np.arange(1, 502))
+    assert np.isnan(rollout.lyapunov).all() and rollout.meta["engine"] == "robot"
+    assert controller.started["reference"] is None and controller.started["keep_estimate"]
+    assert controller.started["duration"] == pytest.approx(0.5)
+
+
+def test_the_task_is_recorded_at_the_robots_times() -> None:
+    rollout, _ = trial(FakeRobot(), duration=0.05, task=lambda t: np.array([t, 2 * t]))
+    assert np.allclose(rollout.x_t, np.c_[rollout.t, 2 * rollout.t])
+    assert rollout.t[0] == 0.0 and np.all(np.diff(rollout.t) > 0)
+
+
+def test_a_wrench_is_mapped_to_task_force_by_the_arm() -> None:
+    seen = []
+
+    class Arm:
+        name, ee_frame, task = "fake", "ee", "xy"
+
+        def wrench_to_task(self, q, wrench, frame):
+            seen.append(frame)
+            return wrench[:2] * 10
+
+    rollout, _ = trial(FakeRobot(wrench_frame="sensor"), duration=0.01, arm=Arm())
+    assert np.allclose(rollout.f_measured, [0.0, 10.0]) and set(seen) == {"sensor"}
+    assert rollout.meta["arm"] == "fake"
+    with pytest.raises(InputError, match="pass arm= to map it"):
+        trial(FakeRobot(wrench_frame="sensor"), duration=0.01)
+
+
+def test_a_nan_measurement_fails_the_trial_at_its_tick_after_holding_the_robot() -> None:
+    robot = FakeRobot(nan_at=50)
+    rollout, controller = trial(robot)
+    assert rollout.status == "failed"
+    assert rollout.reason == (
+        "tick 50 (t = 0.050 s): q (joint positions) is not finite; the robot was held and stopped"
+    )
+    assert len(robot.writes) == 50 + 10  # ticks 0..49, then 10 ms of hold
+    assert all(np.array_equal(w, HOLD) for w in robot.writes[50:])
+    assert robot.calls == ["start", "stop"]
+    assert len(rollout.t) == 51 and np.isnan(rollout.q[-1]).all()
+    assert np.array_equal(rollout.tau[-1], HOLD)
+    assert np.array_equal(controller.psi, np.zeros(3))  # a failed trial leaves the estimate
+
+
+def test_a_robot_that_refuses_a_torque_fails_the_trial_and_is_stopped() -> None:
+    robot = FakeRobot(fail_write_at=30)
+    rollout, _ = trial(robot)
+    assert rollout.status == "failed" and len(robot.writes) == 30
+    assert rollout.reason == (
+        "tick 30 (t = 0.030 s): torque rate 1e+04 N·m/s above the limit on joint 1; the robot "
+        "was stopped"
+    )
+    assert robot.calls == ["start", "stop"] and len(rollout.t) == 31
+    assert np.isnan(rollout.tau[-1]).all()  # no torque reached the robot at the failing tick
+
+
+def test_a_failed_read_holds_the_robot_at_its_last_good_measurement() -> None:
+    robot = FakeRobot(fail_read_at=20)
+    rollout, _ = trial(robot)
+    assert rollout.reason == (
+        "tick 20 (t = 0.020 s): the connection dropped; the robot was held and stopped"
+    )
+    assert len(rollout.t) == 20 and all(np.array_equal(w, HOLD) for w in robot.writes[20:])
+    assert robot.calls == ["start", "stop"]
+
+
+def test_an_interrupt_holds_and_stops_the_robot_then_propagates() -> None:
+    robot, controller = FakeRobot(), FakeController()
+    controller.interrupt_at = 10
+    with pytest.raises(KeyboardInterrupt):
+        trial(robot, controller)
+    assert all(np.array_equal(w, HOLD) for w in robot.writes[10:]) and len(robot.writes) == 20
+    assert robot.calls == ["start", "stop"]
+
+
+def test_a_stale_time_stamp_is_a_late_read_and_the_last_torque_is_written_again() -> None:
+    robot = FakeRobot(stale_at={40, 41, 42})
+    rollout, controller = trial(robot)
+    assert rollout.status == "ok", rollout.reason
+    assert rollout.meta["late_reads"] >= 3 and len(robot.writes) == 201
+    assert len(controller.periods) == 201 - 3  # stale reads are not stepped
+    assert all(np.array_equal(robot.writes[k], robot.writes[39]) for k in (40, 41, 42))
+    assert controller.periods[40] == pytest.approx(rollout.t[43] - rollout.t[39])
+
+
+def test_too_many_stale_reads_in_a_row_fail_the_trial() -> None:
+    robot = FakeRobot(stale_at=range(40, 100))
+    rollout, _ = trial(robot)
+    assert rollout.reason == (
+        "tick 49 (t = 0.049 s): the robot's time stamp did not advance for 10 reads; the robot "
+        "was held and stopped"
+    )
+    assert rollout.meta["late_reads"] >= 10 and robot.calls == ["start", "stop"]
+
+
+def test_a_robot_at_another_rate_or_with_its_own_gravity_is_refused_before_it_starts() -> None:
+    robot = FakeRobot()
+    robot.rate = 500.0
+    with pytest.raises(InputError, match=r"robot runs at 500 Hz .* \[controller\] rate = 500"):
+        trial(robot)
+    robot = FakeRobot()
+    robot.adds_gravity = True
+    with pytest.raises(InputError, match="gravity = 'robot'"):
+        trial(robot)
+    assert robot.calls == []
+    rollout, _ = trial(robot, FakeController(gravity="robot"), duration=0.01)
+    assert rollout.status == "ok"
