@@ -8,6 +8,8 @@ controller that records what it is given.
 
 from __future__ import annotations
 
+import gc
+import os
 import time
 from types import SimpleNamespace
 
@@ -79,7 +81,7 @@ class FakeRobot:
     Args:
         paced: Block in read until the next period (as libfranka does).
         nan_at: Read number (= tick) whose q is NaN.
-        stale_at: Reads that repeat the previous time stamp.
+        stale_at: Ticks (writes so far) whose reads repeat the previous time stamp.
         fail_write_at: Write number at which the robot refuses (and stays refusing).
         fail_read_at: Read number that raises an OSError (once).
         wrench_frame: Report a wrench in this frame instead of a force.
@@ -104,7 +106,7 @@ class FakeRobot:
 
     def _sample(self) -> Measurement:
         t = time.perf_counter() - self.t_start
-        if self.reads in self.stale_at:
+        if len(self.writes) in self.stale_at:  # every read of this tick repeats the last
             t = self.t_last
         self.t_last = t
         q = np.full(2, np.nan) if self.reads == self.nan_at else self.q.copy()
@@ -153,7 +155,10 @@ def trial(robot, controller=None, duration=0.2, **options):
 @pytest.mark.parametrize("paced", [False, True])
 def test_a_trial_runs_every_tick_at_the_rate(paced: bool) -> None:
     robot = FakeRobot(paced=paced)
+    scheduler = os.sched_getscheduler(0)
     rollout, controller = trial(robot, duration=0.5)
+    assert os.sched_getscheduler(0) == scheduler and gc.isenabled()  # both given back
+    assert isinstance(rollout.meta["fifo"], bool)
     assert rollout.status == "ok", rollout.reason
     assert len(rollout.t) == 501 == len(robot.writes)
     assert robot.calls == ["start", "stop"]

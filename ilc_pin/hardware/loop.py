@@ -11,11 +11,17 @@ Otherwise the loop paces itself by ``time.perf_counter``: tick ``k`` is
 released at ``T₀ + k / rate``; the loop sleeps until :data:`SPIN` before the
 release (``time.sleep`` wakes up to ~0.1 ms late on Linux) and spins on the
 clock for the rest, then reads, steps and writes; the write is due at the
-next release. A tick that writes late is a deadline miss, and the schedule
-starts again from that write (the ticks missed are not caught up, which
-would send torques computed for times already past). The garbage collector
-is off during the trial (the record is preallocated, so there is little to
-collect).
+next release. A robot not paced by the loop keeps its own clock: a read at
+the release that returns the sample already stepped on is repeated for up to
+:data:`POLL` of a period, and the tick begins when the new sample appears
+(the schedule follows the robot's phase from then on). A tick that writes
+late is a deadline miss, and the schedule starts again from that write (the
+ticks missed are not caught up, which would send torques computed for times
+already past). The garbage collector is off during the trial (the record is
+preallocated, so there is little to collect), and the loop's thread runs
+under ``SCHED_FIFO`` when the system grants it (:func:`realtime_thread`): on
+a 2-core machine busy with other work, preemption otherwise costs 1-2 % of
+the ticks.
 
 **Faults.** On an :class:`~ilc_pin.errors.InputError` of the controller's
 step (a non-finite measurement, a stale or irregular period), an error of the
@@ -31,12 +37,16 @@ stopped however the trial ends.
 
 from __future__ import annotations
 
+import contextlib
 import gc
+import os
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..arrays import checked_number
 from ..control.controller import AdaptiveImpedanceController
 from ..control.state import ControllerState
 from ..errors import IlcPinError, InputError
@@ -49,8 +59,12 @@ from .robot import Measurement, Robot
 
 SPIN = 3e-4
 """How long before a tick's release the loop stops sleeping and spins on the clock [s]."""
+POLL = 0.5
+"""How long an unpaced robot is read again for a sample not yet new at the release [periods]."""
 HOLD_TIME = 0.1
 """How long a fault holds the robot with the controller's safe torque before stopping it [s]."""
+PRIORITY = 80
+"""The ``SCHED_FIFO`` priority the loop asks for during a trial (root or CAP_SYS_NICE)."""
 MAX_STALE = 10
 """Reads in a row whose time stamp did not advance before the trial fails."""
 
@@ -66,6 +80,7 @@ def run_trial(
     keep_estimate: bool = True,
     hold_time: float = HOLD_TIME,
     max_stale: int = MAX_STALE,
+    priority: int | None = PRIORITY,
     engine: str = "robot",
 ) -> Rollout:
     """One trial of ``controller`` on ``robot``, paced in real time; its record.
@@ -92,18 +107,20 @@ def run_trial(
         hold_time: How long a fault holds the robot before stopping it [s].
         max_stale: Reads in a row with a time stamp that did not advance
             before the trial fails.
+        priority: The ``SCHED_FIFO`` priority (1-99) to run the trial at when
+            the system grants it; None: the scheduler is left alone.
         engine: Recorded as the rollout's ``meta["engine"]``.
 
     Returns:
-        The trial's :class:`~ilc_pin.sim.rollout.Rollout`: ``t`` is the
-        robot's time stamps from the first [s]; ``f_ext`` is the measured
-        force (the true one is not known on a robot); ``lyapunov`` is NaN;
-        ``meta`` holds ``deadline_misses``, ``late_reads`` (a time stamp that
-        did not advance, or a sample older than one period by the loop's
-        clock) and ``loop_time_max``, ``loop_time_p999`` [s] (from a tick's
-        release to its write). A failed trial ends with the failing tick's
-        row when it had a measurement: the measurement, the first hold torque
-        written (NaN if none) and the controller's state of the tick before.
+        The trial's :class:`~ilc_pin.sim.rollout.Rollout`: ``t`` is the robot's time
+        stamps from the first [s]; ``f_ext`` is the measured force (the true one is not
+        known on a robot); ``lyapunov`` is NaN; ``meta`` holds ``deadline_misses``,
+        ``late_reads`` (a time stamp that did not advance, or a sample older than one
+        period by the loop's clock), ``loop_time_max``, ``loop_time_p999`` [s] (from a
+        tick's release to its write) and ``fifo`` (whether ``SCHED_FIFO`` was granted).
+        A failed trial ends with the failing tick's row when it had a measurement: the
+        measurement, the first hold torque written (NaN if none) and the controller's
+        state of the tick before.
 
     Raises:
         InputError: A duration, reference or task that does not fit the
@@ -119,33 +136,61 @@ def run_trial(
     if task is not None:
         checked_samples(task, times, controller.m, "the task x_t(t)")
     _check_robot(robot, controller, arm)
+    if priority is not None:
+        priority = int(checked_number(priority, "priority", low=1, high=99, integer=True))
     record = TickRecord(steps + 1, controller.n, controller.m, controller.r)
     loop = Loop(robot, controller, arm, record, x_r, max_stale)
     start = controller.export_state()
     reason = ""
+    fifo = False
     try:
         first = robot.start()
-        collecting = gc.isenabled()
-        gc.disable()
-        try:
-            reason = loop.run(first, keep_estimate)
-        except (IlcPinError, OSError) as e:  # the controller refused a tick, or the robot failed
-            reason = str(e).rstrip(".") or type(e).__name__
-        except BaseException:  # a bug or Ctrl-C: the robot is held and stopped all the same
-            loop.hold(hold_time)
-            raise
-        finally:
-            if collecting:
-                gc.enable()
-        if reason:
-            held = loop.hold(hold_time)
-            reason = (
-                f"tick {loop.k} (t = {loop.k * dt:.3f} s): {reason}; the robot was "
-                f"{'held and ' if held else ''}stopped"
-            )
+        with realtime_thread(priority) as fifo:
+            try:
+                reason = loop.run(first, keep_estimate)
+            except (
+                IlcPinError,
+                OSError,
+            ) as e:  # the controller refused a tick, or the robot failed
+                reason = str(e).rstrip(".") or type(e).__name__
+            except BaseException:  # a bug or Ctrl-C: the robot is held and stopped all the same
+                loop.hold(hold_time)
+                raise
+            if reason:
+                held = loop.hold(hold_time)
+                reason = (
+                    f"tick {loop.k} (t = {loop.k * dt:.3f} s): {reason}; the robot was "
+                    f"{'held and ' if held else ''}stopped"
+                )
     finally:
         robot.stop()
-    return loop.rollout(start, "failed" if reason else "ok", reason, task, engine)
+    rollout = loop.rollout(start, "failed" if reason else "ok", reason, task, engine)
+    rollout.meta["fifo"] = fifo
+    return rollout
+
+
+@contextlib.contextmanager
+def realtime_thread(priority: int | None) -> Iterator[bool]:
+    """The block with the garbage collector off and, when granted, ``SCHED_FIFO`` at ``priority``.
+
+    Yields whether the scheduler was granted (root or ``CAP_SYS_NICE`` on
+    Linux); without it the thread runs as before. Both are undone after the block.
+    """
+    collecting = gc.isenabled()
+    gc.disable()
+    before = None
+    if priority is not None and hasattr(os, "sched_setscheduler"):
+        with contextlib.suppress(OSError):
+            policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            before = (policy, param)
+    try:
+        yield before is not None
+    finally:
+        if before is not None:
+            os.sched_setscheduler(0, *before)
+        if collecting:
+            gc.enable()
 
 
 def _check_robot(robot: Robot, controller: AdaptiveImpedanceController, arm: Arm | None) -> None:
@@ -262,8 +307,12 @@ class Loop:
                 if not robot.paced:
                     _wait(release)
                 self.sample = sample = robot.read()
+                if robot.paced:
+                    release = clock()
+                elif not sample.t > last.t:
+                    sample, release = self._poll(sample, last.t, release)
+                    self.sample = sample
                 now = clock()
-                release = now if robot.paced else release
                 stale = 0 if sample.t > last.t else stale + 1  # False for a NaN time stamp too
                 self.late_reads += bool(stale) or now - offset - sample.t > dt
                 if stale >= self.max_stale:
@@ -282,6 +331,20 @@ class Loop:
             record.add(k, sample.t - first.t, sample, force, self.x_r[k], self.tau, controller)
             release = self._written(k, release, clock())
         return ""
+
+    def _poll(self, sample: Measurement, last: float, release: float) -> tuple[Measurement, float]:
+        """Read again until the time stamp passes ``last`` [s], for :data:`POLL` of a period.
+
+        Returns:
+            The measurement, and the tick's release [s]: when the new sample
+            came (the schedule follows the robot's clock), or ``release`` if none did.
+        """
+        give_up = release + POLL * self.controller.dt
+        now = time.perf_counter()
+        while not sample.t > last and now < give_up:
+            sample = self.robot.read()
+            now = time.perf_counter()
+        return sample, now if sample.t > last else release
 
     def force(self, sample: Measurement) -> np.ndarray:
         """The task force of a measurement [N], (m,): its ``force``, its ``wrench`` mapped, or 0."""
