@@ -176,7 +176,6 @@ def test_a_trial_runs_every_tick_at_the_rate(paced: bool) -> None:
     assert np.allclose(rollout.psi[:, 0], np.arange(1, 502))
     assert np.isnan(rollout.lyapunov).all() and rollout.meta["engine"] == "robot"
     assert controller.started["reference"] is None and controller.started["keep_estimate"]
-    assert controller.started["duration"] == pytest.approx(0.5)
 
 
 def test_the_task_is_recorded_at_the_robots_times() -> None:

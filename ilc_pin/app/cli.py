@@ -58,6 +58,7 @@ def _run(args: argparse.Namespace) -> int:
     from ..experiment.run import run
     from ..experiment.scenario import Scenario
     from ..experiment.setup import build
+    from ..sim.engines import wall_clock
     from .outputs import write_outputs
     from .run_report import print_run
 
@@ -69,10 +70,13 @@ def _run(args: argparse.Namespace) -> int:
     else:
         scenario = scenario_from_args(args)
         folder = Path(args.out) if args.out else _default_folder(scenario.name)
+        if args.realtime and scenario.learning.plant != "arm":
+            raise ConfigError("--realtime runs the arm plant as a robot; leave out --plant ideal")
     trials = scenario.learning.trials
+    timed = " in real time" if wall_clock(scenario.plant.engine) else ""
     print(
         f"scenario {scenario.name}: {scenario.learning.learner} learner, "
-        f"{trials} trials on the {scenario.learning.plant} plant → {folder}"
+        f"{trials} trials on the {scenario.learning.plant} plant{timed} → {folder}"
     )
     check_folder(folder, resume=bool(args.resume))
     setup = build(scenario)  # a bad scenario is one error line, before any progress bar
@@ -302,6 +306,14 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--trials", type=int, help="trial budget")
     run.add_argument("--learner", choices=["paper", "trust-region"], help="learning law")
     run.add_argument("--plant", choices=["arm", "ideal"], help="true arm or ideal impedance")
+    run.add_argument(
+        "--realtime",
+        action="store_true",
+        help="run every trial as on a robot: the true arm as a stand-in robot advancing by the "
+        "wall clock in its own process, the controller in a 1 kHz loop (ilc_pin.hardware), "
+        "one trial after another; summary.json counts each trial's deadline_misses "
+        "(the same as --set plant.engine=realtime)",
+    )
     add_scenario_options(run)
     run.add_argument(
         "--out",

@@ -115,6 +115,7 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
             "learning.trials": args.trials,
             "learning.learner": args.learner,
             "learning.plant": args.plant,
+            "plant.engine": "realtime" if getattr(args, "realtime", False) else None,
         }
     )
     overrides.update(parse_sets(args.set))

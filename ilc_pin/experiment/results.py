@@ -327,6 +327,16 @@ def _metrics(outcome: TrialOutcome) -> dict[str, float | None]:
     return {k: _finite(found.get(k)) for k in METRICS}
 
 
+REAL_TIME = ("deadline_misses", "late_reads")
+"""The counts of the loop (:func:`~ilc_pin.hardware.loop.run_trial`) a real-time trial keeps."""
+
+
+def _real_time(outcome: TrialOutcome) -> dict[str, int]:
+    """The row's ``deadline_misses`` and ``late_reads`` for a real-time trial, else nothing."""
+    found = outcome.rollout.meta if outcome.rollout is not None else {}
+    return {k: int(found[k]) for k in REAL_TIME if k in found}
+
+
 def _learned_impedance(outcome: TrialOutcome) -> dict[str, dict]:
     """``{"impedance": {...}}`` for a trial whose impedance was learned with θ, else nothing.
 
@@ -376,6 +386,7 @@ def write_summary(
                 "best_V_so_far": _finite(values[so_far]) if so_far is not None else None,
                 **_metrics(o),
                 **_learned_impedance(o),
+                **_real_time(o),
                 "file_sha256": files[i],
             }
         )

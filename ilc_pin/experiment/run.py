@@ -22,6 +22,7 @@ from ..control.stability import check_sampled_stability
 from ..errors import ConfigError, InputError, ResultsError, StorageError
 from ..learning.loop import learn
 from ..learning.outcome import LearningHistory, TrialOutcome
+from ..sim.engines import wall_clock
 from ..sim.rollout import Rollout
 from .feasibility import trial_screen
 from .results import (
@@ -83,10 +84,13 @@ def run(
         workers: Processes for the trials of one proposal. None: the
             machine's cores, once a trial has taken more than
             :data:`SLOW_TRIAL` (fast trials are cheaper here than shipped to
-            another process); 1: all trials in this process.
+            another process); 1: all trials in this process, as always with
+            an engine that runs by the wall clock (``[plant] engine =
+            "realtime"``).
 
     Raises:
         ResultsError: ``folder`` holds another run (or, with ``resume``, none).
+        ConfigError: ``workers`` below 1, or above 1 for a wall-clock engine.
     """
     if workers is not None and workers < 1:
         raise ConfigError(f"workers must be at least 1, got {workers}")
@@ -95,6 +99,13 @@ def run(
         raise InputError(
             f"run needs a Scenario (Scenario.load(name)); got {type(scenario).__name__}"
         )
+    if wall_clock(scenario.plant.engine):
+        if workers not in (None, 1):
+            raise ConfigError(
+                f"[plant] engine = {scenario.plant.engine!r} runs its trials by the wall clock, "
+                f"one after another; leave out --workers (got {workers})"
+            )
+        workers = 1
     check_folder(folder, resume)  # refused before the build's time is spent
     setup = setup or build(scenario)
     runner = TrialRunner(setup, scenario.learning.plant)

@@ -15,6 +15,7 @@ from ..control.gains import ControllerGains
 from ..cost import Cost
 from ..environments import Environment, ForceSensor, environment_type
 from ..errors import ConfigError
+from ..hardware import engine as _realtime  # noqa: F401 - registers engine = "realtime"
 from ..sim.engines import ENGINES
 from .limits import (
     MAX_DEGREE,
@@ -99,7 +100,8 @@ class PlantSection:
             ``"auto"`` (the compiled closed loop where it applies, else
             Python), ``"compiled"``, ``"python"``, ``"mujoco"`` (MuJoCo, an
             independent plant with its own contact: the ``mujoco`` extra),
-            or the name of an engine registered with
+            ``"realtime"`` (the stand-in robot by the wall clock, as on
+            hardware: :mod:`ilc_pin.hardware.engine`), or the name of an engine registered with
             :func:`~ilc_pin.sim.engines.register_engine`.
     """
 

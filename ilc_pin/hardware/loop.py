@@ -294,8 +294,7 @@ class Loop:
         """
         robot, controller, record, dt = self.robot, self.controller, self.record, self.controller.dt
         self.t0, self.sample, self.tau = first.t, first, np.full(controller.n, np.nan)
-        controller.start(first.q, first.dq, None, duration=dt * (len(self.x_r) - 1),
-                         keep_estimate=keep_estimate)  # fmt: skip
+        controller.start(first.q, first.dq, None, keep_estimate=keep_estimate)  # x_r streamed
         clock = time.perf_counter
         release = clock()
         offset = release - first.t  # from the robot's clock to the loop's

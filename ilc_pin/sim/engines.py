@@ -84,6 +84,16 @@ def register_engine(engine: Engine, auto: bool = False) -> None:
         AUTO_ORDER.insert(0, engine.name)
 
 
+def wall_clock(name: str) -> bool:
+    """Whether the engine ``name`` runs trials by the wall clock: then one at a time, here.
+
+    Such an engine says so with a true ``wall_clock`` attribute (the
+    ``realtime`` engine of :mod:`ilc_pin.hardware.engine`); trials running
+    side by side on processes would take each other's cores and deadlines.
+    """
+    return bool(getattr(ENGINES.get(name), "wall_clock", False))
+
+
 def simulate(
     arm: Arm,
     controller: AdaptiveImpedanceController,
