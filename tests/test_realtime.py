@@ -80,10 +80,10 @@ class FakeRobot:
 
     Args:
         paced: Block in read until the next period (as libfranka does).
-        nan_at: Read number (= tick) whose q is NaN.
+        nan_at: Tick (writes so far) whose q is NaN.
         stale_at: Ticks (writes so far) whose reads repeat the previous time stamp.
         fail_write_at: Write number at which the robot refuses (and stays refusing).
-        fail_read_at: Read number that raises an OSError (once).
+        fail_read_at: Tick whose read raises an OSError (once).
         wrench_frame: Report a wrench in this frame instead of a force.
     """
 
@@ -109,7 +109,7 @@ class FakeRobot:
         if len(self.writes) in self.stale_at:  # every read of this tick repeats the last
             t = self.t_last
         self.t_last = t
-        q = np.full(2, np.nan) if self.reads == self.nan_at else self.q.copy()
+        q = np.full(2, np.nan) if len(self.writes) == self.nan_at else self.q.copy()
         force = None if self.wrench_frame else np.array([1.0, 2.0])
         wrench = np.arange(6.0) if self.wrench_frame else None
         return Measurement(t, q, self.dq.copy(), wrench=wrench, force=force)
@@ -122,7 +122,7 @@ class FakeRobot:
 
     def read(self) -> Measurement:
         self.reads += 1
-        if self.reads == self.fail_read_at:
+        if len(self.writes) == self.fail_read_at:
             raise OSError("the connection dropped")
         if self.paced:
             while time.perf_counter() < self.next_cycle:

@@ -286,39 +286,39 @@ class Loop:
     tau: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def run(self, first: Measurement, keep_estimate: bool) -> str:
-        """Every tick from the robot's first measurement; ``""`` at the end, else why it stopped.
+        """Every tick after the robot's start; ``""`` at the end, else why the loop stopped.
+
+        The controller starts at the robot's first measurement, and tick 0
+        reads the robot again: the start's cost (~1 ms) falls before the first
+        tick, whose sample is then the latest.
 
         Raises:
             IlcPinError: The controller refused a tick, or the robot failed.
             OSError: The robot's transport failed.
         """
         robot, controller, record, dt = self.robot, self.controller, self.record, self.controller.dt
-        self.t0, self.sample, self.tau = first.t, first, np.full(controller.n, np.nan)
+        self.tau = np.full(controller.n, np.nan)
         controller.start(first.q, first.dq, None, keep_estimate=keep_estimate)  # x_r streamed
         clock = time.perf_counter
-        release = clock()
-        offset = release - first.t  # from the robot's clock to the loop's
-        last, stale, period = first, 0, None
+        last, stale, period, release, offset = first, 0, None, 0.0, 0.0
         for k in range(len(self.x_r)):
-            self.k = k
-            if k:
-                self.sample = None
-                if not robot.paced:
-                    _wait(release)
-                self.sample = sample = robot.read()
-                if robot.paced:
-                    release = clock()
-                elif not sample.t > last.t:
-                    sample, release = self._poll(sample, last.t, release)
-                    self.sample = sample
-                now = clock()
-                stale = 0 if sample.t > last.t else stale + 1  # False for a NaN time stamp too
-                self.late_reads += bool(stale) or now - offset - sample.t > dt
+            self.k, self.sample = k, None
+            if k and not robot.paced:
+                _wait(release)
+            self.sample = sample = robot.read()
+            if not k or robot.paced:
+                release = clock()
+            elif not sample.t > last.t:
+                sample, release = self._poll(sample, last.t, release)
+                self.sample = sample
+            if not k:
+                self.t0, offset = sample.t, release - sample.t  # the robot's clock to the loop's
+            else:
+                stale = 0 if sample.t > last.t else stale + 1  # a NaN time stamp is stale too
+                self.late_reads += bool(stale) or clock() - offset - sample.t > dt
                 if stale >= self.max_stale:
                     return f"the robot's time stamp did not advance for {stale} reads"
                 period = sample.t - last.t if sample.period is None else sample.period
-            else:
-                sample = first
             if stale:  # nothing new to step on: the last torque again
                 robot.write(self.tau)
                 force = record.arrays["f_measured"][k - 1]
@@ -327,7 +327,7 @@ class Loop:
                 self.tau = controller.step(sample.q, sample.dq, force, x_r=self.x_r[k], dt=period)
                 self.good = last = sample
                 robot.write(self.tau)
-            record.add(k, sample.t - first.t, sample, force, self.x_r[k], self.tau, controller)
+            record.add(k, sample.t - self.t0, sample, force, self.x_r[k], self.tau, controller)
             release = self._written(k, release, clock())
         return ""
 
