@@ -47,6 +47,9 @@ class FakeController:
         self.started: dict = {}
         self.interrupt_at: int | None = None
 
+    def prepare(self) -> None:
+        assert not self.started, "compiled before the robot starts"
+
     def export_state(self) -> np.ndarray:
         return self.psi.copy()
 

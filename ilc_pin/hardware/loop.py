@@ -142,6 +142,7 @@ def run_trial(
     loop = Loop(robot, controller, arm, record, x_r, max_stale)
     start = controller.export_state()
     reason = ""
+    controller.prepare()  # compiled or loaded before the robot runs (seconds, the first time)
     fifo = False
     try:
         first = robot.start()
@@ -346,11 +347,15 @@ class Loop:
         return sample, now if sample.t > last else release
 
     def force(self, sample: Measurement) -> np.ndarray:
-        """The task force of a measurement [N], (m,): its ``force``, its ``wrench`` mapped, or 0."""
+        """A measurement's task force [N], (m,): its ``force``, its ``wrench`` mapped, or 0.
+
+        The wrench is in the robot's ``wrench_frame``, mapped by ``arm.wrench_to_task``.
+        """
         if sample.force is not None:
             return sample.force
-        if sample.wrench is not None and self.arm is not None:
-            return self.arm.wrench_to_task(sample.q, sample.wrench, self.robot.wrench_frame)
+        frame = self.robot.wrench_frame
+        if sample.wrench is not None and frame is not None and self.arm is not None:
+            return self.arm.wrench_to_task(sample.q, sample.wrench, frame)
         return np.zeros(self.controller.m)
 
     def _written(self, k: int, release: float, written: float) -> float:
