@@ -172,7 +172,9 @@ def test_a_trial_runs_every_tick_at_the_rate(paced: bool) -> None:
     assert np.sum(gaps) == pytest.approx(0.5, abs=0.02)  # no catching up, no drift
     assert 0 < rollout.meta["loop_time_p999"] <= rollout.meta["loop_time_max"]
     assert controller.periods[0] is None  # the first step has no period before it
-    assert np.allclose(controller.periods[1:], np.diff(rollout.t))
+    assert abs(np.median(controller.periods[1:]) - 1e-3) < 1e-4  # the robot's, measured
+    assert np.allclose(rollout.t, np.arange(501) / RATE, rtol=0, atol=1e-12)
+    assert 0 <= rollout.meta["time_stamp_lag_max"] < 0.02
     assert np.allclose(rollout.x_r, [reference(k / RATE) for k in range(501)])
     assert np.allclose(rollout.tau, robot.writes)
     assert np.allclose(rollout.f_ext, [1.0, 2.0]) and np.allclose(rollout.f_measured, [1.0, 2.0])
@@ -181,10 +183,10 @@ def test_a_trial_runs_every_tick_at_the_rate(paced: bool) -> None:
     assert controller.started["reference"] is None and controller.started["keep_estimate"]
 
 
-def test_the_task_is_recorded_at_the_robots_times() -> None:
+def test_the_task_is_recorded_at_the_ticks_times() -> None:
     rollout, _ = trial(FakeRobot(), duration=0.05, task=lambda t: np.array([t, 2 * t]))
     assert np.allclose(rollout.x_t, np.c_[rollout.t, 2 * rollout.t])
-    assert rollout.t[0] == 0.0 and np.all(np.diff(rollout.t) > 0)
+    assert np.allclose(rollout.t, np.arange(51) / RATE, rtol=0, atol=1e-12)
 
 
 def test_a_wrench_is_mapped_to_task_force_by_the_arm() -> None:
@@ -257,7 +259,10 @@ def test_a_stale_time_stamp_is_a_late_read_and_the_last_torque_is_written_again(
     assert rollout.meta["late_reads"] >= 3 and len(robot.writes) == 201
     assert len(controller.periods) == 201 - 3  # stale reads are not stepped
     assert all(np.array_equal(robot.writes[k], robot.writes[39]) for k in (40, 41, 42))
-    assert controller.periods[40] == pytest.approx(rollout.t[43] - rollout.t[39])
+    assert controller.periods[40] == pytest.approx(4e-3, abs=5e-4)  # from tick 39's sample
+    assert np.allclose(
+        rollout.t, np.arange(201) / RATE, rtol=0, atol=1e-12
+    )  # a stale tick keeps its row
 
 
 def test_too_many_stale_reads_in_a_row_fail_the_trial() -> None:

@@ -11,17 +11,19 @@ Otherwise the loop paces itself by ``time.perf_counter``: tick ``k`` is
 released at ``T₀ + k / rate``; the loop sleeps until :data:`SPIN` before the
 release (``time.sleep`` wakes up to ~0.1 ms late on Linux) and spins on the
 clock for the rest, then reads, steps and writes; the write is due at the
-next release. A robot not paced by the loop keeps its own clock: a read at
-the release that returns the sample already stepped on is repeated for up to
-:data:`POLL` of a period, and the tick begins when the new sample appears
-(the schedule follows the robot's phase from then on). A tick that writes
-late is a deadline miss, and the schedule starts again from that write (the
-ticks missed are not caught up, which would send torques computed for times
+next release. A robot not paced by the loop keeps its own clock: tick 0
+waits (up to a period) for the robot's next sample, and a read at a later
+release that returns the sample already stepped on is repeated for up to
+:data:`POLL` of a period; the tick begins when the new sample appears, so
+the schedule keeps the robot's phase. A tick that writes late is a deadline
+miss; the next tick is released at the next slot of the schedule (the slots
+missed are not caught up, which would send torques computed for times
 already past). The garbage collector is off during the trial (the record is
 preallocated, so there is little to collect), and the loop's thread runs
 under ``SCHED_FIFO`` when the system grants it (:func:`realtime_thread`): on
 a 2-core machine busy with other work, preemption otherwise costs 1-2 % of
-the ticks.
+the ticks. (Not for a robot simulated in a process on the same cores: the
+loop would take its plant's core; see :mod:`ilc_pin.hardware.engine`.)
 
 **Faults.** On an :class:`~ilc_pin.errors.InputError` of the controller's
 step (a non-finite measurement, a stale or irregular period), an error of the
@@ -39,6 +41,7 @@ from __future__ import annotations
 
 import contextlib
 import gc
+import math
 import os
 import time
 from collections.abc import Iterator
@@ -112,15 +115,18 @@ def run_trial(
         engine: Recorded as the rollout's ``meta["engine"]``.
 
     Returns:
-        The trial's :class:`~ilc_pin.sim.rollout.Rollout`: ``t`` is the robot's time
-        stamps from the first [s]; ``f_ext`` is the measured force (the true one is not
-        known on a robot); ``lyapunov`` is NaN; ``meta`` holds ``deadline_misses``,
-        ``late_reads`` (a time stamp that did not advance, or a sample older than one
-        period by the loop's clock), ``loop_time_max``, ``loop_time_p999`` [s] (from a
-        tick's release to its write) and ``fifo`` (whether ``SCHED_FIFO`` was granted).
-        A failed trial ends with the failing tick's row when it had a measurement: the
-        measurement, the first hold torque written (NaN if none) and the controller's
-        state of the tick before.
+        The trial's :class:`~ilc_pin.sim.rollout.Rollout`. ``t`` is the ticks' times k /
+        rate, as in a simulated trial, so that its samples line up with the learner's model
+        of the trial (the controller steps on the robot's measured periods; a sample that
+        did not advance is recorded again at its tick). ``f_ext`` is the measured force (the
+        true one is not known on a robot); ``lyapunov`` is NaN; ``meta`` holds
+        ``deadline_misses``, ``late_reads`` (a time stamp that did not advance, or a sample
+        older than one period by the loop's clock), ``loop_time_max``, ``loop_time_p999``
+        [s] (from a tick's release to its write), ``time_stamp_lag_max`` [s] (the largest
+        gap between a sample's time stamp and its tick's time) and ``fifo`` (whether
+        ``SCHED_FIFO`` was granted). A failed trial ends with the failing tick's row when it
+        had a measurement: the measurement, the first hold torque written (NaN if none) and
+        the controller's state of the tick before.
 
     Raises:
         InputError: A duration, reference or task that does not fit the
@@ -228,7 +234,7 @@ class TickRecord:
 
     def __init__(self, ticks: int, n: int, m: int, r: int):
         self.rows = 0
-        self.t = np.full(ticks, np.nan)
+        self.stamps = np.full(ticks, np.nan)
         self.loop_time = np.full(ticks, np.nan)
         shapes = {"x": m, "xdot": m, "x_r": m, "f_measured": m, "eps": m, "q": n, "dq": n,
                   "tau": n, "s": n, "psi": r}  # fmt: skip
@@ -246,12 +252,13 @@ class TickRecord:
         tau: np.ndarray,
         controller: AdaptiveImpedanceController,
     ) -> None:
-        """Tick ``k``: its time [s], measurement, force (m,), reference (m,), torque written (n,).
+        """Tick ``k``: time stamp [s], measurement, force (m,), reference (m,), torque written (n,).
 
-        The controller's columns (``x``, ``eps``, ``psi``, the flags...) are its state now.
+        The time stamp is the sample's, from tick 0's. The controller's columns
+        (``x``, ``eps``, ``psi``, the flags...) are its state now.
         """
         a = self.arrays
-        self.t[k] = t
+        self.stamps[k] = t
         a["q"][k], a["dq"][k], a["f_measured"][k], a["x_r"][k] = sample.q, sample.dq, force, x_r
         a["tau"][k], a["x"][k], a["xdot"][k] = tau, controller.x, controller.xdot
         a["eps"][k], a["s"][k], a["psi"][k] = controller.eps, controller.s, controller.psi
@@ -307,11 +314,13 @@ class Loop:
             if k and not robot.paced:
                 _wait(release)
             self.sample = sample = robot.read()
-            if not k or robot.paced:
+            if robot.paced:
                 release = clock()
+            elif not k:  # begin with the robot's next sample: the loop then runs in its phase
+                sample, release = self._poll(sample, first.t, clock(), 1.0)
             elif not sample.t > last.t:
-                sample, release = self._poll(sample, last.t, release)
-                self.sample = sample
+                sample, release = self._poll(sample, last.t, release, POLL)
+            self.sample = sample
             if not k:
                 self.t0, offset = sample.t, release - sample.t  # the robot's clock to the loop's
             else:
@@ -332,14 +341,16 @@ class Loop:
             release = self._written(k, release, clock())
         return ""
 
-    def _poll(self, sample: Measurement, last: float, release: float) -> tuple[Measurement, float]:
-        """Read again until the time stamp passes ``last`` [s], for :data:`POLL` of a period.
+    def _poll(
+        self, sample: Measurement, last: float, release: float, periods: float
+    ) -> tuple[Measurement, float]:
+        """Read again until the time stamp passes ``last`` [s], for ``periods`` after ``release``.
 
         Returns:
             The measurement, and the tick's release [s]: when the new sample
             came (the schedule follows the robot's clock), or ``release`` if none did.
         """
-        give_up = release + POLL * self.controller.dt
+        give_up = release + periods * self.controller.dt
         now = time.perf_counter()
         while not sample.t > last and now < give_up:
             sample = self.robot.read()
@@ -360,12 +371,13 @@ class Loop:
 
     def _written(self, k: int, release: float, written: float) -> float:
         """Count tick ``k``'s write at ``written`` [s] against its deadline; the next release."""
-        deadline = release + self.controller.dt
+        dt = self.controller.dt
+        deadline = release + dt
         self.record.loop_time[k] = written - release
         if written <= deadline:
             return deadline
         self.deadline_misses += 1
-        return written  # the schedule starts again from the late write: no catching up
+        return deadline + dt * math.ceil((written - deadline) / dt)  # the next slot, in phase
 
     def hold(self, seconds: float) -> bool:
         """Hold the robot with the controller's safe torque for ``seconds``; whether it took one.
@@ -414,7 +426,8 @@ class Loop:
         """
         controller, record, arm = self.controller, self.record, self.arm
         K, m = record.rows, controller.m
-        t = record.t[:K].copy()
+        t = controller.dt * np.arange(K)
+        lag = np.abs(record.stamps[:K] - t)
         faults = record.sensor_fault[:K].copy()
         status, reason, excitation = conclude_trial(controller, start, status, reason, t, faults)
         loop_time = record.loop_time[:K][np.isfinite(record.loop_time[:K])]
@@ -427,6 +440,7 @@ class Loop:
             late_reads=self.late_reads,
             loop_time_max=float(loop_time.max(initial=0.0)),
             loop_time_p999=float(np.quantile(loop_time, 0.999)) if loop_time.size else 0.0,
+            time_stamp_lag_max=float(lag[np.isfinite(lag)].max(initial=0.0)),
         )
         x_t = np.zeros((K, m)) if task is None else vectorised(task)(t)
         arrays = {k: v[:K].copy() for k, v in record.arrays.items()}
