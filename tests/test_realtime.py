@@ -1,24 +1,33 @@
 """The real-time trial loop (ilc_pin.hardware.loop) against fake robots, then the stand-in robot.
 
-The fakes test the loop on its own: a unit-mass plant per joint stepped on
-each write, stamped by the wall clock, into which a test injects a NaN
-sample, a repeated time stamp or a refusal at a chosen tick; and a
-controller that records what it is given.
+The fakes test the loop on its own (the tests of the stand-in robot, which
+skip until :mod:`ilc_pin.hardware.simulated` is there, test it whole): a
+unit-mass plant per joint stepped on each write, stamped by the wall clock,
+into which a test injects a NaN sample, a repeated time stamp or a refusal
+at a chosen tick; and a controller that records what it is given.
 """
 
 from __future__ import annotations
 
 import gc
+import json
 import os
 import time
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from ilc_pin.errors import IlcPinError, InputError
+from ilc_pin.app.cli import main
+from ilc_pin.errors import ConfigError, IlcPinError, InputError
+from ilc_pin.experiment.files import apply_overrides
+from ilc_pin.experiment.run import run
+from ilc_pin.experiment.scenario import Scenario, load_scenario
+from ilc_pin.experiment.setup import build
 from ilc_pin.hardware.loop import run_trial
 from ilc_pin.hardware.robot import Measurement
+from ilc_pin.sim.engines import simulate, wall_clock
 
 RATE = 1000.0
 HOLD = np.array([0.5, -0.5])
@@ -287,3 +296,57 @@ def test_a_robot_at_another_rate_or_with_its_own_gravity_is_refused_before_it_st
     assert robot.calls == []
     rollout, _ = trial(robot, FakeController(gravity="robot"), duration=0.01)
     assert rollout.status == "ok"
+
+
+# ------------------------------------------------------------------ the stand-in robot
+
+
+def short(name: str, **keys) -> Scenario:
+    """A shipped scenario with a 0.5 s task (the reference and cost scale with it)."""
+    data = apply_overrides(load_scenario(name), {"task_trajectory.duration": 0.5, **keys})
+    return Scenario.from_dict(data)
+
+
+def test_a_wall_pressing_trial_on_the_stand_in_robot_keeps_its_deadlines_and_rate_limit() -> None:
+    pytest.importorskip("ilc_pin.hardware.simulated")
+    limit = 1000.0  # N·m/s, libfranka's
+    s = build(short("panda-wall", **{"controller.torque_rate_limit": limit}))
+    rollout = simulate(
+        s.true_arm, s.controller(), s.environment, s.reference.at(s.theta0), s.task.duration,
+        s.q0, task=s.task, sensor=s.sensor, engine="realtime",
+    )  # fmt: skip
+    assert rollout.status == "ok", rollout.reason
+    assert rollout.meta["engine"] == "realtime" and len(rollout.t) == 501
+    assert rollout.meta["deadline_misses"] < 0.01 * len(rollout.t)
+    steps = np.abs(np.diff(np.vstack([np.zeros(7), rollout.tau]), axis=0))
+    assert np.all(steps <= limit / RATE * (1 + 1e-9))  # every tick, the first from rest too
+    assert np.abs(rollout.f_measured).max() > 0  # it pressed on the wall
+
+
+def test_a_realtime_run_records_each_trials_deadline_misses(tmp_path: Path, capsys) -> None:
+    pytest.importorskip("ilc_pin.hardware.simulated")
+    out = tmp_path / "run"
+    args = ["run", "paper-experiment", "--realtime", "--set", "learning.trials=2",
+            "--set", "task_trajectory.duration=0.5", "--out", str(out), "--no-plots",
+            "--no-viewer-html"]  # fmt: skip
+    assert main(args) == 0, capsys.readouterr().err
+    assert "in real time" in capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["config"]["plant"]["engine"] == "realtime"
+    rows = summary["trials"]
+    assert len(rows) == 2 and {row["engine"] for row in rows} == {"realtime"}
+    assert all(isinstance(row["deadline_misses"], int) for row in rows)
+    assert all(row["deadline_misses"] < 0.01 * 501 for row in rows)
+
+
+def test_realtime_runs_refuse_parallel_trials_and_the_ideal_plant(tmp_path: Path, capsys) -> None:
+    for extra, message in [
+        (["--workers", "2"], "runs its trials by the wall clock, one after another"),
+        (["--plant", "ideal"], "--realtime runs the arm plant"),
+    ]:
+        code = main(["run", "paper-experiment", "--realtime", *extra, "--out", str(tmp_path)])
+        err = capsys.readouterr().err
+        assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
+    with pytest.raises(ConfigError, match="leave out --workers"):
+        run(short("paper-experiment", **{"plant.engine": "realtime"}), tmp_path, workers=2)
+    assert wall_clock("realtime") and not wall_clock("compiled")

@@ -55,7 +55,7 @@ def _default_folder(name: str) -> Path:
 
 def _run(args: argparse.Namespace) -> int:
     from ..experiment.results import check_folder, claim_folder, read_summary, verify_folder
-    from ..experiment.run import run
+    from ..experiment.run import run, trial_workers
     from ..experiment.scenario import Scenario
     from ..experiment.setup import build
     from ..sim.engines import wall_clock
@@ -72,6 +72,7 @@ def _run(args: argparse.Namespace) -> int:
         folder = Path(args.out) if args.out else _default_folder(scenario.name)
         if args.realtime and scenario.learning.plant != "arm":
             raise ConfigError("--realtime runs the arm plant as a robot; leave out --plant ideal")
+    trial_workers(scenario, args.workers)  # refused before the build's time is spent
     trials = scenario.learning.trials
     timed = " in real time" if wall_clock(scenario.plant.engine) else ""
     print(

@@ -99,13 +99,7 @@ def run(
         raise InputError(
             f"run needs a Scenario (Scenario.load(name)); got {type(scenario).__name__}"
         )
-    if wall_clock(scenario.plant.engine):
-        if workers not in (None, 1):
-            raise ConfigError(
-                f"[plant] engine = {scenario.plant.engine!r} runs its trials by the wall clock, "
-                f"one after another; leave out --workers (got {workers})"
-            )
-        workers = 1
+    workers = trial_workers(scenario, workers)
     check_folder(folder, resume)  # refused before the build's time is spent
     setup = setup or build(scenario)
     runner = TrialRunner(setup, scenario.learning.plant)
@@ -113,6 +107,22 @@ def run(
         check_sampled_stability(runner.controller, setup.true_arm, setup.q0)
     with claim_folder(folder, resume):
         return _run(scenario, folder, resume, on_trial, setup, runner, workers)
+
+
+def trial_workers(scenario: Scenario, workers: int | None) -> int | None:
+    """The ``workers`` a run of ``scenario`` takes: 1 for an engine that runs by the wall clock.
+
+    Raises:
+        ConfigError: More than 1 for such an engine (``[plant] engine = "realtime"``).
+    """
+    if not wall_clock(scenario.plant.engine):
+        return workers
+    if workers not in (None, 1):
+        raise ConfigError(
+            f"[plant] engine = {scenario.plant.engine!r} runs its trials by the wall clock, one "
+            f"after another; leave out --workers (got {workers})"
+        )
+    return 1
 
 
 def _run(
