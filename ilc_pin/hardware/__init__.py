@@ -4,6 +4,7 @@ Beside :mod:`ilc_pin.sim`: a trial run on a robot instead of a simulated
 plant, handing back the same :class:`~ilc_pin.sim.rollout.Rollout`.
 """
 
+from .loop import run_trial
 from .robot import Measurement, Robot
 
-__all__ = ["Measurement", "Robot"]
+__all__ = ["Measurement", "Robot", "run_trial"]
