@@ -6,5 +6,6 @@ plant, handing back the same :class:`~ilc_pin.sim.rollout.Rollout`.
 
 from .loop import run_trial
 from .robot import Measurement, Robot
+from .simulated import PlantTiming, SimulatedRobot
 
-__all__ = ["Measurement", "Robot", "run_trial"]
+__all__ = ["Measurement", "PlantTiming", "Robot", "SimulatedRobot", "run_trial"]

@@ -18,6 +18,7 @@ from ..sim.engines import register_engine
 from ..sim.rollout import Rollout
 from ..sim.trial import Trial
 from .loop import run_trial
+from .simulated import SimulatedRobot
 
 
 class RealtimeEngine:
@@ -39,9 +40,8 @@ class RealtimeEngine:
 
     def run(self, trial: Trial) -> Rollout:
         """The trial's :class:`~ilc_pin.sim.rollout.Rollout`, ``meta["engine"]`` ``"realtime"``."""
-        from .simulated import SimulatedRobot
-
         gains = trial.controller.gains
+        limit = None if gains.torque_rate_limit is None else gains.rate_limits(trial.arm.nv)
         robot = SimulatedRobot(
             trial.arm,
             trial.q0,
@@ -52,7 +52,7 @@ class RealtimeEngine:
             substeps=trial.substeps,
             rate=gains.rate,
             sensor=trial.sensor,
-            torque_rate_limit=gains.torque_rate_limit,
+            torque_rate_limit=limit,
             adds_gravity=gains.gravity == "robot",
         )
         rollout = run_trial(
