@@ -353,3 +353,17 @@ def test_realtime_runs_refuse_parallel_trials_and_the_ideal_plant(tmp_path: Path
     with pytest.raises(ConfigError, match="leave out --workers"):
         run(short("paper-experiment", **{"plant.engine": "realtime"}), tmp_path, workers=2)
     assert wall_clock("realtime") and not wall_clock("compiled")
+
+
+def test_the_real_controller_refuses_a_nan_measurement_and_holds_the_robot() -> None:
+    s = build(short("paper-experiment"))
+    controller = s.controller()
+    psi = controller.psi.copy()
+    robot = FakeRobot(nan_at=30)
+    rollout = run_trial(robot, controller, lambda t: np.zeros(2), 0.1, hold_time=0.01)
+    assert rollout.status == "failed" and rollout.reason.startswith("tick 30 (t = 0.030 s): ")
+    assert "q (joint positions) must be finite" in rollout.reason
+    assert rollout.reason.endswith("; the robot was held and stopped")
+    assert len(robot.writes) == 40 and robot.calls == ["start", "stop"]
+    assert all(np.all(np.isfinite(w)) for w in robot.writes)  # the hold, from the last good q
+    assert np.array_equal(controller.psi, psi)  # the failed trial left the estimate
