@@ -311,7 +311,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--realtime",
         action="store_true",
         help="run every trial as on a robot: the true arm as a stand-in robot advancing by the "
-        "wall clock in its own process, the controller in a 1 kHz loop (ilc_pin.hardware), "
+        "wall clock in its own process, the controller in a loop at its rate (ilc_pin.hardware), "
         "one trial after another; summary.json counts each trial's deadline_misses "
         "(the same as --set plant.engine=realtime)",
     )
