@@ -155,10 +155,7 @@ def run_trial(
         with realtime_thread(priority) as fifo:
             try:
                 reason = loop.run(first, keep_estimate)
-            except (
-                IlcPinError,
-                OSError,
-            ) as e:  # the controller refused a tick, or the robot failed
+            except (IlcPinError, OSError) as e:  # a refused tick, or the robot's fault
                 reason = str(e).rstrip(".") or type(e).__name__
             except BaseException:  # a bug or Ctrl-C: the robot is held and stopped all the same
                 loop.hold(hold_time)
@@ -275,8 +272,10 @@ class Loop:
         deadline_misses: Ticks that wrote after their deadline.
         late_reads: Measurements whose time stamp did not advance, or older
             than one period by the loop's clock.
+        t0: Tick 0's time stamp on the robot's clock [s].
         sample: Tick ``k``'s measurement (None before it is read).
         good: The last measurement the controller stepped on (None before).
+        tau: The last torque the controller gave [N·m], (n,).
     """
 
     robot: Robot
