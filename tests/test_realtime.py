@@ -307,10 +307,9 @@ def short(name: str, **keys) -> Scenario:
 
 
 @pytest.mark.xfail(
-    reason="the controller bounds each change by torque_rate_limit times the measured period, "
-    "SimulatedRobot checks each command against torque_rate_limit / rate: after one late tick "
-    "(the 2-6 ms stall at the start on a loaded machine) the robot refuses what the controller "
-    "allowed; and a change exactly at the limit is refused in rounding",
+    reason="SimulatedRobot refuses a change exactly at the limit: the controller's command "
+    "prev + limit / rate, less prev, times rate rounds to a hair above 1000 N·m/s "
+    "('torque rate 1000 N·m/s ... exceeds the limit 1000 N·m/s'); its check needs a tolerance",
     strict=False,
 )
 def test_a_wall_pressing_trial_on_the_stand_in_robot_keeps_its_deadlines_and_rate_limit() -> None:

@@ -104,10 +104,12 @@ class CompiledRun:
             reg: [self._bind(functions[reg], reg, p) for p in (0, 1)] for reg in (False, True)
         }
         self.calls = {reg: [k.evaluate for k in pair] for reg, pair in self.kernels.items()}
+        for regression in (False, True):  # page the compiled code in: each writes buffer 1,
+            self.calls[regression][0]()  # which the first step overwrites
         self.nominal = c.dt
         self.last_row = 0 if table is None else len(table) - 1
         self.hold_kernel = Kernel(functions["hold"])
-        self.hold_q, self.hold_dq, self.hold_dt = np.zeros(n), np.zeros(n), np.zeros(1)
+        self.hold_q, self.hold_dq = np.zeros(n), np.zeros(n)
         self.hold_tau, self.hold_applied = np.zeros(n), np.zeros(n)
         self.shape_n, self.shape_m = (n,), (m,)
         self.min_period, self.max_period = (c.dt * k for k in PERIOD_RANGE)
@@ -248,11 +250,9 @@ class CompiledRun:
             q, dq = state[S["q_last"]], state[S["dq_last"]]
         self.hold_q[:] = q
         self.hold_dq[:] = dq
-        self.hold_dt[0] = self.c.dt
         kernel = self.hold_kernel
-        for i, a in enumerate((self.hold_q, self.hold_dq, self.hold_dt, state[: self.lean_size])):
+        for i, a in enumerate((self.hold_q, self.hold_dq, state[: self.lean_size], self.params)):
             kernel.bind_input(i, a)
-        kernel.bind_input(4, self.params)
         kernel.bind_output(0, self.hold_tau)
         kernel.bind_output(1, self.hold_applied)
         kernel()
