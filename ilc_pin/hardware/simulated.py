@@ -382,7 +382,7 @@ class SimulatedRobot:
         if self.torque_rate_limit is None or self._last_tau is None:
             return ""
         rate = np.abs(tau - self._last_tau) * self.rate
-        over = rate - self.torque_rate_limit
+        over = rate - self.torque_rate_limit * (1 + RATE_TOLERANCE)
         if np.any(over > 0):
             j = int(np.argmax(over))
             return (
@@ -417,6 +417,11 @@ class SimulatedRobot:
             max_cost=float(b["cost_max"]),
             lead=float(b["lead"]),
         )
+
+
+RATE_TOLERANCE = 1e-9
+"""Relative rounding a torque change may exceed the rate limit by: a command that moves by
+exactly ``limit / rate`` (as the controller's own limit gives) rounds to either side of it."""
 
 
 def _rate_limit(limit: Any, n: int) -> np.ndarray | None:
