@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import multiprocessing
 import pickle
-import statistics
 import time
 from dataclasses import dataclass
 from multiprocessing.shared_memory import SharedMemory
@@ -143,22 +142,28 @@ class PeriodPlant:
         """How long before its tick a period starts [s]: 1.5 times its longest of a few.
 
         Each trial period, like a real one, sleeps to a deadline first, so the
-        lateness of the wake-up counts with the cost of the period itself.
+        lateness of the wake-up counts with the cost of the period itself. Only
+        the period's own work (its least over the trial periods) decides
+        whether the plant can run in real time: a loaded machine delays some
+        periods, which the plant counts as late, but does not make it impossible.
 
         Raises:
             InputError: The plant's period takes more than half a period: it
                 cannot run in real time.
         """
-        costs = []
+        costs, works = [], []
         for _ in range(WARMUP_PERIODS):
             deadline = time.monotonic() + 0.5 * self.dt
             time.sleep(0.5 * self.dt)
+            woke = time.monotonic()
             self.measured_force(*self.step(q, dq, t, np.zeros(len(q))), t)
-            costs.append(time.monotonic() - deadline)
-        cost = statistics.median(costs)
-        if cost > 0.5 * self.dt:
+            done = time.monotonic()
+            costs.append(done - deadline)
+            works.append(done - woke)
+        work = min(works)  # its own cost: a loaded machine only makes some periods longer
+        if work > 0.5 * self.dt:
             raise InputError(
-                f"the plant of {self.spec.arm.name} takes {cost * 1e3:.3g} ms per period of "
+                f"the plant of {self.spec.arm.name} takes {work * 1e3:.3g} ms per period of "
                 f"{self.dt * 1e3:.3g} ms (substeps = {self.spec.substeps}): it cannot run in "
                 "real time; lower the substeps or the rate"
             )
