@@ -27,13 +27,13 @@ def test_one_blas_thread_inside_and_the_caller_threads_restored_after() -> None:
 def test_an_excitation_check_runs_on_one_thread(monkeypatch) -> None:
     """The Cholesky of the check (eq. 31) is called inside the limit, whatever the caller."""
     seen: list[list[int]] = []
-    cholesky = np.linalg.cholesky
+    cholesky = excitation.cholesky_factor()
 
-    def probe(a: np.ndarray) -> np.ndarray:
+    def probe(a: np.ndarray, **options) -> tuple:
         seen.append(blas_threads())
-        return cholesky(a)
+        return cholesky(a, **options)
 
-    monkeypatch.setattr(excitation.np.linalg, "cholesky", probe)
+    monkeypatch.setattr(excitation, "cholesky_factor", lambda: probe)
     Q = np.diag([2.0, 3.0, 4.0])
     assert excitation.excited(Q, 1.0) and not excitation.excited(Q, 2.5)
     assert len(seen) == 2 and all(threads and set(threads) == {1} for threads in seen)

@@ -24,11 +24,12 @@ the unknown Ψ; docs/method.md §5–6 explain the forms used here.
 
 from __future__ import annotations
 
+import functools
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg.lapack import dpotrf
 
 from ..threads import one_blas_thread
 
@@ -379,8 +380,16 @@ def excited(Q: np.ndarray, threshold: float) -> bool:
     A = np.array(Q, dtype=float, order="F")
     A.flat[:: len(A) + 1] -= threshold
     with one_blas_thread():
-        info = dpotrf(A, lower=0, clean=0, overwrite_a=1)[1]
+        info = cholesky_factor()(A, lower=0, clean=0, overwrite_a=1)[1]
     return info == 0
+
+
+@functools.cache
+def cholesky_factor() -> Callable:
+    """LAPACK's ``dpotrf`` (SciPy), imported when first used: ``import ilc_pin`` needs no SciPy."""
+    from scipy.linalg.lapack import dpotrf
+
+    return dpotrf
 
 
 def lambda_min(Q: np.ndarray) -> float:

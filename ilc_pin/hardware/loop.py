@@ -55,7 +55,7 @@ from ..control.state import ControllerState
 from ..errors import IlcPinError, InputError
 from ..model.arm import Arm
 from ..sim.checks import conclude_trial
-from ..sim.rollout import Rollout, Trajectory
+from ..sim.rollout import Rollout, Trajectory, excitation_fields
 from ..sim.trial import trial_size
 from ..trajectory import checked_samples, vectorised
 from .robot import Measurement, Robot
@@ -453,9 +453,7 @@ class Loop:
             plant="arm",
             status=status,
             reason=reason,
-            Q_e=excitation.Q_e if excitation is not None else np.zeros((0, 0)),
-            r_e=excitation.r_e if excitation is not None else np.zeros(0),
-            T_e=excitation.T_e if excitation is not None else float("nan"),
+            **excitation_fields(excitation),
             meta=meta,
             **arrays,
         )

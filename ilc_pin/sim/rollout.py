@@ -13,10 +13,12 @@ import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from ..atomic import atomic_path, checked_path
+from ..control.excitation import Excitation
 from ..control.state import ControllerState
 from ..cost import Cost, CostParts
 from ..errors import IlcPinError
@@ -136,3 +138,10 @@ class Rollout:
             raise IlcPinError(
                 f"{path}: a rollout of another ilc-pin version ({e}); rerun the trial"
             ) from e
+
+
+def excitation_fields(excitation: Excitation | None) -> dict[str, Any]:
+    """A rollout's ``Q_e``, ``r_e`` and ``T_e`` from the controller's excitation data (or none)."""
+    if excitation is None:
+        return dict(Q_e=np.zeros((0, 0)), r_e=np.zeros(0), T_e=float("nan"))
+    return dict(Q_e=excitation.Q_e, r_e=excitation.r_e, T_e=excitation.T_e)

@@ -28,7 +28,7 @@ from ..errors import InputError
 from ..model.arm import Arm
 from ..trajectory import checked_samples, vectorised
 from .lyapunov import lyapunov_terms
-from .rollout import Rollout, Trajectory
+from .rollout import Rollout, Trajectory, excitation_fields
 
 MAX_SAMPLES = 10_000_000
 """Most samples (control ticks, or ideal-plant samples) in one trial."""
@@ -326,7 +326,10 @@ def assemble_rollout(
     t = np.asarray(record["t"], dtype=float)
     K, m = len(t), arm.task_dim
     x_t = np.zeros((K, m)) if trial.task is None else vectorised(trial.task)(t)
-    arrays = {k: np.array(record[k], dtype=float) for k in Rollout.ARRAYS if k in record}
+    arrays: dict[str, Any] = {
+        k: np.array(record[k], dtype=float) for k in Rollout.ARRAYS if k in record
+    }
+    arrays.update(excitation_fields(excitation))
     rollout = Rollout(
         t=t,
         x_t=np.asarray(x_t, dtype=float).reshape(K, m),
@@ -336,9 +339,6 @@ def assemble_rollout(
         plant="arm",
         status=status,
         reason=reason,
-        Q_e=excitation.Q_e if excitation is not None else np.zeros((0, 0)),
-        r_e=excitation.r_e if excitation is not None else np.zeros(0),
-        T_e=excitation.T_e if excitation is not None else float("nan"),
         meta={
             "arm": arm.name,
             "ee_frame": arm.ee_frame,
