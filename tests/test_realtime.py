@@ -360,3 +360,18 @@ def test_the_real_controller_refuses_a_nan_measurement_and_holds_the_robot() -> 
     assert len(robot.writes) == 40 and robot.calls == ["start", "stop"]
     assert all(np.all(np.isfinite(w)) for w in robot.writes)  # the hold, from the last good q
     assert np.array_equal(controller.psi, psi)  # the failed trial left the estimate
+
+
+def test_a_torque_rate_violation_at_the_stand_in_robot_fails_the_trial_with_its_reason() -> None:
+    """A controller without the limit against a robot that has one: libfranka's abort, named."""
+    from ilc_pin.hardware.simulated import SimulatedRobot
+
+    s = build(short("panda-wall"))  # the controller has no torque_rate_limit
+    controller = s.controller()
+    psi = controller.psi.copy()
+    with SimulatedRobot.from_setup(s, torque_rate_limit=50.0) as robot:
+        rollout = run_trial(robot, controller, s.reference.at(s.theta0), 0.2)
+    assert rollout.status == "failed"
+    assert "torque rate" in rollout.reason and "exceeds the limit 50 N·m/s" in rollout.reason
+    assert rollout.reason.startswith("tick ") and "\n" not in rollout.reason
+    assert np.array_equal(controller.psi, psi)  # a failed trial leaves the estimate as it was
