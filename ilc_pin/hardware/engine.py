@@ -7,9 +7,9 @@ that advances in real time in its own process, and the controller runs it
 through :func:`~ilc_pin.hardware.loop.run_trial`, exactly as it would run a
 real arm. A trial therefore takes its duration in wall time, and trials run
 one after another (:attr:`RealtimeEngine.wall_clock`: a run starts no
-processes for them). The loop runs at normal priority: on a 2-core machine
-a ``SCHED_FIFO`` loop starves the plant's process (which then falls behind
-the clock), while at normal priority both keep time.
+processes for them). Where the system grants ``SCHED_FIFO``, the plant's
+process runs above the loop (as a robot's clock is above its user's loop),
+so that on two cores the loop's spinning cannot starve the plant.
 """
 
 from __future__ import annotations
@@ -63,7 +63,6 @@ class RealtimeEngine:
             arm=trial.arm,
             task=trial.task,
             keep_estimate=trial.keep_estimate,
-            priority=None,  # a SCHED_FIFO loop would starve the plant's process of its core
             engine=self.name,
         )
         rollout.meta["substeps"] = trial.substeps

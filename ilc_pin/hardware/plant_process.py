@@ -25,6 +25,7 @@ after its tick is a late period of the plant.
 from __future__ import annotations
 
 import multiprocessing
+import os
 import pickle
 import time
 from dataclasses import dataclass
@@ -197,6 +198,7 @@ def run_plant(
     block = np.ndarray((), dtype, buffer=shm.buf)
     try:
         spec = pickle.loads(np.ndarray(size, np.uint8, shm.buf, dtype.itemsize).tobytes())
+        realtime_priority()
         with one_blas_thread():
             run_periods(PeriodPlant(spec), start, block, lock)
         block["status"] = ENDED
@@ -207,6 +209,26 @@ def run_plant(
     finally:
         del block  # no view of the buffer may outlive it
         shm.close()
+
+
+PLANT_PRIORITY = 81
+"""The ``SCHED_FIFO`` priority of the plant process, when granted: above the control loop's
+(``ilc_pin.hardware.loop.PRIORITY``), as a robot's own clock is above its user's loop."""
+
+
+def realtime_priority() -> bool:
+    """Run this process under ``SCHED_FIFO`` at :data:`PLANT_PRIORITY` if the system grants it.
+
+    The plant sleeps most of each period (0.2 ms of work in 1 ms on the Panda),
+    so it leaves its core to others; its priority only makes it wake on time.
+    """
+    if not hasattr(os, "sched_setscheduler"):
+        return False
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(PLANT_PRIORITY))
+    except (OSError, PermissionError):
+        return False
+    return True
 
 
 def run_periods(
