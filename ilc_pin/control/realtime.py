@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from typing import Protocol
 
+import casadi as ca
 import numpy as np
 from numpy import ndarray
 
@@ -25,6 +26,7 @@ from ..errors import InputError
 from ..symbolic.evaluate import Kernel
 from ..threads import PinnedBlas
 from .excitation import TIME_TOLERANCE, CompositeLearning, Excitation, block_sums, excited
+from .gains import ControllerGains
 from .layouts import pack_parameters, pack_state, parameter_layout, record_layout, state_layout
 
 PERIOD_RANGE = (0.05, 20.0)
@@ -46,6 +48,7 @@ class Compiled(Protocol):
     dt: float
     learning: CompositeLearning
     adaptation: np.ndarray
+    gains: ControllerGains
 
     @property
     def excitation(self) -> Excitation | None:
@@ -53,6 +56,9 @@ class Compiled(Protocol):
 
     def compiled_functions(self) -> dict:
         """The compiled update (per regime) and hold functions."""
+
+    def resume_compiled(self, state: np.ndarray, record: np.ndarray, t: float, ticks: int) -> None:
+        """Take over the state compiled ticks left."""
 
 
 class CompiledRun:
@@ -114,9 +120,9 @@ class CompiledRun:
         self.shape_n, self.shape_m = (n,), (m,)
         self.min_period, self.max_period = (c.dt * k for k in PERIOD_RANGE)
 
-    def _bind(self, function: object, regression: bool, p: int) -> Kernel:
+    def _bind(self, function: ca.Function, regression: bool, p: int) -> Kernel:
         """The update kernel reading state buffer ``p`` and writing the other one."""
-        kernel = Kernel(function)  # type: ignore[arg-type]
+        kernel = Kernel(function)
         size = self.sizes[regression]
         inputs = (self.time, self.period, self.q, self.dq, self.f, self.x_r)
         for i, a in enumerate((*inputs, self.states[p][:size], self.params)):
@@ -218,7 +224,7 @@ class CompiledRun:
         learning.add_rows(self.rows[: self.buffered])
         self.buffered = 0
         if learning.check(t):  # excited: the lean update from the next tick on
-            gain = self.c.gains.K2 * self.c.adaptation  # type: ignore[attr-defined]
+            gain = self.c.gains.K2 * self.c.adaptation
             names = ("implicit_left", "implicit_right", "implicit_lambda", "implicit_b")
             for name, value in zip(names, learning.implicit_factors(gain), strict=True):
                 self.params[self.param_slices[name]] = value.ravel(order="F")
@@ -272,4 +278,4 @@ class CompiledRun:
         self.blas.release()
         state = self.states[self.p]
         size = self.sizes[self.regression]
-        c.resume_compiled(state[:size].copy(), self.records[self.p].copy(), self.t_last, 0)  # type: ignore[attr-defined]
+        c.resume_compiled(state[:size].copy(), self.records[self.p].copy(), self.t_last, 0)
