@@ -209,7 +209,7 @@ def main(argv: list[str] | None = None) -> None:
     """
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("ip", help="the robot's address")
-    parser.add_argument("scenario", help="a scenario whose [controller] has gravity = 'robot'")
+    parser.add_argument("scenario", help="a Panda or FR3 scenario, e.g. panda-wall")
     parser.add_argument("--no-realtime", action="store_true", help="without a real-time kernel")
     args = parser.parse_args(argv)
 
@@ -218,10 +218,11 @@ def main(argv: list[str] | None = None) -> None:
     from ilc_pin.hardware import run_trial
     from ilc_pin.learning.outcome import trial_outcome
 
-    setup = build(Scenario.load(args.scenario))
+    franka = {"controller.gravity": "robot", "controller.torque_rate_limit": 1000.0}
+    setup = build(Scenario.load(args.scenario).with_overrides(**franka))  # what libfranka asks
     robot = FrankaRobot(args.ip, realtime=not args.no_realtime)
     reference = setup.reference.at(setup.theta0)
-    rollout = run_trial(robot, setup.controller(), reference, setup.task.duration)
+    rollout = run_trial(robot, setup.controller(), reference, setup.task.duration, arm=setup.arm)
     outcome = trial_outcome(setup.theta0, rollout, setup.cost)
     print("failed: " + rollout.reason if outcome.cost is None else f"V = {outcome.cost.total:.6g}")
 
