@@ -19,15 +19,29 @@ def _number(value: float | None, digits: int) -> str:
 
 
 def trial_table(summary: dict) -> list[str]:
-    """The lines of the trial table of a run's summary."""
+    """The lines of the trial table of a run's summary.
+
+    Where the learner predicted its trials (:mod:`ilc_pin.learning.safety`),
+    the predicted V and peak force stand beside the measured V and largest
+    ``|f|``.
+    """
+    predicted = any("predicted" in row for row in summary["trials"])
+    extra = f" {'pred. V':>10} {'max|f| [N]':>10} {'pred. [N]':>9}" if predicted else ""
     lines = [
-        f"{'trial':>5}  {'status':<8} {'V':>10} {'tracking':>10} {'force':>10} "
+        f"{'trial':>5}  {'status':<8} {'V':>10}{extra} {'tracking':>10} {'force':>10} "
         f"{'peak [N]':>9} {'imp. [N]':>9} {'saturated':>9}  θ"
     ]
     for row in summary["trials"]:
         theta = ", ".join(f"{v:.4f}" for v in row["theta"])
+        guess = row.get("predicted", {})
+        beside = (
+            f" {_number(guess.get('V'), 5):>10} {_number(row.get('max_force'), 3):>10} "
+            f"{_number(guess.get('peak_force'), 3):>9}"
+            if predicted
+            else ""
+        )
         lines.append(
-            f"{row['trial']:>5}  {row['status']:<8} {_number(row['V'], 5):>10} "
+            f"{row['trial']:>5}  {row['status']:<8} {_number(row['V'], 5):>10}{beside} "
             f"{_number(row['tracking'], 4):>10} {_number(row['force'], 4):>10} "
             f"{_number(row['peak_force'], 3):>9} {_number(row['impedance_rms'], 3):>9} "
             f"{row['saturated_samples']:>9}  [{theta}]"
@@ -71,6 +85,10 @@ def print_run(result: RunResult, written: list[Path]) -> int:
     for row in summary["trials"]:
         if row["status"] != "ok":
             print(f"trial {row['trial']} {row['status']}: {row['reason']}")
+    for row in summary["trials"]:
+        note = row.get("predicted", {}).get("note")
+        if note:
+            print(f"trial {row['trial']} predicted: {note}")
     for outcome in result.history.screened:
         theta = ", ".join(f"{v:.4f}" for v in outcome.theta)
         print(f"not run, θ = [{theta}]: {outcome.screened}")

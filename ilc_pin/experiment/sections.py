@@ -218,6 +218,11 @@ class LearningSection:
             reference alone, as in the paper.
         impedance_per_axis: Learn each task axis's value of them (diagonal
             impedances only) instead of one factor per parameter.
+        max_force: Trust region: the next trial's predicted peak ``|f|`` at
+            most this [N] (None: no limit); see :mod:`ilc_pin.learning.safety`.
+        max_cost_ratio: Trust region: the next trial's predicted V at most
+            this times the best V so far (at least 1); a proposal that breaks
+            either limit is shrunk towards the best θ.
     """
 
     learner: Literal["paper", "trust-region"] = "trust-region"
@@ -244,6 +249,10 @@ class LearningSection:
 
     impedance: list[str] = field(default_factory=list)
     impedance_per_axis: bool = False
+    max_force: float | None = field(default=None, metadata=limit(0, low_open=True))
+    max_cost_ratio: float = field(
+        default=2.0, metadata=limit(1, why="a multiple of the best V", fix="give 2")
+    )
 
     def __post_init__(self) -> None:
         if self.trials < 1:

@@ -9,6 +9,7 @@ import numpy as np
 from ..arrays import checked_vector, show
 from ..errors import InputError
 from .outcome import TrialOutcome
+from .safety import Forecast
 
 
 class Learner(ABC):
@@ -21,6 +22,9 @@ class Learner(ABC):
         best: The best feasible outcome so far, or None.
         history: Every outcome told, in order.
         stop_reason: Why the learner stopped before its budget, or ``""``.
+        forecast: The prediction of the last proposed trial (its V and peak
+            force, see :mod:`~ilc_pin.learning.safety`), or None if the
+            learner made none.
 
     Raises:
         InputError: A ``theta0`` or ``neutral`` that is not a finite vector
@@ -39,6 +43,7 @@ class Learner(ABC):
         self.best: TrialOutcome | None = None
         self.history: list[TrialOutcome] = []
         self.stop_reason = ""
+        self.forecast: Forecast | None = None
 
     def stop(self, reason: str) -> None:
         """Stop proposing (:attr:`converged` becomes True), saying why."""

@@ -96,6 +96,28 @@ def predicted_costs(
     Raises:
         InputError: A reference that is not finite.
     """
+    args = (impedance, environment, reference, task, cost, duration, batch, dt)
+    return predicted_trials(*args)[:, 0]
+
+
+def predicted_trials(
+    impedance: Impedances,
+    environment: Environment,
+    reference: Callable[[np.ndarray], np.ndarray],
+    task: Callable[[np.ndarray], np.ndarray],
+    cost: Cost,
+    duration: float,
+    batch: int,
+    dt: float,
+) -> np.ndarray:
+    """V and the peak force of a batch of predicted trials: :func:`predicted_costs`, and more.
+
+    Takes the arguments of :func:`predicted_costs`.
+
+    Returns:
+        ``[V, peak |f|]`` of each trial [–, N], shape (P, 2); both +inf where
+        the prediction diverged or its V is not finite.
+    """
     steps = int(round(duration / dt))
     times = dt * np.arange(steps + 1)
     references = np.asarray(reference(times), dtype=float)
@@ -106,8 +128,10 @@ def predicted_costs(
     x, f, kept = ideal_batch(impedance, environment, reference, steps, dt, 1, bound)
     with np.errstate(over="ignore", invalid="ignore"):
         tracking, force = cost.evaluate_batch(times, x, x_t, f)
-    total = tracking + force
-    return np.where(kept & np.isfinite(total), total, np.inf)  # never a NaN to choose
+        total = tracking + force
+        peak = np.linalg.norm(f, axis=2).max(axis=0)
+    good = kept & np.isfinite(total) & np.isfinite(peak)  # never a NaN to choose
+    return np.where(good[:, None], np.column_stack([total, peak]), np.inf)
 
 
 def prediction_period(impedance: Impedances, environment: Environment) -> float:

@@ -11,6 +11,7 @@ from ..environments.base import Environment
 from ..errors import InputError
 from .learner import Learner
 from .outcome import TrialOutcome
+from .safety import SafetyRule
 from .surrogate import LearnedEnvironment
 
 
@@ -91,6 +92,10 @@ class TrustRegionLearner(Learner):
             :mod:`ilc_pin.experiment.impedance_search`) are differenced.
         bound: Every proposal keeps the coordinates past the first
             ``affine`` within ``[−bound, bound]`` (None: unbounded).
+        safety: Shrinks a proposal whose predicted trial breaks its limits
+            towards the best θ (:class:`~ilc_pin.learning.safety.SafetyRule`),
+            once a trial has measured the environment; or None. The last
+            proposal's prediction is :attr:`forecast`.
     """
 
     def __init__(
@@ -107,6 +112,7 @@ class TrustRegionLearner(Learner):
         predict: Callable[[np.ndarray, Environment], np.ndarray] | None = None,
         affine: int | None = None,
         bound: float | None = None,
+        safety: SafetyRule | None = None,
     ):
         super().__init__(theta0, neutral)
         self.free_space = free_space
@@ -128,6 +134,7 @@ class TrustRegionLearner(Learner):
         self.stage = "start"  # start → free-space → [probe → gauss-newton] → model (⇄ refresh)
         self.rejections = 0
         self._predicted = 0.0
+        self.safety = safety
 
     def propose(self) -> np.ndarray:
         """The next trial(s): see the stages in the class docstring.
@@ -141,6 +148,8 @@ class TrustRegionLearner(Learner):
         if self.bound is not None:  # the coordinates past θ stay in their box
             tail = proposal[:, self.affine :]
             proposal[:, self.affine :] = np.clip(tail, -self.bound, self.bound)
+        if np.all(np.isfinite(proposal)) and self.current is not None:
+            return self._safe(proposal)
         if np.all(np.isfinite(proposal)) or self.current is None:
             return proposal
         self.stop(
@@ -148,6 +157,20 @@ class TrustRegionLearner(Learner):
             "not finite; stopped at the incumbent"
         )
         return self.current.theta[None, :]
+
+    def _safe(self, proposal: np.ndarray) -> np.ndarray:
+        """``proposal`` shrunk by the safety rule, if one is given and a trial can be predicted."""
+        self.forecast = None
+        environment = learned_environment(self.points)
+        if self.safety is None or self.best is None or environment is None or len(proposal) > 1:
+            return proposal
+        theta, self.forecast = self.safety.check(proposal[0], self.best, environment)
+        if theta is None:
+            self.stop(self.forecast.note)
+            return self.best.theta[None, :]
+        if self.forecast.shrink < 1.0 and self.current is not None:
+            self._predicted = max(self.current.value - self.forecast.value, 0.0)
+        return theta[None, :]
 
     def _proposal(self) -> np.ndarray:
         """The next trial(s), before the check of :meth:`propose`."""
@@ -170,7 +193,7 @@ class TrustRegionLearner(Learner):
             return theta + np.diag(self.difference * np.maximum(1.0, np.abs(theta)))
         if self.stage == "refresh":
             return theta[None, :]
-        g, H = self._model()
+        g, H = fitted_quadratic(self)
         step = _trust_region_step(g, H, self.radius)
         self._predicted = float(max(-(g @ step + 0.5 * step @ H @ step), 0.0))
         if self.predict is not None:
@@ -206,35 +229,6 @@ class TrustRegionLearner(Learner):
         decrease = float(values[0]) - value
         self._predicted = decrease if np.isfinite(decrease) and decrease > 0 else 0.0
         return step
-
-    def _model(self) -> tuple[np.ndarray, np.ndarray]:
-        """Gradient and Hessian of the quadratic fitted to the nearest trials."""
-        assert self.current is not None
-        c, n = self.current, len(self.current.theta)
-        others = sorted(
-            (p for p in self.points if p is not c),
-            key=lambda p: float(np.linalg.norm(p.theta - c.theta)),
-        )[: self.fit_points]
-        upper = np.triu_indices(n)
-        rows, values = [], []
-        for p in others:
-            d = p.theta - c.theta
-            quadratic = np.outer(d, d)[upper] * np.where(upper[0] == upper[1], 0.5, 1.0)
-            w = 1.0 / max(float(np.linalg.norm(d)) / self.radius, 1.0)  # far points count less
-            rows.append(w * np.concatenate([d, quadratic]))
-            values.append(w * (p.value - c.value))
-        # the prior: H ≈ H₀, weighted like a fraction of one trial at distance Δ
-        weight = self.prior_weight * self.radius**2
-        for k in range(len(upper[0])):
-            row = np.zeros(n + len(upper[0]))
-            row[n + k] = weight
-            rows.append(row)
-            values.append(weight * self.prior_hessian[upper[0][k], upper[1][k]])
-        coefficients = np.linalg.lstsq(np.array(rows), np.array(values), rcond=None)[0]
-        H = np.zeros((n, n))
-        H[upper] = coefficients[n:]
-        H = H + np.triu(H, 1).T
-        return coefficients[:n], H
 
     def _update(self, outcomes: list[TrialOutcome]) -> None:
         self._expect(outcomes, len(self.theta0) if self.stage == "probe" else 1)
@@ -311,6 +305,36 @@ class TrustRegionLearner(Learner):
     def converged(self) -> bool:
         """True once the trust region is smaller than ``tolerance`` (or the learner stopped)."""
         return bool(self.stop_reason) or (self.stage == "model" and self.radius < self.tolerance)
+
+
+def fitted_quadratic(learner: TrustRegionLearner) -> tuple[np.ndarray, np.ndarray]:
+    """Gradient and Hessian of the quadratic fitted to the learner's trials nearest its θ."""
+    assert learner.current is not None
+    c, n = learner.current, len(learner.current.theta)
+    others = sorted(
+        (p for p in learner.points if p is not c),
+        key=lambda p: float(np.linalg.norm(p.theta - c.theta)),
+    )[: learner.fit_points]
+    upper = np.triu_indices(n)
+    rows, values = [], []
+    for p in others:
+        d = p.theta - c.theta
+        quadratic = np.outer(d, d)[upper] * np.where(upper[0] == upper[1], 0.5, 1.0)
+        w = 1.0 / max(float(np.linalg.norm(d)) / learner.radius, 1.0)  # far points count less
+        rows.append(w * np.concatenate([d, quadratic]))
+        values.append(w * (p.value - c.value))
+    # the prior: H ≈ H₀, weighted like a fraction of one trial at distance Δ
+    weight = learner.prior_weight * learner.radius**2
+    for k in range(len(upper[0])):
+        row = np.zeros(n + len(upper[0]))
+        row[n + k] = weight
+        rows.append(row)
+        values.append(weight * learner.prior_hessian[upper[0][k], upper[1][k]])
+    coefficients = np.linalg.lstsq(np.array(rows), np.array(values), rcond=None)[0]
+    H = np.zeros((n, n))
+    H[upper] = coefficients[n:]
+    H = H + np.triu(H, 1).T
+    return coefficients[:n], H
 
 
 def learned_environment(outcomes: list[TrialOutcome]) -> LearnedEnvironment | None:
