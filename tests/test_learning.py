@@ -13,6 +13,7 @@ from ilc_pin.experiment.setup import build
 from ilc_pin.experiment.trials import TrialRunner, make_learner
 from ilc_pin.learning import PaperLearner, TrialOutcome, TrustRegionLearner, learn, residual_vector
 from ilc_pin.learning.prediction import predicted_costs
+from ilc_pin.learning.trust_region import fitted_quadratic
 from ilc_pin.sim.ideal import simulate_ideal
 from ilc_pin.trajectory import Bezier, PointToPoint
 
@@ -108,7 +109,7 @@ def test_trust_region_model_recovers_a_quadratic_exactly() -> None:
     learner.tell([trial(np.array(t)) for t in ([0.1, 0.0], [0.0, 0.1])])  # the probes
     for t in ([0.2, 0.1], [-0.1, 0.2], [0.15, -0.1], [0.05, 0.05]):
         learner.points.append(trial(np.array(t)))
-    g, H = learner._model()
+    g, H = fitted_quadratic(learner)
     x = learner.current.theta
     assert np.allclose(H, 2 * A, atol=1e-9)
     assert np.allclose(g, 2 * A @ (x - centre), atol=1e-9)

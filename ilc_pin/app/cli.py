@@ -19,6 +19,7 @@ from ..model.structure import TASK_DIMENSIONS
 from ..version import __version__
 from .info import show_info
 from .options import add_scenario_options, parse_sets, scenario_from_args
+from .trials_cli import add_trials_parser
 
 
 def _progress(total: int):
@@ -372,6 +373,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--no-viewer-html", action="store_true", help="skip each run's viewer.html")
     add_scenario_options(sweep, arm=False)
     sweep.set_defaults(handler=_sweep)
+    add_trials_parser(sub)
     return parser
 
 

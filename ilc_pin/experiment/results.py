@@ -3,8 +3,10 @@
 Results folder::
 
     summary.json        config, versions, every trial's V and parts, θ, status,
-                        metrics (ilc_pin.sim.metrics), best
+                        metrics (ilc_pin.sim.metrics), the prediction, best
     trials/NNN.npz      each trial's Rollout, numbered from 001 like the summary's trials
+    next/               trials run elsewhere only (ilc_pin.experiment.elsewhere):
+                        trial.json and reference.csv of the next trial
 
 (the app layer adds figures and ``viewer.html``). The summary is rewritten
 atomically after every trial, so a killed run keeps every finished trial.
@@ -70,6 +72,9 @@ def summary_hash(summary: dict) -> str:
     text = json.dumps(content, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()
 
+
+NEXT_TRIAL = Path("next") / "trial.json"
+"""In a run whose trials happen elsewhere (``ilc-pin trials``): the next trial to run."""
 
 LOCK = ".ilc-pin.lock"
 """The lock file a run holds in its results folder while it writes."""
@@ -337,6 +342,21 @@ def _learned_impedance(outcome: TrialOutcome) -> dict[str, dict]:
     return {"impedance": found} if found else {}
 
 
+def _measured(outcome: TrialOutcome) -> dict:
+    """The row's ``predicted`` (V, peak force, shrink, note) and ``resampled``, where known.
+
+    The learner's prediction of the trial with, beside it, the measured
+    ``max_force`` (the largest ``|f_ext|`` [N]); for a trial run elsewhere,
+    how its log was resampled. Neither for a trial without them.
+    """
+    meta = outcome.rollout.meta if outcome.rollout is not None else {}
+    found: dict = {k: meta[k] for k in ("predicted", "resampled") if k in meta}
+    if "predicted" in found and outcome.rollout is not None:  # measured, to set beside it
+        force = np.linalg.norm(outcome.rollout.f_ext, axis=1)
+        found["max_force"] = _finite(float(force.max(initial=0.0)))
+    return found
+
+
 def write_summary(
     path: Path,
     scenario: Scenario,
@@ -376,6 +396,7 @@ def write_summary(
                 "best_V_so_far": _finite(values[so_far]) if so_far is not None else None,
                 **_metrics(o),
                 **_learned_impedance(o),
+                **_measured(o),
                 "file_sha256": files[i],
             }
         )
@@ -407,3 +428,21 @@ def write_summary(
             f"{path.parent}"
         ) from e
     return summary
+
+
+def save_trial(rollout: Rollout, folder: Path, number: int) -> str:
+    """Save trial ``number`` (from 1); returns its file's SHA-256 for the summary.
+
+    Raises:
+        StorageError: It could not be written; the trials before it are kept.
+    """
+    path = trial_path(folder, number)
+    try:
+        rollout.save(path)
+        return file_hash(path)
+    except OSError as e:
+        raise StorageError(
+            f"could not write {path}: {e.strerror}; the {number - 1} trials before it are kept in "
+            f"{folder}. Free space or fix permissions, then continue with ilc-pin run "
+            f"--resume {folder}"
+        ) from e

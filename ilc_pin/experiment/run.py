@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import checked_path, file_hash
+from ..atomic import checked_path
 from ..control.stability import check_sampled_stability
 from ..errors import ConfigError, InputError, ResultsError, StorageError
 from ..learning.loop import learn
@@ -25,11 +25,12 @@ from ..learning.outcome import LearningHistory, TrialOutcome
 from ..sim.rollout import Rollout
 from .feasibility import trial_screen
 from .results import (
+    NEXT_TRIAL,
     check_folder,
     claim_folder,
     load_trials,
     read_summary,
-    trial_path,
+    save_trial,
     verify_folder,
     write_summary,
 )
@@ -120,6 +121,11 @@ def _run(
     if resume:
         summary = read_summary(folder)
         verify_folder(folder, summary)
+        if (folder / NEXT_TRIAL).exists():
+            raise ResultsError(
+                f"{folder} holds trials run elsewhere (ilc-pin trials); continue it with "
+                f"ilc-pin trials tell {folder} LOG"
+            )
         if summary["config"] != scenario.data:
             raise ResultsError(
                 f"{folder} was made with another configuration; resume it with the same "
@@ -165,7 +171,9 @@ def _run(
         clock = time.perf_counter()
         for outcome in runner.batch(fresh, start, pool):
             assert outcome.rollout is not None
-            files[len(outcomes) :] = [_save_trial(outcome.rollout, folder, len(outcomes) + 1)]
+            if learner.forecast is not None and len(batch) == 1:  # predicted next to measured
+                outcome.rollout.meta["predicted"] = learner.forecast.as_dict()
+            files[len(outcomes) :] = [save_trial(outcome.rollout, folder, len(outcomes) + 1)]
             outcomes.append(outcome)
             results.append(outcome)
             write_summary(summary_path, scenario, outcomes, files=files)
@@ -184,21 +192,3 @@ def _run(
             pool.close()
     summary = write_summary(summary_path, scenario, outcomes, finished=True, files=files)
     return RunResult(folder, history, summary, setup)
-
-
-def _save_trial(rollout: Rollout, folder: Path, number: int) -> str:
-    """Save trial ``number`` (from 1); returns its file's SHA-256 for the summary.
-
-    Raises:
-        StorageError: It could not be written; the trials before it are kept.
-    """
-    path = trial_path(folder, number)
-    try:
-        rollout.save(path)
-        return file_hash(path)
-    except OSError as e:
-        raise StorageError(
-            f"could not write {path}: {e.strerror}; the {number - 1} trials before it are kept in "
-            f"{folder}. Free space or fix permissions, then continue with ilc-pin run "
-            f"--resume {folder}"
-        ) from e

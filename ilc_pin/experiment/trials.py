@@ -27,13 +27,16 @@ from ..errors import WorkerError
 from ..learning.learner import Learner
 from ..learning.outcome import TrialOutcome, residual_vectors, trial_outcome
 from ..learning.paper import PaperLearner
-from ..learning.prediction import Impedances, ideal_batch, predicted_costs, prediction_period
+from ..learning.prediction import Impedances, ideal_batch, predicted_trials, prediction_period
+from ..learning.safety import SafetyRule
+from ..learning.sequential import OneTrialLearner
 from ..learning.trust_region import TrustRegionLearner
 from ..model.posture import reach
 from ..sim.engines import simulate
 from ..sim.ideal import DIVERGED, simulate_ideal
 from ..sim.metrics import trial_metrics
 from ..sim.rollout import Rollout
+from .feasibility import trial_screen
 from .impedance_search import FACTOR_RANGE
 from .scenario import Scenario
 from .setup import IDEAL_PERIOD, Setup, build
@@ -60,8 +63,22 @@ def make_learner(setup: Setup) -> Learner:
         neutral=neutral,
         refresh=options.plant == "arm",  # the adapting controller makes V drift
         predict=predicted_costs_of(setup) if options.predict else None,
+        safety=SafetyRule(predicted_trials_of(setup), options.max_force, options.max_cost_ratio),
         **given("difference"),
     )
+
+
+def trial_learner(setup: Setup) -> OneTrialLearner:
+    """The learner of ``run``, for trials run one at a time elsewhere (on a robot).
+
+    :func:`make_learner` (its predictions, free-space model and safety rule)
+    with the screening of the arm plant
+    (:func:`~ilc_pin.experiment.feasibility.trial_screen`), asking for exactly
+    one trial per proposal (:class:`~ilc_pin.learning.sequential.OneTrialLearner`).
+    Propose with ``learner.propose()[0]``, tell it
+    ``[TrialOutcome.from_measurements(setup, θ, t, x, f)]``.
+    """
+    return OneTrialLearner(make_learner(setup), trial_screen(setup, "arm"))
 
 
 def free_space_residuals(setup: Setup) -> Callable[[np.ndarray], np.ndarray]:
@@ -143,10 +160,24 @@ def predicted_costs_of(setup: Setup) -> Callable[[np.ndarray, Environment], np.n
     the known target impedance, reference, task and cost, and the
     environment the learner fitted to its trials.
     """
+    trials = predicted_trials_of(setup)
 
     def costs(zs: np.ndarray, environment: Environment) -> np.ndarray:
+        return trials(zs, environment)[:, 0]
+
+    return costs
+
+
+def predicted_trials_of(setup: Setup) -> Callable[[np.ndarray, Environment], np.ndarray]:
+    """``(θ batch (P, n_θ), environment) ↦ [V, peak |f|]`` (P, 2), the peak force in N.
+
+    :func:`predicted_costs_of`'s trials with their peak force
+    (:func:`~ilc_pin.learning.prediction.predicted_trials`).
+    """
+
+    def trials(zs: np.ndarray, environment: Environment) -> np.ndarray:
         def predict(impedance: Impedances, thetas: np.ndarray) -> np.ndarray:
-            return predicted_costs(
+            return predicted_trials(
                 impedance,
                 environment,
                 lambda times: setup.reference.sample(times, thetas),
@@ -159,7 +190,7 @@ def predicted_costs_of(setup: Setup) -> Callable[[np.ndarray, Environment], np.n
 
         return per_impedance(setup, zs, predict)
 
-    return costs
+    return trials
 
 
 def ideal_rollout(

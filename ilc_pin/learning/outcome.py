@@ -11,11 +11,29 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any, Protocol
 
 import numpy as np
 
+from ..control.gains import ControllerGains
+from ..control.impedance import TargetImpedance
 from ..cost import Cost, CostParts
+from ..sim.metrics import trial_metrics
 from ..sim.rollout import Rollout
+from ..trajectory import PointToPoint, Reference
+from .measurements import measured_rollout
+
+
+class TrialSpec(Protocol):
+    """What a trial is measured against: a :class:`~ilc_pin.experiment.setup.Setup`."""
+
+    task: PointToPoint
+    reference: Reference
+    cost: Cost
+    gains: ControllerGains
+
+    def trial_of(self, z: np.ndarray) -> tuple[np.ndarray, TargetImpedance]:
+        """The reference's θ and the target impedance of a learned vector."""
 
 
 @dataclass
@@ -37,6 +55,46 @@ class TrialOutcome:
     residual: np.ndarray | None = None
     rollout: Rollout | None = None
     screened: str = ""
+
+    @classmethod
+    def from_measurements(
+        cls,
+        setup: TrialSpec,
+        theta: np.ndarray,
+        t: np.ndarray,
+        x: np.ndarray,
+        f: np.ndarray,
+        **joints: Any,
+    ) -> TrialOutcome:
+        """The outcome of a trial run elsewhere, from its measured task position and force.
+
+        V and its parts come from the measurements with the scenario's task
+        and cost; the log is checked and resampled to the control rate
+        (:func:`~ilc_pin.learning.measurements.measured_rollout`, whose note
+        is the rollout's ``meta["resampled"]``).
+
+        Args:
+            setup: The built scenario (``build(scenario)``).
+            theta: The θ the trial ran at (the learner's proposal), (n_θ,).
+            t: Sample times [s], (K,).
+            x: Task position from the start point, world-aligned axes [m], (K, m).
+            f: Interaction force in task coordinates [N], (K, m).
+            **joints: ``q`` and ``dq`` (K, n) [rad, rad/s], if logged.
+
+        Raises:
+            InputError: A log that cannot be this trial's (one line, see
+                :func:`~ilc_pin.learning.measurements.measured_rollout`).
+        """
+        theta = np.array(theta, dtype=float).ravel()
+        reference_theta, impedance = setup.trial_of(theta)
+        rollout, note = measured_rollout(
+            t, x, f, setup.task.duration, setup.gains.rate,
+            setup.reference.at(reference_theta).sample, setup.task.sample, **joints,
+        )  # fmt: skip
+        rollout.meta.update(
+            theta=theta.tolist(), resampled=note, metrics=trial_metrics(rollout, impedance)
+        )
+        return trial_outcome(theta, rollout, setup.cost)
 
     @property
     def feasible(self) -> bool:

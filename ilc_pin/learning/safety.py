@@ -117,16 +117,16 @@ class SafetyRule:
         return None, Forecast(value, peak, SHRINKS[-1], note)
 
     def _broken(self, value: float, peak: float, best: float) -> str:
-        """Which limit a prediction breaks, with the numbers, or ``""``."""
+        """The limits a prediction breaks, with the numbers, or ``""``."""
         if not np.isfinite(value):
             return "the prediction diverged"
+        broken = []
         if self.max_cost_ratio is not None and value > self.max_cost_ratio * best:
-            return (
+            broken.append(
                 f"predicted V = {value:.4g} > {self.max_cost_ratio:g} × the best "
                 f"{best:.4g} ([learning] max_cost_ratio)"
             )
         if self.max_force is not None and peak > self.max_force:
-            return (
-                f"predicted peak force {peak:.3g} N > {self.max_force:g} N ([learning] max_force)"
-            )
-        return ""
+            limit = f"{self.max_force:g} N ([learning] max_force)"
+            broken.append(f"predicted peak force {peak:.3g} N > {limit}")
+        return " and ".join(broken)

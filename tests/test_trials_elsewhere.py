@@ -1,0 +1,271 @@
+"""Trials run elsewhere: ``ilc-pin trials`` driving a robot that ilc-pin did not write.
+
+The robot here is written in this file alone: the paper's target impedance
+(eq. 44, ``M_D ẍ + C_D ẋ + G_D (x − x_r) = f``) integrated by a hand RK4 at
+2 kHz, in the paper's divergent field (eq. 45, ``f = K_s (r₀ − r) n̂``), logged
+at about 500 Hz with jitter. It reads only ``next/reference.csv`` and
+``next/trial.json`` and writes a CSV log; ilc-pin reads only the log.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ilc_pin.app.cli import main
+from ilc_pin.cost import CostParts
+from ilc_pin.environments.base import Environment
+from ilc_pin.environments.free import NoEnvironment
+from ilc_pin.experiment.logs import read_log
+from ilc_pin.experiment.scenario import Scenario
+from ilc_pin.experiment.setup import build
+from ilc_pin.experiment.trials import TrialRunner, make_learner, trial_learner
+from ilc_pin.learning import TrialOutcome, learn
+from ilc_pin.learning.safety import SafetyRule
+from ilc_pin.learning.sequential import OneTrialLearner
+
+M_D, C_D, G_D = 0.1, 0.5, 0.6  # eq. (44): Ξ = 3, Ω = 2
+K_S, R_0, CENTRE = 100.0, 0.3, np.array([-0.1, 0.25])  # eq. (45) at K_s = 100 N/m
+OPTIMUM = 0.35274
+"""paper-s1-ks100's optimum V on the ideal plant, as the README quotes it (a grid over θ
+refined by Nelder–Mead, ``bench/bench_impedance.py``)."""
+
+
+def field(x: np.ndarray) -> np.ndarray:
+    """The divergent field at ``x`` [m] → [N], pushing out from the centre inside r₀."""
+    d = x - CENTRE
+    r = float(np.hypot(*d))
+    return K_S * (R_0 - r) * d / r if 0.0 < r <= R_0 else np.zeros(2)
+
+
+class Robot:
+    """An impedance-controlled robot of its own: hand RK4 at 2 kHz, a log at ~500 Hz.
+
+    Args:
+        seed: Of the jitter of its log's sample times.
+    """
+
+    STEP = 1 / 2000
+
+    def __init__(self, seed: int = 0):
+        self.rng = np.random.default_rng(seed)
+
+    def run(self, folder: Path, log: Path) -> float:
+        """Run the trial ``folder/next`` asks for, write its CSV log; returns its own V."""
+        trial = json.loads((folder / "next" / "trial.json").read_text())
+        table = np.loadtxt(folder / "next" / "reference.csv", delimiter=",", skiprows=1)
+        steps = int(round(trial["duration"] / self.STEP))
+        half = np.arange(2 * steps + 1) * self.STEP / 2
+        x_r = np.column_stack([np.interp(half, table[:, 0], table[:, j]) for j in (1, 2)])
+
+        def rate(k: int, s: np.ndarray) -> np.ndarray:  # k: the half step
+            x, v = s[:2], s[2:]
+            return np.concatenate([v, (field(x) - C_D * v - G_D * (x - x_r[k])) / M_D])
+
+        s = np.zeros(4)
+        times, states = [0.0], [s]
+        next_log = self._interval()
+        for i in range(steps):
+            k1 = rate(2 * i, s)
+            k2 = rate(2 * i + 1, s + self.STEP / 2 * k1)
+            k3 = rate(2 * i + 1, s + self.STEP / 2 * k2)
+            k4 = rate(2 * i + 2, s + self.STEP * k3)
+            s = s + self.STEP / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            t = (i + 1) * self.STEP
+            if t >= next_log or i == steps - 1:
+                times.append(t)
+                states.append(s)
+                next_log = t + self._interval()
+        t, x = np.array(times), np.array(states)[:, :2]
+        f = np.array([field(p) for p in x])
+        np.savetxt(log, np.column_stack([t, x, f]), delimiter=",", header="t,x_1,x_2,f_1,f_2",
+                   comments="")  # fmt: skip
+        x_t = np.column_stack([np.zeros_like(t), 0.5 * t**2 / 16])  # eq. (43)
+        return float(np.trapezoid(np.sum((x - x_t) ** 2, 1) + np.sum(f**2, 1), t))  # Q = R = 1
+
+    def _interval(self) -> float:
+        return 0.002 * (1 + 0.2 * self.rng.uniform(-1, 1))
+
+
+def summary_of(folder: Path) -> dict:
+    return json.loads((folder / "summary.json").read_text())
+
+
+def test_an_outside_robot_learns_paper_s1_in_ten_trials(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Through ``ilc-pin trials``: the best V within 3 % of the optimum, each V within 1 %."""
+    run, robot = tmp_path / "run", Robot()
+    assert main(["trials", "start", "paper-s1-ks100", "--out", str(run),
+                 "--set", "learning.trials=10"]) == 0  # fmt: skip
+    for k in range(1, 11):
+        own = robot.run(run, tmp_path / f"log{k}.csv")
+        options = [] if k == 10 else ["--no-plots"]
+        assert main(["trials", "tell", str(run), str(tmp_path / f"log{k}.csv"), *options]) == 0
+        row = summary_of(run)["trials"][-1]
+        assert row["trial"] == k and row["status"] == "ok"
+        assert row["V"] == pytest.approx(own, rel=0.01)  # the robot's own V
+        assert "resampled from" in row["resampled"]
+        assert row["predicted"]["V"] is not None
+    printed = capsys.readouterr().out
+    assert "pred. V" in printed and "the log was resampled from" in printed
+    summary = summary_of(run)
+    assert summary["finished"] and summary["trials_used"] == 10
+    assert summary["best"]["V"] <= 1.03 * OPTIMUM
+    assert json.loads((run / "next" / "trial.json").read_text())["finished"]
+    assert not (run / "next" / "reference.csv").exists()
+    assert (run / "learning.png").is_file() and (run / "viewer.html").is_file()
+    assert main(["trials", "status", str(run)]) == 0
+    assert "finished" in capsys.readouterr().out
+    assert main(["run", "--resume", str(run)]) == 2  # not a folder for simulated trials
+    assert "ilc-pin trials tell" in capsys.readouterr().err
+
+
+def bad_logs(good: Path, folder: Path) -> dict[str, tuple[Path, list[str]]]:
+    """Logs of trial 1 that must be refused, each with its extra options."""
+    text = good.read_text().splitlines()
+    table = np.loadtxt(good, delimiter=",", skiprows=1)
+
+    def write(name: str, header: str, rows: np.ndarray, comment: str = "") -> Path:
+        path = folder / name
+        np.savetxt(path, rows, delimiter=",", header=header, comments="")
+        if comment:
+            path.write_text(comment + "\n" + path.read_text())
+        return path
+
+    nan = table.copy()
+    nan[len(nan) // 2, 2] = np.nan
+    ms = table.copy()
+    ms[:, 0] *= 1000
+    return {
+        "NaN": (write("nan.csv", text[0], nan), []),
+        "missing column": (write("missing.csv", "t,x_1,x_2,f_1", table[:, :4]), []),
+        "ms for s": (write("ms.csv", text[0], ms), []),
+        "wrong trial (option)": (good, ["--trial", "2"]),
+        "wrong trial (log)": (write("two.csv", text[0], table, "# trial: 2"), []),
+    }
+
+
+def test_bad_logs_are_refused_in_one_line_and_change_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    run, robot = tmp_path / "run", Robot(seed=1)
+    assert main(["trials", "start", "paper-s1-ks100", "--out", str(run)]) == 0
+    good = tmp_path / "good.csv"
+    robot.run(run, good)
+    files = ["summary.json", "next/trial.json", "next/reference.csv"]
+    before = {name: (run / name).read_bytes() for name in files}
+    capsys.readouterr()
+    for what, (log, options) in bad_logs(good, tmp_path).items():
+        assert main(["trials", "tell", str(run), str(log), *options]) == 2, what
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("ilc-pin: error: ") and "\n" not in err, (what, err)
+        assert {name: (run / name).read_bytes() for name in files} == before, what
+        assert not list((run / "trials").iterdir()), what
+    assert main(["trials", "tell", str(run), str(good), "--trial", "1", "--no-plots"]) == 0
+    robot.run(run, tmp_path / "second.csv")  # and the run goes on
+    assert main(["trials", "tell", str(run), str(tmp_path / "second.csv"), "--no-plots"]) == 0
+    assert [row["trial"] for row in summary_of(run)["trials"]] == [1, 2]
+    assert json.loads((run / "next" / "trial.json").read_text())["trial"] == 3
+
+
+def test_a_log_of_joints_or_an_npz_gives_the_trial_of_the_task_log(tmp_path: Path) -> None:
+    """``t,q,dq,f`` (x from the arm's kinematics) and NPZ give the V of ``t,x,f``."""
+    setup = build(Scenario.load("paper-s1-ks100"))
+    t = np.linspace(0.0, 4.0, 1601)
+    q = setup.q0 + np.column_stack([0.05 * np.sin(t), -0.04 * t * (4 - t) / 4])
+    dq = np.gradient(q, t, axis=0)
+    x = np.array([setup.arm.task_position(row) for row in q]) - setup.origin
+    f = np.array([field(p) for p in x])
+    np.savetxt(tmp_path / "q.csv", np.column_stack([t, q, dq, f]), delimiter=",",
+               header="t,q_1,q_2,dq_1,dq_2,f_1,f_2", comments="")  # fmt: skip
+    np.savetxt(
+        tmp_path / "x.csv",
+        np.column_stack([f, t, x]),
+        delimiter=",",
+        header="f_1,f_2,t,x_1,x_2",
+        comments="",
+    )  # fmt: skip  (any column order)
+    np.savez(tmp_path / "x.npz", t=t, x=x, f=f, trial=4)
+    theta = np.array([0.4, 0.3])
+    values = []
+    for name in ("q.csv", "x.csv", "x.npz"):
+        log = read_log(tmp_path / name, setup)
+        values.append(TrialOutcome.from_measurements(setup, theta, log.t, log.x, log.f).value)
+    assert values[1] == values[2] == pytest.approx(values[0], rel=1e-12)
+    assert read_log(tmp_path / "x.npz", setup).trial == 4
+    assert read_log(tmp_path / "q.csv", setup).q is not None
+
+
+def test_one_trial_learner_asks_for_probes_one_at_a_time_and_says_why() -> None:
+    """Without predictions the trust region probes: one trial per proposal all the same."""
+    scenario = Scenario.load("paper-s1-ks100").with_overrides(
+        **{"learning.plant": "ideal", "learning.predict": False}
+    )
+    setup = build(scenario)
+    learner = OneTrialLearner(make_learner(setup))
+    runner = TrialRunner(setup, "ideal")
+    notes, shapes = [], []
+
+    def trial(theta: np.ndarray) -> TrialOutcome:
+        notes.append(learner.note)
+        return runner(theta)
+
+    propose = learner.propose
+
+    def recorded() -> np.ndarray:
+        proposal = propose()
+        shapes.append(proposal.shape)
+        return proposal
+
+    learner.propose = recorded  # type: ignore[method-assign]
+    history = learn(learner, trial, 5)
+    assert len(history.outcomes) == 5 and set(shapes) == {(1, 2)}
+    assert "2 trials at once" in notes[2] and "finite-difference probes" in notes[2]
+    assert history.best_so_far[-1] < history.values[0]
+
+
+def test_the_safety_rule_shrinks_a_risky_step_towards_the_best() -> None:
+    """V = 1 + 10 |θ|², peak = 5 |θ| N: from the best θ = 0 (V = 1) towards θ = [1, 0]."""
+
+    def forecast(thetas: np.ndarray, environment: Environment) -> np.ndarray:
+        norm = np.linalg.norm(thetas, axis=1)
+        return np.column_stack([1 + 10 * norm**2, 5 * norm])
+
+    best, step, nowhere = (
+        TrialOutcome(np.zeros(2), CostParts(1.0, 0.0)),
+        np.array([1.0, 0.0]),
+        NoEnvironment(2),
+    )
+    theta, predicted = SafetyRule(forecast).check(step, best, nowhere)
+    assert theta is not None and theta[0] == 0.25 and predicted.value == 1.625  # ≤ 2 × 1
+    assert "max_cost_ratio" in predicted.note and predicted.shrink == 0.25
+    theta, predicted = SafetyRule(forecast, max_force=0.5).check(step, best, nowhere)
+    assert theta is not None and theta[0] == 0.0625 and "max_force" in predicted.note
+    theta, predicted = SafetyRule(forecast, max_force=1e-3).check(step, best, nowhere)
+    assert theta is None and "no step" in predicted.note
+    theta, predicted = SafetyRule(forecast).check(np.array([0.1, 0.0]), best, nowhere)
+    assert theta is not None and theta[0] == 0.1 and predicted.note == ""  # V = 1.1: kept
+
+
+def test_the_python_api_runs_a_loop_of_its_own() -> None:
+    """``trial_learner`` and ``TrialOutcome.from_measurements``: propose, measure, tell."""
+    setup = build(Scenario.load("paper-s1-ks100"))
+    learner = trial_learner(setup)
+    robot_setup = build(
+        Scenario.load("paper-s1-ks100").with_overrides(**{"learning.plant": "ideal"})
+    )
+    runner = TrialRunner(robot_setup, "ideal")
+    for _ in range(4):
+        theta = learner.propose()[0]
+        measured = runner(theta).rollout
+        assert measured is not None
+        outcome = TrialOutcome.from_measurements(
+            setup, theta, measured.t, measured.x, measured.f_ext
+        )
+        assert outcome.value == pytest.approx(measured.cost(setup.cost).total, rel=1e-9)
+        learner.tell([outcome])
+    assert learner.best is not None and learner.best.value < 0.5
