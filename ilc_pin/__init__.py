@@ -48,12 +48,14 @@ from .errors import (
     ViewerError,
     WorkerError,
 )
-from .experiment import RunResult, Scenario, Setup, build, load_results, run
+from .experiment import RunResult, Scenario, Setup, build, load_results, run, trial_learner
 from .hardware import Measurement, Robot, SimulatedRobot
 from .learning import (
     LearnedEnvironment,
     LearningHistory,
+    OneTrialLearner,
     PaperLearner,
+    SafetyRule,
     TrialOutcome,
     TrustRegionLearner,
     learn,
@@ -91,6 +93,7 @@ __all__ = [
     "Measurement",
     "ModelError",
     "NoEnvironment",
+    "OneTrialLearner",
     "OperationalSpace",
     "PaperLearner",
     "ParameterError",
@@ -104,6 +107,7 @@ __all__ = [
     "RobotNotFound",
     "Rollout",
     "RunResult",
+    "SafetyRule",
     "Scenario",
     "Setup",
     "SimulatedRobot",
@@ -129,4 +133,5 @@ __all__ = [
     "run",
     "simulate",
     "simulate_ideal",
+    "trial_learner",
 ]

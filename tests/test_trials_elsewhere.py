@@ -10,6 +10,7 @@ at about 500 Hz with jitter. It reads only ``next/reference.csv`` and
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -269,3 +270,13 @@ def test_the_python_api_runs_a_loop_of_its_own() -> None:
         assert outcome.value == pytest.approx(measured.cost(setup.cost).total, rel=1e-9)
         learner.tell([outcome])
     assert learner.best is not None and learner.best.value < 0.5
+
+
+def test_the_tutorial_runs(capsys: pytest.CaptureFixture[str]) -> None:
+    """docs/tutorial_trials.md's loop: six trials of the simulated arm, told by measurements."""
+    text = (Path(__file__).resolve().parent.parent / "docs" / "tutorial_trials.md").read_text()
+    (block,) = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    namespace: dict = {}
+    exec(compile(block, "tutorial_trials.md", "exec"), namespace)
+    assert namespace["learner"].best.value < 0.36  # from V = 0.45 (the optimum is 0.3527)
+    assert "trial 6: V = " in capsys.readouterr().out

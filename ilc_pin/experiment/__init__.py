@@ -4,6 +4,7 @@ from .results import load_results, read_summary
 from .run import RunResult, run
 from .scenario import Scenario, load_scenario, scenario_names
 from .setup import Setup, build
+from .trials import trial_learner
 
 __all__ = [
     "RunResult",
@@ -15,4 +16,5 @@ __all__ = [
     "read_summary",
     "run",
     "scenario_names",
+    "trial_learner",
 ]

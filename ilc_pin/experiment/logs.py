@@ -10,8 +10,9 @@ Accepted (``m`` task coordinates, ``n`` joints of the scenario's arm):
 * NPZ with the arrays ``t``, ``x``, ``f`` or ``t``, ``q``, ``dq``, ``f``;
 * a ROS 2 bag (``.mcap``, :mod:`ilc_pin.experiment.bags`).
 
-Columns may come in any order; others are ignored. A CSV may name its
-trial in a comment line ``# trial: N``, an NPZ in an array ``trial``.
+Columns may come in any order; others are ignored. A log may name its
+trial: in a column ``trial``, a CSV also in a comment line ``# trial: N``,
+an NPZ in an array ``trial``; a number that is not the next trial's is refused.
 """
 
 from __future__ import annotations
@@ -152,6 +153,11 @@ def _trial_log(
             )
         return np.column_stack([np.asarray(columns[name], dtype=float) for name in names])
 
+    if "trial" in columns:  # a column naming the trial on every row
+        named = np.unique(columns["trial"])
+        if len(named) != 1:
+            raise InputError(f"{path}: the column trial names {len(named)} trials; a log is of one")
+        trial = _whole(f"{named[0]:g}", path)
     t = np.asarray(columns.get("t", np.zeros(0)), dtype=float)
     f = take("f", m)
     if "x_1" in columns or "q_1" not in columns:

@@ -5,6 +5,8 @@ from .loop import learn
 from .outcome import LearningHistory, TrialOutcome, best_index, residual_vector
 from .paper import PaperLearner
 from .prediction import predicted_costs
+from .safety import SafetyRule
+from .sequential import OneTrialLearner
 from .surrogate import LearnedEnvironment
 from .trust_region import TrustRegionLearner
 
@@ -12,7 +14,9 @@ __all__ = [
     "LearnedEnvironment",
     "Learner",
     "LearningHistory",
+    "OneTrialLearner",
     "PaperLearner",
+    "SafetyRule",
     "TrialOutcome",
     "TrustRegionLearner",
     "best_index",
