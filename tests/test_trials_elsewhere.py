@@ -20,6 +20,7 @@ from ilc_pin.app.cli import main
 from ilc_pin.cost import CostParts
 from ilc_pin.environments.base import Environment
 from ilc_pin.environments.free import NoEnvironment
+from ilc_pin.errors import InputError
 from ilc_pin.experiment.logs import read_log
 from ilc_pin.experiment.scenario import Scenario
 from ilc_pin.experiment.setup import build
@@ -280,3 +281,73 @@ def test_the_tutorial_runs(capsys: pytest.CaptureFixture[str]) -> None:
     exec(compile(block, "tutorial_trials.md", "exec"), namespace)
     assert namespace["learner"].best.value < 0.36  # from V = 0.45 (the optimum is 0.3527)
     assert "trial 6: V = " in capsys.readouterr().out
+
+
+HEADER = """std_msgs/Header header
+"""
+DEPENDENCIES = """================================================================================
+MSG: std_msgs/Header
+builtin_interfaces/Time stamp
+string frame_id
+================================================================================
+MSG: builtin_interfaces/Time
+int32 sec
+uint32 nanosec
+"""
+JOINT_STATE = HEADER + "string[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n"
+WRENCH = """================================================================================
+MSG: geometry_msgs/Wrench
+geometry_msgs/Vector3 force
+geometry_msgs/Vector3 torque
+================================================================================
+MSG: geometry_msgs/Vector3
+float64 x
+float64 y
+float64 z
+"""
+
+
+def test_a_ros2_bag_gives_the_trial_of_its_joint_log(tmp_path: Path) -> None:
+    """JointState at 250 Hz, WrenchStamped at 333 Hz, stamped in ROS time: the V of the CSV."""
+    writer_module = pytest.importorskip("mcap_ros2.writer")
+    setup = build(Scenario.load("paper-s1-ks100"))
+    t = np.linspace(0.0, 4.0, 1001)
+    q = setup.q0 + np.column_stack([0.05 * np.sin(t), -0.04 * t * (4 - t) / 4])
+    dq = np.gradient(q, t, axis=0)
+    x = np.array([setup.arm.task_position(row) for row in q]) - setup.origin
+    t_w = np.linspace(0.0, 4.0, 1333)
+    x_w = np.column_stack([np.interp(t_w, t, column) for column in x.T])
+    f_w = np.array([field(p) for p in x_w])
+    start = 1.7e9  # a ROS clock
+
+    def stamp(s: float) -> dict:
+        return {"sec": int(start + s), "nanosec": int(round((start + s) % 1 * 1e9))}
+
+    with open(tmp_path / "trial.mcap", "wb") as stream:
+        writer = writer_module.Writer(stream)
+        joints = writer.register_msgdef("sensor_msgs/JointState", JOINT_STATE + DEPENDENCIES)
+        wrench = writer.register_msgdef(
+            "geometry_msgs/WrenchStamped",
+            HEADER + "geometry_msgs/Wrench wrench\n" + DEPENDENCIES + WRENCH,
+        )
+        for k, s in enumerate(t):
+            message = {"header": {"stamp": stamp(s), "frame_id": ""},
+                       "name": setup.arm.joint_names, "position": q[k].tolist(),
+                       "velocity": dq[k].tolist(), "effort": []}  # fmt: skip
+            writer.write_message("/joint_states", joints, message, int((start + s) * 1e9))
+        for k, s in enumerate(t_w):
+            force, torque = {"x": f_w[k, 0], "y": f_w[k, 1], "z": 0.0}, {"x": 0, "y": 0, "z": 0}
+            message = {"header": {"stamp": stamp(s), "frame_id": "world"},
+                       "wrench": {"force": force, "torque": torque}}  # fmt: skip
+            writer.write_message("/wrench", wrench, message, int((start + s) * 1e9))
+        writer.finish()
+    theta = np.array([0.4, 0.3])
+    bag = read_log(
+        tmp_path / "trial.mcap", setup, joint_topic="/joint_states", wrench_topic="/wrench"
+    )
+    from_bag = TrialOutcome.from_measurements(setup, theta, bag.t, bag.x, bag.f, **bag.joints)
+    f = np.array([field(p) for p in x])
+    direct = TrialOutcome.from_measurements(setup, theta, t, x, f)
+    assert from_bag.value == pytest.approx(direct.value, rel=1e-3)
+    with pytest.raises(InputError, match="no message on /wrist"):
+        read_log(tmp_path / "trial.mcap", setup, joint_topic="/joint_states", wrench_topic="/wrist")

@@ -36,7 +36,8 @@ def read_bag(
         InputError: The package is missing, a topic holds no message, or a joint is not named.
     """
     try:
-        from mcap_ros2.reader import read_ros2_messages
+        from mcap.reader import make_reader
+        from mcap_ros2.decoder import DecoderFactory
     except ImportError:
         raise InputError(
             "reading a ROS 2 bag needs the mcap-ros2-support package: pip install 'ilc-pin[ros]'"
@@ -44,9 +45,12 @@ def read_bag(
     joints: list[tuple[float, dict[str, float], dict[str, float]]] = []
     wrenches: list[tuple[float, list[float]]] = []
     try:
-        for message in read_ros2_messages(str(path), topics=[joint_topic, wrench_topic]):
-            msg, stamp = message.ros_msg, _seconds(message.ros_msg.header.stamp)
-            if message.channel.topic == joint_topic:
+        with open(path, "rb") as stream:
+            reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+            messages = list(reader.iter_decoded_messages(topics=[joint_topic, wrench_topic]))
+        for _, channel, _, msg in messages:
+            stamp = _seconds(msg.header.stamp)
+            if channel.topic == joint_topic:
                 joints.append(
                     (stamp, dict(zip(msg.name, msg.position, strict=False)),
                      dict(zip(msg.name, msg.velocity, strict=False)))
