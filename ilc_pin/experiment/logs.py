@@ -86,7 +86,7 @@ def read_log(path: str | Path, setup: Setup, **bag_topics: str) -> TrialLog:
 def _csv(path: Path) -> tuple[dict[str, np.ndarray], int | None]:
     """The named columns of a CSV log, and the trial its ``# trial: N`` comment names."""
     try:
-        lines = path.read_text(encoding="utf-8").splitlines()
+        lines = path.read_text(encoding="utf-8-sig").splitlines()
     except UnicodeDecodeError:
         raise InputError(f"{path}: not a text CSV file") from None
     trial = None
