@@ -95,14 +95,18 @@ class TrialsRun:
     def forecast(self) -> dict:
         """The prediction of the next trial: V, peak force [N], shrink and a note.
 
-        In the environment learned from the trials so far, or in free space
-        before the first has measured one.
+        The safety rule's (:class:`~ilc_pin.learning.safety.Forecast`) where
+        the learner made one; else in the environment learned from the trials
+        so far, or in free space before the first has measured one.
         """
         assert self.theta is not None
         feasible = [o for o in self.outcomes if o.feasible]
         environment = learned_environment(feasible) or NoEnvironment(self.setup.arm.task_dim)
-        value, peak = predicted_trials_of(self.setup)(self.theta[None, :], environment)[0]
-        forecast = self.learner.forecast
+        forecast = self.learner.forecast  # the safety rule's, anchored at the best trial
+        if forecast is not None:
+            value, peak = forecast.value, forecast.peak_force
+        else:
+            value, peak = predicted_trials_of(self.setup)(self.theta[None, :], environment)[0]
         notes = [self.learner.note, forecast.note if forecast is not None else ""]
         if isinstance(environment, NoEnvironment):
             notes.append("predicted in free space: no trial has measured the environment yet")

@@ -33,7 +33,8 @@ class Forecast:
     """What the learner predicts for a proposed trial.
 
     Attributes:
-        value: Predicted V (eq. 7), +inf where the prediction diverged.
+        value: Predicted V (eq. 7), anchored at the best trial (see
+            :meth:`SafetyRule.check`), +inf where the prediction diverged.
         peak_force: Predicted peak ``|f|`` [N].
         shrink: The fraction of the learner's step that was kept (1: all of it).
         note: Why the step was shrunk (or why no step keeps the limits), or ``""``.
@@ -100,9 +101,19 @@ class SafetyRule:
             ``(θ, forecast)``: the proposal to run and its prediction; θ is
             None when not even 1/64 of the step keeps both limits (the
             forecast's note then says which and by how much).
+
+        The predicted V is anchored at the best trial: the prediction plus
+        the difference between the best trial's measured V and its own
+        prediction. A model that is off by the same amount everywhere (a
+        noisy force sensor adds its noise to every predicted force: at
+        σ = 0.1 N per sample it predicted V = 1.13 for a trial that measured
+        0.44) then neither blocks every step nor lets a bad one through.
         """
-        steps = np.array(SHRINKS)[:, None] * (theta - best.theta)[None, :]
+        steps = np.array([*SHRINKS, 0.0])[:, None] * (theta - best.theta)[None, :]
         predicted = self.forecast(best.theta + steps, environment)
+        anchor = best.value - predicted[-1, 0]  # the model's error where it was measured
+        predicted = predicted[:-1] + [[anchor if np.isfinite(anchor) else 0.0, 0.0]]
+        steps = steps[:-1]
         broken = [self._broken(value, peak, best.value) for value, peak in predicted]
         for k, why in enumerate(broken):
             if not why:
