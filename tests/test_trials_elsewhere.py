@@ -351,3 +351,24 @@ def test_a_ros2_bag_gives_the_trial_of_its_joint_log(tmp_path: Path) -> None:
     assert from_bag.value == pytest.approx(direct.value, rel=1e-3)
     with pytest.raises(InputError, match="no message on /wrist"):
         read_log(tmp_path / "trial.mcap", setup, joint_topic="/joint_states", wrench_topic="/wrist")
+
+
+def test_an_interrupted_tell_is_repaired_by_status(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Trial 1 recorded but next/ still of trial 1: tell refuses, status rewrites next/."""
+    run, robot = tmp_path / "run", Robot(seed=2)
+    assert main(["trials", "start", "paper-s1-ks100", "--out", str(run)]) == 0
+    robot.run(run, tmp_path / "one.csv")
+    old = {name: (run / "next" / name).read_bytes() for name in ("trial.json", "reference.csv")}
+    assert main(["trials", "tell", str(run), str(tmp_path / "one.csv"), "--no-plots"]) == 0
+    for name, content in old.items():  # as if the tell had stopped before writing next/
+        (run / "next" / name).write_bytes(content)
+    capsys.readouterr()
+    assert main(["trials", "tell", str(run), str(tmp_path / "one.csv")]) == 2
+    assert "interrupted" in capsys.readouterr().err
+    assert main(["trials", "status", str(run)]) == 0
+    assert "rewritten" in capsys.readouterr().out
+    assert json.loads((run / "next" / "trial.json").read_text())["trial"] == 2
+    robot.run(run, tmp_path / "two.csv")
+    assert main(["trials", "tell", str(run), str(tmp_path / "two.csv"), "--no-plots"]) == 0

@@ -7,11 +7,19 @@ files, :mod:`ilc_pin.experiment.logs` for the logs ``tell`` reads.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from ..errors import ResultsError
-from ..experiment.elsewhere import NEXT_TRIAL, REFERENCE, open_run, start, tell
+from ..experiment.elsewhere import (
+    NEXT_TRIAL,
+    REFERENCE,
+    open_run,
+    read_next,
+    stale,
+    start,
+    tell,
+    write_next,
+)
 from ..experiment.logs import read_log
 from ..experiment.results import claim_folder, read_summary, verify_folder
 from ..experiment.run import RunResult
@@ -104,7 +112,12 @@ def _status(args: argparse.Namespace) -> int:
     if summary["trials"]:
         print("\n".join(trial_table(summary)))
         print("\n".join(best_trial_lines(summary, 1.0)[:1]))
-    trial = json.loads((folder / NEXT_TRIAL).read_text(encoding="utf-8"))
+    with claim_folder(folder, resume=True):  # a stale next/ (an interrupted tell) is rewritten
+        run = open_run(folder)
+        if stale(run, read_next(folder)):
+            write_next(run)
+            print(f"{folder / 'next'} was of a recorded trial (a tell was interrupted); rewritten")
+    trial = read_next(folder)
     if trial.get("finished"):
         print(f"finished: {trial.get('why', '')}")
     else:
@@ -114,7 +127,7 @@ def _status(args: argparse.Namespace) -> int:
 
 
 def _print_next(folder: Path) -> None:
-    trial = json.loads((folder / NEXT_TRIAL).read_text(encoding="utf-8"))
+    trial = read_next(folder)
     predicted = trial["predicted"]
     value = "?" if predicted["V"] is None else f"{predicted['V']:.5g}"
     peak = "?" if predicted["peak_force"] is None else f"{predicted['peak_force']:.3g} N"

@@ -183,8 +183,13 @@ def pending(run: TrialsRun) -> dict:
     """
     path = run.folder / NEXT_TRIAL
     trial = _read_json(path)
-    if run.theta is None or trial.get("finished"):
+    if run.theta is None:
         raise ResultsError(f"{run.folder}: the run is finished ({len(run.outcomes)} trials)")
+    if stale(run, trial):
+        raise ResultsError(
+            f"{path} is of trial {trial.get('trial')}, which is recorded (a tell was "
+            f"interrupted); ilc-pin trials status {run.folder} writes trial {run.number}'s"
+        )
     asked = np.asarray(trial.get("theta", []), dtype=float)
     same = asked.shape == run.theta.shape and np.allclose(asked, run.theta, rtol=0, atol=1e-12)
     if trial.get("trial") != run.number or not same:
@@ -194,6 +199,17 @@ def pending(run: TrialsRun) -> dict:
             "changed by hand, or by another ilc-pin version"
         )
     return trial
+
+
+def stale(run: TrialsRun, trial: dict) -> bool:
+    """True if ``next/trial.json`` (read as ``trial``) lags the recorded trials.
+
+    A ``tell`` stopped after it recorded a trial but before it wrote ``next/``
+    leaves it so; :func:`write_next` writes it again.
+    """
+    if trial.get("finished"):
+        return run.theta is not None
+    return trial.get("trial") != run.number and trial.get("trial") == len(run.outcomes)
 
 
 def tell(run: TrialsRun, log: TrialLog, trial: int | None = None) -> TrialOutcome:
@@ -279,6 +295,15 @@ def write_next(run: TrialsRun) -> None:
             f"f_1..f_{m} (CSV or NPZ), or a ROS 2 bag",
         },
     )
+
+
+def read_next(folder: Path) -> dict:
+    """``next/trial.json`` of a run, read checked.
+
+    Raises:
+        ResultsError: It cannot be read, or is no trial description.
+    """
+    return _read_json(folder / NEXT_TRIAL)
 
 
 def _read_json(path: Path) -> dict:
