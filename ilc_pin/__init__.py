@@ -49,12 +49,14 @@ from .errors import (
     ViewerError,
     WorkerError,
 )
-from .experiment import RunResult, Scenario, Setup, build, load_results, run
+from .experiment import RunResult, Scenario, Setup, build, load_results, run, trial_learner
 from .hardware import Measurement, Robot, SimulatedRobot
 from .learning import (
     LearnedEnvironment,
     LearningHistory,
+    OneTrialLearner,
     PaperLearner,
+    SafetyRule,
     TrialOutcome,
     TrustRegionLearner,
     learn,
@@ -92,6 +94,7 @@ __all__ = [
     "Measurement",
     "ModelError",
     "NoEnvironment",
+    "OneTrialLearner",
     "OperationalSpace",
     "PaperLearner",
     "ParameterError",
@@ -105,6 +108,7 @@ __all__ = [
     "RobotNotFound",
     "Rollout",
     "RunResult",
+    "SafetyRule",
     "Scenario",
     "Setup",
     "SimulatedRobot",
@@ -131,4 +135,5 @@ __all__ = [
     "run",
     "simulate",
     "simulate_ideal",
+    "trial_learner",
 ]

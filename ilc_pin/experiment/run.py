@@ -17,19 +17,21 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import checked_path, file_hash
+from ..atomic import checked_path
 from ..control.stability import check_sampled_stability
 from ..errors import ConfigError, InputError, ResultsError, StorageError
 from ..learning.loop import learn
 from ..learning.outcome import LearningHistory, TrialOutcome
+from ..sim.engines import wall_clock
 from ..sim.rollout import Rollout
 from .feasibility import trial_screen
 from .results import (
+    NEXT_TRIAL,
     check_folder,
     claim_folder,
     load_trials,
     read_summary,
-    trial_path,
+    save_trial,
     verify_folder,
     write_summary,
 )
@@ -83,10 +85,13 @@ def run(
         workers: Processes for the trials of one proposal. None: the
             machine's cores, once a trial has taken more than
             :data:`SLOW_TRIAL` (fast trials are cheaper here than shipped to
-            another process); 1: all trials in this process.
+            another process); 1: all trials in this process, as always with
+            an engine that runs by the wall clock (``[plant] engine =
+            "realtime"``).
 
     Raises:
         ResultsError: ``folder`` holds another run (or, with ``resume``, none).
+        ConfigError: ``workers`` below 1, or above 1 for a wall-clock engine.
     """
     if workers is not None and workers < 1:
         raise ConfigError(f"workers must be at least 1, got {workers}")
@@ -95,6 +100,7 @@ def run(
         raise InputError(
             f"run needs a Scenario (Scenario.load(name)); got {type(scenario).__name__}"
         )
+    workers = trial_workers(scenario, workers)
     check_folder(folder, resume)  # refused before the build's time is spent
     setup = setup or build(scenario)
     runner = TrialRunner(setup, scenario.learning.plant)
@@ -102,6 +108,22 @@ def run(
         check_sampled_stability(runner.controller, setup.true_arm, setup.q0)
     with claim_folder(folder, resume):
         return _run(scenario, folder, resume, on_trial, setup, runner, workers)
+
+
+def trial_workers(scenario: Scenario, workers: int | None) -> int | None:
+    """The ``workers`` a run of ``scenario`` takes: 1 for an engine that runs by the wall clock.
+
+    Raises:
+        ConfigError: More than 1 for such an engine (``[plant] engine = "realtime"``).
+    """
+    if not wall_clock(scenario.plant.engine):
+        return workers
+    if workers not in (None, 1):
+        raise ConfigError(
+            f"[plant] engine = {scenario.plant.engine!r} runs its trials by the wall clock, one "
+            f"after another; leave out --workers (got {workers})"
+        )
+    return 1
 
 
 def _run(
@@ -120,6 +142,11 @@ def _run(
     if resume:
         summary = read_summary(folder)
         verify_folder(folder, summary)
+        if (folder / NEXT_TRIAL).exists():
+            raise ResultsError(
+                f"{folder} holds trials run elsewhere (ilc-pin trials); continue it with "
+                f"ilc-pin trials tell {folder} LOG"
+            )
         if summary["config"] != scenario.data:
             raise ResultsError(
                 f"{folder} was made with another configuration; resume it with the same "
@@ -165,7 +192,9 @@ def _run(
         clock = time.perf_counter()
         for outcome in runner.batch(fresh, start, pool):
             assert outcome.rollout is not None
-            files[len(outcomes) :] = [_save_trial(outcome.rollout, folder, len(outcomes) + 1)]
+            if learner.forecast is not None and len(batch) == 1:  # predicted next to measured
+                outcome.rollout.meta["predicted"] = learner.forecast.as_dict()
+            files[len(outcomes) :] = [save_trial(outcome.rollout, folder, len(outcomes) + 1)]
             outcomes.append(outcome)
             results.append(outcome)
             write_summary(summary_path, scenario, outcomes, files=files)
@@ -184,21 +213,3 @@ def _run(
             pool.close()
     summary = write_summary(summary_path, scenario, outcomes, finished=True, files=files)
     return RunResult(folder, history, summary, setup)
-
-
-def _save_trial(rollout: Rollout, folder: Path, number: int) -> str:
-    """Save trial ``number`` (from 1); returns its file's SHA-256 for the summary.
-
-    Raises:
-        StorageError: It could not be written; the trials before it are kept.
-    """
-    path = trial_path(folder, number)
-    try:
-        rollout.save(path)
-        return file_hash(path)
-    except OSError as e:
-        raise StorageError(
-            f"could not write {path}: {e.strerror}; the {number - 1} trials before it are kept in "
-            f"{folder}. Free space or fix permissions, then continue with ilc-pin run "
-            f"--resume {folder}"
-        ) from e

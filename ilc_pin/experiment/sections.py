@@ -15,6 +15,7 @@ from ..control.gains import ControllerGains
 from ..cost import Cost
 from ..environments import Environment, ForceSensor, environment_type
 from ..errors import ConfigError
+from ..hardware import engine as _realtime  # noqa: F401 - registers engine = "realtime"
 from ..sim.engines import ENGINES
 from .limits import (
     MAX_DEGREE,
@@ -99,7 +100,8 @@ class PlantSection:
             ``"auto"`` (the compiled closed loop where it applies, else
             Python), ``"compiled"``, ``"python"``, ``"mujoco"`` (MuJoCo, an
             independent plant with its own contact: the ``mujoco`` extra),
-            or the name of an engine registered with
+            ``"realtime"`` (the stand-in robot by the wall clock, as on
+            hardware: :mod:`ilc_pin.hardware.engine`), or the name of an engine registered with
             :func:`~ilc_pin.sim.engines.register_engine`.
     """
 
@@ -218,6 +220,11 @@ class LearningSection:
             reference alone, as in the paper.
         impedance_per_axis: Learn each task axis's value of them (diagonal
             impedances only) instead of one factor per parameter.
+        max_force: Trust region: the next trial's predicted peak ``|f|`` at
+            most this [N] (None: no limit); see :mod:`ilc_pin.learning.safety`.
+        max_cost_ratio: Trust region: the next trial's predicted V at most
+            this times the best V so far (at least 1); a proposal that breaks
+            either limit is shrunk towards the best θ.
     """
 
     learner: Literal["paper", "trust-region"] = "trust-region"
@@ -244,6 +251,10 @@ class LearningSection:
 
     impedance: list[str] = field(default_factory=list)
     impedance_per_axis: bool = False
+    max_force: float | None = field(default=None, metadata=limit(0, low_open=True))
+    max_cost_ratio: float = field(
+        default=2.0, metadata=limit(1, why="a multiple of the best V", fix="give 2")
+    )
 
     def __post_init__(self) -> None:
         if self.trials < 1:

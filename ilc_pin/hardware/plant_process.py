@@ -25,8 +25,8 @@ after its tick is a late period of the plant.
 from __future__ import annotations
 
 import multiprocessing
+import os
 import pickle
-import statistics
 import time
 from dataclasses import dataclass
 from multiprocessing.shared_memory import SharedMemory
@@ -143,22 +143,28 @@ class PeriodPlant:
         """How long before its tick a period starts [s]: 1.5 times its longest of a few.
 
         Each trial period, like a real one, sleeps to a deadline first, so the
-        lateness of the wake-up counts with the cost of the period itself.
+        lateness of the wake-up counts with the cost of the period itself. Only
+        the period's own work (its least over the trial periods) decides
+        whether the plant can run in real time: a loaded machine delays some
+        periods, which the plant counts as late, but does not make it impossible.
 
         Raises:
             InputError: The plant's period takes more than half a period: it
                 cannot run in real time.
         """
-        costs = []
+        costs, works = [], []
         for _ in range(WARMUP_PERIODS):
             deadline = time.monotonic() + 0.5 * self.dt
             time.sleep(0.5 * self.dt)
+            woke = time.monotonic()
             self.measured_force(*self.step(q, dq, t, np.zeros(len(q))), t)
-            costs.append(time.monotonic() - deadline)
-        cost = statistics.median(costs)
-        if cost > 0.5 * self.dt:
+            done = time.monotonic()
+            costs.append(done - deadline)
+            works.append(done - woke)
+        work = min(works)  # its own cost: a loaded machine only makes some periods longer
+        if work > 0.5 * self.dt:
             raise InputError(
-                f"the plant of {self.spec.arm.name} takes {cost * 1e3:.3g} ms per period of "
+                f"the plant of {self.spec.arm.name} takes {work * 1e3:.3g} ms per period of "
                 f"{self.dt * 1e3:.3g} ms (substeps = {self.spec.substeps}): it cannot run in "
                 "real time; lower the substeps or the rate"
             )
@@ -192,6 +198,7 @@ def run_plant(
     block = np.ndarray((), dtype, buffer=shm.buf)
     try:
         spec = pickle.loads(np.ndarray(size, np.uint8, shm.buf, dtype.itemsize).tobytes())
+        realtime_priority()
         with one_blas_thread():
             run_periods(PeriodPlant(spec), start, block, lock)
         block["status"] = ENDED
@@ -202,6 +209,26 @@ def run_plant(
     finally:
         del block  # no view of the buffer may outlive it
         shm.close()
+
+
+PLANT_PRIORITY = 81
+"""The ``SCHED_FIFO`` priority of the plant process, when granted: above the control loop's
+(``ilc_pin.hardware.loop.PRIORITY``), as a robot's own clock is above its user's loop."""
+
+
+def realtime_priority() -> bool:
+    """Run this process under ``SCHED_FIFO`` at :data:`PLANT_PRIORITY` if the system grants it.
+
+    The plant sleeps most of each period (0.2 ms of work in 1 ms on the Panda),
+    so it leaves its core to others; its priority only makes it wake on time.
+    """
+    if not hasattr(os, "sched_setscheduler"):
+        return False
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(PLANT_PRIORITY))
+    except (OSError, PermissionError):
+        return False
+    return True
 
 
 def run_periods(
