@@ -94,8 +94,11 @@ class TrustRegionLearner(Learner):
             ``affine`` within ``[−bound, bound]`` (None: unbounded).
         safety: Shrinks a proposal whose predicted trial breaks its limits
             towards the best θ (:class:`~ilc_pin.learning.safety.SafetyRule`),
-            once a trial has measured the environment; or None. The last
-            proposal's prediction is :attr:`forecast`.
+            once a trial has measured the environment; or None.
+
+    Attributes:
+        forecast: The last proposal's prediction
+            (:class:`~ilc_pin.learning.safety.Forecast`), or None before one.
     """
 
     def __init__(
