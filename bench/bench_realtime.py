@@ -14,7 +14,8 @@ On the Panda pressing a wall (panda-wall, θ 3 cm into it), with the plant
   median to ours.
 
 Targets (on an idle core): median ≤ 12 µs, p99.9 ≤ 100 µs, max ≤ 500 µs,
-and at least 2.5× faster than the Drake step.
+and at least 2.5× faster than the Drake step. This machine's speed varies by
+up to 2× over a day: compare the ratios of one run, not runs.
 
 Run: ``python bench/bench_realtime.py [--steps N] [--warm]``
 (``--warm``: keep the user's cache instead of a fresh one).
@@ -33,11 +34,12 @@ from ilc_pin.control.excitation import Excitation
 from ilc_pin.control.state import ControllerState
 from ilc_pin.experiment.scenario import Scenario
 from ilc_pin.experiment.setup import build
+from ilc_pin.hardware.loop import PRIORITY, realtime_thread
 from ilc_pin.integrators import rk4_step
 from ilc_pin.sim.trial import interaction, plant_acceleration
 
 
-def closed_loop_step_times(steps: int, excited: bool = False) -> dict[str, float]:
+def closed_loop_step_times(steps: int, excited: bool = False) -> dict[str, float | bool]:
     """Time ``start`` and every ``step`` of one long wall-pressing run; the plant is not timed.
 
     With ``excited``, the controller starts with excitation data (as every
@@ -61,21 +63,22 @@ def closed_loop_step_times(steps: int, excited: bool = False) -> dict[str, float
     controller.start(q, dq, reference, duration=steps * dt)
     start_s = clock() - begin
     times, lean = np.zeros(steps), np.zeros(steps, dtype=bool)
-    for k in range(steps):
-        _, _, f, _ = contact(q, dq, k * dt)
-        begin = clock()
-        controller.step(q, dq, f)
-        times[k] = clock() - begin
-        lean[k] = controller.excitation is not None
-        accel = plant_acceleration(arm.forward_dynamics, contact, controller.tau_held, 0.0)
-        q, dq = rk4_step(accel, q, dq, k * dt, dt)
+    with realtime_thread(PRIORITY) as fifo:  # as run_trial runs a robot's loop
+        for k in range(steps):
+            _, _, f, _ = contact(q, dq, k * dt)
+            begin = clock()
+            controller.step(q, dq, f)
+            times[k] = clock() - begin
+            lean[k] = controller.excitation is not None
+            accel = plant_acceleration(arm.forward_dynamics, contact, controller.tau_held, 0.0)
+            q, dq = rk4_step(accel, q, dq, k * dt, dt)
     us = times * 1e6
     return dict(
         start_s=start_s, median=float(np.median(us)), p99=float(np.percentile(us, 99)),
         p999=float(np.percentile(us, 99.9)), max=float(us.max()), first=float(us[0]),
         regression=float(np.median(us[~lean])) if (~lean).any() else float("nan"),
         lean=float(np.median(us[lean])) if lean.any() else float("nan"),
-        excited_at=float(np.argmax(lean) * dt) if lean.any() else float("nan"),
+        excited_at=float(np.argmax(lean) * dt) if lean.any() else float("nan"), fifo=fifo,
     )  # fmt: skip
 
 
@@ -90,7 +93,8 @@ def main() -> None:
         cold = closed_loop_step_times(args.steps)
         warm = closed_loop_step_times(args.steps)
         later = closed_loop_step_times(args.steps, excited=True)
-    print(f"controller.step on the Panda, {args.steps} steps of a wall-pressing run [µs]")
+    where = "under SCHED_FIFO, the garbage collector off" if cold["fifo"] else "at normal priority"
+    print(f"controller.step on the Panda, {args.steps} steps of a wall-pressing run [µs], {where}")
     print(f"  start: {cold['start_s']:.1f} s cold cache, {warm['start_s'] * 1e3:.0f} ms warm")
     print("  run    median    p99  p99.9     max  first  regression  lean  (T_e)")
     for name, r in (("cold", cold), ("warm", warm), ("later", later)):
@@ -103,9 +107,12 @@ def main() -> None:
     except ImportError as e:
         print(f"  Drake peer skipped: {e}")
         return
-    drake, _ = drake_step_us(repeats=20)
-    ours = max(cold["median"], later["median"])
-    print(f"  Drake's operational-space step from Python: {drake:.1f} µs, {drake / ours:.2f}x ours")
+    drake, _ = drake_step_us(repeats=20)  # right after the later trial's run
+    print(
+        f"  Drake's operational-space step from Python: {drake:.1f} µs, "
+        f"{drake / later['median']:.2f}x a later trial's step (lean, the same regime: no "
+        f"learning), {drake / cold['median']:.2f}x a first trial's (with the regression filters)"
+    )
 
 
 if __name__ == "__main__":
