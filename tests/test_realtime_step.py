@@ -159,6 +159,9 @@ def test_bad_periods_and_inputs_leave_the_run_as_it_was(two_link) -> None:
         with pytest.raises(InputError, match=what) as error:
             c.step(q, dq, f, dt=dt)
         assert "\n" not in str(error.value)
+    with pytest.raises(InputError, match=r"dt \(measured period\) \[s\] must be"):
+        c.step(q, dq, f, dt="1 ms")
+    assert c.step(q, dq, f, dt=np.float64(1e-3)) is not None and fresh.step(q, dq, f) is not None
     for bad in [dict(q=np.array([np.nan, 0.0])), dict(dq=np.array([0.0, np.inf])),
                 dict(x_r=np.array([np.nan, 0.0])), dict(q=np.zeros(3))]:  # fmt: skip
         args = dict(q=q, dq=dq, f_ext=f) | bad

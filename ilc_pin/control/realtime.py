@@ -171,6 +171,8 @@ class CompiledRun:
             period = self.nominal
             t = self.t0 + k * period
         else:
+            if type(dt) is not float:  # a NumPy number, an int, or no number at all
+                dt = checked_number(dt, "dt (measured period) [s]")
             if not self.min_period <= dt <= self.max_period:  # also False for NaN
                 raise InputError(self._period_problem(dt))
             period, t = dt, self.t_last + dt
