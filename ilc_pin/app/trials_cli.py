@@ -9,19 +9,18 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..errors import ResultsError
 from ..experiment.elsewhere import (
-    NEXT_TRIAL,
     REFERENCE,
     open_run,
     read_next,
+    read_trials_summary,
     stale,
     start,
     tell,
     write_next,
 )
 from ..experiment.logs import read_log
-from ..experiment.results import claim_folder, read_summary, verify_folder
+from ..experiment.results import claim_folder, read_summary
 from ..experiment.run import RunResult
 from ..model.structure import TASK_DIMENSIONS
 from .options import add_scenario_options, scenario_from_args
@@ -100,13 +99,7 @@ def _tell(args: argparse.Namespace) -> int:
 
 def _status(args: argparse.Namespace) -> int:
     folder = Path(args.run_dir)
-    summary = read_summary(folder)
-    verify_folder(folder, summary)
-    if not (folder / NEXT_TRIAL).is_file():
-        raise ResultsError(
-            f"{folder} is a run of simulated trials (ilc-pin run), not of trials elsewhere; "
-            "start one with ilc-pin trials start SCENARIO --out RUN"
-        )
+    summary = read_trials_summary(folder)
     print(f"{summary['scenario']}: {summary['trials_used']} of "
           f"{summary['config']['learning']['trials']} trials recorded")  # fmt: skip
     if summary["trials"]:

@@ -140,6 +140,23 @@ def start(scenario: Scenario, folder: str | Path) -> TrialsRun:
     return run
 
 
+def read_trials_summary(folder: Path) -> dict:
+    """The verified ``summary.json`` of a run of trials elsewhere in ``folder``.
+
+    Raises:
+        ResultsError: ``folder`` holds no such run (a run of simulated trials
+            has no ``next/`` file), or its files were changed.
+    """
+    summary = read_summary(folder)
+    verify_folder(folder, summary)
+    if not (folder / NEXT_TRIAL).is_file():
+        raise ResultsError(
+            f"{folder} is a run of simulated trials (no {NEXT_TRIAL}); start one whose trials "
+            "happen elsewhere with ilc-pin trials start SCENARIO --out RUN"
+        )
+    return summary
+
+
 def open_run(folder: str | Path) -> TrialsRun:
     """The run in ``folder``, its trials replayed, its next θ proposed.
 
@@ -148,13 +165,7 @@ def open_run(folder: str | Path) -> TrialsRun:
             were changed, or its trials do not replay to the θ they ran at.
     """
     folder = checked_path(folder, "a results folder")
-    summary = read_summary(folder)
-    verify_folder(folder, summary)
-    if not (folder / NEXT_TRIAL).is_file():
-        raise ResultsError(
-            f"{folder} is a run of simulated trials (no {NEXT_TRIAL}); start one whose trials "
-            "happen elsewhere with ilc-pin trials start SCENARIO --out RUN"
-        )
+    summary = read_trials_summary(folder)
     setup = build(Scenario.from_dict(summary["config"]))
     files = [row["file_sha256"] for row in summary["trials"]]
     run = TrialsRun(folder, setup, trial_learner(setup), [], files)
