@@ -114,9 +114,9 @@ class CompiledRun:
             self.calls[regression][0]()  # which the first step overwrites
         self.nominal = c.dt
         self.last_row = 0 if table is None else len(table) - 1
-        self.hold_kernel = Kernel(functions["hold"])
         self.hold_q, self.hold_dq = np.zeros(n), np.zeros(n)
         self.hold_tau, self.hold_applied = np.zeros(n), np.zeros(n)
+        self.holds = [self._bind_hold(functions["hold"], p) for p in (0, 1)]
         self.shape_n, self.shape_m = (n,), (m,)
         self.min_period, self.max_period = (c.dt * k for k in PERIOD_RANGE)
 
@@ -133,6 +133,16 @@ class CompiledRun:
         kernel.bind_output(3, self.ok)
         if regression:
             kernel.bind_output(4, self.sample)
+        return kernel
+
+    def _bind_hold(self, function: ca.Function, p: int) -> Kernel:
+        """The hold kernel reading the lean part of state buffer ``p``."""
+        kernel = Kernel(function)
+        for i, a in enumerate((self.hold_q, self.hold_dq, self.states[p][: self.lean_size])):
+            kernel.bind_input(i, a)
+        kernel.bind_input(3, self.params)
+        kernel.bind_output(0, self.hold_tau)
+        kernel.bind_output(1, self.hold_applied)
         return kernel
 
     @property
@@ -258,12 +268,7 @@ class CompiledRun:
             q, dq = state[S["q_last"]], state[S["dq_last"]]
         self.hold_q[:] = q
         self.hold_dq[:] = dq
-        kernel = self.hold_kernel
-        for i, a in enumerate((self.hold_q, self.hold_dq, state[: self.lean_size], self.params)):
-            kernel.bind_input(i, a)
-        kernel.bind_output(0, self.hold_tau)
-        kernel.bind_output(1, self.hold_applied)
-        kernel()
+        self.holds[self.p]()
         state[S["command"]] = self.hold_tau  # the next command moves on from this one
         state[S["tau"]] = self.hold_applied
         self.taus[self.p][:] = self.hold_tau
