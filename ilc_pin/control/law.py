@@ -60,7 +60,12 @@ class Damping:
 
 def gain_size(n: int, m: int, r: int) -> int:
     """Entries of the ``gains`` input of :func:`build_tick`."""
-    return 5 * m * m + n * n + 3 + r
+    return rates_offset(n, m) + 3 + r
+
+
+def rates_offset(n: int, m: int) -> int:
+    """Where ``(k₀, k₁, k_N)`` start in the ``gains`` input (:func:`gain_vector`)."""
+    return 5 * m * m + n * n
 
 
 def gain_vector(
@@ -107,7 +112,7 @@ def build_tick(reg: Regressors, n: int, m: int, damping: Damping = Damping()) ->
     gains = ca.SX.sym("gains", gain_size(n, m, r))
     blocks = [ca.reshape(gains[i * m * m : (i + 1) * m * m], m, m) for i in range(5)]
     Xi, Omega, G_prime, F_prime, K1 = blocks
-    end = 5 * m * m + n * n
+    end = rates_offset(n, m)
     K_N = ca.reshape(gains[5 * m * m : end], n, n)
     k0, k1, kN = gains[end], gains[end + 1], gains[end + 2]
     psi_prior = gains[end + 3 :]
@@ -344,7 +349,7 @@ def build_hold(reg: Regressors, n: int, m: int, robot_gravity: bool) -> ca.Funct
     q, dq = ca.SX.sym("q", n), ca.SX.sym("dq", n)
     z, p = ca.SX.sym("state", states.size), ca.SX.sym("params", params.size)
     S, P = states.split(z), params.split(p)
-    k_N = P["gains"][5 * m * m + n * n + 2]  # see gain_vector
+    k_N = P["gains"][rates_offset(n, m) + 2]  # (k₀, k₁, k_N) of gain_vector
     momentum = ca.mtimes(reg.symbolic_function("momentum_base")(q, dq), S["psi"])
     gravity = robot_gravity_torque(reg, q, P["psi_gravity"]) if robot_gravity else ca.SX.zeros(n)
     own_gravity = ca.SX.zeros(n) if robot_gravity else robot_gravity_torque(reg, q, S["psi"])
