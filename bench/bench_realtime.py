@@ -34,9 +34,10 @@ from ilc_pin.control.excitation import Excitation
 from ilc_pin.control.state import ControllerState
 from ilc_pin.experiment.scenario import Scenario
 from ilc_pin.experiment.setup import build
-from ilc_pin.hardware.loop import PRIORITY, realtime_thread
+from ilc_pin.hardware.loop import PRIORITY
 from ilc_pin.integrators import rk4_step
 from ilc_pin.sim.trial import interaction, plant_acceleration
+from ilc_pin.threads import realtime_thread
 
 
 def closed_loop_step_times(steps: int, excited: bool = False) -> dict[str, float | bool]:

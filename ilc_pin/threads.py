@@ -1,4 +1,4 @@
-"""One BLAS thread for the control loop's matrix products.
+"""One BLAS thread for the control loop's matrix products, and a real-time thread for its loop.
 
 NumPy's OpenBLAS spreads a product over every core. In a control loop that
 costs more than it gains: the matrices are small (a 12-joint chain has
@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import gc
+import os
 import threading
 from collections.abc import Iterator
 
@@ -25,6 +27,15 @@ _state = threading.local()
 @functools.cache
 def _pools() -> ThreadpoolController:
     return ThreadpoolController()
+
+
+def libraries_loaded() -> None:
+    """Say that a library with a BLAS of its own was loaded (SciPy's): the next limit covers it.
+
+    The pools are found once, when first limited; one loaded later would
+    otherwise keep all its threads inside :func:`one_blas_thread`.
+    """
+    _pools.cache_clear()
 
 
 @contextlib.contextmanager
@@ -66,3 +77,27 @@ class PinnedBlas:
             self._limiter.restore_original_limits()
             self._limiter = None
             _state.limited = False
+
+
+@contextlib.contextmanager
+def realtime_thread(priority: int | None) -> Iterator[bool]:
+    """The block with the garbage collector off and, when granted, ``SCHED_FIFO`` at ``priority``.
+
+    Yields whether the scheduler was granted (root or ``CAP_SYS_NICE`` on
+    Linux); without it the thread runs as before. Both are undone after the block.
+    """
+    collecting = gc.isenabled()
+    gc.disable()
+    before = None
+    if priority is not None and hasattr(os, "sched_setscheduler"):
+        with contextlib.suppress(OSError):
+            policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            before = (policy, param)
+    try:
+        yield before is not None
+    finally:
+        if before is not None:
+            os.sched_setscheduler(0, *before)
+        if collecting:
+            gc.enable()

@@ -37,3 +37,20 @@ def test_an_excitation_check_runs_on_one_thread(monkeypatch) -> None:
     Q = np.diag([2.0, 3.0, 4.0])
     assert excitation.excited(Q, 1.0) and not excitation.excited(Q, 2.5)
     assert len(seen) == 2 and all(threads and set(threads) == {1} for threads in seen)
+
+
+def test_a_run_pins_every_blas_to_one_thread_and_gives_them_back() -> None:
+    """While controller.start's run is on, SciPy's LAPACK too; after it, even unstepped."""
+    from ilc_pin.experiment.scenario import Scenario
+    from ilc_pin.experiment.setup import build
+
+    s = build(Scenario.load("paper-s1-ks100"))
+    before = blas_threads()
+    for steps in (1, 0):
+        c = s.controller()
+        c.start(s.q0, np.zeros(2), s.reference.at(s.theta0))
+        for _ in range(steps):
+            c.step(s.q0, np.zeros(2), np.zeros(2))
+        assert set(blas_threads()) == {1}  # numpy's and scipy's pools alike
+        c.reset(s.q0, np.zeros(2))  # the run ends
+        assert blas_threads()[: len(before)] == before

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..threads import one_blas_thread
+from ..threads import libraries_loaded, one_blas_thread
 
 TIME_TOLERANCE = 1e-9
 """Clock jitter [s] below which a tick counts as on time for an excitation check."""
@@ -389,6 +389,7 @@ def cholesky_factor() -> Callable:
     """LAPACK's ``dpotrf`` (SciPy), imported when first used: ``import ilc_pin`` needs no SciPy."""
     from scipy.linalg.lapack import dpotrf
 
+    libraries_loaded()  # SciPy's LAPACK has its own BLAS pool: limits cover it from now on
     return dpotrf
 
 

@@ -25,7 +25,14 @@ from ..arrays import checked_number, checked_vector, show
 from ..errors import InputError
 from ..symbolic.evaluate import Kernel
 from ..threads import PinnedBlas
-from .excitation import TIME_TOLERANCE, CompositeLearning, Excitation, block_sums, excited
+from .excitation import (
+    TIME_TOLERANCE,
+    CompositeLearning,
+    Excitation,
+    block_sums,
+    cholesky_factor,
+    excited,
+)
 from .gains import ControllerGains
 from .layouts import pack_parameters, pack_state, parameter_layout, record_layout, state_layout
 
@@ -97,6 +104,7 @@ class CompiledRun:
         self.rows = np.zeros((2 * ticks + 2, n * r + n))  # the window samples of the open block
         self.sample = np.zeros(n * r + n)  # the regression output of the last tick
         self.buffered = 0
+        cholesky_factor()  # SciPy's LAPACK loaded before the pin, so that the pin covers it
         self.blas = PinnedBlas()  # one BLAS thread for the run (released by hand_back)
         block_sums(self.rows, n, r)  # first calls of BLAS and LAPACK here, not at a tick
         excited(np.eye(r), 0.5)
@@ -276,13 +284,13 @@ class CompiledRun:
 
     def hand_back(self) -> None:
         """Give the state of the last tick back to the controller (its reference tick goes on)."""
+        self.blas.release()  # whether or not a step ran
         if not self.ticked:
             return
         c = self.c
         if self.buffered:  # the open block's samples stay with the controller's window
             c.learning.add_rows(self.rows[: self.buffered])
             self.buffered = 0
-        self.blas.release()
         state = self.states[self.p]
         size = self.sizes[self.regression]
         c.resume_compiled(state[:size].copy(), self.records[self.p].copy(), self.t_last, 0)

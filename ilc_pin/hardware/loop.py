@@ -20,10 +20,11 @@ miss; the next tick is released at the next slot of the schedule (the slots
 missed are not caught up, which would send torques computed for times
 already past). The garbage collector is off during the trial (the record is
 preallocated, so there is little to collect), and the loop's thread runs
-under ``SCHED_FIFO`` when the system grants it (:func:`realtime_thread`): on
-a 2-core machine busy with other work, preemption otherwise costs 1-2 % of
-the ticks. (Not for a robot simulated in a process on the same cores: the
-loop would take its plant's core; see :mod:`ilc_pin.hardware.engine`.)
+under ``SCHED_FIFO`` when the system grants it
+(:func:`~ilc_pin.threads.realtime_thread`): on a 2-core machine busy with
+other work, preemption otherwise costs 1-2 % of the ticks. A robot simulated
+in a process on the same cores runs its plant above the loop (see
+:mod:`ilc_pin.hardware.engine`), so the loop cannot take its plant's core.
 
 **Faults.** On an :class:`~ilc_pin.errors.InputError` of the controller's
 step (a non-finite measurement, a stale or irregular period), an error of the
@@ -39,12 +40,8 @@ stopped however the trial ends.
 
 from __future__ import annotations
 
-import contextlib
-import gc
 import math
-import os
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -57,6 +54,7 @@ from ..model.arm import Arm
 from ..sim.checks import conclude_trial
 from ..sim.rollout import Rollout, Trajectory, excitation_fields
 from ..sim.trial import trial_size
+from ..threads import realtime_thread
 from ..trajectory import checked_samples, vectorised
 from .robot import Measurement, Robot
 
@@ -171,30 +169,6 @@ def run_trial(
     rollout = loop.rollout(start, "failed" if reason else "ok", reason, task, engine)
     rollout.meta["fifo"] = fifo
     return rollout
-
-
-@contextlib.contextmanager
-def realtime_thread(priority: int | None) -> Iterator[bool]:
-    """The block with the garbage collector off and, when granted, ``SCHED_FIFO`` at ``priority``.
-
-    Yields whether the scheduler was granted (root or ``CAP_SYS_NICE`` on
-    Linux); without it the thread runs as before. Both are undone after the block.
-    """
-    collecting = gc.isenabled()
-    gc.disable()
-    before = None
-    if priority is not None and hasattr(os, "sched_setscheduler"):
-        with contextlib.suppress(OSError):
-            policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-            before = (policy, param)
-    try:
-        yield before is not None
-    finally:
-        if before is not None:
-            os.sched_setscheduler(0, *before)
-        if collecting:
-            gc.enable()
 
 
 def _check_robot(robot: Robot, controller: AdaptiveImpedanceController, arm: Arm | None) -> None:

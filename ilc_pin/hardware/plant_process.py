@@ -25,7 +25,6 @@ after its tick is a late period of the plant.
 from __future__ import annotations
 
 import multiprocessing
-import os
 import pickle
 import time
 from dataclasses import dataclass
@@ -40,7 +39,7 @@ from ..errors import InputError
 from ..integrators import rk4_step
 from ..model.arm import Arm
 from ..sim.trial import interaction, plant_acceleration
-from ..threads import one_blas_thread
+from ..threads import one_blas_thread, realtime_thread
 
 RUN, STOP, HALT = 0, 1, 2
 """What the controller's side asks of the plant (``request``): run, stop, stop on a fault."""
@@ -198,8 +197,7 @@ def run_plant(
     block = np.ndarray((), dtype, buffer=shm.buf)
     try:
         spec = pickle.loads(np.ndarray(size, np.uint8, shm.buf, dtype.itemsize).tobytes())
-        realtime_priority()
-        with one_blas_thread():
+        with realtime_thread(PLANT_PRIORITY), one_blas_thread():  # to wake on time
             run_periods(PeriodPlant(spec), start, block, lock)
         block["status"] = ENDED
     except Exception as error:  # the reason goes back to the controller's side, in one line
@@ -213,22 +211,9 @@ def run_plant(
 
 PLANT_PRIORITY = 81
 """The ``SCHED_FIFO`` priority of the plant process, when granted: above the control loop's
-(``ilc_pin.hardware.loop.PRIORITY``), as a robot's own clock is above its user's loop."""
-
-
-def realtime_priority() -> bool:
-    """Run this process under ``SCHED_FIFO`` at :data:`PLANT_PRIORITY` if the system grants it.
-
-    The plant sleeps most of each period (0.2 ms of work in 1 ms on the Panda),
-    so it leaves its core to others; its priority only makes it wake on time.
-    """
-    if not hasattr(os, "sched_setscheduler"):
-        return False
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(PLANT_PRIORITY))
-    except (OSError, PermissionError):
-        return False
-    return True
+(``ilc_pin.hardware.loop.PRIORITY``), as a robot's own clock is above its user's loop. The
+plant sleeps most of each period (0.2 ms of work in 1 ms on the Panda), so it leaves its core
+to others; its priority only makes it wake on time."""
 
 
 def run_periods(
