@@ -230,3 +230,13 @@ def test_a_late_tick_moves_the_torque_no_further_than_an_on_time_one(panda) -> N
         assert np.max(np.abs(tau - previous)) <= 200.0 / setup.gains.rate * (1 + 1e-9)
         previous = tau
     assert c.rate_limited
+
+
+def test_the_first_command_moves_from_the_torque_the_robot_holds(panda) -> None:
+    setup = with_gains(panda, torque_rate_limit=100.0)
+    held = setup.arm.gravity_torque(setup.q0)  # as a robot's own controller held the arm
+    c = setup.controller()
+    c.start(setup.q0, np.zeros(7), setup.reference.at(setup.theta0), tau=held)
+    assert np.array_equal(c.tau, held)
+    tau = c.step(setup.q0, np.zeros(7), np.zeros(3))
+    assert np.max(np.abs(tau - held)) <= 100.0 / setup.gains.rate * (1 + 1e-9)

@@ -97,9 +97,7 @@ class CompiledRun:
         self.param_slices = parameter_layout(n, m, r).slices
         self.states = [np.zeros(full.size), np.zeros(full.size)]
         packed = pack_state(c, self.regression)
-        self.states[0][: packed.size] = packed
-        self.states[0][self.slices["command"]] = tau0
-        self.states[0][self.slices["tau"]] = tau0
+        self.states[0][: packed.size] = packed  # the command held now is the controller's tau
         ticks = int(np.ceil(c.learning.check_period / c.dt))  # a block's, with room for jitter
         self.rows = np.zeros((2 * ticks + 2, n * r + n))  # the window samples of the open block
         self.sample = np.zeros(n * r + n)  # the regression output of the last tick
