@@ -21,12 +21,12 @@ import numpy as np
 
 from ..arrays import checked_number, checked_vector
 from ..control.impedance import TargetImpedance
-from ..control.stability import check_rk4_step
 from ..environments.base import Environment
 from ..environments.coerce import as_environment
 from ..errors import BuildError, InputError
 from ..integrators import rk4_step
 from ..trajectory import checked_samples, vectorised
+from .contact_step import check_rk4_step
 from .ideal_compiled import CompiledIdeal, compiled_ideal
 from .rollout import Rollout, Trajectory
 from .trial import contact_constants, trial_size
@@ -176,7 +176,7 @@ def simulate_ideal(
     Raises:
         InputError: A value of the wrong shape, not finite or out of range.
         UnstableGains: An environment too stiff for the RK4 step ``dt / substeps``
-            (see :func:`~ilc_pin.control.stability.check_rk4_step`).
+            (see :func:`~ilc_pin.sim.contact_step.check_rk4_step`).
     """
     if not isinstance(impedance, TargetImpedance):
         raise InputError(f"impedance must be a TargetImpedance; got {type(impedance).__name__}")

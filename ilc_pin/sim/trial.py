@@ -21,12 +21,12 @@ import numpy as np
 from ..arrays import checked_duration, checked_number, checked_vector, show
 from ..control.controller import AdaptiveImpedanceController
 from ..control.excitation import Excitation
-from ..control.stability import check_rk4_step
 from ..environments.base import Environment
 from ..environments.sensor import ForceSensor
 from ..errors import InputError
 from ..model.arm import Arm
 from ..trajectory import checked_samples, vectorised
+from .contact_step import check_rk4_step
 from .lyapunov import lyapunov_terms
 from .rollout import Rollout, Trajectory, excitation_fields
 
@@ -190,7 +190,7 @@ def check_arm_contact(
     The contact acts on the smallest apparent mass of the end effector at
     ``q0`` (:func:`smallest_apparent_mass`); the controller's torque is held
     over the period, so only the environment's stiffness and damping enter
-    the substeps (see :func:`~ilc_pin.control.stability.check_rk4_step`).
+    the substeps (see :func:`~ilc_pin.sim.contact_step.check_rk4_step`).
 
     Raises:
         UnstableGains: One line with the stiffness, ``ω h`` and the substeps that would hold.
