@@ -40,13 +40,23 @@ def normalized_adaptation(
         rate: γ [1/s²].
         seed: Seed of the sampled states.
     """
+    sensitivity = adaptation_sensitivity(reg, psi_prior, arm, seed)
+    floor = 1e-9 * max(float(sensitivity.max()), 1e-300)
+    return rate / np.maximum(sensitivity, floor)
+
+
+def adaptation_sensitivity(reg: Regressors, psi: np.ndarray, arm: Arm, seed: int = 0) -> np.ndarray:
+    """``E[(Yᵀ M⁻¹ Y)_ii]`` per base parameter, (r,): ``ω_i² = Γ⁻¹_i`` times it.
+
+    The expectation is over :data:`SAMPLES` states drawn within the joint
+    limits, with joint velocities and reference velocities and accelerations
+    standard normal; ``M`` is the mass matrix of the base parameters ``psi``.
+    """
     rng = np.random.default_rng(seed)
     sensitivity = np.zeros(reg.n_base)
     for _ in range(SAMPLES):
         q = arm.random_configuration(rng)
         v, vr, ar = rng.normal(size=(3, arm.nv))
         Y = reg.slotine_li_base(q, v, vr, ar)
-        sensitivity += np.einsum("ki,ki->i", Y, np.linalg.solve(reg.mass_matrix(q, psi_prior), Y))
-    sensitivity /= SAMPLES
-    floor = 1e-9 * max(float(sensitivity.max()), 1e-300)
-    return rate / np.maximum(sensitivity, floor)
+        sensitivity += np.einsum("ki,ki->i", Y, np.linalg.solve(reg.mass_matrix(q, psi), Y))
+    return sensitivity / SAMPLES

@@ -10,6 +10,20 @@ rings when ``μ dt > 1``. The target impedance's own rate Ξ and the posture
 gain ``k₀`` enter the loop the same way, scaled by the inertia, so they need
 ``Ξ dt``, ``k₀ dt`` well below 1 too (docs/method.md §11).
 
+The gradient part of the update law (eq. 34), ``Ψ̂̇ = −Γ⁻¹ Yᵀ s``, closes a
+loop of its own with the arm: an oscillator whose frequency in base-parameter
+direction ``i`` is ``ω_i = √(Γ⁻¹_i E[(Yᵀ M⁻¹ Y)_ii])``
+(:mod:`ilc_pin.control.adaptation`). The regressor term is stepped
+explicitly, so its sampled loop diverges once ``ω dt`` nears the damping
+the arm's ``s`` gets, far below the ``μ dt = 2`` of a pure damping: on a
+Jaco 2 an explicit ``Γ⁻¹ = 10`` (``ω dt = 0.67`` at 1 kHz) drove the
+estimate to its bound in 0.4 s, where ``Γ⁻¹ = 3`` (``ω dt = 0.37``) and the
+Panda's ``Γ⁻¹ = 10`` (``ω dt = 0.25``) learned. :func:`adaptation_margin`
+refuses ``ω dt`` above :data:`ADAPTATION_UNSTABLE`. The composite-learning
+term ``−K₂ Γ⁻¹ (Q Ψ̂ − ...)`` of eq. (34) is stepped implicitly (its
+factors are taken once at ``T_e``), which holds for every ``K₂ ≥ 0`` at any
+rate, so no ``K₂`` is refused.
+
 :func:`sampled_margin` computes the worst of these with the arm's URDF
 inertia (the best knowledge of the real robot) and names the joint and the
 gain; :func:`check_sampled_stability` turns a short margin into one line.
@@ -30,6 +44,7 @@ import numpy as np
 from ..arrays import show
 from ..errors import IlcPinError, InputError, UnstableGains
 from ..model.arm import Arm
+from .adaptation import adaptation_sensitivity
 from .controller import AdaptiveImpedanceController
 from .gains import ControllerGains
 from .impedance import TargetImpedance
@@ -38,28 +53,46 @@ RINGING = 1.0
 """``μ dt`` above which the sampled pole is negative (the torque alternates)."""
 UNSTABLE = 2.0
 """``μ dt`` above which the sampled pole lies outside the unit circle."""
+ADAPTATION_UNSTABLE = 0.5
+"""``ω dt`` of an adaptation direction above which its sampled loop is refused."""
+ADAPTATION_RINGING = 0.3
+"""``ω dt`` of an adaptation direction above which a run warns."""
 
 
 @dataclass(frozen=True)
 class Margin:
-    """The worst sampled mode of a controller's damping on an arm at one state.
+    """The worst sampled mode of a controller's gains on an arm at one state.
 
     Attributes:
-        mu_dt: ``μ dt`` of that mode (its pole is ``1 − μ dt``).
-        gain: The gain that dominates it (``K1``, ``null_damping``, ``Xi``, ``posture_gain``).
-        joint: The joint that carries most of its kinetic energy.
+        mu_dt: ``μ dt`` of that mode (for a damping its pole is ``1 − μ dt``;
+            for an adaptation direction, ``ω dt``).
+        gain: The gain that dominates it (``K1``, ``null_damping``, ``Xi``,
+            ``posture_gain``, ``adaptation``, ``adaptation_rate``).
+        joint: The joint that carries most of its kinetic energy (for an
+            adaptation direction, the joint of the link whose parameter it is).
         rate: The control rate [Hz] it was computed for.
+        unstable: The ``mu_dt`` above which this kind of mode is refused.
+        ringing: The ``mu_dt`` above which it rings (a run warns).
+        value: The gain's value, for the message (adaptation directions).
     """
 
     mu_dt: float
     gain: str
     joint: str
     rate: float
+    unstable: float = UNSTABLE
+    ringing: float = RINGING
+    value: float | None = None
 
     @property
     def stable_rate(self) -> float:
         """The lowest control rate [Hz] at which this mode would no longer ring."""
-        return self.mu_dt * self.rate / RINGING
+        return self.mu_dt * self.rate / self.ringing
+
+    @property
+    def severity(self) -> float:
+        """``mu_dt`` as a fraction of the limit of its kind (> 1: refused)."""
+        return self.mu_dt / self.unstable
 
 
 def damping_matrices(
@@ -139,20 +172,54 @@ def sampled_margin(
     return worst
 
 
+def adaptation_margin(controller: AdaptiveImpedanceController, arm: Arm) -> Margin:
+    """The fastest direction of the adaptation loop on ``arm``'s inertia, as ``ω dt``.
+
+    ``ω_i² = Γ⁻¹_i E[(Yᵀ M⁻¹ Y)_ii]`` with the controller's Γ⁻¹ (explicit or
+    scaled) and the mass matrix of ``arm``'s own (URDF) parameters, over the
+    states :func:`~ilc_pin.control.adaptation.adaptation_sensitivity` draws.
+    """
+    reg = controller.reg
+    psi = reg.base.project(arm.inertial_parameters())
+    sensitivity = adaptation_sensitivity(reg, psi, arm)
+    omega = np.sqrt(controller.adaptation * sensitivity)
+    i = int(np.argmax(omega))
+    body = int(reg.base.independent[i]) // 10  # π holds 10 parameters per body
+    explicit = controller.gains.adaptation is not None
+    return Margin(
+        float(omega[i]) / controller.gains.rate,
+        "adaptation" if explicit else "adaptation_rate",
+        arm.model.names[body + 1],
+        controller.gains.rate,
+        ADAPTATION_UNSTABLE,
+        ADAPTATION_RINGING,
+        float(controller.adaptation[i]) if explicit else controller.gains.adaptation_rate,
+    )
+
+
 def check_sampled_stability(
     controller: AdaptiveImpedanceController, arm: Arm, q: np.ndarray
 ) -> Margin:
     """Refuse gains the control rate cannot carry at ``q``; warn when they ring.
 
+    Every loop a gain closes is checked: the task and joint dampings and the
+    rates Ξ and ``k₀`` (:func:`sampled_margin`), and the adaptation loop
+    (:func:`adaptation_margin`). The composite-learning term is stepped
+    implicitly, so it holds at any ``K₂`` (see the module's notes).
+
+    Returns:
+        The worst mode, relative to the limit of its kind.
+
     Raises:
-        UnstableGains: ``μ dt > 2``: one line with the joint, the gain, and a
-            rate or gain that would hold.
+        UnstableGains: A mode beyond its limit: one line with the joint, the
+            gain, its value, and a rate or gain that would hold.
     """
-    margin = sampled_margin(controller, arm, q)
-    if margin.mu_dt <= RINGING:
+    margins = (sampled_margin(controller, arm, q), adaptation_margin(controller, arm))
+    margin = max(margins, key=lambda m: m.severity)
+    if margin.mu_dt <= margin.ringing:
         return margin
     line = margin_line(margin)
-    if margin.mu_dt > UNSTABLE:
+    if margin.mu_dt > margin.unstable:
         raise UnstableGains(line)
     warnings.warn(line, stacklevel=2)
     return margin
@@ -160,6 +227,8 @@ def check_sampled_stability(
 
 def margin_line(margin: Margin) -> str:
     """One line on a short margin: the rate, the gain, the joint, and a rate or gain that holds."""
+    if margin.gain in ("adaptation", "adaptation_rate"):
+        return _adaptation_line(margin)
     fix = {
         "K1": "lower K1, or leave it out: the default task damping scales with the inertia",
         "null_damping": "lower null_damping, or leave it out: the default scales with the inertia",
@@ -173,6 +242,28 @@ def margin_line(margin: Margin) -> str:
         f"k·dt/m = {margin.mu_dt:.3g} (the sampled loop needs < {UNSTABLE:g}, and < {RINGING:g} "
         f"not to ring): run at ≥ {margin.stable_rate:.0f} Hz, or scale the gain by ≤ {scale:.2g} "
         f"({fix})"
+    )
+
+
+def _adaptation_line(margin: Margin) -> str:
+    """:func:`margin_line` for an adaptation direction: ``ω dt``, the key, and a value that holds.
+
+    ``ω`` grows as ``√Γ⁻¹``, so the value that puts it at half the refusal
+    limit is ``Γ⁻¹ (ADAPTATION_UNSTABLE / 2 ω dt)²``.
+    """
+    assert margin.value is not None
+    holds = margin.value * (0.5 * margin.unstable / margin.mu_dt) ** 2
+    if margin.gain == "adaptation":
+        fix = (
+            f"[controller] adaptation = {margin.value:.3g} is a raw Γ⁻¹; set it ≤ {holds:.2g}, "
+            "or leave it out: adaptation_rate then scales Γ⁻¹ to each parameter of this arm"
+        )
+    else:
+        fix = f"set [controller] adaptation_rate ≤ {holds:.2g} [1/s²]"
+    return (
+        f"at {margin.rate:g} Hz the adaptation loop is too fast for the link of joint "
+        f"{margin.joint!r}: ω·dt = {margin.mu_dt:.3g} (ilc-pin refuses > {margin.unstable:g}, "
+        f"warns > {margin.ringing:g}): {fix}"
     )
 
 
