@@ -9,6 +9,7 @@ one line that says why.
 
 from __future__ import annotations
 
+import json
 import logging
 import sys
 import warnings
@@ -19,7 +20,11 @@ import pytest
 from conftest import random_states, relative_error
 
 import ilc_pin
+from ilc_pin.app.cli import main
+from ilc_pin.control.adaptation import SAMPLES
 from ilc_pin.control.stability import (
+    ADAPTATION_UNSTABLE,
+    adaptation_margin,
     check_sampled_stability,
     damping_matrices,
     generalized_eigh,
@@ -217,6 +222,74 @@ def test_gains_the_rate_cannot_carry_are_refused_and_the_named_rate_holds(tmp_pa
         assert rollout.failed is not holds, rollout.reason
         if not holds:
             assert "wrist_3_joint" in rollout.reason
+
+
+def test_a_raw_adaptation_too_fast_for_the_arm_is_refused_and_the_named_value_holds(
+    tmp_path: Path,
+) -> None:
+    """Jaco 2, raw Γ⁻¹ = 10 (panda-wall's old number): ω dt = 0.67 on its last link at 1 kHz.
+
+    The check names the key, its value, the link and a value that holds; a
+    simulation agrees both ways (at 10 the arm leaves its limits within 1 s,
+    at the value named it runs the second out), and ω is the same with
+    Pinocchio's mass matrix in place of the regressors'.
+    """
+    scenario = generic("jaco2_j2n6s300").with_overrides(**{"controller.adaptation": 10.0})
+    with pytest.raises(UnstableGains) as info:
+        run(scenario, tmp_path / "unstable")
+    message = str(info.value)
+    assert "adaptation = 10" in message and "j2n6s300_joint_6" in message, message
+    assert "\n" not in message and not (tmp_path / "unstable").exists()
+    named = float(message.split("set it ≤ ")[1].split(",")[0])
+    assert 0.5 < named < 3.0
+
+    for adaptation, holds in ((10.0, False), (named, True)):
+        setup = build(scenario.with_overrides(**{"controller.adaptation": adaptation}))
+        controller = setup.controller()
+        margin = adaptation_margin(controller, setup.true_arm)
+        assert (margin.mu_dt < ADAPTATION_UNSTABLE) is holds
+        # ω by hand: the same states, Pinocchio's CRBA for M
+        rng = np.random.default_rng(0)
+        sensitivity = np.zeros(controller.r)
+        for _ in range(SAMPLES):
+            q = setup.true_arm.random_configuration(rng)
+            v, vr, ar = rng.normal(size=(3, setup.arm.nv))
+            Y = controller.reg.slotine_li_base(q, v, vr, ar)
+            sensitivity += np.sum(Y * np.linalg.solve(setup.true_arm.mass_matrix(q), Y), axis=0)
+        omega = np.sqrt(controller.adaptation * sensitivity / SAMPLES)
+        assert relative_error(omega.max() / 1000.0, margin.mu_dt) < 1e-9
+        rollout = ilc_pin.simulate(
+            setup.true_arm, controller, setup.environment, setup.reference.at(setup.theta0),
+            1.0, setup.q0, task=setup.task, record_lyapunov=False,
+        )  # fmt: skip
+        assert (rollout.status == "ok" and not controller.projected) is holds, rollout.reason
+
+
+def test_a_run_whose_first_trial_fails_stops_there_and_says_what_to_change(
+    tmp_path: Path, capsys
+) -> None:
+    """A true arm 4× the model's mass on 50 N·m joints cannot hold up: trial 1 fails at θ₀.
+
+    The run stops after that trial instead of spending 8 on the same failure,
+    and says why and what to change, in summary.json and on the command line.
+    """
+    data = generic_scenario("two_link_planar", gravity=(0.0, -9.81, 0.0), trials=8)
+    data["arm"]["effort_limit"] = 50.0
+    data["plant"] = {"mass_scale": 4.0}
+    result = run(Scenario.from_dict(data), tmp_path / "run", workers=1)
+    trials = result.summary["trials"]
+    assert [t["status"] for t in trials] == ["failed"], trials
+    stopped = result.summary["stopped"]
+    assert stopped.startswith("trial 1 failed at the untouched reference θ₀"), stopped
+    assert "effort_limit" in stopped and trials[0]["reason"] in stopped
+    sets = ["arm.gravity=[0, -9.81, 0]", "arm.effort_limit=50", "plant.mass_scale=4"]
+    argv = ["run", "--robot", "two_link_planar", "--q0", *map(str, data["arm"]["q0"])]
+    argv += ["--out", str(tmp_path / "cli"), "--no-plots"]
+    assert main([*argv, "--no-viewer-html", *(f"--set={s}" for s in sets)]) == 1
+    summary = json.loads((tmp_path / "cli" / "summary.json").read_text())
+    assert summary["trials_used"] == 1, summary["trials"]
+    assert summary["stopped"].startswith("trial 1 failed at the untouched reference θ₀")
+    assert f"learning stopped: {summary['stopped']}" in capsys.readouterr().out
 
 
 def test_missing_effort_limits_are_estimated_and_said() -> None:

@@ -92,6 +92,8 @@ def print_run(result: RunResult, written: list[Path]) -> int:
     for outcome in result.history.screened:
         theta = ", ".join(f"{v:.4f}" for v in outcome.theta)
         print(f"not run, θ = [{theta}]: {outcome.screened}")
+    if result.history.stopped:
+        print(f"learning stopped: {result.history.stopped}")
     print("\n".join(best_trial_lines(summary, 1.0 / result.setup.gains.rate)))
     names = ["summary.json", "trials/", *(p.name for p in written)]
     print(f"results in {result.folder}/ ({', '.join(names)})")

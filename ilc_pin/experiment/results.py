@@ -373,6 +373,7 @@ def write_summary(
     outcomes: list[TrialOutcome],
     finished: bool = False,
     files: list[str | None] | None = None,
+    stopped: str = "",
 ) -> dict:
     """Write ``summary.json`` for the trials so far; returns it.
 
@@ -382,6 +383,7 @@ def write_summary(
         outcomes: Every trial so far.
         finished: The run has used its budget or stopped.
         files: SHA-256 of each trial's file (None for a trial without one).
+        stopped: Why the learner stopped before its budget, or ``""``.
 
     Raises:
         StorageError: It could not be written (the previous summary is kept).
@@ -418,6 +420,7 @@ def write_summary(
         "config": scenario.data,
         "versions": versions(),
         "finished": finished,
+        "stopped": stopped,
         "trials_used": len(outcomes),
         "trials": trials,
         "best": None

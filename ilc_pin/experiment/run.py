@@ -206,10 +206,57 @@ def _run(
     try:
         screen = trial_screen(setup, options.plant)
         history = learn(
-            learner, None, options.trials, on_trial=on_trial, batch=evaluate, screen=screen
+            learner,
+            None,
+            options.trials,
+            on_trial=on_trial,
+            batch=evaluate,
+            screen=screen,
+            first_failed=lambda outcome: first_trial_advice(scenario, outcome),
         )
     finally:
         if pool is not None:
             pool.close()
-    summary = write_summary(summary_path, scenario, outcomes, finished=True, files=files)
+    summary = write_summary(
+        summary_path, scenario, outcomes, finished=True, files=files, stopped=history.stopped
+    )
     return RunResult(folder, history, summary, setup)
+
+
+RAW_GAINS = ("K1", "null_damping", "adaptation")
+"""``[controller]`` keys that are one arm's numbers (their arm-relative forms travel)."""
+
+
+def first_trial_advice(scenario: Scenario, outcome: TrialOutcome) -> str:
+    """Why a run stops after its first trial failed, and what to change (one line).
+
+    The first trial runs the learner's first θ: a controller that fails
+    there fails every trial the same way, and the budget would be spent near
+    θ₀ on the same failure.
+    """
+    rollout = outcome.rollout
+    reason = rollout.reason if rollout is not None else "it did not run"
+    raw = [key for key in RAW_GAINS if key in scenario.data.get("controller", {})]
+    gains = (
+        f"leave out the raw [controller] {', '.join(raw)} (the arm-relative defaults scale to "
+        "this arm)"
+        if raw
+        else "lower [controller] task_damping or adaptation_rate"
+    )
+    saturated = float(np.mean(rollout.saturated)) if rollout is not None else 0.0
+    if saturated > 0.1:
+        change = (
+            f"its torque was held at the effort limits for {100 * saturated:.0f} % of the ticks: "
+            "the arm needs more torque than they allow (check [arm] effort_limit and the arm's "
+            "masses, or ask for a gentler task)"
+        )
+    elif "left its limits" in reason:
+        change = f"start further from that limit ([arm] q0), shorten the task, or {gains}"
+    elif "singular" in reason:
+        change = "choose a start ([arm] q0) or a task that stays clear of the singularity"
+    else:
+        change = f"{gains}, or raise [controller] rate"
+    return (
+        f"trial 1 failed at the untouched reference θ₀ ({reason}), so the controller, not "
+        f"the reference, is the problem; {change}"
+    )

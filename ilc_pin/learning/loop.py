@@ -23,6 +23,7 @@ def learn(
     *,
     batch: Callable[[np.ndarray], list[TrialOutcome]] | None = None,
     screen: Callable[[np.ndarray], str] | None = None,
+    first_failed: Callable[[TrialOutcome], str] | None = None,
 ) -> LearningHistory:
     """Run ``learner`` for at most ``trials`` trials (fewer once it has converged).
 
@@ -44,6 +45,11 @@ def learn(
             e.g. in parallel (see :func:`ilc_pin.experiment.run.run`).
         screen: ``θ ↦ ""`` to run it, or why not (e.g.
             :class:`~ilc_pin.experiment.feasibility.ReachCheck`).
+        first_failed: Called with the first trial's outcome when the first
+            trial run (the learner's first θ, unless the screen refused it)
+            failed; a reason it returns stops the learner there: a
+            controller that fails at the untouched reference fails the
+            whole budget the same way.
 
     Raises:
         InputError: Not exactly one of ``evaluate`` and ``batch``, or a
@@ -75,6 +81,12 @@ def learn(
                 on_trial(len(history.outcomes) - 1, outcome)
         if budget < len(runnable):
             break  # the budget ran out in the middle of an iteration
+        first = history.outcomes[0] if history.outcomes else None
+        if first_failed is not None and len(history.outcomes) == len(ran) and first is not None:
+            reason = "" if first.feasible else first_failed(first)
+            if reason:
+                learner.stop(reason)
+                break
         results = iter(ran)
         outcomes = [
             TrialOutcome(theta, None, screened=why) if why else next(results)
