@@ -9,7 +9,7 @@ import pytest
 
 from ilc_pin.cost import CostParts
 from ilc_pin.environments.free import NoEnvironment
-from ilc_pin.experiment.feasibility import ReachCheck
+from ilc_pin.experiment.feasibility import LIMIT_MARGIN, ReachCheck
 from ilc_pin.experiment.run import run
 from ilc_pin.experiment.scenario import Scenario
 from ilc_pin.experiment.setup import build
@@ -95,3 +95,34 @@ def test_the_closed_form_determinants_are_numpys(size: int) -> None:
 
     J = np.random.default_rng(size).normal(size=(size, 7))
     assert _determinant(J @ J.T) == pytest.approx(np.linalg.det(J @ J.T), rel=1e-12)
+
+
+def test_a_path_that_needs_a_joint_near_its_limit_is_refused(paper_arm) -> None:
+    """θ = 0: the elbow's largest angle on the path, q_max, lies above its start.
+
+    With the upper limit moved so that the screen's band (the limits less
+    LIMIT_MARGIN of the range) ends 0.01 rad below q_max, the path is refused
+    although it is inside the limit itself; with the band 0.02 rad above q_max it passes.
+    """
+    setup, check = paper_arm
+    theta = np.zeros(2)
+    assert check(theta) == ""
+    q, path = np.array(setup.q0), []
+    for target in free_path(setup, theta):
+        q = check._follow(q, target)[0]
+        path.append(q)
+    elbow = np.array(path)[:, 1]
+    top = elbow.max()
+    assert top > setup.q0[1] + 0.05
+    model = setup.arm.model
+    saved = model.upperPositionLimit.copy()
+    lower = model.lowerPositionLimit[1]
+    try:
+        for band, passes in ((top - 0.01, False), (top + 0.02, True)):
+            upper = (band - LIMIT_MARGIN * lower) / (1.0 - LIMIT_MARGIN)  # band = u − M (u − l)
+            assert upper > top  # the path itself stays inside the limit
+            model.upperPositionLimit[1] = upper
+            verdict = ReachCheck(setup)(theta)
+            assert (verdict == "") is passes, (upper, top, verdict)
+    finally:
+        model.upperPositionLimit[:] = saved

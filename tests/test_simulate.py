@@ -13,7 +13,7 @@ from ilc_pin.control.gains import ControllerGains
 from ilc_pin.control.impedance import TargetImpedance
 from ilc_pin.environments import DivergentField, ForceSensor, NoEnvironment
 from ilc_pin.integrators import rk4_step
-from ilc_pin.sim.checks import first_problem
+from ilc_pin.sim.checks import LIMIT_GRACE, first_problem
 from ilc_pin.sim.engines import simulate
 from ilc_pin.sim.rollout import Rollout
 from ilc_pin.sim.trial import interaction, plant_acceleration
@@ -122,3 +122,23 @@ def test_one_tick_checked_alone_gets_the_answer_of_a_batch() -> None:
         assert alone == batch
         outcomes.append(alone is None)
     assert 200 < sum(outcomes) < 1800  # both verdicts were tried
+
+
+def test_a_joint_grazing_its_limit_within_the_grace_does_not_fail_the_trial() -> None:
+    """[−1.5, 1.5]: q = −1.5002 (an OpenMANIPULATOR-X's overshoot) passes; past 3 mrad it fails.
+
+    The reason names the joint and the URDF's limits, not the widened ones.
+    """
+    limits = (np.array([-1.5, -np.inf]), np.array([1.5, 0.5]))
+    tick = (np.zeros(2), np.zeros(2), np.eye(2))
+    assert LIMIT_GRACE * 3.0 == pytest.approx(3e-3)
+    for q, fails in (([-1.5002, 0.0], False), ([-1.5031, 0.0], True), ([0.0, 0.5062], False),
+                     ([0.0, 0.5064], True), ([0.0, -1e9], False)):  # fmt: skip
+        row = (np.array(q), *tick)
+        problem = first_problem(*(a[None] for a in row), limits, 1e-6, ["j1", "j2"])
+        assert (problem is not None) is fails, (q, problem)
+        if fails:
+            assert problem is not None
+            name = "j1" if q[0] else "j2"
+            assert f"joint {name!r} left its limits" in problem[1]
+            assert "[-1.5000, 1.5000]" in problem[1] or "[-inf, 0.5000]" in problem[1]

@@ -7,7 +7,9 @@ The learner can tell this without a trial. The target impedance's path in
 free space (eq. 6 with f = 0, a batch of the compiled predictions) is where
 the controller will try to take the end effector. :class:`ReachCheck`
 follows that path by inverse kinematics from ``q0``, inside the joint
-limits. The path is refused when it cannot be followed: a residual above
+limits less :data:`LIMIT_MARGIN` of each range (a path that needs a joint
+at its limit fails its trial there, or grazes it). The path is refused
+when it cannot be followed: a residual above
 :data:`RESIDUAL` × the arm's reach, or a manipulability below
 :data:`SINGULAR_MARGIN` × the arm's singular threshold. The learner is
 then told that θ failed, and it backs off with no trial run (see
@@ -38,6 +40,11 @@ SINGULAR_MARGIN = 10.0
 """A path point needs this × the arm's singular manipulability (:mod:`ilc_pin.model.posture`)."""
 ITERATIONS = 50
 """Damped least-squares iterations per path point, at most (a few from the previous point)."""
+LIMIT_MARGIN = 0.02
+"""The fraction of each joint's range (of at most 2π) the followed path keeps from its limits.
+
+Where ``q0`` itself is closer to a limit, the band reaches out to it.
+"""
 DAMPING = 1e-6
 """Damping of the least-squares steps, times the reach squared."""
 
@@ -58,6 +65,10 @@ class ReachCheck:
         self.reach = reach(self.arm)
         self.tolerance = RESIDUAL * self.reach
         self.singular = SINGULAR_MARGIN * singular_manipulability(self.arm)
+        lower, upper = self.arm.lower_limit, self.arm.upper_limit
+        margin = LIMIT_MARGIN * np.minimum(upper - lower, 2.0 * np.pi)
+        self.lower = np.minimum(lower + margin, setup.q0)
+        self.upper = np.maximum(upper - margin, setup.q0)
         self.steps = max(1, int(round(setup.task.duration / PATH_PERIOD)))
         self.period = setup.task.duration / self.steps
         self.substeps = max(1, int(np.ceil(self.period * setup.gains.rate)))
@@ -96,7 +107,8 @@ class ReachCheck:
             if miss > self.tolerance:
                 return (
                     f"its free-space path leaves the arm's reach at t = {t:.2f} s (missed by "
-                    f"{miss:.3g} m; reach {self.reach:.3g} m, inside the joint limits)"
+                    f"{miss:.3g} m; reach {self.reach:.3g} m, {100 * LIMIT_MARGIN:g} % of each "
+                    "range inside the joint limits)"
                 )
             if manipulability < self.singular:
                 return (
@@ -106,7 +118,7 @@ class ReachCheck:
         return ""
 
     def _follow(self, q: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, float, float]:
-        """Damped least squares from ``q`` to ``target`` within the joint limits.
+        """Damped least squares from ``q`` to ``target`` within the joint limits' margin.
 
         Returns:
             The configuration, the distance it leaves to the target, and its manipulability.
@@ -120,7 +132,7 @@ class ReachCheck:
             if math.sqrt(error @ error) <= 0.01 * self.tolerance:
                 break
             step = J.T @ np.linalg.solve(J @ J.T + eye, error)
-            q = np.clip(q + step, arm.lower_limit, arm.upper_limit)
+            q = np.clip(q + step, self.lower, self.upper)
             x, J = arm.task_position_and_jacobian(q)
         error = target - x
         return q, math.sqrt(error @ error), math.sqrt(max(_determinant(J @ J.T), 0.0))

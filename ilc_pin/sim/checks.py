@@ -1,8 +1,9 @@
 """Why a trial stops, and what it ends as.
 
 A trial stops early, as ``failed``, at the first tick whose state or torque
-is not finite, whose joints left their limits, or whose configuration is
-singular (manipulability ``√det(J Jᵀ)`` below a threshold). A trial that
+is not finite, whose joints left their limits by more than
+:data:`LIMIT_GRACE` of their range, or whose configuration is singular
+(manipulability ``√det(J Jᵀ)`` below a threshold). A trial that
 ran to its end is ``degraded`` when the force sensor gave non-finite samples
 or the estimate reached its bound. A trial that does not count leaves the
 controller as it found it.
@@ -20,6 +21,22 @@ from ..control.excitation import Excitation
 from ..control.state import ControllerState
 
 NOT_FINITE = "the state or the torque is not finite (NaN or inf)"
+LIMIT_GRACE = 1e-3
+"""How far past a limit a joint may go before a trial fails, as a fraction of its range.
+
+A joint that grazes its limit overshoots it by a little: an
+OpenMANIPULATOR-X's reached −1.5002 on its [−1.5, 1.5] range, and that trial
+failed. A trial now fails only once the overshoot passes 0.1 % of the range
+(of at most 2π for an unbounded joint): 3 mrad on a ±1.5 rad joint, 40 µm
+on a 4 cm slide. The learner's screen keeps references clear of the limits
+by a wider margin (:data:`~ilc_pin.experiment.feasibility.LIMIT_MARGIN`).
+"""
+
+
+def limit_band(lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The joint limits widened by :data:`LIMIT_GRACE` of each range: where a trial fails."""
+    grace = LIMIT_GRACE * np.minimum(upper - lower, 2.0 * np.pi)
+    return lower - grace, upper + grace
 
 
 def first_problem(
@@ -38,14 +55,16 @@ def first_problem(
         dq: Joint velocities, (K, n).
         tau: Torques, (K, n).
         J: Task Jacobians, (K, m, n).
-        limits: Lower and upper joint limits, (n,) each.
+        limits: Lower and upper joint limits, (n,) each; a trial fails
+            outside :func:`limit_band` of them.
         manipulability_threshold: ``√det(J Jᵀ)`` below which a state is singular.
         joint_names: Joint names, for the message.
     """
     if len(q) == 1 and _clear(q[0], dq[0], tau[0], J[0], limits, manipulability_threshold):
         return None  # a tick checked on its own: the common answer without the batch arithmetic
     finite = np.isfinite(q).all(1) & np.isfinite(dq).all(1) & np.isfinite(tau).all(1)
-    outside = (q < limits[0]) | (q > limits[1])
+    lower, upper = limit_band(*limits)
+    outside = (q < lower) | (q > upper)
     with np.errstate(invalid="ignore"):
         w = np.sqrt(np.maximum(np.linalg.det(J @ J.transpose(0, 2, 1)), 0.0))
     bad = ~finite | outside.any(1) | ~(w >= manipulability_threshold)
@@ -76,7 +95,8 @@ def _clear(
     """
     if not math.isfinite(float(q.sum() + dq.sum() + tau.sum())):
         return False
-    if (q < limits[0]).any() or (q > limits[1]).any():
+    lower, upper = limit_band(*limits)
+    if (q < lower).any() or (q > upper).any():
         return False
     return math.sqrt(max(float(np.linalg.det(J @ J.T)), 0.0)) >= threshold
 
