@@ -130,6 +130,32 @@ def test_generic_scenario_learns_at_1khz_with_default_gains(name: str, tmp_path:
     assert result.setup.controller().gains.rate == 1000.0
 
 
+@pytest.mark.parametrize("name", LOADABLE)
+def test_the_shipped_3d_scenario_and_the_bare_urdf_run_on_every_arm(
+    name: str, tmp_path: Path, capsys
+) -> None:
+    """``run panda-wall --urdf ARM`` (the README's one-liner) and ``run --urdf ARM``, 3 trials.
+
+    No trial at the untouched reference θ₀ fails: the scenario's gains travel
+    to every arm. (The arms of LEARNING run the bare ``--urdf`` for 8 trials
+    above, with the stronger claim.)
+    """
+    urdf = str(ARMS / f"{name}.urdf")
+    commands = {"panda-wall": ["run", "panda-wall", "--urdf", urdf]}
+    if name not in LEARNING:
+        commands["generic"] = ["run", "--urdf", urdf]
+    for what, argv in commands.items():
+        out = tmp_path / what
+        options = ["--trials", "3", "--workers", "1", "--no-plots", "--no-viewer-html"]
+        code = main([*argv, *options, "--out", str(out)])
+        printed = capsys.readouterr()
+        assert code == 0, (what, printed.out[-2000:], printed.err[-2000:])
+        trials = json.loads((out / "summary.json").read_text())["trials"]
+        at_start = [t for t in trials if not any(t["theta"])]
+        assert at_start and trials[0] in at_start, trials
+        assert all(t["status"] != "failed" for t in at_start), (what, trials)
+
+
 def test_light_wrist_adaptation_holds_from_a_perfect_estimate() -> None:
     """UR5e from its true parameters, free space: the scaled Γ⁻¹ leaves the wrist still.
 
