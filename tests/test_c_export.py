@@ -282,8 +282,12 @@ def test_the_cli_exports_a_scenario_and_refuses_bad_input_in_one_line(
     assert "#define K2 2.0" in (out / "ilc_controller.c").read_text()
     assert main(["export", "no-such-scenario", "--c", str(tmp_path / "d")]) == 2
     assert main(["export", "paper-s1-ks100", "--c", str(out / "README.md")]) == 2
+    fast = ["--set", "controller.adaptation=1e6"]  # ω dt ≈ 17 on the paper arm at 1 kHz
+    assert main(["export", "paper-s1-ks100", "--c", str(tmp_path / "e"), *fast]) == 2
+    assert not (tmp_path / "e").exists()
     errors = capsys.readouterr().err.strip().splitlines()
-    assert len(errors) == 2 and all(e.startswith("ilc-pin: error:") for e in errors)
+    assert len(errors) == 3 and all(e.startswith("ilc-pin: error:") for e in errors)
+    assert "adaptation = 1e+06 is a raw Γ⁻¹" in errors[2]
 
 
 def test_the_layout_offsets_of_the_readme_match_the_layouts(tmp_path: Path) -> None:

@@ -33,9 +33,12 @@ def add_export_parser(sub: argparse._SubParsersAction) -> None:
 
 def _export(args: argparse.Namespace) -> int:
     from ..control.c_export import export_c
+    from ..control.stability import check_sampled_stability
     from ..experiment.setup import build
 
     setup = build(scenario_from_args(args))
+    # the C runs on a robot: gains its rate cannot carry are refused before a file is written
+    check_sampled_stability(setup.controller(), setup.true_arm, setup.q0)
     for path in export_c(setup, args.c):
         print(path)
     return 0
