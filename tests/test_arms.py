@@ -224,7 +224,8 @@ def test_gains_the_rate_cannot_carry_are_refused_and_the_named_rate_holds(tmp_pa
     with pytest.raises(UnstableGains) as info:
         run(scenario, tmp_path / "unstable")
     message = str(info.value)
-    assert "wrist_3_joint" in message and "null_damping" in message and "\n" not in message
+    assert "wrist_3_joint" in message and "\n" not in message
+    assert "[controller] null_damping = 1 acts on" in message and "set it ≤ 0.13" in message
     assert not (tmp_path / "unstable").exists()  # nothing written
     named_rate = float(message.split("run at ≥ ")[1].split(" Hz")[0])
     assert 5000 < named_rate < 10000

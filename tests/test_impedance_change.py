@@ -213,7 +213,8 @@ def test_the_check_refuses_an_impedance_too_fast_for_the_rate(setup) -> None:
         impedance_problem(fast, 1000.0),
         impedance_problem(fast, controller, setup.true_arm, setup.q0),
     ):
-        assert "Xi gain" in why and "k·dt/m = 3" in why and "≥ 3000 Hz" in why and "\n" not in why
+        assert "rate Ξ = 3e+03/s" in why and "k·dt/m = 3" in why and "≥ 3000 Hz" in why
+        assert "\n" not in why
     assert impedance_problem(fast, 4000.0) == ""  # Ξ dt = 0.75
     assert impedance_problem(fast, 2000.0) == ""  # 1.5: rings, but holds
     assert "k·dt/m = 1.5" in impedance_problem(fast, 2000.0, limit=RINGING)

@@ -66,14 +66,15 @@ class Margin:
     Attributes:
         mu_dt: ``μ dt`` of that mode (for a damping its pole is ``1 − μ dt``;
             for an adaptation direction, ``ω dt``).
-        gain: The gain that dominates it (``K1``, ``null_damping``, ``Xi``,
-            ``posture_gain``, ``adaptation``, ``adaptation_rate``).
+        gain: The key of the gain that dominates it (``K1``, ``task_damping``,
+            ``null_damping``, ``null_damping_rate``, ``Xi``, ``posture_gain``,
+            ``adaptation``, ``adaptation_rate``).
         joint: The joint that carries most of its kinetic energy (for an
             adaptation direction, the joint of the link whose parameter it is).
         rate: The control rate [Hz] it was computed for.
         unstable: The ``mu_dt`` above which this kind of mode is refused.
         ringing: The ``mu_dt`` above which it rings (a run warns).
-        value: The gain's value, for the message (adaptation directions).
+        value: The gain's value, for the message (None for a matrix).
     """
 
     mu_dt: float
@@ -123,7 +124,22 @@ def rate_margins(impedance: TargetImpedance, gains: ControllerGains) -> list[Mar
     rate, dt = gains.rate, 1.0 / gains.rate
     Xi = float(np.max(np.real(np.linalg.eigvals(impedance.Xi))))
     rates = (("Xi", Xi), ("posture_gain", gains.posture_gain))
-    return [Margin(value * dt, name, "every joint", rate) for name, value in rates]
+    return [Margin(value * dt, name, "every joint", rate, value=value) for name, value in rates]
+
+
+def _damping_key(controller: AdaptiveImpedanceController, gain: str) -> tuple[str, float | None]:
+    """The ``[controller]`` key behind a damping (``K1`` or ``null_damping``) and its value.
+
+    A shaped damping is its rate (``task_damping``, ``null_damping_rate``
+    [1/s]); an explicit one its own number, or None for a matrix.
+    """
+    g = controller.gains
+    if gain == "K1" and controller.damping.task_shaped:
+        return "task_damping", g.task_damping
+    if gain == "null_damping" and controller.damping.null_shaped:
+        return "null_damping_rate", g.null_damping_rate
+    explicit = np.asarray(g.K1 if gain == "K1" else g.null_damping, dtype=float)
+    return gain, float(explicit) if explicit.ndim == 0 else None
 
 
 def generalized_eigh(A: np.ndarray, M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -165,7 +181,8 @@ def sampled_margin(
     energy = v * (M @ v)
     joint = arm.joint_names[int(np.argmax(np.abs(energy)))]
     gain = max(parts, key=lambda name: float(v @ parts[name] @ v))
-    worst = Margin(float(mu[k] * dt), gain, joint, rate)
+    key, value = _damping_key(controller, gain)
+    worst = Margin(float(mu[k] * dt), key, joint, rate, value=value)
     for margin in rate_margins(impedance or controller.impedance, controller.gains):
         if margin.mu_dt > worst.mu_dt:
             worst = margin
@@ -230,18 +247,26 @@ def margin_line(margin: Margin) -> str:
     if margin.gain in ("adaptation", "adaptation_rate"):
         return _adaptation_line(margin)
     fix = {
-        "K1": "lower K1, or leave it out: the default task damping scales with the inertia",
-        "null_damping": "lower null_damping, or leave it out: the default scales with the inertia",
-        "Xi": "choose a slower target impedance (a larger M_D or a smaller C_D)",
-        "posture_gain": "lower posture_gain",
+        "K1": "or leave K1 out: the default task damping scales with the inertia",
+        "null_damping": "or leave null_damping out: the default scales with the inertia",
+        "task_damping": "a rate in 1/s, scaled by the arm's inertia",
+        "null_damping_rate": "a rate in 1/s, scaled by the arm's inertia",
+        "Xi": "choose a slower target impedance: a larger M_D or a smaller C_D",
+        "posture_gain": "a rate in 1/s",
     }[margin.gain]
     scale = RINGING / margin.mu_dt
     where = "every joint" if margin.joint == "every joint" else f"joint {margin.joint!r}"
+    if margin.gain == "Xi":
+        what, holds = f"the target impedance's rate Ξ = {margin.value:.3g}/s", ""
+    elif margin.value is None:
+        what, holds = f"[controller] {margin.gain}", f", or scale it by ≤ {scale:.2g}"
+    else:
+        what = f"[controller] {margin.gain} = {margin.value:.3g}"
+        holds = f", or set it ≤ {margin.value * scale:.2g}"
     return (
-        f"at {margin.rate:g} Hz the {margin.gain} gain acts on {where} with "
-        f"k·dt/m = {margin.mu_dt:.3g} (the sampled loop needs < {UNSTABLE:g}, and < {RINGING:g} "
-        f"not to ring): run at ≥ {margin.stable_rate:.0f} Hz, or scale the gain by ≤ {scale:.2g} "
-        f"({fix})"
+        f"at {margin.rate:g} Hz {what} acts on {where} with k·dt/m = {margin.mu_dt:.3g} (the "
+        f"sampled loop needs < {UNSTABLE:g}, and < {RINGING:g} not to ring): run at ≥ "
+        f"{margin.stable_rate:.0f} Hz{holds} ({fix})"
     )
 
 
