@@ -242,10 +242,13 @@ def test_the_jacobi_freeze_of_43_parameters_is_numpys_eigh_as_a_matrix_function(
     L, R, lam_py, b_py = learning.implicit_factors(gain)
     left, right, lam, b = frozen_factors(state, c)
     assert np.abs(np.sort(lam) - lam_py).max() <= 1e-13 * lam_py.max()
+    # the factors are G^½ W and Wᵀ G^-½ (W the eigenvectors): an eigenvector error ε
+    # reaches F amplified by up to the condition of G^½ (36 for the Panda's scaled Γ⁻¹)
+    kappa = np.sqrt(gain.max() / gain.min())
     for dt in (c.dt, 0.1, 10.0):
         F = left @ np.diag(1 / (1 + dt * lam)) @ right
         F_py = L @ np.diag(1 / (1 + dt * lam_py)) @ R
-        assert np.abs(F - F_py).max() <= 1e-13 * max(1.0, np.abs(F_py).max())
+        assert np.abs(F - F_py).max() <= 1e-13 * kappa * max(1.0, np.abs(F_py).max())
     assert np.array_equal(b, b_py)
 
 
