@@ -170,6 +170,48 @@ def test_a_mimic_joint_on_the_chain_is_refused_off_it_locked(tmp_path: Path) -> 
     assert "'finger2'" in str(info.value) and "mimics" in str(info.value)
 
 
+def prismatic_tips(*joints: tuple[str, float]) -> str:
+    """Prismatic joints ``(name, travel [m])`` on ``l3``, each carrying a 50 g link of its own."""
+    body = INERTIAL.format(c=0, m=0.05, i=1e-5, j=1e-5)
+    return "".join(
+        f'<link name="{name}_link">{body}</link>'
+        f'<joint name="{name}" type="prismatic"><parent link="l3"/><child link="{name}_link"/>'
+        f'<origin xyz="0 0 0.25"/><axis xyz="0 {1 if k % 2 == 0 else -1} 0"/>'
+        f'<limit lower="0" upper="{travel}" effort="20" velocity="0.2"/></joint>'
+        for k, (name, travel) in enumerate(joints)
+    )
+
+
+@pytest.mark.parametrize(
+    ("tips", "nv", "ee_frame"),
+    [
+        ((("joint7", 0.038), ("joint8", 0.038)), 3, "wrist_end"),  # the Piper's fingers
+        ((("slide", 0.03),), 3, "wrist_end"),  # one short jaw against a fixed one
+        ((("left", 0.2), ("right", 0.2)), 3, "wrist_end"),  # a wide pair: still twins
+        ((("z_stroke", 0.3),), 4, "z_stroke_link"),  # a SCARA's stroke is an arm joint
+    ],
+)
+def test_jaws_are_left_off_the_chain_whatever_they_are_named(
+    tmp_path: Path, tips: tuple[tuple[str, float], ...], nv: int, ee_frame: str
+) -> None:
+    """A prismatic joint at the tip is a jaw if it is short or one of a pair, not by its name.
+
+    No frame is named like a tool point, as on the Piper, so only the joints tell.
+    """
+    text = arm_urdf(extra=prismatic_tips(*tips)).replace('"tool"', '"wrist_end"')
+    arm = ilc_pin.Arm.from_urdf(write(tmp_path, text))
+    assert (arm.nv, arm.ee_frame) == (nv, ee_frame)
+    jaws = {name for name, _ in tips} if nv == 3 else set()
+    assert set(arm.locked_joints) == jaws
+    if jaws:  # the jaws' mass moves with l3: the tool carries it, closed (locked at 0)
+        q = np.array([0.2, -0.3, 0.4])
+        bare = ilc_pin.Arm.from_urdf(write(tmp_path, arm_urdf(), "bare.urdf"), "tool")
+        added = arm.gravity_torque(q) - bare.gravity_torque(q)
+        lever = np.linalg.norm(np.cross([0, 1, 0], [0, 0, 0.25]))  # about j3, 25 cm out
+        expected = 0.05 * len(jaws) * 9.81 * lever * np.sin(0.1)  # j2 + j3 = 0.1 rad
+        assert abs(added[2]) == pytest.approx(expected, rel=1e-9)
+
+
 def test_missing_effort_is_estimated_with_a_warning_and_overridable(tmp_path: Path) -> None:
     """Koch-style limits without effort (urdfdom refuses those): estimated, and said."""
     path = write(tmp_path, arm_urdf(limit='lower="-2" upper="2"'))

@@ -9,7 +9,10 @@ frame, then an operational frame, then a moving joint's frame.
 
 1. the arm's joints are the 1-DoF joints that are neither mimic joints nor
    followed by one (a gripper's driver), nor named like a gripper or hand
-   part (finger, gripper, jaw, knuckle, claw, thumb, hand, palm);
+   part (finger, gripper, jaw, knuckle, claw, thumb, hand, palm), nor
+   jaws whatever their names (:func:`jaw_joints`: a prismatic joint at a
+   tip, after a revolute one, that travels at most :data:`JAW_TRAVEL` or has
+   a twin beside it: the Piper's ``joint7`` and ``joint8``);
 2. the arm's chain is the longest path of those joints from the root (the
    first in file order among equals: Baxter's left arm);
 3. from the link at its end, the frame is the link farthest below it
@@ -63,6 +66,10 @@ SENSORS = re.compile(
 
 E = TypeVar("E", bound=Exception)
 
+JAW_TRAVEL = 0.1
+"""A prismatic joint at a tip that travels at most this [m] is a jaw (grippers open 2–8 cm a side;
+a SCARA's or a gantry's last axis travels more)."""
+
 INERTIA_SIGNIFICANCE = 1e-2
 """A link's inertia that is not physical is reported when it is off by more than this fraction
 of the inertia of the body it belongs to (a placeholder of 1e-8 kg·m² on a wrist is not). The
@@ -103,7 +110,7 @@ def default_ee_frame(model: pin.Model, facts: UrdfFacts) -> str:
         and model.names[j] not in facts.mimic
         and model.names[j] not in followed
         and not GRIPPER_PARTS.search(model.names[j])
-    }
+    } - jaw_joints(model)
     depth = {0: 0}
     for j in range(1, model.njoints):  # parents come before children
         depth[j] = depth[model.parents[j]] + (j in arm_joints)
@@ -114,6 +121,39 @@ def default_ee_frame(model: pin.Model, facts: UrdfFacts) -> str:
     if parent > 0 and _tool_points(model, parent) and not _tool_points(model, tip):
         tip = parent  # the tool point sits before the last joint: that joint is a gripper's
     return _deepest_fixed_frame(model, tip)
+
+
+def jaw_joints(model: pin.Model) -> set[int]:
+    """The prismatic joints that move a gripper's jaws, whatever they are named.
+
+    A jaw is a 1-DoF prismatic joint with no moving joint after it, a
+    revolute joint before it, and either a travel of at most
+    :data:`JAW_TRAVEL` or another such joint on the same body (a pair of
+    fingers). A gantry's axes (no revolute joint before) and a SCARA's long
+    vertical stroke are not jaws.
+    """
+    has_child = {int(model.parents[j]) for j in range(1, model.njoints)}
+    revolute_before: dict[int, bool] = {0: False}
+    for j in range(1, model.njoints):  # parents come before children
+        parent = int(model.parents[j])
+        kind = SUPPORTED_JOINTS.get(model.joints[parent].shortname()) if parent else None
+        revolute_before[j] = revolute_before[parent] or kind == "revolute"
+    tips = [
+        j
+        for j in range(1, model.njoints)
+        if model.joints[j].nq == 1
+        and SUPPORTED_JOINTS.get(model.joints[j].shortname()) == "prismatic"
+        and j not in has_child
+        and revolute_before[j]
+    ]
+    jaws = set()
+    for j in tips:
+        i = model.joints[j].idx_q
+        travel = float(model.upperPositionLimit[i] - model.lowerPositionLimit[i])
+        twin = any(k != j and model.parents[k] == model.parents[j] for k in tips)
+        if travel <= JAW_TRAVEL or twin:
+            jaws.add(j)
+    return jaws
 
 
 def _tool_points(model: pin.Model, joint: int) -> list[str]:
