@@ -232,6 +232,19 @@ def test_missing_effort_limits_are_estimated_and_said() -> None:
     assert np.all(given.effort_limit == 5000.0) and not given.estimated_effort
 
 
+def test_placeholder_effort_limits_warn_and_ratings_do_not() -> None:
+    """The Piper's 100 N·m on every joint (its gravity load: 4.3 N·m) is said; ratings are not."""
+    with pytest.warns(UserWarning, match="placeholders") as caught:
+        ilc_pin.Arm.from_urdf(ARMS / "piper.urdf")
+    (message,) = [str(w.message) for w in caught if "placeholders" in str(w.message)]
+    joints = ", ".join(f"joint{k}" for k in range(1, 7))
+    assert f"every joint ({joints}) has the same round limit 100" in message
+    for name in ("ur5e", "fr3", "xarm7", "so100"):  # 1.4–37× their gravity loads, not all alike
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            ilc_pin.Arm.from_urdf(ARMS / f"{name}.urdf")
+
+
 def test_a_first_build_says_what_it_does_and_happens_once(tmp_path, monkeypatch, caplog) -> None:
     monkeypatch.setenv("ILC_PIN_CACHE", str(tmp_path))
     arm = load("so100")

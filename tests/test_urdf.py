@@ -230,6 +230,35 @@ def test_missing_effort_is_estimated_with_a_warning_and_overridable(tmp_path: Pa
     assert given.effort_limit.tolist() == [30, 40, 50] and not given.estimated_effort
 
 
+def test_effort_limits_that_cannot_be_ratings_warn_naming_the_joints(tmp_path: Path) -> None:
+    """1000 N·m on every joint of a 5 kg arm, and one round number everywhere: both said.
+
+    j2's largest gravity torque is 9.81 · (2 kg · 0.15 m + 1 kg · 0.4 m) = 6.87 N·m,
+    with the arm horizontal (q2 = π/2, q3 = 0, inside the ±2 rad limits); the
+    warning's figure is the largest of a sample, so at most that and close to it.
+    """
+
+    def load(effort: str, **options) -> list[str]:
+        limit = f'lower="-2" upper="2" effort="{effort}" velocity="2"'
+        path = write(tmp_path, arm_urdf(limit=limit))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            ilc_pin.Arm.from_urdf(path, **options)
+        return [str(w.message) for w in caught if "placeholders" in str(w.message)]
+
+    (message,) = load("1000")
+    assert "j1 1e+03, j2 1e+03, j3 1e+03 N·m exceed 50×" in message, message
+    need = float(message.split("joint range (")[1].split(" N·m")[0])
+    exact = 9.81 * (2 * 0.15 + 1 * 0.4)
+    assert 0.97 * exact < need <= exact * (1 + 1e-3)
+    assert "every joint (j1, j2, j3) has the same round limit 1000" in message
+    (message,) = load("100")  # 15× the load, under 50×, but one round number everywhere
+    assert "exceed" not in message and "same round limit 100 " in message
+    assert load("10") == []  # one round number, but 1.5× the load: it may be a rating
+    assert load("150") == []  # 22× the load but two significant digits (a UR's 150 N·m)
+    assert load("1000", effort_limit=[30, 40, 50]) == []  # the user's own: trusted
+
+
 def test_continuous_and_unicode_and_not_utf8(tmp_path: Path) -> None:
     text = arm_urdf().replace(
         'type="revolute"><parent link="base"', 'type="continuous"><parent link="base"'

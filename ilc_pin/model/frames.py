@@ -30,8 +30,8 @@ frame, then an operational frame, then a moving joint's frame.
 :func:`reduce_to_chain` locks every joint off the chain to that frame;
 :func:`check_chain_joints` and :func:`check_chain_inertia` refuse a chain
 ilc-pin cannot drive (no moving joint, a multi-DoF joint, a link whose
-inertia is not physical, a singular mass matrix); :func:`estimate_missing_effort`
-gives joints without an effort limit one.
+inertia is not physical, a singular mass matrix). Effort limits are
+:mod:`ilc_pin.model.effort`'s.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ from __future__ import annotations
 import math
 import re
 import warnings
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping
 from typing import TypeVar
 
 import numpy as np
@@ -76,11 +76,6 @@ of the inertia of the body it belongs to (a placeholder of 1e-8 kg·m² on a wri
 arm is refused only when the body itself is not physical (:func:`check_chain_inertia`): CAD
 exports of real arms (Allegro, Romeo) carry links a few per cent off that merge into
 physical bodies."""
-
-EFFORT_FROM_GRAVITY = 10.0
-"""An estimated effort limit is this many times the joint's largest gravity torque ..."""
-EFFORT_FROM_INERTIA = 20.0
-"""... or its largest inertia times this acceleration [rad/s² or m/s²], whichever is larger."""
 
 
 def frame_index(model: pin.Model, name: str) -> int:
@@ -464,48 +459,3 @@ def check_chain_inertia(
             path,
             line(joints[-1]),
         )
-
-
-def estimate_missing_effort(
-    model: pin.Model, joints: Sequence[str], samples: int = 200
-) -> dict[str, float]:
-    """Give joints without an effort limit an estimated one; returns the estimates.
-
-    The estimate is the larger of :data:`EFFORT_FROM_GRAVITY` times the
-    joint's largest gravity torque and :data:`EFFORT_FROM_INERTIA` times its
-    largest inertia ``M_ii``, over ``samples`` configurations drawn within
-    the limits (±π where unlimited, seeded), and no less than the effort of
-    any joint after it on the chain (a real arm's motors do not get stronger
-    towards the tip: a base yaw joint, with no gravity torque, is rated like
-    the shoulder it turns): enough to hold the arm and accelerate it briskly,
-    a guard against a diverging trial rather than a rating. A warning names
-    the joints and the values.
-    """
-    if not joints:
-        return {}
-    data = model.createData()
-    rng = np.random.default_rng(0)
-    lo = np.maximum(model.lowerPositionLimit, -np.pi)
-    hi = np.minimum(model.upperPositionLimit, np.pi)
-    gravity, inertia = np.zeros(model.nv), np.zeros(model.nv)
-    for q in rng.uniform(lo, hi, size=(samples, model.nq)):
-        gravity = np.maximum(gravity, np.abs(pin.computeGeneralizedGravity(model, data, q)))
-        inertia = np.maximum(inertia, np.diag(pin.crba(model, data, q)))
-    missing = {model.joints[model.getJointId(name)].idx_v: name for name in joints}
-    estimates: dict[str, float] = {}
-    carried = 0.0  # the largest effort of the joints after this one on the chain
-    for i in reversed(range(model.nv)):  # a chain: joint order is base to tip
-        if i in missing:
-            value = max(EFFORT_FROM_GRAVITY * gravity[i], EFFORT_FROM_INERTIA * inertia[i], carried)
-            model.effortLimit[i] = estimates[missing[i]] = float(value)
-        carried = max(carried, float(model.effortLimit[i]))
-    estimates = {name: estimates[name] for name in joints}
-    listed = ", ".join(f"{k} {v:.3g}" for k, v in estimates.items())
-    warnings.warn(
-        f"the URDF gives no effort limit for {len(estimates)} joint(s); using estimates "
-        f"({listed}; {EFFORT_FROM_GRAVITY:g}× the largest gravity torque or "
-        f"{EFFORT_FROM_INERTIA:g}× the largest inertia, and no less than a joint it carries) "
-        "— set [arm] effort_limit to the real ones",
-        stacklevel=3,
-    )
-    return estimates

@@ -16,9 +16,10 @@ The steps, in order:
 5. check the chain's joints are 1-DoF, that every link moving with them has a
    physical inertia, that the merged bodies are physical and that the mass
    matrix is finite and not singular (every joint moves some inertia);
-6. give joints without an effort limit an estimated one, with a warning.
+6. give joints without an effort limit an estimated one, with a warning, and
+   warn of limits that look like placeholders (:mod:`ilc_pin.model.effort`).
 
-Steps 4 to 6 are :mod:`ilc_pin.model.frames`'. Robots by name are the URDFs
+Steps 4 and 5 are :mod:`ilc_pin.model.frames`'. Robots by name are the URDFs
 shipped with ilc-pin (``urdf/``) and every URDF of the ``example-robot-data``
 wheel, which ships data only.
 """
@@ -46,11 +47,11 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import ParameterError, RobotNotFound, URDFError
+from .effort import check_plausible_effort, estimate_missing_effort
 from .frames import (
     check_chain_inertia,
     check_chain_joints,
     default_ee_frame,
-    estimate_missing_effort,
     frame_index,
     reduce_to_chain,
 )
@@ -247,6 +248,7 @@ def load_chain(
         estimated = estimate_missing_effort(
             model, [j for j in model.names[1:] if j in facts.no_effort]
         )
+        check_plausible_effort(model, skip=list(estimated), path=str(path))
     else:
         estimated = {}
         try:
