@@ -139,10 +139,9 @@ def check_plausible_effort(model: pin.Model, skip: Sequence[str] = (), path: str
     far, same = implausible_effort(model, skip)
     if not far and same is None:
         return
-    kinds = {SUPPORTED_JOINTS.get(model.joints[j].shortname()) for j in range(1, model.njoints)}
-    unit = {frozenset({"revolute"}): "N·m", frozenset({"prismatic"}): "N"}.get(
-        frozenset(kinds), "N·m or N"
-    )
+    kinds = {SUPPORTED_JOINTS.get(model.joints[j].shortname(), "") for j in range(1, model.njoints)}
+    unit = {"revolute": "N·m", "prismatic": "N"}.get(kinds.pop(), "") if len(kinds) == 1 else ""
+    unit = unit or "N·m or N"
     parts = []
     if far:
         need = max(n for _, n in far.values())
