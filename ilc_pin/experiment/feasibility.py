@@ -13,6 +13,13 @@ limits. The path is refused when it cannot be followed: a residual above
 then told that θ failed, and it backs off with no trial run (see
 :func:`ilc_pin.learning.loop.learn`).
 
+For the ``"pose"`` task the position and the orientation are judged apart:
+a point the arm reaches but cannot turn to is refused for its orientation
+(missed by more than :data:`RESIDUAL` rad), never blamed on the reach, and
+so is a point that turns the end effector to within
+:data:`~ilc_pin.model.task.TURN_MARGIN` of the half turn from the
+orientation chart's centre, where the coordinates jump.
+
 The environment is left out: a field or a wall moves the path (by 1–10 cm
 in the paper's cases), not the workspace it must stay in.
 """
@@ -28,12 +35,14 @@ from ..control.stability import impedance_problem
 from ..environments.free import NoEnvironment
 from ..learning.prediction import ideal_batch
 from ..model.posture import reach, singular_manipulability
+from ..model.task import TURN_MARGIN
 from .setup import Setup
 
 PATH_PERIOD = 0.05
 """Spacing of the points of the path the inverse kinematics follows [s]."""
 RESIDUAL = 1e-3
-"""A path point the inverse kinematics misses by more than this × the reach is unreachable."""
+"""A path point the inverse kinematics misses by more than this × the reach is unreachable (and,
+for the pose task, one whose orientation it misses by more than this [rad])."""
 SINGULAR_MARGIN = 10.0
 """A path point needs this × the arm's singular manipulability (:mod:`ilc_pin.model.posture`)."""
 ITERATIONS = 50
@@ -91,12 +100,26 @@ class ReachCheck:
             return "its free-space path diverges"
         q = np.array(s.q0, dtype=float)
         for k, target in enumerate(x[:, 0] + self.origin):
-            q, miss, manipulability = self._follow(q, target)
             t = k * self.period
+            turn = float(np.linalg.norm(target[3:]))
+            if turn > np.pi - TURN_MARGIN:
+                return (
+                    f"its free-space path turns the end effector {np.degrees(turn):.0f}° from "
+                    f"its orientation chart's centre at t = {t:.2f} s, near the half turn where "
+                    "the orientation coordinates jump"
+                )
+            q, error, manipulability = self._follow(q, target)
+            miss, turn_miss = _norm(error[:3]), _norm(error[3:])
             if miss > self.tolerance:
                 return (
                     f"its free-space path leaves the arm's reach at t = {t:.2f} s (missed by "
                     f"{miss:.3g} m; reach {self.reach:.3g} m, inside the joint limits)"
+                )
+            if turn_miss > RESIDUAL:
+                return (
+                    f"its free-space path asks for an orientation the arm cannot take at "
+                    f"t = {t:.2f} s (missed by {np.degrees(turn_miss):.3g}°, inside the joint "
+                    "limits, with the position reached)"
                 )
             if manipulability < self.singular:
                 return (
@@ -105,11 +128,11 @@ class ReachCheck:
                 )
         return ""
 
-    def _follow(self, q: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, float, float]:
+    def _follow(self, q: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """Damped least squares from ``q`` to ``target`` within the joint limits.
 
         Returns:
-            The configuration, the distance it leaves to the target, and its manipulability.
+            The configuration, what it leaves of the target (m,), and its manipulability.
         """
         arm = self.arm
         damping = DAMPING * self.reach**2
@@ -122,8 +145,12 @@ class ReachCheck:
             step = J.T @ np.linalg.solve(J @ J.T + eye, error)
             q = np.clip(q + step, arm.lower_limit, arm.upper_limit)
             x, J = arm.task_position_and_jacobian(q)
-        error = target - x
-        return q, math.sqrt(error @ error), math.sqrt(max(_determinant(J @ J.T), 0.0))
+        return q, target - x, math.sqrt(max(_determinant(J @ J.T), 0.0))
+
+
+def _norm(v: np.ndarray) -> float:
+    """The Euclidean norm of a short vector (0 for an empty one)."""
+    return math.sqrt(float(v @ v))
 
 
 def _determinant(A: np.ndarray) -> float:

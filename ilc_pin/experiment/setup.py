@@ -22,6 +22,7 @@ from ..errors import ConfigError, InputError
 from ..model.arm import Arm
 from ..model.posture import check_start, default_start
 from ..model.structure import TASK_COORDINATES
+from ..model.task import TURN_MARGIN, chart_centre
 from ..sim.ideal import check_ideal_contact
 from ..sim.trial import check_arm_contact
 from ..trajectory import Bezier, PointToPoint, QuinticBlend, Reference
@@ -151,7 +152,6 @@ def build(scenario: Scenario) -> Setup:
     arm = load_arm(scenario)
     scenario.check_size(arm.nv, 10 * arm.n_bodies)  # exact now that the arm is known
     q0 = default_start(arm) if scenario.arm.q0 is None else np.asarray(scenario.arm.q0, dtype=float)
-    check_start(arm, q0, "[arm] q0")
     m = arm.task_dim
     imp = scenario.impedance
     impedance = TargetImpedance.create(imp.M_D, imp.C_D, imp.G_D, m, xi=imp.xi)
@@ -171,6 +171,8 @@ def build(scenario: Scenario) -> Setup:
             f"task has {m} ({TASK_COORDINATES[arm.task]}); give {m}, or choose the task "
             "the scenario was written for"
         )
+    arm = _centred(arm, q0, task)
+    check_start(arm, q0, "[arm] q0")
     if gains.rate * task.duration < 10:
         raise ConfigError(
             f"[controller] rate = {gains.rate:g} Hz gives fewer than 10 control ticks in "
@@ -212,6 +214,28 @@ def build(scenario: Scenario) -> Setup:
         friction=friction,
         substeps=plant.substeps,
     )
+
+
+def _centred(arm: Arm, q0: np.ndarray, task: PointToPoint) -> Arm:
+    """``arm`` with its pose orientation chart centred on the task's turn from ``q0``.
+
+    See :func:`~ilc_pin.model.task.chart_centre`; other tasks have no chart.
+
+    Raises:
+        ConfigError: The task turns too far for one chart (≥ 331°).
+    """
+    if arm.task != "pose":
+        return arm
+    turn = float(np.linalg.norm(task.end[3:] - task.start[3:]))
+    if turn > 2 * (np.pi - TURN_MARGIN):
+        raise ConfigError(
+            f"[task_trajectory] turns the end effector by {np.degrees(turn):.0f}° from start "
+            f"to end; a pose task can turn by at most {np.degrees(2 * (np.pi - TURN_MARGIN)):.0f}° "
+            "(its orientation is a rotation vector, which jumps at a half turn each way): "
+            "split the turn into trials of less"
+        )
+    start = arm.frame_placement(q0).rotation
+    return arm.with_orientation_centre(chart_centre(start, task.start[3:], task.end[3:]))
 
 
 def check_contact_step(

@@ -22,7 +22,8 @@ import pinocchio as pin
 from ..arrays import checked_vector, floats, show
 from ..atomic import checked_path
 from ..errors import InputError
-from . import parameters, task
+from . import parameters
+from . import task as task_space
 from .frames import frame_index, unique_frame_names
 from .loading import LoadedChain, find_robot, is_urdf_path, load_chain
 from .operational_space import OperationalSpace, operational_space
@@ -47,6 +48,10 @@ class Arm(WrenchSensing):
         urdf_text: The URDF text its model was built from, e.g. for visuals.
         locked_joints, converted_continuous, estimated_effort: As loaded
             (see :class:`~ilc_pin.model.loading.LoadedChain`).
+        orientation_centre: The centre ``R_c`` of the ``"pose"`` task's
+            orientation chart, ``log₃(R R_cᵀ)``, shape (3, 3): the identity
+            (the absolute rotation vector) unless set by
+            :meth:`with_orientation_centre` (see :mod:`ilc_pin.model.task`).
     """
 
     def __init__(
@@ -70,6 +75,7 @@ class Arm(WrenchSensing):
         self.locked_joints = dict(chain.locked_joints)
         self.converted_continuous = tuple(chain.converted_continuous)
         self.estimated_effort = dict(chain.estimated_effort)
+        self.orientation_centre = task_space.IDENTITY
 
     @classmethod
     def from_urdf(
@@ -90,7 +96,8 @@ class Arm(WrenchSensing):
             path: URDF file.
             ee_frame: End-effector frame (default: the tip of the arm's own chain,
                 see :func:`~ilc_pin.model.frames.default_ee_frame`).
-            task: ``"xy"``, ``"xyz"`` or ``"pose"``.
+            task: ``"xy"``, ``"xyz"`` or ``"pose"`` (orientation in the absolute
+                chart until :meth:`with_orientation_centre`).
             package_dirs: Folders ``package://`` mesh URIs resolve against
                 (default: the URDF's folder); the dynamics need none.
             lock: Joints to lock, on top of those off the chain to ``ee_frame``.
@@ -228,7 +235,33 @@ class Arm(WrenchSensing):
 
     def model_hash(self) -> str:
         """A hash of everything the dynamics and task kinematics depend on, but the inertias."""
-        return structure_hash(self.model, self.ee_frame_id, self.task)
+        return structure_hash(self.model, self.ee_frame_id, self.task, self.orientation_centre)
+
+    def with_orientation_centre(self, rotation: np.ndarray) -> Arm:
+        """A copy of this arm whose ``"pose"`` orientation is ``log₃(R Rᵀ_rotation)``.
+
+        Args:
+            rotation: The chart's centre ``R_c``, a rotation matrix, shape (3, 3):
+                an orientation near all those a trial reaches (see :mod:`.task`).
+
+        Raises:
+            InputError: Not a 3 × 3 rotation matrix.
+        """
+        R = np.asarray(rotation, dtype=float) if isinstance(rotation, np.ndarray) else None
+        if (
+            R is None
+            or R.shape != (3, 3)
+            or not np.all(np.isfinite(R))
+            or not np.allclose(R.T @ R, np.eye(3), atol=1e-9)
+            or np.linalg.det(R) < 0
+        ):
+            raise InputError(
+                f"the orientation centre must be a 3 × 3 rotation matrix; got {show(rotation)}"
+            )
+        other = copy.copy(self)
+        other.data = other.model.createData()
+        other.orientation_centre = pin.exp3(pin.log3(R))  # orthonormal to the last bit
+        return other
 
     def inertial_parameters(self) -> np.ndarray:
         """The true inertial parameters π, shape (10 · n_bodies,); see :mod:`.parameters`."""
@@ -259,22 +292,27 @@ class Arm(WrenchSensing):
 
     def task_position(self, q: np.ndarray) -> np.ndarray:
         """Task coordinates ``x = φ(q)``, shape (m,) [m] (and [rad] for orientation)."""
-        return task.coordinates(self.task, self.frame_placement(q))
+        return task_space.coordinates(self.task, self.frame_placement(q), self.orientation_centre)
 
     def task_jacobian(self, q: np.ndarray) -> np.ndarray:
         """Task Jacobian ``J = ∂φ/∂q``, shape (m, n); see :func:`ilc_pin.model.task.jacobian`."""
         q = _joints(self, q)
-        return task.jacobian(self.model, self.data, self.ee_frame_id, self.task, q)
+        return task_space.jacobian(
+            self.model, self.data, self.ee_frame_id, self.task, q, self.orientation_centre
+        )
 
     def task_position_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(x, J)`` at ``q`` from one forward-kinematics pass."""
         J = self.task_jacobian(q)  # leaves the frame placement in self.data
-        return task.coordinates(self.task, self.data.oMf[self.ee_frame_id]), J
+        placement = self.data.oMf[self.ee_frame_id]
+        return task_space.coordinates(self.task, placement, self.orientation_centre), J
 
     def task_jacobian_dot(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """``J̇(q, q̇)``, shape (m, n); see :func:`ilc_pin.model.task.jacobian_dot`."""
         q, v = _joints(self, q), _joints(self, v, "v")
-        return task.jacobian_dot(self.model, self.data, self.ee_frame_id, self.task, q, v)
+        return task_space.jacobian_dot(
+            self.model, self.data, self.ee_frame_id, self.task, q, v, self.orientation_centre
+        )
 
     def task_velocity(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Task velocity ``ẋ = J q̇``, shape (m,)."""

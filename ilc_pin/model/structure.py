@@ -14,7 +14,7 @@ TASK_DIMENSIONS = {"xy": 2, "xyz": 3, "pose": 6}
 TASK_COORDINATES = {
     "xy": "x, y",
     "xyz": "x, y, z",
-    "pose": "x, y, z and the rotation vector log₃(R)",
+    "pose": "x, y, z and the turn from the start orientation, a rotation vector in world axes",
 }
 """What the coordinates of each task space are."""
 
@@ -72,13 +72,19 @@ def joint_axis(joint: pin.JointModel) -> np.ndarray:
     return np.eye(3)["XYZ".index(kind[-1])]
 
 
-def structure_hash(model: pin.Model, ee_frame_id: int, task: str) -> str:
+def structure_hash(
+    model: pin.Model, ee_frame_id: int, task: str, centre: np.ndarray | None = None
+) -> str:
     """Hash of the kinematic structure, the end-effector frame, the task and gravity.
 
     Inertias are left out: the regressors and the compiled plant take them as
-    inputs, so an arm and its estimate share one hash.
+    inputs, so an arm and its estimate share one hash. ``centre``, the
+    ``"pose"`` task's orientation chart centre (3, 3), counts for that task
+    only, and the identity (the absolute chart) leaves the hash as it was.
     """
     h = hashlib.sha256(f"{task}|".encode())
+    if task == "pose" and centre is not None and not np.array_equal(centre, np.eye(3)):
+        h.update(b"centre|" + (np.round(np.asarray(centre, dtype=float), 15) + 0.0).tobytes())
     for j in range(1, model.njoints):
         joint = model.joints[j]
         h.update(f"{model.parents[j]}|{joint.shortname()}|".encode())

@@ -13,7 +13,9 @@ the same wrench at ``e``'s origin, in world axes, is
 
 and the task force is :func:`ilc_pin.model.task.force` of ``(f_o, m_o)``:
 ``f_o`` (its world x, y for ``"xy"``), and for ``"pose"`` also the moment
-conjugate to the ``log₃(R_e)`` rates, ``Jexp₃(log₃ R_e)ᵀ R_eᵀ m_o``. It is
+conjugate to the rates of ``log₃(R')``, ``Jexp₃(log₃ R')ᵀ R'ᵀ m_o`` with
+``R' = R_e R_cᵀ`` in the arm's orientation chart (``R_c`` its
+``orientation_centre``). It is
 the force whose power ``fᵀ ẋ`` (``ẋ = J q̇``, ``J = ∂φ/∂q`` of the task
 coordinates ``x = φ(q)``) is the wrench's on the end effector, as far as
 ``x`` sees it: for ``"xyz"`` the moment about ``p_e`` does work the task
@@ -61,13 +63,14 @@ class WrenchSensing:
     """The sensor-wrench conversion of :class:`~ilc_pin.model.arm.Arm`, which derives from it.
 
     It reads the arm's ``model``, ``data`` (whose kinematics it overwrites),
-    ``ee_frame_id``, ``task`` and ``name``.
+    ``ee_frame_id``, ``task``, ``orientation_centre`` and ``name``.
     """
 
     model: pin.Model
     data: pin.Data
     ee_frame_id: int
     task: str
+    orientation_centre: np.ndarray
     name: str
 
     def wrench_to_task(
@@ -83,9 +86,10 @@ class WrenchSensing:
         axes whatever the task origin (the origin shifts ``x``, not the axes):
         ``(f_x, f_y)`` [N] for ``"xy"``, ``(f_x, f_y, f_z)`` [N] for ``"xyz"``,
         and for ``"pose"`` those three followed by the moment conjugate to the
-        rates of ``log₃(R)``, ``Jexp₃(log₃ R)ᵀ Rᵀ m`` [N·m] with ``m`` the
-        moment about the end-effector frame's origin in world axes (``Rᵀ m``
-        at ``R = I``). One forward-kinematics pass by Pinocchio, no CasADi:
+        rates of ``log₃(R')``, ``Jexp₃(log₃ R')ᵀ R'ᵀ m`` [N·m] with
+        ``R' = R R_cᵀ`` (``R_c`` the arm's ``orientation_centre``) and ``m`` the
+        moment about the end-effector frame's origin in world axes (``m`` at
+        ``R' = I``). One forward-kinematics pass by Pinocchio, no CasADi:
         11–23 µs a call on a Panda or a UR5 for a link's frame (35 µs for a
         joint's, looked up by :func:`~ilc_pin.model.frames.frame_index`), on a
         busy two-core machine.
@@ -122,7 +126,7 @@ class WrenchSensing:
         if reference == "local":
             linear, angular = oMs.rotation @ linear, oMs.rotation @ angular
         angular = angular + pin.skew(oMs.translation - oMe.translation) @ linear  # np.cross: 30 µs
-        return task.force(self.task, oMe.rotation, linear, angular)
+        return task.force(self.task, oMe.rotation, linear, angular, self.orientation_centre)
 
     def _wrench_inputs(
         self, q: Any, wrench: Any, frame: Any, reference: Any

@@ -180,7 +180,9 @@ def _plant_functions(
     (:func:`~ilc_pin.sim.trial.interaction`), called by the step's ``MX``
     graph, so that the generated C holds the Articulated Body Algorithm once.
     """
-    functions = build_plant_functions(plant.model, plant.ee_frame_id, plant.task)
+    functions = build_plant_functions(
+        plant.model, plant.ee_frame_id, plant.task, plant.orientation_centre
+    )
     plant_dynamics, task = functions["plant_dynamics"], functions["plant_task"]
     q, dq, tau = (ca.SX.sym(k, n) for k in ("q", "dq", "tau"))
     p = ca.SX.sym("p", params.size)

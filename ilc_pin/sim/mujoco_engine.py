@@ -25,8 +25,9 @@ every stage.
 
 In task coordinates a force is the tool's force in the world (its x, y for
 ``"xy"``); for ``"pose"`` the last three entries are the torque about the end
-effector expressed as conjugate to ``log₃(R)`` rates, ``Jlog₃⁻ᵀ Rᵀ τ``, so
-that ``Jᵀ f`` is the joint torque of the wrench.
+effector expressed as conjugate to the rates of ``log₃(R')``, ``R' = R R_cᵀ``
+in the arm's orientation chart (:mod:`ilc_pin.model.task`), ``Jlog₃(R')⁻ᵀ R'ᵀ τ``,
+so that ``Jᵀ f`` is the joint torque of the wrench.
 
 A trial fails, with the reason, at the checks of :func:`~.checks.first_problem`
 and when MuJoCo goes wrong: a warning (bad acceleration, velocity or position,
@@ -85,14 +86,24 @@ class Tool:
         data: Its data, which holds the state read.
         task: The arm's task, ``"xy"``, ``"xyz"`` or ``"pose"``.
         origin: The task origin ``x₀``, (m,).
+        centre: The ``"pose"`` orientation chart's centre ``R_c``, (3, 3)
+            (see :mod:`ilc_pin.model.task`): the identity if not given.
     """
 
-    def __init__(self, plant: Plant, data: Any, task: str, origin: np.ndarray):
+    def __init__(
+        self,
+        plant: Plant,
+        data: Any,
+        task: str,
+        origin: np.ndarray,
+        centre: np.ndarray | None = None,
+    ):
         import mujoco
 
         self.mujoco = mujoco
         self.plant, self.data, self.task = plant, data, task
         self.origin = np.asarray(origin, dtype=float)
+        self.centre = np.eye(3) if centre is None else np.asarray(centre, dtype=float)
         n = plant.model.nv
         self.jacp, self.jacr = np.zeros((3, n)), np.zeros((3, n))
         self.rows = {"xy": 2, "xyz": 3, "pose": 6}[task]
@@ -107,7 +118,7 @@ class Tool:
         self.mujoco.mj_jacSite(plant.model, data, self.jacp, self.jacr, plant.site)
         position = data.site_xpos[plant.site]
         if self.task == "pose":
-            R = self.rotation()
+            R = self.rotation() @ self.centre.T  # the chart's R' (see ilc_pin.model.task)
             x = np.concatenate([position, pin.log3(R)])
             J = np.vstack([self.jacp, pin.Jlog3(R) @ R.T @ self.jacr])
         else:
@@ -122,6 +133,7 @@ class Tool:
         if self.task != "pose":
             return force[: self.rows].copy()
         torque = -R @ data.sensordata[plant.torque_adr : plant.torque_adr + 3]
+        R = R @ self.centre.T  # the chart's R'
         return np.concatenate([force, np.linalg.solve(pin.Jlog3(R).T, R.T @ torque)])
 
     def apply(self, f: np.ndarray) -> None:
@@ -130,7 +142,7 @@ class Tool:
         force, torque = np.zeros(3), np.zeros(3)
         force[: min(self.rows, 3)] = f[:3]
         if self.task == "pose":
-            R = self.rotation()
+            R = self.rotation() @ self.centre.T  # the chart's R'
             torque = R @ pin.Jlog3(R).T @ f[3:]
         point = data.site_xpos[plant.site].copy()
         self.mujoco.mj_applyFT(
@@ -215,7 +227,7 @@ def _run_ticks(trial: Trial, plant: Plant, data: Any, rows: TickRecord) -> tuple
 
     model, controller, sensor = plant.model, trial.controller, trial.sensor
     dt, h = controller.dt, controller.dt / trial.substeps
-    tool = Tool(plant, data, trial.arm.task, controller.origin)
+    tool = Tool(plant, data, trial.arm.task, controller.origin, trial.arm.orientation_centre)
     force = task_force(plant, tool, trial.environment)
     largest = 0.0
     for k in range(trial.steps + 1):

@@ -40,6 +40,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import casadi as ca
+import numpy as np
 import pinocchio as pin
 
 from ..errors import IlcPinError
@@ -206,7 +207,9 @@ def articulated_body_dynamics(
     return ca.vertcat(*ddq)
 
 
-def build_plant_functions(model: pin.Model, ee_frame_id: int, task: str) -> dict[str, ca.Function]:
+def build_plant_functions(
+    model: pin.Model, ee_frame_id: int, task: str, centre: np.ndarray | None = None
+) -> dict[str, ca.Function]:
     """The plant's CasADi functions: forward dynamics and task kinematics.
 
     Args:
@@ -215,6 +218,8 @@ def build_plant_functions(model: pin.Model, ee_frame_id: int, task: str) -> dict
             placements and gravity are used; inertias and armature are inputs.
         ee_frame_id: Index of the end-effector frame.
         task: ``"xy"``, ``"xyz"`` or ``"pose"``.
+        centre: The ``"pose"`` orientation chart's centre (see
+            :class:`~ilc_pin.symbolic.spatial.SymbolicArm`).
 
     Returns:
         ``"plant_dynamics"``: ``(q, v, tau, pi, armature) -> ddq``, shapes
@@ -223,7 +228,7 @@ def build_plant_functions(model: pin.Model, ee_frame_id: int, task: str) -> dict
         ``q -> (x, J)``, the task coordinates ``x``, shape (m,), and their
         Jacobian ``J = ∂x/∂q``, shape (m, n).
     """
-    arm = SymbolicArm(model, ee_frame_id, task)
+    arm = SymbolicArm(model, ee_frame_id, task, centre)
     n = arm.n
     q, v, tau, armature = (ca.SX.sym(name, n) for name in ("q", "v", "tau", "armature"))
     pi = ca.SX.sym("pi", 10 * arm.n_bodies)

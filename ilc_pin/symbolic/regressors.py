@@ -111,9 +111,14 @@ _BASE_FIELDS = ("independent", "dependent", "beta", "matrix")
 _KINEMATICS = ("task_position", "task_jacobian", "task_jacobian_dot")
 
 
-def build_functions(arm_model: pin.Model, ee_frame_id: int, task: str) -> dict[str, ca.Function]:
-    """Build the CasADi functions of the regressors and task kinematics (no base ones)."""
-    sym = SymbolicArm(arm_model, ee_frame_id, task)
+def build_functions(
+    arm_model: pin.Model, ee_frame_id: int, task: str, centre: np.ndarray | None = None
+) -> dict[str, ca.Function]:
+    """Build the CasADi functions of the regressors and task kinematics (no base ones).
+
+    ``centre`` is the ``"pose"`` orientation chart's (see :class:`.SymbolicArm`).
+    """
+    sym = SymbolicArm(arm_model, ee_frame_id, task, centre)
     n = sym.n
     q, v, vr, ar = (ca.SX.sym(name, n) for name in ("q", "v", "vr", "ar"))
     zero = ca.SX.zeros(n)
@@ -280,7 +285,9 @@ class Regressors:
             functions = {k: f for k, f in loaded.items() if f is not None}
         except (OSError, KeyError, ValueError):
             with building(f"the regressors of {arm.name} ({arm.nv} joints)", folder):
-                functions = build_functions(arm.model, arm.ee_frame_id, arm.task)
+                functions = build_functions(
+                    arm.model, arm.ee_frame_id, arm.task, arm.orientation_centre
+                )
                 base = sample_base_parameters(
                     functions, arm.lower_limit, arm.upper_limit, 10 * arm.n_bodies
                 )

@@ -34,6 +34,9 @@ class SymbolicArm:
         model: Model whose joints are all 1-DoF revolute or prismatic.
         ee_frame_id: Index of the end-effector frame.
         task: ``"xy"``, ``"xyz"`` or ``"pose"``.
+        centre: The ``"pose"`` orientation chart's centre ``R_c`` (3, 3): the
+            orientation is ``log₃(R R_cᵀ)`` (default the identity; see
+            :mod:`ilc_pin.model.task`).
 
     Attributes:
         n: Number of joints.
@@ -44,8 +47,11 @@ class SymbolicArm:
         gravity: Gravity in the world frame [m/s²], shape (3,).
     """
 
-    def __init__(self, model: pin.Model, ee_frame_id: int, task: str):
+    def __init__(
+        self, model: pin.Model, ee_frame_id: int, task: str, centre: np.ndarray | None = None
+    ):
         self.n = int(model.nv)
+        self._centre_t = _snap(np.eye(3) if centre is None else np.asarray(centre).T)
         self.n_bodies = int(model.njoints - 1)
         self.task = task
         self.pi = ca.SX.sym("pi", 10 * self.n_bodies)
@@ -113,7 +119,7 @@ class SymbolicArm:
             return p[:2]
         if self.task == "xyz":
             return p
-        return ca.vertcat(p, log3(R))
+        return ca.vertcat(p, log3(ca.mtimes(R, ca.DM(self._centre_t))))
 
     # -------------------------------------------------------------- dynamics
 
