@@ -19,19 +19,21 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from ..arrays import checked_vector, floats, show
+from ..arrays import floats, show
 from ..atomic import checked_path
 from ..errors import InputError
 from . import parameters
 from . import task as task_space
 from .frames import frame_index, unique_frame_names
+from .kinematics import TaskKinematics
+from .kinematics import joint_vector as _joints
 from .loading import LoadedChain, find_robot, is_urdf_path, load_chain
 from .operational_space import OperationalSpace, operational_space
 from .structure import SUPPORTED_JOINTS, TASK_DIMENSIONS, check_chain, structure_hash
 from .wrench import WrenchSensing
 
 
-class Arm(WrenchSensing):
+class Arm(WrenchSensing, TaskKinematics):
     """A serial arm with an end-effector frame and a task space.
 
     Build one with :meth:`from_urdf`, :meth:`from_robot` or :meth:`load`.
@@ -51,7 +53,8 @@ class Arm(WrenchSensing):
         orientation_centre: The centre ``R_c`` of the ``"pose"`` task's
             orientation chart, ``log₃(R R_cᵀ)``, shape (3, 3): the identity
             (the absolute rotation vector) unless set by
-            :meth:`with_orientation_centre` (see :mod:`ilc_pin.model.task`).
+            :meth:`~ilc_pin.model.kinematics.TaskKinematics.with_orientation_centre`
+            (see :mod:`ilc_pin.model.task`).
     """
 
     def __init__(
@@ -97,7 +100,8 @@ class Arm(WrenchSensing):
             ee_frame: End-effector frame (default: the tip of the arm's own chain,
                 see :func:`~ilc_pin.model.frames.default_ee_frame`).
             task: ``"xy"``, ``"xyz"`` or ``"pose"`` (orientation in the absolute
-                chart until :meth:`with_orientation_centre`).
+                chart until
+                :meth:`~ilc_pin.model.kinematics.TaskKinematics.with_orientation_centre`).
             package_dirs: Folders ``package://`` mesh URIs resolve against
                 (default: the URDF's folder); the dynamics need none.
             lock: Joints to lock, on top of those off the chain to ``ee_frame``.
@@ -168,11 +172,6 @@ class Arm(WrenchSensing):
         return load(str(robot_or_urdf), ee_frame, task, **options)
 
     @property
-    def nv(self) -> int:
-        """Number of joints (= nq)."""
-        return int(self.model.nv)
-
-    @property
     def task_dim(self) -> int:
         """Task dimension ``m``."""
         return TASK_DIMENSIONS[self.task]
@@ -237,32 +236,6 @@ class Arm(WrenchSensing):
         """A hash of everything the dynamics and task kinematics depend on, but the inertias."""
         return structure_hash(self.model, self.ee_frame_id, self.task, self.orientation_centre)
 
-    def with_orientation_centre(self, rotation: np.ndarray) -> Arm:
-        """A copy of this arm whose ``"pose"`` orientation is ``log₃(R Rᵀ_rotation)``.
-
-        Args:
-            rotation: The chart's centre ``R_c``, a rotation matrix, shape (3, 3):
-                an orientation near all those a trial reaches (see :mod:`.task`).
-
-        Raises:
-            InputError: Not a 3 × 3 rotation matrix.
-        """
-        R = np.asarray(rotation, dtype=float) if isinstance(rotation, np.ndarray) else None
-        if (
-            R is None
-            or R.shape != (3, 3)
-            or not np.all(np.isfinite(R))
-            or not np.allclose(R.T @ R, np.eye(3), atol=1e-9)
-            or np.linalg.det(R) < 0
-        ):
-            raise InputError(
-                f"the orientation centre must be a 3 × 3 rotation matrix; got {show(rotation)}"
-            )
-        other = copy.copy(self)
-        other.data = other.model.createData()
-        other.orientation_centre = pin.exp3(pin.log3(R))  # orthonormal to the last bit
-        return other
-
     def inertial_parameters(self) -> np.ndarray:
         """The true inertial parameters π, shape (10 · n_bodies,); see :mod:`.parameters`."""
         return parameters.inertial_parameters(self.model)
@@ -284,39 +257,6 @@ class Arm(WrenchSensing):
     ) -> np.ndarray:
         """A perturbed, physically consistent guess of π (:func:`.parameters.scaled_parameters`)."""
         return parameters.scaled_parameters(self.inertial_parameters(), scale, spread, seed)
-
-    def frame_placement(self, q: np.ndarray) -> pin.SE3:
-        """World placement of the end-effector frame at ``q``."""
-        pin.forwardKinematics(self.model, self.data, _joints(self, q))
-        return pin.updateFramePlacement(self.model, self.data, self.ee_frame_id).copy()
-
-    def task_position(self, q: np.ndarray) -> np.ndarray:
-        """Task coordinates ``x = φ(q)``, shape (m,) [m] (and [rad] for orientation)."""
-        return task_space.coordinates(self.task, self.frame_placement(q), self.orientation_centre)
-
-    def task_jacobian(self, q: np.ndarray) -> np.ndarray:
-        """Task Jacobian ``J = ∂φ/∂q``, shape (m, n); see :func:`ilc_pin.model.task.jacobian`."""
-        q = _joints(self, q)
-        return task_space.jacobian(
-            self.model, self.data, self.ee_frame_id, self.task, q, self.orientation_centre
-        )
-
-    def task_position_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(x, J)`` at ``q`` from one forward-kinematics pass."""
-        J = self.task_jacobian(q)  # leaves the frame placement in self.data
-        placement = self.data.oMf[self.ee_frame_id]
-        return task_space.coordinates(self.task, placement, self.orientation_centre), J
-
-    def task_jacobian_dot(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """``J̇(q, q̇)``, shape (m, n); see :func:`ilc_pin.model.task.jacobian_dot`."""
-        q, v = _joints(self, q), _joints(self, v, "v")
-        return task_space.jacobian_dot(
-            self.model, self.data, self.ee_frame_id, self.task, q, v, self.orientation_centre
-        )
-
-    def task_velocity(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """Task velocity ``ẋ = J q̇``, shape (m,)."""
-        return self.task_jacobian(q) @ _joints(self, v, "v")
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """Joint-space inertia ``M(q)``, shape (n, n)."""
@@ -422,18 +362,6 @@ def _check_lock_configuration(values: Any) -> None:
             "lock_configuration must map joint names to finite values [rad] or [m], e.g. "
             f"{{'j1': 0.5}}; got {show(values)}"
         )
-
-
-def _joints(arm: Arm, value: Any, name: str = "q") -> np.ndarray:
-    """``value`` as one joint vector (n,) of floats; NaN passes (it gives NaN, not a crash).
-
-    Raises:
-        InputError: Another shape, or not numbers (Pinocchio's own error is
-            a multi-line C++ signature).
-    """
-    if type(value) is np.ndarray and value.shape == (arm.nv,) and value.dtype == np.float64:
-        return value
-    return checked_vector(value, arm.nv, f"{name} of {arm.name!r}", finite=False)
 
 
 def _checked_load(
