@@ -7,7 +7,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+import ilc_pin
 from ilc_pin.app.cli import main
+from ilc_pin.model.posture import default_start
 
 
 def test_info_on_the_paper_arm(capsys) -> None:
@@ -71,6 +75,33 @@ def test_run_any_urdf_with_no_scenario_designs_one(tmp_path: Path, capsys) -> No
     assert config["arm"]["ee_frame"] == "gripper" and config["arm"]["q0"] == [float(v) for v in q0]
     assert config["cost"]["R"] == 0.5 and config["environment"]["type"] == "divergent_field"
     assert (out / "trajectories.png").is_file()
+
+
+def test_a_run_says_and_records_the_end_effector_chain_and_start_it_picked(
+    tmp_path: Path, capsys
+) -> None:
+    """panda-wall on the Piper: its fingers locked, the tip link and a start picked, both told."""
+    piper = ARMS / "piper.urdf"
+    out = tmp_path / "piper"
+    args = ["run", "panda-wall", "--urdf", str(piper), "--plant", "ideal", "--trials", "1"]
+    code = main([*args, "--no-plots", "--no-viewer-html", "--out", str(out)])
+    printed = capsys.readouterr().out
+    assert code == 0, printed
+    with pytest.warns(UserWarning, match="placeholders"):  # the Piper's 100 N·m everywhere
+        arm = ilc_pin.Arm.from_urdf(piper)
+    q0 = default_start(arm)
+    recorded = json.loads((out / "summary.json").read_text())["arm"]
+    assert recorded == {
+        "ee_frame": "link6",
+        "chain": [f"joint{k}" for k in range(1, 7)],
+        "locked_joints": {"joint7": 0.0, "joint8": 0.0},
+        "q0": q0.tolist(),
+        "picked": ["ee_frame", "q0"],
+    }
+    joints = ", ".join(f"joint{k}" for k in range(1, 7))
+    said = f"arm: end effector 'link6' (picked: the tip of its chain), chain {joints}; locked "
+    assert f"{said}joint7 = 0, joint8 = 0\n" in printed
+    assert f"  q0 = [{', '.join(f'{v:.4g}' for v in q0)}] (picked)\n" in printed
 
 
 def test_scenario_options_fail_in_one_line(tmp_path: Path, capsys) -> None:

@@ -62,7 +62,7 @@ def _run(args: argparse.Namespace) -> int:
     from ..experiment.setup import build
     from ..sim.engines import wall_clock
     from .outputs import write_outputs
-    from .run_report import print_run
+    from .run_report import arm_lines, print_run
 
     if args.resume:
         summary = read_summary(args.resume)
@@ -83,6 +83,7 @@ def _run(args: argparse.Namespace) -> int:
     )
     check_folder(folder, resume=bool(args.resume))
     setup = build(scenario)  # a bad scenario is one error line, before any progress bar
+    print("\n".join(arm_lines(setup.choices())))
     with claim_folder(folder, resume=bool(args.resume)):  # held until the figures are written
         with contextlib.ExitStack() as stack:
             bar, on_trial = _progress(trials)

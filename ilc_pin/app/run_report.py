@@ -78,6 +78,19 @@ def best_trial_lines(summary: dict, period: float) -> list[str]:
     return lines
 
 
+def arm_lines(choices: dict) -> list[str]:
+    """The end effector, chain, locked joints and start a run drives (``Setup.choices``)."""
+    picked = set(choices["picked"])
+    locked = ", ".join(f"{k} = {v:.4g}" for k, v in choices["locked_joints"].items()) or "none"
+    q0 = ", ".join(f"{v:.4g}" for v in choices["q0"])
+    return [
+        f"arm: end effector {choices['ee_frame']!r}"
+        f"{' (picked: the tip of its chain)' if 'ee_frame' in picked else ''}, "
+        f"chain {', '.join(choices['chain'])}; locked {locked}",
+        f"  q0 = [{q0}]{' (picked)' if 'q0' in picked else ''}",
+    ]
+
+
 def print_run(result: RunResult, written: list[Path]) -> int:
     """Print the end of a run; returns the command's exit status (1 if no trial succeeded)."""
     summary = result.summary

@@ -132,7 +132,7 @@ def start(scenario: Scenario, folder: str | Path) -> TrialsRun:
     folder = checked_path(folder, "a results folder")
     setup = build(scenario)
     with claim_folder(folder) as held:
-        write_summary(held / "summary.json", scenario, [])
+        write_summary(held / "summary.json", scenario, [], arm=setup.choices())
         (held / "trials").mkdir(exist_ok=True)
         run = TrialsRun(held, setup, trial_learner(setup), [], [])
         run.propose()
@@ -255,13 +255,12 @@ def tell(run: TrialsRun, log: TrialLog, trial: int | None = None) -> TrialOutcom
     run.files.append(save_trial(outcome.rollout, run.folder, number))
     run.outcomes.append(outcome)
     scenario = run.setup.scenario
-    write_summary(run.folder / "summary.json", scenario, run.outcomes, files=run.files)
+    arm = run.setup.choices()
+    write_summary(run.folder / "summary.json", scenario, run.outcomes, files=run.files, arm=arm)
     run.learner.tell([outcome])
     run.propose()
     if run.theta is None:
-        write_summary(
-            run.folder / "summary.json", scenario, run.outcomes, finished=True, files=run.files
-        )
+        write_summary(run.folder / "summary.json", scenario, run.outcomes, True, run.files, arm)
     write_next(run)
     return outcome
 

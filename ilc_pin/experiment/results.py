@@ -373,6 +373,7 @@ def write_summary(
     outcomes: list[TrialOutcome],
     finished: bool = False,
     files: list[str | None] | None = None,
+    arm: dict | None = None,
 ) -> dict:
     """Write ``summary.json`` for the trials so far; returns it.
 
@@ -382,6 +383,8 @@ def write_summary(
         outcomes: Every trial so far.
         finished: The run has used its budget or stopped.
         files: SHA-256 of each trial's file (None for a trial without one).
+        arm: What the run drives (:meth:`~ilc_pin.experiment.setup.Setup.choices`),
+            kept as ``"arm"``.
 
     Raises:
         StorageError: It could not be written (the previous summary is kept).
@@ -419,6 +422,7 @@ def write_summary(
         "versions": versions(),
         "finished": finished,
         "trials_used": len(outcomes),
+        **({"arm": arm} if arm is not None else {}),
         "trials": trials,
         "best": None
         if best is None

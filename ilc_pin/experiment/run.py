@@ -156,7 +156,7 @@ def _run(
         files = [row["file_sha256"] for row in summary["trials"]]
     options = scenario.learning
     if not resume:  # the folder is this run's from now on, before anything else is in it
-        write_summary(summary_path, scenario, [])
+        write_summary(summary_path, scenario, [], arm=setup.choices())
     try:
         (folder / "trials").mkdir(exist_ok=True)
     except OSError as e:
@@ -197,7 +197,7 @@ def _run(
             files[len(outcomes) :] = [save_trial(outcome.rollout, folder, len(outcomes) + 1)]
             outcomes.append(outcome)
             results.append(outcome)
-            write_summary(summary_path, scenario, outcomes, files=files)
+            write_summary(summary_path, scenario, outcomes, files=files, arm=setup.choices())
         if len(fresh):
             slowest = max(slowest, (time.perf_counter() - clock) / len(fresh))
         runner.continue_after(start, results)
@@ -211,5 +211,7 @@ def _run(
     finally:
         if pool is not None:
             pool.close()
-    summary = write_summary(summary_path, scenario, outcomes, finished=True, files=files)
+    summary = write_summary(
+        summary_path, scenario, outcomes, finished=True, files=files, arm=setup.choices()
+    )
     return RunResult(folder, history, summary, setup)

@@ -80,6 +80,26 @@ class Setup:
         """The task origin (the end effector at ``q0``)."""
         return self.arm.task_position(self.q0)
 
+    def choices(self) -> dict:
+        """What the run drives: ``summary.json``'s ``"arm"`` block, and the lines a run prints.
+
+        Returns:
+            ``ee_frame``, ``chain`` (the driven joints, base to tip),
+            ``locked_joints`` (name: value [rad] or [m]; NaN for a multi-DoF
+            joint at its neutral), ``q0`` [rad] or [m], and ``picked``: which
+            of ``ee_frame`` and ``q0`` ilc-pin's defaults chose because the
+            scenario named none (:func:`~ilc_pin.model.frames.default_ee_frame`,
+            :func:`~ilc_pin.model.posture.default_start`).
+        """
+        named = self.scenario.arm
+        return {
+            "ee_frame": self.arm.ee_frame,
+            "chain": self.arm.joint_names,
+            "locked_joints": dict(self.arm.locked_joints),
+            "q0": [float(v) for v in self.q0],
+            "picked": [k for k in ("ee_frame", "q0") if getattr(named, k) is None],
+        }
+
     def controller(self) -> AdaptiveImpedanceController:
         """A fresh controller starting from the scenario's initial estimate."""
         return AdaptiveImpedanceController(
