@@ -205,3 +205,18 @@ def test_mujocos_tool_reads_and_pushes_in_the_same_chart() -> None:
         np.testing.assert_allclose(xdot, J @ v, atol=1e-12)
         tool.apply(f)
         np.testing.assert_allclose(data.qfrc_applied, J.T @ f, atol=1e-9)
+
+
+def test_a_controller_started_at_the_jump_of_its_chart_is_warned_of() -> None:
+    """The absolute chart at the ready pose: a warning that says how to centre it; centred, none."""
+    import warnings
+
+    from ilc_pin.control.inputs import checked_setup
+
+    setup = half_turn()
+    absolute = panda()
+    with pytest.warns(UserWarning, match=r"turned 180° .*\.with_orientation_centre"):
+        checked_setup(absolute, setup.impedance, setup.gains, absolute.task_position(READY))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        checked_setup(setup.arm, setup.impedance, setup.gains, setup.origin)

@@ -9,6 +9,7 @@ needs and what it got.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from typing import Protocol
 
@@ -17,6 +18,7 @@ import numpy as np
 from ..arrays import checked_number, checked_vector, show
 from ..errors import IlcPinError, InputError, ParameterError
 from ..model.arm import Arm
+from ..model.task import TURN_MARGIN
 from ..symbolic.regressors import Regressors
 from .adaptation import normalized_adaptation
 from .gains import ControllerGains
@@ -39,6 +41,11 @@ def checked_setup(
 ) -> np.ndarray:
     """The task origin (m,), once the impedance, the rate and the origin fit the arm.
 
+    A pose task whose origin is within :data:`~ilc_pin.model.task.TURN_MARGIN`
+    of the half turn from the arm's orientation chart centre (an arm left in
+    the absolute chart, at a Franka's ready pose) is warned of: its
+    orientation coordinates jump there.
+
     Raises:
         InputError: An impedance of another dimension, a rate that is not a
             finite positive number, or an origin that is not finite (m,).
@@ -49,7 +56,17 @@ def checked_setup(
     checked_number(gains.rate, "the controller rate [Hz]", low=0.0, low_open=True)
     m = arm.task_dim
     checked_impedance(impedance, m, f"the arm's task {arm.task!r}")
-    return np.zeros(m) if origin is None else checked_vector(origin, m, "origin")
+    x0 = np.zeros(m) if origin is None else checked_vector(origin, m, "origin")
+    turn = float(np.linalg.norm(x0[3:])) if arm.task == "pose" else 0.0
+    if turn > np.pi - TURN_MARGIN:
+        warnings.warn(
+            f"the pose task's origin is turned {np.degrees(turn):.0f}° from the arm's orientation "
+            "chart centre, near the half turn where the orientation coordinates jump; centre "
+            "the chart on the start: arm = arm.with_orientation_centre("
+            "arm.frame_placement(q0).rotation), origin = arm.task_position(q0)",
+            stacklevel=3,
+        )
+    return x0
 
 
 def checked_impedance(impedance: TargetImpedance, m: int, what: str) -> None:
