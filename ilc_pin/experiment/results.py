@@ -374,6 +374,7 @@ def write_summary(
     finished: bool = False,
     files: list[str | None] | None = None,
     stopped: str = "",
+    arm: dict | None = None,
 ) -> dict:
     """Write ``summary.json`` for the trials so far; returns it.
 
@@ -384,6 +385,8 @@ def write_summary(
         finished: The run has used its budget or stopped.
         files: SHA-256 of each trial's file (None for a trial without one).
         stopped: Why the learner stopped before its budget, or ``""``.
+        arm: What the run drives (:meth:`~ilc_pin.experiment.setup.Setup.choices`),
+            kept as ``"arm"``.
 
     Raises:
         StorageError: It could not be written (the previous summary is kept).
@@ -422,6 +425,7 @@ def write_summary(
         "finished": finished,
         "stopped": stopped,
         "trials_used": len(outcomes),
+        **({"arm": arm} if arm is not None else {}),
         "trials": trials,
         "best": None
         if best is None

@@ -9,7 +9,10 @@ frame, then an operational frame, then a moving joint's frame.
 
 1. the arm's joints are the 1-DoF joints that are neither mimic joints nor
    followed by one (a gripper's driver), nor named like a gripper or hand
-   part (finger, gripper, jaw, knuckle, claw, thumb, hand, palm);
+   part (finger, gripper, jaw, knuckle, claw, thumb, hand, palm), nor
+   jaws whatever their names (:func:`jaw_joints`: a prismatic joint at a
+   tip, after a revolute one, that travels at most :data:`JAW_TRAVEL` or has
+   a twin beside it: the Piper's ``joint7`` and ``joint8``);
 2. the arm's chain is the longest path of those joints from the root (the
    first in file order among equals: Baxter's left arm);
 3. from the link at its end, the frame is the link farthest below it
@@ -27,8 +30,8 @@ frame, then an operational frame, then a moving joint's frame.
 :func:`reduce_to_chain` locks every joint off the chain to that frame;
 :func:`check_chain_joints` and :func:`check_chain_inertia` refuse a chain
 ilc-pin cannot drive (no moving joint, a multi-DoF joint, a link whose
-inertia is not physical, a singular mass matrix); :func:`estimate_missing_effort`
-gives joints without an effort limit one.
+inertia is not physical, a singular mass matrix). Effort limits are
+:mod:`ilc_pin.model.effort`'s.
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ from __future__ import annotations
 import math
 import re
 import warnings
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping
 from typing import TypeVar
 
 import numpy as np
@@ -63,17 +66,16 @@ SENSORS = re.compile(
 
 E = TypeVar("E", bound=Exception)
 
+JAW_TRAVEL = 0.1
+"""A prismatic joint at a tip that travels at most this [m] is a jaw (grippers open 2–8 cm a side;
+a SCARA's or a gantry's last axis travels more)."""
+
 INERTIA_SIGNIFICANCE = 1e-2
 """A link's inertia that is not physical is reported when it is off by more than this fraction
 of the inertia of the body it belongs to (a placeholder of 1e-8 kg·m² on a wrist is not). The
 arm is refused only when the body itself is not physical (:func:`check_chain_inertia`): CAD
 exports of real arms (Allegro, Romeo) carry links a few per cent off that merge into
 physical bodies."""
-
-EFFORT_FROM_GRAVITY = 10.0
-"""An estimated effort limit is this many times the joint's largest gravity torque ..."""
-EFFORT_FROM_INERTIA = 20.0
-"""... or its largest inertia times this acceleration [rad/s² or m/s²], whichever is larger."""
 
 
 def frame_index(model: pin.Model, name: str) -> int:
@@ -103,7 +105,7 @@ def default_ee_frame(model: pin.Model, facts: UrdfFacts) -> str:
         and model.names[j] not in facts.mimic
         and model.names[j] not in followed
         and not GRIPPER_PARTS.search(model.names[j])
-    }
+    } - jaw_joints(model)
     depth = {0: 0}
     for j in range(1, model.njoints):  # parents come before children
         depth[j] = depth[model.parents[j]] + (j in arm_joints)
@@ -114,6 +116,39 @@ def default_ee_frame(model: pin.Model, facts: UrdfFacts) -> str:
     if parent > 0 and _tool_points(model, parent) and not _tool_points(model, tip):
         tip = parent  # the tool point sits before the last joint: that joint is a gripper's
     return _deepest_fixed_frame(model, tip)
+
+
+def jaw_joints(model: pin.Model) -> set[int]:
+    """The prismatic joints that move a gripper's jaws, whatever they are named.
+
+    A jaw is a 1-DoF prismatic joint with no moving joint after it, a
+    revolute joint before it, and either a travel of at most
+    :data:`JAW_TRAVEL` or another such joint on the same body (a pair of
+    fingers). A gantry's axes (no revolute joint before) and a SCARA's long
+    vertical stroke are not jaws.
+    """
+    has_child = {int(model.parents[j]) for j in range(1, model.njoints)}
+    revolute_before: dict[int, bool] = {0: False}
+    for j in range(1, model.njoints):  # parents come before children
+        parent = int(model.parents[j])
+        kind = SUPPORTED_JOINTS.get(model.joints[parent].shortname()) if parent else None
+        revolute_before[j] = revolute_before[parent] or kind == "revolute"
+    tips = [
+        j
+        for j in range(1, model.njoints)
+        if model.joints[j].nq == 1
+        and SUPPORTED_JOINTS.get(model.joints[j].shortname()) == "prismatic"
+        and j not in has_child
+        and revolute_before[j]
+    ]
+    jaws = set()
+    for j in tips:
+        i = model.joints[j].idx_q
+        travel = float(model.upperPositionLimit[i] - model.lowerPositionLimit[i])
+        twin = any(k != j and model.parents[k] == model.parents[j] for k in tips)
+        if travel <= JAW_TRAVEL or twin:
+            jaws.add(j)
+    return jaws
 
 
 def _tool_points(model: pin.Model, joint: int) -> list[str]:
@@ -424,48 +459,3 @@ def check_chain_inertia(
             path,
             line(joints[-1]),
         )
-
-
-def estimate_missing_effort(
-    model: pin.Model, joints: Sequence[str], samples: int = 200
-) -> dict[str, float]:
-    """Give joints without an effort limit an estimated one; returns the estimates.
-
-    The estimate is the larger of :data:`EFFORT_FROM_GRAVITY` times the
-    joint's largest gravity torque and :data:`EFFORT_FROM_INERTIA` times its
-    largest inertia ``M_ii``, over ``samples`` configurations drawn within
-    the limits (±π where unlimited, seeded), and no less than the effort of
-    any joint after it on the chain (a real arm's motors do not get stronger
-    towards the tip: a base yaw joint, with no gravity torque, is rated like
-    the shoulder it turns): enough to hold the arm and accelerate it briskly,
-    a guard against a diverging trial rather than a rating. A warning names
-    the joints and the values.
-    """
-    if not joints:
-        return {}
-    data = model.createData()
-    rng = np.random.default_rng(0)
-    lo = np.maximum(model.lowerPositionLimit, -np.pi)
-    hi = np.minimum(model.upperPositionLimit, np.pi)
-    gravity, inertia = np.zeros(model.nv), np.zeros(model.nv)
-    for q in rng.uniform(lo, hi, size=(samples, model.nq)):
-        gravity = np.maximum(gravity, np.abs(pin.computeGeneralizedGravity(model, data, q)))
-        inertia = np.maximum(inertia, np.diag(pin.crba(model, data, q)))
-    missing = {model.joints[model.getJointId(name)].idx_v: name for name in joints}
-    estimates: dict[str, float] = {}
-    carried = 0.0  # the largest effort of the joints after this one on the chain
-    for i in reversed(range(model.nv)):  # a chain: joint order is base to tip
-        if i in missing:
-            value = max(EFFORT_FROM_GRAVITY * gravity[i], EFFORT_FROM_INERTIA * inertia[i], carried)
-            model.effortLimit[i] = estimates[missing[i]] = float(value)
-        carried = max(carried, float(model.effortLimit[i]))
-    estimates = {name: estimates[name] for name in joints}
-    listed = ", ".join(f"{k} {v:.3g}" for k, v in estimates.items())
-    warnings.warn(
-        f"the URDF gives no effort limit for {len(estimates)} joint(s); using estimates "
-        f"({listed}; {EFFORT_FROM_GRAVITY:g}× the largest gravity torque or "
-        f"{EFFORT_FROM_INERTIA:g}× the largest inertia, and no less than a joint it carries) "
-        "— set [arm] effort_limit to the real ones",
-        stacklevel=3,
-    )
-    return estimates
