@@ -1,22 +1,35 @@
 # Quick start: `make run` and `make test` on a fresh clone. Both create .venv when missing.
+# `make run` installs what a run needs: the core, [plots] and [viewer] (59 packages, 1.6 GB,
+# most of it Pinocchio's and CasADi's libraries); `make test` adds [dev] and [docs] (the
+# linters, pytest, Sphinx, MuJoCo, Dask: 129 packages, 2.1 GB).
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
-STAMP := $(VENV)/.ilc-pin-installed
+RUN_STAMP := $(VENV)/.ilc-pin-run
+STAMP := $(VENV)/.ilc-pin-dev
 
-.PHONY: run test lint docs bench clean chromium tcc g++
+.PHONY: run test lint docs bench numbers clean chromium tcc g++
 
-$(STAMP): pyproject.toml
+$(RUN_STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[plots,viewer]'
+	touch $(RUN_STAMP)
+
+$(STAMP): $(RUN_STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[dev,docs]'
 	touch $(STAMP)
 
-run: $(STAMP)
+run: $(RUN_STAMP)
 	$(BIN)/ilc-pin run
 
+# The README's and the guides' numbers and figure of `make run`, from a fresh run
+# (tests/test_docs_numbers.py fails when they differ from one).
+numbers: $(RUN_STAMP)
+	$(BIN)/python docs/regenerate.py
+
 lint: $(STAMP)
-	$(BIN)/ruff check ilc_pin tests bench examples
+	$(BIN)/ruff check ilc_pin tests bench examples docs/regenerate.py
 	$(BIN)/mypy ilc_pin
 
 # The viewer tests render in Debian's headless Chromium; the tests compile the large generated

@@ -242,6 +242,8 @@ def test_a_first_build_says_what_it_does_and_happens_once(tmp_path, monkeypatch,
         again = regressors(load("so100"), backend="compiled")
     assert not first.from_cache and again.from_cache
     assert any(m.startswith("built regressors") and str(tmp_path) in m for m in said), said
+    verbs = [m.split()[0] for m in said]  # in the order they happen: no "built" before "building"
+    assert verbs.index("derived") < verbs.index("built") and "built" not in verbs[:1], said
     assert not caplog.records  # the second time: nothing to say
 
 

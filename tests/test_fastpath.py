@@ -66,7 +66,7 @@ def test_paper_trials_match_the_reference() -> None:
     for a, b in zip(python, compiled, strict=True):
         assert a.status == "ok"
         assert_same_trial(a, b)
-        assert b.meta["engine"] == "compiled (compiled)"
+        assert b.meta["engine"] == "compiled"
     lyapunov = np.nanmax(np.abs(python[0].lyapunov - compiled[0].lyapunov))
     assert lyapunov <= 1e-9 * np.nanmax(np.abs(python[0].lyapunov))
 
@@ -169,7 +169,7 @@ def test_virtual_machine_fallback_computes_the_same() -> None:
         setup.true_arm, setup.controller(), setup.environment, setup.reference.at(theta),
         setup.task.duration, setup.q0, task=setup.task, engine="compiled", backend="vm",
     )  # fmt: skip
-    assert b.meta["engine"] == "compiled (vm)"
+    assert b.meta["engine"] == "compiled (CasADi VM)"
     assert_same_trial(a, b)
 
 

@@ -59,7 +59,8 @@ class ArmGeometry:
         except (RuntimeError, ValueError) as e:
             warnings.warn(
                 f"{arm.source}: visual geometry not loaded ({e}); drawing a skeleton instead. "
-                "Pass package_dirs to Arm.from_urdf if meshes use package:// URIs.",
+                "If its meshes use package:// URIs, name the folder that holds their "
+                "package: --package-dir DIR on the command line, package_dirs=[DIR] in Python.",
                 stacklevel=3,
             )
             return None

@@ -3,8 +3,9 @@
 One row per trial (numbered from 1, like ``summary.json`` and
 ``trials/NNN.npz``) with V and its parts, the peak force after the start
 burst, how far the arm was from its target impedance and how often the
-torque saturated; then the trials that did not count and why, the θ the
-learner refused before running them, and a sentence on the best trial.
+torque saturated, with the θ the learner refused before running them in
+the order it did; a legend of the columns; then the trials that did not
+count and why, and a sentence on the best trial.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..experiment.run import RunResult
+from ..learning.outcome import LearningHistory
 
 
 def _number(value: float | None, digits: int) -> str:
@@ -78,10 +80,41 @@ def best_trial_lines(summary: dict, period: float) -> list[str]:
     return lines
 
 
+LEGEND = (
+    "V = tracking + force (eq. 7: ∫ (x − x_t)ᵀQ(x − x_t) dt + ∫ f_extᵀR f_ext dt), lower is "
+    "better; pred.: what the learner predicted before the trial;",
+    "peak: the largest |f_ext| after the start burst (the force at t = 0 that no reference "
+    "changes); imp.: RMS of M_D ẍ + C_D ẋ + G_D (x − x_r) − f_ext, 0 when the arm obeys its "
+    "target impedance; saturated: ticks at a torque limit.",
+)
+"""What the columns of the trial table mean (printed under it)."""
+
+
+def with_refusals(table: list[str], history: LearningHistory) -> list[str]:
+    """The trial table with a line for each θ refused before a trial, where it happened.
+
+    Args:
+        table: :func:`trial_table`'s lines (a header, then one line per trial).
+        history: The run's history, whose ``screened_after`` places each refusal.
+    """
+    placed = history.screened_after
+    if len(placed) != len(history.screened):  # a history that does not know: at the end
+        placed = [len(table) - 1] * len(history.screened)
+    lines = table[:1]
+    for k in range(len(table)):
+        for outcome, after in zip(history.screened, placed, strict=True):
+            if after == k:
+                theta = ", ".join(f"{v:.4f}" for v in outcome.theta)
+                lines.append(f"{'–':>5}  not run, θ = [{theta}]: {outcome.screened}")
+        lines.extend(table[k + 1 : k + 2])
+    return lines
+
+
 def print_run(result: RunResult, written: list[Path]) -> int:
     """Print the end of a run; returns the command's exit status (1 if no trial succeeded)."""
     summary = result.summary
-    print("\n".join(trial_table(summary)))
+    print("\n".join(with_refusals(trial_table(summary), result.history)))
+    print("\n".join(LEGEND))
     for row in summary["trials"]:
         if row["status"] != "ok":
             print(f"trial {row['trial']} {row['status']}: {row['reason']}")
@@ -89,9 +122,6 @@ def print_run(result: RunResult, written: list[Path]) -> int:
         note = row.get("predicted", {}).get("note")
         if note:
             print(f"trial {row['trial']} predicted: {note}")
-    for outcome in result.history.screened:
-        theta = ", ".join(f"{v:.4f}" for v in outcome.theta)
-        print(f"not run, θ = [{theta}]: {outcome.screened}")
     print("\n".join(best_trial_lines(summary, 1.0 / result.setup.gains.rate)))
     names = ["summary.json", "trials/", *(p.name for p in written)]
     print(f"results in {result.folder}/ ({', '.join(names)})")

@@ -80,7 +80,9 @@ def learn(
             TrialOutcome(theta, None, screened=why) if why else next(results)
             for theta, why in zip(proposal, reasons, strict=True)
         ]
-        history.screened.extend(o for o in outcomes if o.screened)
+        refused = [o for o in outcomes if o.screened]
+        history.screened.extend(refused)  # checked before this proposal's trials ran
+        history.screened_after.extend([len(history.outcomes) - len(ran)] * len(refused))
         idle = 0 if ran else idle + 1
         if idle >= MAX_SCREENED:
             learner.stop(

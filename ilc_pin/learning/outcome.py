@@ -193,11 +193,15 @@ class LearningHistory:
             :attr:`~ilc_pin.learning.learner.Learner.stop_reason`), or ``""``.
         screened: The θ the learner proposed but that were not run, each
             with why (:attr:`TrialOutcome.screened`), in order.
+        screened_after: For each of ``screened``, how many trials had run
+            when it was refused (0: before the first trial), so that a report
+            can tell the events in the order they happened; empty if unknown.
     """
 
     outcomes: list[TrialOutcome] = field(default_factory=list)
     stopped: str = ""
     screened: list[TrialOutcome] = field(default_factory=list)
+    screened_after: list[int] = field(default_factory=list)
 
     @property
     def values(self) -> np.ndarray:

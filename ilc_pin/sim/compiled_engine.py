@@ -108,7 +108,8 @@ class CompiledEngine:
         status, reason, excitation = conclude_trial(
             controller, start, status, reason, record["t"], record["sensor_fault"]
         )
-        engine = f"compiled ({loop.backend})"
+        # the engine's name once; the virtual machine (no C compiler) is said where it ran
+        engine = "compiled" if loop.backend == "compiled" else "compiled (CasADi VM)"
         return assemble_rollout(trial, record, status, reason, excitation, engine)
 
 

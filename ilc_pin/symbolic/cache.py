@@ -56,10 +56,14 @@ log = logging.getLogger("ilc_pin.build")
 
 
 @contextlib.contextmanager
-def building(what: str, folder: Path, announce: bool = False, quiet: float = 0.5) -> Iterator[None]:
+def building(
+    what: str, folder: Path, announce: bool = False, quiet: float = 0.5, done: str = "built"
+) -> Iterator[None]:
     """Log a build that happens once per arm structure: its start (if ``announce``) and end.
 
-    The end is logged when the build took more than ``quiet`` seconds or was announced.
+    The end is logged when the build took more than ``quiet`` seconds or was
+    announced, as ``done`` (``"derived"`` for the symbolic step that precedes a
+    compile, so that its line does not read as the compile's end).
     """
     if announce:
         log.info("building %s, once for this arm (cached in %s) ...", what, folder)
@@ -67,7 +71,7 @@ def building(what: str, folder: Path, announce: bool = False, quiet: float = 0.5
     yield
     seconds = time.perf_counter() - start
     if announce or seconds > quiet:
-        log.info("built %s in %.1f s (cached in %s)", what, seconds, folder)
+        log.info("%s %s in %.1f s (cached in %s)", done, what, seconds, folder)
 
 
 def default_cache_dir() -> Path:

@@ -279,7 +279,9 @@ class Regressors:
                 raise ValueError("not in the cache")
             functions = {k: f for k, f in loaded.items() if f is not None}
         except (OSError, KeyError, ValueError):
-            with building(f"the regressors of {arm.name} ({arm.nv} joints)", folder):
+            with building(
+                f"the regressors of {arm.name} ({arm.nv} joints) symbolically", folder, done="derived"
+            ):
                 functions = build_functions(arm.model, arm.ee_frame_id, arm.task)
                 base = sample_base_parameters(
                     functions, arm.lower_limit, arm.upper_limit, 10 * arm.n_bodies
