@@ -198,23 +198,34 @@ def test_impedance_error_and_residual_with_saturation_shaded(arm_run: RunResult)
     assert shaded and "the torque saturated in trial 1" in fig.get_suptitle()
 
 
-def test_estimates_against_the_truth_and_the_lyapunov_function(arm_run: RunResult) -> None:
+def test_estimates_show_the_first_trial_beside_the_best_one_unit_per_axis(
+    arm_run: RunResult,
+) -> None:
+    """The first trial (where Ψ̂ adapts) beside the best; errors as fractions of the first's."""
     trials = Trials.from_history(arm_run.history)
     best = trials.best
-    assert best is not None
+    assert best is not None and best != 1
     fig = estimates_figure(arm_run.setup, trials, best)
-    estimates, errors, lyapunov = labelled(fig)
+    first_errors, best_errors, first_l, best_l = labelled(fig)
+    assert [first_errors.get_title(), best_errors.get_title()] == ["trial 1", f"best trial {best}"]
     controller = arm_run.setup.controller()
     truth = controller.reg.base.project(arm_run.setup.true_arm.inertial_parameters())
-    rollout = trials.rollout(best)
-    dashed = [li for li in estimates.get_lines() if li.get_linestyle() == "--"]
-    assert np.allclose(sorted(li.get_ydata()[0] for li in dashed), sorted(truth))
-    assert any(np.array_equal(li.get_ydata(), rollout.psi[:, 0]) for li in estimates.get_lines())
-    assert lyapunov.get_yscale() == "log" and lyapunov.get_ylabel() == "L [J]"
-    terms = lyapunov_terms(rollout, arm_run.setup.true_arm, truth, controller.adaptation)
-    (total,) = [li for li in lyapunov.get_lines() if li.get_label() == "L"]
-    assert np.allclose(total.get_ydata(), terms.sum(axis=1))
-    assert errors.get_ylabel().endswith("[–]")
+    start = trials.rollout(1).psi[0] - truth
+    for ax, number in ((first_errors, 1), (best_errors, best)):
+        assert ax.get_ylabel().endswith("[–]")
+        rollout = trials.rollout(number)
+        fractions = [li.get_ydata() for li in ax.get_lines() if li.get_label().startswith("$\\hat")]
+        i = int(np.argmax(np.abs(start)))  # the most wrong parameter, drawn as a fraction
+        assert any(np.allclose(f, (rollout.psi[:, i] - truth[i]) / start[i]) for f in fractions)
+    (norm,) = [li for li in first_errors.get_lines() if "(all)" in str(li.get_label())]
+    assert norm.get_ydata()[0] == pytest.approx(1.0)  # as wrong as at the start
+    assert abs(norm.get_ydata()[-1]) < 0.5  # the first trial's adaptation: most of the way
+    for ax, number in ((first_l, 1), (best_l, best)):
+        assert ax.get_yscale() == "log" and ax.get_ylabel() == "L [J]"
+        rollout = trials.rollout(number)
+        terms = lyapunov_terms(rollout, arm_run.setup.true_arm, truth, controller.adaptation)
+        (total,) = [li for li in ax.get_lines() if li.get_label() == "L"]
+        assert np.allclose(total.get_ydata(), terms.sum(axis=1))
 
 
 def test_learning_has_integer_trial_ticks_and_marks_failed_trials(arm_run: RunResult) -> None:

@@ -7,8 +7,10 @@
 * ``impedance_error.png`` (arm plant): ε per axis and the impedance residual
   ``M_D ẍ + C_D ẋ + G_D (x − x_r) − f_ext`` of the first and the best trial,
   with the samples where the torque saturated shaded;
-* ``estimates.png`` (arm plant): the best trial's base-parameter estimates
-  Ψ̂_b against the truth, and the Lyapunov function ``L`` and its two terms.
+* ``estimates.png`` (arm plant): how the base-parameter estimates Ψ̂_b
+  approach the truth in the first trial (where they adapt) and in the best
+  one, each error as a fraction of its error at the start, and the
+  Lyapunov function ``L`` and its two terms.
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ from .figures_common import (
 )
 
 FEW_PARAMETERS = 10
-"""Up to this many base parameters, ``estimates.png`` draws each estimate against its truth."""
+"""Up to this many base parameters, ``estimates.png`` names each estimate in its legend."""
 
 
 def axes_figure(setup: Setup, trials: Trials) -> Figure:
@@ -179,41 +181,56 @@ def impedance_figure(setup: Setup, trials: Trials) -> Figure:
 
 
 def estimates_figure(setup: Setup, trials: Trials, number: int) -> Figure:
-    """Trial ``number``'s estimates Ψ̂_b against the truth, and ``L`` with its two terms."""
-    rollout = trials.rollout(number)
+    """The estimates Ψ̂_b and ``L`` in the first arm trial, beside trial ``number`` (the best).
+
+    The first trial is where the estimate adapts; by the best trial it has
+    usually converged. Each estimate's error is drawn as a fraction of its
+    error when the first trial began, ``(Ψ̂_i − Ψ_i) / (Ψ̂_i(0) − Ψ_i)``, so
+    that every axis has one unit (a fraction, [–]; ``L`` in [J]) although the
+    base parameters mix kg, kg·m and kg·m². Parameters the first estimate
+    had right are left out (their fraction is undefined), and said so.
+    """
     controller = setup.controller()
     truth = controller.reg.base.project(setup.true_arm.inertial_parameters())
-    psi, t = rollout.psi, rollout.t
-    r = psi.shape[1]
+    arm = [n for n, r in trials if r.plant == "arm" and r.psi.ndim == 2 and r.psi.shape[1] > 0]
+    shown = sorted({arm[0], number}) if arm else [number]
+    start = trials.rollout(shown[0]).psi[0] - truth  # the error when the first trial began
+    scale = np.maximum(np.abs(truth), 1e-12)
+    wrong = np.flatnonzero(np.abs(start) > 1e-9 * scale)
+    r = len(truth)
     few = r <= FEW_PARAMETERS
-    fig = new_figure(10.5, 9.5 if few else 7.0)
-    axes = fig.subplots(3 if few else 2, 1, sharex=True, squeeze=True)
     colours = _parameter_colours(r)
-    if few:
-        ax = axes[0]
-        for i in range(r):
-            ax.plot(t, psi[:, i], color=colours[i], lw=1.3, label=f"$\\hat\\Psi_{{b,{i + 1}}}$")
-            ax.axhline(truth[i], color=colours[i], ls="--", lw=1.0)
-        ax.set_ylabel(r"$\hat\Psi_b$ [kg, kg·m, kg·m²]")
-        ax.set_title(f"estimates (solid) and true values (dashed) of the {r} base parameters")
-        ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.0, 0.5))
+    fig = new_figure(5.5 + 4.5 * len(shown), 7.5)
+    axes = fig.subplots(2, len(shown), sharex="col", squeeze=False)
+    for ax in axes[0, 1:]:  # one fraction scale across; L keeps each trial's own decades
+        ax.sharey(axes[0, 0])
+    gamma = 1.0 / np.asarray(controller.adaptation, dtype=float)  # Γ, per base parameter
+    initial = float(np.sqrt(np.sum(gamma * start**2))) or 1.0
+    for column, trial in enumerate(shown):
+        rollout = trials.rollout(trial)
+        ax = axes[0, column]
+        error = rollout.psi - truth
+        for i in wrong:
+            label = f"$\\hat\\Psi_{{b,{i + 1}}}$" if few else None
+            ax.plot(rollout.t, error[:, i] / start[i], color=colours[i],
+                    lw=1.2 if few else 0.6, alpha=0.85, label=label)  # fmt: skip
+        weighted = np.sqrt(np.einsum("ki,ki->k", error, error * gamma)) / initial
+        ax.plot(rollout.t, weighted, color="black", lw=2.2,
+                label=r"$\|\hat\Psi_b - \Psi_b\|_\Gamma$ (all)")  # fmt: skip
+        ax.axhline(0.0, color="0.4", ls="--", lw=0.8)
+        ax.set_ylabel(r"$\tilde\Psi_{b,i}(t) \,/\, \tilde\Psi_{b,i}$(start of trial 1) [–]")
+        ax.set_title(_trial_label(trials, trial), fontsize=10)
         ax.grid(True, alpha=0.25)
-    ax = axes[1] if few else axes[0]
-    scale = max(float(np.linalg.norm(truth)), 1e-12)
-    relative = (psi - truth) / scale
-    for i in range(r):
-        ax.plot(t, relative[:, i], color=colours[i], lw=0.9 if few else 0.6, alpha=0.85)
-    ax.plot(t, np.linalg.norm(relative, axis=1), color="black", lw=2.2,
-            label=r"$\|\hat\Psi_b - \Psi_b\| \,/\, \|\Psi_b\|$")  # fmt: skip
-    ax.axhline(0.0, color="0.4", ls="--", lw=0.8)
-    ax.set_ylabel(r"$(\hat\Psi_b - \Psi_b) \,/\, \|\Psi_b\|$ [–]")
-    ax.set_title(f"estimate error per base parameter (thin, {r} of them) and its norm")
-    ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.0, 0.5))
-    ax.grid(True, alpha=0.25)
-    _draw_lyapunov(axes[-1], setup, rollout, truth, controller.adaptation)
-    axes[-1].set_xlabel("t [s]")
-    fig.suptitle(f"{setup.scenario.name}: estimates in {_trial_label(trials, number)}",
-                 fontsize=11)  # fmt: skip
+        _draw_lyapunov(axes[1, column], setup, rollout, truth, controller.adaptation)
+        axes[1, column].title.set_fontsize(9)
+        axes[1, column].set_xlabel("t [s]")
+    axes[0, -1].legend(fontsize=8, loc="center left", bbox_to_anchor=(1.0, 0.5))
+    left = r - len(wrong)
+    lines = [f"{setup.scenario.name}: how the estimates of the {r} base parameters adapt "
+             f"(1: as wrong as at the start, 0: the truth)"]  # fmt: skip
+    if left:
+        lines.append(f"{left} the initial estimate had right are not drawn")
+    fig.suptitle("\n".join(lines), fontsize=11)
     return fig
 
 
