@@ -28,7 +28,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 PAGES = [ROOT / "README.md", ROOT / "docs" / "getting_started.md"]
 FIGURE = ROOT / "docs" / "paper-s1-ks100-trajectories.png"
-BLOCK = re.compile(r"(<!-- make-run output -->\n```text\n)(.*?)(```\n<!-- /make-run output -->)", re.S)
+BLOCK = re.compile(
+    r"(<!-- make-run output -->\n```text\n)(.*?)(```\n<!-- /make-run output -->)", re.S
+)
 
 
 def fresh_output(keep: Path | None = None) -> str:

@@ -134,8 +134,8 @@ def test_a_seed_of_nothing_random_warns(fixed: dict, key: str, warns: bool) -> N
         assert repr(key) in str(idle[0].message)
 
 
-def test_shipped_sweeps_and_the_readme_sweep_vary_only_what_matters() -> None:
-    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+def test_shipped_sweeps_and_the_guide_sweep_vary_only_what_matters() -> None:
+    readme = (Path(__file__).resolve().parent.parent / "docs" / "sweeps.md").read_text()
     example = re.search(r"```toml\n(base = .*?)```", readme, flags=re.S)
     assert example is not None and "seed" in example.group(1)
     with warnings.catch_warnings():
@@ -301,13 +301,13 @@ def test_killed_sweep_reruns_only_the_missing_runs(tmp_path: Path) -> None:
     assert pick(read_csv(out / "sweep.csv")) == pick(read_csv(whole / "sweep.csv"))
 
 
-def test_the_readme_sweep_file_is_a_valid_sweep() -> None:
+def test_the_guide_sweep_file_is_a_valid_sweep() -> None:
     import re
 
     from ilc_pin.experiment.scenario import tomllib  # tomli before Python 3.11
 
-    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
-    block = re.search(r"## Sweeps\n.*?```toml\n(.*?)```", readme, flags=re.S)
+    readme = (Path(__file__).resolve().parent.parent / "docs" / "sweeps.md").read_text()
+    block = re.search(r"```toml\n(.*?)```", readme, flags=re.S)
     assert block is not None
     sweep = Sweep.from_dict({"name": "readme", **tomllib.loads(block.group(1))})
     assert len(sweep.points()) == 5 * 4 * 3

@@ -32,7 +32,7 @@ from ilc_pin.learning.sequential import OneTrialLearner
 M_D, C_D, G_D = 0.1, 0.5, 0.6  # eq. (44): Ξ = 3, Ω = 2
 K_S, R_0, CENTRE = 100.0, 0.3, np.array([-0.1, 0.25])  # eq. (45) at K_s = 100 N/m
 OPTIMUM = 0.35274
-"""paper-s1-ks100's optimum V on the ideal plant, as the README quotes it (a grid over θ
+"""paper-s1-ks100's optimum V on the ideal plant, as docs/learning.md quotes it (a grid over θ
 refined by Nelder–Mead, ``bench/bench_impedance.py``)."""
 
 

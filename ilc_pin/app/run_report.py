@@ -62,7 +62,8 @@ def best_trial_lines(summary: dict, period: float) -> list[str]:
     if best is None:
         return ["no trial succeeded"]
     row = summary["trials"][best["trial"] - 1]
-    lines = [f"best: trial {best['trial']}, V = {best['V']:.5g}, θ = {best['theta']}"]
+    theta = ", ".join(f"{v:.4f}" for v in best["theta"])
+    lines = [f"best: trial {best['trial']}, V = {best['V']:.5g}, θ = [{theta}]"]
     if row["impedance_rms"] is None:
         return lines
     parts = [
@@ -81,11 +82,13 @@ def best_trial_lines(summary: dict, period: float) -> list[str]:
 
 
 LEGEND = (
-    "V = tracking + force (eq. 7: ∫ (x − x_t)ᵀQ(x − x_t) dt + ∫ f_extᵀR f_ext dt), lower is "
-    "better; pred.: what the learner predicted before the trial;",
-    "peak: the largest |f_ext| after the start burst (the force at t = 0 that no reference "
-    "changes); imp.: RMS of M_D ẍ + C_D ẋ + G_D (x − x_r) − f_ext, 0 when the arm obeys its "
-    "target impedance; saturated: ticks at a torque limit.",
+    "V: the cost (eq. 7), lower is better: tracking ∫ (x − x_t)ᵀQ(x − x_t) dt + force "
+    "∫ f_extᵀR f_ext dt",
+    "pred.: predicted before the trial; peak: largest |f_ext| after the start burst "
+    "(the force at t = 0)",
+    "imp.: RMS of M_D ẍ + C_D ẋ + G_D (x − x_r) − f_ext, 0 for an arm that obeys its target "
+    "impedance",
+    "saturated: ticks at a torque limit; θ: the reference's free parameters",
 )
 """What the columns of the trial table mean (printed under it)."""
 

@@ -138,16 +138,24 @@ class RealTimeStepping:
         Args:
             q: Joint positions [rad], shape (n,).
             dq: Joint velocities [rad/s], shape (n,).
-            f_ext: Measured force on the end effector in task coordinates, (m,):
-                world-aligned axes [N] (and, for the pose task, the torque
-                [N·m] in the orientation coordinates' dual;
-                ``Arm.wrench_to_task`` maps a sensor's wrench).
+            f_ext: The force the environment exerts on the end effector, in
+                task coordinates, shape (m,), along the world (base) axes
+                whatever the task origin: ``(f_x, f_y)`` [N] for ``"xy"``,
+                ``(f_x, f_y, f_z)`` [N] for ``"xyz"``, and for ``"pose"``
+                those three followed by the moment conjugate to the
+                orientation coordinates ``log₃(R)`` [N·m].
+                ``Arm.wrench_to_task(q, wrench, frame)`` maps a force/torque
+                sensor's wrench, in its own frame, to this.
             x_r: This tick's reference, (m,) (a topic, a teleoperator, a
-                planner); default the reference given to :meth:`start`.
+                planner); default the reference given to :meth:`start`,
+                sampled there at ``1 / rate`` and read by tick count: step
+                ``k`` takes the sample at ``k / rate``, whatever ``dt`` says.
             dt: The measured period since the last step [s] (libfranka's
                 ``duration``): the filters and the adaptation integrate over
-                it, so a late tick counts its real length; default ``1 / rate``.
-                The first step of a run propagates nothing and ignores it.
+                it, so a late tick counts its real length. Without it, step
+                assumes exactly ``1 / rate`` has passed since the last call,
+                however long it really was. The first step of a run
+                propagates nothing and ignores it.
 
         Returns:
             Joint torques after the torque-rate and effort limits (without

@@ -280,7 +280,9 @@ class Regressors:
             functions = {k: f for k, f in loaded.items() if f is not None}
         except (OSError, KeyError, ValueError):
             with building(
-                f"the regressors of {arm.name} ({arm.nv} joints) symbolically", folder, done="derived"
+                f"the regressors of {arm.name} ({arm.nv} joints) symbolically",
+                folder,
+                done="derived",
             ):
                 functions = build_functions(arm.model, arm.ee_frame_id, arm.task)
                 base = sample_base_parameters(
