@@ -138,17 +138,22 @@ def test_examples_run_twice(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> 
     s1 = runpy.run_path(str(examples / "paper_scenario1.py"))
     panda = runpy.run_path(str(examples / "panda_wall.py"))
     own = runpy.run_path(str(examples / "your_own_arm.py"))
-    for _ in range(2):
-        assert s1["main"](trials=4, plant="ideal") < 1.0  # V(θ₀) ≈ 14
+    learned = {}
+    for again in (False, True):  # the second time, fewer trials and no figures: faster
+        assert s1["main"](trials=4, plant="ideal", figures=not again) < 1.0  # V(θ₀) ≈ 14
         assert np.isfinite(panda["main"](trials=2))
-        assert own["main"](trials=3) < 1.0
+        learned[again] = own["main"](trials=1 if again else 3)
+    assert learned[False] < learned[True] < 1.0  # three trials end below the first one's V
     for name in ("example-s1", "example-panda-wall"):
         assert (tmp_path / "results" / name / "summary.json").is_file()
         assert (tmp_path / "results" / f"{name}-2" / "summary.json").is_file()
-    assert (tmp_path / "results" / "example-s1-2" / "trajectories.png").is_file()  # as it says
+    assert (tmp_path / "results" / "example-s1" / "trajectories.png").is_file()  # as it says
     with pytest.raises(SystemExit, match="--overwrite"):
-        s1["main"](trials=1, plant="ideal", out="results/example-s1")
-    assert s1["main"](trials=1, plant="ideal", out="results/example-s1", overwrite=True) < 20
+        s1["main"](trials=1, plant="ideal", out="results/example-s1", figures=False)
+    rerun = s1["main"](
+        trials=1, plant="ideal", out="results/example-s1", overwrite=True, figures=False
+    )
+    assert rerun < 20
     assert len(list((tmp_path / "results" / "example-s1" / "trials").iterdir())) == 1
 
 
