@@ -233,7 +233,14 @@ def test_missing_effort_limits_are_estimated_and_said() -> None:
 
 
 def test_a_first_build_says_what_it_does_and_happens_once(tmp_path, monkeypatch, caplog) -> None:
+    import functools
+    import importlib
+
+    from ilc_pin.symbolic.cache import building
+
     monkeypatch.setenv("ILC_PIN_CACHE", str(tmp_path))
+    module = importlib.import_module("ilc_pin.symbolic.regressors")  # not the function
+    monkeypatch.setattr(module, "building", functools.partial(building, quiet=0.0))  # say it
     arm = load("so100")
     with caplog.at_level(logging.INFO, logger="ilc_pin.build"):
         first = regressors(arm, backend="compiled")
@@ -242,8 +249,8 @@ def test_a_first_build_says_what_it_does_and_happens_once(tmp_path, monkeypatch,
         again = regressors(load("so100"), backend="compiled")
     assert not first.from_cache and again.from_cache
     assert any(m.startswith("built regressors") and str(tmp_path) in m for m in said), said
-    verbs = [m.split()[0] for m in said]  # in the order they happen: no "built" before "building"
-    assert verbs.index("derived") < verbs.index("built") and "built" not in verbs[:1], said
+    verbs = [m.split()[0] for m in said]  # in the order they happen: the symbolic step first
+    assert verbs[0] == "derived" and said[0].startswith("derived the regressors of "), said
     assert not caplog.records  # the second time: nothing to say
 
 
