@@ -284,7 +284,11 @@ class Regressors:
                 raise ValueError("not in the cache")
             functions = {k: f for k, f in loaded.items() if f is not None}
         except (OSError, KeyError, ValueError):
-            with building(f"the regressors of {arm.name} ({arm.nv} joints)", folder):
+            with building(
+                f"the regressors of {arm.name} ({arm.nv} joints) symbolically",
+                folder,
+                done="derived",
+            ):
                 functions = build_functions(
                     arm.model, arm.ee_frame_id, arm.task, arm.orientation_centre
                 )
