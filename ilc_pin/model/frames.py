@@ -243,6 +243,10 @@ def _unique_locked_names(model: pin.Model, to_lock: list[int]) -> pin.Model:
     return model
 
 
+DEGENERATE_RANGE = 1e-6
+"""A chain joint whose range (upper − lower limit) is below this [rad or m] cannot move."""
+
+
 def check_chain_joints(model: pin.Model, ee_frame: str, facts: UrdfFacts, path: str) -> None:
     """Refuse a chain without moving joints or with a multi-DoF joint; warn of unphysical links.
 
@@ -251,7 +255,8 @@ def check_chain_joints(model: pin.Model, ee_frame: str, facts: UrdfFacts, path: 
     :data:`INERTIA_SIGNIFICANCE` of its body's is reported with a warning.
 
     Raises:
-        URDFError: The chain to ``ee_frame`` has no moving joint.
+        URDFError: The chain to ``ee_frame`` has no moving joint, or one whose
+            limits leave it no range (:data:`DEGENERATE_RANGE`).
         UnsupportedJoint: A floating or planar joint on the chain.
     """
     if model.nv == 0:
@@ -269,6 +274,19 @@ def check_chain_joints(model: pin.Model, ee_frame: str, facts: UrdfFacts, path: 
             kind = facts.joints.get(name, (model.joints[j].shortname(),))[0]
             error = UnsupportedJoint(name, f"{kind} joint ({model.joints[j].nv} DoF)")
             raise located(error, path, facts.line(name))
+    for j in range(1, model.njoints):
+        k = model.joints[j].idx_q
+        low, high = model.lowerPositionLimit[k], model.upperPositionLimit[k]
+        if high - low < DEGENERATE_RANGE:
+            name = model.names[j]
+            unit = "m" if facts.joints.get(name, ("",))[0] == "prismatic" else "rad"
+            raise URDFError(
+                path,
+                f"joint {name!r} on the chain to {ee_frame!r} has lower limit {low:g} and upper "
+                f"limit {high:g} {unit}: it cannot move, and a controller driving it would push "
+                f"against its limits; widen its <limit>, or lock it (lock=[{name!r}])",
+                facts.line(name),
+            )
     chain = set(model.names[1:])
     for link, (problem, amount) in facts.unphysical.items():
         joint = facts.carrier(link, chain)

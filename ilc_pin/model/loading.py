@@ -241,8 +241,9 @@ def load_chain(
         path=str(path), facts=facts,
     )  # fmt: skip
     model.name = full.name
-    check_chain_joints(model, ee_frame, facts, str(path))
-    check_chain_inertia(model, str(path), facts)
+    with np.errstate(all="ignore"):  # what overflows is refused in one line, without warnings
+        check_chain_joints(model, ee_frame, facts, str(path))
+        check_chain_inertia(model, str(path), facts)
     if effort_limit is None:
         estimated = estimate_missing_effort(
             model, [j for j in model.names[1:] if j in facts.no_effort]
@@ -304,8 +305,14 @@ def build_model(facts: UrdfFacts, path: str) -> pin.Model:
     return full
 
 
+MAX_URDF_BYTES = 32 * 2**20
+"""Largest URDF file [bytes] (the largest of ``example-robot-data`` is under 0.5 MiB)."""
+
+
 def read_urdf(path: Path) -> str:
     """The text of a URDF file, every way reading it can fail refused in one line.
+
+    At most :data:`MAX_URDF_BYTES` long (checked before it is read).
 
     The encoding is UTF-8, unless a byte-order mark (UTF-8, -16, -32) or the
     ``<?xml encoding="..."?>`` declaration says otherwise.
@@ -317,11 +324,19 @@ def read_urdf(path: Path) -> str:
     """
     where = str(path)
     try:
-        mode = path.stat().st_mode
+        info = path.stat()
+        mode = info.st_mode
         if stat.S_ISDIR(mode):
             raise URDFError(where, "is a directory, not a URDF file: name the .urdf file in it")
         if not stat.S_ISREG(mode):
             raise URDFError(where, "is not a regular file (a device, pipe or socket)")
+        if info.st_size > MAX_URDF_BYTES:  # told before a byte is read
+            raise URDFError(
+                where,
+                f"the file is larger than {MAX_URDF_BYTES // 2**20} MiB, the most a URDF may be "
+                "(the largest arm URDFs are under 1 MiB): is it the right file? Meshes belong in "
+                "files of their own",
+            )
         raw = path.read_bytes()
     except OSError as e:
         reason = _OS_REASONS.get(e.errno or 0, f"cannot be read ({e.strerror or e}): check it")

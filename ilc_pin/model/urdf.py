@@ -47,6 +47,12 @@ MAX_DEPTH = 64
 INERTIA_TOLERANCE = 1e-6
 """Relative tolerance of the inertia checks, for the digits a URDF prints."""
 
+MAX_MASS = 1e9
+"""Largest mass of a link [kg]: above, mass × length² of its dynamics may overflow."""
+MAX_INERTIA = 1e9
+"""Largest entry of a link's inertia tensor [kg·m²]."""
+MAX_LENGTH = 1e6
+"""Largest coordinate of an origin [m]."""
 NUMBER = re.compile(r"[ \t\n\v\f\r]*[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 """A number as urdfdom's reader accepts it (C++ stream extraction that must use the whole text)."""
 
@@ -276,7 +282,11 @@ class _Checker:
 
     def origin(self, element: ET.Element | None, what: str) -> None:
         if element is not None:
-            self.vector(element, "xyz", f"the origin xyz of {what}", "0 0 0.1")
+            xyz = self.vector(element, "xyz", f"the origin xyz of {what}", "0 0 0.1")
+            if xyz is not None and max(abs(x) for x in xyz) > MAX_LENGTH:
+                self.fail(element, f"the origin xyz of {what} is {element.get('xyz')!r}: "
+                                   f"beyond {MAX_LENGTH:g} m, no arm's size; give it in "
+                                   "metres")  # fmt: skip
             self.vector(element, "rpy", f"the origin rpy of {what}", "0 0 1.5708")
 
     def links(self, links: list[ET.Element]) -> None:
@@ -309,6 +319,10 @@ class _Checker:
         if m < 0:
             self.fail(mass, f"link {name!r} has a negative mass ({m:g} kg): a mass must be >= 0; "
                             "fix its <mass value>")  # fmt: skip
+        if m > MAX_MASS:
+            self.fail(mass, f"link {name!r} has a mass of {m:g} kg, above the {MAX_MASS:g} kg "
+                            "ilc-pin accepts (its dynamics would overflow); give it in "
+                            "kg")  # fmt: skip
         inertia = inertial.find("inertia")
         all_six = "ixx, ixy, ixz, iyy, iyz and izz [kg·m²]"
         if inertia is None:
@@ -320,6 +334,10 @@ class _Checker:
             if value is None:
                 self.fail(inertia, f"the <inertia> of link {name!r} has no {key}: give all of "
                                    f"{all_six} (0 for those that are zero)")  # fmt: skip
+            if abs(value) > MAX_INERTIA:
+                self.fail(inertia, f"{key} of link {name!r} is {value:g} kg·m², beyond the "
+                                   f"{MAX_INERTIA:g} kg·m² ilc-pin accepts (its dynamics would "
+                                   "overflow); give it in kg·m²")  # fmt: skip
             values[key] = value
         if problem := inertia_problem(values):
             self.facts.unphysical[name] = problem
@@ -432,8 +450,19 @@ class _Checker:
                 limit.set(key, "0")
 
     def tree(self) -> None:
-        """One parent per link, no cycle, one root link: URDF describes trees only."""
+        """One parent per link, no cycle, one root link, mimics of joints that exist."""
         facts = self.facts
+        for name, followed in facts.mimic.items():
+            if followed == name or followed not in facts.joints:
+                close = difflib.get_close_matches(followed, [j for j in facts.joints if j != name])
+                hint = f"did you mean {close[0]!r}? " if close else ""
+                what = "itself" if followed == name else f"{followed!r}, which is not a joint"
+                raise URDFError(
+                    self.path,
+                    f"joint {name!r} mimics {what}; {hint}name the joint it follows in its "
+                    '<mimic joint="...">, or remove the <mimic>',
+                    facts.joint_lines.get(name),
+                )
         for name, (_, _parent, child) in facts.joints.items():
             if child in facts.parent:
                 raise URDFError(
