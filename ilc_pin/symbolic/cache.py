@@ -11,16 +11,21 @@ never see half a file.
 The cache holds code that ilc-pin runs, so nothing in it is trusted that
 ilc-pin did not write:
 
-* every file ilc-pin builds is recorded, with its SHA-256, in the folder's
-  ``manifest.json``; a file is loaded only if its hash matches the record.
+* every file ilc-pin builds is recorded, with its SHA-256 and the key of the
+  model it was built for, in the folder's ``manifest.json``; a file is
+  loaded only if its hash matches the record and its key is the folder's
+  (another arm's folder, manifest and all, put in place of this one's is
+  rebuilt, not loaded).
   A missing record, a truncated, changed or foreign file is rebuilt with a
   warning, never loaded (a CasADi file can name an external library, and a
   shared library runs code when it is loaded);
 * cache folders are created private (``0700``); a cache root or arm folder
   that other users can write to, or that belongs to another user, is
   refused in one line;
-* an empty ``ILC_PIN_CACHE`` means "not set": the cache never lands in the
-  working directory by accident.
+* an empty ``ILC_PIN_CACHE`` means "not set", and an empty or relative
+  ``HOME`` or ``XDG_CACHE_HOME`` is not used: the cache never lands in the
+  working directory or in ``/`` by accident. A root that is a symbolic link
+  to a folder is that folder.
 """
 
 from __future__ import annotations
@@ -48,7 +53,7 @@ from ..errors import BuildError
 
 T = TypeVar("T")
 
-SYMBOLIC_VERSION = "2"
+SYMBOLIC_VERSION = "3"
 """Bumped whenever generated functions change, so that old caches are ignored."""
 
 log = logging.getLogger("ilc_pin.build")
@@ -81,11 +86,38 @@ def default_cache_dir() -> Path:
     if chosen:
         return Path(chosen).expanduser().absolute()
     base = os.environ.get("XDG_CACHE_HOME", "").strip()
-    return (Path(base) if base else Path.home() / ".cache").absolute() / "ilc-pin"
+    if base and Path(base).is_absolute():  # the XDG rule: a relative one is ignored
+        return Path(base) / "ilc-pin"
+    return _home() / ".cache" / "ilc-pin"
 
 
-def private_folder(folder: Path) -> Path:
+def _home() -> Path:
+    """The user's home folder: ``$HOME`` if absolute, else the password database's.
+
+    Raises:
+        BuildError: Neither names a home folder other than ``/``.
+    """
+    home = os.environ.get("HOME", "").strip()
+    if not (home and Path(home).is_absolute()):
+        try:
+            import pwd
+
+            home = pwd.getpwuid(os.getuid()).pw_dir
+        except (ImportError, KeyError, OSError):
+            home = ""
+    if not home or not Path(home).is_absolute() or Path(home) == Path("/"):
+        raise BuildError(
+            f"no home folder to keep the cache in (HOME is {os.environ.get('HOME')!r}); set "
+            "ILC_PIN_CACHE (or HOME) to a folder of your own"
+        )
+    return Path(home)
+
+
+def private_folder(folder: Path, follow: bool = False) -> Path:
     """Create ``folder`` (and missing parents) as ``0700``; refuse one that others can write.
+
+    With ``follow`` (the cache root) a symbolic link to a folder is that
+    folder, checked as itself; otherwise a link is refused.
 
     Raises:
         BuildError: It cannot be created, is not a folder, belongs to another
@@ -94,11 +126,18 @@ def private_folder(folder: Path) -> Path:
     hint = "set ILC_PIN_CACHE to a folder of your own"
     try:
         folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+        if follow:
+            folder = folder.resolve()
         info = folder.lstat()
     except FileExistsError:
         raise BuildError(f"the cache path {folder} is a file, not a folder; {hint}") from None
     except OSError as e:
         raise BuildError(f"cannot create the cache folder {folder}: {e.strerror}; {hint}") from e
+    if stat.S_ISLNK(info.st_mode):
+        raise BuildError(
+            f"the cache path {folder} is a symbolic link (to {os.readlink(folder)}), not a "
+            f"folder; remove it, or {hint}"
+        )
     if not stat.S_ISDIR(info.st_mode):
         raise BuildError(f"the cache path {folder} is not a folder; {hint}")
     if hasattr(os, "getuid") and info.st_uid != os.getuid():
@@ -126,20 +165,52 @@ def cache_folder(structure: str, cache_dir: str | Path | None = None) -> Path:
     """
     key = f"ilc-pin-symbolic-{SYMBOLIC_VERSION}|casadi-{ca.CasadiMeta.version()}|{structure}"
     chosen = None if cache_dir is None else checked_path(cache_dir, "cache_dir").absolute()
-    root = private_folder(chosen or default_cache_dir())
-    return private_folder(root / hashlib.sha256(key.encode()).hexdigest()[:20])
+    root = private_folder(chosen or default_cache_dir(), follow=True)
+    folder = private_folder(root / key_name(key))
+    _KEYS[folder] = key
+    return folder
+
+
+def key_name(key: str) -> str:
+    """The name of the cache folder of a model's key."""
+    return hashlib.sha256(key.encode()).hexdigest()[:20]
+
+
+_KEYS: dict[Path, str] = {}
+"""The key of every cache folder this process has asked for (:func:`cache_folder`)."""
+
+
+def _key_of(folder: Path) -> str:
+    """The key of the model ``folder`` holds code for: as asked for, else as its name says."""
+    return _KEYS.get(folder, f"name:{folder.name}")
+
+
+def _belongs(folder: Path, key: object) -> bool:
+    """True if a manifest's ``key`` is that of the model ``folder`` is for."""
+    if not isinstance(key, str):
+        return False
+    expected = _key_of(folder)
+    if expected.startswith("name:"):  # a folder not asked for here: its name is its key's hash
+        return key_name(key) == folder.name
+    return key == expected
 
 
 MANIFEST = "manifest.json"
-"""The record, in each arm folder, of every file ilc-pin built there and its SHA-256."""
+"""The record, in each arm folder, of every file ilc-pin built there: its SHA-256 and model key."""
 
 
-def _manifest(folder: Path) -> dict[str, str]:
+def _manifest(folder: Path) -> dict[str, dict[str, str]]:
     try:
         data = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return {}
-    return {k: v for k, v in data.items() if isinstance(v, str)} if isinstance(data, dict) else {}
+    if not isinstance(data, dict):
+        return {}
+    return {
+        k: v
+        for k, v in data.items()
+        if isinstance(v, dict) and isinstance(v.get("sha256"), str) and "key" in v
+    }
 
 
 @contextlib.contextmanager
@@ -165,7 +236,8 @@ def built_file(path: Path) -> Iterator[Path]:
     def record_and_replace(tmp: Path, target: Path) -> None:
         with _manifest_lock(target.parent):
             manifest = _manifest(target.parent)
-            manifest[target.name] = file_hash(tmp)
+            key = _key_of(target.parent)
+            manifest[target.name] = {"sha256": file_hash(tmp), "key": key}
             write_json(target.parent / MANIFEST, manifest)
             os.replace(tmp, target)
 
@@ -185,12 +257,17 @@ def trusted_bytes(path: Path) -> bytes | None:
     except OSError:
         return None
     with _manifest_lock(path.parent):
-        expected = _manifest(path.parent).get(path.name)
-    if expected is not None and hashlib.sha256(data).hexdigest() == expected:
+        entry = _manifest(path.parent).get(path.name)
+    if entry is None:
+        why = "is not in the cache's manifest"
+    elif not _belongs(path.parent, entry["key"]):
+        why = "was built for another model (its manifest names another key)"
+    elif hashlib.sha256(data).hexdigest() != entry["sha256"]:
+        why = "does not match its hash"
+    else:
         return data
-    why = "is not in the cache's manifest" if expected is None else "does not match its hash"
     warnings.warn(
-        f"cache file {path} {why} (changed, truncated or not written by ilc-pin); "
+        f"cache file {path} {why} (changed, truncated, moved or not written by ilc-pin); "
         "rebuilding it instead of loading it",
         stacklevel=3,
     )
