@@ -3,7 +3,9 @@
 Every file ilc-pin writes (trial records, summaries, tables, pages, cached
 code) goes through :func:`atomic_path`: it is written under a temporary name
 in the same folder and renamed into place, so a reader or a killed process
-never sees half a file, and a failed write leaves nothing behind.
+never sees half a file, and a failed write leaves nothing behind. A file
+written so gets the mode a plain ``open`` would give it, ``0666 & ~umask``
+(``0644`` under umask 022), not the ``0600`` of the temporary file.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import json
 import math
 import os
 import tempfile
+import zipfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -21,15 +24,37 @@ from typing import Any
 from .errors import InputError, StorageError
 
 
+def current_umask() -> int:
+    """The process's umask, read without changing it (Linux), else set and restored at once."""
+    try:
+        with open("/proc/self/status", encoding="ascii", errors="replace") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def file_mode() -> int:
+    """The mode of a new file under the umask, as ``open`` gives it: ``0666 & ~umask``."""
+    return 0o666 & ~current_umask()
+
+
 @contextlib.contextmanager
 def atomic_path(
-    path: str | Path, commit: Callable[[Path, Path], None] | None = None
+    path: str | Path,
+    commit: Callable[[Path, Path], None] | None = None,
+    mode: int | None = None,
 ) -> Iterator[Path]:
     """A temporary path beside ``path``; renamed to ``path`` if the block succeeds.
 
     ``commit(tmp, path)`` does the rename (default :func:`os.replace`); a
     caller may wrap it (the cache records the file's hash under a lock as it
-    renames it).
+    renames it). The file gets ``mode`` (default :func:`file_mode`, what the
+    umask allows) before it is renamed.
 
     Example::
 
@@ -51,6 +76,7 @@ def atomic_path(
     tmp = Path(name)
     try:
         yield tmp
+        os.chmod(tmp, file_mode() if mode is None else mode)
         (commit or os.replace)(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
@@ -100,3 +126,20 @@ def file_hash(path: str | Path) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
+
+
+def npz_bytes(path: str | Path) -> int:
+    """The bytes the arrays of an ``.npz`` file take once read (its members uncompressed).
+
+    Raises:
+        zipfile.BadZipFile: Not a zip file.
+        OSError: It cannot be read.
+    """
+    with zipfile.ZipFile(path) as archive:
+        return sum(info.file_size for info in archive.infolist())
+
+
+def size_of(path: str | Path) -> int:
+    """A file's size [bytes] (0 for what is not a regular file)."""
+    info = os.stat(path)
+    return info.st_size if os.path.isfile(path) else 0

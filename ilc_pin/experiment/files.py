@@ -90,8 +90,8 @@ def _file_kind(path: Path) -> str:
 def read_toml(path: Path, kind: str = "TOML") -> dict[str, Any]:
     """The table of a TOML file; any problem reading it is one :class:`~.ConfigError` line.
 
-    The file must be a regular file of UTF-8 TOML, at most :data:`~.limits.MAX_FILE_BYTES`
-    long and nested at most :data:`~.limits.MAX_DEPTH` levels.
+    The file must be a regular file of UTF-8 TOML (a byte-order mark is allowed), at most
+    :data:`~.limits.MAX_FILE_BYTES` long and nested at most :data:`~.limits.MAX_DEPTH` levels.
     """
     path = Path(path)
     found = _file_kind(path)
@@ -116,7 +116,7 @@ def read_toml(path: Path, kind: str = "TOML") -> dict[str, Any]:
             "is it the right file?"
         )
     try:
-        text = raw.decode("utf-8")
+        text = raw.decode("utf-8-sig")  # a byte-order mark (as some editors write) is no TOML
     except UnicodeDecodeError as e:
         line = raw[: e.start].count(b"\n") + 1
         raise ConfigError(

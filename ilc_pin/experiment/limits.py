@@ -23,7 +23,11 @@ docstring of its key, and its message says what to change):
 * a scenario's ``name``: a plain name of at most :data:`MAX_NAME` characters
   (it names the default results folder);
 * a scenario or sweep file: UTF-8 TOML of at most :data:`MAX_FILE_BYTES`,
-  nested at most :data:`MAX_DEPTH` levels.
+  nested at most :data:`MAX_DEPTH` levels;
+* a log given to ``ilc-pin trials tell``: at most :data:`MAX_LOG_BYTES`; a
+  ``summary.json`` read back: at most :data:`MAX_SUMMARY_BYTES` (a URDF:
+  :data:`ilc_pin.model.loading.MAX_URDF_BYTES`; a trial file:
+  :data:`ilc_pin.sim.rollout.MAX_ROLLOUT_BYTES`).
 
 Vectors whose size the task fixes (``M_D``, ``C_D``, ``G_D``, ``Q``, ``R``,
 ``K1``, the sensor's ``bias``, the trajectory's points, ``theta0``, the
@@ -72,6 +76,10 @@ MAX_NAME = 100
 """Longest scenario or sweep name."""
 MAX_FILE_BYTES = 16 * 2**20
 """Largest scenario or sweep file [bytes]."""
+MAX_LOG_BYTES = 256 * 2**20
+"""Largest log of a trial run elsewhere (``ilc-pin trials tell``) [bytes], arrays of an NPZ too."""
+MAX_SUMMARY_BYTES = 64 * 2**20
+"""Largest ``summary.json`` or ``next/trial.json`` read back [bytes] (10⁴ trials take ~20 MB)."""
 MAX_DEPTH = 16
 """Deepest nesting of tables and lists in a scenario or sweep file."""
 IDEAL_PERIOD = 1e-3
@@ -189,9 +197,40 @@ GiB = 2**30
 def memory_budget() -> int:
     """The memory a run may take [bytes]: half of this machine's (or its cgroup's) memory.
 
-    2 GiB where neither can be read.
+    2 GiB where neither can be read; and at most half of what the process's
+    own limits (``ulimit -v``, ``ulimit -d``) leave it beyond what it already uses.
     """
-    return _machine_memory() // 2
+    budget = _machine_memory() // 2
+    left = _process_headroom()
+    return budget if left is None else max(min(budget, left // 2), 0)
+
+
+_USED = {"RLIMIT_AS": "VmSize", "RLIMIT_DATA": "VmData"}
+"""What each of the process's limits counts, as ``/proc/self/status`` names it."""
+
+
+def _process_headroom() -> int | None:
+    """What the process's address-space and data limits leave it [bytes]; None if unlimited."""
+    try:
+        import resource
+    except ImportError:  # pragma: no cover - not POSIX
+        return None
+    try:
+        status = Path("/proc/self/status").read_text(encoding="ascii", errors="replace")
+    except OSError:
+        status = ""
+    used = {}
+    for line in status.splitlines():
+        name, _, value = line.partition(":")
+        parts = value.split()
+        if name in _USED.values() and parts and parts[0].isdigit():
+            used[name] = int(parts[0]) * 1024  # kB
+    left = []
+    for limit, counted in _USED.items():
+        soft, _ = resource.getrlimit(getattr(resource, limit))
+        if soft != resource.RLIM_INFINITY and soft >= 0:
+            left.append(soft - used.get(counted, 0))
+    return min(left) if left else None
 
 
 @functools.lru_cache(maxsize=1)
@@ -391,7 +430,8 @@ def check_size(scenario: Any, joints: int | None = None, parameters: int | None 
             f"{trial} and [learning] trials = {scenario.learning.trials} need {least}"
             f"{_bytes(size.memory)} of memory (every trial's record of "
             f"{_estimate(size.samples)} samples is kept), above the budget of {_bytes(budget)} "
-            "(half of this machine's or its cgroup's memory); shorten the trial, lower the "
+            "(half of this machine's or its cgroup's memory, or of what the process's own "
+            "limit, ulimit -v, leaves); shorten the trial, lower the "
             "rate or run fewer trials"
         )
 

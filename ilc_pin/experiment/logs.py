@@ -24,8 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import checked_path
+from ..atomic import checked_path, npz_bytes, size_of
 from ..errors import InputError
+from .limits import MAX_LOG_BYTES
 from .setup import Setup
 
 
@@ -69,6 +70,16 @@ def read_log(path: str | Path, setup: Setup, **bag_topics: str) -> TrialLog:
     if not path.is_file():
         raise InputError(f"{path}: no such log file")
     suffix = path.suffix.lower()
+    try:
+        size = npz_bytes(path) if suffix == ".npz" else size_of(path)
+    except (OSError, zipfile.BadZipFile) as e:
+        raise InputError(f"{path}: not a readable log ({e})") from None
+    if size > MAX_LOG_BYTES:
+        raise InputError(
+            f"{path} is {size / 2**20:.0f} MiB{' of arrays' if suffix == '.npz' else ''}, "
+            f"above the {MAX_LOG_BYTES // 2**20} MiB a trial's log may be; log at the control "
+            "rate, or cut the log to the trial"
+        )
     if suffix == ".npz":
         columns, trial = _npz(path)
     elif suffix == ".csv":

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ..atomic import atomic_path, checked_path
+from ..atomic import atomic_path, checked_path, npz_bytes
 from ..control.excitation import Excitation
 from ..control.state import ControllerState
 from ..cost import Cost, CostParts
@@ -25,6 +25,9 @@ from ..errors import IlcPinError
 
 Trajectory = Callable[[float], np.ndarray]
 """A task-space trajectory, time [s] → position, shape (m,)."""
+
+MAX_ROLLOUT_BYTES = 4 * 2**30
+"""Most bytes of arrays a trial file may hold (the longest trial, 10⁷ samples, takes 2.4 GB)."""
 
 
 @dataclass
@@ -124,10 +127,17 @@ class Rollout:
 
     @classmethod
     def load(cls, path: str | Path) -> Rollout:
-        """Read a rollout written by :meth:`save`."""
+        """Read a rollout written by :meth:`save` (at most :data:`MAX_ROLLOUT_BYTES` of arrays)."""
         path = checked_path(path, "a rollout file")
         try:
-            with np.load(path) as data:
+            size = npz_bytes(path)
+            if size > MAX_ROLLOUT_BYTES:
+                raise IlcPinError(
+                    f"{path} holds {size / 2**30:.1f} GiB of arrays, more than the "
+                    f"{MAX_ROLLOUT_BYTES // 2**30} GiB of the longest trial ilc-pin runs; it is "
+                    "no trial of a run: rerun the trial"
+                )
+            with np.load(path, allow_pickle=False) as data:
                 header = json.loads(str(data["header"]))
                 arrays = {k: data[k] for k in data.files if k != "header"}
         except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as e:
