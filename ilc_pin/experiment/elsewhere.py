@@ -34,6 +34,9 @@ from ..errors import InputError, ResultsError
 from ..learning.outcome import LearningHistory, TrialOutcome, trial_outcome
 from ..learning.sequential import OneTrialLearner
 from ..learning.trust_region import learned_environment
+from .folders import check_inside
+from .inputs import check_inputs, input_hashes
+from .limits import MAX_SUMMARY_BYTES
 from .logs import TrialLog
 from .results import (
     NEXT_TRIAL,
@@ -63,6 +66,7 @@ class TrialsRun:
         outcomes: The recorded trials, in order.
         files: SHA-256 of each trial's file.
         theta: The next trial's θ, or None once the run is finished.
+        inputs: SHA-256 of the run's input files (:mod:`~ilc_pin.experiment.inputs`).
     """
 
     folder: Path
@@ -71,6 +75,7 @@ class TrialsRun:
     outcomes: list[TrialOutcome]
     files: list[str | None]
     theta: np.ndarray | None = None
+    inputs: dict[str, str] | None = None
 
     @property
     def number(self) -> int:
@@ -132,9 +137,10 @@ def start(scenario: Scenario, folder: str | Path) -> TrialsRun:
     folder = checked_path(folder, "a results folder")
     setup = build(scenario)
     with claim_folder(folder) as held:
-        write_summary(held / "summary.json", scenario, [])
+        inputs = input_hashes(scenario)
+        write_summary(held / "summary.json", scenario, [], inputs=inputs)
         (held / "trials").mkdir(exist_ok=True)
-        run = TrialsRun(held, setup, trial_learner(setup), [], [])
+        run = TrialsRun(held, setup, trial_learner(setup), [], [], inputs=inputs)
         run.propose()
         write_next(run)
     return run
@@ -166,9 +172,13 @@ def open_run(folder: str | Path) -> TrialsRun:
     """
     folder = checked_path(folder, "a results folder")
     summary = read_trials_summary(folder)
-    setup = build(Scenario.from_dict(summary["config"]))
+    scenario = Scenario.from_dict(summary["config"])
+    inputs = summary.get("inputs")
+    if isinstance(inputs, dict):
+        check_inputs(folder, inputs, scenario)  # before the arm of a changed URDF is built
+    setup = build(scenario)
     files = [row["file_sha256"] for row in summary["trials"]]
-    run = TrialsRun(folder, setup, trial_learner(setup), [], files)
+    run = TrialsRun(folder, setup, trial_learner(setup), [], files, inputs=inputs)
     for number, rollout in enumerate(load_trials(folder, summary), start=1):
         run.propose()
         recorded = np.array(rollout.meta["theta"])
@@ -255,19 +265,19 @@ def tell(run: TrialsRun, log: TrialLog, trial: int | None = None) -> TrialOutcom
     run.files.append(save_trial(outcome.rollout, run.folder, number))
     run.outcomes.append(outcome)
     scenario = run.setup.scenario
-    write_summary(run.folder / "summary.json", scenario, run.outcomes, files=run.files)
+    path, files, inputs = run.folder / "summary.json", run.files, run.inputs
+    write_summary(path, scenario, run.outcomes, files=files, inputs=inputs)
     run.learner.tell([outcome])
     run.propose()
     if run.theta is None:
-        write_summary(
-            run.folder / "summary.json", scenario, run.outcomes, finished=True, files=run.files
-        )
+        write_summary(path, scenario, run.outcomes, finished=True, files=files, inputs=inputs)
     write_next(run)
     return outcome
 
 
 def write_next(run: TrialsRun) -> None:
     """Write ``next/trial.json`` and ``next/reference.csv`` (or that the run is finished)."""
+    check_inside(run.folder, run.folder / NEXT_TRIAL)
     (run.folder / "next").mkdir(exist_ok=True)
     s = run.setup
     if run.theta is None:
@@ -319,6 +329,8 @@ def read_next(folder: Path) -> dict:
 
 def _read_json(path: Path) -> dict:
     try:
+        if path.stat().st_size > MAX_SUMMARY_BYTES:
+            raise ValueError(f"larger than {MAX_SUMMARY_BYTES // 2**20} MiB")
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as e:
         raise ResultsError(f"{path}: not readable ({e}); the run cannot be continued") from None

@@ -37,13 +37,14 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import pinocchio as pin
-from filelock import FileLock, Timeout
 
 from ..atomic import checked_path, file_hash, strict, write_json
 from ..errors import ResultsError, StorageError
 from ..learning.outcome import TrialOutcome, best_index
 from ..sim.rollout import Rollout
 from ..version import __version__
+from .folders import FolderLock, check_inside
+from .limits import MAX_SUMMARY_BYTES
 from .scenario import Scenario
 
 RESULTS_FORMAT = 4
@@ -77,9 +78,9 @@ NEXT_TRIAL = Path("next") / "trial.json"
 """In a run whose trials happen elsewhere (``ilc-pin trials``): the next trial to run."""
 
 LOCK = ".ilc-pin.lock"
-"""The lock file a run holds in its results folder while it writes."""
+"""The lock file a run holds in its results folder while it writes (removed when it ends)."""
 
-_held: dict[Path, FileLock] = {}
+_held: dict[Path, FolderLock] = {}
 
 
 @contextlib.contextmanager
@@ -105,13 +106,12 @@ def claim_folder(folder: str | Path, resume: bool = False) -> Iterator[Path]:
     created = not folder.exists()
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        lock = FileLock(str(folder / LOCK), timeout=0)
-        lock.acquire()
-    except Timeout:
-        raise ResultsError(
-            f"{folder} is being written by another ilc-pin run; wait for it to finish, or "
-            "choose another --out folder"
-        ) from None
+        lock = FolderLock(folder / LOCK)
+        if not lock.acquire():
+            raise ResultsError(
+                f"{folder} is being written by another ilc-pin run; wait for it to finish, or "
+                "choose another --out folder"
+            )
     except OSError as e:
         raise StorageError(
             f"cannot write into {folder}: {e.strerror}; choose another --out folder"
@@ -124,8 +124,7 @@ def claim_folder(folder: str | Path, resume: bool = False) -> Iterator[Path]:
         del _held[folder]
         lock.release()
         with contextlib.suppress(OSError):
-            if created and [p.name for p in folder.iterdir()] == [LOCK]:  # refused: leave nothing
-                (folder / LOCK).unlink()
+            if created and not any(folder.iterdir()):  # refused: leave nothing
                 folder.rmdir()
 
 
@@ -231,7 +230,12 @@ def read_summary(folder: str | Path) -> dict:
             f"{folder}: not a results folder (no summary.json); make one with ilc-pin run"
         )
     try:
-        summary = json.loads(path.read_text(encoding="utf-8"))
+        if path.stat().st_size > MAX_SUMMARY_BYTES:
+            raise ResultsError(
+                f"{path} is larger than {MAX_SUMMARY_BYTES // 2**20} MiB, more than the summary "
+                "of the longest run ilc-pin makes; it is no summary of a run"
+            )
+        summary = json.loads(path.read_text(encoding="utf-8-sig"))
     except OSError as e:
         raise StorageError(f"cannot read {path}: {e.strerror}") from e
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
@@ -373,6 +377,7 @@ def write_summary(
     outcomes: list[TrialOutcome],
     finished: bool = False,
     files: list[str | None] | None = None,
+    inputs: dict[str, str] | None = None,
 ) -> dict:
     """Write ``summary.json`` for the trials so far; returns it.
 
@@ -382,6 +387,8 @@ def write_summary(
         outcomes: Every trial so far.
         finished: The run has used its budget or stopped.
         files: SHA-256 of each trial's file (None for a trial without one).
+        inputs: SHA-256 of each input file (:mod:`~ilc_pin.experiment.inputs`), kept
+            as ``inputs``.
 
     Raises:
         StorageError: It could not be written (the previous summary is kept).
@@ -428,6 +435,8 @@ def write_summary(
             "V": _finite(outcomes[best].value),
         },
     }
+    if inputs is not None:
+        summary["inputs"] = dict(inputs)
     summary = strict(summary)  # as it reads back, so that its hash does
     summary["summary_sha256"] = summary_hash(summary)
     try:
@@ -447,7 +456,7 @@ def save_trial(rollout: Rollout, folder: Path, number: int) -> str:
     Raises:
         StorageError: It could not be written; the trials before it are kept.
     """
-    path = trial_path(folder, number)
+    path = check_inside(folder, trial_path(folder, number))
     try:
         rollout.save(path)
         return file_hash(path)

@@ -25,6 +25,8 @@ from ..learning.outcome import LearningHistory, TrialOutcome
 from ..sim.engines import wall_clock
 from ..sim.rollout import Rollout
 from .feasibility import trial_screen
+from .folders import check_inside
+from .inputs import check_inputs, input_hashes, without_budget
 from .results import (
     NEXT_TRIAL,
     check_folder,
@@ -102,6 +104,8 @@ def run(
         )
     workers = trial_workers(scenario, workers)
     check_folder(folder, resume)  # refused before the build's time is spent
+    if resume:
+        check_resume(folder, scenario)
     setup = setup or build(scenario)
     runner = TrialRunner(setup, scenario.learning.plant)
     if runner.controller is not None:  # before anything is written: a short margin is one line
@@ -126,6 +130,43 @@ def trial_workers(scenario: Scenario, workers: int | None) -> int | None:
     return 1
 
 
+def check_resume(folder: Path, scenario: Scenario) -> dict:
+    """The summary of the run in ``folder``, if ``scenario`` may continue it; refused otherwise.
+
+    The run's trials must match its summary, its configuration must be
+    ``scenario``'s but for a trial budget (more trials continue it; fewer than
+    it has are refused), and every input file it recorded must be unchanged
+    (:func:`~ilc_pin.experiment.inputs.check_inputs`).
+
+    Raises:
+        ResultsError: Saying what does not match and how to go on.
+    """
+    for inside in ("trials", "next"):  # before anything is read through a planted link
+        check_inside(folder, folder / inside / "x")
+    summary = read_summary(folder)
+    verify_folder(folder, summary)
+    if (folder / NEXT_TRIAL).exists():
+        raise ResultsError(
+            f"{folder} holds trials run elsewhere (ilc-pin trials); continue it with "
+            f"ilc-pin trials tell {folder} LOG"
+        )
+    if without_budget(summary["config"]) != without_budget(scenario.data):
+        raise ResultsError(
+            f"{folder} was made with another configuration; resume it with the same "
+            "scenario and options, or choose a new --out folder"
+        )
+    done = len(summary["trials"])
+    if scenario.learning.trials < done:
+        raise ResultsError(
+            f"{folder} already has {done} trials; a trial budget of "
+            f"{scenario.learning.trials} cannot continue it: give at least {done}"
+        )
+    recorded = summary.get("inputs")
+    if isinstance(recorded, dict):
+        check_inputs(folder, recorded, scenario)
+    return summary
+
+
 def _run(
     scenario: Scenario,
     folder: Path,
@@ -139,25 +180,19 @@ def _run(
     summary_path = folder / "summary.json"
     replay: list[Rollout] = []
     files: list[str | None] = []
+    inputs = None
     if resume:
-        summary = read_summary(folder)
-        verify_folder(folder, summary)
-        if (folder / NEXT_TRIAL).exists():
-            raise ResultsError(
-                f"{folder} holds trials run elsewhere (ilc-pin trials); continue it with "
-                f"ilc-pin trials tell {folder} LOG"
-            )
-        if summary["config"] != scenario.data:
-            raise ResultsError(
-                f"{folder} was made with another configuration; resume it with the same "
-                "scenario and options, or choose a new --out folder"
-            )
+        summary = check_resume(folder, scenario)  # again, now that the folder is held
         replay = load_trials(folder, summary)
         files = [row["file_sha256"] for row in summary["trials"]]
+        inputs = summary.get("inputs")
+    if not isinstance(inputs, dict):  # a new run, or one written before inputs were recorded
+        inputs = input_hashes(scenario)
     options = scenario.learning
     if not resume:  # the folder is this run's from now on, before anything else is in it
-        write_summary(summary_path, scenario, [])
+        write_summary(summary_path, scenario, [], inputs=inputs)
     try:
+        check_inside(folder, folder / "trials" / "001.npz")
         (folder / "trials").mkdir(exist_ok=True)
     except OSError as e:
         raise StorageError(f"cannot write into {folder}: {e.strerror}; choose another --out") from e
@@ -197,7 +232,7 @@ def _run(
             files[len(outcomes) :] = [save_trial(outcome.rollout, folder, len(outcomes) + 1)]
             outcomes.append(outcome)
             results.append(outcome)
-            write_summary(summary_path, scenario, outcomes, files=files)
+            write_summary(summary_path, scenario, outcomes, files=files, inputs=inputs)
         if len(fresh):
             slowest = max(slowest, (time.perf_counter() - clock) / len(fresh))
         runner.continue_after(start, results)
@@ -211,5 +246,7 @@ def _run(
     finally:
         if pool is not None:
             pool.close()
-    summary = write_summary(summary_path, scenario, outcomes, finished=True, files=files)
+    summary = write_summary(
+        summary_path, scenario, outcomes, finished=True, files=files, inputs=inputs
+    )
     return RunResult(folder, history, summary, setup)

@@ -231,6 +231,13 @@ class Scenario:
         scenario = cls(
             name=name, data=data, description=str(data.get("description", "")), **sections
         )
+        if scenario.learning.plant == "ideal" and scenario.plant.engine != "auto":
+            raise ConfigError(
+                f"[plant] engine = {scenario.plant.engine!r} chooses how the arm plant is "
+                "integrated, but [learning] plant = 'ideal' runs the target impedance itself "
+                "(it has one integrator); set [learning] plant = 'arm' (--plant arm) to use "
+                "that engine, or leave the engine out"
+            )
         check_task_sizes(scenario)
         check_impedance(scenario)
         scenario.check_size()

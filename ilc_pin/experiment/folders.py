@@ -1,0 +1,167 @@
+"""What keeps a results folder whole: its lock, no writes through links, no output over its records.
+
+* :class:`FolderLock` is the lock a run holds in its folder
+  (``.ilc-pin.lock``): an advisory ``flock`` that the system releases if the
+  process dies, and a file that is removed when the lock is released, so a
+  finished, failed or interrupted run leaves none behind;
+* :func:`check_inside` refuses a path of a run (``trials/NNN.npz``,
+  ``next/trial.json``) that reaches outside the run's folder through a
+  symbolic link planted in it;
+* :func:`check_output` refuses an output of ``view`` or ``export`` that would
+  replace a file of a run or a sweep, or write among its records.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import stat
+from collections.abc import Mapping
+from pathlib import Path
+
+from ..errors import ResultsError
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX: filelock's lock, whose file stays
+    fcntl = None  # type: ignore[assignment]
+
+RECORDS = ("summary.json", "sweep.json", "sweep.csv", ".ilc-pin.lock", "error.txt")
+"""The files that make a folder a run's or a sweep's: never an output of another command."""
+
+RECORD_FOLDERS = ("trials", "next", "runs")
+"""A run's (and a sweep's) folders of records: nothing else is written into them."""
+
+
+class FolderLock:
+    """An exclusive, non-blocking lock on a file, removed when released.
+
+    Args:
+        path: The lock file (created).
+    """
+
+    def __init__(self, path: Path):
+        self.path = path
+        self._fd: int | None = None
+        self._fallback = None
+
+    def acquire(self) -> bool:
+        """Take the lock; False if another process holds it.
+
+        A lock file removed by its holder between our ``open`` and our
+        ``flock`` is not a lock: the file is opened again until the locked
+        file is the one at the path.
+
+        Raises:
+            OSError: The file cannot be created (permissions, read-only, full).
+        """
+        if fcntl is None:  # pragma: no cover
+            from filelock import FileLock, Timeout
+
+            self._fallback = FileLock(str(self.path), timeout=0)
+            try:
+                self._fallback.acquire()
+            except Timeout:
+                return False
+            return True
+        flags = os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+        for _ in range(100):
+            fd = os.open(self.path, flags, 0o666)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                return False
+            try:
+                here = os.stat(self.path, follow_symlinks=False)
+                held = os.fstat(fd)
+                if (here.st_dev, here.st_ino) == (held.st_dev, held.st_ino):
+                    self._fd = fd
+                    return True
+            except FileNotFoundError:
+                pass
+            os.close(fd)
+        return False
+
+    def release(self) -> None:
+        """Remove the lock file, then let the lock go."""
+        if self._fallback is not None:  # pragma: no cover
+            self._fallback.release()
+            return
+        if self._fd is None:
+            return
+        with contextlib.suppress(OSError):
+            os.unlink(self.path)
+        os.close(self._fd)
+        self._fd = None
+
+
+def check_inside(folder: Path, path: Path) -> Path:
+    """``path``, refused if a folder between ``folder`` and it is a symbolic link.
+
+    The results folder itself may be a link (an ``--out`` given so); a link
+    inside it, such as a ``trials`` planted as a link to another folder,
+    would take the run's files out of it.
+
+    Raises:
+        ResultsError: Naming the link and where it points.
+    """
+    folder = Path(folder)
+    relative = Path(path).relative_to(folder)
+    here = folder
+    for part in relative.parts[:-1]:
+        here = here / part
+        try:
+            mode = here.lstat().st_mode
+        except (FileNotFoundError, NotADirectoryError):
+            return path
+        if stat.S_ISLNK(mode):
+            raise ResultsError(
+                f"{here} is a symbolic link (to {os.readlink(here)}), not a folder of the run: "
+                f"its files would be written outside {folder}. Remove the link; the run's "
+                "files are checked against summary.json"
+            )
+    return path
+
+
+def _run_folder_of(path: Path) -> tuple[Path, Path] | None:
+    """The run or sweep folder ``path`` lies in, and the path relative to it; or None."""
+    for parent in path.parents:
+        if any((parent / name).is_file() for name in ("summary.json", "sweep.json")):
+            return parent, path.relative_to(parent)
+    return None
+
+
+def check_output(path: str | Path, what: str) -> Path:
+    """``path`` for an output of ``view`` or ``export``, refused if it is a file of a run.
+
+    Refused: an existing file in a run's or a sweep's folder (its summary,
+    its trials, its page and figures: files another command wrote), any path
+    among its records (``summary.json``, ``trials/``, ``next/``, ``runs/``),
+    also when reached through a symbolic link. A new file beside a run's
+    files is fine.
+
+    Raises:
+        ResultsError: Naming the run and what to do.
+    """
+    path = Path(path)
+    for candidate in dict.fromkeys((path.absolute(), Path(os.path.realpath(path)))):
+        found = _run_folder_of(candidate)
+        if found is None:
+            continue
+        folder, relative = found
+        record = relative.parts[0] in RECORD_FOLDERS or relative.name in RECORDS
+        if record or candidate.exists() or candidate.is_symlink():
+            raise ResultsError(
+                f"{path} is {'a record' if record else 'a file'} of the run in {folder}; "
+                f"writing {what} there would replace it: give a new file name (beside the run "
+                "is fine) or write elsewhere"
+            )
+    return path
+
+
+def check_outputs(outputs: Mapping[str, str | None]) -> None:
+    """:func:`check_output` of each output given, ``{what: path or None}``."""
+    for what, path in outputs.items():
+        if path:
+            check_output(path, what)
