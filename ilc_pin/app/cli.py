@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import logging
-import os
 import sys
 import time
 import warnings
@@ -17,9 +16,10 @@ import numpy as np
 from ..errors import ConfigError, IlcPinError
 from ..model.structure import TASK_DIMENSIONS
 from ..version import __version__
+from . import streams
 from .export_command import add_export_parser
 from .info import show_info
-from .options import add_scenario_options, parse_sets, scenario_from_args
+from .options import add_scenario_options, parse_sets, resumed_scenario, scenario_from_args
 from .trials_cli import add_trials_parser
 
 
@@ -57,8 +57,7 @@ def _default_folder(name: str) -> Path:
 
 def _run(args: argparse.Namespace) -> int:
     from ..experiment.results import check_folder, claim_folder, read_summary, verify_folder
-    from ..experiment.run import run, trial_workers
-    from ..experiment.scenario import Scenario
+    from ..experiment.run import check_resume, run, trial_workers
     from ..experiment.setup import build
     from ..sim.engines import wall_clock
     from .outputs import write_outputs
@@ -67,8 +66,9 @@ def _run(args: argparse.Namespace) -> int:
     if args.resume:
         summary = read_summary(args.resume)
         verify_folder(args.resume, summary)  # before any progress bar
-        scenario = Scenario.from_dict(summary["config"])
+        scenario = resumed_scenario(args, summary)
         folder = Path(args.resume)
+        check_resume(folder, scenario)  # a changed input is refused before the arm is built
     else:
         scenario = scenario_from_args(args)
         folder = Path(args.out) if args.out else _default_folder(scenario.name)
@@ -126,10 +126,12 @@ def _live_view(stack: contextlib.ExitStack, setup, trials: int, on_trial):
 
 
 def _view(args: argparse.Namespace) -> int:
+    from ..experiment.folders import check_outputs
     from ..experiment.results import load_results
     from ..experiment.setup import build
     from .scene_layout import pick_trial, trial_name
 
+    check_outputs({"the page": args.html, "the GIF": args.gif, "the MP4": args.mp4})
     scenario, summary, rollouts = load_results(args.run_dir)
     if not rollouts:
         print(f"ilc-pin: error: {args.run_dir} has no finished trial to show", file=sys.stderr)
@@ -433,6 +435,11 @@ def _refuse_empty(args: argparse.Namespace) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``ilc-pin`` console script."""
+    with streams.standard_streams() as usable:  # a closed stdout: said in one line, exit 2
+        return _main(argv) if usable else 2
+
+
+def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     notes = logging.getLogger("ilc_pin.build")
     if not notes.handlers:
@@ -440,45 +447,49 @@ def main(argv: Sequence[str] | None = None) -> int:
         notes.setLevel(logging.INFO)
     try:
         _refuse_empty(args)
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), streams.terminating_signals_raise():
             warnings.showwarning = _show_warning
             warnings.filterwarnings("ignore", category=DeprecationWarning)  # libraries' own
-            return int(args.handler(args))
-    except KeyboardInterrupt:
+            code = int(args.handler(args))
+            sys.stdout.flush()  # a full stdout is an error here, not at exit
+            return code
+    except KeyboardInterrupt as e:
         if args.debug:
             raise
         kept = {
             "run": " (finished trials are kept; --resume continues)",
             "sweep": " (finished runs are kept; rerun the sweep into its folder to go on)",
         }
-        print(f"ilc-pin: interrupted{kept.get(args.command, '')}", file=sys.stderr)
-        return 130
+        how = "terminated" if isinstance(e, streams.Terminated) else "interrupted"
+        streams.say(f"ilc-pin: {how}{kept.get(args.command, '')}")
+        return 128 + e.signum if isinstance(e, streams.Terminated) else 130
     except BrokenPipeError:  # the reader left (e.g. `ilc-pin scenarios | head -1`): quietly
-        with contextlib.suppress(OSError):
-            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        streams.quiet_stdout()
         return 141  # 128 + SIGPIPE, like any other Unix tool whose reader left
+    except (streams.StdoutFailed, MemoryError) as e:  # before OSError: a full stdout is no file's
+        if args.debug:
+            raise
+        return streams.say_stream_or_memory_error(e)
     except IlcPinError as e:
         if args.debug:
             raise
-        print(f"ilc-pin: error: {e}", file=sys.stderr)
+        streams.say(f"ilc-pin: error: {e}")
         return 2
     except OSError as e:  # the world, not ilc-pin: a full disk, a read-only folder, permissions
         if args.debug:
             raise
         where = f" {e.filename}" if e.filename else ""
-        print(
+        streams.say(
             f"ilc-pin: error: cannot read or write{where}: {e.strerror or e}; free space or fix "
-            "the permissions (finished trials are kept; --resume continues a run)",
-            file=sys.stderr,
+            "the permissions (finished trials are kept; --resume continues a run)"
         )
         return 2
     except Exception as e:  # noqa: BLE001 - a bug of ours: one line, the traceback on --debug
         if args.debug:
             raise
-        print(
+        streams.say(
             f"ilc-pin: internal error: {type(e).__name__}: {e} (this is a bug in ilc-pin; "
-            "rerun with --debug for the traceback and report it)",
-            file=sys.stderr,
+            "rerun with --debug for the traceback and report it)"
         )
         return 3
 

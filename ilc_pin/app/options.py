@@ -122,6 +122,46 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     return Scenario.from_dict(apply_overrides(data, overrides))
 
 
+RESUMED = {
+    "scenario": "a scenario name",
+    "config": "--config",
+    "urdf": "--urdf",
+    "robot": "--robot",
+    "ee_frame": "--ee-frame",
+    "task": "--task",
+    "learner": "--learner",
+    "plant": "--plant",
+    "realtime": "--realtime",
+    "set": "--set",
+    "q0": "--q0",
+    "lock": "--lock",
+    "package_dir": "--package-dir",
+    "out": "--out",
+}
+"""The options of ``ilc-pin run`` a resumed run cannot honour: it continues its own scenario."""
+
+
+def resumed_scenario(args: argparse.Namespace, summary: dict) -> Scenario:
+    """The scenario of a run resumed with ``--resume``: the run's own, ``--trials`` applied.
+
+    Raises:
+        ConfigError: An option that would change the scenario or the folder
+            (:data:`RESUMED`), named; the run continues the scenario it began.
+    """
+    unset: tuple[object, ...] = (None, False, [], ())
+    given = [flag for key, flag in RESUMED.items() if getattr(args, key, None) not in unset]
+    if given:
+        raise ConfigError(
+            f"--resume continues the run's own scenario in its own folder, so {given[0]} cannot "
+            "be honoured; leave it out (only --trials, to give the run more trials, --workers, "
+            "--view, --no-plots and --no-viewer-html go with --resume), or start a new run"
+        )
+    data = summary["config"]
+    if args.trials is not None:
+        data = apply_overrides(data, {"learning.trials": args.trials})
+    return Scenario.from_dict(data)
+
+
 def _absolute(path: str | None) -> str | None:
     return None if path is None else str(Path(path).resolve())
 

@@ -41,8 +41,9 @@ from typing import Any, TypeVar
 
 from ..atomic import atomic_path, write_json, write_text
 from ..errors import ConfigError, IlcPinError, ResultsError, WorkerError
+from ..experiment.folders import FolderLock
+from ..experiment.results import LOCK, read_summary, trial_path, verify_folder
 from ..experiment.results import METRICS as TRIAL_METRICS
-from ..experiment.results import read_summary, trial_path, verify_folder
 from ..experiment.run import run
 from ..experiment.scenario import Scenario
 from ..experiment.schema import show
@@ -115,7 +116,26 @@ def run_sweep(
     if scheduler is not None:
         check_scheduler(scheduler)  # before anything is written
     folder = Path(folder)
-    _claim(folder, sweep)
+    lock = _claim(folder, sweep)
+    try:
+        options = (backend, workers, scheduler, plots, viewer, on_run, on_start)
+        return _sweep_in(folder, sweep, *options)
+    finally:
+        lock.release()
+
+
+def _sweep_in(
+    folder: Path,
+    sweep: Sweep,
+    backend: str,
+    workers: int | None,
+    scheduler: str | None,
+    plots: bool,
+    viewer: bool,
+    on_run: Callable[[dict[str, Any]], None] | None,
+    on_start: Callable[[int, int], None] | None,
+) -> SweepResult:
+    """:func:`run_sweep` in a folder it holds."""
     total = sweep.count
     rows = _finished_rows(folder, sweep)
     if on_start is not None:
@@ -282,21 +302,41 @@ def run_points(
     yield from run_dask(source, n, scheduler, run_point)
 
 
-def _claim(folder: Path, sweep: Sweep) -> None:
-    """Create ``folder`` for this sweep, or check that it already holds this sweep."""
-    path = folder / "sweep.json"
-    definition = json.loads(json.dumps(sweep.definition))  # as it reads back
-    if path.is_file():
-        if json.loads(path.read_text()) != definition:
-            raise ResultsError(
-                f"{folder} holds another sweep (its sweep.json differs); rerun that sweep "
-                "there, or choose a new --out folder"
-            )
-        return
-    if folder.is_dir() and any(folder.iterdir()):
-        raise ResultsError(f"{folder} is not empty and holds no sweep; choose a new --out folder")
+def _claim(folder: Path, sweep: Sweep) -> FolderLock:
+    """Create ``folder`` for this sweep, or check that it already holds this sweep; lock it.
+
+    A second sweep started into the same folder while this one runs is
+    refused in one line (the lock is released, and its file removed, when
+    the sweep ends).
+    """
+    if folder.exists() and not folder.is_dir():
+        raise ResultsError(f"{folder} is a file, not a folder; choose a folder for the sweep")
     folder.mkdir(parents=True, exist_ok=True)
-    write_json(path, definition)
+    lock = FolderLock(folder / LOCK)
+    if not lock.acquire():
+        raise ResultsError(
+            f"{folder} is being written by another ilc-pin sweep; wait for it to finish (then "
+            "rerun this one there to do what is left), or choose another --out folder"
+        )
+    try:
+        path = folder / "sweep.json"
+        definition = json.loads(json.dumps(sweep.definition))  # as it reads back
+        if path.is_file():
+            if json.loads(path.read_text()) != definition:
+                raise ResultsError(
+                    f"{folder} holds another sweep (its sweep.json differs); rerun that sweep "
+                    "there, or choose a new --out folder"
+                )
+            return lock
+        if any(p.name != LOCK for p in folder.iterdir()):
+            raise ResultsError(
+                f"{folder} is not empty and holds no sweep; choose a new --out folder"
+            )
+        write_json(path, definition)
+    except BaseException:
+        lock.release()
+        raise
+    return lock
 
 
 def _finished(folder: Path, scenario: Scenario) -> bool:

@@ -1,0 +1,154 @@
+"""The command line's standard streams and signals: what keeps every way out one line.
+
+* a character the terminal's encoding cannot show (``PYTHONIOENCODING=ascii``)
+  is written as an escape instead of ending the command;
+* a closed standard output is refused before anything is done, and a write
+  to it that fails (a full disk, ``/dev/full``) is :class:`StdoutFailed`, told
+  apart from the files a command writes;
+* SIGTERM and SIGHUP raise :class:`Terminated` (a ``KeyboardInterrupt``) in
+  the main thread, so that a killed run releases its folder and keeps its
+  trials as after Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import sys
+import threading
+from collections.abc import Iterator
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, raised in the main thread so that every ``finally`` runs."""
+
+    def __init__(self, signum: int):
+        super().__init__(f"stopped by {signal.Signals(signum).name}")
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def terminating_signals_raise() -> Iterator[None]:
+    """While the block runs, SIGTERM and SIGHUP raise :class:`Terminated` (if not handled).
+
+    A killed run thus releases its folder (no lock file is left) and keeps its
+    finished trials, as after Ctrl-C. A signal with a handler or ignored
+    (``nohup``) is left alone.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def terminate(signum: int, frame: object) -> None:
+        raise Terminated(signum)
+
+    chosen = [s for s in (signal.SIGTERM, signal.SIGHUP) if signal.getsignal(s) is signal.SIG_DFL]
+    previous = {s: signal.signal(s, terminate) for s in chosen}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+def say(text: str) -> None:
+    """``text`` as one line on stderr, if there is a stderr to write to."""
+    with contextlib.suppress(OSError, ValueError, AttributeError):
+        print(text, file=sys.stderr, flush=True)
+
+
+def quiet_stdout() -> None:
+    """Point descriptor 1 at /dev/null, so that what is still buffered for it is dropped."""
+    with contextlib.suppress(OSError, ValueError, AttributeError):
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+
+
+def streams_forgiving() -> bool:
+    """Make stdout and stderr write any character; False if stdout is closed.
+
+    A character the terminal's encoding cannot show (``PYTHONIOENCODING=ascii``)
+    is written as an escape (a backslash and its code) instead of ending the command.
+    """
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(AttributeError, ValueError, OSError):
+            stream.reconfigure(errors="backslashreplace")  # type: ignore[union-attr]
+    if sys.stdout is None:
+        return False
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, ValueError, OSError):  # io.StringIO in tests, or closed
+        return not getattr(sys.stdout, "closed", False)
+    try:
+        os.fstat(fd)
+    except OSError:
+        return False
+    return True
+
+
+class StdoutFailed(OSError):
+    """Writing to standard output failed (a full disk, /dev/full, an I/O error)."""
+
+
+class Stdout:
+    """Standard output whose write errors say that they are its (a reader that left aside)."""
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def write(self, text: str) -> int:
+        """Write ``text``; a failure other than a reader that left is :class:`StdoutFailed`."""
+        try:
+            return self._stream.write(text)
+        except BrokenPipeError:
+            raise
+        except OSError as e:
+            raise StdoutFailed(e.errno, e.strerror) from e
+
+    def flush(self) -> None:
+        """Flush; a failure other than a reader that left is :class:`StdoutFailed`."""
+        try:
+            self._stream.flush()
+        except BrokenPipeError:
+            raise
+        except OSError as e:
+            raise StdoutFailed(e.errno, e.strerror) from e
+
+    def __getattr__(self, name: str):
+        return getattr(self._stream, name)
+
+
+@contextlib.contextmanager
+def standard_streams() -> Iterator[bool]:
+    """While the block runs, stdout's errors are :class:`StdoutFailed`; yields False if closed.
+
+    A closed standard output is said in one line on stderr: nothing the
+    command does could be reported.
+    """
+    usable = streams_forgiving()
+    if not usable:
+        say(
+            "ilc-pin: error: standard output is closed, so ilc-pin could not say what it did; "
+            "send it to a file or to /dev/null (> out.txt)"
+        )
+    stdout = sys.stdout
+    if stdout is not None:
+        sys.stdout = Stdout(stdout)
+    try:
+        yield usable
+    finally:
+        sys.stdout = stdout
+
+
+def say_stream_or_memory_error(error: BaseException) -> int:
+    """One line for a failed write to stdout or for memory run out; the exit code, 2."""
+    if isinstance(error, StdoutFailed):
+        quiet_stdout()
+        say(f"ilc-pin: error: cannot write to standard output: {error.strerror or error}")
+    else:
+        say(
+            "ilc-pin: error: out of memory (the machine's, or the process's own limit: ulimit "
+            "-v); shorten the trial, lower the rate or run fewer trials (finished trials are "
+            "kept; --resume continues a run)"
+        )
+    return 2
