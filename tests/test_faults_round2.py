@@ -25,6 +25,7 @@ import pytest
 
 import ilc_pin
 from ilc_pin.app.cli import main
+from ilc_pin.app.figures_common import new_figure, save
 from ilc_pin.app.sweep import Sweep
 from ilc_pin.app.sweep_runs import run_sweep
 from ilc_pin.atomic import write_text
@@ -150,6 +151,12 @@ def test_resume_never_writes_through_a_planted_link(tmp_path: Path) -> None:
     with pytest.raises(ResultsError, match="is a symbolic link"):
         run(_scenario(trials=2), folder, resume=True)
     assert sorted(p.name for p in outside.iterdir()) == ["001.npz"]
+    victim = tmp_path / "victim.png"
+    victim.write_bytes(b"not a figure")
+    (folder / "learning.png").symlink_to(victim)  # a figure's name planted as a link
+    save(new_figure(2, 2), folder / "learning.png")
+    assert victim.read_bytes() == b"not a figure" and not (folder / "learning.png").is_symlink()
+    assert (folder / "learning.png").read_bytes().startswith(b"\x89PNG")
 
 
 def _two_link(gravity: tuple[float, float, float]) -> ilc_pin.Arm:
@@ -363,7 +370,7 @@ def test_a_run_killed_with_sigterm_keeps_its_trials_and_leaves_no_lock(tmp_path:
                "--out", str(folder), "--no-plots", "--no-viewer-html"]  # fmt: skip
     child = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
-    while not (folder / "trials" / "002.npz").exists() and time.monotonic() < deadline:
+    while _trials_recorded(folder) < 2 and time.monotonic() < deadline:
         time.sleep(0.05)
     child.send_signal(signal.SIGTERM)
     _, err = child.communicate(timeout=60)
@@ -373,3 +380,10 @@ def test_a_run_killed_with_sigterm_keeps_its_trials_and_leaves_no_lock(tmp_path:
     summary = read_summary(folder)
     assert 2 <= summary["trials_used"] < 1000 and not summary["finished"]
     assert json.loads((folder / "summary.json").read_text())["trials"][0]["trial"] == 1
+
+
+def _trials_recorded(folder: Path) -> int:
+    try:
+        return len(json.loads((folder / "summary.json").read_text())["trials"])
+    except (OSError, ValueError):
+        return 0

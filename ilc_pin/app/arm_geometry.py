@@ -5,12 +5,16 @@ Pinocchio and coal only; :mod:`ilc_pin.app.viewer` hands the geometry to Meshcat
 
 from __future__ import annotations
 
+import contextlib
 import warnings
+from pathlib import Path
 
 import coal
 import numpy as np
 import pinocchio as pin
 
+from ..experiment.inputs import mesh_files
+from ..experiment.limits import MAX_MESH_BYTES
 from ..model.arm import Arm
 
 
@@ -52,6 +56,14 @@ class ArmGeometry:
         if arm.urdf_text is None:
             return None
         text = arm.urdf_text
+        large = _large_mesh(arm)
+        if large is not None:
+            warnings.warn(
+                f"{arm.source}: the mesh {large} is larger than {MAX_MESH_BYTES // 2**20} MiB, "
+                "the most the viewer reads; drawing a skeleton instead",
+                stacklevel=3,
+            )
+            return None
         full = pin.buildModelFromXML(text)
         dirs = [str(p) for p in arm.package_dirs]
         try:
@@ -80,6 +92,17 @@ class ArmGeometry:
             T[:3, :3] = T[:3, :3] @ np.diag(obj.meshScale)  # as Pinocchio's viewer scales meshes
             out.append((obj.name, T))
         return out
+
+
+def _large_mesh(arm: Arm) -> Path | None:
+    """The first mesh of the arm's URDF larger than :data:`~.limits.MAX_MESH_BYTES`, or None."""
+    if arm.source is None:
+        return None
+    for path in mesh_files(Path(arm.source), list(arm.package_dirs)):
+        with contextlib.suppress(OSError):
+            if path.stat().st_size > MAX_MESH_BYTES:
+                return path
+    return None
 
 
 def skeleton_geometry(arm: Arm) -> pin.GeometryModel:

@@ -56,7 +56,7 @@ def _default_folder(name: str) -> Path:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from ..experiment.results import check_folder, claim_folder, read_summary, verify_folder
+    from ..experiment.results import check_folder, claim_folder
     from ..experiment.run import check_resume, run, trial_workers
     from ..experiment.setup import build
     from ..sim.engines import wall_clock
@@ -64,11 +64,8 @@ def _run(args: argparse.Namespace) -> int:
     from .run_report import print_run
 
     if args.resume:
-        summary = read_summary(args.resume)
-        verify_folder(args.resume, summary)  # before any progress bar
-        scenario = resumed_scenario(args, summary)
         folder = Path(args.resume)
-        check_resume(folder, scenario)  # a changed input is refused before the arm is built
+        scenario = resumed_scenario(args, check_resume(folder))  # before any progress bar
     else:
         scenario = scenario_from_args(args)
         folder = Path(args.out) if args.out else _default_folder(scenario.name)
@@ -466,7 +463,7 @@ def _main(argv: Sequence[str] | None) -> int:
     except BrokenPipeError:  # the reader left (e.g. `ilc-pin scenarios | head -1`): quietly
         streams.quiet_stdout()
         return 141  # 128 + SIGPIPE, like any other Unix tool whose reader left
-    except (streams.StdoutFailed, MemoryError) as e:  # before OSError: a full stdout is no file's
+    except MemoryError as e:
         if args.debug:
             raise
         return streams.say_stream_or_memory_error(e)
@@ -478,6 +475,8 @@ def _main(argv: Sequence[str] | None) -> int:
     except OSError as e:  # the world, not ilc-pin: a full disk, a read-only folder, permissions
         if args.debug:
             raise
+        if streams.from_stdout(e):  # a full stdout, not a file of the command's
+            return streams.say_stream_or_memory_error(e)
         where = f" {e.filename}" if e.filename else ""
         streams.say(
             f"ilc-pin: error: cannot read or write{where}: {e.strerror or e}; free space or fix "

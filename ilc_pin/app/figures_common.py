@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from ..atomic import atomic_path
 from ..errors import IlcPinError
 from ..learning.outcome import LearningHistory, best_index
 from ..sim.rollout import Rollout
@@ -71,8 +72,9 @@ def new_figure(width: float, height: float) -> Figure:
 
 
 def save(fig: Figure, path: Path) -> Path:
-    """Write a figure as PNG; returns the path."""
-    fig.savefig(path, dpi=DPI)
+    """Write a figure as PNG, atomically (a link in its place is replaced, not written through)."""
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=DPI, format="png")
     return path
 
 

@@ -144,6 +144,8 @@ RESUMED = {
 def resumed_scenario(args: argparse.Namespace, summary: dict) -> Scenario:
     """The scenario of a run resumed with ``--resume``: the run's own, ``--trials`` applied.
 
+    ``summary`` is the run's, checked (:func:`~ilc_pin.experiment.run.check_resume`).
+
     Raises:
         ConfigError: An option that would change the scenario or the folder
             (:data:`RESUMED`), named; the run continues the scenario it began.
@@ -156,7 +158,9 @@ def resumed_scenario(args: argparse.Namespace, summary: dict) -> Scenario:
             "be honoured; leave it out (only --trials, to give the run more trials, --workers, "
             "--view, --no-plots and --no-viewer-html go with --resume), or start a new run"
         )
-    data = summary["config"]
+    data, done = summary["config"], len(summary["trials"])
+    if args.trials is not None and args.trials < done:
+        raise ConfigError(f"--trials {args.trials}: the run already has {done} trials")
     if args.trials is not None:
         data = apply_overrides(data, {"learning.trials": args.trials})
     return Scenario.from_dict(data)

@@ -3,7 +3,7 @@
 * a character the terminal's encoding cannot show (``PYTHONIOENCODING=ascii``)
   is written as an escape instead of ending the command;
 * a closed standard output is refused before anything is done, and a write
-  to it that fails (a full disk, ``/dev/full``) is :class:`StdoutFailed`, told
+  to it that fails (a full disk, ``/dev/full``) is marked ``from_stdout``, told
   apart from the files a command writes;
 * SIGTERM and SIGHUP raise :class:`Terminated` (a ``KeyboardInterrupt``) in
   the main thread, so that a killed run releases its folder and keeps its
@@ -86,10 +86,6 @@ def streams_forgiving() -> bool:
     return True
 
 
-class StdoutFailed(OSError):
-    """Writing to standard output failed (a full disk, /dev/full, an I/O error)."""
-
-
 class Stdout:
     """Standard output whose write errors say that they are its (a reader that left aside)."""
 
@@ -97,22 +93,24 @@ class Stdout:
         self._stream = stream
 
     def write(self, text: str) -> int:
-        """Write ``text``; a failure other than a reader that left is :class:`StdoutFailed`."""
+        """Write ``text``; an ``OSError`` but a reader that left is marked ``from_stdout``."""
         try:
             return self._stream.write(text)
         except BrokenPipeError:
             raise
         except OSError as e:
-            raise StdoutFailed(e.errno, e.strerror) from e
+            e.from_stdout = True  # type: ignore[attr-defined]
+            raise
 
     def flush(self) -> None:
-        """Flush; a failure other than a reader that left is :class:`StdoutFailed`."""
+        """Flush; an ``OSError`` but a reader that left is marked ``from_stdout``."""
         try:
             self._stream.flush()
         except BrokenPipeError:
             raise
         except OSError as e:
-            raise StdoutFailed(e.errno, e.strerror) from e
+            e.from_stdout = True  # type: ignore[attr-defined]
+            raise
 
     def __getattr__(self, name: str):
         return getattr(self._stream, name)
@@ -120,7 +118,7 @@ class Stdout:
 
 @contextlib.contextmanager
 def standard_streams() -> Iterator[bool]:
-    """While the block runs, stdout's errors are :class:`StdoutFailed`; yields False if closed.
+    """While the block runs, stdout's errors are marked ``from_stdout``; yields False if closed.
 
     A closed standard output is said in one line on stderr: nothing the
     command does could be reported.
@@ -140,11 +138,17 @@ def standard_streams() -> Iterator[bool]:
         sys.stdout = stdout
 
 
+def from_stdout(error: BaseException) -> bool:
+    """True for an error of writing to standard output (see :class:`Stdout`)."""
+    return bool(getattr(error, "from_stdout", False))
+
+
 def say_stream_or_memory_error(error: BaseException) -> int:
     """One line for a failed write to stdout or for memory run out; the exit code, 2."""
-    if isinstance(error, StdoutFailed):
+    if from_stdout(error):
         quiet_stdout()
-        say(f"ilc-pin: error: cannot write to standard output: {error.strerror or error}")
+        reason = getattr(error, "strerror", None) or error
+        say(f"ilc-pin: error: cannot write to standard output: {reason}")
     else:
         say(
             "ilc-pin: error: out of memory (the machine's, or the process's own limit: ulimit "

@@ -27,7 +27,8 @@ docstring of its key, and its message says what to change):
 * a log given to ``ilc-pin trials tell``: at most :data:`MAX_LOG_BYTES`; a
   ``summary.json`` read back: at most :data:`MAX_SUMMARY_BYTES` (a URDF:
   :data:`ilc_pin.model.loading.MAX_URDF_BYTES`; a trial file:
-  :data:`ilc_pin.sim.rollout.MAX_ROLLOUT_BYTES`).
+  :data:`ilc_pin.sim.rollout.MAX_ROLLOUT_BYTES`; a mesh the viewer reads:
+  :data:`MAX_MESH_BYTES`).
 
 Vectors whose size the task fixes (``M_D``, ``C_D``, ``G_D``, ``Q``, ``R``,
 ``K1``, the sensor's ``bias``, the trajectory's points, ``theta0``, the
@@ -39,12 +40,9 @@ checked when the arm is built (:func:`ilc_pin.experiment.setup.build`).
 
 from __future__ import annotations
 
-import functools
 import math
-import os
 import re
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -52,6 +50,7 @@ import numpy as np
 from ..control.impedance import TargetImpedance
 from ..errors import ConfigError, IlcPinError
 from ..model.structure import TASK_COORDINATES, TASK_DIMENSIONS
+from .memory import GiB, machine_memory, process_headroom
 from .schema import Limit, number, show
 
 MAX_SUBSTEPS = 64
@@ -80,6 +79,8 @@ MAX_LOG_BYTES = 256 * 2**20
 """Largest log of a trial run elsewhere (``ilc-pin trials tell``) [bytes], arrays of an NPZ too."""
 MAX_SUMMARY_BYTES = 64 * 2**20
 """Largest ``summary.json`` or ``next/trial.json`` read back [bytes] (10⁴ trials take ~20 MB)."""
+MAX_MESH_BYTES = 256 * 2**20
+"""Largest mesh file the viewer reads [bytes]; an arm with a larger one is drawn as a skeleton."""
 MAX_DEPTH = 16
 """Deepest nesting of tables and lists in a scenario or sweep file."""
 IDEAL_PERIOD = 1e-3
@@ -191,64 +192,15 @@ class Footprint:
     lower_bound: bool
 
 
-GiB = 2**30
-
-
 def memory_budget() -> int:
     """The memory a run may take [bytes]: half of this machine's (or its cgroup's) memory.
 
     2 GiB where neither can be read; and at most half of what the process's
     own limits (``ulimit -v``, ``ulimit -d``) leave it beyond what it already uses.
     """
-    budget = _machine_memory() // 2
-    left = _process_headroom()
+    budget = machine_memory() // 2
+    left = process_headroom()
     return budget if left is None else max(min(budget, left // 2), 0)
-
-
-_USED = {"RLIMIT_AS": "VmSize", "RLIMIT_DATA": "VmData"}
-"""What each of the process's limits counts, as ``/proc/self/status`` names it."""
-
-
-def _process_headroom() -> int | None:
-    """What the process's address-space and data limits leave it [bytes]; None if unlimited."""
-    try:
-        import resource
-    except ImportError:  # pragma: no cover - not POSIX
-        return None
-    try:
-        status = Path("/proc/self/status").read_text(encoding="ascii", errors="replace")
-    except OSError:
-        status = ""
-    used = {}
-    for line in status.splitlines():
-        name, _, value = line.partition(":")
-        parts = value.split()
-        if name in _USED.values() and parts and parts[0].isdigit():
-            used[name] = int(parts[0]) * 1024  # kB
-    left = []
-    for limit, counted in _USED.items():
-        soft, _ = resource.getrlimit(getattr(resource, limit))
-        if soft != resource.RLIM_INFINITY and soft >= 0:
-            left.append(soft - used.get(counted, 0))
-    return min(left) if left else None
-
-
-@functools.lru_cache(maxsize=1)
-def _machine_memory() -> int:
-    """This machine's physical memory, or its cgroup's limit if lower [bytes]; 4 GiB if unknown."""
-    sizes = []
-    try:
-        sizes.append(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
-    except (ValueError, OSError, AttributeError):
-        pass
-    try:
-        text = Path("/sys/fs/cgroup/memory.max").read_text().strip()
-        if text.isdigit():
-            sizes.append(int(text))
-    except OSError:
-        pass
-    sizes = [v for v in sizes if v > 0]
-    return min(sizes) if sizes else 4 * GiB
 
 
 def _bytes(value: float) -> str:

@@ -130,13 +130,13 @@ def trial_workers(scenario: Scenario, workers: int | None) -> int | None:
     return 1
 
 
-def check_resume(folder: Path, scenario: Scenario) -> dict:
+def check_resume(folder: Path, scenario: Scenario | None = None) -> dict:
     """The summary of the run in ``folder``, if ``scenario`` may continue it; refused otherwise.
 
     The run's trials must match its summary, its configuration must be
-    ``scenario``'s but for a trial budget (more trials continue it; fewer than
-    it has are refused), and every input file it recorded must be unchanged
-    (:func:`~ilc_pin.experiment.inputs.check_inputs`).
+    ``scenario``'s (default: its own) but for a trial budget (more trials
+    continue it; fewer than it has are refused), and every input file it
+    recorded must be unchanged (:func:`~ilc_pin.experiment.inputs.check_inputs`).
 
     Raises:
         ResultsError: Saying what does not match and how to go on.
@@ -150,6 +150,7 @@ def check_resume(folder: Path, scenario: Scenario) -> dict:
             f"{folder} holds trials run elsewhere (ilc-pin trials); continue it with "
             f"ilc-pin trials tell {folder} LOG"
         )
+    scenario = scenario or Scenario.from_dict(summary["config"])
     if without_budget(summary["config"]) != without_budget(scenario.data):
         raise ResultsError(
             f"{folder} was made with another configuration; resume it with the same "

@@ -47,12 +47,9 @@ MAX_DEPTH = 64
 INERTIA_TOLERANCE = 1e-6
 """Relative tolerance of the inertia checks, for the digits a URDF prints."""
 
-MAX_MASS = 1e9
-"""Largest mass of a link [kg]: above, mass × length² of its dynamics may overflow."""
-MAX_INERTIA = 1e9
-"""Largest entry of a link's inertia tensor [kg·m²]."""
-MAX_LENGTH = 1e6
-"""Largest coordinate of an origin [m]."""
+MAX_MASS = 1e9  # largest mass of a link [kg]: above, mass × length² may overflow
+MAX_INERTIA = 1e9  # largest entry of a link's inertia tensor [kg·m²]
+MAX_LENGTH = 1e6  # largest coordinate of an origin [m]
 NUMBER = re.compile(r"[ \t\n\v\f\r]*[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 """A number as urdfdom's reader accepts it (C++ stream extraction that must use the whole text)."""
 
