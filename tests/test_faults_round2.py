@@ -263,6 +263,13 @@ def test_output_survives_any_encoding_a_closed_or_full_stdout(monkeypatch, capsy
         assert main(["scenarios"]) == 2
         assert "cannot write to standard output: No space left" in _err_line(capsys)
 
+    out = io.StringIO()
+    monkeypatch.setattr(sys, "stdout", out)
+    monkeypatch.setattr(sys, "stderr", None)  # closed: nothing can be said, the exit code tells
+    assert main(["info", str(SHIPPED.parent / "missing.urdf")]) == 2
+    assert out.getvalue() == "" and sys.stderr is None  # not said on stdout instead
+    monkeypatch.undo()
+
     def out_of_memory(args) -> int:
         raise MemoryError
 

@@ -2,7 +2,8 @@
 
 * a character the terminal's encoding cannot show (``PYTHONIOENCODING=ascii``)
   is written as an escape instead of ending the command;
-* a closed standard output is refused before anything is done, and a write
+* a closed standard output is refused before anything is done (a closed
+  standard error is written to /dev/null: the exit code tells), and a write
   to it that fails (a full disk, ``/dev/full``) is marked ``from_stdout``, told
   apart from the files a command writes;
 * SIGTERM and SIGHUP raise :class:`Terminated` (a ``KeyboardInterrupt``) in
@@ -53,7 +54,9 @@ def terminating_signals_raise() -> Iterator[None]:
 
 
 def say(text: str) -> None:
-    """``text`` as one line on stderr, if there is a stderr to write to."""
+    """``text`` as one line on stderr, if there is a stderr to write to (never on stdout)."""
+    if sys.stderr is None:
+        return
     with contextlib.suppress(OSError, ValueError, AttributeError):
         print(text, file=sys.stderr, flush=True)
 
@@ -123,6 +126,9 @@ def standard_streams() -> Iterator[bool]:
     A closed standard output is said in one line on stderr: nothing the
     command does could be reported.
     """
+    closed_stderr = sys.stderr is None  # nothing can be said; the exit code still tells
+    if closed_stderr:
+        sys.stderr = open(os.devnull, "w")  # noqa: SIM115 - closed in the finally below
     usable = streams_forgiving()
     if not usable:
         say(
@@ -136,6 +142,9 @@ def standard_streams() -> Iterator[bool]:
         yield usable
     finally:
         sys.stdout = stdout
+        if closed_stderr:
+            sys.stderr.close()
+            sys.stderr = None  # type: ignore[assignment]
 
 
 def from_stdout(error: BaseException) -> bool:
