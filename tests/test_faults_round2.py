@@ -24,6 +24,7 @@ import pinocchio as pin
 import pytest
 
 import ilc_pin
+from ilc_pin.app.arm_geometry import ArmGeometry
 from ilc_pin.app.cli import main
 from ilc_pin.app.figures_common import new_figure, save
 from ilc_pin.app.sweep import Sweep
@@ -227,6 +228,11 @@ def test_every_input_has_a_size_limit_checked_before_it_is_read(
         f.truncate(limits.MAX_SUMMARY_BYTES + 1)
     with pytest.raises(ResultsError, match="larger than 64 MiB"):
         read_summary(folder)
+    urdf, mesh = _arm_files(tmp_path)
+    with open(mesh, "wb") as f:
+        f.truncate(limits.MAX_MESH_BYTES + 1)
+    with pytest.warns(UserWarning, match="larger than 256 MiB, the most the viewer reads"):
+        assert ArmGeometry(ilc_pin.Arm.from_urdf(urdf, "ee", "xy")).skeleton
     log = tmp_path / "log.csv"
     with open(log, "wb") as f:
         f.truncate(limits.MAX_LOG_BYTES + 1)
