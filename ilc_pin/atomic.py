@@ -132,7 +132,7 @@ def npz_bytes(path: str | Path) -> int:
     """The bytes the arrays of an ``.npz`` file take once read (its members uncompressed).
 
     Raises:
-        zipfile.BadZipFile: Not a zip file.
+        BadZipFile: Not a zip file (``zipfile.BadZipFile``).
         OSError: It cannot be read.
     """
     with zipfile.ZipFile(path) as archive:

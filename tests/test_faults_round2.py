@@ -7,6 +7,7 @@ plant (a trial takes milliseconds), in this process where that is enough.
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import io
 import json
 import os
@@ -100,6 +101,26 @@ def test_resume_refuses_a_changed_urdf_or_mesh_and_honours_more_trials(tmp_path:
     ]
     with pytest.raises(ResultsError, match="already has 3 trials"):
         run(_scenario(urdf, trials=2), folder, resume=True)
+
+
+def test_an_environment_type_of_the_users_own_file_is_an_input(tmp_path: Path, monkeypatch):
+    module = tmp_path / "my_field.py"
+    module.write_text(
+        "from ilc_pin.environments import DivergentField, register_environment\n\n\n"
+        "@register_environment('round2_field')\nclass Field(DivergentField):\n    pass\n"
+    )
+    spec = importlib.util.spec_from_file_location("round2_field", module)
+    assert spec is not None and spec.loader is not None
+    imported = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "round2_field", imported)  # as an import of it would
+    spec.loader.exec_module(imported)
+    scenario = _scenario(trials=1).with_overrides(**{"environment.type": "round2_field"})
+    folder = tmp_path / "run"
+    run(scenario, folder)
+    assert read_summary(folder)["inputs"][str(module)] == _sha(module)
+    module.write_text(module.read_text() + "# another field\n")
+    with pytest.raises(ResultsError, match=f"{module} was changed since the run"):
+        run(scenario.with_overrides(**{"learning.trials": 2}), folder, resume=True)
 
 
 def test_resume_refuses_the_options_it_cannot_honour(tmp_path: Path, capsys) -> None:

@@ -144,7 +144,7 @@ def standard_streams() -> Iterator[bool]:
         sys.stdout = stdout
         if closed_stderr:
             sys.stderr.close()
-            sys.stderr = None  # type: ignore[assignment]
+            sys.stderr = None
 
 
 def from_stdout(error: BaseException) -> bool:

@@ -2,9 +2,10 @@
 
 A run's ``summary.json`` holds its configuration, but the arm it names lives
 in files: the URDF (a path, or the file a robot name resolves to in
-ilc-pin's or ``example-robot-data``'s data) and the meshes it draws with.
+ilc-pin's or ``example-robot-data``'s data) and the meshes it draws with,
+and an environment type the user registered lives in a file of theirs.
 :func:`input_hashes` records each with its SHA-256, and the scenario's
-content (its table, as the run uses it) beside them; :func:`check_inputs`
+content (its table, as the run uses it, environment included) beside them; :func:`check_inputs`
 refuses to resume a run when any of them changed or is gone, naming it: a
 resumed run's later trials would otherwise be of another arm than its first.
 """
@@ -12,18 +13,23 @@ resumed run's later trials would otherwise be of another arm than its first.
 from __future__ import annotations
 
 import hashlib
+import inspect
 import json
 import re
 from pathlib import Path
 from typing import Any
 
 from ..atomic import file_hash
-from ..errors import ResultsError
+from ..environments import environment_type
+from ..errors import IlcPinError, ResultsError
 from ..model.loading import find_robot
 from .scenario import Scenario
 
 SCENARIO = "scenario"
 """The key of the scenario's own content among a run's inputs."""
+
+PACKAGE = Path(__file__).resolve().parent.parent
+"""ilc-pin's own package: its environment types are not inputs of a run (its version is)."""
 
 _MESH = re.compile(r"""<mesh\b[^>]*?\bfilename\s*=\s*["']([^"']+)["']""")
 
@@ -76,13 +82,32 @@ def mesh_files(urdf: Path, dirs: list[Path]) -> list[Path]:
     return list(found)
 
 
+def environment_file(scenario: Scenario) -> Path | None:
+    """The source file of the scenario's environment type, if it is not ilc-pin's own.
+
+    A type registered by the user (:func:`~ilc_pin.environments.register_environment`)
+    is code of theirs that a resumed run would run again.
+    """
+    try:
+        found = inspect.getsourcefile(environment_type(scenario.environment.type))
+    except (TypeError, OSError, KeyError, IlcPinError):  # a class defined at the prompt
+        return None
+    if found is None or Path(found).resolve().is_relative_to(PACKAGE):
+        return None
+    return Path(found).resolve()
+
+
 def input_hashes(scenario: Scenario) -> dict[str, str]:
-    """``{"scenario": hash of its table, path: SHA-256, ...}`` of the URDF and its meshes."""
+    """The run's inputs: ``{"scenario": hash of its table, path: SHA-256, ...}``.
+
+    The paths are the URDF's, its meshes' and the file of an environment type
+    of the user's (:func:`environment_file`).
+    """
     hashes = {SCENARIO: config_hash(scenario.data)}
     urdf, dirs = arm_files(scenario)
-    if urdf is None or not urdf.is_file():
-        return hashes
-    for path in [urdf, *mesh_files(urdf, dirs)]:
+    files = [] if urdf is None or not urdf.is_file() else [urdf, *mesh_files(urdf, dirs)]
+    environment = environment_file(scenario)
+    for path in [*files, *([environment] if environment else [])]:
         try:
             hashes[str(path)] = file_hash(path)
         except OSError:

@@ -232,11 +232,14 @@ class Scenario:
             name=name, data=data, description=str(data.get("description", "")), **sections
         )
         if scenario.learning.plant == "ideal" and scenario.plant.engine != "auto":
+            realtime = "--realtime runs the arm plant as a robot: leave out --plant ideal, or "
             raise ConfigError(
                 f"[plant] engine = {scenario.plant.engine!r} chooses how the arm plant is "
                 "integrated, but [learning] plant = 'ideal' runs the target impedance itself "
-                "(it has one integrator); set [learning] plant = 'arm' (--plant arm) to use "
-                "that engine, or leave the engine out"
+                "(it has one integrator); "
+                + (realtime if scenario.plant.engine == "realtime" else "")
+                + "set [learning] plant = 'arm' (--plant arm) to use that engine, or leave the "
+                "engine out"
             )
         check_task_sizes(scenario)
         check_impedance(scenario)
