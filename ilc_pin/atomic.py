@@ -131,8 +131,9 @@ def file_hash(path: str | Path) -> str:
 def npz_bytes(path: str | Path) -> int:
     """The bytes the arrays of an ``.npz`` file take once read (its members uncompressed).
 
+    A file that is not a zip file raises ``zipfile.BadZipFile``.
+
     Raises:
-        BadZipFile: Not a zip file (``zipfile.BadZipFile``).
         OSError: It cannot be read.
     """
     with zipfile.ZipFile(path) as archive:
