@@ -125,9 +125,14 @@ def check_inside(folder: Path, path: Path) -> Path:
 
 
 def _run_folder_of(path: Path) -> tuple[Path, Path] | None:
-    """The run or sweep folder ``path`` lies in, and the path relative to it; or None."""
+    """The run or sweep folder ``path`` lies in, and the path relative to it; or None.
+
+    A run's folder holds ``summary.json`` and ``trials/`` (a run makes both
+    before its first trial); a sweep's holds ``sweep.json``.
+    """
     for parent in path.parents:
-        if any((parent / name).is_file() for name in ("summary.json", "sweep.json")):
+        run = (parent / "summary.json").is_file() and (parent / "trials").is_dir()
+        if run or (parent / "sweep.json").is_file():
             return parent, path.relative_to(parent)
     return None
 

@@ -230,7 +230,9 @@ class LearningSection:
     learner: Literal["paper", "trust-region"] = "trust-region"
     trials: int = field(
         default=20,
-        metadata=limit(1, MAX_TRIALS, fix="run fewer trials, or resume the run for more"),
+        metadata=limit(
+            1, MAX_TRIALS, fix="run fewer trials (a new run can start from this one's best θ)"
+        ),
     )
     plant: Literal["arm", "ideal"] = "arm"
     sigma0: float | None = field(default=None, metadata=limit(0, low_open=True))
