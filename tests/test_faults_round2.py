@@ -346,6 +346,9 @@ def test_byte_order_marks_are_accepted_in_scenario_sweep_and_urdf_files(tmp_path
         plain.write_bytes((shipped / f"{source}.toml").read_bytes())
         load = Scenario.load if kind == "scenario" else Sweep.load
         assert str(vars(load(marked))) == str(vars(load(plain)))  # as read without the mark
+    wide = tmp_path / "utf16.toml"  # UTF-16 with its mark, as some Windows editors save
+    wide.write_bytes((shipped / "scenarios/paper-s1-ks100.toml").read_text().encode("utf-16"))
+    assert Scenario.load(wide).data == Scenario.load(tmp_path / "scenario-plain.toml").data
     urdf = tmp_path / "bom.urdf"
     urdf.write_bytes(b"\xef\xbb\xbf" + SHIPPED.read_bytes())
     assert ilc_pin.Arm.from_urdf(urdf, "ee", "xy").nv == 2
@@ -357,6 +360,8 @@ def test_an_engine_the_ideal_plant_would_ignore_is_refused() -> None:
             _scenario().with_overrides(**{"plant.engine": engine})
     arm = _scenario().with_overrides(**{"learning.plant": "arm", "plant.engine": "python"})
     assert arm.plant.engine == "python"
+    with pytest.warns(UserWarning, match=r"\[plant\] friction, mass_scale apply to the arm"):
+        _scenario().with_overrides(**{"plant.friction": 0.1, "plant.mass_scale": 1.1})
 
 
 def test_a_second_sweep_into_a_folder_in_use_is_refused_in_one_line(tmp_path: Path) -> None:

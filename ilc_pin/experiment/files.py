@@ -9,6 +9,7 @@ a device, a pipe, bytes that are not UTF-8, a syntax error) is one
 
 from __future__ import annotations
 
+import codecs
 import copy
 import stat
 import sys
@@ -18,6 +19,15 @@ from typing import Any
 from ..errors import ConfigError
 from .limits import MAX_DEPTH, MAX_FILE_BYTES, _bytes, check_depth, one_line, plain_name
 from .schema import show
+
+_BOMS = (
+    (codecs.BOM_UTF8, "utf-8-sig"),
+    (codecs.BOM_UTF32_LE, "utf-32"),
+    (codecs.BOM_UTF32_BE, "utf-32"),
+    (codecs.BOM_UTF16_LE, "utf-16"),
+    (codecs.BOM_UTF16_BE, "utf-16"),
+)
+"""Byte-order marks a scenario or sweep file may start with, and the encoding each says."""
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -115,12 +125,14 @@ def read_toml(path: Path, kind: str = "TOML") -> dict[str, Any]:
             f"{path} is larger than {_bytes(MAX_FILE_BYTES)}, the most a {kind} file may be; "
             "is it the right file?"
         )
+    encoding = next((name for bom, name in _BOMS if raw.startswith(bom)), "utf-8")
     try:
-        text = raw.decode("utf-8-sig")  # a byte-order mark (as some editors write) is no TOML
+        text = raw.decode(encoding)  # a byte-order mark (as some editors write) is no TOML
     except UnicodeDecodeError as e:
         line = raw[: e.start].count(b"\n") + 1
         raise ConfigError(
-            f"{path}: not UTF-8 text (byte 0x{raw[e.start]:02x} on line {line}); "
+            f"{path}: not {'UTF-8' if encoding == 'utf-8' else encoding.upper()} text (byte "
+            f"0x{raw[e.start]:02x} on line {line}); "
             "save the file as UTF-8"
         ) from e
     try:

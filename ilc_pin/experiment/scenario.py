@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import copy
 import difflib
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -240,6 +241,15 @@ class Scenario:
                 + (realtime if scenario.plant.engine == "realtime" else "")
                 + "set [learning] plant = 'arm' (--plant arm) to use that engine, or leave the "
                 "engine out"
+            )
+        plant_table = data.get("plant")
+        ignored = sorted(k for k in plant_table if k != "engine") if plant_table else []
+        if scenario.learning.plant == "ideal" and ignored:
+            warnings.warn(
+                f"[plant] {', '.join(ignored)} {'apply' if len(ignored) > 1 else 'applies'} to "
+                "the arm plant; [learning] plant = 'ideal' runs the target impedance itself and "
+                "ignores them",
+                stacklevel=2,
             )
         check_task_sizes(scenario)
         check_impedance(scenario)
