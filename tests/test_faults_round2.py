@@ -324,6 +324,7 @@ def test_degenerate_joints_dangling_mimics_and_huge_masses_name_the_element(tmp_
         ('value="8.20"', 'value="1e308"'): "mass of 1e+308 kg, above",
         ('izz="4.33e-2"', 'izz="1e308"'): "izz of link 'link1' is 1e+308",
         ('<origin xyz="0.25 0 0"', '<origin xyz="1e300 0 0"'): "beyond 1e+06 m",
+        ('<axis xyz="0 0 1"/>', '<axis xyz="0 0 1e308"/>'): "has axis '0 0 1e308'",
     }
     for (old, new), fragment in cases.items():
         path = _urdf_with(tmp_path, old, new)

@@ -384,9 +384,10 @@ class _Checker:
             self.fail(axis, f"joint {name!r} has an <axis> without xyz, which URDF readers take "
                             'as a zero axis: give xyz="x y z", or remove the <axis> for the '
                             "default 1 0 0")  # fmt: skip
-        if math.hypot(*xyz) < 1e-12:
+        if math.hypot(*xyz) < 1e-12 or max(abs(x) for x in xyz) > MAX_LENGTH:
             self.fail(axis, f"joint {name!r} has axis {axis.get('xyz')!r}: it must be 3 numbers, "
-                            'not all 0 (e.g. xyz="0 0 1" to move about or along z)')  # fmt: skip
+                            'not all 0 nor huge (e.g. xyz="0 0 1" to move about or along '
+                            "z)")  # fmt: skip
 
     def details(self, joint: ET.Element, name: str) -> None:
         """Numbers in the ``<dynamics>``, ``<safety_controller>``, ``<calibration>``, ``<mimic>``.
@@ -454,12 +455,9 @@ class _Checker:
                 close = difflib.get_close_matches(followed, [j for j in facts.joints if j != name])
                 hint = f"did you mean {close[0]!r}? " if close else ""
                 what = "itself" if followed == name else f"{followed!r}, which is not a joint"
-                raise URDFError(
-                    self.path,
-                    f"joint {name!r} mimics {what}; {hint}name the joint it follows in its "
-                    '<mimic joint="...">, or remove the <mimic>',
-                    facts.joint_lines.get(name),
-                )
+                raise URDFError(self.path, f"joint {name!r} mimics {what}; {hint}name the joint it "
+                                'follows in its <mimic joint="...">, or remove the <mimic>',
+                                facts.joint_lines.get(name))  # fmt: skip
         for name, (_, _parent, child) in facts.joints.items():
             if child in facts.parent:
                 raise URDFError(
