@@ -376,6 +376,12 @@ def test_a_second_sweep_into_a_folder_in_use_is_refused_in_one_line(tmp_path: Pa
     assert sorted(p.name for p in folder.iterdir()) == [LOCK]  # nothing of the second
     holder.release()
     assert not (folder / LOCK).exists()
+    (folder / "sweep.json").write_text(json.dumps(sweep.definition))  # a sweep's folder
+    (folder / "runs").symlink_to(tmp_path)  # whose runs/ is planted as a link
+    with pytest.raises(ResultsError, match="is a symbolic link"):
+        run_sweep(sweep, folder, workers=1, plots=False, viewer=False)
+    (folder / "runs").unlink()
+    assert not (folder / LOCK).exists()
     again = FolderLock(folder / LOCK)
     assert again.acquire() and not FolderLock(folder / LOCK).acquire()
     again.release()

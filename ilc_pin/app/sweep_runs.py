@@ -41,7 +41,7 @@ from typing import Any, TypeVar
 
 from ..atomic import atomic_path, write_json, write_text
 from ..errors import ConfigError, IlcPinError, ResultsError, WorkerError
-from ..experiment.folders import FolderLock
+from ..experiment.folders import FolderLock, check_inside
 from ..experiment.results import LOCK, read_summary, trial_path, verify_folder
 from ..experiment.results import METRICS as TRIAL_METRICS
 from ..experiment.run import run
@@ -136,6 +136,7 @@ def _sweep_in(
     on_start: Callable[[int, int], None] | None,
 ) -> SweepResult:
     """:func:`run_sweep` in a folder it holds."""
+    check_inside(folder, folder / "runs" / "x")  # a runs/ planted as a link: refused
     total = sweep.count
     rows = _finished_rows(folder, sweep)
     if on_start is not None:
