@@ -142,6 +142,9 @@ def test_resume_refuses_the_options_it_cannot_honour(tmp_path: Path, capsys) -> 
         assert f"so {name} cannot be honoured" in _err_line(capsys)
         assert (folder / "summary.json").read_bytes() == before
     assert not (tmp_path / "elsewhere").exists()
+    inside = folder / "trials" / "mine"  # a new run among the records of this one
+    assert main(["run", "--plant", "ideal", "--trials", "1", "--out", str(inside)]) == 2
+    assert "is inside the records of the run in" in _err_line(capsys) and not inside.exists()
     assert main(["run", "--resume", str(folder), "--trials", "2", "--no-plots",
                  "--no-viewer-html"]) == 0  # fmt: skip
     assert read_summary(folder)["trials_used"] == 2

@@ -170,3 +170,17 @@ def check_outputs(outputs: Mapping[str, str | None]) -> None:
     for what, path in outputs.items():
         if path:
             check_output(path, what)
+
+
+def check_not_in_records(folder: Path) -> None:
+    """Refuse a new results folder inside a run's ``trials/`` or ``next/`` (records of another).
+
+    Raises:
+        ResultsError: Naming the run.
+    """
+    found = _run_folder_of(Path(folder).absolute())
+    if found is not None and found[1].parts[0] in ("trials", "next"):
+        raise ResultsError(
+            f"{folder} is inside the records of the run in {found[0]} ({found[1].parts[0]}/); "
+            "choose a folder of its own for the results"
+        )

@@ -43,7 +43,7 @@ from ..errors import ResultsError, StorageError
 from ..learning.outcome import TrialOutcome, best_index
 from ..sim.rollout import Rollout
 from ..version import __version__
-from .folders import FolderLock, check_inside
+from .folders import FolderLock, check_inside, check_not_in_records
 from .limits import MAX_SUMMARY_BYTES
 from .scenario import Scenario
 
@@ -143,6 +143,7 @@ def check_folder(folder: str | Path, resume: bool = False) -> None:
             f"{folder} already holds a run; use --resume {folder} to continue it or choose "
             "another --out folder"
         )
+    check_not_in_records(folder)
     try:
         foreign = sorted(p.name for p in folder.iterdir() if p.name != LOCK)
     except FileNotFoundError:
