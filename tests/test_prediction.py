@@ -127,10 +127,16 @@ def test_each_trial_of_a_batch_can_have_its_own_impedance(paper_model) -> None:
         assert np.array_equal(x[:, row], alone[:, 0]) and np.array_equal(f[:, row], forces[:, 0])
     x_np, f_np, kept_np = _numpy_batch(impedances, model, reference, steps, 4e-3, 1, bound)
     assert kept_np.all() and np.abs(x - x_np).max() < 1e-11
-    # the same reference: the softer spring follows it less closely than the stiffer one
+    # the same reference: the softer spring follows it about half as closely as the stiffer
+    # one, as it does in the true field
     target = reference(4e-3 * np.arange(steps + 1))
-    lag = [float(np.abs(x[:, row] - target[:, row]).mean()) for row in (0, 2)]
-    assert lag[0] > 2 * lag[1], lag
+    x_true, _, _ = _numpy_batch(impedances, setup.environment, reference, steps, 4e-3, 1, bound)
+    lag, lag_true = (
+        [float(np.abs(path[:, row] - target[:, row]).mean()) for row in (0, 2)]
+        for path in (x, x_true)
+    )
+    assert lag[0] > 1.5 * lag[1], lag
+    assert lag[0] / lag[1] == pytest.approx(lag_true[0] / lag_true[1], rel=0.05)
     with pytest.raises(InputError, match="3 target impedances for a batch of 4"):
         ideal_batch(impedances[:3], model, reference, steps, 4e-3, 1, bound)
 

@@ -42,8 +42,9 @@ class Spring(Environment):
 def test_an_affine_field_is_reproduced_exactly_and_past_the_samples_held(dim: int) -> None:
     """With no slope ridge, the local fits are exact for f = A p + b among the samples.
 
-    Past them each component is the affine value held between 0 and that
-    component's extremes over the neighbours: no force the samples did not show.
+    Past them each component is the affine value held to the sign of that
+    component over the neighbours (between their extremes where they have
+    both): no force of a sign the samples did not show, none where they show 0.
     """
     rng = np.random.default_rng(dim)
     A, b = rng.normal(size=(dim, dim)) * 50, rng.normal(size=dim)
@@ -52,13 +53,20 @@ def test_an_affine_field_is_reproduced_exactly_and_past_the_samples_held(dim: in
     among = rng.uniform(-0.4, 0.4, size=(500, dim))
     assert np.allclose(model.force(among, 0 * among, 0.0), among @ A.T + b, atol=1e-8)
 
-    past = rng.uniform(0.6, 0.9, size=(500, dim)) * rng.choice([-1.0, 1.0], size=(500, dim))
+    past = rng.uniform(0.6, 3.0, size=(500, dim)) * rng.choice([-1.0, 1.0], size=(500, dim))
     near = (p @ A.T + b)[model.tree.query(past, k=model.neighbours)[1]]  # (Q, k, d)
-    low, high = np.minimum(near.min(1), 0.0), np.maximum(near.max(1), 0.0)
+    smallest, largest = near.min(1), near.max(1)
+    mixed = (smallest < 0) & (largest > 0)
+    low = np.where(mixed, smallest, np.where(smallest >= 0, 0.0, -np.inf))
+    high = np.where(mixed, largest, np.where(largest <= 0, 0.0, np.inf))
     affine = past @ A.T + b
     held = model.force(past, 0 * past, 0.0)
     assert np.allclose(held, np.clip(affine, low, high), atol=1e-8)
-    assert np.mean(np.abs(held - affine) > 1e-6) > 0.3  # and the hold did act out there
+    assert np.any(np.abs(held - affine) > 1e-3)  # the hold did act out there
+    same_sign = np.where(smallest >= 0, affine > 0, affine < 0)
+    grows = ~mixed & same_sign & (np.abs(affine) > np.abs(near).max(1))
+    assert np.allclose(held[grows], affine[grows])  # past the extremes, with the samples' sign
+    assert grows.mean() > 0.5
 
 
 def test_the_divergent_field_is_learned_where_the_trials_went() -> None:

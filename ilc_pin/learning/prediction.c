@@ -35,7 +35,7 @@
 typedef struct {
     int S, d, k, cached; /* cached: samples kept per trial, min(2k, S) */
     const double *points, *forces;
-    double ridge;
+    double ridge, contact; /* the slopes are pulled towards -contact n n^T [N/m] */
     int *index;             /* the tree's permutation of the samples */
     int nodes;              /* nodes of the tree */
     int *lo, *hi, *axis;    /* node n holds index[lo[n] .. hi[n]) */
@@ -146,9 +146,11 @@ static void search(const Model *mo, int n, const double *q, double *r2, int *id,
 /* ------------------------------------------------------- local linear fit */
 
 /* The force at q: an affine fit to the k nearest samples (ilc_pin.learning.
- * surrogate.local_linear_fit), evaluated at q, each component held between 0
- * and its extremes over those samples. Written once per dimension D (the
- * macro), so that the compiler unrolls the small loops. */
+ * surrogate.local_linear_fit), its slopes pulled towards -K n n^T (n the
+ * direction of the samples' weighted mean force), evaluated at q, each
+ * component keeping the sign of that component over those samples (between
+ * their extremes where they have both signs). Written once per dimension D
+ * (the macro), so that the compiler unrolls the small loops. */
 #define DEFINE_FIT(D)                                                                         \
     static void fit_##D(const Model *mo, const double *q, const int *id, const double *r2,   \
                         double reach2, double *f) {                                          \
@@ -156,7 +158,11 @@ static void search(const Model *mo, int n, const double *q, double *r2, int *id,
         double normal[B][B] = {{0}}, rhs[B][D] = {{0}};                                       \
         const double reach = fmax(sqrt(reach2), 1e-12);                                       \
         const double scale = 1.0 / (1.0001 * reach * 1.0001 * reach);                         \
-        double total = 0.0, low[D] = {0}, high[D] = {0}; /* the hold: 0 and the extremes */  \
+        double total = 0.0, low[D], high[D], mean[D] = {0}; /* extremes, weighted sum */     \
+        for (int j = 0; j < D; ++j) {                                                         \
+            low[j] = INFINITY;                                                                \
+            high[j] = -INFINITY;                                                              \
+        }                                                                                     \
         for (int n = 0; n < mo->k; ++n) {                                                     \
             const double ratio2 = r2[n] * scale; /* (distance / (1.0001 reach))^2 */          \
             const double w = (1.0 - ratio2) * (1.0 - ratio2) + 1e-6;                          \
@@ -165,6 +171,7 @@ static void search(const Model *mo, int n, const double *q, double *r2, int *id,
             for (int j = 0; j < D; ++j) { /* ternaries: fmin and fmax are calls */            \
                 low[j] = force[j] < low[j] ? force[j] : low[j];                               \
                 high[j] = force[j] > high[j] ? force[j] : high[j];                            \
+                mean[j] += w * force[j];                                                      \
             }                                                                                 \
             double basis[B];                                                                  \
             basis[0] = 1.0;                                                                   \
@@ -178,7 +185,15 @@ static void search(const Model *mo, int n, const double *q, double *r2, int *id,
         }                                                                                     \
         for (int i = 0; i < B; ++i)                                                           \
             for (int j = 0; j < i; ++j) normal[i][j] = normal[j][i];                          \
-        for (int i = 1; i < B; ++i) normal[i][i] += mo->ridge * total * reach * reach;        \
+        const double lambda = mo->ridge * total * reach * reach;                              \
+        for (int i = 1; i < B; ++i) normal[i][i] += lambda;                                   \
+        double size2 = 0.0;                                                                   \
+        for (int j = 0; j < D; ++j) size2 += mean[j] * mean[j];                               \
+        if (size2 > 0.0) { /* the contact's slopes -K n n^T, symmetric */                      \
+            const double pull = -lambda * mo->contact / size2;                                \
+            for (int i = 0; i < D; ++i)                                                       \
+                for (int j = 0; j < D; ++j) rhs[1 + i][j] += pull * mean[i] * mean[j];        \
+        }                                                                                     \
         /* Gaussian elimination with partial pivoting; row 0 of the solution is the force */ \
         for (int c = 0; c < B; ++c) {                                                         \
             int pivot = c;                                                                    \
@@ -208,8 +223,11 @@ static void search(const Model *mo, int n, const double *q, double *r2, int *id,
                 for (int c = r + 1; c < B; ++c) s -= normal[r][c] * rhs[c][j];                \
                 rhs[r][j] = s / normal[r][r];                                                 \
             }                                                                                 \
-        for (int j = 0; j < D; ++j)                                                           \
-            f[j] = rhs[0][j] < low[j] ? low[j] : rhs[0][j] > high[j] ? high[j] : rhs[0][j];   \
+        for (int j = 0; j < D; ++j) { /* the sign of the samples, or between their extremes */ \
+            const double lo = low[j] >= 0.0 ? 0.0 : high[j] > 0.0 ? low[j] : -INFINITY;       \
+            const double hi = high[j] <= 0.0 ? 0.0 : low[j] < 0.0 ? high[j] : INFINITY;       \
+            f[j] = rhs[0][j] < lo ? lo : rhs[0][j] > hi ? hi : rhs[0][j];                     \
+        }                                                                                     \
     }
 DEFINE_FIT(1)
 DEFINE_FIT(2)
@@ -339,11 +357,12 @@ int ilc_pin_predict(int P, int first, int last, int m, int steps, double h,
                     const double *inverse_inertia,
                     const double *damping, const double *stiffness, const double *reference,
                     int S, int d, const double *points, const double *forces, int k,
-                    double ridge, double bound, double *x_out, double *f_out, int *kept) {
+                    double ridge, double contact, double bound, double *x_out,
+                    double *f_out, int *kept) {
     if (m < 1 || m > MAX_TASK || d < 1 || d > MAX_POSITION || d > m || S < 0) return -1;
     if (first < 0 || last > P || first > last) return -1;
     if (S > 0 && (k < 1 || k > MAX_NEIGHBOURS || k > S)) return -1;
-    Model mo = {S, d, k, 2 * k < S ? 2 * k : S, points, forces, ridge, NULL, 0,
+    Model mo = {S, d, k, 2 * k < S ? 2 * k : S, points, forces, ridge, contact, NULL, 0,
                 NULL, NULL, NULL, NULL};
     const int capacity = S + 2; /* leaves hold at least LEAF / 2 samples */
     mo.index = malloc(sizeof(int) * (S > 0 ? S : 1));

@@ -269,9 +269,10 @@ def compiled_batch(
     if isinstance(environment, LearnedEnvironment):
         points, forces = environment.p, environment.f
         d, k, ridge = environment.dim, environment.neighbours, environment.ridge
+        stiffness = environment.stiffness
     else:
         points = forces = np.zeros((0, 1))
-        d, k, ridge = 1, 1, 0.0
+        d, k, ridge, stiffness = 1, 1, 0.0, 0.0
     x = np.zeros((steps + 1, P, m))
     f = np.zeros((steps + 1, P, m))
     kept = np.zeros(P, dtype=np.int32)
@@ -284,7 +285,7 @@ def compiled_batch(
           for name in ("F_prime", "C_D", "G_D")),  # (P, m, m)
         reference, len(points), d,
         np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(forces, dtype=float),
-        k, ridge, bound, x, f, kept,
+        k, ridge, stiffness, bound, x, f, kept,
     ]  # fmt: skip
 
     def trials(first: int, last: int) -> int:  # the kernel releases the GIL while it runs
@@ -361,7 +362,7 @@ def _load(root: str) -> ctypes._CFuncPtr:  # type: ignore[name-defined]
         ctypes.c_int, ctypes.c_int, ctypes.c_double,  # m, steps, h
         _doubles, _doubles, _doubles, _doubles,  # F', C_D, G_D, reference
         ctypes.c_int, ctypes.c_int, _doubles, _doubles,  # S, d, points, forces
-        ctypes.c_int, ctypes.c_double, ctypes.c_double,  # k, ridge, bound
+        ctypes.c_int, ctypes.c_double, ctypes.c_double, ctypes.c_double,  # k, ridge, K, bound
         _doubles, _doubles, _ints,  # x, f, kept
     ]  # fmt: skip
     return function

@@ -24,15 +24,31 @@ where the learner's candidates go:
   samples measure how the force changes across the paths. Before, 12
   samples 10 ms apart all lay within a centimetre of one path, and the slope
   across it was left at the ridge's 0.
-* **No new force.** Each component of the fitted force is held between 0 and
-  the extremes of that component over the neighbours. An affine fit across
-  the edge of a field (a force that falls to 0 at a boundary and stays 0
-  past it) carries the slope inside on past the edge: just outside the
-  paper's field at K_s = 100 N/m it predicted an inward pull of 0.3 N where
-  there is none, which held the predicted paths at the boundary as in a well
-  and misjudged V by up to 13 % of the optimum. Held, the fit can still fall
-  towards 0 (free space) but invents no force larger than, or opposite to,
-  every force measured there.
+* **No force of a new sign.** Each component of the fitted force keeps the
+  sign its neighbours show: held at 0 or above where they are all 0 or
+  above, at 0 or below where they are all 0 or below, and between their
+  extremes where they have both signs (sensor noise around 0). An affine
+  fit across the edge of a field (a force that falls to 0 at a boundary and
+  stays 0 past it) carries the slope inside on past the edge: just outside
+  the paper's field at K_s = 100 N/m it predicted an inward pull of 0.3 N
+  where there is none, which held the predicted paths at the boundary as in
+  a well and misjudged V by up to 13 % of the optimum. Held, the fit can
+  still fall towards 0 (free space) but never pulls where every sample
+  pushed, and invents no force where none was measured.
+* **Slopes of a contact where the samples are silent.** The slopes of each
+  local fit are pulled, with the weight of the ridge, towards
+  ``−K n̂ n̂ᵀ``: a contact that pushes along ``n̂`` (the direction of the
+  neighbours' mean force) and pushes harder, at the stiffness ``K`` the
+  samples show (:attr:`LearnedEnvironment.stiffness`), the further one
+  presses against it. Wherever the samples span a direction they decide
+  its slope; across a trial's path, which they do not span, the prior does.
+  Pulled towards 0 instead (and with the magnitude held at the extremes
+  measured), the model learned from one trial that sweeps past a stiff ball
+  (the generic scenario of :mod:`~ilc_pin.experiment.generic`, a UR5e)
+  predicted that pressing one ball depth further in costs less (V 4.2,
+  where the ideal trial measures 15.3) and that backing away by as much
+  keeps the whole force (12.5 against 4.0), so the learner pressed in. With
+  the contact's slope it predicts 13.0 and 5.0.
 
 With both, the trust-region learner reaches 1 % of the optimum of the five
 paper cases in 3–5 ideal trials from θ₀ = [5, 3] and [0, 0]
@@ -76,15 +92,17 @@ class LearnedEnvironment(Environment):
 
     Each query runs its own local fit (:func:`local_linear_fit`). With
     ``ridge = 0`` it reproduces an affine field exactly wherever the nearest
-    samples span the space and the field's value lies between 0 and the
-    samples' values (the fit never extrapolates past them but towards 0).
+    samples span the space and the field's value has the sign of the
+    samples' values (the fit never extrapolates past 0).
 
     Args:
         p: Sample positions, shape (S, d) with d = 1, 2 or 3.
         f: Sample forces, shape (S, d).
         neighbours: Samples per local fit.
         ridge: Regularisation of the local slopes, relative to the fit's
-            weight and neighbourhood size (it keeps sparse directions flat).
+            weight and neighbourhood size: it pulls them towards a contact's
+            (see the module's docstring) where the samples do not span a
+            direction.
     """
 
     def __init__(
@@ -119,7 +137,8 @@ class LearnedEnvironment(Environment):
         K_s = 500 N/m shows 126 N/m in two trials, its largest ratio 500 N/m.
         It sets the step of the predictions
         (:func:`~ilc_pin.learning.prediction.prediction_period`): a stiff
-        field needs short steps.
+        field needs short steps; and the contact slope the local fits are
+        pulled towards (:func:`local_linear_fit`).
         """
         dp = np.linalg.norm(np.diff(self.p, axis=0), axis=1)
         df = np.linalg.norm(np.diff(self.f, axis=0), axis=1)
@@ -158,7 +177,9 @@ class LearnedEnvironment(Environment):
         if self._last is not None and np.array_equal(self._last[0], p):
             return self._last[1].copy()
         queries = p.reshape(-1, self.dim)
-        force = local_linear_fit(self.tree, self.f, queries, self.neighbours, self.ridge)
+        force = local_linear_fit(
+            self.tree, self.f, queries, self.neighbours, self.ridge, self.stiffness
+        )
         self._last = (np.array(p), force.reshape(p.shape))
         return force.reshape(p.shape)
 
@@ -173,16 +194,24 @@ def _samples(rollout: Rollout) -> np.ndarray:
 
 
 def local_linear_fit(
-    tree: cKDTree, f: np.ndarray, queries: np.ndarray, neighbours: int, ridge: float
+    tree: cKDTree,
+    f: np.ndarray,
+    queries: np.ndarray,
+    neighbours: int,
+    ridge: float,
+    stiffness: float = 0.0,
 ) -> np.ndarray:
     """At each query point, the value of an affine fit to the nearest samples, shape (Q, d).
 
     The samples are weighted by a biweight kernel reaching just past the
-    farthest neighbour; the slopes are pulled towards 0 with the weight
-    ``ridge · Σw · h²`` (``h`` that reach), which keeps a direction the
-    samples do not span flat. Each component of the value is then held
-    between 0 and the smallest and largest value of that component among the
-    neighbours: the fit invents no force (see the module's docstring).
+    farthest neighbour; the slopes ``∂f/∂p`` are pulled towards a contact's,
+    ``−K n̂ n̂ᵀ`` (``K = stiffness`` [N/m], ``n̂`` the direction of the
+    neighbours' weighted mean force; 0 where that is 0), with the weight
+    ``ridge · Σw · h²`` (``h`` that reach), which decides a direction the
+    samples do not span. Each component of the value then keeps the sign of
+    that component among the neighbours: at least 0 where they are all
+    ``≥ 0``, at most 0 where they are all ``≤ 0``, between their extremes
+    where they have both signs (see the module's docstring).
     """
     distance, index = tree.query(queries, k=neighbours)
     reach = np.maximum(distance[:, -1:], 1e-12)
@@ -195,7 +224,14 @@ def local_linear_fit(
     slopes[0, 0] = 0.0  # the value itself is not regularised
     normal += (ridge * w.sum(1) * reach[:, 0] ** 2)[:, None, None] * slopes
     near = f[index]  # (Q, k, d)
-    coefficients = np.linalg.solve(normal, np.einsum("qki,qkj->qij", weighted, near))
-    low = np.minimum(near.min(axis=1), 0.0)
-    high = np.maximum(near.max(axis=1), 0.0)
-    return np.clip(coefficients[:, 0, :], low, high)
+    rhs = np.einsum("qki,qkj->qij", weighted, near)
+    mean = np.einsum("qk,qkj->qj", w, near)
+    size = np.linalg.norm(mean, axis=1, keepdims=True)
+    n = np.divide(mean, size, out=np.zeros_like(mean), where=size > 0)
+    prior = -stiffness * n[:, :, None] * n[:, None, :]  # ∂f_i/∂p_j, symmetric
+    rhs[:, 1:, :] += (ridge * w.sum(1) * reach[:, 0] ** 2)[:, None, None] * prior
+    value = np.linalg.solve(normal, rhs)[:, 0, :]
+    smallest, largest = near.min(axis=1), near.max(axis=1)
+    low = np.where(smallest >= 0.0, 0.0, np.where(largest > 0.0, smallest, -np.inf))
+    high = np.where(largest <= 0.0, 0.0, np.where(smallest < 0.0, largest, np.inf))
+    return np.clip(value, low, high)

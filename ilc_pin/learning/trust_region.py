@@ -190,8 +190,14 @@ class TrustRegionLearner(Learner):
             else:
                 assert self.jacobian is not None
                 J = self.jacobian
-            step = _gauss_newton(informative(J, self.affine), self.current.residual)
-            return (theta + capped(step, self.affine, self.radius))[None, :]
+            step = capped(
+                _gauss_newton(informative(J, self.affine), self.current.residual),
+                self.affine,
+                self.radius,
+            )
+            if self.stage == "free-space":
+                step = self._unless_predicted_worse(step)
+            return (theta + step)[None, :]
         if self.stage == "probe":
             return theta + np.diag(self.difference * np.maximum(1.0, np.abs(theta)))
         if self.stage == "refresh":
@@ -203,13 +209,44 @@ class TrustRegionLearner(Learner):
             step = self._predicted_step(step)
         return (theta + step)[None, :]
 
+    def _unless_predicted_worse(self, step: np.ndarray) -> np.ndarray:
+        """The free-space step, or the best predicted one where it is predicted to raise V.
+
+        The free-space model knows the target impedance but not the
+        environment, so its Gauss–Newton step cancels the tracking error the
+        environment caused: from a θ₀ that already reproduces the task next
+        to a stiff ball it presses the reference into the ball (V 7.7 →
+        19.1 on the generic UR5e). Where the environment learned from the
+        first trial predicts that, the step of stage 4 replaces it. A step
+        longer than Δ goes where that trial did not: the prediction is not
+        trusted there (from the paper's θ₀ = [5, 3] at Q = 1, R = 100 it
+        called the step that lowers V from 38.1 to 33.6 one to 43.9), and
+        the step is taken.
+        """
+        assert self.current is not None
+        environment = learned_environment(self.points)
+        if self.predict is None or environment is None or np.linalg.norm(step) > self.radius:
+            return step
+        theta = self.current.theta
+        predicted = self.predict(np.vstack([theta, theta + step]), environment)
+        if predicted[1] < predicted[0]:
+            return step
+        return self._predicted_step(step)
+
     def _predicted_step(self, quadratic_step: np.ndarray) -> np.ndarray:
         """The step within Δ that the learned environment predicts best (stage 4).
 
         Candidates: the quadratic model's step and a pattern of steps of
-        length Δ/3, 2Δ/3 and Δ; then a finer pattern (Δ/6) around the best.
-        The predicted decrease is that of the prediction itself. Without
-        any recorded trial to learn from, the quadratic model's step.
+        length Δ/3, 2Δ/3 and Δ; then finer patterns around the best, of
+        Δ/6, Δ/12, ... (:data:`REFINEMENTS` of them), each around the best so
+        far. The predicted decrease is that of the prediction itself.
+        Without any recorded trial to learn from, the quadratic model's step.
+
+        Why the finer patterns: with Δ = 0.8 the finest candidates (Δ/6)
+        all lay 0.13 from the best coarse one, and the paper's case at
+        K_s = 10 from θ₀ = [0, 0] sat four trials 1.3 % above its optimum,
+        0.1 away, taking the quadratic model's steps of 10⁻⁴ while the
+        prediction knew the way down.
         """
         assert self.current is not None and self.predict is not None
         environment = learned_environment(self.points)
@@ -222,13 +259,13 @@ class TrustRegionLearner(Learner):
         )
         values = self.predict(self.current.theta + coarse, environment)
         k = 1 + int(np.argmin(values[1:]))
-        fine = coarse[k] + radius / 6 * _directions(n, 8)
-        fine *= np.minimum(1.0, radius / np.linalg.norm(fine, axis=1))[:, None]
-        fine_values = self.predict(self.current.theta + fine, environment)
-        if fine_values.min() < values[k]:
-            step, value = fine[int(np.argmin(fine_values))], float(fine_values.min())
-        else:
-            step, value = coarse[k], float(values[k])
+        step, value = coarse[k], float(values[k])
+        for level in range(REFINEMENTS):
+            fine = step + radius / (6 * 2**level) * _directions(n, 8)
+            fine *= np.minimum(1.0, radius / np.linalg.norm(fine, axis=1))[:, None]
+            fine_values = self.predict(self.current.theta + fine, environment)
+            if fine_values.min() < value:
+                step, value = fine[int(np.argmin(fine_values))], float(fine_values.min())
         decrease = float(values[0]) - value
         self._predicted = decrease if np.isfinite(decrease) and decrease > 0 else 0.0
         return step
@@ -353,6 +390,9 @@ def learned_environment(outcomes: list[TrialOutcome]) -> LearnedEnvironment | No
     except InputError:  # not one finite sample
         return None
 
+
+REFINEMENTS = 4
+"""Finer patterns of predicted steps around the best, of Δ/6, Δ/12, Δ/24 and Δ/48."""
 
 WEAK_COLUMN = 1e-6
 """A Jacobian column past θ this much smaller than the largest one is left out of the GN step."""
