@@ -8,11 +8,13 @@ import pytest
 from ilc_pin.control.impedance import TargetImpedance
 from ilc_pin.cost import Cost, CostParts
 from ilc_pin.environments import DivergentField
+from ilc_pin.experiment.generic import generic_scenario
 from ilc_pin.experiment.scenario import Scenario
 from ilc_pin.experiment.setup import build
-from ilc_pin.experiment.trials import TrialRunner, make_learner
+from ilc_pin.experiment.trials import TrialRunner, make_learner, predicted_costs_of
 from ilc_pin.learning import PaperLearner, TrialOutcome, TrustRegionLearner, learn, residual_vector
 from ilc_pin.learning.prediction import predicted_costs
+from ilc_pin.learning.surrogate import LearnedEnvironment
 from ilc_pin.learning.trust_region import fitted_quadratic
 from ilc_pin.sim.ideal import simulate_ideal
 from ilc_pin.trajectory import Bezier, PointToPoint
@@ -287,3 +289,30 @@ def test_trust_region_gauss_newton_leaves_unfelt_coordinates_and_caps_the_rest()
     r = rho3(first)[0]
     far.tell([TrialOutcome(first, CostParts(float(r @ r), 0.0), r)])
     assert far.propose()[0][2] == pytest.approx(0.1)  # the bound holds where Δ would not
+
+
+def test_after_one_trial_past_a_stiff_ball_the_learner_backs_off_to_near_the_optimum() -> None:
+    """The generic scenario of a planar arm on the ideal plant: the ball is 10× stiffer than
+    the target, so the first trial barely dents it, and its path alone does not show which
+    way the force grows. The environment learned from it must still rank the two bends as
+    the true ball does (backing off one ball depth lowers V, pressing in raises it), and the
+    learner's second trial must back off: within 3 trials its best V lies within 5 % of the
+    best of a scan of the true ideal plant along the bend (it pressed in, 7.9 → 19.1)."""
+    data = generic_scenario("two_link_planar", gravity=(0.0, -9.81, 0.0), trials=3)
+    setup = build(Scenario.from_dict(data).with_overrides(**{"learning.plant": "ideal"}))
+    centre = np.array(data["environment"]["center"])
+    forward = np.sign(centre) * (np.abs(data["task_trajectory"]["end"]) < 1e-12)  # ±x or ±y
+    depth = data["environment"]["radius"] - float(np.abs(centre) @ np.abs(forward))
+    learner = make_learner(setup)
+    history = learn(learner, TrialRunner(setup, "ideal"), 3)
+
+    predict = predicted_costs_of(setup)
+    bends = np.outer([-1.0, 0.0, 1.0], depth * forward)  # back off, none, press in
+    true = predict(bends, setup.environment)
+    learned = predict(bends, LearnedEnvironment.from_rollouts([learner.history[0].rollout]))
+    assert true[0] < true[1] < true[2] and learned[0] < learned[1] < learned[2], (true, learned)
+
+    scan = predict(np.outer(np.linspace(-4.0, 1.0, 11), depth * forward), setup.environment)
+    assert scan.min() < 0.5 * history.values[0]  # the optimum is far below θ₀
+    assert history.values[1] < history.values[0]
+    assert history.best_so_far[-1] < 1.05 * scan.min(), (history.values, scan.min())
