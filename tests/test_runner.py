@@ -123,7 +123,9 @@ def test_reproduce_writes_a_report_that_checks_the_claims(tmp_path: Path) -> Non
         assert alone == pytest.approx(best[(cells[1], "trust-region")], abs=1e-4)
         assert joint == pytest.approx(best[(cells[1], "trust-region+impedance")], abs=1e-4)
         change = float(cells[4].rstrip(" %"))
-        assert change == pytest.approx(100 * (joint / alone - 1), abs=0.06)
+        # the change is printed to 0.05 %, from the V before they were rounded to 5e-5
+        rounding = 0.05 + 100 * 5e-5 * (1 / alone + joint / alone**2)
+        assert change == pytest.approx(100 * (joint / alone - 1), abs=rounding + 1e-9)
     for claim in (
         "V decreases over trials",
         "Stiffer K_s ends farther",

@@ -22,7 +22,10 @@ through its field. The target impedance has ``M_D = λ``, natural frequency
 the depth at which it would press with a fifth of the available force
 (between 0.5 % and 2 % of ``L``); the cost ``Q = 1/δ²``, ``R = 4/F²`` makes
 the force matter a little more than the tracking. The learner bends the
-reference's middle control point to find how far around the ball to go.
+reference's middle control point to find how far around the ball to go: on
+the ideal plant the best bend lies about 1.75 δ back from the ball, where V
+is 68 % below the straight reference's (θ = 0), the same on every arm since
+every size is the arm's own.
 Every number is written into the scenario, so a run of it is reproducible and
 resumable like any other. Its name is the robot's made a plain name (a URDF
 robot named ``"../x"`` gives ``"_x-ball"``), so that its default results

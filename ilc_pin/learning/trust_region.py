@@ -58,7 +58,8 @@ class TrustRegionLearner(Learner):
     measures. With the probes kept, the ten paper case/start pairs reach 1 %
     of the grid's best in 6–9 ideal trials; without them, in 3–5.
 
-    The accepted V never increases. A failed trial shrinks Δ and never
+    The accepted V never increases. A failed trial shrinks Δ (to a quarter
+    of its step, the free-space and Gauss–Newton steps' too) and never
     enters the model. On a plant that drifts between trials (the arm under
     an adapting controller) an old V can be stale: with ``refresh``, two
     rejections in a row run the incumbent again, and its new V replaces the
@@ -295,6 +296,8 @@ class TrustRegionLearner(Learner):
             self.stage = self._after_openings if self.stage == "free-space" else "model"
             if improved:
                 self.current = outcome
+            elif not outcome.feasible:  # the model's steps stay well short of it
+                self.radius = min(self.radius, 0.25 * length)
             return
         if not outcome.feasible:
             self.radius = 0.25 * length  # infeasible: back off, learn nothing
