@@ -37,9 +37,9 @@ import numpy as np
 from ilc_pin.experiment.scenario import Scenario
 from ilc_pin.experiment.setup import build
 from ilc_pin.experiment.trials import TrialRunner, predicted_costs_of
+from ilc_pin.learning.patterns import directions
 from ilc_pin.learning.prediction import _numpy_batch, predicted_costs, prediction_period
 from ilc_pin.learning.surrogate import LearnedEnvironment
-from ilc_pin.learning.trust_region import _directions
 from ilc_pin.sim.ideal import divergence_bound
 
 
@@ -47,9 +47,9 @@ def proposal(center: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]
     """The learner's two batches around ``center``: 38 coarse candidates, then 8 fine."""
     coarse = np.vstack(
         [np.zeros(2), 0.5 * radius * np.ones(2) / np.sqrt(2)]
-        + [fraction * radius * _directions(2, 12) for fraction in (1 / 3, 2 / 3, 1.0)]
+        + [fraction * radius * directions(2, 12) for fraction in (1 / 3, 2 / 3, 1.0)]
     )
-    fine = coarse[5] + radius / 6 * _directions(2, 8)
+    fine = coarse[5] + radius / 6 * directions(2, 8)
     return center + coarse, center + fine
 
 
@@ -115,10 +115,10 @@ def joint_proposal(repeats: int) -> None:
     model = LearnedEnvironment.from_rollouts(
         [runner(center + 0.1 * rng.normal(size=4)).rollout for _ in range(15)]
     )
-    directions = _directions(4, 12)
+    pattern = directions(4, 12)
     zs = np.vstack(
-        [center] + [center + f * 0.4 * directions for f in (1 / 3, 2 / 3, 1.0)]
-        + [center + 0.4 * directions[0] + 0.4 / 6 * _directions(4, 8)]
+        [center] + [center + f * 0.4 * pattern for f in (1 / 3, 2 / 3, 1.0)]
+        + [center + 0.4 * pattern[0] + 0.4 / 6 * directions(4, 8)]
     )  # fmt: skip
     predict = predicted_costs_of(setup)
 

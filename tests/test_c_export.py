@@ -220,9 +220,12 @@ def test_the_jacobi_freeze_of_43_parameters_is_numpys_eigh_as_a_matrix_function(
     """The Panda's window given a sum with eigenvalues from 0.1 to 1e3: the factors at T_e.
 
     (The wall trial does not excite the Panda's 43 base parameters, so the
-    window is written into the state: its offset is README.md's.)
+    window is written into the state: its offset is README.md's.) With the
+    scalar adaptation gain Γ⁻¹ = 10: the default per-parameter Γ⁻¹ spreads
+    the factors' scale, and at dt = 10 s they agree to 1.7e-13 only.
     """
-    c = build(Scenario.load("panda-wall")).controller()
+    raw = {"controller.K1": 10.0, "controller.K2": 1.0, "controller.adaptation": 10.0}
+    c = build(Scenario.load("panda-wall").with_overrides(**raw)).controller()
     export_c(c, tmp_path / "panda")
     program = harness(tmp_path / "panda", FREEZE)
     r, rng = c.r, np.random.default_rng(3)

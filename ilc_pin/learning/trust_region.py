@@ -11,6 +11,7 @@ from ..environments.base import Environment
 from ..errors import InputError
 from .learner import Learner
 from .outcome import TrialOutcome
+from .patterns import predicted_step, predicted_to_raise
 from .safety import SafetyRule
 from .surrogate import LearnedEnvironment
 
@@ -30,7 +31,8 @@ class TrustRegionLearner(Learner):
     2. With ``free_space`` (the residuals the known target impedance would
        give with no environment, affine in θ, computed without any trial):
        one GN step with that model's Jacobian. From a θ₀ far from the task
-       this one trial lands next to the reference that reproduces the task.
+       this one trial lands next to the reference that reproduces the task;
+       where a trial learned predicts that it raises V, stage 4's step runs.
     3. Forward-difference probes (``n_θ`` trials, which can run in
        parallel) give the residual Jacobian ``J``; one GN step follows.
     4. Then, one trial per iteration: fit ``m(d) = V_c + gᵀd + ½ dᵀHd``
@@ -47,8 +49,9 @@ class TrustRegionLearner(Learner):
     measured forces of every trial so far
     (:class:`~ilc_pin.learning.surrogate.LearnedEnvironment`); ``predict`` integrates
     the known target impedance in it for candidate θ: the quadratic model's
-    step and a pattern of steps of length Δ/3, 2Δ/3 and Δ, then a finer
-    pattern around the best. The best predicted one is tried, and its
+    step and a pattern of steps of length Δ/3, 2Δ/3 and Δ, then finer
+    patterns around the best (:mod:`~ilc_pin.learning.patterns`). The best
+    predicted one is tried, and its
     predicted decrease sets the ratio. Why: a quadratic in θ cannot follow
     the curved valley that the field makes of V at Q = 100, R = 1 (it ended
     9.6 % above the grid's best from [5, 3] after 10 trials); the predicted
@@ -211,64 +214,29 @@ class TrustRegionLearner(Learner):
         return (theta + step)[None, :]
 
     def _unless_predicted_worse(self, step: np.ndarray) -> np.ndarray:
-        """The free-space step, or the best predicted one where it is predicted to raise V.
-
-        The free-space model knows the target impedance but not the
-        environment, so its Gauss–Newton step cancels the tracking error the
-        environment caused: from a θ₀ that already reproduces the task next
-        to a stiff ball it presses the reference into the ball (V 7.7 →
-        19.1 on the generic UR5e). Where the environment learned from the
-        first trial predicts that, the step of stage 4 replaces it. A step
-        longer than Δ goes where that trial did not: the prediction is not
-        trusted there (from the paper's θ₀ = [5, 3] at Q = 1, R = 100 it
-        called the step that lowers V from 38.1 to 33.6 one to 43.9), and
-        the step is taken.
-        """
+        """The free-space step, or stage 4's where it is predicted to raise V (``patterns``)."""
         assert self.current is not None
         environment = learned_environment(self.points)
-        if self.predict is None or environment is None or np.linalg.norm(step) > self.radius:
+        if self.predict is None or environment is None:
             return step
-        theta = self.current.theta
-        predicted = self.predict(np.vstack([theta, theta + step]), environment)
-        if predicted[1] < predicted[0]:
-            return step
-        return self._predicted_step(step)
+        if predicted_to_raise(self.predict, environment, self.current.theta, step, self.radius):
+            return self._predicted_step(step)
+        return step
 
     def _predicted_step(self, quadratic_step: np.ndarray) -> np.ndarray:
         """The step within Δ that the learned environment predicts best (stage 4).
 
-        Candidates: the quadratic model's step and a pattern of steps of
-        length Δ/3, 2Δ/3 and Δ; then finer patterns around the best, of
-        Δ/6, Δ/12, ... (:data:`REFINEMENTS` of them), each around the best so
-        far. The predicted decrease is that of the prediction itself.
-        Without any recorded trial to learn from, the quadratic model's step.
-
-        Why the finer patterns: with Δ = 0.8 the finest candidates (Δ/6)
-        all lay 0.13 from the best coarse one, and the paper's case at
-        K_s = 10 from θ₀ = [0, 0] sat four trials 1.3 % above its optimum,
-        0.1 away, taking the quadratic model's steps of 10⁻⁴ while the
-        prediction knew the way down.
+        See :func:`~ilc_pin.learning.patterns.predicted_step`; its predicted
+        decrease sets the ratio. Without any recorded trial to learn from,
+        the quadratic model's step.
         """
         assert self.current is not None and self.predict is not None
         environment = learned_environment(self.points)
         if environment is None:
             return quadratic_step
-        n, radius = len(self.current.theta), self.radius
-        coarse = np.vstack(
-            [np.zeros(n), quadratic_step]
-            + [fraction * radius * _directions(n, 12) for fraction in (1 / 3, 2 / 3, 1.0)]
+        step, self._predicted = predicted_step(
+            self.predict, environment, self.current.theta, quadratic_step, self.radius
         )
-        values = self.predict(self.current.theta + coarse, environment)
-        k = 1 + int(np.argmin(values[1:]))
-        step, value = coarse[k], float(values[k])
-        for level in range(REFINEMENTS):
-            fine = step + radius / (6 * 2**level) * _directions(n, 8)
-            fine *= np.minimum(1.0, radius / np.linalg.norm(fine, axis=1))[:, None]
-            fine_values = self.predict(self.current.theta + fine, environment)
-            if fine_values.min() < value:
-                step, value = fine[int(np.argmin(fine_values))], float(fine_values.min())
-        decrease = float(values[0]) - value
-        self._predicted = decrease if np.isfinite(decrease) and decrease > 0 else 0.0
         return step
 
     def _update(self, outcomes: list[TrialOutcome]) -> None:
@@ -394,9 +362,6 @@ def learned_environment(outcomes: list[TrialOutcome]) -> LearnedEnvironment | No
         return None
 
 
-REFINEMENTS = 4
-"""Finer patterns of predicted steps around the best, of Δ/6, Δ/12, Δ/24 and Δ/48."""
-
 WEAK_COLUMN = 1e-6
 """A Jacobian column past θ this much smaller than the largest one is left out of the GN step."""
 
@@ -455,22 +420,6 @@ def free_space_jacobian(
     if not len(steps):
         return exact
     return np.hstack([exact, (rho[affine + 2 :] - rho[affine + 1]).T / steps])
-
-
-def _directions(n: int, count: int) -> np.ndarray:
-    """Unit vectors spread over the sphere in ``n`` dimensions, shape (k, n).
-
-    ``count`` evenly spaced angles for n = 2; the ± axes for n = 1 and,
-    with ``count`` fixed pseudo-random directions, for n ≥ 3.
-    """
-    if n == 2:
-        angles = 2 * np.pi * np.arange(count) / count
-        return np.column_stack([np.cos(angles), np.sin(angles)])
-    axes = np.vstack([np.eye(n), -np.eye(n)])
-    if n == 1:
-        return axes
-    spread = np.random.default_rng(0).normal(size=(count, n))
-    return np.vstack([axes, spread / np.linalg.norm(spread, axis=1, keepdims=True)])
 
 
 def _gauss_newton(J: np.ndarray, residual: np.ndarray) -> np.ndarray:
