@@ -129,11 +129,13 @@ def test_each_trial_of_a_batch_can_have_its_own_impedance(paper_model) -> None:
     assert kept_np.all() and np.abs(x - x_np).max() < 1e-11
     # the same reference: the softer spring follows it about half as closely as the stiffer
     # one, as it does in the true field
-    target = reference(4e-3 * np.arange(steps + 1))
-    x_true, _, _ = _numpy_batch(impedances, setup.environment, reference, steps, 4e-3, 1, bound)
+    target = reference(4e-3 * np.arange(steps + 1))[:, [0, 2]]
+    x_true, _, _ = _numpy_batch(
+        [soft, stiff], setup.environment, lambda t: reference(t)[:, [0, 2]], steps, 4e-3, 1, bound
+    )
     lag, lag_true = (
-        [float(np.abs(path[:, row] - target[:, row]).mean()) for row in (0, 2)]
-        for path in (x, x_true)
+        [float(np.abs(path[:, k] - target[:, k]).mean()) for k in (0, 1)]
+        for path in (x[:, [0, 2]], x_true)
     )
     assert lag[0] > 1.5 * lag[1], lag
     assert lag[0] / lag[1] == pytest.approx(lag_true[0] / lag_true[1], rel=0.05)
