@@ -170,6 +170,48 @@ def test_a_mimic_joint_on_the_chain_is_refused_off_it_locked(tmp_path: Path) -> 
     assert "'finger2'" in str(info.value) and "mimics" in str(info.value)
 
 
+def prismatic_tips(*joints: tuple[str, float]) -> str:
+    """Prismatic joints ``(name, travel [m])`` on ``l3``, each carrying a 50 g link of its own."""
+    body = INERTIAL.format(c=0, m=0.05, i=1e-5, j=1e-5)
+    return "".join(
+        f'<link name="{name}_link">{body}</link>'
+        f'<joint name="{name}" type="prismatic"><parent link="l3"/><child link="{name}_link"/>'
+        f'<origin xyz="0 0 0.25"/><axis xyz="0 {1 if k % 2 == 0 else -1} 0"/>'
+        f'<limit lower="0" upper="{travel}" effort="20" velocity="0.2"/></joint>'
+        for k, (name, travel) in enumerate(joints)
+    )
+
+
+@pytest.mark.parametrize(
+    ("tips", "nv", "ee_frame"),
+    [
+        ((("joint7", 0.038), ("joint8", 0.038)), 3, "wrist_end"),  # the Piper's fingers
+        ((("slide", 0.03),), 3, "wrist_end"),  # one short jaw against a fixed one
+        ((("left", 0.2), ("right", 0.2)), 3, "wrist_end"),  # a wide pair: still twins
+        ((("z_stroke", 0.3),), 4, "z_stroke_link"),  # a SCARA's stroke is an arm joint
+    ],
+)
+def test_jaws_are_left_off_the_chain_whatever_they_are_named(
+    tmp_path: Path, tips: tuple[tuple[str, float], ...], nv: int, ee_frame: str
+) -> None:
+    """A prismatic joint at the tip is a jaw if it is short or one of a pair, not by its name.
+
+    No frame is named like a tool point, as on the Piper, so only the joints tell.
+    """
+    text = arm_urdf(extra=prismatic_tips(*tips)).replace('"tool"', '"wrist_end"')
+    arm = ilc_pin.Arm.from_urdf(write(tmp_path, text))
+    assert (arm.nv, arm.ee_frame) == (nv, ee_frame)
+    jaws = {name for name, _ in tips} if nv == 3 else set()
+    assert set(arm.locked_joints) == jaws
+    if jaws:  # the jaws' mass moves with l3: the tool carries it, closed (locked at 0)
+        q = np.array([0.2, -0.3, 0.4])
+        bare = ilc_pin.Arm.from_urdf(write(tmp_path, arm_urdf(), "bare.urdf"), "tool")
+        added = arm.gravity_torque(q) - bare.gravity_torque(q)
+        lever = np.linalg.norm(np.cross([0, 1, 0], [0, 0, 0.25]))  # about j3, 25 cm out
+        expected = 0.05 * len(jaws) * 9.81 * lever * np.sin(0.1)  # j2 + j3 = 0.1 rad
+        assert abs(added[2]) == pytest.approx(expected, rel=1e-9)
+
+
 def test_missing_effort_is_estimated_with_a_warning_and_overridable(tmp_path: Path) -> None:
     """Koch-style limits without effort (urdfdom refuses those): estimated, and said."""
     path = write(tmp_path, arm_urdf(limit='lower="-2" upper="2"'))
@@ -186,6 +228,35 @@ def test_missing_effort_is_estimated_with_a_warning_and_overridable(tmp_path: Pa
         warnings.simplefilter("error")
         given = ilc_pin.Arm.from_urdf(path, effort_limit=[30, 40, 50])
     assert given.effort_limit.tolist() == [30, 40, 50] and not given.estimated_effort
+
+
+def test_effort_limits_that_cannot_be_ratings_warn_naming_the_joints(tmp_path: Path) -> None:
+    """1000 N·m on every joint of a 5 kg arm, and one round number everywhere: both said.
+
+    j2's largest gravity torque is 9.81 · (2 kg · 0.15 m + 1 kg · 0.4 m) = 6.87 N·m,
+    with the arm horizontal (q2 = π/2, q3 = 0, inside the ±2 rad limits); the
+    warning's figure is the largest of a sample, so at most that and close to it.
+    """
+
+    def load(effort: str, **options) -> list[str]:
+        limit = f'lower="-2" upper="2" effort="{effort}" velocity="2"'
+        path = write(tmp_path, arm_urdf(limit=limit))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            ilc_pin.Arm.from_urdf(path, **options)
+        return [str(w.message) for w in caught if "placeholders" in str(w.message)]
+
+    (message,) = load("1000")
+    assert "j1 1e+03, j2 1e+03, j3 1e+03 N·m exceed 50×" in message, message
+    need = float(message.split("joint range (")[1].split(" N·m")[0])
+    exact = 9.81 * (2 * 0.15 + 1 * 0.4)
+    assert 0.97 * exact < need <= exact * (1 + 1e-3)
+    assert "every joint (j1, j2, j3) has the same round limit 1000" in message
+    (message,) = load("100")  # 15× the load, under 50×, but one round number everywhere
+    assert "exceed" not in message and "same round limit 100 " in message
+    assert load("10") == []  # one round number, but 1.5× the load: it may be a rating
+    assert load("150") == []  # 22× the load but two significant digits (a UR's 150 N·m)
+    assert load("1000", effort_limit=[30, 40, 50]) == []  # the user's own: trusted
 
 
 def test_continuous_and_unicode_and_not_utf8(tmp_path: Path) -> None:

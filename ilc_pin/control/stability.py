@@ -10,22 +10,26 @@ rings when ``μ dt > 1``. The target impedance's own rate Ξ and the posture
 gain ``k₀`` enter the loop the same way, scaled by the inertia, so they need
 ``Ξ dt``, ``k₀ dt`` well below 1 too (docs/method.md §11).
 
+The gradient part of the update law (eq. 34), ``Ψ̂̇ = −Γ⁻¹ Yᵀ s``, closes a
+loop of its own with the arm: an oscillator whose frequency in base-parameter
+direction ``i`` is ``ω_i = √(Γ⁻¹_i E[(Yᵀ M⁻¹ Y)_ii])``
+(:mod:`ilc_pin.control.adaptation`). The regressor term is stepped
+explicitly, so its sampled loop diverges once ``ω dt`` nears the damping
+the arm's ``s`` gets, far below the ``μ dt = 2`` of a pure damping: on a
+Jaco 2 an explicit ``Γ⁻¹ = 10`` (``ω dt = 0.67`` at 1 kHz) drove the
+estimate to its bound in 0.4 s, where ``Γ⁻¹ = 3`` (``ω dt = 0.37``) and the
+Panda's ``Γ⁻¹ = 10`` (``ω dt = 0.25``) learned. :func:`adaptation_margin`
+refuses ``ω dt`` above :data:`ADAPTATION_UNSTABLE`. The composite-learning
+term ``−K₂ Γ⁻¹ (Q Ψ̂ − ...)`` of eq. (34) is stepped implicitly (its
+factors are taken once at ``T_e``), which holds for every ``K₂ ≥ 0`` at any
+rate, so no ``K₂`` is refused.
+
 :func:`sampled_margin` computes the worst of these with the arm's URDF
 inertia (the best knowledge of the real robot) and names the joint and the
 gain; :func:`check_sampled_stability` turns a short margin into one line.
 :func:`impedance_problem` asks the same of a candidate target impedance
 before a trial (one that learning proposes, say): can it be factorised, can
 its filter be stepped, and does the sampled loop hold with it at this rate?
-
-The plant's own integrator has a limit too. A contact of stiffness ``k`` and
-damping ``c`` on an apparent mass ``m`` is the mode ``m ẍ + c ẋ + k x = 0``,
-whose roots ``λ`` of ``m λ² + c λ + k = 0`` have modulus ``ω``
-(:func:`contact_mode`: ``√(k/m)`` when underdamped, ``(c + √(c² − 4mk))/2m``
-when not). The classical RK4 step ``h`` is stable for ``|λ| h`` up to about
-:data:`RK4_LIMIT` (2.79 on the negative real axis, 2.83 on the imaginary
-one); :func:`check_rk4_step` refuses ``ω h`` beyond :data:`RK4_SAFE` of it.
-Outside that region a trial is still ``ok`` (a field the state is thrown out
-of stops pushing), but its V depends on the step size.
 """
 
 from __future__ import annotations
@@ -40,6 +44,7 @@ import numpy as np
 from ..arrays import show
 from ..errors import IlcPinError, InputError, UnstableGains
 from ..model.arm import Arm
+from .adaptation import adaptation_sensitivity
 from .controller import AdaptiveImpedanceController
 from .gains import ControllerGains
 from .impedance import TargetImpedance
@@ -48,43 +53,47 @@ RINGING = 1.0
 """``μ dt`` above which the sampled pole is negative (the torque alternates)."""
 UNSTABLE = 2.0
 """``μ dt`` above which the sampled pole lies outside the unit circle."""
-RK4_LIMIT = 2.785
-"""``|λ| h`` up to which RK4 is stable in every direction of the left half plane it is asked for.
-
-The boundary of RK4's stability region crosses the negative real axis at
-2.785 and the imaginary axis at 2√2 ≈ 2.83; the smaller is the limit.
-"""
-RK4_SAFE = 0.25
-"""The fraction of :data:`RK4_LIMIT` a contact mode may use: ``ω h ≤ 0.70``.
-
-A safety factor of 4 covers what the estimate of ``ω`` leaves out (the
-apparent mass changes along the path; fields are not linear springs), and
-at ``ω h = 0.7`` an undamped contact keeps its amplitude to 0.08 % per step
-(``|R(iωh)|``, < 1 % per period), where at half the limit it would lose 4 %
-per step: stable, but a different contact.
-"""
+ADAPTATION_UNSTABLE = 0.5
+"""``ω dt`` of an adaptation direction above which its sampled loop is refused."""
+ADAPTATION_RINGING = 0.3
+"""``ω dt`` of an adaptation direction above which a run warns."""
 
 
 @dataclass(frozen=True)
 class Margin:
-    """The worst sampled mode of a controller's damping on an arm at one state.
+    """The worst sampled mode of a controller's gains on an arm at one state.
 
     Attributes:
-        mu_dt: ``μ dt`` of that mode (its pole is ``1 − μ dt``).
-        gain: The gain that dominates it (``K1``, ``null_damping``, ``Xi``, ``posture_gain``).
-        joint: The joint that carries most of its kinetic energy.
+        mu_dt: ``μ dt`` of that mode (for a damping its pole is ``1 − μ dt``;
+            for an adaptation direction, ``ω dt``).
+        gain: The key of the gain that dominates it (``K1``, ``task_damping``,
+            ``null_damping``, ``null_damping_rate``, ``Xi``, ``posture_gain``,
+            ``adaptation``, ``adaptation_rate``).
+        joint: The joint that carries most of its kinetic energy (for an
+            adaptation direction, the joint of the link whose parameter it is).
         rate: The control rate [Hz] it was computed for.
+        unstable: The ``mu_dt`` above which this kind of mode is refused.
+        ringing: The ``mu_dt`` above which it rings (a run warns).
+        value: The gain's value, for the message (None for a matrix).
     """
 
     mu_dt: float
     gain: str
     joint: str
     rate: float
+    unstable: float = UNSTABLE
+    ringing: float = RINGING
+    value: float | None = None
 
     @property
     def stable_rate(self) -> float:
         """The lowest control rate [Hz] at which this mode would no longer ring."""
-        return self.mu_dt * self.rate / RINGING
+        return self.mu_dt * self.rate / self.ringing
+
+    @property
+    def severity(self) -> float:
+        """``mu_dt`` as a fraction of the limit of its kind (> 1: refused)."""
+        return self.mu_dt / self.unstable
 
 
 def damping_matrices(
@@ -115,7 +124,22 @@ def rate_margins(impedance: TargetImpedance, gains: ControllerGains) -> list[Mar
     rate, dt = gains.rate, 1.0 / gains.rate
     Xi = float(np.max(np.real(np.linalg.eigvals(impedance.Xi))))
     rates = (("Xi", Xi), ("posture_gain", gains.posture_gain))
-    return [Margin(value * dt, name, "every joint", rate) for name, value in rates]
+    return [Margin(value * dt, name, "every joint", rate, value=value) for name, value in rates]
+
+
+def _damping_key(controller: AdaptiveImpedanceController, gain: str) -> tuple[str, float | None]:
+    """The ``[controller]`` key behind a damping (``K1`` or ``null_damping``) and its value.
+
+    A shaped damping is its rate (``task_damping``, ``null_damping_rate``
+    [1/s]); an explicit one its own number, or None for a matrix.
+    """
+    g = controller.gains
+    if gain == "K1" and controller.damping.task_shaped:
+        return "task_damping", g.task_damping
+    if gain == "null_damping" and controller.damping.null_shaped:
+        return "null_damping_rate", g.null_damping_rate
+    explicit = np.asarray(g.K1 if gain == "K1" else g.null_damping, dtype=float)
+    return gain, float(explicit) if explicit.ndim == 0 else None
 
 
 def generalized_eigh(A: np.ndarray, M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -157,11 +181,37 @@ def sampled_margin(
     energy = v * (M @ v)
     joint = arm.joint_names[int(np.argmax(np.abs(energy)))]
     gain = max(parts, key=lambda name: float(v @ parts[name] @ v))
-    worst = Margin(float(mu[k] * dt), gain, joint, rate)
+    key, value = _damping_key(controller, gain)
+    worst = Margin(float(mu[k] * dt), key, joint, rate, value=value)
     for margin in rate_margins(impedance or controller.impedance, controller.gains):
         if margin.mu_dt > worst.mu_dt:
             worst = margin
     return worst
+
+
+def adaptation_margin(controller: AdaptiveImpedanceController, arm: Arm) -> Margin:
+    """The fastest direction of the adaptation loop on ``arm``'s inertia, as ``ω dt``.
+
+    ``ω_i² = Γ⁻¹_i E[(Yᵀ M⁻¹ Y)_ii]`` with the controller's Γ⁻¹ (explicit or
+    scaled) and the mass matrix of ``arm``'s own (URDF) parameters, over the
+    states :func:`~ilc_pin.control.adaptation.adaptation_sensitivity` draws.
+    """
+    reg = controller.reg
+    psi = reg.base.project(arm.inertial_parameters())
+    sensitivity = adaptation_sensitivity(reg, psi, arm)
+    omega = np.sqrt(controller.adaptation * sensitivity)
+    i = int(np.argmax(omega))
+    body = int(reg.base.independent[i]) // 10  # π holds 10 parameters per body
+    explicit = controller.gains.adaptation is not None
+    return Margin(
+        float(omega[i]) / controller.gains.rate,
+        "adaptation" if explicit else "adaptation_rate",
+        arm.model.names[body + 1],
+        controller.gains.rate,
+        ADAPTATION_UNSTABLE,
+        ADAPTATION_RINGING,
+        float(controller.adaptation[i]) if explicit else controller.gains.adaptation_rate,
+    )
 
 
 def check_sampled_stability(
@@ -169,15 +219,24 @@ def check_sampled_stability(
 ) -> Margin:
     """Refuse gains the control rate cannot carry at ``q``; warn when they ring.
 
+    Every loop a gain closes is checked: the task and joint dampings and the
+    rates Ξ and ``k₀`` (:func:`sampled_margin`), and the adaptation loop
+    (:func:`adaptation_margin`). The composite-learning term is stepped
+    implicitly, so it holds at any ``K₂`` (see the module's notes).
+
+    Returns:
+        The worst mode, relative to the limit of its kind.
+
     Raises:
-        UnstableGains: ``μ dt > 2``: one line with the joint, the gain, and a
-            rate or gain that would hold.
+        UnstableGains: A mode beyond its limit: one line with the joint, the
+            gain, its value, and a rate or gain that would hold.
     """
-    margin = sampled_margin(controller, arm, q)
-    if margin.mu_dt <= RINGING:
+    margins = (sampled_margin(controller, arm, q), adaptation_margin(controller, arm))
+    margin = max(margins, key=lambda m: m.severity)
+    if margin.mu_dt <= margin.ringing:
         return margin
     line = margin_line(margin)
-    if margin.mu_dt > UNSTABLE:
+    if margin.mu_dt > margin.unstable:
         raise UnstableGains(line)
     warnings.warn(line, stacklevel=2)
     return margin
@@ -185,19 +244,51 @@ def check_sampled_stability(
 
 def margin_line(margin: Margin) -> str:
     """One line on a short margin: the rate, the gain, the joint, and a rate or gain that holds."""
+    if margin.gain in ("adaptation", "adaptation_rate"):
+        return _adaptation_line(margin)
     fix = {
-        "K1": "lower K1, or leave it out: the default task damping scales with the inertia",
-        "null_damping": "lower null_damping, or leave it out: the default scales with the inertia",
-        "Xi": "choose a slower target impedance (a larger M_D or a smaller C_D)",
-        "posture_gain": "lower posture_gain",
+        "K1": "or leave K1 out: the default task damping scales with the inertia",
+        "null_damping": "or leave null_damping out: the default scales with the inertia",
+        "task_damping": "a rate in 1/s, scaled by the arm's inertia",
+        "null_damping_rate": "a rate in 1/s, scaled by the arm's inertia",
+        "Xi": "choose a slower target impedance: a larger M_D or a smaller C_D",
+        "posture_gain": "a rate in 1/s",
     }[margin.gain]
     scale = RINGING / margin.mu_dt
     where = "every joint" if margin.joint == "every joint" else f"joint {margin.joint!r}"
+    if margin.gain == "Xi":
+        what, holds = f"the target impedance's rate Ξ = {margin.value:.3g}/s", ""
+    elif margin.value is None:
+        what, holds = f"[controller] {margin.gain}", f", or scale it by ≤ {scale:.2g}"
+    else:
+        what = f"[controller] {margin.gain} = {margin.value:.3g}"
+        holds = f", or set it ≤ {margin.value * scale:.2g}"
     return (
-        f"at {margin.rate:g} Hz the {margin.gain} gain acts on {where} with "
-        f"k·dt/m = {margin.mu_dt:.3g} (the sampled loop needs < {UNSTABLE:g}, and < {RINGING:g} "
-        f"not to ring): run at ≥ {margin.stable_rate:.0f} Hz, or scale the gain by ≤ {scale:.2g} "
-        f"({fix})"
+        f"at {margin.rate:g} Hz {what} acts on {where} with k·dt/m = {margin.mu_dt:.3g} (the "
+        f"sampled loop needs < {UNSTABLE:g}, and < {RINGING:g} not to ring): run at ≥ "
+        f"{margin.stable_rate:.0f} Hz{holds} ({fix})"
+    )
+
+
+def _adaptation_line(margin: Margin) -> str:
+    """:func:`margin_line` for an adaptation direction: ``ω dt``, the key, and a value that holds.
+
+    ``ω`` grows as ``√Γ⁻¹``, so the value that puts it at half the refusal
+    limit is ``Γ⁻¹ (ADAPTATION_UNSTABLE / 2 ω dt)²``.
+    """
+    assert margin.value is not None
+    holds = margin.value * (0.5 * margin.unstable / margin.mu_dt) ** 2
+    if margin.gain == "adaptation":
+        fix = (
+            f"[controller] adaptation = {margin.value:.3g} is a raw Γ⁻¹; set it ≤ {holds:.2g}, "
+            "or leave it out: adaptation_rate then scales Γ⁻¹ to each parameter of this arm"
+        )
+    else:
+        fix = f"set [controller] adaptation_rate ≤ {holds:.2g} [1/s²]"
+    return (
+        f"at {margin.rate:g} Hz the adaptation loop is too fast for the link of joint "
+        f"{margin.joint!r}: ω·dt = {margin.mu_dt:.3g} (ilc-pin refuses > {margin.unstable:g}, "
+        f"warns > {margin.ringing:g}): {fix}"
     )
 
 
@@ -318,98 +409,3 @@ def _candidate(
         raise
     except IlcPinError as e:  # not numbers, or another shape
         raise UnstableGains(str(e)) from None
-
-
-def contact_mode(mass: float, damping: float, stiffness: float) -> float:
-    """``ω``: the largest ``|λ|`` of ``mass λ² + damping λ + stiffness = 0`` [rad/s].
-
-    Args:
-        mass: Apparent mass ``m`` [kg], > 0.
-        damping: ``c`` [N·s/m], >= 0.
-        stiffness: ``k`` [N/m], >= 0.
-    """
-    discriminant = damping**2 - 4.0 * mass * stiffness
-    if discriminant < 0:  # underdamped: complex roots of modulus √(k/m)
-        return float(np.sqrt(stiffness / mass))
-    return float((damping + np.sqrt(discriminant)) / (2.0 * mass))
-
-
-@dataclass(frozen=True)
-class ContactStep:
-    """A contact mode against the plant's RK4 step (see :func:`check_rk4_step`).
-
-    Attributes:
-        omega: ``ω`` of the mode [rad/s] (:func:`contact_mode`).
-        h: The RK4 step [s].
-        substeps: RK4 steps per period now.
-        needed: Substeps per period that would bring ``ω h`` within
-            ``RK4_SAFE · RK4_LIMIT``.
-        stiffness_limit: The environment stiffness [N/m] that the current
-            step would carry (when the damping alone does not exceed it).
-    """
-
-    omega: float
-    h: float
-    substeps: int
-    needed: int
-    stiffness_limit: float
-
-    @property
-    def omega_h(self) -> float:
-        """``ω h``."""
-        return self.omega * self.h
-
-
-def check_rk4_step(
-    what: str,
-    mass: float,
-    damping: float,
-    stiffness: float,
-    environment_stiffness: float,
-    period: float,
-    substeps: int,
-    fix: str,
-) -> ContactStep:
-    """Refuse a contact mode that the plant's RK4 step cannot integrate.
-
-    Args:
-        what: The plant and its mass, for the message (``"the ideal plant
-            (M_D = 0.1 kg)"``).
-        mass: The smallest apparent mass the contact acts on [kg].
-        damping: The damping of the mode [N·s/m] (environment, and the
-            target's on the ideal plant).
-        stiffness: The stiffness of the mode [N/m] (environment, and the
-            target's on the ideal plant).
-        environment_stiffness: The environment's share of ``stiffness`` [N/m].
-        period: The sample or control period the substeps divide [s].
-        substeps: RK4 steps per period.
-        fix: How to raise the substeps, e.g. ``"[learning] substeps"``.
-
-    Returns:
-        The mode, when ``ω h ≤ RK4_SAFE · RK4_LIMIT``.
-
-    Raises:
-        UnstableGains: One line with the stiffness, ``ω h``, the RK4 limit,
-            the substeps that would hold and the stiffness that would.
-    """
-    h = period / substeps
-    safe = RK4_SAFE * RK4_LIMIT
-    omega = contact_mode(mass, damping, stiffness)
-    needed = int(np.ceil(omega * period / safe))
-    own = stiffness - environment_stiffness
-    limit = max(mass * (safe / h) ** 2 - own, 0.0) if damping / mass < safe / h else 0.0
-    step = ContactStep(omega, h, substeps, max(needed, 1), limit)
-    if omega * h <= safe:
-        return step
-    lower = (
-        f"or lower the stiffness to ≤ {limit:.3g} N/m"
-        if limit > 0
-        else "or lower the damping: the damping alone is too fast for this step"
-    )
-    raise UnstableGains(
-        f"environment stiffness = {environment_stiffness:.4g} N/m on {what} makes a contact "
-        f"mode of ω = {omega:.3g} rad/s (damping {damping:.3g} N·s/m): ω·h = {omega * h:.3g} "
-        f"with h = {period * 1e3:.4g} ms / {substeps} substeps, beyond what RK4 integrates "
-        f"(stable up to ω·h ≈ {RK4_LIMIT:.1f}; ilc-pin asks ≤ {safe:.2f}): raise {fix} to "
-        f"≥ {needed}, {lower}"
-    )

@@ -373,6 +373,8 @@ def write_summary(
     outcomes: list[TrialOutcome],
     finished: bool = False,
     files: list[str | None] | None = None,
+    stopped: str = "",
+    arm: dict | None = None,
 ) -> dict:
     """Write ``summary.json`` for the trials so far; returns it.
 
@@ -382,6 +384,9 @@ def write_summary(
         outcomes: Every trial so far.
         finished: The run has used its budget or stopped.
         files: SHA-256 of each trial's file (None for a trial without one).
+        stopped: Why the learner stopped before its budget, or ``""``.
+        arm: What the run drives (:meth:`~ilc_pin.experiment.setup.Setup.choices`),
+            kept as ``"arm"``.
 
     Raises:
         StorageError: It could not be written (the previous summary is kept).
@@ -418,7 +423,9 @@ def write_summary(
         "config": scenario.data,
         "versions": versions(),
         "finished": finished,
+        "stopped": stopped,
         "trials_used": len(outcomes),
+        **({"arm": arm} if arm is not None else {}),
         "trials": trials,
         "best": None
         if best is None
