@@ -11,6 +11,7 @@ from ..environments.base import Environment
 from ..errors import InputError
 from .learner import Learner
 from .outcome import TrialOutcome
+from .patterns import predicted_step, predicted_to_raise
 from .safety import SafetyRule
 from .surrogate import LearnedEnvironment
 
@@ -30,7 +31,8 @@ class TrustRegionLearner(Learner):
     2. With ``free_space`` (the residuals the known target impedance would
        give with no environment, affine in θ, computed without any trial):
        one GN step with that model's Jacobian. From a θ₀ far from the task
-       this one trial lands next to the reference that reproduces the task.
+       this one trial lands next to the reference that reproduces the task;
+       where a trial learned predicts that it raises V, stage 4's step runs.
     3. Forward-difference probes (``n_θ`` trials, which can run in
        parallel) give the residual Jacobian ``J``; one GN step follows.
     4. Then, one trial per iteration: fit ``m(d) = V_c + gᵀd + ½ dᵀHd``
@@ -47,8 +49,9 @@ class TrustRegionLearner(Learner):
     measured forces of every trial so far
     (:class:`~ilc_pin.learning.surrogate.LearnedEnvironment`); ``predict`` integrates
     the known target impedance in it for candidate θ: the quadratic model's
-    step and a pattern of steps of length Δ/3, 2Δ/3 and Δ, then a finer
-    pattern around the best. The best predicted one is tried, and its
+    step and a pattern of steps of length Δ/3, 2Δ/3 and Δ, then finer
+    patterns around the best (:mod:`~ilc_pin.learning.patterns`). The best
+    predicted one is tried, and its
     predicted decrease sets the ratio. Why: a quadratic in θ cannot follow
     the curved valley that the field makes of V at Q = 100, R = 1 (it ended
     9.6 % above the grid's best from [5, 3] after 10 trials); the predicted
@@ -58,7 +61,8 @@ class TrustRegionLearner(Learner):
     measures. With the probes kept, the ten paper case/start pairs reach 1 %
     of the grid's best in 6–9 ideal trials; without them, in 3–5.
 
-    The accepted V never increases. A failed trial shrinks Δ and never
+    The accepted V never increases. A failed trial shrinks Δ (to a quarter
+    of its step, the free-space and Gauss–Newton steps' too) and never
     enters the model. On a plant that drifts between trials (the arm under
     an adapting controller) an old V can be stale: with ``refresh``, two
     rejections in a row run the incumbent again, and its new V replaces the
@@ -190,8 +194,14 @@ class TrustRegionLearner(Learner):
             else:
                 assert self.jacobian is not None
                 J = self.jacobian
-            step = _gauss_newton(informative(J, self.affine), self.current.residual)
-            return (theta + capped(step, self.affine, self.radius))[None, :]
+            step = capped(
+                _gauss_newton(informative(J, self.affine), self.current.residual),
+                self.affine,
+                self.radius,
+            )
+            if self.stage == "free-space":
+                step = self._unless_predicted_worse(step)
+            return (theta + step)[None, :]
         if self.stage == "probe":
             return theta + np.diag(self.difference * np.maximum(1.0, np.abs(theta)))
         if self.stage == "refresh":
@@ -203,34 +213,30 @@ class TrustRegionLearner(Learner):
             step = self._predicted_step(step)
         return (theta + step)[None, :]
 
+    def _unless_predicted_worse(self, step: np.ndarray) -> np.ndarray:
+        """The free-space step, or stage 4's where it is predicted to raise V (``patterns``)."""
+        assert self.current is not None
+        environment = learned_environment(self.points)
+        if self.predict is None or environment is None:
+            return step
+        if predicted_to_raise(self.predict, environment, self.current.theta, step, self.radius):
+            return self._predicted_step(step)
+        return step
+
     def _predicted_step(self, quadratic_step: np.ndarray) -> np.ndarray:
         """The step within Δ that the learned environment predicts best (stage 4).
 
-        Candidates: the quadratic model's step and a pattern of steps of
-        length Δ/3, 2Δ/3 and Δ; then a finer pattern (Δ/6) around the best.
-        The predicted decrease is that of the prediction itself. Without
-        any recorded trial to learn from, the quadratic model's step.
+        See :func:`~ilc_pin.learning.patterns.predicted_step`; its predicted
+        decrease sets the ratio. Without any recorded trial to learn from,
+        the quadratic model's step.
         """
         assert self.current is not None and self.predict is not None
         environment = learned_environment(self.points)
         if environment is None:
             return quadratic_step
-        n, radius = len(self.current.theta), self.radius
-        coarse = np.vstack(
-            [np.zeros(n), quadratic_step]
-            + [fraction * radius * _directions(n, 12) for fraction in (1 / 3, 2 / 3, 1.0)]
+        step, self._predicted = predicted_step(
+            self.predict, environment, self.current.theta, quadratic_step, self.radius
         )
-        values = self.predict(self.current.theta + coarse, environment)
-        k = 1 + int(np.argmin(values[1:]))
-        fine = coarse[k] + radius / 6 * _directions(n, 8)
-        fine *= np.minimum(1.0, radius / np.linalg.norm(fine, axis=1))[:, None]
-        fine_values = self.predict(self.current.theta + fine, environment)
-        if fine_values.min() < values[k]:
-            step, value = fine[int(np.argmin(fine_values))], float(fine_values.min())
-        else:
-            step, value = coarse[k], float(values[k])
-        decrease = float(values[0]) - value
-        self._predicted = decrease if np.isfinite(decrease) and decrease > 0 else 0.0
         return step
 
     def _update(self, outcomes: list[TrialOutcome]) -> None:
@@ -258,6 +264,8 @@ class TrustRegionLearner(Learner):
             self.stage = self._after_openings if self.stage == "free-space" else "model"
             if improved:
                 self.current = outcome
+            elif not outcome.feasible:  # the model's steps stay well short of it
+                self.radius = min(self.radius, 0.25 * length)
             return
         if not outcome.feasible:
             self.radius = 0.25 * length  # infeasible: back off, learn nothing
@@ -412,22 +420,6 @@ def free_space_jacobian(
     if not len(steps):
         return exact
     return np.hstack([exact, (rho[affine + 2 :] - rho[affine + 1]).T / steps])
-
-
-def _directions(n: int, count: int) -> np.ndarray:
-    """Unit vectors spread over the sphere in ``n`` dimensions, shape (k, n).
-
-    ``count`` evenly spaced angles for n = 2; the ± axes for n = 1 and,
-    with ``count`` fixed pseudo-random directions, for n ≥ 3.
-    """
-    if n == 2:
-        angles = 2 * np.pi * np.arange(count) / count
-        return np.column_stack([np.cos(angles), np.sin(angles)])
-    axes = np.vstack([np.eye(n), -np.eye(n)])
-    if n == 1:
-        return axes
-    spread = np.random.default_rng(0).normal(size=(count, n))
-    return np.vstack([axes, spread / np.linalg.norm(spread, axis=1, keepdims=True)])
 
 
 def _gauss_newton(J: np.ndarray, residual: np.ndarray) -> np.ndarray:
