@@ -252,6 +252,13 @@ def test_the_safety_rule_shrinks_a_risky_step_towards_the_best() -> None:
     theta, predicted = SafetyRule(forecast).check(np.array([0.1, 0.0]), best, nowhere)
     assert theta is not None and theta[0] == 0.1 and predicted.note == ""  # V = 1.1: kept
 
+    def overestimates_the_best(thetas: np.ndarray, environment: Environment) -> np.ndarray:
+        norm = np.linalg.norm(thetas, axis=1)  # predicts 5 at the best (measured 1), 0.05 at 0.1
+        return np.column_stack([5.0 - 495.0 * norm**2, 5 * norm])
+
+    theta, predicted = SafetyRule(overestimates_the_best).check(np.array([0.1, 0.0]), best, nowhere)
+    assert theta is not None and predicted.value == 0.0  # 1 + (0.05 − 5) < 0: no V is negative
+
 
 def test_the_python_api_runs_a_loop_of_its_own() -> None:
     """``trial_learner`` and ``TrialOutcome.from_measurements``: propose, measure, tell."""

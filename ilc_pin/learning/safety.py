@@ -107,12 +107,15 @@ class SafetyRule:
         prediction. A model that is off by the same amount everywhere (a
         noisy force sensor adds its noise to every predicted force: at
         σ = 0.1 N per sample it predicted V = 1.13 for a trial that measured
-        0.44) then neither blocks every step nor lets a bad one through.
+        0.44) then neither blocks every step nor lets a bad one through. A
+        model that overestimates the best trial can shift a prediction below
+        0, which no V can be: the anchored V is held at 0 or above.
         """
         steps = np.array([*SHRINKS, 0.0])[:, None] * (theta - best.theta)[None, :]
         predicted = self.forecast(best.theta + steps, environment)
         anchor = best.value - predicted[-1, 0]  # the model's error where it was measured
         predicted = predicted[:-1] + [[anchor if np.isfinite(anchor) else 0.0, 0.0]]
+        predicted[:, 0] = np.maximum(predicted[:, 0], 0.0)  # V is a sum of squares
         steps = steps[:-1]
         broken = [self._broken(value, peak, best.value) for value, peak in predicted]
         for k, why in enumerate(broken):
