@@ -10,62 +10,67 @@ its cache), :mod:`~ilc_pin.control` (the controller), :mod:`~ilc_pin.environment
 are the public API.
 """
 
-from .control import (
-    AdaptiveImpedanceController,
-    ControllerGains,
-    ControllerState,
-    Excitation,
-    TargetImpedance,
-)
-from .control.c_export import export_c
-from .cost import Cost, CostParts
-from .environments import (
-    CallableEnvironment,
-    DivergentField,
-    Environment,
-    ForceSensor,
-    NoEnvironment,
-    SoftBody,
-    Wall,
-    register_environment,
-)
-from .errors import (
-    BuildError,
-    ConfigError,
-    FrameNotFound,
-    HardwareFault,
-    IlcPinError,
-    InputError,
-    JointNotFound,
-    ModelError,
-    ParameterError,
-    ResultsError,
-    RobotNotFound,
-    StorageError,
-    TaskError,
-    UnstableGains,
-    UnsupportedJoint,
-    URDFError,
-    ViewerError,
-    WorkerError,
-)
-from .experiment import RunResult, Scenario, Setup, build, load_results, run, trial_learner
-from .hardware import Measurement, Robot, SimulatedRobot
-from .learning import (
-    LearnedEnvironment,
-    LearningHistory,
-    OneTrialLearner,
-    PaperLearner,
-    SafetyRule,
-    TrialOutcome,
-    TrustRegionLearner,
-    learn,
-)
-from .model import TASK_DIMENSIONS, Arm, OperationalSpace
-from .sim import Rollout, Trial, register_engine, simulate, simulate_ideal
-from .symbolic import BaseParameters, Regressors, regressors
-from .trajectory import Bezier, PointToPoint, QuinticBlend, Reference
-from .version import __version__
+from typing import TYPE_CHECKING
+
+from .lazy import lazy_exports
+
+if TYPE_CHECKING:
+    from .control import (
+        AdaptiveImpedanceController,
+        ControllerGains,
+        ControllerState,
+        Excitation,
+        TargetImpedance,
+    )
+    from .control.c_export import export_c
+    from .cost import Cost, CostParts
+    from .environments import (
+        CallableEnvironment,
+        DivergentField,
+        Environment,
+        ForceSensor,
+        NoEnvironment,
+        SoftBody,
+        Wall,
+        register_environment,
+    )
+    from .errors import (
+        BuildError,
+        ConfigError,
+        FrameNotFound,
+        HardwareFault,
+        IlcPinError,
+        InputError,
+        JointNotFound,
+        ModelError,
+        ParameterError,
+        ResultsError,
+        RobotNotFound,
+        StorageError,
+        TaskError,
+        UnstableGains,
+        UnsupportedJoint,
+        URDFError,
+        ViewerError,
+        WorkerError,
+    )
+    from .experiment import RunResult, Scenario, Setup, build, load_results, run, trial_learner
+    from .hardware import Measurement, Robot, SimulatedRobot
+    from .learning import (
+        LearnedEnvironment,
+        LearningHistory,
+        OneTrialLearner,
+        PaperLearner,
+        SafetyRule,
+        TrialOutcome,
+        TrustRegionLearner,
+        learn,
+    )
+    from .model import TASK_DIMENSIONS, Arm, OperationalSpace
+    from .sim import Rollout, Trial, register_engine, simulate, simulate_ideal
+    from .symbolic import BaseParameters, Regressors, regressors
+    from .trajectory import Bezier, PointToPoint, QuinticBlend, Reference
+    from .version import __version__
 
 __all__ = [
     "TASK_DIMENSIONS",
@@ -137,3 +142,77 @@ __all__ = [
     "simulate_ideal",
     "trial_learner",
 ]
+
+__getattr__, __dir__ = lazy_exports(
+    __name__,
+    {
+        "AdaptiveImpedanceController": ".control",
+        "ControllerGains": ".control",
+        "ControllerState": ".control",
+        "Excitation": ".control",
+        "TargetImpedance": ".control",
+        "export_c": ".control.c_export",
+        "Cost": ".cost",
+        "CostParts": ".cost",
+        "CallableEnvironment": ".environments",
+        "DivergentField": ".environments",
+        "Environment": ".environments",
+        "ForceSensor": ".environments",
+        "NoEnvironment": ".environments",
+        "SoftBody": ".environments",
+        "Wall": ".environments",
+        "register_environment": ".environments",
+        "BuildError": ".errors",
+        "ConfigError": ".errors",
+        "FrameNotFound": ".errors",
+        "HardwareFault": ".errors",
+        "IlcPinError": ".errors",
+        "InputError": ".errors",
+        "JointNotFound": ".errors",
+        "ModelError": ".errors",
+        "ParameterError": ".errors",
+        "ResultsError": ".errors",
+        "RobotNotFound": ".errors",
+        "StorageError": ".errors",
+        "TaskError": ".errors",
+        "UnstableGains": ".errors",
+        "UnsupportedJoint": ".errors",
+        "URDFError": ".errors",
+        "ViewerError": ".errors",
+        "WorkerError": ".errors",
+        "RunResult": ".experiment",
+        "Scenario": ".experiment",
+        "Setup": ".experiment",
+        "build": ".experiment",
+        "load_results": ".experiment",
+        "run": ".experiment",
+        "trial_learner": ".experiment",
+        "Measurement": ".hardware",
+        "Robot": ".hardware",
+        "SimulatedRobot": ".hardware",
+        "LearnedEnvironment": ".learning",
+        "LearningHistory": ".learning",
+        "OneTrialLearner": ".learning",
+        "PaperLearner": ".learning",
+        "SafetyRule": ".learning",
+        "TrialOutcome": ".learning",
+        "TrustRegionLearner": ".learning",
+        "learn": ".learning",
+        "TASK_DIMENSIONS": ".model",
+        "Arm": ".model",
+        "OperationalSpace": ".model",
+        "Rollout": ".sim",
+        "Trial": ".sim",
+        "register_engine": ".sim",
+        "simulate": ".sim",
+        "simulate_ideal": ".sim",
+        "BaseParameters": ".symbolic",
+        "Regressors": ".symbolic",
+        "regressors": ".symbolic",
+        "Bezier": ".trajectory",
+        "PointToPoint": ".trajectory",
+        "QuinticBlend": ".trajectory",
+        "Reference": ".trajectory",
+        "__version__": ".version",
+    },
+)

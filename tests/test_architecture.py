@@ -8,6 +8,8 @@ any other.
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -17,7 +19,8 @@ import ilc_pin
 PACKAGE = Path(ilc_pin.__file__).resolve().parent
 
 LAYERS = [
-    {"errors", "version", "arrays", "atomic", "integrators", "threads", "trajectory", "cost"},
+    {"errors", "version", "arrays", "atomic", "integrators", "threads", "trajectory", "cost"}
+    | {"lazy"},
     {"model"},
     {"symbolic"},
     {"control"},
@@ -198,3 +201,24 @@ def test_every_error_lives_in_errors() -> None:
             ):
                 defined.append(f"{name}.{node.name}")
     assert not defined, defined
+
+
+def test_the_command_line_answers_help_without_the_heavy_libraries() -> None:
+    """``ilc-pin --help`` builds the whole parser without NumPy, Pinocchio or CasADi.
+
+    (They cost most of a second to import; each loads where it is used.) The
+    parser is built and its help printed in a fresh interpreter, then its
+    modules are read.
+    """
+    probe = (
+        "import sys, contextlib, io\n"
+        "from ilc_pin.app.cli import build_parser\n"
+        "parser = build_parser()\n"
+        "with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):\n"
+        "    parser.parse_args(['run', '--help'])\n"
+        "print(' '.join(sorted(sys.modules)))"
+    )
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
+    loaded = set(out.stdout.split())
+    assert "ilc_pin.app.cli" in loaded and "argparse" in loaded  # the probe saw the parser
+    assert not loaded & {"numpy", "pinocchio", "casadi", "scipy", "matplotlib", "mujoco"}

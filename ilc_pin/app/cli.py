@@ -12,8 +12,6 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
-
 from ..errors import ConfigError, IlcPinError
 from ..model.structure import TASK_DIMENSIONS
 from ..version import __version__
@@ -25,6 +23,7 @@ from .trials_cli import add_trials_parser
 
 def _progress(total: int):
     """A tqdm bar over trials that shows V and θ of the last one."""
+    import numpy as np
     from tqdm import tqdm
 
     bar = tqdm(total=total, unit="trial", dynamic_ncols=True)

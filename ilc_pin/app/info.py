@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import argparse
 
-import numpy as np
-
-from ..model.arm import Arm
-from ..model.posture import default_start
-from ..symbolic.regressors import regressors, self_check
-
 
 def show_info(args: argparse.Namespace) -> int:
     """Print the arm's joints, frames, parameters and regressors; 0 if the self-check passes."""
+    import numpy as np
+
+    from ..model.arm import Arm
+    from ..model.posture import default_start
+    from ..symbolic.regressors import regressors, self_check
+
     arm = Arm.load(
         args.robot, args.ee_frame, args.task, gravity=args.gravity, lock=args.lock,
         package_dirs=args.package_dir,

@@ -16,14 +16,12 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..errors import ConfigError
-from ..experiment.files import apply_overrides
-from ..experiment.generic import generic_scenario
-from ..experiment.limits import MAX_DEPTH, check_depth
-from ..experiment.scenario import Scenario, load_scenario
-from ..experiment.schema import show
+
+if TYPE_CHECKING:  # the parser is built without the library: `ilc-pin --help` stays quick
+    from ..experiment.scenario import Scenario
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -40,6 +38,9 @@ def parse_sets(items: Sequence[str] | None) -> dict[str, Any]:
         ConfigError: An item that is not ``section.key=VALUE``, or a VALUE
             nested too deeply.
     """
+    from ..experiment.limits import MAX_DEPTH, check_depth
+    from ..experiment.schema import show
+
     values: dict[str, Any] = {}
     for item in items or ():
         key, sep, text = item.partition("=")
@@ -83,6 +84,10 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     The scenario is checked once, with every option applied (so ``--task`` and
     ``--set`` values that only fit together are taken together).
     """
+    from ..experiment.files import apply_overrides
+    from ..experiment.generic import generic_scenario
+    from ..experiment.scenario import Scenario, load_scenario
+
     arm_source = args.urdf or args.robot
     if args.urdf and args.robot:
         raise ConfigError("give --urdf (a file) or --robot (a name), not both")

@@ -10,8 +10,10 @@ learner refused before running them, and a sentence on the best trial.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from ..experiment.run import RunResult
+if TYPE_CHECKING:
+    from ..experiment.run import RunResult
 
 
 def _number(value: float | None, digits: int) -> str:

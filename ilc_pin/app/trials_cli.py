@@ -9,19 +9,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..experiment.elsewhere import (
-    REFERENCE,
-    open_run,
-    read_next,
-    read_trials_summary,
-    stale,
-    start,
-    tell,
-    write_next,
-)
-from ..experiment.logs import read_log
-from ..experiment.results import claim_folder, read_summary
-from ..experiment.run import RunResult
 from ..model.structure import TASK_DIMENSIONS
 from .options import add_scenario_options, scenario_from_args
 from .run_report import best_trial_lines, trial_table
@@ -63,6 +50,8 @@ def add_trials_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _start(args: argparse.Namespace) -> int:
+    from ..experiment.elsewhere import start
+
     run = start(scenario_from_args(args), Path(args.out))
     print(f"trials of {run.setup.scenario.name} run elsewhere → {run.folder}")
     _print_next(run.folder)
@@ -70,6 +59,11 @@ def _start(args: argparse.Namespace) -> int:
 
 
 def _tell(args: argparse.Namespace) -> int:
+    from ..experiment.elsewhere import open_run, tell
+    from ..experiment.logs import read_log
+    from ..experiment.results import claim_folder, read_summary
+    from ..experiment.run import RunResult
+
     folder = Path(args.run_dir)
     with claim_folder(folder, resume=True):  # one writer; held until the figures are written
         run = open_run(folder)
@@ -98,6 +92,16 @@ def _tell(args: argparse.Namespace) -> int:
 
 
 def _status(args: argparse.Namespace) -> int:
+    from ..experiment.elsewhere import (
+        REFERENCE,
+        open_run,
+        read_next,
+        read_trials_summary,
+        stale,
+        write_next,
+    )
+    from ..experiment.results import claim_folder
+
     folder = Path(args.run_dir)
     summary = read_trials_summary(folder)
     print(f"{summary['scenario']}: {summary['trials_used']} of "
@@ -120,6 +124,8 @@ def _status(args: argparse.Namespace) -> int:
 
 
 def _print_next(folder: Path) -> None:
+    from ..experiment.elsewhere import REFERENCE, read_next
+
     trial = read_next(folder)
     predicted = trial["predicted"]
     value = "?" if predicted["V"] is None else f"{predicted['V']:.5g}"

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import hashlib
-
-import numpy as np
-import pinocchio as pin
+from typing import TYPE_CHECKING
 
 from ..errors import FrameNotFound, TaskError, UnsupportedJoint
+
+if TYPE_CHECKING:  # the names below are read by the command line's parser: no NumPy there
+    import numpy as np
+    import pinocchio as pin
 
 TASK_DIMENSIONS = {"xy": 2, "xyz": 3, "pose": 6}
 """Task-space names and their dimensions ``m``: planar position, position, pose."""
@@ -65,6 +67,8 @@ def check_chain(model: pin.Model, ee_frame: str, task: str) -> None:
 
 def joint_axis(joint: pin.JointModel) -> np.ndarray:
     """Unit axis of a 1-DoF revolute or prismatic joint, in its joint frame, shape (3,)."""
+    import numpy as np
+
     kind = joint.shortname()
     if kind.endswith("Unaligned"):
         axis = np.array(joint.extract().axis, dtype=float)
@@ -78,6 +82,8 @@ def structure_hash(model: pin.Model, ee_frame_id: int, task: str) -> str:
     Inertias are left out: the regressors and the compiled plant take them as
     inputs, so an arm and its estimate share one hash.
     """
+    import numpy as np
+
     h = hashlib.sha256(f"{task}|".encode())
     for j in range(1, model.njoints):
         joint = model.joints[j]
