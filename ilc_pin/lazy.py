@@ -4,6 +4,10 @@ A package's ``__init__`` imports its names under ``TYPE_CHECKING`` (for type
 checkers, the docs and readers) and hands :func:`lazy_exports` where each
 lives; ``import ilc_pin.app.cli`` then costs what the command line needs, not
 Pinocchio and CasADi (``ilc-pin --help`` answers without them).
+
+A package whose exported name is also one of its modules' names
+(``ilc_pin.experiment.run``) cannot be lazy: importing the module would set
+the package's attribute to the module. Such packages import eagerly.
 """
 
 from __future__ import annotations

@@ -60,7 +60,7 @@ def _run(args: argparse.Namespace) -> int:
     from ..experiment.scenario import Scenario
     from ..experiment.setup import build
     from ..sim.engines import wall_clock
-    from .outputs import write_outputs
+    from .output_workers import drawn_beside
     from .run_report import print_run
 
     if args.resume:
@@ -84,6 +84,9 @@ def _run(args: argparse.Namespace) -> int:
     setup = build(scenario)  # a bad scenario is one error line, before any progress bar
     with claim_folder(folder, resume=bool(args.resume)):  # held until the figures are written
         with contextlib.ExitStack() as stack:
+            outputs = stack.enter_context(
+                drawn_beside(setup, plots=not args.no_plots, viewer=not args.no_viewer_html)
+            )  # made ready while the trials run
             bar, on_trial = _progress(trials)
             stack.callback(bar.close)
             if args.view:
@@ -96,7 +99,7 @@ def _run(args: argparse.Namespace) -> int:
                 setup=setup,
                 workers=args.workers,
             )
-        written = write_outputs(result, plots=not args.no_plots, viewer=not args.no_viewer_html)
+            written = outputs.write(result)
     return print_run(result, written)
 
 

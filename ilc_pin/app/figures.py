@@ -17,7 +17,7 @@ against each swept key (:func:`sweep_figure`).
 
 from __future__ import annotations
 
-from collections.abc import Collection, Sequence
+from collections.abc import Callable, Collection, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -64,28 +64,38 @@ def key_label(key: str) -> str:
     return f"{key} [{UNITS[key]}]" if key in UNITS else key
 
 
-def write_figures(folder: Path, setup: Setup, history: LearningHistory) -> list[Path]:
+FIGURES = ("trajectories.png", "axes.png", "force.png", "impedance_error.png",
+           "estimates.png", "learning.png")  # fmt: skip
+"""The figures of a run, in the order they are written."""
+
+
+def write_figures(
+    folder: Path, setup: Setup, history: LearningHistory, only: Collection[str] = FIGURES
+) -> list[Path]:
     """Write a run's figures into ``folder``; returns their paths.
 
     ``impedance_error.png`` and ``estimates.png`` are written only for
-    trials on the arm plant (an ideal-plant trial has no joints).
+    trials on the arm plant (an ideal-plant trial has no joints). ``only``
+    names the figures to write (of :data:`FIGURES`; processes that share a
+    run's figures each take some); the others are not drawn.
     """
     folder = Path(folder)
     trials = Trials.from_history(history)
-    figures: dict[str, Figure] = {"learning.png": learning_figure(setup, history, trials)}
-    if not len(trials):
-        return [save(fig, folder / name) for name, fig in figures.items()]
-    figures["trajectories.png"] = trajectories_figure(setup, trials)
-    figures["axes.png"] = axes_figure(setup, trials)
-    figures["force.png"] = force_figure(setup, trials)
-    if any(trials.rollout(n).plant == "arm" for n in trials.highlighted()):
-        figures["impedance_error.png"] = impedance_figure(setup, trials)
-    estimated = estimated_trial(trials)
-    if estimated is not None:
-        figures["estimates.png"] = estimates_figure(setup, trials, estimated)
-    order = ["trajectories.png", "axes.png", "force.png", "impedance_error.png",
-             "estimates.png", "learning.png"]  # fmt: skip
-    return [save(figures[name], folder / name) for name in order if name in figures]
+    figures: dict[str, Callable[[], Figure]] = {
+        "learning.png": lambda: learning_figure(setup, history, trials)
+    }
+    if len(trials):
+        figures["trajectories.png"] = lambda: trajectories_figure(setup, trials)
+        figures["axes.png"] = lambda: axes_figure(setup, trials)
+        figures["force.png"] = lambda: force_figure(setup, trials)
+        if any(trials.rollout(n).plant == "arm" for n in trials.highlighted()):
+            figures["impedance_error.png"] = lambda: impedance_figure(setup, trials)
+        estimated = estimated_trial(trials)
+        if estimated is not None:
+            figures["estimates.png"] = lambda: estimates_figure(setup, trials, estimated)
+    return [
+        save(figures[name](), folder / name) for name in FIGURES if name in figures and name in only
+    ]
 
 
 def estimated_trial(trials: Trials) -> int | None:

@@ -1,0 +1,193 @@
+"""A run's figures and ``viewer.html``, drawn by processes that get ready while the trials run.
+
+Written after the trials in the run's own process, the outputs cost about
+twice the learning (``bench/bench_outputs.py`` measures where: importing
+matplotlib and meshcat, a figure's first draw, which loads fonts, and the
+figures' layout and drawing). :func:`drawn_beside` forks, when the run
+starts, one or two processes that import what their share needs and draw a
+warm-up figure on the core beside the trials. When the run ends, each gets
+the run's history and writes its share of :data:`~ilc_pin.app.outputs.JOBS`, split by their
+measured cost (:data:`COST`), while the run's process waits.
+
+Nothing changes in what is written: the same functions write the same
+files (:func:`~ilc_pin.app.figures.write_figures`,
+:func:`~ilc_pin.app.viewer.write_html`). A share a worker could not write
+(it died, or raised) is written in the run's process by
+:func:`~ilc_pin.app.outputs.write_jobs`, so a worker's failure
+costs time, never a file. On one core, or where ``fork`` is not available,
+everything is written in the run's process as before.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing
+import os
+import signal
+import warnings
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from multiprocessing.connection import Connection
+from pathlib import Path
+from typing import Any
+
+from ..errors import IlcPinError
+from ..experiment.run import RunResult
+from ..experiment.setup import Setup
+from .outputs import JOBS, VIEWER, jobs_for, write_jobs
+
+COST = {
+    "estimates.png": 0.7,
+    "force.png": 0.35,
+    "impedance_error.png": 0.3,
+    "learning.png": 0.25,
+    "trajectories.png": 0.22,
+    VIEWER: 0.2,
+    "axes.png": 0.15,
+}
+"""Seconds each of :data:`~ilc_pin.app.outputs.JOBS` takes on a warm process (paper-s1-ks100,
+20 trials, ``bench/bench_outputs.py``): only their ratios matter."""
+WORKERS = 2
+"""Processes that share the outputs (the run's own process waits)."""
+
+
+def shares(jobs: Sequence[str], workers: int) -> list[list[str]]:
+    """``jobs`` split into ``workers`` lists of about equal :data:`COST` (longest first)."""
+    split: list[list[str]] = [[] for _ in range(workers)]
+    loads = [0.0] * workers
+    for job in sorted(jobs, key=lambda j: -COST[j]):
+        k = loads.index(min(loads))
+        split[k].append(job)
+        loads[k] += COST[job]
+    return [s for s in split if s]
+
+
+@dataclass
+class _Worker:
+    """One forked process, the outputs it writes and its end of the pipe."""
+
+    jobs: list[str]
+    process: Any
+    connection: Connection
+
+
+@dataclass
+class Outputs:
+    """The outputs of one run, and the workers that will write them (none: written here)."""
+
+    jobs: list[str]
+    workers: list[_Worker] = field(default_factory=list)
+
+    def write(self, result: RunResult) -> list[Path]:
+        """Write the finished run's outputs; returns their paths, in the order written.
+
+        Each worker writes its share; what a worker did not write is written here.
+        """
+        for worker in self.workers:
+            with contextlib.suppress(OSError, ValueError):
+                worker.connection.send((result.folder, result.history))
+        written: list[Path] = []
+        left: list[str] = []
+        for worker in self.workers:
+            answer = _receive(worker.connection)
+            if answer is None or answer[0] == "error":
+                left += worker.jobs
+                if answer is not None:
+                    warnings.warn(
+                        f"an output process failed ({answer[1]}); written here", stacklevel=2
+                    )
+            elif answer[0] == "skipped":
+                warnings.warn(answer[1], stacklevel=2)
+                written += answer[2]
+            else:
+                written += answer[1]
+        if not self.workers:
+            left = self.jobs
+        written += write_jobs(result, [j for j in self.jobs if j in left])
+        return sorted(written, key=lambda path: JOBS.index(path.name))
+
+    def close(self) -> None:
+        """Stop the workers (they are done, or the run ended without outputs)."""
+        for worker in self.workers:
+            worker.connection.close()
+        for worker in self.workers:
+            worker.process.join(timeout=1.0)
+            if worker.process.is_alive():
+                worker.process.kill()
+                worker.process.join()
+
+
+def _receive(connection: Connection) -> tuple | None:
+    """The worker's answer, or None if it died."""
+    try:
+        return connection.recv()
+    except (EOFError, OSError):
+        return None
+
+
+@contextlib.contextmanager
+def drawn_beside(setup: Setup, plots: bool = True, viewer: bool = True) -> Iterator[Outputs]:
+    """Workers for a run's outputs, started now; ``.write(result)`` when the run ends.
+
+    Args:
+        setup: The run's built scenario (the workers inherit it).
+        plots: Write the figures.
+        viewer: Write ``viewer.html``.
+    """
+    jobs = jobs_for(plots, viewer)
+    outputs = Outputs(jobs)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    if jobs and (cores or 1) > 1 and "fork" in multiprocessing.get_all_start_methods():
+        context = multiprocessing.get_context("fork")
+        for share in shares(jobs, WORKERS):
+            mine, theirs = context.Pipe()
+            process = context.Process(target=_serve, args=(theirs, setup, share), daemon=True)
+            process.start()
+            theirs.close()
+            outputs.workers.append(_Worker(share, process, mine))
+    try:
+        yield outputs
+    finally:
+        outputs.close()
+
+
+def _serve(connection: Connection, setup: Setup, jobs: list[str]) -> None:
+    """A worker: get ready for ``jobs``, wait for the run's history, write them, answer."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the run's; it stops us
+    missing = _warm_up(jobs)
+    try:
+        folder, history = connection.recv()
+    except (EOFError, OSError):  # the run ended without outputs
+        return
+    try:
+        result = RunResult(folder, history, {}, setup)
+        with warnings.catch_warnings(record=True) as heard:
+            warnings.simplefilter("always")
+            written = write_jobs(result, jobs)
+        if missing or heard:
+            note = "; ".join(str(w.message) for w in heard) or missing
+            connection.send(("skipped", note, written))
+        else:
+            connection.send(("ok", written))
+    except Exception as e:  # noqa: BLE001 - the run's process writes the share instead
+        connection.send(("error", f"{type(e).__name__}: {e}"))
+
+
+def _warm_up(jobs: Sequence[str]) -> str:
+    """Import what ``jobs`` need and draw a small figure (fonts, mathtext); why not, or ``""``."""
+    try:
+        if any(j != VIEWER for j in jobs):
+            from .figures_common import new_figure
+
+            fig = new_figure(2.0, 1.5)
+            ax = fig.add_subplot()
+            ax.plot([0.0, 1.0], [0.0, 1.0], label="x")
+            ax.set_xlabel(r"$\|x - x_t\|$ [m]")
+            ax.set_title("trial 1 · V = 0.3")
+            ax.legend()
+            fig.canvas.draw()
+        if VIEWER in jobs:
+            from . import viewer  # noqa: F401
+    except IlcPinError as e:
+        return str(e)
+    return ""
