@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import xml.etree.ElementTree as ET
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,7 @@ mujoco = pytest.importorskip("mujoco")
 
 from conftest import TEST_URDF, load_arm  # noqa: E402
 
-from ilc_pin.environments import NoEnvironment, SoftBody, Wall  # noqa: E402
+from ilc_pin.environments import ForceSensor, NoEnvironment, SoftBody, Wall  # noqa: E402
 from ilc_pin.errors import InputError  # noqa: E402
 from ilc_pin.experiment.scenario import Scenario  # noqa: E402
 from ilc_pin.experiment.setup import Setup, build  # noqa: E402
@@ -425,3 +426,73 @@ def test_what_mujoco_cannot_model_is_refused_before_anything_runs(paper: Setup) 
     thin = SoftBody([0.05, -0.5], [0.058, 0.5], stiffness=500.0)
     with pytest.raises(InputError, match="thin"):
         trial_on(paper, "mujoco", paper.neutral_theta(), thin)
+
+
+# -- the loop in C against the loop in Python ------------------------------------------------
+
+
+def twin(trial: Trial, setup: Setup) -> Trial:
+    """The trial for the reference loop (``backend="vm"``), with a controller of its own."""
+    return replace(trial, controller=setup.controller(), backend="vm")
+
+
+def both_loops(trial: Trial, reference: Trial) -> tuple[Rollout, Rollout]:
+    """The trial on the C loop, and its twin on the reference loop."""
+    compiled, python = ENGINES["mujoco"].run(trial), ENGINES["mujoco"].run(reference)
+    assert compiled.meta["mujoco_loop"] == "compiled" and python.meta["mujoco_loop"] == "python"
+    return compiled, python
+
+
+def assert_same_trial(compiled: Rollout, python: Rollout, cost) -> None:
+    assert (compiled.status, compiled.reason) == (python.status, python.reason)
+    assert len(compiled.t) == len(python.t)
+    V1, V2 = compiled.cost(cost).total, python.cost(cost).total
+    assert V1 == pytest.approx(V2, rel=1e-9, abs=1e-12)
+    for key in ("q", "dq", "tau", "x", "xdot", "f_ext", "f_measured", "eps", "s", "psi"):
+        a, b = getattr(compiled, key), getattr(python, key)
+        assert np.allclose(a, b, rtol=1e-9, atol=1e-9 * max(1.0, np.abs(b).max())), key
+    np.testing.assert_array_equal(compiled.saturated, python.saturated)
+
+
+def test_the_c_loop_runs_a_field_trial_as_the_python_loop(paper: Setup) -> None:
+    """Scenario 1's field applied by the engine, through the excitation checks to T_e."""
+    trial = Trial(
+        paper.true_arm, paper.controller(), paper.environment,
+        paper.reference.at(np.array([0.3, 0.4])), paper.task.duration, paper.q0, np.zeros(2),
+        task=paper.task,
+    )  # fmt: skip
+    compiled, python = both_loops(trial, twin(trial, paper))
+    assert compiled.status == "ok" and np.abs(compiled.f_ext).max() > 1.0
+    assert np.isfinite(compiled.T_e) and compiled.T_e == python.T_e  # T_e reached, the same
+    np.testing.assert_allclose(compiled.Q_e, python.Q_e, rtol=1e-9)
+    assert_same_trial(compiled, python, paper.cost)
+
+
+def test_the_c_loop_reads_a_noisy_biased_sensor_on_a_wall_as_the_python_loop(
+    paper: Setup,
+) -> None:
+    trial = replace(wall_trial(paper), sensor=ForceSensor(noise_std=0.2, bias=[0.1, -0.05], seed=3))
+    compiled, python = both_loops(trial, twin(trial, paper))
+    assert compiled.status == "ok" and np.abs(compiled.f_ext[:, 0]).max() > 1.0  # pressed
+    assert np.abs(compiled.f_measured - compiled.f_ext).max() > 0.1  # the noise is there
+    assert_same_trial(compiled, python, paper.cost)
+
+
+@pytest.mark.parametrize("way", ["unstable", "gives way"])
+def test_the_c_loop_fails_a_trial_where_and_why_the_python_loop_does(
+    paper: Setup, way: str
+) -> None:
+    trial = wall_trial(paper, push=0.3 if way == "gives way" else 0.1)
+    reference = twin(trial, paper)  # the environment shared
+    plant = plant_for(trial)
+    solref = plant.model.geom_solref[plant.contact].copy()
+    if way == "unstable":
+        trial.environment.stiffness = 1e14
+    else:
+        plant.model.geom_solref[plant.contact] = solref / 1000
+    try:
+        compiled, python = both_loops(trial, reference)
+    finally:
+        plant.model.geom_solref[plant.contact] = solref
+    assert compiled.status == "failed" and compiled.t[-1] < 1.0
+    assert_same_trial(compiled, python, paper.cost)

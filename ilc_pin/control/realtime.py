@@ -229,6 +229,43 @@ class CompiledRun:
                 self._check(t)
         return self.taus[p].copy()
 
+    def ran(
+        self,
+        state: np.ndarray,
+        command: np.ndarray,
+        record: np.ndarray,
+        samples: np.ndarray,
+        t: float,
+        ticks: int,
+    ) -> None:
+        """Book ``ticks`` steps compiled code ran with this run's update, as :meth:`step` would.
+
+        A loop in C (the MuJoCo engine's) calls the same update tick after
+        tick, from :attr:`state` and :attr:`params`, up to the next excitation
+        check at most; this books them: the state, command and record of the
+        last, the window samples into the block, and the check if it is due.
+
+        Args:
+            state: The state after the last of them (full size, as :attr:`state`).
+            command: Its command [N·m], (n,).
+            record: Its record.
+            samples: The window samples of those that propagated (not a run's
+                first tick), in order, (k, n r + n); ignored after ``T_e``.
+            t: The time of the last [s].
+            ticks: How many.
+        """
+        p = 1 - self.p
+        size = self.sizes[self.regression]
+        self.states[p][:size] = state[:size]
+        self.taus[p][:] = command
+        self.records[p][:] = record
+        self.p, self.k, self.t_last = p, self.k + ticks, t
+        if self.regression and len(samples):
+            self.rows[self.buffered : self.buffered + len(samples)] = samples
+            self.buffered += len(samples)
+            if self.buffered == len(self.rows) or t >= self.c.learning.next_check - TIME_TOLERANCE:
+                self._check(t)
+
     @staticmethod
     def _take(buffer: np.ndarray, value: np.ndarray, shape: tuple[int], name: str) -> None:
         """Copy an input into its buffer: at once for an array of the right shape, else checked."""

@@ -47,6 +47,11 @@ class RealTimeStepping:
         """
         self.compiled_functions()
 
+    @property
+    def compiled_run(self) -> CompiledRun | None:
+        """The run :meth:`start` began (None before), for a loop that steps its update in C."""
+        return self._run
+
     def compiled_functions(self) -> dict:
         """The compiled update per regime (``False``: lean, ``True``: regression) and ``"hold"``."""
         if self._functions is None:

@@ -17,6 +17,14 @@ only ``q, q̇`` and the force sensor's reading. Per tick:
    sensor does not see it). The controller gets ``sensor.measure(f)``;
 3. the torque, held over the ``substeps`` MuJoCo steps in ``qfrc_applied``.
 
+These ticks run in C where they can (:mod:`ilc_pin.sim.mujoco_compiled`:
+the ``"xy"`` and ``"xyz"`` tasks, the plain sensor, a C compiler); the
+Python loop of :func:`_run_ticks` is the reference, which ``backend="vm"``
+asks for and every other trial takes. The two give the same trial: on the
+paper's Scenario 1 the same numbers to the last bit, on the Panda at its
+wall V to 4·10⁻¹⁵ (the sensor's rotation summed in another order).
+``rollout.meta["mujoco_loop"]`` says which ran.
+
 A field held over each physics step differs from the Pinocchio plant, which
 evaluates it at every RK4 stage, to first order in the step: on the paper's
 Scenario 1 V differs by 4·10⁻⁵ (relative) at 1 kHz, and the difference halves
@@ -39,6 +47,7 @@ holds the tool. No exception of a trial escapes :meth:`MujocoEngine.run`.
 from __future__ import annotations
 
 import contextlib
+import warnings
 from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING, Any
 
@@ -47,9 +56,10 @@ import pinocchio as pin
 
 from ..environments.base import Environment
 from ..environments.free import NoEnvironment
-from ..errors import IlcPinError
+from ..errors import BuildError, IlcPinError
 from ..model.arm import Arm
 from .checks import conclude_trial, first_problem
+from .mujoco_compiled import MujocoLoop, mujoco_loop, run_ticks, unsupported
 from .rollout import Rollout
 from .trial import TickRecord, Trial, assemble_rollout, friction_vector
 
@@ -174,20 +184,46 @@ class MujocoEngine:
         trial.sensor.reset()
         start = controller.export_state()
         controller.start(trial.q0.copy(), trial.dq0.copy(), keep_estimate=trial.keep_estimate)
-        rows = TickRecord()
-        try:
-            with _warnings_kept_in_memory():
-                status, reason = _run_ticks(trial, plant, data, rows)
-        except mujoco.FatalError as e:  # MuJoCo's own error: the trial fails, nothing escapes
-            why = " ".join(str(e).split())
-            status, reason = "failed", f"t = {rows.last_time:.3f} s: MuJoCo stopped: {why}"
-        record = rows.arrays()
+        loop = _compiled_loop(trial, plant)
+        if loop is not None:
+            tool = Tool(plant, data, trial.arm.task, controller.origin)
+            warned = [getattr(mujoco.mjtWarning, f"mjWARN_{name}") for name in WARNINGS]
+            record, status, reason = run_ticks(
+                trial, plant, data, loop, np.array(warned, dtype=np.int32),
+                lambda largest: mujoco_problem(plant, tool, largest),
+                lambda depth, largest: deep_contact(plant, depth, largest),
+            )  # fmt: skip
+        else:
+            rows = TickRecord()
+            try:
+                with _warnings_kept_in_memory():
+                    status, reason = _run_ticks(trial, plant, data, rows)
+            except mujoco.FatalError as e:  # MuJoCo's own error: the trial fails, nothing escapes
+                why = " ".join(str(e).split())
+                status, reason = "failed", f"t = {rows.last_time:.3f} s: MuJoCo stopped: {why}"
+            record = rows.arrays()
         status, reason, excitation = conclude_trial(
             controller, start, status, reason, record["t"], record["sensor_fault"]
         )
         rollout = assemble_rollout(trial, record, status, reason, excitation, self.name)
         rollout.meta["mujoco"] = mujoco.__version__
+        rollout.meta["mujoco_loop"] = "python" if loop is None else "compiled"
         return rollout
+
+
+def _compiled_loop(trial: Trial, plant: Plant) -> MujocoLoop | None:
+    """The C loop for this trial (:mod:`.mujoco_compiled`), or None: the reference loop runs it.
+
+    A C loop that does not compile is said once, as a warning, and the
+    reference loop runs the trial.
+    """
+    if unsupported(trial, plant):
+        return None
+    try:
+        return mujoco_loop(trial.controller, trial.environment, plant.applied)
+    except BuildError as e:
+        warnings.warn(f"{e}; the MuJoCo trial runs in Python", stacklevel=3)
+        return None
 
 
 @contextlib.contextmanager
@@ -281,7 +317,11 @@ def mujoco_problem(plant: Plant, tool: Tool, largest_force: float) -> str:
             )
     if plant.contact < 0:
         return ""
-    depth = tool.penetration()
+    return deep_contact(plant, tool.penetration(), largest_force)
+
+
+def deep_contact(plant: Plant, depth: float, largest_force: float) -> str:
+    """Why a contact ``depth`` [m] deep no longer holds the tool, or ``""`` (module docstring)."""
     explained = 10.0 * largest_force / plant.stiffness if plant.stiffness > 0 else np.inf
     if depth > max(DEEP_PENETRATION, explained):
         return (

@@ -36,7 +36,7 @@ import subprocess
 import tempfile
 import time
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import TypeVar
 
@@ -262,9 +262,15 @@ def c_compiler() -> str:
 
 
 def compile_library(
-    functions: list[ca.Function], folder: Path, name: str, extra_c: str = ""
+    functions: list[ca.Function],
+    folder: Path,
+    name: str,
+    extra_c: str = "",
+    flags: Sequence[str] = (),
 ) -> Path:
     """Generate C for ``functions`` (plus ``extra_c``) and compile it to ``folder/name.so``.
+
+    ``flags`` go to the compiler after the source (include folders, libraries to link).
 
     Raises:
         BuildError: No compiler, or the compiler failed.
@@ -279,7 +285,7 @@ def compile_library(
         if extra_c:
             c_file.write_text(c_file.read_text() + extra_c)
         size = c_file.stat().st_size / 1e6
-        cmd = [compiler, "-O1", "-shared", "-fPIC", "-o", str(so), str(c_file), "-lm"]
+        cmd = [compiler, "-O1", "-shared", "-fPIC", "-o", str(so), str(c_file), *flags, "-lm"]
         what = f"{name} ({size:.1f} MB of generated C, with {Path(compiler).name})"
         with building(what, folder, announce=size > 0.5, quiet=0.0):  # a compile: always
             result = subprocess.run(cmd, capture_output=True, text=True)
