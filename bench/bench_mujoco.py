@@ -8,14 +8,16 @@ contact), prints the median and interquartile range of
   scenario's model, at a state inside the field or the wall [µs];
 * one ``mj_forward``, which the engine adds once per control tick to read the
   sensors at the tick's state [µs];
-* a whole 4 s trial at 1 kHz through ``simulate`` on ``engine="mujoco"`` and
-  on ``engine="compiled"`` (the closed loop in C, cached), later trials of one
-  controller, at the scenario's neutral θ [ms];
+* a whole 4 s trial at 1 kHz through ``simulate`` on ``engine="mujoco"``, in
+  its C loop and in its Python reference loop (``backend="vm"``: the
+  controller stepped from Python, ``controller.step``, with the engine's own
+  per-tick reads and checks), and on ``engine="compiled"`` (the Pinocchio
+  plant's closed loop in C), later trials of one controller, at the
+  scenario's neutral θ [ms];
 
-and the ratio of the trials. The MuJoCo trial steps the controller from
-Python at every period (``controller.step``, one compiled call), which with
-the engine's own per-tick reads and checks is most of its time: the physics
-is the smaller part, as the per-step figures show.
+and the ratios of the trials. In the C loop the physics is most of the
+time, as the per-step figures show (five ``mj_forward`` a tick: one to read
+the sensors, four in RK4).
 
 Run: ``python bench/bench_mujoco.py [--repeats N]``.
 """
@@ -36,7 +38,7 @@ from ilc_pin.sim.mujoco_engine import plant_for
 from ilc_pin.sim.trial import Trial
 
 
-def trial_ms(setup: Setup, engine: str, repeats: int) -> tuple[float, float]:
+def trial_ms(setup: Setup, engine: str, repeats: int, backend: str = "auto") -> tuple[float, float]:
     """Median and IQR of a whole trial [ms] (one warm-up trial first, same controller)."""
     controller = setup.controller()
     reference = setup.reference.at(setup.neutral_theta())
@@ -46,7 +48,7 @@ def trial_ms(setup: Setup, engine: str, repeats: int) -> tuple[float, float]:
         rollout = simulate(
             setup.true_arm, controller, setup.environment, reference, setup.task.duration,
             setup.q0, task=setup.task, record_lyapunov=False, friction=setup.friction,
-            substeps=setup.substeps, engine=engine,
+            substeps=setup.substeps, engine=engine, backend=backend,
         )  # fmt: skip
         if k:
             samples.append((time.perf_counter() - start) * 1e3)
@@ -96,8 +98,10 @@ def main() -> None:
         setup = build(Scenario.load(name))
         results = physics_us(setup, max(args.repeats, 4))
         mj = trial_ms(setup, "mujoco", args.repeats)
+        python = trial_ms(setup, "mujoco", args.repeats, backend="vm")
         compiled = trial_ms(setup, "compiled", args.repeats)
-        results["4 s trial, engine='mujoco' [ms]"] = mj
+        results["4 s trial, engine='mujoco', C loop [ms]"] = mj
+        results["4 s trial, engine='mujoco', Python loop [ms]"] = python
         results["4 s trial, engine='compiled' [ms]"] = compiled
         print(
             f"\n== {name}: {setup.arm.nv} joints, task {setup.arm.task}, "
@@ -106,7 +110,10 @@ def main() -> None:
         print(f"{'':<46}{'median':>10}{'IQR':>9}")
         for label, (median, iqr) in results.items():
             print(f"{label:<46}{median:10.2f}{iqr:9.2f}")
-        print(f"ratio: mujoco / compiled trial = {mj[0] / compiled[0]:.1f}×")
+        print(
+            f"ratios: MuJoCo C loop / Pinocchio compiled = {mj[0] / compiled[0]:.1f}×, "
+            f"MuJoCo Python loop / C loop = {python[0] / mj[0]:.1f}×"
+        )
 
 
 if __name__ == "__main__":

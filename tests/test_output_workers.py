@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import queue
 import shutil
 import uuid
 from pathlib import Path
@@ -11,7 +12,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from ilc_pin.app.output_workers import COST, drawn_beside, shares
+from ilc_pin.app.figures import figure_inputs
+from ilc_pin.app.figures_common import Trials
+from ilc_pin.app.output_workers import AHEAD, COST, _draw_ahead, _keep_drawn, drawn_beside, shares
 from ilc_pin.app.outputs import JOBS, write_outputs
 from ilc_pin.experiment.run import RunResult, run
 from ilc_pin.experiment.scenario import Scenario
@@ -52,7 +55,8 @@ def numbered_uuids(monkeypatch: pytest.MonkeyPatch) -> None:
 def finished(tmp_path_factory: pytest.TempPathFactory) -> tuple[RunResult, Path]:
     """A two-trial arm-plant run, and its outputs written in this process (the reference)."""
     root = tmp_path_factory.mktemp("outputs")
-    scenario = Scenario.load("paper-s1-ks100").with_overrides(**{"learning.trials": 2})
+    short = {"learning.trials": 2, "task_trajectory.duration": 1.0}
+    scenario = Scenario.load("paper-s1-ks100").with_overrides(**short)
     result = run(scenario, root / "run", setup=build(scenario))
     reference = root / "reference"
     shutil.copytree(result.folder, reference)
@@ -102,3 +106,28 @@ def test_a_dead_worker_costs_time_not_files(
         written = outputs.write(RunResult(folder, result.history, result.summary, result.setup))
     assert written == [folder / "viewer.html"]  # written here instead
     assert written[0].read_bytes() == (reference / "viewer.html").read_bytes()
+
+
+@pytest.mark.parametrize("seen", [1, 2])
+def test_figures_drawn_ahead_are_kept_only_when_the_finished_run_draws_the_same(
+    finished: tuple[RunResult, Path], tmp_path: Path, seen: int
+) -> None:
+    """Drawn after ``seen`` of the two trials: kept where the inputs held, pixel for pixel."""
+    result, reference = finished
+    outcomes = dict(enumerate(result.history.outcomes[:seen]))
+    drawn: dict = {}
+    _draw_ahead(result.setup, outcomes, 2, list(AHEAD), drawn, queue.Queue())
+    assert set(drawn) == set(AHEAD)  # the arm plant has them all from the first trial
+    folder = tmp_path / "run"
+    shutil.copytree(result.folder, folder)
+    kept = _keep_drawn(
+        RunResult(folder, result.history, result.summary, result.setup), list(AHEAD), drawn
+    )
+    final = Trials.from_history(result.history)
+    same = [name for name in AHEAD if drawn[name][0] == figure_inputs(name, final)]
+    assert [p.name for p in kept] == same
+    if seen == 2:
+        assert same == list(AHEAD)  # all trials seen: every input is the run's
+    for path in kept:
+        a, b = np.asarray(Image.open(path)), np.asarray(Image.open(reference / path.name))
+        assert np.array_equal(a, b), path.name
