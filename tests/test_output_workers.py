@@ -14,7 +14,15 @@ from PIL import Image
 
 from ilc_pin.app.figures import figure_inputs
 from ilc_pin.app.figures_common import Trials
-from ilc_pin.app.output_workers import AHEAD, COST, _draw_ahead, _keep_drawn, drawn_beside, shares
+from ilc_pin.app.output_workers import (
+    AHEAD,
+    COST,
+    _draw_ahead,
+    _keep_drawn,
+    drawn_beside,
+    final_cost,
+    shares,
+)
 from ilc_pin.app.outputs import JOBS, write_outputs
 from ilc_pin.experiment.run import RunResult, run
 from ilc_pin.experiment.scenario import Scenario
@@ -34,9 +42,9 @@ def test_figure_names_are_the_outputs_written() -> None:
 def test_shares_hand_out_every_output_once_and_balance_the_cost(workers: int) -> None:
     split = shares(list(JOBS), workers)
     assert sorted(j for share in split for j in share) == sorted(JOBS)
-    loads = [sum(COST[j] for j in share) for share in split]
+    loads = [sum(final_cost(j) for j in share) for share in split]
     assert len(split) == workers
-    assert max(loads) - min(loads) <= max(COST.values())  # no share above another by a whole job
+    assert max(loads) - min(loads) <= max(final_cost(j) for j in JOBS)  # not by a whole job
 
 
 def numbered_uuids(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -62,14 +62,23 @@ AHEAD = ("axes.png", "impedance_error.png", "estimates.png")
 
 
 def shares(jobs: Sequence[str], workers: int) -> list[list[str]]:
-    """``jobs`` split into ``workers`` lists of about equal :data:`COST` (longest first)."""
+    """``jobs`` split into ``workers`` lists of about equal cost when the run ends (longest first).
+
+    A figure of :data:`AHEAD` counts a tenth of its :data:`COST`: it is
+    usually drawn before the run ends.
+    """
     split: list[list[str]] = [[] for _ in range(workers)]
     loads = [0.0] * workers
-    for job in sorted(jobs, key=lambda j: -COST[j]):
+    for job in sorted(jobs, key=lambda j: -final_cost(j)):
         k = loads.index(min(loads))
         split[k].append(job)
-        loads[k] += COST[job]
+        loads[k] += final_cost(job)
     return [s for s in split if s]
+
+
+def final_cost(job: str) -> float:
+    """What ``job`` is expected to cost when the run ends [s]."""
+    return COST[job] * (0.1 if job in AHEAD else 1.0)
 
 
 @dataclass
