@@ -13,6 +13,7 @@ the package's attribute to the module. Such packages import eagerly.
 from __future__ import annotations
 
 import importlib
+import importlib.util
 from collections.abc import Callable, Mapping
 
 
@@ -27,7 +28,9 @@ def lazy_exports(package: str, where: Mapping[str, str]) -> tuple[Callable, Call
 
     def __getattr__(name: str) -> object:
         module = where.get(name)
-        if module is None:
+        if module is None:  # a subpackage, as after an eager import (``ilc_pin.sim``)
+            if not name.startswith("_") and importlib.util.find_spec(f"{package}.{name}"):
+                return importlib.import_module(f"{package}.{name}")
             raise AttributeError(f"module {package!r} has no attribute {name!r}")
         value = getattr(importlib.import_module(module, package), name)
         setattr(importlib.import_module(package), name, value)  # looked up once

@@ -222,3 +222,12 @@ def test_the_command_line_answers_help_without_the_heavy_libraries() -> None:
     loaded = set(out.stdout.split())
     assert "ilc_pin.app.cli" in loaded and "argparse" in loaded  # the probe saw the parser
     assert not loaded & {"numpy", "pinocchio", "casadi", "scipy", "matplotlib", "mujoco"}
+
+
+def test_the_lazy_package_still_reaches_its_subpackages_and_refuses_the_rest() -> None:
+    import ilc_pin.sim.engines
+
+    assert ilc_pin.sim.simulate is ilc_pin.simulate is ilc_pin.sim.engines.simulate
+    assert ilc_pin.run.__module__ == "ilc_pin.experiment.run"  # the function, not its module
+    with pytest.raises(AttributeError, match="no attribute 'nothing'"):
+        ilc_pin.nothing  # noqa: B018
