@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import itertools
-import queue
 import shutil
 import uuid
 from pathlib import Path
@@ -12,17 +11,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from ilc_pin.app.figures import figure_inputs
-from ilc_pin.app.figures_common import Trials
-from ilc_pin.app.output_workers import (
-    AHEAD,
-    COST,
-    _draw_ahead,
-    _keep_drawn,
-    drawn_beside,
-    final_cost,
-    shares,
-)
+from ilc_pin.app.output_workers import COST, drawn_beside, shares
 from ilc_pin.app.outputs import JOBS, write_outputs
 from ilc_pin.experiment.run import RunResult, run
 from ilc_pin.experiment.scenario import Scenario
@@ -42,9 +31,9 @@ def test_figure_names_are_the_outputs_written() -> None:
 def test_shares_hand_out_every_output_once_and_balance_the_cost(workers: int) -> None:
     split = shares(list(JOBS), workers)
     assert sorted(j for share in split for j in share) == sorted(JOBS)
-    loads = [sum(final_cost(j) for j in share) for share in split]
+    loads = [sum(COST[j] for j in share) for share in split]
     assert len(split) == workers
-    assert max(loads) - min(loads) <= max(final_cost(j) for j in JOBS)  # not by a whole job
+    assert max(loads) - min(loads) <= max(COST.values())  # no share above another by a whole job
 
 
 def numbered_uuids(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -63,8 +52,7 @@ def numbered_uuids(monkeypatch: pytest.MonkeyPatch) -> None:
 def finished(tmp_path_factory: pytest.TempPathFactory) -> tuple[RunResult, Path]:
     """A two-trial arm-plant run, and its outputs written in this process (the reference)."""
     root = tmp_path_factory.mktemp("outputs")
-    short = {"learning.trials": 2, "task_trajectory.duration": 1.0}
-    scenario = Scenario.load("paper-s1-ks100").with_overrides(**short)
+    scenario = Scenario.load("paper-s1-ks100").with_overrides(**{"learning.trials": 2})
     result = run(scenario, root / "run", setup=build(scenario))
     reference = root / "reference"
     shutil.copytree(result.folder, reference)
@@ -92,7 +80,8 @@ def test_workers_write_what_the_run_process_writes(
     result, reference = finished
     numbered_uuids(monkeypatch)
     with drawn_beside(result.setup) as outputs:
-        assert len(outputs.workers) == 2  # this machine has the cores
+        (worker,) = outputs.workers  # this machine has the cores
+        assert len(worker.shares) == 2
         folder = tmp_path / "run"
         shutil.copytree(result.folder, folder)
         written = outputs.write(RunResult(folder, result.history, result.summary, result.setup))
@@ -114,28 +103,3 @@ def test_a_dead_worker_costs_time_not_files(
         written = outputs.write(RunResult(folder, result.history, result.summary, result.setup))
     assert written == [folder / "viewer.html"]  # written here instead
     assert written[0].read_bytes() == (reference / "viewer.html").read_bytes()
-
-
-@pytest.mark.parametrize("seen", [1, 2])
-def test_figures_drawn_ahead_are_kept_only_when_the_finished_run_draws_the_same(
-    finished: tuple[RunResult, Path], tmp_path: Path, seen: int
-) -> None:
-    """Drawn after ``seen`` of the two trials: kept where the inputs held, pixel for pixel."""
-    result, reference = finished
-    outcomes = dict(enumerate(result.history.outcomes[:seen]))
-    drawn: dict = {}
-    _draw_ahead(result.setup, outcomes, 2, list(AHEAD), drawn, queue.Queue())
-    assert set(drawn) == set(AHEAD)  # the arm plant has them all from the first trial
-    folder = tmp_path / "run"
-    shutil.copytree(result.folder, folder)
-    kept = _keep_drawn(
-        RunResult(folder, result.history, result.summary, result.setup), list(AHEAD), drawn
-    )
-    final = Trials.from_history(result.history)
-    same = [name for name in AHEAD if drawn[name][0] == figure_inputs(name, final)]
-    assert [p.name for p in kept] == same
-    if seen == 2:
-        assert same == list(AHEAD)  # all trials seen: every input is the run's
-    for path in kept:
-        a, b = np.asarray(Image.open(path)), np.asarray(Image.open(reference / path.name))
-        assert np.array_equal(a, b), path.name

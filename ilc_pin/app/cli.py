@@ -89,7 +89,6 @@ def _run(args: argparse.Namespace) -> int:
             )  # made ready while the trials run
             bar, on_trial = _progress(trials)
             stack.callback(bar.close)
-            on_trial = outputs.watching(on_trial)
             if args.view:
                 on_trial = _live_view(stack, setup, trials, on_trial)
             result = run(

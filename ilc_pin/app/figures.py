@@ -80,16 +80,7 @@ def write_figures(
     run's figures each take some); the others are not drawn.
     """
     folder = Path(folder)
-    figures = figure_makers(setup, history, Trials.from_history(history))
-    return [
-        save(figures[name](), folder / name) for name in FIGURES if name in only and name in figures
-    ]
-
-
-def figure_makers(
-    setup: Setup, history: LearningHistory, trials: Trials
-) -> dict[str, Callable[[], Figure]]:
-    """Each figure a run has (of :data:`FIGURES`), as a function that draws it."""
+    trials = Trials.from_history(history)
     figures: dict[str, Callable[[], Figure]] = {
         "learning.png": lambda: learning_figure(setup, history, trials)
     }
@@ -102,30 +93,9 @@ def figure_makers(
         estimated = estimated_trial(trials)
         if estimated is not None:
             figures["estimates.png"] = lambda: estimates_figure(setup, trials, estimated)
-    return figures
-
-
-def figure_inputs(name: str, trials: Trials) -> tuple | None:
-    """All that figure ``name`` draws from the trials, when that is less than all of them.
-
-    ``axes.png`` and ``impedance_error.png`` show the first and the best
-    trial, coloured on the scale of the run's trial count and labelled with
-    the best V; ``estimates.png`` one trial's record. Two runs' figures with
-    equal inputs are the same picture (a figure drawn before the run ended
-    still holds); None for a figure of every trial.
-    """
-    if name in ("axes.png", "impedance_error.png"):
-        best = trials.best
-        return (
-            name,
-            trials.count,
-            trials.first,
-            best,
-            None if best is None else trials.values[best - 1],
-        )
-    if name == "estimates.png":
-        return (name, estimated_trial(trials))
-    return None
+    return [
+        save(figures[name](), folder / name) for name in FIGURES if name in figures and name in only
+    ]
 
 
 def estimated_trial(trials: Trials) -> int | None:

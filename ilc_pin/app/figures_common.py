@@ -14,7 +14,6 @@ nothing global changes in the caller's process, and nothing needs closing.
 
 from __future__ import annotations
 
-import io
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -75,13 +74,6 @@ def save(fig: Figure, path: Path) -> Path:
     """Write a figure as PNG; returns the path."""
     fig.savefig(path, dpi=DPI)
     return path
-
-
-def png_bytes(fig: Figure) -> bytes:
-    """A figure as the PNG :func:`save` writes, in memory."""
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=DPI)
-    return buffer.getvalue()
 
 
 def integer_ticks(count: int) -> list[int]:
