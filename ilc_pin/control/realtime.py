@@ -241,7 +241,7 @@ class CompiledRun:
         """Book ``ticks`` steps compiled code ran with this run's update, as :meth:`step` would.
 
         A loop in C (the MuJoCo engine's) calls the same update tick after
-        tick, from :attr:`state` and :attr:`params`, up to the next excitation
+        tick, from :attr:`state` and ``params``, up to the next excitation
         check at most; this books them: the state, command and record of the
         last, the window samples into the block, and the check if it is due.
 

@@ -1,6 +1,6 @@
 """The MuJoCo trial loop in C: controller update, ``mj_step`` and the sensor read, per tick.
 
-:func:`~ilc_pin.sim.mujoco_engine._run_ticks` is the reference: Python around
+``ilc_pin.sim.mujoco_engine._run_ticks`` is the reference: Python around
 MuJoCo's compiled step, the controller stepped through
 ``controller.step``, a few NumPy calls per tick. Here the same ticks run in a
 small C driver, linked against the ``mujoco`` wheel's ``libmujoco`` (its
@@ -31,7 +31,7 @@ contact's depth) and ends the trial there, with the reference's reason.
 While the driver runs, MuJoCo's error and warning callbacks are the driver's
 own: a warning is still counted in ``mjData.warning`` (step 4), and an error
 (``mju_error``) ends the stretch and fails the trial with its message, as
-:class:`mujoco.FatalError` does in the reference.
+``mujoco.FatalError`` does in the reference.
 
 It runs the ``"xy"`` and ``"xyz"`` tasks with the plain
 :class:`~ilc_pin.environments.sensor.ForceSensor`, on arms whose joints are

@@ -19,7 +19,7 @@ only ``q, q̇`` and the force sensor's reading. Per tick:
 
 These ticks run in C where they can (:mod:`ilc_pin.sim.mujoco_compiled`:
 the ``"xy"`` and ``"xyz"`` tasks, the plain sensor, a C compiler); the
-Python loop of :func:`_run_ticks` is the reference, which ``backend="vm"``
+Python loop of ``_run_ticks`` is the reference, which ``backend="vm"``
 asks for and every other trial takes. The two give the same trial: on the
 paper's Scenario 1 the same numbers to the last bit, on the Panda at its
 wall V to 4·10⁻¹⁵ (the sensor's rotation summed in another order).
