@@ -23,6 +23,7 @@ Run: ``python bench/bench_speed.py [--repeats N] [--profile-only]``.
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import statistics
 import subprocess
@@ -147,12 +148,18 @@ def main() -> None:
         print(f"ilc-pin {flag:<29} {statistics.median(times):6.3f} s  (target ≤ 0.3 s)")
     default = median["figures and viewer.html (default)"]
     print("\nREADME rows (| what | 2-link | ur5 | Panda |):")
-    print(f"| `ilc-pin run`, 20 trials: all outputs / none (bench/bench_speed.py) | "
+    print(f"| `bench/bench_speed.py` (medians of {args.repeats}, load average {load()}): "
+          f"`ilc-pin run`, {TRIALS} trials, all outputs / none | "
           f"{default:.1f} s / {base:.1f} s = {default / base:.2f}× | – | – |")  # fmt: skip
-    print(f"| `ilc-pin run`, 8 trials on MuJoCo / on the Pinocchio plant | – | – | "
+    print(f"| `ilc-pin run`, 8 trials, `plant.engine=mujoco` / `compiled` | – | – | "
           f"{median['mujoco']:.1f} s / {median['compiled']:.1f} s = {ratio:.2f}× |")  # fmt: skip
     help_s, version_s = (statistics.median(startup[k]) for k in ("--help", "--version"))
-    print(f"| `ilc-pin --help` / `--version` | {help_s:.2f} s / {version_s:.2f} s | | |")
+    print(f"| `ilc-pin --help` / `--version` | {help_s:.2f} s / {version_s:.2f} s | – | – |")
+
+
+def load() -> str:
+    """The machine's load average over the last 15 minutes (others' work slows every command)."""
+    return f"{os.getloadavg()[2]:.1f}" if hasattr(os, "getloadavg") else "?"
 
 
 if __name__ == "__main__":
