@@ -147,14 +147,14 @@ def main() -> None:
     for flag, times in startup.items():
         print(f"ilc-pin {flag:<29} {statistics.median(times):6.3f} s  (target ≤ 0.3 s)")
     default = median["figures and viewer.html (default)"]
-    print("\nREADME rows (| what | 2-link | ur5 | Panda |):")
-    print(f"| `bench/bench_speed.py` (medians of {args.repeats}, load average {load()}): "
-          f"`ilc-pin run`, {TRIALS} trials, all outputs / none | "
+    print(f"\nREADME rows (| what | 2-link | ur5 | Panda |), load average {load()}:")
+    print(f"| `ilc-pin run`, {TRIALS} trials: all outputs / none (`bench/bench_speed.py`) | "
           f"{default:.1f} s / {base:.1f} s = {default / base:.2f}× | – | – |")  # fmt: skip
-    print(f"| `ilc-pin run`, 8 trials, `plant.engine=mujoco` / `compiled` | – | – | "
+    print(f"| `ilc-pin run`, 8 trials: MuJoCo / Pinocchio plant (`bench/bench_speed.py`) | – | – | "
           f"{median['mujoco']:.1f} s / {median['compiled']:.1f} s = {ratio:.2f}× |")  # fmt: skip
     help_s, version_s = (statistics.median(startup[k]) for k in ("--help", "--version"))
-    print(f"| `ilc-pin --help` / `--version` | {help_s:.2f} s / {version_s:.2f} s | – | – |")
+    print(f"| `ilc-pin --help` / `--version` (`bench/bench_speed.py`) | "
+          f"{help_s:.2f} s / {version_s:.2f} s | – | – |")  # fmt: skip
 
 
 def load() -> str:

@@ -242,10 +242,13 @@ def test_the_jacobi_freeze_of_43_parameters_is_numpys_eigh_as_a_matrix_function(
     L, R, lam_py, b_py = learning.implicit_factors(gain)
     left, right, lam, b = frozen_factors(state, c)
     assert np.abs(np.sort(lam) - lam_py).max() <= 1e-13 * lam_py.max()
+    # the factors are G^½ W and Wᵀ G^-½ (W the eigenvectors): an eigenvector error ε
+    # reaches F amplified by up to the condition of G^½ (36 for the Panda's scaled Γ⁻¹)
+    kappa = np.sqrt(gain.max() / gain.min())
     for dt in (c.dt, 0.1, 10.0):
         F = left @ np.diag(1 / (1 + dt * lam)) @ right
         F_py = L @ np.diag(1 / (1 + dt * lam_py)) @ R
-        assert np.abs(F - F_py).max() <= 1e-13 * max(1.0, np.abs(F_py).max())
+        assert np.abs(F - F_py).max() <= 1e-13 * kappa * max(1.0, np.abs(F_py).max())
     assert np.array_equal(b, b_py)
 
 
@@ -282,8 +285,12 @@ def test_the_cli_exports_a_scenario_and_refuses_bad_input_in_one_line(
     assert "#define K2 2.0" in (out / "ilc_controller.c").read_text()
     assert main(["export", "no-such-scenario", "--c", str(tmp_path / "d")]) == 2
     assert main(["export", "paper-s1-ks100", "--c", str(out / "README.md")]) == 2
+    fast = ["--set", "controller.adaptation=1e6"]  # ω dt ≈ 17 on the paper arm at 1 kHz
+    assert main(["export", "paper-s1-ks100", "--c", str(tmp_path / "e"), *fast]) == 2
+    assert not (tmp_path / "e").exists()
     errors = capsys.readouterr().err.strip().splitlines()
-    assert len(errors) == 2 and all(e.startswith("ilc-pin: error:") for e in errors)
+    assert len(errors) == 3 and all(e.startswith("ilc-pin: error:") for e in errors)
+    assert "adaptation = 1e+06 is a raw Γ⁻¹" in errors[2]
 
 
 def test_the_layout_offsets_of_the_readme_match_the_layouts(tmp_path: Path) -> None:
