@@ -11,8 +11,6 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
-
 from ..errors import ConfigError, IlcPinError
 from ..model.structure import TASK_DIMENSIONS
 from ..version import __version__
@@ -25,6 +23,7 @@ from .trials_cli import add_trials_parser
 
 def _progress(total: int):
     """A tqdm bar over trials that shows V and θ of the last one."""
+    import numpy as np
     from tqdm import tqdm
 
     bar = tqdm(total=total, unit="trial", dynamic_ncols=True)
@@ -60,7 +59,7 @@ def _run(args: argparse.Namespace) -> int:
     from ..experiment.run import check_resume, run, trial_workers
     from ..experiment.setup import build
     from ..sim.engines import wall_clock
-    from .outputs import write_outputs
+    from .output_workers import drawn_beside
     from .run_report import arm_lines, print_run
 
     if args.resume:
@@ -83,6 +82,9 @@ def _run(args: argparse.Namespace) -> int:
     print("\n".join(arm_lines(setup.choices())))
     with claim_folder(folder, resume=bool(args.resume)):  # held until the figures are written
         with contextlib.ExitStack() as stack:
+            outputs = stack.enter_context(
+                drawn_beside(setup, plots=not args.no_plots, viewer=not args.no_viewer_html)
+            )  # made ready while the trials run
             bar, on_trial = _progress(trials)
             stack.callback(bar.close)
             if args.view:
@@ -95,7 +97,7 @@ def _run(args: argparse.Namespace) -> int:
                 setup=setup,
                 workers=args.workers,
             )
-        written = write_outputs(result, plots=not args.no_plots, viewer=not args.no_viewer_html)
+            written = outputs.write(result)
     return print_run(result, written)
 
 

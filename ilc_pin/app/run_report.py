@@ -11,9 +11,11 @@ count and why, and a sentence on the best trial.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from ..experiment.run import RunResult
-from ..learning.outcome import LearningHistory
+if TYPE_CHECKING:
+    from ..experiment.run import RunResult
+    from ..learning.outcome import LearningHistory
 
 
 def _number(value: float | None, digits: int) -> str:
