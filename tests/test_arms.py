@@ -2,8 +2,8 @@
 
 Every arm in ``arms.toml`` is loaded with no options at all: the default
 end-effector frame must be the arm's tool, the regressors must reproduce
-Pinocchio's dynamics, and on a spread of arms the generic scenario must learn
-at 1 kHz with default gains. The arms that cannot be controlled are refused in
+Pinocchio's dynamics, and on every one panda-wall and the generic scenario
+must run at 1 kHz with default gains, the generic one learning. The arms that cannot be controlled are refused in
 one line that says why.
 """
 
@@ -46,16 +46,6 @@ ARMS = Path(__file__).parent / "data" / "arms"
 MANIFEST = tomllib.loads((ARMS / "arms.toml").read_text())
 LOADABLE = [name for name, entry in MANIFEST.items() if "refused" not in entry]
 REFUSED = [name for name, entry in MANIFEST.items() if "refused" in entry]
-LEARNING = [  # light wrists, 7 joints, 4.9 t, hobby servos, no efforts, fingers, placeholders
-    "ur5e",
-    "fr3",
-    "kr210_rosi",
-    "so100",
-    "koch_v1_1",
-    "jaco2_j2n6s300",
-    "xarm6_gripper",
-    "widowx_bullet",
-]  # bench/bench_arms.py runs all of them
 
 
 def load(name: str, **options) -> ilc_pin.Arm:
@@ -119,41 +109,36 @@ def test_default_start_is_inside_the_limits_and_holdable() -> None:
         assert np.sqrt(np.linalg.det(J @ J.T)) > 1e-6, name
 
 
-@pytest.mark.parametrize("name", LEARNING)
-def test_generic_scenario_learns_at_1khz_with_default_gains(name: str, tmp_path: Path) -> None:
-    """8 trials, no trial fails, and the best cost V is at least 20 % below the first."""
-    result = run(generic(name, trials=8), tmp_path / name, workers=1)
-    trials = result.summary["trials"]
-    assert [t["status"] for t in trials] == ["ok"] * 8, [t["reason"] for t in trials]
-    V = np.array([t["V"] for t in trials])
-    assert V.min() < 0.8 * V[0], V
-    assert result.setup.controller().gains.rate == 1000.0
-
-
 @pytest.mark.parametrize("name", LOADABLE)
 def test_the_shipped_3d_scenario_and_the_bare_urdf_run_on_every_arm(
     name: str, tmp_path: Path, capsys
 ) -> None:
     """``run panda-wall --urdf ARM`` (the README's one-liner) and ``run --urdf ARM``, 3 trials.
 
-    No trial at the untouched reference θ₀ fails: the scenario's gains travel
-    to every arm. (The arms of LEARNING run the bare ``--urdf`` for 8 trials
-    above, with the stronger claim.)
+    At 1 kHz with the default gains, no trial fails: the scenario's gains
+    travel to every arm (light wrists, 7 joints, 4.9 t, hobby servos, no
+    efforts, fingers, placeholders). The bare ``--urdf`` (the generic
+    scenario) ends at least 20 % below its first V within the 3 trials
+    (bench/bench_any_arm.py runs 8 on any arms).
     """
     urdf = str(ARMS / f"{name}.urdf")
-    commands = {"panda-wall": ["run", "panda-wall", "--urdf", urdf]}
-    if name not in LEARNING:
-        commands["generic"] = ["run", "--urdf", urdf]
+    commands = {
+        "panda-wall": ["run", "panda-wall", "--urdf", urdf],
+        "generic": ["run", "--urdf", urdf],
+    }
     for what, argv in commands.items():
         out = tmp_path / what
         options = ["--trials", "3", "--workers", "1", "--no-plots", "--no-viewer-html"]
         code = main([*argv, *options, "--out", str(out)])
         printed = capsys.readouterr()
         assert code == 0, (what, printed.out[-2000:], printed.err[-2000:])
-        trials = json.loads((out / "summary.json").read_text())["trials"]
-        at_start = [t for t in trials if not any(t["theta"])]
-        assert at_start and trials[0] in at_start, trials
-        assert all(t["status"] != "failed" for t in at_start), (what, trials)
+        summary = json.loads((out / "summary.json").read_text())
+        trials = summary["trials"]
+        assert [t["status"] for t in trials] == ["ok"] * 3, (what, [t["reason"] for t in trials])
+        assert not any(trials[0]["theta"]) and "rate" not in summary["config"].get("controller", {})
+        if what == "generic":
+            V = np.array([t["V"] for t in trials])
+            assert V.min() < 0.8 * V[0], V
 
 
 def test_light_wrist_adaptation_holds_from_a_perfect_estimate() -> None:
