@@ -3,8 +3,8 @@
 Every arm in ``arms.toml`` is loaded with no options at all: the default
 end-effector frame must be the arm's tool, the regressors must reproduce
 Pinocchio's dynamics, and on every one panda-wall and the generic scenario
-must run at 1 kHz with default gains, the generic one learning. The arms that cannot be controlled are refused in
-one line that says why.
+must run at 1 kHz with default gains, the generic one learning. The arms that
+cannot be controlled are refused in one line that says why.
 """
 
 from __future__ import annotations
