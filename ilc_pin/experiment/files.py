@@ -9,7 +9,6 @@ a device, a pipe, bytes that are not UTF-8, a syntax error) is one
 
 from __future__ import annotations
 
-import codecs
 import copy
 import stat
 import sys
@@ -17,17 +16,9 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import ConfigError
+from ..model.loading import BYTE_ORDER_MARKS
 from .limits import MAX_DEPTH, MAX_FILE_BYTES, _bytes, check_depth, one_line, plain_name
 from .schema import show
-
-_BOMS = (
-    (codecs.BOM_UTF8, "utf-8-sig"),
-    (codecs.BOM_UTF32_LE, "utf-32"),
-    (codecs.BOM_UTF32_BE, "utf-32"),
-    (codecs.BOM_UTF16_LE, "utf-16"),
-    (codecs.BOM_UTF16_BE, "utf-16"),
-)
-"""Byte-order marks a scenario or sweep file may start with, and the encoding each says."""
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -125,7 +116,7 @@ def read_toml(path: Path, kind: str = "TOML") -> dict[str, Any]:
             f"{path} is larger than {_bytes(MAX_FILE_BYTES)}, the most a {kind} file may be; "
             "is it the right file?"
         )
-    encoding = next((name for bom, name in _BOMS if raw.startswith(bom)), "utf-8")
+    encoding = next((name for bom, name in BYTE_ORDER_MARKS if raw.startswith(bom)), "utf-8")
     try:
         text = raw.decode(encoding)  # a byte-order mark (as some editors write) is no TOML
     except UnicodeDecodeError as e:

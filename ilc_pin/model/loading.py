@@ -62,13 +62,17 @@ SHIPPED_URDF_DIRS = (
     Path(__file__).resolve().parent.parent.parent / "urdf",  # source checkout
 )
 
-_BOMS = (
+BYTE_ORDER_MARKS = (
     (codecs.BOM_UTF8, "utf-8-sig"),
     (codecs.BOM_UTF32_LE, "utf-32"),
     (codecs.BOM_UTF32_BE, "utf-32"),
     (codecs.BOM_UTF16_LE, "utf-16"),
     (codecs.BOM_UTF16_BE, "utf-16"),
 )
+"""Byte-order marks a URDF, scenario or sweep file may start with, and the encoding each says.
+
+UTF-32 LE before UTF-16 LE: the UTF-32 mark starts with the UTF-16 one.
+"""
 _DECLARED = re.compile(rb"""<\?xml[^>]*?encoding\s*=\s*["']([A-Za-z0-9._-]+)["']""")
 _CLOSER = re.compile(r"Could not parse (\w+) element for Link \[(.*)\]")
 _NAMES = re.compile(r"\[([^\]]+)\]")
@@ -350,7 +354,7 @@ def read_urdf(path: Path) -> str:
         raise URDFError(where, reason) from None
     except ValueError as e:  # a NUL character in the path
         raise URDFError(where.replace("\0", "\\0"), f"not a usable path ({e})") from None
-    encoding = next((name for bom, name in _BOMS if raw.startswith(bom)), None)
+    encoding = next((name for bom, name in BYTE_ORDER_MARKS if raw.startswith(bom)), None)
     declared = _DECLARED.match(raw)
     if encoding is None and declared:
         try:
