@@ -22,6 +22,7 @@ from ..control.stability import check_sampled_stability
 from ..errors import ConfigError, InputError, ResultsError, StorageError
 from ..learning.loop import learn
 from ..learning.outcome import LearningHistory, TrialOutcome
+from ..sim.checks import LEFT_LIMITS, SINGULAR
 from ..sim.engines import wall_clock
 from ..sim.rollout import Rollout
 from .feasibility import trial_screen
@@ -295,9 +296,9 @@ def first_trial_advice(scenario: Scenario, outcome: TrialOutcome) -> str:
             "the arm needs more torque than they allow (check [arm] effort_limit and the arm's "
             "masses, or ask for a gentler task)"
         )
-    elif "left its limits" in reason:
+    elif LEFT_LIMITS in reason:
         change = f"start further from that limit ([arm] q0), shorten the task, or {gains}"
-    elif "singular" in reason:
+    elif SINGULAR in reason:
         change = "choose a start ([arm] q0) or a task that stays clear of the singularity"
     else:
         change = f"{gains}, or raise [controller] rate"

@@ -81,9 +81,8 @@ def learn(
                 on_trial(len(history.outcomes) - 1, outcome)
         if budget < len(runnable):
             break  # the budget ran out in the middle of an iteration
-        first = history.outcomes[0] if history.outcomes else None
-        if first_failed is not None and len(history.outcomes) == len(ran) and first is not None:
-            reason = "" if first.feasible else first_failed(first)
+        if first_failed is not None and ran and len(history.outcomes) == len(ran):
+            reason = "" if ran[0].feasible else first_failed(ran[0])  # the first trial run
             if reason:
                 learner.stop(reason)
                 break

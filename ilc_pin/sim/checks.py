@@ -21,6 +21,10 @@ from ..control.excitation import Excitation
 from ..control.state import ControllerState
 
 NOT_FINITE = "the state or the torque is not finite (NaN or inf)"
+LEFT_LIMITS = "left its limits"
+"""The words of the reason of a trial stopped by a joint limit (after the joint's name)."""
+SINGULAR = "singular configuration"
+"""The words the reason of a trial stopped by a singularity starts with."""
 LIMIT_GRACE = 1e-3
 """How far past a limit a joint may go before a trial fails, as a fraction of its range.
 
@@ -79,10 +83,10 @@ def first_problem(
         lo, hi = limits[0][j], limits[1][j]
         return (
             k,
-            f"joint {joint_names[j]!r} left its limits: q = {q[k, j]:.4f} not in "
+            f"joint {joint_names[j]!r} {LEFT_LIMITS}: q = {q[k, j]:.4f} not in "
             f"[{lo:.4f}, {hi:.4f}]",
         )
-    return k, f"singular configuration: manipulability √det(J Jᵀ) = {w[k]:.2e}"
+    return k, f"{SINGULAR}: manipulability √det(J Jᵀ) = {w[k]:.2e}"
 
 
 def _clear(
