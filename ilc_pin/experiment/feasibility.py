@@ -38,6 +38,7 @@ from ..environments.free import NoEnvironment
 from ..learning.prediction import ideal_batch
 from ..model.posture import reach, singular_manipulability
 from ..model.task import TURN_MARGIN
+from ..sim.checks import limit_span
 from .setup import Setup
 
 PATH_PERIOD = 0.05
@@ -75,7 +76,7 @@ class ReachCheck:
         self.tolerance = RESIDUAL * self.reach
         self.singular = SINGULAR_MARGIN * singular_manipulability(self.arm)
         lower, upper = self.arm.lower_limit, self.arm.upper_limit
-        margin = LIMIT_MARGIN * np.minimum(upper - lower, 2.0 * np.pi)
+        margin = LIMIT_MARGIN * limit_span(lower, upper)
         self.lower = np.minimum(lower + margin, setup.q0)
         self.upper = np.maximum(upper - margin, setup.q0)
         self.steps = max(1, int(round(setup.task.duration / PATH_PERIOD)))

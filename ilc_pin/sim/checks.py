@@ -37,9 +37,14 @@ by a wider margin (:data:`~ilc_pin.experiment.feasibility.LIMIT_MARGIN`).
 """
 
 
+def limit_span(lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Each joint's range, at most 2π (an unbounded joint's): what margins are fractions of."""
+    return np.minimum(upper - lower, 2.0 * np.pi)
+
+
 def limit_band(lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The joint limits widened by :data:`LIMIT_GRACE` of each range: where a trial fails."""
-    grace = LIMIT_GRACE * np.minimum(upper - lower, 2.0 * np.pi)
+    grace = LIMIT_GRACE * limit_span(lower, upper)
     return lower - grace, upper + grace
 
 
