@@ -62,11 +62,13 @@ def offline(arm: ilc_pin.Arm, q: np.ndarray, dq: np.ndarray, periods: int) -> np
 
 
 def test_it_is_a_robot_and_holds_still_under_the_controllers_gravity_compensation() -> None:
+    """Exact only if the first command lands in the first period (a miss there lets the arm
+    sag for a period): at 50 Hz the loop has 20 ms for it, which a loaded machine still gives."""
     arm = two_link()
-    with SimulatedRobot(arm, Q0) as robot:
+    with SimulatedRobot(arm, Q0, rate=50.0) as robot:
         assert isinstance(robot, Robot) and not robot.paced and robot.wrench_frame is None
         samples = control_loop(robot, 0.3, lambda m: arm.gravity_torque(m.q))
-    assert samples[-1].t >= 0.29  # a missed command later on holds g(q0) as well
+    assert samples[-1].t >= 0.28  # a missed command later on holds g(q0) as well
     assert np.abs(np.array([m.q for m in samples]) - Q0).max() < 1e-9
     assert np.abs(np.array([m.dq for m in samples])).max() < 1e-9
 
