@@ -117,8 +117,10 @@ def test_the_first_lyapunov_term_is_the_kinetic_energy_of_s(case) -> None:
     terms = lyapunov_terms(rollout, setup.true_arm, psi_true, controller.adaptation)
     model = setup.true_arm.model
     data = model.createData()
-    for k in (0, 700, 2500, len(rollout.t) - 1):
-        energy = pin.computeKineticEnergy(model, data, rollout.q[k], rollout.s[k])
+    for k in (0, 700, 2500, len(rollout.t) - 1):  # L takes Pinocchio's energy; here M(q)
+        M = pin.crba(model, data, rollout.q[k])
+        M = np.triu(M) + np.triu(M, 1).T
+        energy = 0.5 * rollout.s[k] @ M @ rollout.s[k]
         assert terms[k, 0] == pytest.approx(energy, rel=1e-10, abs=1e-15)
     assert np.all(terms >= 0.0)
     with pytest.raises(ValueError, match="arm trial"):

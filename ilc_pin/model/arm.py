@@ -263,6 +263,11 @@ class Arm(WrenchSensing, TaskKinematics):
         M = pin.crba(self.model, self.data, _joints(self, q))
         return np.triu(M) + np.triu(M, 1).T
 
+    def kinetic_energy(self, q: np.ndarray, v: np.ndarray) -> float:
+        """``½ q̇ᵀ M(q) q̇`` [J] at ``q`` moving with ``v`` (Pinocchio's, no matrix formed)."""
+        q, v = _joints(self, q), _joints(self, v, "v")
+        return float(pin.computeKineticEnergy(self.model, self.data, q, v))
+
     def coriolis_matrix(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Christoffel-consistent Coriolis matrix ``C(q, q̇)`` (``Ṁ − 2C`` skew), shape (n, n)."""
         q, v = _joints(self, q), _joints(self, v, "v")

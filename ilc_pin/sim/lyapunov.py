@@ -39,5 +39,5 @@ def lyapunov_terms(
     terms = np.empty((len(s), 2))
     terms[:, 1] = 0.5 * np.einsum("ki,ki->k", error, error / adaptation)
     for k, (qk, sk) in enumerate(zip(q, s, strict=True)):
-        terms[k, 0] = 0.5 * sk @ true_arm.mass_matrix(qk) @ sk
+        terms[k, 0] = true_arm.kinetic_energy(qk, sk)  # ½ sᵀ M(q) s
     return terms
