@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import io
 from pathlib import Path
 
 import numpy as np
@@ -88,6 +89,56 @@ def test_every_figure_is_written_and_shows_something(written: list[Path]) -> Non
         assert len(colours) > 50, path.name  # lines, text and fills, not a flat image
 
 
+def assert_laid_out(fig) -> None:
+    """Nothing drawn leaves the page, and no axis's labels, title or legend cover other axes.
+
+    Checked on the drawn figure (aspect applied, ticks placed), in pixels.
+    """
+    fig.savefig(io.BytesIO(), format="png")
+    renderer = fig.canvas.get_renderer()
+    page = fig.bbox.padded(1.0)
+
+    def on_page(box, what: str) -> None:
+        assert page.x0 <= box.x0 and box.x1 <= page.x1, f"{what} leaves the page sideways"
+        assert page.y0 <= box.y0 and box.y1 <= page.y1, f"{what} leaves the page at the top or foot"
+
+    shown = [t for t in (fig._suptitle, *fig.texts) if t is not None and t.get_text()]
+    for artist in [*shown, *fig.legends]:
+        on_page(artist.get_window_extent(renderer), type(artist).__name__)
+    areas = [ax.get_window_extent(renderer) for ax in fig.axes]
+    for k, ax in enumerate(fig.axes):
+        name = named(ax)
+        on_page(ax.get_tightbbox(renderer), name)
+        around = [ax.xaxis.get_tightbbox(renderer), ax.yaxis.get_tightbbox(renderer)]
+        around += [t.get_window_extent(renderer) for t in (ax.title,) if t.get_text()]
+        around += [ax.get_legend().get_window_extent(renderer)] if ax.get_legend() else []
+        for j, area in enumerate(areas):
+            if j == k or not fig.axes[j].axison:
+                continue
+            inner = area.padded(-1.0)
+            covered = any(b is not None and b.overlaps(inner) for b in around)
+            assert not covered, f"the labels of {name!r} cover {named(fig.axes[j])!r}"
+
+
+def named(ax) -> str:
+    return ax.get_ylabel() or ax.get_label()
+
+
+def test_no_figure_cuts_off_a_label_or_covers_a_neighbour(arm_run: RunResult) -> None:
+    trials = Trials.from_history(arm_run.history)
+    setup = arm_run.setup
+    assert trials.best is not None
+    for fig in (
+        trajectories_figure(setup, trials),
+        axes_figure(setup, trials),
+        force_figure(setup, trials),
+        impedance_figure(setup, trials),
+        estimates_figure(setup, trials, trials.best),
+        learning_figure(setup, arm_run.history, trials),
+    ):
+        assert_laid_out(fig)
+
+
 def test_trajectories_show_the_best_path_over_a_fitted_frame(arm_run: RunResult) -> None:
     trials = Trials.from_history(arm_run.history)
     fig = trajectories_figure(arm_run.setup, trials)
@@ -143,6 +194,8 @@ def test_a_spatial_task_has_three_views(tmp_path: Path) -> None:
     }
     axes = axes_figure(result.setup, trials)
     assert [ax.get_ylabel() for ax in labelled(axes)] == ["x [m]", "y [m]", "z [m]"]
+    for drawn in (fig, axes, force_figure(result.setup, trials)):
+        assert_laid_out(drawn)
     names = [p.name for p in write_figures(tmp_path / "panda", result.setup, result.history)]
     assert names == ["trajectories.png", "axes.png", "force.png", "learning.png"]  # ideal plant
 

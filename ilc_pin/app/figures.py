@@ -26,7 +26,17 @@ import numpy as np
 from ..experiment.setup import Setup
 from ..learning.outcome import LearningHistory
 from ..trajectory import Bezier, QuinticBlend
-from .figures_common import Figure, Trials, coordinates, integer_ticks, new_figure, save, unit
+from .figures_common import (
+    Figure,
+    Trials,
+    coordinates,
+    integer_ticks,
+    log_scale,
+    new_figure,
+    place,
+    save,
+    unit,
+)
 from .figures_space import trajectories_figure
 from .figures_time import axes_figure, estimates_figure, force_figure, impedance_figure
 
@@ -109,13 +119,13 @@ def estimated_trial(trials: Trials) -> int | None:
 def learning_figure(setup: Setup, history: LearningHistory, trials: Trials) -> Figure:
     """V and its parts (log scale), θ and a learned impedance, against the trial number."""
     search = setup.search
-    fig = new_figure(9.0, 6.4 if search is None else 8.8)
+    fig = new_figure(9.0, 6.4 if search is None else 8.8, layout=None)
     top, bottom, *rest = fig.subplots(2 if search is None else 3, 1, sharex=True)
     count = len(history.outcomes)
     numbers = np.arange(1, count + 1)
     values = history.values
     ok = np.isfinite(values)
-    top.set_yscale("log")
+    log_scale(top)
     if ok.any():
         top.plot(numbers[ok], values[ok], "o-", color="tab:red", label="V")
         top.plot(numbers, history.best_so_far, "k--", lw=1, label="best so far")
@@ -131,8 +141,8 @@ def learning_figure(setup: Setup, history: LearningHistory, trials: Trials) -> F
                  transform=top.get_xaxis_transform(), label="failed/degraded trial")  # fmt: skip
     top.set_ylabel(V_LABEL)
     verdict = "" if ok.any() else " (no trial counts)"
-    top.set_title(f"{setup.scenario.name}: cost and reference parameters per trial{verdict}")
-    top.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    top.set_title(f"{setup.scenario.name}: cost and reference parameters per trial{verdict}", y=1.0)
+    legends = [top.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))]
     top.grid(True, which="both", alpha=0.25)
     thetas = history.thetas
     n_theta = len(setup.theta0)
@@ -141,14 +151,15 @@ def learning_figure(setup: Setup, history: LearningHistory, trials: Trials) -> F
         bottom.plot(numbers, thetas[:, j], "o-", ms=3, label=label)
     bottom.set_ylabel(_theta_axis(setup))
     if labels:
-        bottom.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+        legends.append(bottom.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0)))
     bottom.grid(True, alpha=0.25)
     if search is not None and thetas.ndim == 2 and len(thetas):
-        _impedance_panel(rest[0], setup, numbers, thetas)
+        legends.append(_impedance_panel(rest[0], setup, numbers, thetas))
     last = rest[0] if rest else bottom
     last.set_xlabel("trial")
     last.set_xticks(integer_ticks(max(count, 1)))
     last.set_xlim(0.5, max(count, 1) + 0.5)
+    place(fig, top=0.4, gap=0.2, beside=legends)
     return fig
 
 
@@ -156,8 +167,8 @@ IMPEDANCE_UNITS = {"M_D": "kg", "C_D": "N·s/m", "G_D": "N/m"}
 """Units of the target impedance's parameters."""
 
 
-def _impedance_panel(ax: Any, setup: Setup, numbers: np.ndarray, zs: np.ndarray) -> None:
-    """The learned impedance's parameters per trial (each axis's value, log scale)."""
+def _impedance_panel(ax: Any, setup: Setup, numbers: np.ndarray, zs: np.ndarray) -> Any:
+    """The learned impedance's parameters per trial (each axis's value, log scale); its legend."""
     assert setup.search is not None
     search = setup.search
     _, etas = search.split(zs)
@@ -167,10 +178,10 @@ def _impedance_panel(ax: Any, setup: Setup, numbers: np.ndarray, zs: np.ndarray)
             suffix = f", axis {axis + 1}" if search.per_axis else ""
             ax.plot(numbers, [v[name][axis] for v in values], "o-", ms=3,
                     label=f"{name}{suffix} [{IMPEDANCE_UNITS[name]}]")  # fmt: skip
-    ax.set_yscale("log")
+    log_scale(ax)
     ax.set_ylabel("learned impedance")
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.grid(True, which="both", alpha=0.25)
+    return ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
 
 
 def theta_labels(setup: Setup, n: int) -> list[str]:
@@ -258,7 +269,7 @@ def sweep_plot(
         values = [float(r[key]) for r in ok]
         for ax, ylabel in ((ax_v, V_LABEL), (ax_d, "RMS distance from task [m]")):
             if min(values) > 0 and max(values) >= 20 * min(values):
-                ax.set_xscale("log")
+                log_scale(ax, "x")
             ax.set_xlabel(key_label(key))
             ax.set_ylabel(ylabel)
             ax.grid(True, alpha=0.3)

@@ -14,9 +14,11 @@ nothing global changes in the caller's process, and nothing needs closing.
 
 from __future__ import annotations
 
+import re
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -28,14 +30,17 @@ from ..sim.rollout import Rollout
 try:
     import matplotlib.patheffects as path_effects
     from matplotlib import colormaps
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import BoundaryNorm, ListedColormap
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
+    from matplotlib.ticker import LogFormatterSciNotation, LogLocator
 except ImportError as e:  # the app skips the figures with a warning (app.outputs)
     raise IlcPinError("figures need matplotlib: pip install 'ilc-pin[plots]'") from e
 
-__all__ = ["Figure", "Line2D", "Trials", "colormaps", "coordinates", "new_figure", "save"]
+__all__ = ["Figure", "Line2D", "Trials", "colormaps", "coordinates", "log_scale", "new_figure",
+           "place", "save"]  # fmt: skip
 
 OUTLIER_FACTOR = 3.0
 """A trial farther from the task than this × the typical distance does not frame the views.
@@ -45,6 +50,9 @@ The typical distance is the median trial's, or the best trial's if smaller.
 
 DPI = 110
 """Resolution of the PNG files [dots per inch]."""
+
+PNG_COMPRESSION = 1
+"""zlib level of the PNG files: 1 writes them 3× faster than PIL's default 6, 10 % larger."""
 
 POSITION_NAMES = ("x", "y", "z")
 ORIENTATION_NAMES = ("rx", "ry", "rz")
@@ -66,15 +74,103 @@ def unit(orientation: bool, kind: str) -> str:
     return table[kind][1 if orientation else 0]
 
 
-def new_figure(width: float, height: float) -> Figure:
-    """An empty figure of that size [in] with constrained layout."""
-    return Figure(figsize=(width, height), layout="constrained")
+def new_figure(
+    width: float, height: float, layout: Literal["constrained"] | None = "constrained"
+) -> Figure:
+    """An empty figure of that size [in], drawn by Agg at :data:`DPI`.
+
+    ``layout="constrained"`` lets matplotlib fit the axes to their labels,
+    which costs two extra passes over every tick and text at the drawing;
+    ``None`` leaves the placing to :func:`place` (the figures against time).
+    The figure has its Agg canvas from the start, at the resolution it is
+    saved at, so that measuring (:func:`place`) and drawing share one
+    renderer and its text metrics.
+    """
+    fig = Figure(figsize=(width, height), dpi=DPI, layout=layout)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def place(
+    fig: Figure,
+    *,
+    left: float = 0.95,
+    right: float = 0.25,
+    top: float = 0.55,
+    bottom: float = 0.55,
+    gap: float = 0.35,
+    column_gap: float = 0.95,
+    beside: Sequence[Any] = (),
+    below: Sequence[Any] = (),
+) -> None:
+    """Place a figure's grid of subplots by margins and gaps in inches, no layout engine.
+
+    The margins leave room for what is drawn outside the axes: ``left`` for
+    the y tick labels and the y label, ``bottom`` for the x tick labels and
+    label, ``top`` for the titles, ``gap`` between rows and ``column_gap``
+    between columns (each column has its own y labels). The right margin
+    also holds the widest of the ``beside`` artists (legends drawn outside
+    the axes, to their right), and the bottom one the tallest of the
+    ``below`` ones (a legend at the figure's foot), measured, so that none is
+    cut off. Call it before a colourbar takes its share of the axes.
+    """
+    width, height = fig.get_size_inches()
+    renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+    wide = max((a.get_window_extent(renderer).width / fig.dpi for a in beside), default=0.0)
+    bottom += max((a.get_window_extent(renderer).height / fig.dpi for a in below), default=0.0)
+    spec = fig.axes[0].get_subplotspec()
+    assert spec is not None, "place() lays out a grid of subplots"
+    grid = spec.get_gridspec()
+    rows, columns = grid.get_geometry()
+    panel_height = (height - top - bottom - (rows - 1) * gap) / rows
+    panel_width = (width - left - right - wide - (columns - 1) * column_gap) / columns
+    fig.subplots_adjust(
+        left=left / width,
+        right=1 - (right + wide) / width,
+        bottom=bottom / height,
+        top=1 - top / height,
+        hspace=gap / max(panel_height, 1e-3),
+        wspace=column_gap / max(panel_width, 1e-3),
+    )
+
+
+SUPERSCRIPTS = str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
+
+
+class PlainLogFormatter(LogFormatterSciNotation):
+    """matplotlib's log-axis tick labels (``10⁻³``, ``4×10⁻¹``) as plain text, not mathtext.
+
+    Every distinct mathtext label is parsed anew for every figure (most of
+    a log axis's cost); the same label in Unicode superscripts is laid out
+    like any text. A label of another form is left as matplotlib wrote it.
+    """
+
+    def __call__(self, x: float, pos: int | None = None) -> str:
+        label = super().__call__(x, pos)
+        inner = re.fullmatch(r"\$\\mathdefault\{(.*)\}\$", label)
+        if inner is None:
+            return label
+        text = re.sub(r"\^\{(-?\d+)\}", lambda m: m[1].translate(SUPERSCRIPTS), inner[1])
+        return text.replace("\\times", "×").replace("-", "−")
+
+
+def log_scale(ax: Any, axis: str = "y") -> None:
+    """Make ``ax``'s ``axis`` ("x" or "y") logarithmic, with plain-text tick labels.
+
+    Minor ticks sit at 2 and 5 times each decade (matplotlib's default has
+    eight, each a tick with its own lines, texts and transforms to draw).
+    """
+    (ax.set_xscale if axis == "x" else ax.set_yscale)("log")
+    target = ax.xaxis if axis == "x" else ax.yaxis
+    target.set_major_formatter(PlainLogFormatter())
+    target.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
+    target.set_minor_formatter(PlainLogFormatter(labelOnlyBase=False))
 
 
 def save(fig: Figure, path: Path) -> Path:
     """Write a figure as PNG, atomically (a link in its place is replaced, not written through)."""
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=DPI, format="png")
+        fig.savefig(tmp, dpi=DPI, format="png", pil_kwargs={"compress_level": PNG_COMPRESSION})
     return path
 
 
@@ -205,10 +301,11 @@ class Trials:
                                   label="failed/degraded trials (dotted)"))  # fmt: skip
         return handles
 
-    def colorbar(self, fig: Figure, axes: Any) -> Any:
-        """The trial colourbar beside ``axes``, with integer ticks."""
+    def colorbar(self, fig: Figure, axes: Any, **options: Any) -> Any:
+        """The trial colourbar beside ``axes``, with integer ticks (``options``: its size)."""
         mappable = ScalarMappable(norm=self.norm, cmap=self.colormap)
-        bar = fig.colorbar(mappable, ax=axes, ticks=integer_ticks(max(self.count, 1)))
+        ticks = integer_ticks(max(self.count, 1))
+        bar = fig.colorbar(mappable, ax=axes, ticks=ticks, **options)
         bar.set_label("trial")
         bar.minorticks_off()
         return bar

@@ -30,8 +30,10 @@ from .figures_common import (
     coordinates,
     fitted_limits,
     listed,
+    log_scale,
     new_figure,
     note,
+    place,
     shade,
     unit,
 )
@@ -43,7 +45,7 @@ FEW_PARAMETERS = 10
 def axes_figure(setup: Setup, trials: Trials) -> Figure:
     """``x`` (solid), ``x_r`` (dashed) and ``x_t`` per task coordinate, first and best trial."""
     names = coordinates(setup.arm.task_dim)
-    fig = new_figure(10.0, 1.2 + 1.9 * len(names))
+    fig = new_figure(10.0, 1.2 + 1.9 * len(names), layout=None)
     axes = fig.subplots(len(names), 1, sharex=True, squeeze=False)[:, 0]
     shown = trials.highlighted()
     for row, (ax, (name, orientation)) in enumerate(zip(axes, names, strict=True)):
@@ -66,10 +68,13 @@ def axes_figure(setup: Setup, trials: Trials) -> Figure:
             ax.set_ylim(low, high)
         ax.set_ylabel(f"{name} [{unit(orientation, 'position')}]")
         ax.grid(True, alpha=0.25)
-    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside right upper", fontsize=8)
+    top = 0.5
+    legend = fig.legend(*axes[0].get_legend_handles_labels(), loc="upper right", fontsize=8,
+                        bbox_to_anchor=(1.0, 1.0 - top / fig.get_figheight()))  # fmt: skip
     axes[-1].set_xlabel("t [s]")
     which = " and ".join(_trial_label(trials, n) for n in shown)
     fig.suptitle(f"{setup.scenario.name}: task coordinates of {which}", fontsize=11)
+    place(fig, top=top, gap=0.2, beside=[legend])
     return fig
 
 
@@ -87,7 +92,7 @@ def force_figure(setup: Setup, trials: Trials) -> Figure:
         n: [r.f_ext[:, k] for k in acting] + [np.linalg.norm(r.f_ext[:, :p], axis=1)]
         for n, r in trials
     }
-    fig = new_figure(8.0, 1.2 + 1.9 * len(labels))
+    fig = new_figure(8.0, 1.2 + 1.9 * len(labels), layout=None)
     axes = fig.subplots(len(labels), 1, sharex=True, squeeze=False)[:, 0]
     starts = {n: _after_burst(trials.rollout(n)) for n in trials.framing}
     burst = max(starts.values(), default=0.0)
@@ -109,7 +114,6 @@ def force_figure(setup: Setup, trials: Trials) -> Figure:
     handles, _ = axes[-1].get_legend_handles_labels()
     axes[0].legend(handles=handles + trials.proxies(), fontsize=7, loc="best")
     axes[-1].set_xlabel("t [s]")
-    trials.colorbar(fig, list(axes))
     if burst > 0:
         peak = max(float(series[n][-1][r.t < burst].max(initial=0.0)) for n, r in trials)
         clip = f"; the burst, up to {peak:.3g} N, is clipped" if cut else ""
@@ -124,6 +128,8 @@ def force_figure(setup: Setup, trials: Trials) -> Figure:
     if idle:
         lines.append(f"{', '.join('f_' + n for n in idle)} = 0 in every trial (not drawn)")
     fig.suptitle("\n".join(lines), fontsize=10)
+    place(fig, top=0.25 + 0.17 * len(lines), right=0.8, gap=0.2)  # the colourbar's labels
+    trials.colorbar(fig, list(axes), fraction=0.06, pad=0.03)
     return fig
 
 
@@ -145,7 +151,7 @@ def _beyond(values: np.ndarray, limits: tuple[float, float]) -> bool:
 def impedance_figure(setup: Setup, trials: Trials) -> Figure:
     """ε per axis and the impedance residual, first and best trial, saturation shaded."""
     names = coordinates(setup.arm.task_dim)
-    fig = new_figure(11.0, 1.4 + 1.8 * len(names))
+    fig = new_figure(11.0, 1.4 + 1.8 * len(names), layout=None)
     axes = fig.subplots(len(names), 2, sharex=True, squeeze=False)
     shown = [n for n in trials.highlighted() if trials.rollout(n).plant == "arm"]
     eps = {n: trials.rollout(n).eps for n in shown}
@@ -166,10 +172,10 @@ def impedance_figure(setup: Setup, trials: Trials) -> Figure:
             ax.axhline(0.0, color="0.5", lw=0.6)
             ax.set_ylabel(f"{what} {name} [{unit(orientation, kind)}]")
             ax.grid(True, alpha=0.25)
-    axes[0, 0].set_title("impedance error ε = ẋ + Ξx − $x_a$")
-    axes[0, 1].set_title("residual $M_D$ẍ + $C_D$ẋ + $G_D$(x − $x_r$) − $f_{ext}$ (eq. 6)")
-    fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="outside lower center",
-               ncol=4, fontsize=8, frameon=False)  # fmt: skip
+    axes[0, 0].set_title("impedance error ε = ẋ + Ξx − $x_a$", y=1.0)
+    axes[0, 1].set_title("residual $M_D$ẍ + $C_D$ẋ + $G_D$(x − $x_r$) − $f_{ext}$ (eq. 6)", y=1.0)
+    legend = fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="lower center",
+                        ncol=4, fontsize=8, frameon=False)  # fmt: skip
     saturated = [n for n in shown if trials.rollout(n).saturated.any()]
     status = (f"the torque saturated in {listed(saturated)} (shaded)" if saturated
               else "the torque never saturated")  # fmt: skip
@@ -177,6 +183,7 @@ def impedance_figure(setup: Setup, trials: Trials) -> Figure:
         ax.set_xlabel("t [s]")
     fig.suptitle(f"{setup.scenario.name}: how far the arm is from its target impedance; "
                  f"{status}", fontsize=11)  # fmt: skip
+    place(fig, top=0.75, gap=0.2, below=[legend])
     return fig
 
 
@@ -200,7 +207,7 @@ def estimates_figure(setup: Setup, trials: Trials, number: int) -> Figure:
     r = len(truth)
     few = r <= FEW_PARAMETERS
     colours = _parameter_colours(r)
-    fig = new_figure(5.5 + 4.5 * len(shown), 7.5)
+    fig = new_figure(5.5 + 4.5 * len(shown), 7.5, layout=None)
     axes = fig.subplots(2, len(shown), sharex="col", squeeze=False)
     for ax in axes[0, 1:]:  # one fraction scale across; L keeps each trial's own decades
         ax.sharey(axes[0, 0])
@@ -219,18 +226,20 @@ def estimates_figure(setup: Setup, trials: Trials, number: int) -> Figure:
                 label=r"$\|\hat\Psi_b - \Psi_b\|_\Gamma$ (all)")  # fmt: skip
         ax.axhline(0.0, color="0.4", ls="--", lw=0.8)
         ax.set_ylabel(r"$\tilde\Psi_{b,i}(t) \,/\, \tilde\Psi_{b,i}$(start of trial 1) [–]")
-        ax.set_title(_trial_label(trials, trial), fontsize=10)
+        ax.set_title(_trial_label(trials, trial), fontsize=10, y=1.0)
         ax.grid(True, alpha=0.25)
         _draw_lyapunov(axes[1, column], setup, rollout, truth, controller.adaptation)
         axes[1, column].title.set_fontsize(9)
         axes[1, column].set_xlabel("t [s]")
-    axes[0, -1].legend(fontsize=8, loc="center left", bbox_to_anchor=(1.0, 0.5))
+    legends = [axes[0, -1].legend(fontsize=8, loc="center left", bbox_to_anchor=(1.0, 0.5))]
+    legends += _lyapunov_legend(axes[1, -1])
     left = r - len(wrong)
     lines = [f"{setup.scenario.name}: how the estimates of the {r} base parameters adapt "
              f"(1: as wrong as at the start, 0: the truth)"]  # fmt: skip
     if left:
         lines.append(f"{left} the initial estimate had right are not drawn")
     fig.suptitle("\n".join(lines), fontsize=11)
+    place(fig, top=0.4 + 0.2 * len(lines), gap=0.45, beside=legends)
     return fig
 
 
@@ -262,18 +271,24 @@ def _draw_lyapunov(
     kinetic = r"$\frac{1}{2} s^T M s$"
     estimate = r"$\frac{1}{2} \tilde\Psi^T \Gamma \tilde\Psi$"
     ax.set_ylabel("L [J]")
-    ax.set_title(f"Lyapunov function $L$ = {kinetic} + {estimate} (true $M$ and $\\Psi_b$)")
+    ax.set_title(f"Lyapunov function $L$ = {kinetic} + {estimate} (true $M$ and $\\Psi_b$)", y=1.0)
     ax.grid(True, which="both", alpha=0.25)
+    log_scale(ax)
     if terms is None:
-        ax.set_yscale("log")
         note(ax, "L needs the sliding variable s, which this trial did not record")
         return
     total = terms.sum(axis=1)
-    ax.semilogy(rollout.t, _positive(total), color="black", lw=3.0, alpha=0.6, label="L")
-    ax.semilogy(rollout.t, _positive(terms[:, 0]), color="tab:blue", lw=1.1, label=kinetic)
-    ax.semilogy(rollout.t, _positive(terms[:, 1]), color="tab:orange", lw=1.1, label=estimate)
+    ax.plot(rollout.t, _positive(total), color="black", lw=3.0, alpha=0.6, label="L")
+    ax.plot(rollout.t, _positive(terms[:, 0]), color="tab:blue", lw=1.1, label=kinetic)
+    ax.plot(rollout.t, _positive(terms[:, 1]), color="tab:orange", lw=1.1, label=estimate)
     values = _positive(terms)
     if np.isfinite(values).any():  # down to the smallest term, at most 6 decades below L
         top = float(np.nanmax(_positive(total)))
         ax.set_ylim(max(float(np.nanmin(values)), 1e-6 * top) / 2, 2 * top)
-    ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.0, 0.5))
+
+
+def _lyapunov_legend(ax: Any) -> list[Any]:
+    """The legend of an L panel, beside it (none if it has no lines)."""
+    if not ax.get_legend_handles_labels()[0]:
+        return []
+    return [ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.0, 0.5))]

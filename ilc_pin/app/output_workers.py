@@ -40,13 +40,13 @@ from ..experiment.setup import Setup
 from .outputs import JOBS, VIEWER, jobs_for, write_jobs
 
 COST = {
-    "estimates.png": 0.7,
-    "force.png": 0.35,
-    "impedance_error.png": 0.3,
-    "learning.png": 0.25,
-    "trajectories.png": 0.22,
-    VIEWER: 0.2,
-    "axes.png": 0.15,
+    "estimates.png": 0.4,
+    "force.png": 0.25,
+    "trajectories.png": 0.23,
+    "impedance_error.png": 0.18,
+    "learning.png": 0.12,
+    "axes.png": 0.11,
+    VIEWER: 0.1,
 }
 """Seconds each of :data:`~ilc_pin.app.outputs.JOBS` takes on a warm process (paper-s1-ks100,
 20 trials, ``bench/bench_speed.py``): only their ratios matter."""
