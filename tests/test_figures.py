@@ -293,7 +293,7 @@ def test_learning_has_integer_trial_ticks_and_marks_failed_trials(arm_run: RunRe
     assert any(t.startswith("best: trial") for t in legend)
     (failed,) = [li for li in top.get_lines() if li.get_label() == "failed/degraded trial"]
     assert list(failed.get_xdata()) == [3]
-    assert [t.get_text() for t in bottom.get_legend().get_texts()] == ["$P_1$ x [m]", "$P_1$ y [m]"]
+    assert [t.get_text() for t in bottom.get_legend().get_texts()] == ["P₁ x [m]", "P₁ y [m]"]
 
 
 def test_trial_ticks_are_integers() -> None:

@@ -35,6 +35,7 @@ from .figures_common import (
     new_figure,
     place,
     save,
+    subscript,
     unit,
 )
 from .figures_space import trajectories_figure
@@ -190,7 +191,7 @@ def theta_labels(setup: Setup, n: int) -> list[str]:
     if isinstance(reference, Bezier):
         names = coordinates(reference.dim)
         return [
-            f"$P_{j // reference.dim + 1}$ {names[j % reference.dim][0]} "
+            f"P{subscript(j // reference.dim + 1)} {names[j % reference.dim][0]} "
             f"[{unit(names[j % reference.dim][1], 'position')}]"
             for j in range(n)
         ]

@@ -40,7 +40,7 @@ except ImportError as e:  # the app skips the figures with a warning (app.output
     raise IlcPinError("figures need matplotlib: pip install 'ilc-pin[plots]'") from e
 
 __all__ = ["Figure", "Line2D", "Trials", "colormaps", "coordinates", "log_scale", "new_figure",
-           "place", "save"]  # fmt: skip
+           "place", "save", "subscript"]  # fmt: skip
 
 OUTLIER_FACTOR = 3.0
 """A trial farther from the task than this × the typical distance does not frame the views.
@@ -135,6 +135,13 @@ def place(
 
 
 SUPERSCRIPTS = str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
+SUBSCRIPTS = str.maketrans("0123456789", "₀₁₂₃₄₅₆₇₈₉")
+"""Unicode super- and subscripts: plain text where mathtext would be parsed for each figure."""
+
+
+def subscript(number: int) -> str:
+    """``number`` in subscript digits (``12`` → ``₁₂``)."""
+    return str(number).translate(SUBSCRIPTS)
 
 
 class PlainLogFormatter(LogFormatterSciNotation):

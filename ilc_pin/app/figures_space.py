@@ -48,7 +48,7 @@ def trajectories_figure(setup: Setup, trials: Trials) -> Figure:
             ax.plot(rollout.x_r[:, i], rollout.x_r[:, j], "--", color=colour, lw=0.7,
                     alpha=0.55)  # fmt: skip
             ax.plot(rollout.x[:, i], rollout.x[:, j], **trials.style(number))
-        ax.plot(task[:, i], task[:, j], "-.", color="purple", lw=2, zorder=1.9, label="task $x_t$")
+        ax.plot(task[:, i], task[:, j], "-.", color="purple", lw=2, zorder=1.9, label="task xₜ")
         ax.plot(*task[0, [i, j]], "o", color="purple", ms=5, zorder=7, label="start")
         ax.set_xlim(lower[i], upper[i])
         ax.set_ylim(lower[j], upper[j])
@@ -71,7 +71,7 @@ def trajectories_figure(setup: Setup, trials: Trials) -> Figure:
             note(spare, outside)
     trials.colorbar(fig, axes + ([spare] if spare is not None else []))
     fig.suptitle(f"{setup.scenario.name}: end-effector paths x (solid) and references "
-                 "$x_r$ (thin dashed)", fontsize=11)  # fmt: skip
+                 "xᵣ (thin dashed)", fontsize=11)  # fmt: skip
     return fig
 
 
@@ -161,7 +161,7 @@ def _legend_handles(axes: Any, trials: Trials) -> list:
         for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
             handles.setdefault(label, handle)
     handles["references"] = Line2D([], [], color="0.4", ls="--", lw=0.7,
-                                   label="references $x_r$ (thin dashed)")  # fmt: skip
+                                   label="references xᵣ (thin dashed)")  # fmt: skip
     return list(handles.values()) + trials.proxies()
 
 

@@ -55,9 +55,9 @@ def axes_figure(setup: Setup, trials: Trials) -> Figure:
             style.pop("path_effects", None)
             ax.plot(r.t, r.x[:, row], **style)
             ax.plot(r.t, r.x_r[:, row], "--", color=style["color"], lw=1.1,
-                    label=_trial_label(trials, number) + ": $x_r$")  # fmt: skip
+                    label=_trial_label(trials, number) + ": xᵣ")  # fmt: skip
         r = trials.rollout(shown[-1])
-        ax.plot(r.t, r.x_t[:, row], "-.", color="purple", lw=1.6, label="task $x_t$")
+        ax.plot(r.t, r.x_t[:, row], "-.", color="purple", lw=1.6, label="task xₜ")
         limits = fitted_limits([trials.rollout(n).x[:, row] for n in shown] + [r.x_t[:, row]])
         if limits is not None:  # a reference far off the path does not flatten it
             low, high = limits
@@ -172,7 +172,7 @@ def impedance_figure(setup: Setup, trials: Trials) -> Figure:
             ax.axhline(0.0, color="0.5", lw=0.6)
             ax.set_ylabel(f"{what} {name} [{unit(orientation, kind)}]")
             ax.grid(True, alpha=0.25)
-    axes[0, 0].set_title("impedance error ε = ẋ + Ξx − $x_a$", y=1.0)
+    axes[0, 0].set_title("impedance error ε = ẋ + Ξx − xₐ", y=1.0)
     axes[0, 1].set_title("residual $M_D$ẍ + $C_D$ẋ + $G_D$(x − $x_r$) − $f_{ext}$ (eq. 6)", y=1.0)
     legend = fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="lower center",
                         ncol=4, fontsize=8, frameon=False)  # fmt: skip
