@@ -58,6 +58,12 @@ def baseline_steps_per_second(steps: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
+def ilc_pin_command() -> list[str]:
+    """``ilc-pin`` beside this Python (a virtualenv need not be activated), else ``-m``."""
+    script = Path(sys.executable).with_name("ilc-pin")
+    return [str(script)] if script.exists() else [sys.executable, "-m", "ilc_pin"]
+
+
 def wall_seconds(command: list[str]) -> float:
     start = time.perf_counter()
     subprocess.run(command, check=True, capture_output=True)
@@ -75,7 +81,7 @@ def main() -> None:
             folder = Path(tmp) / f"library-{k}"
             library.append(wall_seconds([sys.executable, "-c", LIBRARY_RUN % TRIALS, str(folder)]))
             folder = Path(tmp) / f"cli-{k}"
-            command = ["ilc-pin", "run", "paper-s1-ks100", "--trials", str(TRIALS)]
+            command = [*ilc_pin_command(), "run", "paper-s1-ks100", "--trials", str(TRIALS)]
             cli.append(wall_seconds([*command, "--workers", "1", "--out", str(folder)]))
     rate = statistics.median(baseline)
     steps = TRIALS * STEPS

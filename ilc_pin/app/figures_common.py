@@ -77,7 +77,7 @@ def unit(orientation: bool, kind: str) -> str:
 def new_figure(
     width: float, height: float, layout: Literal["constrained"] | None = "constrained"
 ) -> Figure:
-    """An empty figure of that size [in], drawn by Agg at :data:`DPI`.
+    """An empty figure of that size [in], drawn by Agg at ``DPI`` dots per inch.
 
     ``layout="constrained"`` lets matplotlib fit the axes to their labels,
     which costs two extra passes over every tick and text at the drawing;

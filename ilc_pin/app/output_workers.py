@@ -1,9 +1,9 @@
 """A run's figures and ``viewer.html``, drawn by a process that gets ready while the trials run.
 
-Written after the trials in the run's own process, the outputs cost about
-twice the learning (``bench/bench_speed.py`` measures where: importing
-matplotlib and meshcat, a figure's first draw, which loads fonts, and the
-figures' layout and drawing, most of it). :func:`drawn_beside` forks, when
+Written after the trials in the run's own process, the outputs would cost
+about as much again as the learning (``bench/bench_speed.py`` measures
+where: importing matplotlib and meshcat, a figure's first draw, which loads
+fonts, and the figures' drawing, most of it). :func:`drawn_beside` forks, when
 the run starts, one process that imports what the outputs need and draws a
 warm-up figure on the core beside the trials. When the run ends it gets the
 run's history (one copy through a pipe), forks a helper that shares it, and
