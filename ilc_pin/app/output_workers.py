@@ -203,7 +203,7 @@ def _warm_up(jobs: Sequence[str]) -> str:
         if any(j != VIEWER for j in jobs):
             from .figures_common import new_figure
 
-            fig = new_figure(2.0, 1.5)
+            fig = new_figure(2.0, 1.5, layout=None)  # the fonts, not constrained layout's passes
             ax = fig.add_subplot()
             ax.plot([0.0, 1.0], [0.0, 1.0], label="x")
             ax.set_xlabel(r"$\|x - x_t\|$ [m]")
