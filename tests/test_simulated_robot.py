@@ -80,7 +80,8 @@ def test_the_panda_holds_still_under_its_own_gravity_compensation_and_fits_a_per
         timing = robot.timing()
     assert np.abs(np.array([m.q for m in samples]) - PANDA_Q0).max() < 1e-9
     assert samples[-1].force == pytest.approx(np.zeros(3))
-    assert timing.periods >= 290 and timing.mean_cost < 1e-3  # one period of the plant, in 1 ms
+    assert timing.periods >= round(samples[-1].t * 1000)  # every period up to the last sample
+    assert timing.mean_cost < 1e-3  # one period of the plant, in 1 ms
 
 
 @pytest.fixture(scope="module")
@@ -165,6 +166,7 @@ def test_a_stopped_robot_resumes_at_rest_where_it_stopped_its_clock_gone_on() ->
     with SimulatedRobot(arm, Q0, dq0=np.array([0.5, 0.0]), adds_gravity=True) as robot:
         robot.start()
         time.sleep(0.05)
+        last = robot.read()
         robot.stop()
         with pytest.raises(ilc_pin.IlcPinError, match="not started"):
             robot.read()
@@ -173,7 +175,7 @@ def test_a_stopped_robot_resumes_at_rest_where_it_stopped_its_clock_gone_on() ->
         first = robot.start()
         moved = robot.timing()
     assert not multiprocessing.active_children()
-    assert first.t >= 0.1 - 0.01 and time.monotonic() - stopped >= 0.05
+    assert first.t >= last.t + 0.05 - 1e-3 and time.monotonic() - stopped >= 0.05
     assert np.abs(first.q - Q0).max() > 1e-3 and first.dq == pytest.approx(np.zeros(2))
     assert moved.periods == 0  # a new run, its own timing
 
