@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -29,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 from baseline import BaselineStep
+from timing import ilc_pin_command, wall_seconds
 
 from ilc_pin.experiment.scenario import Scenario
 from ilc_pin.experiment.setup import build
@@ -56,18 +56,6 @@ def baseline_steps_per_second(steps: int) -> float:
     for k in range(steps):
         q, dq, _ = loop.step(k * 1e-3, q, dq, reference(k * 1e-3))
     return steps / (time.perf_counter() - start)
-
-
-def ilc_pin_command() -> list[str]:
-    """``ilc-pin`` beside this Python (a virtualenv need not be activated), else ``-m``."""
-    script = Path(sys.executable).with_name("ilc-pin")
-    return [str(script)] if script.exists() else [sys.executable, "-m", "ilc_pin"]
-
-
-def wall_seconds(command: list[str]) -> float:
-    start = time.perf_counter()
-    subprocess.run(command, check=True, capture_output=True)
-    return time.perf_counter() - start
 
 
 def main() -> None:

@@ -29,8 +29,9 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
+
+from timing import ilc_pin_command, wall_seconds
 
 TRIALS = 20
 OUTPUTS = {
@@ -71,22 +72,10 @@ for label, seconds in marks:
 """
 
 
-def command() -> list[str]:
-    """``ilc-pin`` beside this Python, else ``python -m ilc_pin``."""
-    script = Path(sys.executable).with_name("ilc-pin")
-    return [str(script)] if script.exists() else [sys.executable, "-m", "ilc_pin"]
-
-
-def wall_seconds(args: list[str]) -> float:
-    start = time.perf_counter()
-    subprocess.run(args, check=True, capture_output=True)
-    return time.perf_counter() - start
-
-
 def run_seconds(tmp: Path, scenario: str, trials: int, extra: list[str]) -> float:
     folder = tmp / "run"
     shutil.rmtree(folder, ignore_errors=True)
-    args = [*command(), "run", scenario, "--trials", str(trials), "--workers", "1"]
+    args = [*ilc_pin_command(), "run", scenario, "--trials", str(trials), "--workers", "1"]
     return wall_seconds([*args, "--out", str(folder), *extra])
 
 
@@ -95,7 +84,7 @@ def profile(tmp: Path) -> list[tuple[str, float]]:
     folder = tmp / "profiled"
     shutil.rmtree(folder, ignore_errors=True)
     no_outputs = ["--no-plots", "--no-viewer-html", "--out", str(folder)]
-    args = [*command(), "run", "paper-s1-ks100", "--trials", str(TRIALS), "--workers", "1"]
+    args = [*ilc_pin_command(), "run", "paper-s1-ks100", "--trials", str(TRIALS), "--workers", "1"]
     subprocess.run([*args, *no_outputs], check=True, capture_output=True)
     out = subprocess.run(
         [sys.executable, "-c", PROFILE % TRIALS, str(folder)],
@@ -130,7 +119,7 @@ def main() -> None:
                 extra = ["--no-plots", "--no-viewer-html", "--set", f"plant.engine={engine}"]
                 mujoco[engine].append(run_seconds(tmp, "panda-wall", 8, extra))
             for flag in startup:
-                startup[flag].append(wall_seconds([*command(), flag]))
+                startup[flag].append(wall_seconds([*ilc_pin_command(), flag]))
     median = {k: statistics.median(v) for k, v in {**outputs, **mujoco}.items()}
     base = median["no outputs"]
     print(f"\nmedians of {args.repeats} rounds, each command after the other:")

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import statistics
+import subprocess
+import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 
 def median_iqr(samples: list[float]) -> tuple[float, float]:
@@ -23,3 +26,16 @@ def per_call_us(f: Callable[[], object], repeats: int, inner: int = 200) -> tupl
             f()
         samples.append((time.perf_counter() - start) / inner * 1e6)
     return median_iqr(samples)
+
+
+def ilc_pin_command() -> list[str]:
+    """``ilc-pin`` beside this Python (a virtualenv need not be activated), else ``-m``."""
+    script = Path(sys.executable).with_name("ilc-pin")
+    return [str(script)] if script.exists() else [sys.executable, "-m", "ilc_pin"]
+
+
+def wall_seconds(args: list[str]) -> float:
+    """Wall time of one command run to its end [s] (it must succeed)."""
+    start = time.perf_counter()
+    subprocess.run(args, check=True, capture_output=True)
+    return time.perf_counter() - start
