@@ -202,6 +202,30 @@ def test_a_held_folder_is_refused_to_another_process(tmp_path: Path) -> None:
     assert not folder.exists()  # the refused run wrote nothing; the holder created nothing
 
 
+@pytest.mark.parametrize("written", [["trials/001.npz"], ["trials/001.npz", "summary.json"]])
+def test_a_folder_half_written_by_another_process_is_named_as_being_written(
+    tmp_path: Path, written: list[str]
+) -> None:
+    """The state a second run met in CI: the first had its trials/ folder but no summary yet."""
+    folder = tmp_path / "busy"
+    with claim_folder(folder):
+        for name in written:
+            (folder / name).parent.mkdir(exist_ok=True)
+            (folder / name).write_bytes(b"")
+        done = subprocess.run(_cli_run(tmp_path, folder), capture_output=True, text=True)
+        assert sorted(str(p.relative_to(folder)) for p in folder.rglob("*.*")) == sorted(
+            written + [".ilc-pin.lock"]
+        )  # the refused run wrote nothing
+    assert done.returncode == 2 and done.stderr.strip().count("\n") == 0
+    assert "is being written by another ilc-pin run" in done.stderr, done.stderr
+    # once its holder is gone, the same folder is refused for what it holds
+    refused = subprocess.run(_cli_run(tmp_path, folder), capture_output=True, text=True)
+    assert refused.returncode == 2
+    assert ("already holds a run" if "summary.json" in written else "holds no ilc-pin run") in (
+        refused.stderr
+    )
+
+
 def test_two_runs_into_one_folder_at_once_never_interleave(tmp_path: Path, unbroken) -> None:
     folder = tmp_path / "shared"
     command = _cli_run(tmp_path, folder)
@@ -214,6 +238,7 @@ def test_two_runs_into_one_folder_at_once_never_interleave(tmp_path: Path, unbro
     assert codes == [0, 2], outputs
     refused = next(err for p, (_, err) in zip(runs, outputs, strict=True) if p.returncode == 2)
     assert "being written by another ilc-pin run" in refused or "already holds a run" in refused
+    # never "holds no ilc-pin run": the folder the other run is writing is named as being written
     summary = _strict(folder / "summary.json")
     verify_folder(folder, summary)
     assert _rows(summary) == _rows(unbroken) and summary["finished"]

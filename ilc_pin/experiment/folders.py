@@ -33,6 +33,29 @@ RECORD_FOLDERS = ("trials", "next", "runs")
 """A run's (and a sweep's) folders of records: nothing else is written into them."""
 
 
+def held_elsewhere(path: Path) -> bool:
+    """Whether another process holds the lock file at ``path`` (nothing is created or locked).
+
+    The probe is a shared, non-blocking ``flock`` on the existing file, let
+    go at once: it fails only while a holder has the exclusive lock. A lock
+    this process holds through another descriptor also reads as held, so
+    callers ask only about folders they do not hold.
+    """
+    if fcntl is None:  # pragma: no cover - filelock's file stays after its run
+        return False
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0))
+    except OSError:  # no lock file (or a link planted in its place): no holder
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)  # closing the descriptor lets the probe's shared lock go
+    return False
+
+
 class FolderLock:
     """An exclusive, non-blocking lock on a file, removed when released.
 

@@ -43,7 +43,7 @@ from ..errors import ResultsError, StorageError
 from ..learning.outcome import TrialOutcome, best_index
 from ..sim.rollout import Rollout
 from ..version import __version__
-from .folders import FolderLock, check_inside, check_not_in_records
+from .folders import FolderLock, check_inside, check_not_in_records, held_elsewhere
 from .limits import MAX_SUMMARY_BYTES
 from .scenario import Scenario
 
@@ -82,6 +82,11 @@ LOCK = ".ilc-pin.lock"
 
 _held: dict[Path, FolderLock] = {}
 
+_BEING_WRITTEN = (
+    "{folder} is being written by another ilc-pin run; wait for it to finish, or choose "
+    "another --out folder"
+)
+
 
 @contextlib.contextmanager
 def claim_folder(folder: str | Path, resume: bool = False) -> Iterator[Path]:
@@ -108,10 +113,7 @@ def claim_folder(folder: str | Path, resume: bool = False) -> Iterator[Path]:
         folder.mkdir(parents=True, exist_ok=True)
         lock = FolderLock(folder / LOCK)
         if not lock.acquire():
-            raise ResultsError(
-                f"{folder} is being written by another ilc-pin run; wait for it to finish, or "
-                "choose another --out folder"
-            )
+            raise ResultsError(_BEING_WRITTEN.format(folder=folder))
     except OSError as e:
         raise StorageError(
             f"cannot write into {folder}: {e.strerror}; choose another --out folder"
@@ -133,6 +135,8 @@ def check_folder(folder: str | Path, resume: bool = False) -> None:
     folder = checked_path(folder, "a results folder")
     if folder.exists() and not folder.is_dir():
         raise ResultsError(f"{folder} is a file, not a folder; choose a folder for the results")
+    if folder.absolute() not in _held and held_elsewhere(folder / LOCK):
+        raise ResultsError(_BEING_WRITTEN.format(folder=folder))  # before its half-written files
     has_summary = (folder / "summary.json").is_file()
     if resume:
         if not has_summary:
