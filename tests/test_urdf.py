@@ -40,7 +40,7 @@ INERTIAL = (
 
 def arm_urdf(
     *,
-    limit: str = 'lower="-2" upper="2" effort="50" velocity="2"',
+    limit: str = 'lower="-2" upper="2" effort="15" velocity="2"',  # 2.2× j2's gravity load
     mass: str = "2",
     axis: str = "0 1 0",
     extra: str = "",
@@ -254,9 +254,34 @@ def test_effort_limits_that_cannot_be_ratings_warn_naming_the_joints(tmp_path: P
     assert "every joint (j1, j2, j3) has the same round limit 1000" in message
     (message,) = load("100")  # 15× the load, under 50×, but one round number everywhere
     assert "exceed" not in message and "same round limit 100 " in message
+    (message,) = load("30")  # 4.4× the load, one round number: an iiwa stack's 300 N·m kind
+    assert "same round limit 30 " in message
     assert load("10") == []  # one round number, but 1.5× the load: it may be a rating
     assert load("150") == []  # 22× the load but two significant digits (a UR's 150 N·m)
     assert load("1000", effort_limit=[30, 40, 50]) == []  # the user's own: trusted
+
+
+def test_effort_limits_below_the_gravity_load_warn_naming_each_joint(tmp_path: Path) -> None:
+    """j2 holds up to 6.87 N·m (see above), j3 9.81 · 1 kg · 0.1 m = 0.981 N·m; j1 turns about z.
+
+    A Doosan M1013's URDF gives 30 N·m to a shoulder that holds 166 N·m: every
+    trial then runs the limits, not the impedance.
+    """
+    limit = 'lower="-2" upper="2" effort="{}" velocity="2"'
+    text = arm_urdf(limit=limit.format("0.5"))
+    path = write(tmp_path, text)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        ilc_pin.Arm.from_urdf(path)
+    (message,) = [str(w.message) for w in caught if "cannot hold the arm up" in str(w.message)]
+    weak = dict(re.findall(r"(j\d) 0\.5 < ([\d.]+)", message))
+    assert set(weak) == {"j2", "j3"}, message  # j1 feels no gravity; 0.5 holds neither other
+    for joint, exact in (("j2", 9.81 * (2 * 0.15 + 1 * 0.4)), ("j3", 9.81 * 1 * 0.1)):
+        assert 0.97 * exact < float(weak[joint]) <= exact * (1 + 1e-3), (joint, message)
+    assert "set [arm] effort_limit to the motors' real ratings" in message
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ilc_pin.Arm.from_urdf(path, effort_limit=[30, 40, 50])  # the user's own: trusted
 
 
 def test_continuous_and_unicode_and_not_utf8(tmp_path: Path) -> None:
@@ -343,7 +368,7 @@ def line_with(text: str, needle: str, occurrence: int = 1) -> int:
 LIMIT = 'lower="{lo}" upper="{hi}" effort="{e}" velocity="{v}"'
 FIXED_X = '<link name="x"/><joint name="j4" type="fixed">{ends}</joint>'
 NO_J3_LIMIT = arm_urdf().replace(
-    '<axis xyz="0 1 0"/><limit lower="-2" upper="2" effort="50" velocity="2"/></joint>\n'
+    '<axis xyz="0 1 0"/><limit lower="-2" upper="2" effort="15" velocity="2"/></joint>\n'
     '  <joint name="tool_joint"',
     '<axis xyz="0 1 0"/></joint>\n  <joint name="tool_joint"',
 )

@@ -3,11 +3,13 @@
 :func:`estimate_missing_effort` gives a joint without an effort limit one,
 from the gravity and inertia it moves. :func:`check_plausible_effort` warns
 of limits that look like placeholders: far above anything the arm can need
-(1000 N·m on every joint of a 0.5 kg arm), or one generous round number on
-every joint (the AgileX Piper's 100 N·m, 23 times its gravity load). Both name the
-joints; a limit is a guard against a diverging trial (the controller clips
-its torque to it), so a placeholder lets a trial push far harder than the
-motors would before anything stops it.
+(1000 N·m on every joint of a 0.5 kg arm), one generous round number on
+every joint (the AgileX Piper's 100 N·m, 23 times its gravity load), or
+below the gravity torque a joint must hold (a Doosan M1013's 30 N·m on a
+shoulder that holds 166 N·m). Each names the joints. A limit is a guard
+against a diverging trial (the controller clips its torque to it): a
+placeholder above the ratings lets a trial push far harder than the motors
+would before anything stops it, and one below them clips every trial.
 """
 
 from __future__ import annotations
@@ -29,10 +31,13 @@ IMPLAUSIBLE_EFFORT = 50.0
 """An effort limit above this many times the largest gravity torque the arm needs (of joints of
 its kind, over the joint range) is not a rating: real arms are rated 1.3–6 times theirs (UR5e 2.6,
 Panda 1.6, iiwa 14 about 3), and a tenfold estimate (:data:`EFFORT_FROM_GRAVITY`) is generous."""
-ROUND_EFFORT = 10.0
+ROUND_EFFORT = 3.0
 """One round effort limit on every joint is a placeholder when it is also above this many times
-the largest gravity load (the Piper's 100 N·m is 23 times its 4.3 N·m): a uniform rating that is
-not generous may be a real one."""
+the largest gravity load. A real arm's wrist motors are smaller than its shoulder's: one rating
+on every joint is real only on arms of identical servos, and those are rated near their load
+(1.5–2×). The placeholders: the Piper's 100 N·m (23× its 4.3 N·m), the iiwa stack's 300 N·m on
+every joint of an iiwa 7 (3.3× its 91 N·m; the ratings are 176, 110 and 40 N·m), ABB's 1000 N·m
+on an IRB 1200 (8.9×)."""
 SAMPLES = 200
 """Configurations the gravity and inertia are sampled at (seeded, within the limits)."""
 
@@ -93,7 +98,7 @@ def estimate_missing_effort(
 
 def implausible_effort(
     model: pin.Model, skip: Sequence[str] = (), samples: int = SAMPLES
-) -> tuple[dict[str, tuple[float, float]], float | None]:
+) -> tuple[dict[str, tuple[float, float]], float | None, dict[str, tuple[float, float]]]:
     """The effort limits of ``model`` that cannot be ratings, and why.
 
     Args:
@@ -102,14 +107,17 @@ def implausible_effort(
         samples: See :func:`largest_loads`.
 
     Returns:
-        ``(far, same)``: the joints whose limit exceeds :data:`IMPLAUSIBLE_EFFORT`
+        ``(far, same, weak)``: the joints whose limit exceeds :data:`IMPLAUSIBLE_EFFORT`
         times the largest gravity load of the chain's joints of its kind
         (revolute loads in N·m, prismatic in N), each with its limit and that
         load; and the value every joint shares when the chain has at least
         three joints that all carry the same round limit (one significant
         digit: 10, 100, 300) above :data:`ROUND_EFFORT` times the largest
         gravity load, else None. A chain without gravity load of a kind
-        (gravity off, or along every axis) is judged by neither rule.
+        (gravity off, or along every axis) is judged by neither rule. And
+        the joints whose limit is below their own largest gravity load,
+        each with its limit and that load: they cannot hold the arm up
+        over their whole range.
     """
     names = list(model.names[1:])
     effort = np.array(model.effortLimit, dtype=float)
@@ -126,22 +134,39 @@ def implausible_effort(
         for i in rows:
             if names[i] not in skip and effort[i] > IMPLAUSIBLE_EFFORT * need:
                 far[names[i]] = (float(effort[i]), need)
+    weak = {
+        name: (float(effort[i]), float(gravity[i]))
+        for i, name in enumerate(names)
+        if name not in skip and effort[i] < gravity[i]
+    }
     given = {float(effort[i]) for i, n in enumerate(names) if n not in skip}
     same = None
     if len(names) >= 3 and not skip and len(given) == 1 and all(generous):
         value = given.pop()
         same = value if _round(value) else None
-    return far, same
+    return far, same, weak
 
 
 def check_plausible_effort(model: pin.Model, skip: Sequence[str] = (), path: str = "") -> None:
     """Warn of effort limits that look like placeholders (:func:`implausible_effort`)."""
-    far, same = implausible_effort(model, skip)
-    if not far and same is None:
-        return
+    far, same, weak = implausible_effort(model, skip)
     kinds = {SUPPORTED_JOINTS.get(model.joints[j].shortname(), "") for j in range(1, model.njoints)}
     unit = {"revolute": "N·m", "prismatic": "N"}.get(kinds.pop(), "") if len(kinds) == 1 else ""
     unit = unit or "N·m or N"
+    where = f"{path}: " if path else ""
+    if weak:
+        listed = ", ".join(
+            f"{name} {limit:.3g} < {need:.3g}" for name, (limit, need) in weak.items()
+        )
+        warnings.warn(
+            f"{where}the URDF's effort limits cannot hold the arm up: {listed} {unit}, the "
+            "largest gravity torque each joint must hold over its range — the controller clips "
+            "its torque to them, so at such poses the arm sags and a trial runs its limits, "
+            "not the impedance; set [arm] effort_limit to the motors' real ratings",
+            stacklevel=3,
+        )
+    if not far and same is None:
+        return
     parts = []
     if far:
         need = max(n for _, n in far.values())
@@ -154,7 +179,6 @@ def check_plausible_effort(model: pin.Model, skip: Sequence[str] = (), path: str
         parts.append(
             f"every joint ({', '.join(model.names[1:])}) has the same round limit {same:g}"
         )
-    where = f"{path}: " if path else ""
     warnings.warn(
         f"{where}the URDF's effort limits look like placeholders, not ratings: "
         f"{'; '.join(parts)} — the controller clips its torque to them, so set [arm] "
