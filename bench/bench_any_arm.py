@@ -11,7 +11,10 @@ vendored names given), runs
 
 both with at most one failed or degraded trial after the first, and prints
 per arm and scenario the first V, the best V, the drop ``1 − best / first``,
-the failed/degraded trials after the first, and whether both targets hold.
+the failed/degraded trials after the first, the largest share of a trial's
+ticks its torque spent clipped at the effort limits (a trial past
+:data:`~ilc_pin.sim.checks.SATURATED_SHARE` is degraded), and whether both
+targets hold.
 A run refused before its first trial is shown with its one-line reason.
 Each arm compiles its own code once (about 10 s with gcc; the cache keeps
 it for the next run).
@@ -68,16 +71,19 @@ def measure(arm: str, scenario: str, trials: int) -> dict:
     first = V[0]
     best = min((v for v in V if v is not None), default=None)
     bad = sum(row["status"] != "ok" for row in rows[1:])
+    clipped = max(r.saturated.mean() for r in result.rollouts if r is not None and len(r.t))
     drop = None if first is None or best is None else 1.0 - best / first
     ok = drop is not None and drop >= TARGETS[scenario] and bad <= ALLOWED_BAD
     return {
         "first": first, "best": best, "drop": drop, "bad": bad, "trials": len(rows), "ok": ok,
+        "clipped": float(clipped),
         "seconds": time.perf_counter() - start,
     }  # fmt: skip
 
 
 def cell(value: float | None, form: str) -> str:
-    return "—" if value is None else format(value, form)
+    width = int(form.split(".")[0])  # "9.3f": 9 characters
+    return "—".rjust(width) if value is None else format(value, form)
 
 
 def main() -> None:
@@ -91,7 +97,7 @@ def main() -> None:
     warnings.simplefilter("ignore")  # estimated efforts and the like: said by the loader
     scenarios = [args.only] if args.only else list(TARGETS)
     print(f"{'arm':<22}{'scenario':<12}{'first V':>9}{'best V':>9}{'drop':>8}{'bad':>5}  "
-          f"{'target':<8}{'s':>5}")  # fmt: skip
+          f"{'clipped':>8}  {'target':<8}{'s':>5}")  # fmt: skip
     missed = []
     for arm in args.arms:
         for scenario in scenarios:
@@ -106,7 +112,8 @@ def main() -> None:
                 missed.append((name, scenario))
             print(
                 f"{name:<22}{scenario:<12}{cell(row['first'], '9.3f')}{cell(row['best'], '9.3f')}"
-                f"{cell(row['drop'], '8.1%')}{row['bad']:>5}  {verdict:<8}{row['seconds']:>5.0f}",
+                f"{cell(row['drop'], '8.1%')}{row['bad']:>5}{row['clipped']:>8.1%}  {verdict:<8}"
+                f"{row['seconds']:>5.0f}",
                 flush=True,
             )
     print(f"targets: drop ≥ {TARGETS} with ≤ {ALLOWED_BAD} failed/degraded after trial 1; "

@@ -292,3 +292,62 @@ def test_pose_task_matches_the_reference() -> None:
     assert a.status == "ok" and np.max(np.abs(a.f_ext[:, 0])) > 1.0
     assert np.all(a.f_ext[:, 3:] == 0)  # the wall pushes on the position part only
     assert_same_trial(a, b)
+
+
+def test_a_trial_whose_torque_is_clipped_over_a_tenth_of_its_ticks_keeps_no_estimate() -> None:
+    """The rule itself: 10 % of the ticks clipped still counts; one tick more is degraded.
+
+    A degraded trial leaves the controller as it found it: the estimate the
+    trial adapted (here 3 % from where it started) is dropped.
+    """
+    from ilc_pin.sim.checks import SATURATED, SATURATED_SHARE, conclude_trial
+
+    setup = build(Scenario.load("paper-s1-ks100"))
+    K = 4000
+    allowed = int(SATURATED_SHARE * K)
+    assert allowed == 400
+    for clipped, kept in ((allowed, True), (allowed + 1, False)):
+        controller = setup.controller()
+        start = controller.export_state()
+        rollout = simulate(
+            setup.true_arm, controller, setup.environment, setup.reference.at(np.array([0.6, 0.4])),
+            setup.task.duration, setup.q0, task=setup.task, sensor=setup.sensor,
+        )  # fmt: skip
+        adapted = controller.export_state().psi
+        assert rollout.status == "ok" and not rollout.saturated.any()
+        assert np.linalg.norm(adapted - start.psi) > 0.03 * np.linalg.norm(start.psi)
+        saturated = np.arange(K) < clipped
+        status, reason, excitation = conclude_trial(
+            controller, start, "ok", "", np.arange(K) * 1e-3, np.zeros(K, bool), saturated
+        )
+        after = controller.export_state().psi
+        if kept:
+            assert (status, reason) == ("ok", "") and excitation is not None
+            assert np.array_equal(after, adapted)
+        else:
+            assert status == "degraded" and excitation is None
+            assert f"{SATURATED} on {allowed + 1} of {K} ticks (10 %)" in reason
+            assert np.array_equal(after, start.psi)
+
+
+def test_an_arm_too_weak_for_its_task_stops_the_run_after_trial_1_in_both_engines(
+    tmp_path,
+) -> None:
+    """The paper's arm with 45 and 12 N·m (it holds 39 N·m at q0): clipped on 99.9 % of trial 1."""
+    from ilc_pin.experiment.run import run
+
+    scenario = Scenario.load("paper-s1-ks100").with_overrides(
+        **{"arm.effort_limit": [45.0, 12.0], "learning.trials": 4}
+    )
+    setup = build(scenario)
+    a = trials(setup, setup.theta0, "python", 1)[0]
+    b = trials(setup, setup.theta0, "compiled", 1)[0]
+    for r in (a, b):
+        assert r.status == "degraded" and r.saturated.mean() > 0.99
+        assert "held at the effort limits" in r.reason
+    summary = run(scenario, tmp_path / "run", workers=1).summary
+    assert summary["trials_used"] == 1 and summary["best"] is None
+    stopped = summary["stopped"]
+    assert stopped.startswith("trial 1 failed at the untouched reference θ₀ (")
+    assert "the arm needs more torque than they allow" in stopped
+    assert stopped.count("held at the effort limits") == 1  # said once, not twice

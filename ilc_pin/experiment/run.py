@@ -22,7 +22,7 @@ from ..control.stability import check_sampled_stability
 from ..errors import ConfigError, InputError, ResultsError, StorageError
 from ..learning.loop import learn
 from ..learning.outcome import LearningHistory, TrialOutcome
-from ..sim.checks import LEFT_LIMITS, SINGULAR
+from ..sim.checks import LEFT_LIMITS, SATURATED, SINGULAR
 from ..sim.engines import wall_clock
 from ..sim.rollout import Rollout
 from .feasibility import trial_screen
@@ -291,10 +291,12 @@ def first_trial_advice(scenario: Scenario, outcome: TrialOutcome) -> str:
     )
     saturated = float(np.mean(rollout.saturated)) if rollout is not None else 0.0
     if saturated > 0.1:
-        change = (
+        held = (
             f"its torque was held at the effort limits for {100 * saturated:.0f} % of the ticks: "
-            "the arm needs more torque than they allow (check [arm] effort_limit and the arm's "
-            "masses, or ask for a gentler task)"
+        )
+        change = (
+            f"{'' if SATURATED in reason else held}the arm needs more torque than they allow "
+            "(check [arm] effort_limit and the arm's masses, or ask for a gentler task)"
         )
     elif LEFT_LIMITS in reason:
         change = f"start further from that limit ([arm] q0), shorten the task, or {gains}"

@@ -402,7 +402,9 @@ class Loop:
         t = controller.dt * np.arange(K)
         lag = np.abs(record.stamps[:K] - t)
         faults = record.sensor_fault[:K].copy()
-        status, reason, excitation = conclude_trial(controller, start, status, reason, t, faults)
+        status, reason, excitation = conclude_trial(
+            controller, start, status, reason, t, faults, record.saturated[:K]
+        )
         loop_time = record.loop_time[:K][np.isfinite(record.loop_time[:K])]
         meta: dict = {"arm": arm.name, "ee_frame": arm.ee_frame, "task": arm.task} if arm else {}
         meta.update(

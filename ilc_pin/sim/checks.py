@@ -4,9 +4,10 @@ A trial stops early, as ``failed``, at the first tick whose state or torque
 is not finite, whose joints left their limits by more than
 :data:`LIMIT_GRACE` of their range, or whose configuration is singular
 (manipulability ``√det(J Jᵀ)`` below a threshold). A trial that
-ran to its end is ``degraded`` when the force sensor gave non-finite samples
-or the estimate reached its bound. A trial that does not count leaves the
-controller as it found it.
+ran to its end is ``degraded`` when the force sensor gave non-finite samples,
+the estimate reached its bound, or the torque was held at the effort limits
+for more than :data:`SATURATED_SHARE` of its ticks. A trial that does not
+count leaves the controller as it found it.
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ LEFT_LIMITS = "left its limits"
 """The words of the reason of a trial stopped by a joint limit (after the joint's name)."""
 SINGULAR = "singular configuration"
 """The words the reason of a trial stopped by a singularity starts with."""
+SATURATED = "held at the effort limits"
+"""The words of the reason of a trial degraded by its clipped torque."""
 LIMIT_GRACE = 1e-3
 """How far past a limit a joint may go before a trial fails, as a fraction of its range.
 
@@ -34,6 +37,21 @@ failed. A trial now fails only once the overshoot passes 0.1 % of the range
 (of at most 2π for an unbounded joint): 3 mrad on a ±1.5 rad joint, 40 µm
 on a 4 cm slide. The learner's screen keeps references clear of the limits
 by a wider margin (:data:`~ilc_pin.experiment.feasibility.LIMIT_MARGIN`).
+"""
+
+
+SATURATED_SHARE = 0.1
+"""The share of a trial's ticks the torque may spend clipped at the effort limits.
+
+Past it the arm did not run the control law (eq. 27) but the limits: the
+trial's cost says little of the reference, and the estimate adapted by eq.
+34, whose stability assumes the commanded torque was applied, is not to be
+kept. A Doosan M1013 whose URDF gives 30 N·m to joints that need 166 N·m to
+hold the arm was clipped on 18 % of the ticks of a first trial that counted,
+which left its estimate 2500 % off, and on 64–70 % of every trial after it.
+The trials of 19 vendored arms and 6 others, 8 of the bare ``run --urdf``
+and 8 of panda-wall each (``bench/bench_any_arm.py``), clipped on at most
+0.9 % of their ticks.
 """
 
 
@@ -117,6 +135,7 @@ def conclude_trial(
     reason: str,
     t: np.ndarray,
     faults: np.ndarray,
+    saturated: np.ndarray,
 ) -> tuple[str, str, Excitation | None]:
     """A trial's final status and the excitation data it keeps; undoes a trial that does not count.
 
@@ -127,10 +146,12 @@ def conclude_trial(
         reason: Why it failed.
         t: Sample times [s], (K,).
         faults: Whether each force sample was not finite, (K,).
+        saturated: Whether the torque was clipped at an effort limit at each tick, (K,).
 
     Returns:
-        ``(status, reason, excitation)``: a finished trial with sensor faults
-        or a projected estimate is ``"degraded"``; the excitation data is that
+        ``(status, reason, excitation)``: a finished trial with sensor faults,
+        a projected estimate or a torque clipped on more than
+        :data:`SATURATED_SHARE` of its ticks is ``"degraded"``; the excitation data is that
         of an ``"ok"`` trial, else None.
     """
     if status == "ok":
@@ -145,6 +166,13 @@ def conclude_trial(
                 f"the estimate reached its bound (estimate_radius = "
                 f"{controller.estimate_radius:.4g}) at {controller.projected} ticks: the "
                 "adaptation diverged"
+            )
+        clipped = int(np.count_nonzero(saturated))
+        if clipped > SATURATED_SHARE * len(saturated):
+            problems.append(
+                f"the torque was {SATURATED} on {clipped} of {len(saturated)} "
+                f"ticks ({100 * clipped / len(saturated):.0f} %): the arm ran its limits, not "
+                "the target impedance"
             )
         if problems:
             status, reason = "degraded", "; ".join(problems)

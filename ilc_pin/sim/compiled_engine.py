@@ -106,7 +106,13 @@ class CompiledEngine:
             saturated=R["saturated"][:, 0] > 0.5, sensor_fault=R["sensor_fault"][:, 0] > 0.5
         )
         status, reason, excitation = conclude_trial(
-            controller, start, status, reason, record["t"], record["sensor_fault"]
+            controller,
+            start,
+            status,
+            reason,
+            record["t"],
+            record["sensor_fault"],
+            record["saturated"],
         )
         # the engine's name once; the virtual machine (no C compiler) is said where it ran
         engine = "compiled" if loop.backend == "compiled" else "compiled (CasADi VM)"

@@ -215,7 +215,13 @@ class MujocoEngine:
                 status, reason = "failed", f"t = {rows.last_time:.3f} s: MuJoCo stopped: {why}"
             record = rows.arrays()
         status, reason, excitation = conclude_trial(
-            controller, start, status, reason, record["t"], record["sensor_fault"]
+            controller,
+            start,
+            status,
+            reason,
+            record["t"],
+            record["sensor_fault"],
+            record["saturated"],
         )
         rollout = assemble_rollout(trial, record, status, reason, excitation, self.name)
         rollout.meta["mujoco"] = mujoco.__version__

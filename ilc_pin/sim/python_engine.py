@@ -64,6 +64,12 @@ class PythonEngine:
                 q, dq = rk4_step(accel, q, dq, t + i * h, h)
         record = rows.arrays()
         status, reason, excitation = conclude_trial(
-            controller, start, status, reason, record["t"], record["sensor_fault"]
+            controller,
+            start,
+            status,
+            reason,
+            record["t"],
+            record["sensor_fault"],
+            record["saturated"],
         )
         return assemble_rollout(trial, record, status, reason, excitation, self.name)
