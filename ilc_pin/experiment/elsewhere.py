@@ -85,9 +85,9 @@ class TrialsRun:
     @property
     def history(self) -> LearningHistory:
         """The run's trials, as :func:`~ilc_pin.learning.loop.learn` returns them."""
-        return LearningHistory(
-            list(self.outcomes), self.learner.stop_reason, list(self.learner.screened)
-        )
+        early = self.learner.converged and len(self.outcomes) < self.setup.scenario.learning.trials
+        stopped = self.learner.convergence if early else self.learner.stop_reason
+        return LearningHistory(list(self.outcomes), stopped, list(self.learner.screened))
 
     def propose(self) -> None:
         """Ask the learner for the next θ (None once the budget is spent or it has converged)."""
@@ -290,7 +290,7 @@ def write_next(run: TrialsRun) -> None:
     if run.theta is None:
         with contextlib.suppress(FileNotFoundError):
             (run.folder / REFERENCE).unlink()
-        stopped = run.learner.stop_reason or "the learner has converged"
+        stopped = run.learner.convergence or "the learner has converged"
         budget = len(run.outcomes) >= s.scenario.learning.trials
         write_json(
             run.folder / NEXT_TRIAL,

@@ -89,6 +89,17 @@ class Learner(ABC):
         """True once the learner has nothing useful left to try (or stopped)."""
         return bool(self.stop_reason)
 
+    @property
+    def convergence(self) -> str:
+        """Why the learner has :attr:`converged` (its :attr:`stop_reason` if stopped), or ``""``."""
+        if self.stop_reason or not self.converged:
+            return self.stop_reason
+        return f"converged: {self.converged_because()}"
+
+    def converged_because(self) -> str:
+        """What :attr:`converged` found, for a learner that converged without being stopped."""
+        return "it has nothing useful left to try"
+
     def backed_off(self, theta: np.ndarray) -> np.ndarray:
         """Half way from ``theta`` back to the neutral θ (the task itself, for eq. 42)."""
         return self.neutral + 0.5 * (theta - self.neutral)

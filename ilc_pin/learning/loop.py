@@ -102,5 +102,6 @@ def learn(
             )
             break
         learner.tell(outcomes)
-    history.stopped = learner.stop_reason
+    early = learner.converged and len(history.outcomes) < trials  # before the budget is spent
+    history.stopped = learner.stop_reason or (learner.convergence if early else "")
     return history

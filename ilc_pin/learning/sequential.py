@@ -97,6 +97,11 @@ class OneTrialLearner(Learner):
         queued = any(isinstance(row, np.ndarray) for row in self._batch)
         return bool(self.stop_reason) or (self.inner.converged and not queued)
 
+    @property
+    def convergence(self) -> str:
+        """Why the learner has converged (the inner learner's reason), or ``""``."""
+        return self.stop_reason or (self.inner.convergence if self.converged else "")
+
 
 def _why_several(learner: Learner) -> str:
     """Why a learner proposed several trials at once, in a few words."""

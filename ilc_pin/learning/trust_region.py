@@ -146,10 +146,9 @@ class TrustRegionLearner(Learner):
     def propose(self) -> np.ndarray:
         """The next trial(s): see the stages in the class docstring.
 
-        A step that is not finite (a model fitted to values it cannot
-        represent) is not proposed: the learner stops
-        (:attr:`~ilc_pin.learning.learner.Learner.stop_reason`) and the loop runs
-        nothing more; the incumbent is returned in its place.
+        A step that is not finite (a model fitted to values it cannot represent)
+        is not proposed: the learner stops (:attr:`~.Learner.stop_reason`), the
+        loop runs nothing more, and the incumbent is returned in its place.
         """
         proposal = self._proposal()
         if self.bound is not None:  # the coordinates past θ stay in their box
@@ -288,11 +287,7 @@ class TrustRegionLearner(Learner):
 
     @property
     def _after_openings(self) -> str:
-        """The stage after θ₀ and the free-space step: the model's, with an environment to learn.
-
-        Predictions need the trials' paths and forces: without a trial to
-        learn from, the probes measure the Jacobian.
-        """
+        """After θ₀ and free space: the model if a recorded trial can teach it, else the probes."""
         learnable = self.predict is not None and learned_environment(self.points) is not None
         return "model" if learnable else "probe"
 
@@ -316,6 +311,9 @@ class TrustRegionLearner(Learner):
     def converged(self) -> bool:
         """True once the trust region is smaller than ``tolerance`` (or the learner stopped)."""
         return bool(self.stop_reason) or (self.stage == "model" and self.radius < self.tolerance)
+
+    def converged_because(self) -> str:  # noqa: D102 - see Learner.convergence
+        return f"its trust region shrank to Δ = {self.radius:.2g} < tolerance {self.tolerance:g}"
 
 
 def fitted_quadratic(learner: TrustRegionLearner) -> tuple[np.ndarray, np.ndarray]:
