@@ -361,3 +361,30 @@ def test_generic_scenario_on_a_planar_arm(tmp_path: Path) -> None:
     assert [t["status"] for t in trials] == ["ok"] * 8, [t["reason"] for t in trials]
     V = np.array([t["V"] for t in trials])
     assert V.min() < 0.8 * V[0], V
+
+
+def test_the_bare_urdf_is_designed_for_the_effort_limits_set_on_the_command_line() -> None:
+    """``run --urdf ARM --set arm.effort_limit=[...]``: the start is chosen for those limits.
+
+    A UR5e given 30 N·m at its shoulder (it holds up to 59 N·m) needs a start
+    that holds within half of 30 N·m (the default start's rule), which the
+    start chosen for the URDF's 150 N·m does not; the design had ignored the
+    option, and a Doosan M1013 given its real ratings kept a start and a
+    572 kg target mass sized for its URDF's 30 N·m.
+    """
+    from ilc_pin.app.cli import build_parser
+    from ilc_pin.app.options import scenario_from_args
+
+    weak = np.array([30.0, 30.0, 15.0, 5.0, 5.0, 5.0])
+    urdf = str(ARMS / "ur5e.urdf")
+    argv = ["run", "--urdf", urdf, "--set", f"arm.effort_limit={weak.tolist()}"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        scenario = scenario_from_args(build_parser().parse_args(argv))
+        default = generic_scenario(urdf)
+    arm = load("ur5e", effort_limit=weak)
+    holding = np.abs(arm.gravity_torque(np.array(scenario.data["arm"]["q0"])))
+    assert np.all(holding <= 0.5 * weak + 1e-12), holding / weak
+    default_holding = np.abs(arm.gravity_torque(np.array(default["arm"]["q0"])))
+    assert np.any(default_holding > 0.5 * weak), default_holding / weak
+    assert scenario.data["arm"]["effort_limit"] == weak.tolist()

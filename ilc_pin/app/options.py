@@ -93,14 +93,18 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         raise ConfigError("give --urdf (a file) or --robot (a name), not both")
     named = args.config or args.scenario
     overrides: dict[str, Any] = {}
+    sets = parse_sets(args.set)
     if arm_source and not named:  # any arm, no scenario file: its generic scenario
+        given = {**sets, **arm_options(args)}  # the design sees the arm the run will load
         data = generic_scenario(
             arm_source,
-            ee_frame=args.ee_frame,
-            task=args.task,
-            q0=args.q0,
-            lock=args.lock or (),
-            package_dirs=args.package_dir or (),
+            ee_frame=given.get("arm.ee_frame"),
+            task=given.get("arm.task"),
+            q0=given.get("arm.q0"),
+            lock=given.get("arm.lock", ()),
+            package_dirs=given.get("arm.package_dirs", ()),
+            gravity=given.get("arm.gravity", (0.0, 0.0, -9.81)),
+            effort_limit=given.get("arm.effort_limit"),
         )
     else:
         data = load_scenario(named or "paper-s1-ks100")
@@ -123,7 +127,7 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
             "plant.engine": "realtime" if getattr(args, "realtime", False) else None,
         }
     )
-    overrides.update(parse_sets(args.set))
+    overrides.update(sets)
     return Scenario.from_dict(apply_overrides(data, overrides))
 
 

@@ -62,6 +62,7 @@ def generic_scenario(
     lock: Sequence[str] = (),
     package_dirs: Sequence[str] = (),
     gravity: Sequence[float] = (0.0, 0.0, -9.81),
+    effort_limit: float | Sequence[float] | None = None,
     trials: int = 10,
 ) -> dict[str, Any]:
     """The sweep-past-a-ball scenario for the arm ``source`` (a URDF path or robot name).
@@ -74,6 +75,8 @@ def generic_scenario(
         lock: Joints to lock on top of those off the chain.
         package_dirs: Folders for ``package://`` mesh URIs.
         gravity: Gravity in the world frame [m/s²].
+        effort_limit: Effort limits of the chain's joints, instead of the URDF's: the
+            start, the pressing force and the target impedance are sized to them.
         trials: Trial budget.
 
     Raises:
@@ -83,9 +86,10 @@ def generic_scenario(
     is_file = is_urdf_path(source)
     with warnings.catch_warnings():  # the run's build says them once
         warnings.simplefilter("ignore")
-        arm = _load(source, ee_frame, task, lock, package_dirs, gravity)
-        start = default_start(arm) if q0 is None else np.asarray(q0, dtype=float)
+        arm = _load(source, ee_frame, task, lock, package_dirs, gravity, effort_limit)
+        start = default_start(arm) if q0 is None else q0
         check_start(arm, start, "q0")
+        start = np.asarray(start, dtype=float)
     m = arm.task_dim
     dims = 2 if arm.task == "xy" else 3  # the task's position coordinates
     forward, lateral = _axes(arm, start)
@@ -115,6 +119,8 @@ def generic_scenario(
         "estimate_scale": 0.8,
         "estimate_spread": 0.1,
     }
+    if effort_limit is not None:
+        arm_table["effort_limit"] = [float(v) for v in arm.effort_limit]
     if lock:
         arm_table["lock"] = list(lock)
     if package_dirs:
@@ -153,13 +159,15 @@ def _load(
     lock: Sequence[str],
     package_dirs: Sequence[str],
     gravity: Sequence[float],
+    effort_limit: float | Sequence[float] | None,
 ) -> Arm:
     """The arm, with ``xyz`` as its task unless given or it has fewer than 3 joints (``xy``)."""
 
     def with_task(kind: str) -> Arm:
         return Arm.load(
-            source, ee_frame, kind, lock=lock, package_dirs=package_dirs, gravity=gravity
-        )
+            source, ee_frame, kind, lock=lock, package_dirs=package_dirs, gravity=gravity,
+            effort_limit=effort_limit,
+        )  # fmt: skip
 
     if task is not None:
         return with_task(task)

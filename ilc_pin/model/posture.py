@@ -18,6 +18,8 @@ range). The choice is deterministic.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from ..errors import ConfigError
@@ -51,13 +53,16 @@ def singular_manipulability(arm: Arm) -> float:
     return SINGULAR_MANIPULABILITY * reach(arm) ** min(arm.task_dim, 3)
 
 
-def check_start(arm: Arm, q0: np.ndarray, where: str = "q0") -> None:
+def check_start(arm: Arm, q0: Any, where: str = "q0") -> None:
     """Refuse a start outside the limits, singular, or too heavy to hold, in one line.
 
     Raises:
         ConfigError: Naming the joint and the numbers, and what to do.
     """
-    q0 = np.asarray(q0, dtype=float)
+    try:
+        q0 = np.asarray(q0, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{where} must be {arm.nv} numbers, one per joint; got {q0!r}") from None
     if q0.shape != (arm.nv,):
         names = ", ".join(arm.joint_names)
         raise ConfigError(
