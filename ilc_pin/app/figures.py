@@ -33,6 +33,7 @@ from .figures_common import (
     integer_ticks,
     log_scale,
     new_figure,
+    number_style,
     place,
     save,
     subscript,
@@ -104,9 +105,12 @@ def write_figures(
         estimated = estimated_trial(trials)
         if estimated is not None:
             figures["estimates.png"] = lambda: estimates_figure(setup, trials, estimated)
-    return [
-        save(figures[name](), folder / name) for name in FIGURES if name in figures and name in only
-    ]
+    written = []
+    for name in (name for name in FIGURES if name in figures and name in only):
+        with number_style():
+            figure = figures[name]()
+        written.append(save(figure, folder / name))
+    return written
 
 
 def estimated_trial(trials: Trials) -> int | None:

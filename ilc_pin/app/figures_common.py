@@ -14,8 +14,9 @@ nothing global changes in the caller's process, and nothing needs closing.
 
 from __future__ import annotations
 
+import contextlib
 import re
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -29,7 +30,7 @@ from ..sim.rollout import Rollout
 
 try:
     import matplotlib.patheffects as path_effects
-    from matplotlib import colormaps
+    from matplotlib import colormaps, rc_context
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import BoundaryNorm, ListedColormap
@@ -40,7 +41,7 @@ except ImportError as e:  # the app skips the figures with a warning (app.output
     raise IlcPinError("figures need matplotlib: pip install 'ilc-pin[plots]'") from e
 
 __all__ = ["Figure", "Line2D", "Trials", "colormaps", "coordinates", "log_scale", "new_figure",
-           "place", "save", "subscript"]  # fmt: skip
+           "number_style", "place", "save", "subscript"]  # fmt: skip
 
 OUTLIER_FACTOR = 3.0
 """A trial farther from the task than this × the typical distance does not frame the views.
@@ -53,6 +54,12 @@ DPI = 110
 
 PNG_COMPRESSION = 1
 """zlib level of the PNG files: 1 writes them 3× faster than PIL's default 6, 10 % larger."""
+
+FORMATTER_LIMITS = (-3, 4)
+"""Tick labels of axes whose numbers are below 10⁻³ or from 10⁴ up share a power of ten,
+written once at the axis's end (``1e5``), so that no label is wider than the margins
+:func:`place` leaves: matplotlib's default writes up to six digits (``-750000``), and a
+Doosan M1013's 10⁵-sized errors had its labels cut off at the page's edge."""
 
 POSITION_NAMES = ("x", "y", "z")
 ORIENTATION_NAMES = ("rx", "ry", "rz")
@@ -89,6 +96,17 @@ def new_figure(
     fig = Figure(figsize=(width, height), dpi=DPI, layout=layout)
     FigureCanvasAgg(fig)
     return fig
+
+
+@contextlib.contextmanager
+def number_style() -> Iterator[None]:
+    """The tick-label style of every figure (:data:`FORMATTER_LIMITS`), for the figures made inside.
+
+    Axes read it when they are made, so it holds when they are drawn later;
+    matplotlib's own settings are back as they were after the block.
+    """
+    with rc_context({"axes.formatter.limits": FORMATTER_LIMITS}):
+        yield
 
 
 def place(

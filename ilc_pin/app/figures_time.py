@@ -187,6 +187,10 @@ def impedance_figure(setup: Setup, trials: Trials) -> Figure:
     return fig
 
 
+FRACTION_FRAME = 3.0
+"""The largest error fraction ``estimates.png`` shows (3: three times as wrong as at the start)."""
+
+
 def estimates_figure(setup: Setup, trials: Trials, number: int) -> Figure:
     """The estimates Ψ̂_b and ``L`` in the first arm trial, beside trial ``number`` (the best).
 
@@ -195,7 +199,10 @@ def estimates_figure(setup: Setup, trials: Trials, number: int) -> Figure:
     error when the first trial began, ``(Ψ̂_i − Ψ_i) / (Ψ̂_i(0) − Ψ_i)``, so
     that every axis has one unit (a fraction, [–]; ``L`` in [J]) although the
     base parameters mix kg, kg·m and kg·m². Parameters the first estimate
-    had right are left out (their fraction is undefined), and said so.
+    had right are left out (their fraction is undefined), and said so. A
+    parameter the first estimate had nearly right has a fraction that can
+    reach 10⁵; the axis shows ±:data:`FRACTION_FRAME` then, and the title
+    says how many leave it.
     """
     controller = setup.controller()
     truth = controller.reg.base.project(setup.true_arm.inertial_parameters())
@@ -213,10 +220,14 @@ def estimates_figure(setup: Setup, trials: Trials, number: int) -> Figure:
         ax.sharey(axes[0, 0])
     gamma = 1.0 / np.asarray(controller.adaptation, dtype=float)  # Γ, per base parameter
     initial = float(np.sqrt(np.sum(gamma * start**2))) or 1.0
+    outside: set[int] = set()  # the parameters whose fraction leaves ±FRACTION_FRAME
     for column, trial in enumerate(shown):
         rollout = trials.rollout(trial)
         ax = axes[0, column]
         error = rollout.psi - truth
+        with np.errstate(invalid="ignore"):
+            far = np.nanmax(np.abs(error[:, wrong] / start[wrong]), axis=0, initial=0.0)
+        outside.update(int(i) for i in wrong[far > FRACTION_FRAME])
         for i in wrong:
             label = f"$\\hat\\Psi_{{b,{i + 1}}}$" if few else None
             ax.plot(rollout.t, error[:, i] / start[i], color=colours[i],
@@ -236,8 +247,14 @@ def estimates_figure(setup: Setup, trials: Trials, number: int) -> Figure:
     left = r - len(wrong)
     lines = [f"{setup.scenario.name}: how the estimates of the {r} base parameters adapt "
              f"(1: as wrong as at the start, 0: the truth)"]  # fmt: skip
-    if left:
-        lines.append(f"{left} the initial estimate had right are not drawn")
+    notes = [f"{left} the initial estimate had right are not drawn"] if left else []
+    if outside:
+        axes[0, 0].set_ylim(-FRACTION_FRAME, FRACTION_FRAME)
+        notes.append(
+            f"{len(outside)} whose first error was small leave the ±{FRACTION_FRAME:g} frame"
+        )
+    if notes:
+        lines.append("; ".join(notes))
     fig.suptitle("\n".join(lines), fontsize=11)
     place(fig, top=0.4 + 0.2 * len(lines), gap=0.45, beside=legends)
     return fig
