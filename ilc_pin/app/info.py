@@ -32,7 +32,9 @@ def show_info(args: argparse.Namespace) -> int:
         strict=True,
     ):
         estimated = "  (estimated)" if name in arm.estimated_effort else ""
-        print(f"  {name:<24} {kind:<10} [{lo:+.3f}, {hi:+.3f}]  effort {effort:.4g}{estimated}")
+        unbounded = name in arm.converted_continuous
+        span = "unlimited (continuous)" if unbounded else f"[{lo:+.3f}, {hi:+.3f}]"
+        print(f"  {name:<24} {kind:<10} {span}  effort {effort:.4g}{estimated}")
     if arm.locked_joints:
         locked = ", ".join(f"{k}={v:g}" for k, v in arm.locked_joints.items())
         print(f"locked       {locked}")
