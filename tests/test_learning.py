@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -75,6 +77,26 @@ def test_trust_region_solves_a_linear_least_squares_problem_in_four_trials() -> 
     learner = TrustRegionLearner(np.array([3.0, -2.0]))
     history = learn(learner, trial, 4)
     assert np.allclose(history.outcomes[3].theta, best, atol=1e-8)
+
+
+def test_a_learner_that_converges_before_the_budget_says_why() -> None:
+    """At the exact minimiser of |Aθ − b|² no step improves V: Δ halves below the tolerance."""
+    rng = np.random.default_rng(0)
+    A, b = rng.normal(size=(30, 2)), rng.normal(size=30)
+
+    def trial(theta: np.ndarray) -> TrialOutcome:
+        r = A @ theta - b
+        return TrialOutcome(theta.copy(), CostParts(float(r @ r), 0.0), r)
+
+    learner = TrustRegionLearner(np.array([3.0, -2.0]), tolerance=1e-3)
+    history = learn(learner, trial, 100)
+    assert 4 < len(history.outcomes) < 100 and learner.stop_reason == ""
+    said = re.fullmatch(r"converged: its trust region shrank to Δ = (\S+) < tolerance 0\.001",
+                        history.stopped)  # fmt: skip
+    assert said is not None, history.stopped
+    assert float(said.group(1)) == float(f"{learner.radius:.2g}") and learner.radius < 1e-3
+    spent = learn(TrustRegionLearner(np.array([3.0, -2.0]), tolerance=1e-3), trial, 4)
+    assert len(spent.outcomes) == 4 and spent.stopped == ""  # the budget, not convergence
 
 
 def test_trust_region_failed_trial_shrinks_region_and_stays_out_of_the_model() -> None:
