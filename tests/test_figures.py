@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import re
 from pathlib import Path
 
 import numpy as np
@@ -137,6 +138,49 @@ def test_no_figure_cuts_off_a_label_or_covers_a_neighbour(arm_run: RunResult) ->
         learning_figure(setup, arm_run.history, trials),
     ):
         assert_laid_out(fig)
+
+
+def test_figures_of_huge_numbers_keep_every_label_on_the_page(
+    arm_run: RunResult, tmp_path: Path, monkeypatch
+) -> None:
+    """Forces of 10⁵ N, and a parameter the first estimate had right to 10⁻⁸ of its error.
+
+    As a Doosan M1013 and a Gen3 drew them: seven-digit tick labels ran off
+    the page and into the next panel, and an error fraction of −7×10⁵
+    squashed every other estimate flat. The figures are captured as
+    ``write_figures`` saves them.
+    """
+    import ilc_pin.app.figures as figures
+
+    setup = arm_run.setup
+    truth = setup.controller().reg.base.project(setup.true_arm.inertial_parameters())
+    history = arm_run.history
+    for i, outcome in enumerate(history.outcomes):
+        r = outcome.rollout
+        assert r is not None
+        psi = r.psi.copy()
+        if i == 0:  # parameter 1 starts 10⁻⁸ of its later error from the truth
+            psi[:, 0] = truth[0] + (psi[:, 0] - psi[0, 0]) + 1e-8 * np.ptp(psi[:, 0])
+        history = altered(history, i, f_ext=1e5 * r.f_ext, f_measured=1e5 * r.f_measured, psi=psi)
+    drawn = {}
+    monkeypatch.setattr(
+        figures, "save", lambda fig, path: drawn.setdefault(path.name, fig) and path
+    )
+    write_figures(tmp_path, setup, history)
+    assert sorted(drawn) == sorted(ARM_FIGURES)
+    for name, fig in drawn.items():
+        assert_laid_out(fig)
+        for ax in fig.axes:
+            labels = [t.get_text() for t in (*ax.get_yticklabels(), *ax.get_xticklabels())]
+            assert max(map(len, labels), default=0) <= 6, (name, labels)
+    estimates = drawn["estimates.png"]
+    assert estimates.axes[0].get_ylim() == (-3.0, 3.0)
+    trials = Trials.from_history(arm_run.history)
+    before = estimates_figure(setup, trials, trials.best)._suptitle.get_text()
+    found = re.search(r"(\d+) whose first error was small leave the ±3 frame", before)
+    outside = int(found.group(1)) if found else 0
+    title = estimates._suptitle.get_text()
+    assert f"{outside + 1} whose first error was small leave the ±3 frame" in title, (before, title)
 
 
 def test_trajectories_show_the_best_path_over_a_fitted_frame(arm_run: RunResult) -> None:
