@@ -100,8 +100,9 @@ def new_figure(
 
 @contextlib.contextmanager
 def number_style() -> Iterator[None]:
-    """The tick-label style of every figure (:data:`FORMATTER_LIMITS`), for the figures made inside.
+    """The tick-label style of every figure, for the figures made inside the block.
 
+    Numbers from 10⁴ up or below 10⁻³ share a power of ten (``FORMATTER_LIMITS``).
     Axes read it when they are made, so it holds when they are drawn later;
     matplotlib's own settings are back as they were after the block.
     """
