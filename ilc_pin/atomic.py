@@ -11,10 +11,12 @@ written so gets the mode a plain ``open`` would give it, ``0666 & ~umask``
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import json
 import math
 import os
+import stat
 import tempfile
 import zipfile
 from collections.abc import Callable, Iterator
@@ -119,12 +121,33 @@ def checked_path(value: Any, what: str) -> Path:
     return Path(value)
 
 
-def file_hash(path: str | Path) -> str:
-    """SHA-256 of a file's bytes, in hex (read in blocks: a large file is not held in memory)."""
+def file_hash(path: str | Path, limit: int | None = None) -> str:
+    """SHA-256 of a regular file's bytes, in hex (read in blocks: a large file is not held).
+
+    Only the bytes the file's size gives are read, so that a file that never
+    ends (``/proc/self/pagemap``, size 0) ends there; a pipe or a device,
+    which could block or never end, is not read at all.
+
+    Args:
+        path: The file.
+        limit: The most bytes it may have, or None.
+
+    Raises:
+        OSError: It cannot be read, is not a regular file (``EINVAL``) or is
+            larger than ``limit`` (``EFBIG``).
+    """
     digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
+    with os.fdopen(os.open(path, flags), "rb") as f:  # a pipe's open does not wait for a writer
+        info = os.fstat(f.fileno())
+        if not stat.S_ISREG(info.st_mode):
+            raise OSError(errno.EINVAL, "not a regular file (a pipe, a device or a socket)", path)
+        if limit is not None and info.st_size > limit:
+            raise OSError(errno.EFBIG, f"larger than {limit} bytes", str(path))
+        left = info.st_size
+        while left > 0 and (block := f.read(min(left, 1 << 20))):
             digest.update(block)
+            left -= len(block)
     return digest.hexdigest()
 
 

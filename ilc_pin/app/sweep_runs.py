@@ -27,6 +27,7 @@ connect timeout of 5 s.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import itertools
 import json
@@ -41,7 +42,7 @@ from typing import Any, TypeVar
 
 from ..atomic import atomic_path, write_json, write_text
 from ..errors import ConfigError, IlcPinError, ResultsError, WorkerError
-from ..experiment.folders import FolderLock, check_inside
+from ..experiment.folders import FolderLock, check_inside, check_not_in_records
 from ..experiment.results import LOCK, read_summary, trial_path, verify_folder
 from ..experiment.results import METRICS as TRIAL_METRICS
 from ..experiment.run import run
@@ -137,6 +138,9 @@ def _sweep_in(
 ) -> SweepResult:
     """:func:`run_sweep` in a folder it holds."""
     check_inside(folder, folder / "runs" / "x")  # a runs/ planted as a link: refused
+    with contextlib.suppress(OSError):  # and a run's folder planted as one
+        for entry in (folder / "runs").iterdir():
+            check_inside(folder, entry / "summary.json")
     total = sweep.count
     rows = _finished_rows(folder, sweep)
     if on_start is not None:
@@ -312,6 +316,7 @@ def _claim(folder: Path, sweep: Sweep) -> FolderLock:
     """
     if folder.exists() and not folder.is_dir():
         raise ResultsError(f"{folder} is a file, not a folder; choose a folder for the sweep")
+    check_not_in_records(folder)
     folder.mkdir(parents=True, exist_ok=True)
     lock = FolderLock(folder / LOCK)
     if not lock.acquire():

@@ -107,7 +107,8 @@ def _checked_folder(folder: Path) -> Path:
     if folder.exists() and not folder.is_dir():
         raise StorageError(f"cannot export into {folder}: it is a file, not a folder")
     if folder.is_dir():
-        others = sorted(p.name for p in folder.iterdir() if p.name not in FILES)
+        ours = (*FILES, ".ilc-pin.lock")  # and the lock of ``ilc-pin export`` writing them
+        others = sorted(p.name for p in folder.iterdir() if p.name not in ours)
         if others:
             raise StorageError(
                 f"cannot export into {folder}: it holds other files ({', '.join(others[:3])}"

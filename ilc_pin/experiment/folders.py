@@ -29,6 +29,9 @@ except ImportError:  # pragma: no cover - not POSIX: filelock's lock, whose file
 RECORDS = ("summary.json", "sweep.json", "sweep.csv", ".ilc-pin.lock", "error.txt")
 """The files that make a folder a run's or a sweep's: never an output of another command."""
 
+LOCK = ".ilc-pin.lock"
+"""The lock file a run or a sweep holds in its folder while it writes (removed when it ends)."""
+
 RECORD_FOLDERS = ("trials", "next", "runs")
 """A run's (and a sweep's) folders of records: nothing else is written into them."""
 
@@ -196,14 +199,26 @@ def check_outputs(outputs: Mapping[str, str | None]) -> None:
 
 
 def check_not_in_records(folder: Path) -> None:
-    """Refuse a new results folder inside a run's ``trials/`` or ``next/`` (records of another).
+    """Refuse a new folder of results inside the records of a run or a sweep.
+
+    The records are a run's ``trials/`` and ``next/``, and a sweep's
+    ``runs/`` unless that sweep is running (it makes its runs there); also
+    when ``folder`` reaches them through a symbolic link.
 
     Raises:
-        ResultsError: Naming the run.
+        ResultsError: Naming the run or the sweep.
     """
-    found = _run_folder_of(Path(folder).absolute())
-    if found is not None and found[1].parts[0] in ("trials", "next"):
-        raise ResultsError(
-            f"{folder} is inside the records of the run in {found[0]} ({found[1].parts[0]}/); "
-            "choose a folder of its own for the results"
-        )
+    folder = Path(folder)
+    for candidate in dict.fromkeys((folder.absolute(), Path(os.path.realpath(folder)))):
+        found = _run_folder_of(candidate)
+        if found is None:
+            continue
+        owner, relative = found
+        kind = relative.parts[0]
+        sweeping = kind == "runs" and held_elsewhere(owner / LOCK)  # the sweep's own runs
+        if kind in RECORD_FOLDERS and not sweeping:
+            whose = "sweep" if kind == "runs" else "run"
+            raise ResultsError(
+                f"{folder} is inside the records of the {whose} in {owner} ({kind}/); choose a "
+                "folder of its own for the results"
+            )

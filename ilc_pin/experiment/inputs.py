@@ -23,6 +23,7 @@ from ..atomic import file_hash
 from ..environments import environment_type
 from ..errors import IlcPinError, ResultsError
 from ..model.loading import find_robot
+from .limits import MAX_MESH_BYTES
 from .scenario import Scenario
 
 SCENARIO = "scenario"
@@ -108,8 +109,8 @@ def input_hashes(scenario: Scenario) -> dict[str, str]:
     files = [] if urdf is None or not urdf.is_file() else [urdf, *mesh_files(urdf, dirs)]
     environment = environment_file(scenario)
     for path in [*files, *([environment] if environment else [])]:
-        try:
-            hashes[str(path)] = file_hash(path)
+        try:  # a mesh over the viewer's limit, or not a regular file, is never read: not hashed
+            hashes[str(path)] = file_hash(path, limit=MAX_MESH_BYTES)
         except OSError:
             continue
     return hashes
@@ -130,7 +131,7 @@ def check_inputs(folder: Path, recorded: dict[str, str], scenario: Scenario) -> 
                 )
             continue
         try:
-            found: str | None = file_hash(name)
+            found: str | None = file_hash(name, limit=MAX_MESH_BYTES)
         except OSError:
             found = None
         if found != expected:

@@ -43,7 +43,7 @@ from ..errors import ResultsError, StorageError
 from ..learning.outcome import TrialOutcome, best_index
 from ..sim.rollout import Rollout
 from ..version import __version__
-from .folders import FolderLock, check_inside, check_not_in_records, held_elsewhere
+from .folders import LOCK, FolderLock, check_inside, check_not_in_records, held_elsewhere
 from .limits import MAX_SUMMARY_BYTES
 from .scenario import Scenario
 
@@ -77,8 +77,6 @@ def summary_hash(summary: dict) -> str:
 NEXT_TRIAL = Path("next") / "trial.json"
 """In a run whose trials happen elsewhere (``ilc-pin trials``): the next trial to run."""
 
-LOCK = ".ilc-pin.lock"
-"""The lock file a run holds in its results folder while it writes (removed when it ends)."""
 
 _held: dict[Path, FolderLock] = {}
 
@@ -193,13 +191,15 @@ def verify_folder(folder: str | Path, summary: dict) -> None:
             )
         try:
             found: str | None = file_hash(path)
-        except OSError:
-            found = None
+            what = "was changed after the run wrote it (it does not match summary.json's hash)"
+        except FileNotFoundError:
+            found, what = None, "is missing"
+        except OSError as e:  # a pipe or a device in its place
+            found, what = None, f"cannot be read: {e.strerror}"
         if found != row["file_sha256"]:
-            what = "is missing" if found is None else "was changed after the run wrote it"
             raise ResultsError(
-                f"{path} {what} (it does not match the hash in summary.json); the folder's "
-                "trials and summary do not belong together: rerun into a new folder"
+                f"{path} {what}; the folder's trials and summary do not belong together: rerun "
+                "into a new folder"
             )
 
 
