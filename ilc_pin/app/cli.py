@@ -261,7 +261,7 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``ilc-pin``."""
-    parser = argparse.ArgumentParser(
+    parser = streams.OneLineParser(
         prog="ilc-pin",
         description="Adaptive impedance control with reference-trajectory learning.",
     )
@@ -405,22 +405,6 @@ def positive_int(text: str) -> int:
     return value
 
 
-class _BuildNotes(logging.Handler):
-    """First-build messages on stderr, between progress-bar redraws."""
-
-    def emit(self, record: logging.LogRecord) -> None:
-        from tqdm import tqdm
-
-        tqdm.write(f"ilc-pin: {record.getMessage()}", file=sys.stderr)
-
-
-def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
-    """A warning as one line on stderr, between progress-bar redraws."""
-    from tqdm import tqdm
-
-    tqdm.write(f"ilc-pin: warning: {message}", file=sys.stderr)
-
-
 def _refuse_empty(args: argparse.Namespace) -> None:
     """An option or argument given as an empty string is refused, not read as "not given".
 
@@ -436,19 +420,24 @@ def _refuse_empty(args: argparse.Namespace) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``ilc-pin`` console script."""
     with streams.standard_streams() as usable:  # a closed stdout: said in one line, exit 2
-        return _main(argv) if usable else 2
+        if not usable:
+            return 2
+        if short := streams.address_space_refusal():  # before numpy loads: it could hang there
+            streams.say(f"ilc-pin: error: {short}")
+            return 2
+        return _main(argv)
 
 
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     notes = logging.getLogger("ilc_pin.build")
     if not notes.handlers:
-        notes.addHandler(_BuildNotes())
+        notes.addHandler(streams.BuildNotes())
         notes.setLevel(logging.INFO)
     try:
         _refuse_empty(args)
         with warnings.catch_warnings(), streams.terminating_signals_raise():
-            warnings.showwarning = _show_warning
+            warnings.showwarning = streams.show_warning
             warnings.filterwarnings("ignore", category=DeprecationWarning)  # libraries' own
             code = int(args.handler(args))
             sys.stdout.flush()  # a full stdout is an error here, not at exit

@@ -1,11 +1,22 @@
 """The command line's standard streams and signals: what keeps every way out one line.
 
+Errors, warnings, build notes and argparse's refusals each say one line on
+stderr (:func:`say`, :func:`show_warning`, :class:`BuildNotes`,
+:class:`OneLineParser`); besides:
+
 * a character the terminal's encoding cannot show (``PYTHONIOENCODING=ascii``)
   is written as an escape instead of ending the command;
-* a closed standard output is refused before anything is done (a closed
-  standard error is written to /dev/null: the exit code tells), and a write
+* a closed standard output is refused before anything is done, and a write
   to it that fails (a full disk, ``/dev/full``) is marked ``from_stdout``, told
-  apart from the files a command writes;
+  apart from the files a command writes; a standard error that is closed,
+  full, read-only or whose reader left is written past (the exit code
+  tells): a warning that cannot be shown never stops a run;
+* every line said (:func:`printable`) shows a newline, a carriage return or
+  a right-to-left override from a file's names as an escape, so that a
+  message stays one line and cannot forge another;
+* a process whose own memory limit (``ulimit -v``) is below what the
+  numerical libraries need to load is refused before they load
+  (:func:`address_space_refusal`): they would hang or crash;
 * SIGTERM and SIGHUP raise :class:`Terminated` (a ``KeyboardInterrupt``) in
   the main thread, so that a killed run releases its folder and keeps its
   trials as after Ctrl-C.
@@ -13,12 +24,16 @@
 
 from __future__ import annotations
 
+import argparse
 import contextlib
+import logging
 import os
 import signal
 import sys
 import threading
+import unicodedata
 from collections.abc import Iterator
+from typing import NoReturn
 
 
 class Terminated(KeyboardInterrupt):
@@ -53,12 +68,54 @@ def terminating_signals_raise() -> Iterator[None]:
             signal.signal(s, handler)
 
 
+MIN_ADDRESS_SPACE = 768 * 2**20
+"""The least address space and data (``ulimit -v``, ``ulimit -d``) the command starts under.
+
+Below about 540 MiB, the numerical libraries fail as they load: OpenBLAS
+spins forever at full CPU (deaf to SIGTERM), a library cannot be mapped, or
+a thread cannot be started; a run of the paper's scenario with every output
+needs 586 MiB. Above this floor the memory budget of a run
+(:func:`~ilc_pin.experiment.memory.process_headroom`) says in one line what
+does not fit. It is checked before anything heavy is imported.
+"""
+
+
+def address_space_refusal() -> str:
+    """Why the process's own memory limits are too small for ilc-pin to start, or ``""``."""
+    try:
+        import resource
+    except ImportError:  # pragma: no cover - not POSIX
+        return ""
+    for limit, option in (("RLIMIT_AS", "-v"), ("RLIMIT_DATA", "-d")):
+        soft, _ = resource.getrlimit(getattr(resource, limit))
+        if soft != resource.RLIM_INFINITY and 0 <= soft < MIN_ADDRESS_SPACE:
+            return (
+                f"the process may use {soft / 2**20:.0f} MiB (ulimit {option}), less than the "
+                f"{MIN_ADDRESS_SPACE / 2**20:.0f} MiB ilc-pin's numerical libraries need to "
+                f"start; raise it (ulimit {option} {MIN_ADDRESS_SPACE // 1024} or more)"
+            )
+    return ""
+
+
+def printable(text: str) -> str:
+    r"""``text`` with its control and format characters as escapes (``\n``, ``\u202e``)."""
+    if text.isprintable():
+        return text
+    shown = []
+    for c in text:
+        if unicodedata.category(c) in ("Cc", "Cf", "Zl", "Zp"):
+            shown.append(c.encode("unicode_escape").decode("ascii"))
+        else:
+            shown.append(c)
+    return "".join(shown)
+
+
 def say(text: str) -> None:
     """``text`` as one line on stderr, if there is a stderr to write to (never on stdout)."""
     if sys.stderr is None:
         return
     with contextlib.suppress(OSError, ValueError, AttributeError):
-        print(text, file=sys.stderr, flush=True)
+        print(printable(text), file=sys.stderr, flush=True)
 
 
 def quiet_stdout() -> None:
@@ -119,6 +176,27 @@ class Stdout:
         return getattr(self._stream, name)
 
 
+class Stderr:
+    """Standard error that is written past when it cannot be written (full, read-only, gone)."""
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def write(self, text: str) -> int:
+        """Write ``text``, or drop it if standard error cannot take it."""
+        with contextlib.suppress(OSError, ValueError):
+            return self._stream.write(text)
+        return len(text)
+
+    def flush(self) -> None:
+        """Flush, or drop what cannot be written."""
+        with contextlib.suppress(OSError, ValueError):
+            self._stream.flush()
+
+    def __getattr__(self, name: str):
+        return getattr(self._stream, name)
+
+
 @contextlib.contextmanager
 def standard_streams() -> Iterator[bool]:
     """While the block runs, stdout's errors are marked ``from_stdout``; yields False if closed.
@@ -135,13 +213,14 @@ def standard_streams() -> Iterator[bool]:
             "ilc-pin: error: standard output is closed, so ilc-pin could not say what it did; "
             "send it to a file or to /dev/null (> out.txt)"
         )
-    stdout = sys.stdout
+    stdout, stderr = sys.stdout, sys.stderr
     if stdout is not None:
         sys.stdout = Stdout(stdout)
+    sys.stderr = Stderr(stderr)
     try:
         yield usable
     finally:
-        sys.stdout = stdout
+        sys.stdout, sys.stderr = stdout, stderr
         if closed_stderr:
             sys.stderr.close()
             sys.stderr = None
@@ -165,3 +244,31 @@ def say_stream_or_memory_error(error: BaseException) -> int:
             "kept; --resume continues a run)"
         )
     return 2
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse's parser whose refusals are one line, as every other error (not its usage)."""
+
+    def error(self, message: str) -> NoReturn:
+        """Say ``message`` in one line on stderr, pointing at the command's --help; exit 2."""
+        command = self.prog.removeprefix("ilc-pin").strip()
+        where = f"{command}: " if command else ""
+        say(f"ilc-pin: error: {where}{message} (see {self.prog} --help)")
+        sys.exit(2)
+
+
+class BuildNotes(logging.Handler):
+    """First-build messages on stderr, between progress-bar redraws."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        """Write ``record`` as one line."""
+        from tqdm import tqdm
+
+        tqdm.write(printable(f"ilc-pin: {record.getMessage()}"), file=sys.stderr)
+
+
+def show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """A warning as one line on stderr, between progress-bar redraws."""
+    from tqdm import tqdm
+
+    tqdm.write(printable(f"ilc-pin: warning: {message}"), file=sys.stderr)
