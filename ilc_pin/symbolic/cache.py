@@ -203,9 +203,16 @@ MANIFEST = "manifest.json"
 """The record, in each arm folder, of every file ilc-pin built there: its SHA-256 and model key."""
 
 
+MAX_MANIFEST_BYTES = 16 * 2**20
+"""A manifest larger than this is damaged (an arm's lists a few dozen files, a few kB)."""
+
+
 def _manifest(folder: Path) -> dict[str, dict[str, str]]:
+    path = folder / MANIFEST
     try:
-        data = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
+        if not path.is_file() or path.stat().st_size > MAX_MANIFEST_BYTES:
+            return {}
+        data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return {}
     if not isinstance(data, dict):
@@ -270,12 +277,22 @@ def trusted_bytes(path: Path) -> bytes | None:
         why = "does not match its hash"
     else:
         return data
+    if entry is None and path.parent in _unlisted:
+        return None  # a manifest damaged or gone fails every file of the folder: said once
+    others = ""
+    if entry is None:
+        _unlisted.add(path.parent)
+        others = "; the folder's other files missing from it are rebuilt without a further word"
     warnings.warn(
         f"cache file {path} {why} (changed, truncated, moved or not written by ilc-pin); "
-        "rebuilding it instead of loading it",
+        f"rebuilding it instead of loading it{others}",
         stacklevel=3,
     )
     return None
+
+
+_unlisted: set[Path] = set()
+"""The cache folders where this process said that a file is not in the manifest."""
 
 
 @contextlib.contextmanager
