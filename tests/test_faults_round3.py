@@ -229,3 +229,24 @@ def test_a_memory_limit_too_small_to_start_is_one_line(tmp_path: Path) -> None:
     assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
     assert "may use 400 MiB (ulimit -v)" in done.stderr
     assert f"{MIN_ADDRESS_SPACE // 2**20} MiB" in done.stderr and not (tmp_path / "r").exists()
+
+
+def test_a_finger_that_mimics_an_arm_joint_points_at_the_frame_option(tmp_path: Path) -> None:
+    """The default frame stops before joint2, which the finger follows: the line says what to do."""
+    shipped = Path(__file__).resolve().parent.parent / "urdf" / "two_link_planar.urdf"
+    finger = (
+        '<link name="finger"><inertial><mass value="0.05"/><inertia ixx="1e-5" iyy="1e-5" '
+        'izz="1e-5" ixy="0" ixz="0" iyz="0"/></inertial></link><joint name="finger_joint" '
+        'type="prismatic"><parent link="link2"/><child link="finger"/><origin xyz="0.5 0 0"/>'
+        '<axis xyz="0 1 0"/><limit lower="0" upper="0.04" effort="10" velocity="0.1"/>'
+        '<mimic joint="joint2"/></joint></robot>'
+    )
+    urdf = tmp_path / "arm.urdf"
+    urdf.write_text(shipped.read_text().replace("</robot>", finger))
+    base = [sys.executable, "-m", "ilc_pin", "info", str(urdf), "--task", "xy", "--backend", "vm"]
+    done = subprocess.run(base, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
+    assert "the chain to 'link1' has only 1 joints" in done.stderr
+    assert "--ee-frame" in done.stderr and "mimic joint follows" in done.stderr
+    given = subprocess.run([*base, "--ee-frame", "ee"], capture_output=True, text=True, timeout=300)
+    assert given.returncode == 0, given.stderr

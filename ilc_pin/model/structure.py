@@ -60,7 +60,9 @@ def check_chain(model: pin.Model, ee_frame: str, task: str) -> None:
     if TASK_DIMENSIONS[task] > model.nv:
         raise TaskError(
             f"task {task!r} has {TASK_DIMENSIONS[task]} dimensions but the chain to "
-            f"{ee_frame!r} has only {model.nv} joints; choose a task with at most "
+            f"{ee_frame!r} has only {model.nv} joints; give an end-effector frame further "
+            "along the arm (--ee-frame, [arm] ee_frame; a default one stops before any joint "
+            "that a mimic joint follows) or a task of at most "
             f"{model.nv} dimensions ({tasks_up_to(model.nv)})"
         )
 
