@@ -317,9 +317,12 @@ def test_a_trial_whose_torque_is_clipped_over_a_tenth_of_its_ticks_keeps_no_esti
         assert rollout.status == "ok" and not rollout.saturated.any()
         assert np.linalg.norm(adapted - start.psi) > 0.03 * np.linalg.norm(start.psi)
         saturated = np.arange(K) < clipped
-        status, reason, excitation = conclude_trial(
-            controller, start, "ok", "", np.arange(K) * 1e-3, np.zeros(K, bool), saturated
-        )
+        flags = {
+            "t": np.arange(K) * 1e-3,
+            "sensor_fault": np.zeros(K, bool),
+            "saturated": saturated,
+        }
+        status, reason, excitation = conclude_trial(controller, start, "ok", "", flags)
         after = controller.export_state().psi
         if kept:
             assert (status, reason) == ("ok", "") and excitation is not None

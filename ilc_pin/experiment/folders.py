@@ -16,7 +16,7 @@ from __future__ import annotations
 import contextlib
 import os
 import stat
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 
 from ..errors import ResultsError
@@ -163,6 +163,17 @@ def _run_folder_of(path: Path) -> tuple[Path, Path] | None:
     return None
 
 
+def _owners(path: Path) -> Iterator[tuple[Path, Path, Path]]:
+    """``(candidate, folder, relative)`` of ``path``, and of where its links lead, in a run.
+
+    Each candidate lies in a run's or a sweep's folder (:func:`_run_folder_of`).
+    """
+    for candidate in dict.fromkeys((path.absolute(), Path(os.path.realpath(path)))):
+        found = _run_folder_of(candidate)
+        if found is not None:
+            yield candidate, *found
+
+
 def check_output(path: str | Path, what: str) -> Path:
     """``path`` for an output of ``view`` or ``export``, refused if it is a file of a run.
 
@@ -176,11 +187,7 @@ def check_output(path: str | Path, what: str) -> Path:
         ResultsError: Naming the run and what to do.
     """
     path = Path(path)
-    for candidate in dict.fromkeys((path.absolute(), Path(os.path.realpath(path)))):
-        found = _run_folder_of(candidate)
-        if found is None:
-            continue
-        folder, relative = found
+    for candidate, folder, relative in _owners(path):
         record = relative.parts[0] in RECORD_FOLDERS or relative.name in RECORDS
         if record or candidate.exists() or candidate.is_symlink():
             raise ResultsError(
@@ -209,11 +216,7 @@ def check_not_in_records(folder: Path) -> None:
         ResultsError: Naming the run or the sweep.
     """
     folder = Path(folder)
-    for candidate in dict.fromkeys((folder.absolute(), Path(os.path.realpath(folder)))):
-        found = _run_folder_of(candidate)
-        if found is None:
-            continue
-        owner, relative = found
+    for _, owner, relative in _owners(folder):
         kind = relative.parts[0]
         sweeping = kind == "runs" and held_elsewhere(owner / LOCK)  # the sweep's own runs
         if kind in RECORD_FOLDERS and not sweeping:

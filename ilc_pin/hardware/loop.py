@@ -402,9 +402,8 @@ class Loop:
         t = controller.dt * np.arange(K)
         lag = np.abs(record.stamps[:K] - t)
         faults = record.sensor_fault[:K].copy()
-        status, reason, excitation = conclude_trial(
-            controller, start, status, reason, t, faults, record.saturated[:K]
-        )
+        flags = {"t": t, "sensor_fault": faults, "saturated": record.saturated[:K]}
+        status, reason, excitation = conclude_trial(controller, start, status, reason, flags)
         loop_time = record.loop_time[:K][np.isfinite(record.loop_time[:K])]
         meta: dict = {"arm": arm.name, "ee_frame": arm.ee_frame, "task": arm.task} if arm else {}
         meta.update(

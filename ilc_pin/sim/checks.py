@@ -13,7 +13,7 @@ count leaves the controller as it found it.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -133,9 +133,7 @@ def conclude_trial(
     start: ControllerState,
     status: str,
     reason: str,
-    t: np.ndarray,
-    faults: np.ndarray,
-    saturated: np.ndarray,
+    record: Mapping[str, np.ndarray],
 ) -> tuple[str, str, Excitation | None]:
     """A trial's final status and the excitation data it keeps; undoes a trial that does not count.
 
@@ -144,9 +142,9 @@ def conclude_trial(
         start: ``controller.export_state()`` from before the trial.
         status: ``"ok"`` or ``"failed"`` (it stopped early).
         reason: Why it failed.
-        t: Sample times [s], (K,).
-        faults: Whether each force sample was not finite, (K,).
-        saturated: Whether the torque was clipped at an effort limit at each tick, (K,).
+        record: The trial's ``t`` (sample times [s]), ``sensor_fault`` (whether each
+            force sample was not finite) and ``saturated`` (whether the torque was
+            clipped at an effort limit), each (K,).
 
     Returns:
         ``(status, reason, excitation)``: a finished trial with sensor faults,
@@ -154,6 +152,7 @@ def conclude_trial(
         :data:`SATURATED_SHARE` of its ticks is ``"degraded"``; the excitation data is that
         of an ``"ok"`` trial, else None.
     """
+    t, faults, saturated = (np.asarray(record[k]) for k in ("t", "sensor_fault", "saturated"))
     if status == "ok":
         problems = []
         if faults.any():

@@ -105,15 +105,7 @@ class CompiledEngine:
         record.update(
             saturated=R["saturated"][:, 0] > 0.5, sensor_fault=R["sensor_fault"][:, 0] > 0.5
         )
-        status, reason, excitation = conclude_trial(
-            controller,
-            start,
-            status,
-            reason,
-            record["t"],
-            record["sensor_fault"],
-            record["saturated"],
-        )
+        status, reason, excitation = conclude_trial(controller, start, status, reason, record)
         # the engine's name once; the virtual machine (no C compiler) is said where it ran
         engine = "compiled" if loop.backend == "compiled" else "compiled (CasADi VM)"
         return assemble_rollout(trial, record, status, reason, excitation, engine)

@@ -214,15 +214,7 @@ class MujocoEngine:
                 why = " ".join(str(e).split())
                 status, reason = "failed", f"t = {rows.last_time:.3f} s: MuJoCo stopped: {why}"
             record = rows.arrays()
-        status, reason, excitation = conclude_trial(
-            controller,
-            start,
-            status,
-            reason,
-            record["t"],
-            record["sensor_fault"],
-            record["saturated"],
-        )
+        status, reason, excitation = conclude_trial(controller, start, status, reason, record)
         rollout = assemble_rollout(trial, record, status, reason, excitation, self.name)
         rollout.meta["mujoco"] = mujoco.__version__
         rollout.meta["mujoco_loop"] = "python" if loop is None else "compiled"

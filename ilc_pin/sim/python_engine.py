@@ -63,13 +63,5 @@ class PythonEngine:
             for i in range(trial.substeps):  # τ held over the control period
                 q, dq = rk4_step(accel, q, dq, t + i * h, h)
         record = rows.arrays()
-        status, reason, excitation = conclude_trial(
-            controller,
-            start,
-            status,
-            reason,
-            record["t"],
-            record["sensor_fault"],
-            record["saturated"],
-        )
+        status, reason, excitation = conclude_trial(controller, start, status, reason, record)
         return assemble_rollout(trial, record, status, reason, excitation, self.name)
