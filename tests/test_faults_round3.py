@@ -250,3 +250,51 @@ def test_a_finger_that_mimics_an_arm_joint_points_at_the_frame_option(tmp_path: 
     assert "--ee-frame" in done.stderr and "mimic joint follows" in done.stderr
     given = subprocess.run([*base, "--ee-frame", "ee"], capture_output=True, text=True, timeout=300)
     assert given.returncode == 0, given.stderr
+
+
+def test_a_cache_file_that_is_a_pipe_or_a_device_is_rebuilt_never_read(tmp_path: Path) -> None:
+    """A FIFO hung the load; a link to /dev/zero was read until memory ran out."""
+    from ilc_pin.model.arm import Arm
+
+    arm = Arm.from_robot("two_link_planar", "ee", "xy")
+    folder = Regressors.for_arm(arm, backend="vm", cache_dir=tmp_path).folder
+    base = folder / "base.npz"
+    for plant in ("fifo", "zero"):
+        base.unlink()
+        os.mkfifo(base) if plant == "fifo" else base.symlink_to("/dev/zero")
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            again = Regressors.for_arm(arm, backend="vm", cache_dir=tmp_path)
+        said = [str(w.message) for w in caught if "cache file" in str(w.message)]
+        assert any("is not a regular file" in m for m in said), said
+        assert not again.from_cache and base.is_file() and not base.is_symlink()  # rebuilt
+
+
+def test_a_stopped_sweeps_run_is_not_resumed_by_hand_and_a_damaged_sweep_record_is_one_line(
+    tmp_path: Path, capsys
+) -> None:
+    """``run --resume SWEEP/runs/X`` added trials, and the sweep failed that point ever after."""
+    sweep = Sweep.load("paper-s1")
+    folder = tmp_path / "sweep"
+    folder.mkdir()
+    (folder / "sweep.json").write_text(json.dumps(sweep.definition))
+    point = folder / "runs" / next(iter(sweep.iter_points())).label
+    running = FolderLock(folder / LOCK)  # the sweep makes its runs while it holds its lock
+    assert running.acquire()
+    _run(point)
+    running.release()
+    before = (point / "summary.json").read_bytes()
+    assert main(["run", "--resume", str(point), "--trials", "4"]) == 2
+    assert "is inside the records of the sweep" in _err_line(capsys)
+    assert (point / "summary.json").read_bytes() == before
+    for damage in (b"garbage", b"{"):
+        (folder / "sweep.json").write_bytes(damage)
+        with pytest.raises(ResultsError, match="cannot be read as a sweep's record"):
+            run_sweep(sweep, folder, workers=1, plots=False, viewer=False)
+
+
+def test_a_scenario_name_and_a_config_file_together_are_refused(tmp_path: Path, capsys) -> None:
+    config = Path(__file__).resolve().parent.parent / "ilc_pin" / "scenarios" / "paper-s1-ks10.toml"
+    argv = ["run", "paper-s1-ks500", "--config", str(config), "--out", str(tmp_path / "r"), *IDEAL]
+    assert main(argv) == 2
+    assert "or --config FILE" in _err_line(capsys) and not (tmp_path / "r").exists()

@@ -91,6 +91,10 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     arm_source = args.urdf or args.robot
     if args.urdf and args.robot:
         raise ConfigError("give --urdf (a file) or --robot (a name), not both")
+    if args.config and args.scenario:
+        raise ConfigError(
+            f"give a scenario name ({args.scenario}) or --config FILE ({args.config}), not both"
+        )
     named = args.config or args.scenario
     overrides: dict[str, Any] = {}
     sets = parse_sets(args.set)

@@ -90,7 +90,7 @@ def address_space_refusal() -> str:
         soft, _ = resource.getrlimit(getattr(resource, limit))
         if soft != resource.RLIM_INFINITY and 0 <= soft < MIN_ADDRESS_SPACE:
             return (
-                f"the process may use {soft / 2**20:.0f} MiB (ulimit {option}), less than the "
+                f"the process may use {soft // 2**20} MiB (ulimit {option}), less than the "
                 f"{MIN_ADDRESS_SPACE / 2**20:.0f} MiB ilc-pin's numerical libraries need to "
                 f"start; raise it (ulimit {option} {MIN_ADDRESS_SPACE // 1024} or more)"
             )

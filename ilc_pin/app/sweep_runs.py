@@ -43,6 +43,7 @@ from typing import Any, TypeVar
 from ..atomic import atomic_path, write_json, write_text
 from ..errors import ConfigError, IlcPinError, ResultsError, WorkerError
 from ..experiment.folders import FolderLock, check_inside, check_not_in_records
+from ..experiment.limits import MAX_SUMMARY_BYTES, one_line
 from ..experiment.results import LOCK, read_summary, trial_path, verify_folder
 from ..experiment.results import METRICS as TRIAL_METRICS
 from ..experiment.run import run
@@ -328,7 +329,7 @@ def _claim(folder: Path, sweep: Sweep) -> FolderLock:
         path = folder / "sweep.json"
         definition = json.loads(json.dumps(sweep.definition))  # as it reads back
         if path.is_file():
-            if json.loads(path.read_text()) != definition:
+            if _recorded_sweep(path) != definition:
                 raise ResultsError(
                     f"{folder} holds another sweep (its sweep.json differs); rerun that sweep "
                     "there, or choose a new --out folder"
@@ -343,6 +344,19 @@ def _claim(folder: Path, sweep: Sweep) -> FolderLock:
         lock.release()
         raise
     return lock
+
+
+def _recorded_sweep(path: Path) -> Any:
+    """The definition a sweep folder's ``sweep.json`` records; one line if it cannot be read."""
+    try:
+        if path.stat().st_size > MAX_SUMMARY_BYTES:
+            raise ValueError(f"larger than {MAX_SUMMARY_BYTES // 2**20} MiB")
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+        raise ResultsError(
+            f"{path} cannot be read as a sweep's record ({one_line(str(e), 200)}); rerun the "
+            "sweep into a new --out folder"
+        ) from None
 
 
 def _finished(folder: Path, scenario: Scenario) -> bool:

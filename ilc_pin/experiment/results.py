@@ -135,6 +135,7 @@ def check_folder(folder: str | Path, resume: bool = False) -> None:
         raise ResultsError(f"{folder} is a file, not a folder; choose a folder for the results")
     if folder.absolute() not in _held and held_elsewhere(folder / LOCK):
         raise ResultsError(_BEING_WRITTEN.format(folder=folder))  # before its half-written files
+    check_not_in_records(folder)  # nor a run of a stopped sweep, resumed or new
     has_summary = (folder / "summary.json").is_file()
     if resume:
         if not has_summary:
@@ -145,7 +146,6 @@ def check_folder(folder: str | Path, resume: bool = False) -> None:
             f"{folder} already holds a run; use --resume {folder} to continue it or choose "
             "another --out folder"
         )
-    check_not_in_records(folder)
     try:
         foreign = sorted(p.name for p in folder.iterdir() if p.name != LOCK)
     except FileNotFoundError:

@@ -31,6 +31,7 @@ ilc-pin did not write:
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import json
 import logging
@@ -203,6 +204,9 @@ MANIFEST = "manifest.json"
 """The record, in each arm folder, of every file ilc-pin built there: its SHA-256 and model key."""
 
 
+MAX_CACHE_FILE_BYTES = 2**30
+"""A cache file larger than this is not one ilc-pin built (a 7-joint arm's library: 20 MB)."""
+
 MAX_MANIFEST_BYTES = 16 * 2**20
 """A manifest larger than this is damaged (an arm's lists a few dozen files, a few kB)."""
 
@@ -264,8 +268,18 @@ def trusted_bytes(path: Path) -> bytes | None:
     manifest is reported with a warning; the caller rebuilds it.
     """
     try:
+        info = path.stat()
+        if not stat.S_ISREG(info.st_mode) or info.st_size > MAX_CACHE_FILE_BYTES:
+            raise OSError(errno.EINVAL, "not a regular file of a plausible size", str(path))
         data = path.read_bytes()
-    except OSError:
+    except OSError as e:
+        if e.errno == errno.EINVAL:  # a pipe, a device or a giant: never read, rebuilt
+            warnings.warn(
+                f"cache file {path} is not a regular file of at most "
+                f"{MAX_CACHE_FILE_BYTES // 2**20} MiB (a pipe, a device or a link to one); "
+                "rebuilding it instead of loading it",
+                stacklevel=3,
+            )
         return None
     with _manifest_lock(path.parent):
         entry = _manifest(path.parent).get(path.name)
