@@ -19,7 +19,7 @@ import stat
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 
-from ..errors import ResultsError
+from ..errors import ResultsError, StorageError
 
 try:
     import fcntl
@@ -120,6 +120,37 @@ class FolderLock:
             os.unlink(self.path)
         os.close(self._fd)
         self._fd = None
+
+
+@contextlib.contextmanager
+def locked_folder(folder: Path, busy: str, advice: str = "") -> Iterator[FolderLock]:
+    """``folder``, created if new and locked until the block ends; removed if left empty.
+
+    Args:
+        folder: The folder a command writes (a run's, an export's).
+        busy: The refusal when another process holds it.
+        advice: Appended to the one line of a folder that cannot be created.
+
+    Raises:
+        ResultsError: ``busy``: another process holds the folder.
+        StorageError: It cannot be created or locked (permissions, read-only, full).
+    """
+    created = not folder.exists()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        lock = FolderLock(folder / LOCK)
+        taken = lock.acquire()
+    except OSError as e:
+        raise StorageError(f"cannot write into {folder}: {e.strerror or e}{advice}") from e
+    if not taken:
+        raise ResultsError(busy)
+    try:
+        yield lock
+    finally:
+        lock.release()
+        with contextlib.suppress(OSError):
+            if created and not any(folder.iterdir()):  # refused: leave nothing
+                folder.rmdir()
 
 
 def check_inside(folder: Path, path: Path) -> Path:

@@ -43,7 +43,14 @@ from ..errors import ResultsError, StorageError
 from ..learning.outcome import TrialOutcome, best_index
 from ..sim.rollout import Rollout
 from ..version import __version__
-from .folders import LOCK, FolderLock, check_inside, check_not_in_records, held_elsewhere
+from .folders import (
+    LOCK,
+    FolderLock,
+    check_inside,
+    check_not_in_records,
+    held_elsewhere,
+    locked_folder,
+)
 from .limits import MAX_SUMMARY_BYTES
 from .scenario import Scenario
 
@@ -106,26 +113,14 @@ def claim_folder(folder: str | Path, resume: bool = False) -> Iterator[Path]:
         yield folder
         return
     check_folder(folder, resume)
-    created = not folder.exists()
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        lock = FolderLock(folder / LOCK)
-        if not lock.acquire():
-            raise ResultsError(_BEING_WRITTEN.format(folder=folder))
-    except OSError as e:
-        raise StorageError(
-            f"cannot write into {folder}: {e.strerror}; choose another --out folder"
-        ) from e
-    _held[folder] = lock
-    try:
-        check_folder(folder, resume)  # again, now that no other run can start here
-        yield folder
-    finally:
-        del _held[folder]
-        lock.release()
-        with contextlib.suppress(OSError):
-            if created and not any(folder.iterdir()):  # refused: leave nothing
-                folder.rmdir()
+    busy = _BEING_WRITTEN.format(folder=folder)
+    with locked_folder(folder, busy, "; choose another --out folder") as lock:
+        _held[folder] = lock
+        try:
+            check_folder(folder, resume)  # again, now that no other run can start here
+            yield folder
+        finally:
+            del _held[folder]
 
 
 def check_folder(folder: str | Path, resume: bool = False) -> None:
