@@ -151,6 +151,27 @@ def file_hash(path: str | Path, limit: int | None = None) -> str:
     return digest.hexdigest()
 
 
+def read_regular(path: str | Path, limit: int) -> bytes:
+    """A regular file's bytes, read as :func:`file_hash` reads them: to the size the file states.
+
+    The file is opened without waiting (a pipe's open waits for a writer;
+    ``/proc/kmsg`` blocks its reader), so a file that would block raises
+    ``EAGAIN`` instead of hanging, and one that never ends is read to its size.
+
+    Raises:
+        OSError: It cannot be read, is not a regular file (``EINVAL``) or is
+            larger than ``limit`` bytes (``EFBIG``).
+    """
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
+    with os.fdopen(os.open(path, flags), "rb") as f:
+        info = os.fstat(f.fileno())
+        if not stat.S_ISREG(info.st_mode):
+            raise OSError(errno.EINVAL, "not a regular file (a pipe, a device or a socket)", path)
+        if info.st_size > limit:
+            raise OSError(errno.EFBIG, f"larger than {limit} bytes", str(path))
+        return f.read(info.st_size)
+
+
 def npz_bytes(path: str | Path) -> int:
     """The bytes the arrays of an ``.npz`` file take once read (its members uncompressed).
 

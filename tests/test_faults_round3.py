@@ -7,9 +7,12 @@ Each test is a row of ``docs/reliability.md``. Runs are of the ideal plant
 from __future__ import annotations
 
 import errno
+import io
 import json
 import os
+import re
 import resource
+import shutil
 import subprocess
 import sys
 import time
@@ -19,12 +22,12 @@ from pathlib import Path
 import pytest
 
 from ilc_pin.app.cli import main
-from ilc_pin.app.streams import MIN_ADDRESS_SPACE, printable
+from ilc_pin.app.streams import MIN_ADDRESS_SPACE, Stdout, printable
 from ilc_pin.app.sweep import Sweep
 from ilc_pin.app.sweep_runs import run_sweep
 from ilc_pin.atomic import file_hash
 from ilc_pin.errors import ResultsError
-from ilc_pin.experiment.folders import LOCK, FolderLock
+from ilc_pin.experiment.folders import LOCK, FolderLock, check_output
 from ilc_pin.experiment.inputs import input_hashes
 from ilc_pin.experiment.run import run
 from ilc_pin.experiment.scenario import Scenario
@@ -83,6 +86,39 @@ def test_a_file_that_never_ends_or_blocks_is_never_read_past_its_size(tmp_path: 
     assert error.value.errno == errno.EFBIG
 
 
+@pytest.mark.skipif(not os.access("/proc/kmsg", os.R_OK), reason="/proc/kmsg is root's")
+def test_a_urdf_scenario_or_log_that_blocks_its_reader_is_one_line(tmp_path: Path) -> None:
+    """/proc/kmsg, a 'regular' file of size 0 whose read waits for the kernel's next message."""
+    (tmp_path / "kmsg.csv").symlink_to("/proc/kmsg")
+    code = f"""
+from ilc_pin.experiment.files import read_toml
+from ilc_pin.experiment.logs import read_log
+from ilc_pin.model.arm import Arm
+for read in (lambda: Arm.load("/proc/kmsg", "ee", "xy"), lambda: read_toml("/proc/kmsg"),
+             lambda: read_log({str(tmp_path / "kmsg.csv")!r}, None)):
+    try:
+        print(read())
+    except Exception as e:
+        print(type(e).__name__, e)
+"""
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    said = done.stdout.splitlines()
+    assert said[0].startswith("URDFError /proc/kmsg: the file is empty"), said
+    assert said[1] == "{}"  # read to its size, 0: an empty scenario, as an empty file is
+    assert said[2].endswith("kmsg.csv: an empty log (no header)"), said
+
+
+def test_a_log_that_is_a_pipe_is_named_as_one(tmp_path: Path) -> None:
+    from ilc_pin.errors import InputError
+    from ilc_pin.experiment.logs import read_log
+
+    os.mkfifo(tmp_path / "trial.csv")
+    for path, said in ((tmp_path / "trial.csv", "not a regular file (a pipe, a device"),
+                       (tmp_path / "none.csv", "no such log file")):  # fmt: skip
+        with pytest.raises(InputError, match=re.escape(said)):
+            read_log(path, None)  # type: ignore[arg-type]
+
+
 def test_a_mesh_that_never_ends_is_not_read_for_the_runs_inputs(tmp_path: Path) -> None:
     """A URDF naming file:///proc/self/pagemap and a 40 GB sparse mesh as its meshes."""
     shipped = Path(__file__).resolve().parent.parent / "urdf" / "two_link_planar.urdf"
@@ -136,6 +172,14 @@ def test_records_of_runs_and_sweeps_are_never_an_output_folder(tmp_path: Path, c
             assert "is inside the records of the" in _err_line(capsys), argv
     assert sorted(p.name for p in (folder / "trials").iterdir()) == ["001.npz", "002.npz"]
     assert list((sweep / "runs").iterdir()) == [] and not (folder / "next").exists()
+    shutil.rmtree(folder / "trials")  # a run whose trials were deleted is a run still
+    assert main(["export", "--c", str(folder / "trials" / "x")]) == 2
+    assert "is inside the records of the" in _err_line(capsys)
+    assert not (folder / "trials").exists()
+    project = tmp_path / "project"  # a summary.json that is not a run's makes no run
+    project.mkdir()
+    (project / "summary.json").write_text('{"format": "my table", "scenario": 1}')
+    check_output(project / "trials" / "view.html", "the page")
 
 
 def test_a_second_export_into_a_folder_being_written_is_refused(tmp_path: Path, capsys) -> None:
@@ -179,6 +223,24 @@ def test_a_name_with_a_newline_cannot_split_or_forge_a_line(tmp_path: Path) -> N
     assert done.returncode == 2 and len(lines) == 1, done.stderr
     assert "joint2\\nilc-pin: error: FAKE\\r\\u202e" in lines[0], lines[0]
     assert printable("a\tb\u200b c é") == "a\\tb\\u200b c é"  # tab, zero width; letters kept
+
+
+def test_names_on_stdout_cannot_move_the_cursor_or_forge_a_line(tmp_path: Path) -> None:
+    """A URDF's joint name with a carriage return, a bidi override and a line break, in info."""
+    shipped = Path(__file__).resolve().parent.parent / "urdf" / "two_link_planar.urdf"
+    urdf = tmp_path / "arm.urdf"
+    forged = 'name="joint2&#13;&#x202e;&#10;F"'
+    urdf.write_text(shipped.read_text().replace('name="joint2"', forged))
+    command = [sys.executable, "-m", "ilc_pin", "info", "--task", "xy"]
+    plain = subprocess.run([*command, str(shipped)], capture_output=True, text=True, timeout=300)
+    done = subprocess.run([*command, str(urdf)], capture_output=True, text=True, timeout=300)
+    assert plain.returncode == 0 and done.returncode == 0, done.stderr
+    assert "\r" not in done.stdout and "\u202e" not in done.stdout
+    assert len(done.stdout.splitlines()) == len(plain.stdout.splitlines())
+    assert "joint2\\r\\u202e\\nF" in done.stdout, done.stdout
+    written = io.StringIO()
+    Stdout(written).write("a\x1b[2Jb\rc\u202e\td\n")  # anything printed: ANSI, CR, bidi
+    assert written.getvalue() == "a\\x1b[2Jb\\rc\\u202e\td\n"
 
 
 @pytest.mark.parametrize(

@@ -168,6 +168,12 @@ def test_bad_logs_are_refused_in_one_line_and_change_nothing(
         assert {name: (run / name).read_bytes() for name in files} == before, what
         assert not list((run / "trials").iterdir()), what
     assert main(["trials", "tell", str(run), str(good), "--trial", "1", "--no-plots"]) == 0
+    told = {name: (run / name).read_bytes() for name in files}
+    capsys.readouterr()
+    assert main(["trials", "tell", str(run), str(good), "--no-plots"]) == 2  # a retried tell
+    err = capsys.readouterr().err
+    assert "holds trial 1's measurements" in err and "was a tell retried?" in err, err
+    assert {name: (run / name).read_bytes() for name in files} == told
     robot.run(run, tmp_path / "second.csv")  # and the run goes on
     assert main(["trials", "tell", str(run), str(tmp_path / "second.csv"), "--no-plots"]) == 0
     assert [row["trial"] for row in summary_of(run)["trials"]] == [1, 2]

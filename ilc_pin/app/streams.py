@@ -97,13 +97,16 @@ def address_space_refusal() -> str:
     return ""
 
 
-def printable(text: str) -> str:
-    r"""``text`` with its control and format characters as escapes (``\n``, ``\u202e``)."""
+def printable(text: str, keep: str = "") -> str:
+    r"""``text`` with its control and format characters as escapes (``\n``, ``\u202e``).
+
+    The characters in ``keep`` (standard output's line breaks and tabs) stay as they are.
+    """
     if text.isprintable():
         return text
     shown = []
     for c in text:
-        if unicodedata.category(c) in ("Cc", "Cf", "Zl", "Zp"):
+        if c not in keep and unicodedata.category(c) in ("Cc", "Cf", "Zl", "Zp"):
             shown.append(c.encode("unicode_escape").decode("ascii"))
         else:
             shown.append(c)
@@ -147,7 +150,12 @@ def streams_forgiving() -> bool:
 
 
 class Stdout:
-    """Standard output whose write errors say that they are its (a reader that left aside)."""
+    """Standard output whose write errors say that they are its (a reader that left aside).
+
+    Control and format characters but line breaks and tabs are written as escapes: a
+    name or a path read from a file (a URDF's joint, a scenario's name) cannot move the
+    terminal's cursor, clear it, overwrite a line with a carriage return or reverse text.
+    """
 
     def __init__(self, stream):
         self._stream = stream
@@ -155,7 +163,8 @@ class Stdout:
     def write(self, text: str) -> int:
         """Write ``text``; an ``OSError`` but a reader that left is marked ``from_stdout``."""
         try:
-            return self._stream.write(text)
+            self._stream.write(printable(text, keep="\n\t"))
+            return len(text)
         except BrokenPipeError:
             raise
         except OSError as e:

@@ -260,8 +260,15 @@ def tell(run: TrialsRun, log: TrialLog, trial: int | None = None) -> TrialOutcom
         run.setup, run.theta, log.t, log.x, log.f, **log.joints
     )
     assert outcome.rollout is not None
-    outcome.rollout.meta["predicted"] = expected["predicted"]
     number = run.number
+    if run.outcomes and _told_again(run.outcomes[-1], outcome):
+        raise InputError(
+            f"the log holds trial {number - 1}'s measurements, sample for sample, and trial "
+            f"{number - 1} is recorded already, but trial {number} runs another reference: "
+            f"was a tell retried? Run trial {number} ('ilc-pin trials status' shows it) and "
+            "tell its log"
+        )
+    outcome.rollout.meta["predicted"] = expected["predicted"]
     run.files.append(save_trial(outcome.rollout, run.folder, number))
     run.outcomes.append(outcome)
     scenario = run.setup.scenario
@@ -280,6 +287,19 @@ def tell(run: TrialsRun, log: TrialLog, trial: int | None = None) -> TrialOutcom
         )
     write_next(run)
     return outcome
+
+
+def _told_again(last: TrialOutcome, told: TrialOutcome) -> bool:
+    """Whether ``told`` repeats the recorded ``last`` trial: another θ, the same measurements.
+
+    A trial at another θ follows another reference, so its log cannot match
+    the last one's to the bit; one at the same θ (a deterministic robot
+    simulation) may.
+    """
+    a, b = last.rollout, told.rollout
+    if a is None or b is None or np.array_equal(last.theta, told.theta):
+        return False
+    return all(np.array_equal(getattr(a, k), getattr(b, k)) for k in ("t", "x", "f_ext"))
 
 
 def write_next(run: TrialsRun) -> None:

@@ -10,11 +10,13 @@ a device, a pipe, bytes that are not UTF-8, a syntax error) is one
 from __future__ import annotations
 
 import copy
+import errno
 import stat
 import sys
 from pathlib import Path
 from typing import Any
 
+from ..atomic import read_regular
 from ..errors import ConfigError
 from ..model.loading import BYTE_ORDER_MARKS
 from .limits import MAX_DEPTH, MAX_FILE_BYTES, _bytes, check_depth, one_line, plain_name
@@ -105,17 +107,16 @@ def read_toml(path: Path, kind: str = "TOML") -> dict[str, Any]:
     if found != "file":
         raise ConfigError(f"{path}: cannot read it ({found})")
     try:
-        with open(path, "rb") as f:
-            raw = f.read(MAX_FILE_BYTES + 1)
+        raw = read_regular(path, MAX_FILE_BYTES)  # /proc/kmsg: EAGAIN, not a hang
     except OSError as e:
+        if e.errno == errno.EFBIG:
+            raise ConfigError(
+                f"{path} is larger than {_bytes(MAX_FILE_BYTES)}, the most a {kind} file may be; "
+                "is it the right file?"
+            ) from None
         raise ConfigError(
             f"{path}: cannot read it ({e.strerror or e}); check its permissions"
         ) from e
-    if len(raw) > MAX_FILE_BYTES:
-        raise ConfigError(
-            f"{path} is larger than {_bytes(MAX_FILE_BYTES)}, the most a {kind} file may be; "
-            "is it the right file?"
-        )
     encoding = next((name for bom, name in BYTE_ORDER_MARKS if raw.startswith(bom)), "utf-8")
     try:
         text = raw.decode(encoding)  # a byte-order mark (as some editors write) is no TOML

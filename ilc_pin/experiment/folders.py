@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import stat
 from collections.abc import Iterator, Mapping
 from pathlib import Path
@@ -185,13 +186,35 @@ def _run_folder_of(path: Path) -> tuple[Path, Path] | None:
     """The run or sweep folder ``path`` lies in, and the path relative to it; or None.
 
     A run's folder holds ``summary.json`` and ``trials/`` (a run makes both
-    before its first trial); a sweep's holds ``sweep.json``.
+    before its first trial), or a ``summary.json`` that starts as ilc-pin
+    writes one (a run whose ``trials/`` was deleted is still a run); a sweep's
+    holds ``sweep.json``.
     """
     for parent in path.parents:
-        run = (parent / "summary.json").is_file() and (parent / "trials").is_dir()
+        summary = parent / "summary.json"
+        run = summary.is_file() and ((parent / "trials").is_dir() or _written_by_a_run(summary))
         if run or (parent / "sweep.json").is_file():
             return parent, path.relative_to(parent)
     return None
+
+
+_SUMMARY_START = re.compile(rb'\{\s*"format":\s*\d+,\s*"scenario":')
+"""How a run's ``summary.json`` begins (:func:`ilc_pin.experiment.results.write_summary`)."""
+
+
+def _written_by_a_run(summary: Path) -> bool:
+    """Whether the regular file ``summary`` begins as a run's summary does (its first bytes)."""
+    try:
+        fd = os.open(summary, os.O_RDONLY | os.O_NONBLOCK)
+    except OSError:
+        return False
+    try:
+        start = os.read(fd, 256) if stat.S_ISREG(os.fstat(fd).st_mode) else b""
+    except OSError:
+        return False
+    finally:
+        os.close(fd)
+    return _SUMMARY_START.match(start) is not None
 
 
 def _owners(path: Path) -> Iterator[tuple[Path, Path, Path]]:

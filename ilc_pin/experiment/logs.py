@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import checked_path, npz_bytes, size_of
+from ..atomic import checked_path, npz_bytes, read_regular, size_of
 from ..errors import InputError
 from .limits import MAX_LOG_BYTES
 from .setup import Setup
@@ -68,7 +68,8 @@ def read_log(path: str | Path, setup: Setup, **bag_topics: str) -> TrialLog:
     """
     path = checked_path(path, "a trial log")
     if not path.is_file():
-        raise InputError(f"{path}: no such log file")
+        what = "not a regular file (a pipe, a device or a socket)" if path.exists() else ""
+        raise InputError(f"{path}: {what or 'no such log file'}")
     suffix = path.suffix.lower()
     try:
         size = npz_bytes(path) if suffix == ".npz" else size_of(path)
@@ -97,7 +98,9 @@ def read_log(path: str | Path, setup: Setup, **bag_topics: str) -> TrialLog:
 def _csv(path: Path) -> tuple[dict[str, np.ndarray], int | None]:
     """The named columns of a CSV log, and the trial its ``# trial: N`` comment names."""
     try:
-        lines = path.read_text(encoding="utf-8-sig").splitlines()
+        lines = read_regular(path, MAX_LOG_BYTES).decode("utf-8-sig").splitlines()
+    except OSError as e:
+        raise InputError(f"{path}: not a readable log ({e.strerror or e})") from None
     except UnicodeDecodeError:
         raise InputError(f"{path}: not a text CSV file") from None
     trial = None

@@ -46,6 +46,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from ..atomic import read_regular
 from ..errors import ParameterError, RobotNotFound, URDFError
 from .effort import check_plausible_effort, estimate_missing_effort
 from .frames import (
@@ -343,7 +344,7 @@ def read_urdf(path: Path) -> str:
                 "(the largest arm URDFs are under 1 MiB): is it the right file? Meshes belong in "
                 "files of their own",
             )
-        raw = path.read_bytes()
+        raw = read_regular(path, MAX_URDF_BYTES)  # /proc/kmsg: EAGAIN, not a hang
     except OSError as e:
         reason = _OS_REASONS.get(e.errno or 0, f"cannot be read ({e.strerror or e}): check it")
         if e.errno == errno.ENAMETOOLONG:
