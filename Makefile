@@ -52,7 +52,9 @@ docs: $(STAMP)
 # would compile ilc-pin's sources again (0.15 s), and each pytest worker would rewrite the
 # asserts of every test module. (A PYTHONPYCACHEPREFIX would also hide the installed packages'
 # bytecode from Python, which then compiles NumPy, SciPy and matplotlib anew.)
-test: lint docs chromium tcc g++
+# The linters and the docs build (one core each, about 15 s and 30 s) run side by side.
+test: $(STAMP) chromium tcc g++
+	$(MAKE) --no-print-directory -j2 --output-sync=target lint docs
 	PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest -q -n auto --dist worksteal
 
 bench: $(STAMP)
