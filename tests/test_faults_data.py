@@ -198,7 +198,7 @@ def test_a_held_folder_is_refused_to_another_process(tmp_path: Path) -> None:
         )
     assert done.returncode == 2
     assert done.stderr.strip().count("\n") == 0
-    assert "is being written by another ilc-pin run" in done.stderr
+    assert "is being written by an ilc-pin run (process" in done.stderr
     assert not folder.exists()  # the refused run wrote nothing; the holder created nothing
 
 
@@ -217,7 +217,7 @@ def test_a_folder_half_written_by_another_process_is_named_as_being_written(
             written + [".ilc-pin.lock"]
         )  # the refused run wrote nothing
     assert done.returncode == 2 and done.stderr.strip().count("\n") == 0
-    assert "is being written by another ilc-pin run" in done.stderr, done.stderr
+    assert "is being written by an ilc-pin run (process" in done.stderr, done.stderr
     # once its holder is gone, the same folder is refused for what it holds
     refused = subprocess.run(_cli_run(tmp_path, folder), capture_output=True, text=True)
     assert refused.returncode == 2
@@ -237,7 +237,7 @@ def test_two_runs_into_one_folder_at_once_never_interleave(tmp_path: Path, unbro
     codes = sorted(p.returncode for p in runs)
     assert codes == [0, 2], outputs
     refused = next(err for p, (_, err) in zip(runs, outputs, strict=True) if p.returncode == 2)
-    assert "being written by another ilc-pin run" in refused or "already holds a run" in refused
+    assert "being written by an ilc-pin run (process" in refused or "already holds a run" in refused
     # never "holds no ilc-pin run": the folder the other run is writing is named as being written
     summary = _strict(folder / "summary.json")
     verify_folder(folder, summary)

@@ -371,10 +371,10 @@ def test_an_engine_the_ideal_plant_would_ignore_is_refused() -> None:
 def test_a_second_sweep_into_a_folder_in_use_is_refused_in_one_line(tmp_path: Path) -> None:
     folder = tmp_path / "sweep"
     folder.mkdir()
-    holder = FolderLock(folder / LOCK)
+    holder = FolderLock(folder / LOCK, "sweep")
     assert holder.acquire()
     sweep = Sweep.load("paper-s1")
-    with pytest.raises(ResultsError, match="being written by another ilc-pin sweep"):
+    with pytest.raises(ResultsError, match=r"being written by an ilc-pin sweep \(process \d+\)"):
         run_sweep(sweep, folder, workers=1, plots=False, viewer=False)
     assert sorted(p.name for p in folder.iterdir()) == [LOCK]  # nothing of the second
     holder.release()

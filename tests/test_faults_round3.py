@@ -27,7 +27,7 @@ from ilc_pin.app.sweep import Sweep
 from ilc_pin.app.sweep_runs import run_sweep
 from ilc_pin.atomic import file_hash
 from ilc_pin.errors import ResultsError
-from ilc_pin.experiment.folders import LOCK, FolderLock, check_output
+from ilc_pin.experiment.folders import LOCK, FolderLock, check_output, holder_of
 from ilc_pin.experiment.inputs import input_hashes
 from ilc_pin.experiment.run import run
 from ilc_pin.experiment.scenario import Scenario
@@ -185,17 +185,22 @@ def test_records_of_runs_and_sweeps_are_never_an_output_folder(tmp_path: Path, c
 def test_a_second_export_into_a_folder_being_written_is_refused(tmp_path: Path, capsys) -> None:
     folder = tmp_path / "c"
     folder.mkdir()
-    holder = FolderLock(folder / LOCK)
-    assert holder.acquire()
-    try:
-        assert main(["export", "--c", str(folder)]) == 2
-        assert "is being written by another ilc-pin export" in _err_line(capsys)
-        assert sorted(p.name for p in folder.iterdir()) == [LOCK]
-    finally:
-        holder.release()
+    for what in ("export", "run"):  # the refusal names what holds the folder
+        holder = FolderLock(folder / LOCK, what)
+        assert holder.acquire()
+        try:
+            assert main(["export", "--c", str(folder)]) == 2
+            said = f"is being written by an ilc-pin {what} (process {os.getpid()})"
+            assert said in _err_line(capsys)
+            assert sorted(p.name for p in folder.iterdir()) == [LOCK]
+        finally:
+            holder.release()
     assert main(["export", "--c", str(folder)]) == 0  # free again: written, no lock left
     names = sorted(p.name for p in folder.iterdir())
     assert "ilc_controller.c" in names and LOCK not in names
+    for planted in ("rm -rf 99\n", "run\x1b[2J 12\n", "x" * 100):  # nothing but a holder's own
+        (tmp_path / "lock").write_text(planted)
+        assert holder_of(tmp_path / "lock") == "an ilc-pin command"
 
 
 @pytest.mark.parametrize("stderr", ["/dev/full", "read-only"])

@@ -43,9 +43,11 @@ def _export(args: argparse.Namespace) -> int:
     check_not_in_records(folder)  # not among a run's or a sweep's records
     if folder.exists() and not folder.is_dir():
         raise StorageError(f"cannot export into {folder}: it is a file, not a folder")
-    busy = f"{folder} is being written by another ilc-pin export; wait for it to finish, or give "
-    busy += "another folder"
-    with locked_folder(folder, busy):  # before the build: a second export is refused at once
+
+    def busy(holder: str) -> str:
+        return f"{folder} is being written by {holder}; wait for it to finish, or give another one"
+
+    with locked_folder(folder, busy, what="export"):  # before the build: a second one is refused
         setup = build(scenario_from_args(args))
         # the C runs on a robot: gains its rate cannot carry are refused before a file is written
         check_sampled_stability(setup.controller(), setup.true_arm, setup.q0)

@@ -42,7 +42,7 @@ from typing import Any, TypeVar
 
 from ..atomic import atomic_path, write_json, write_text
 from ..errors import ConfigError, IlcPinError, ResultsError, WorkerError
-from ..experiment.folders import FolderLock, check_inside, check_not_in_records
+from ..experiment.folders import FolderLock, check_inside, check_not_in_records, holder_of
 from ..experiment.limits import MAX_SUMMARY_BYTES, one_line
 from ..experiment.results import LOCK, read_summary, trial_path, verify_folder
 from ..experiment.results import METRICS as TRIAL_METRICS
@@ -319,11 +319,11 @@ def _claim(folder: Path, sweep: Sweep) -> FolderLock:
         raise ResultsError(f"{folder} is a file, not a folder; choose a folder for the sweep")
     check_not_in_records(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    lock = FolderLock(folder / LOCK)
+    lock = FolderLock(folder / LOCK, "sweep")
     if not lock.acquire():
         raise ResultsError(
-            f"{folder} is being written by another ilc-pin sweep; wait for it to finish (then "
-            "rerun this one there to do what is left), or choose another --out folder"
+            f"{folder} is being written by {holder_of(folder / LOCK)}; wait for it to finish "
+            "(then rerun this sweep there to do what is left), or choose another --out folder"
         )
     try:
         path = folder / "sweep.json"

@@ -65,7 +65,7 @@ def _tell(args: argparse.Namespace) -> int:
     from ..experiment.run import RunResult
 
     folder = Path(args.run_dir)
-    with claim_folder(folder, resume=True):  # one writer; held until the figures are written
+    with claim_folder(folder, resume=True, what="trials-tell"):  # held until the figures are
         run = open_run(folder)
         log = read_log(
             args.log, run.setup, joint_topic=args.joint_topic, wrench_topic=args.wrench_topic
@@ -109,7 +109,7 @@ def _status(args: argparse.Namespace) -> int:
     if summary["trials"]:
         print("\n".join(trial_table(summary)))
         print("\n".join(best_trial_lines(summary, 1.0)[:1]))
-    with claim_folder(folder, resume=True):  # a stale next/ (an interrupted tell) is rewritten
+    with claim_folder(folder, resume=True, what="trials-status"):  # a stale next/ is rewritten
         run = open_run(folder)
         if stale(run, read_next(folder)):
             write_next(run)

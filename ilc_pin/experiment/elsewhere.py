@@ -136,7 +136,7 @@ def start(scenario: Scenario, folder: str | Path) -> TrialsRun:
     scenario = scenario.with_overrides(**{"learning.plant": "arm"})
     folder = checked_path(folder, "a results folder")
     setup = build(scenario)
-    with claim_folder(folder) as held:
+    with claim_folder(folder, what="trials-start") as held:
         inputs = input_hashes(scenario)
         write_summary(held / "summary.json", scenario, [], arm=setup.choices(), inputs=inputs)
         (held / "trials").mkdir(exist_ok=True)

@@ -17,7 +17,7 @@ import contextlib
 import os
 import re
 import stat
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 
 from ..errors import ResultsError, StorageError
@@ -60,15 +60,45 @@ def held_elsewhere(path: Path) -> bool:
     return False
 
 
+def holder_of(path: Path) -> str:
+    """What holds the lock file at ``path``, as its holder wrote it (``ilc-pin export``).
+
+    Read without waiting and at most 64 bytes; ``an ilc-pin command`` if the
+    file says nothing readable.
+    """
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_NOFOLLOW", 0))
+    except OSError:
+        return "an ilc-pin command"
+    try:
+        said = os.read(fd, 64).decode("ascii", "replace").split()
+    except OSError:
+        said = []
+    finally:
+        os.close(fd)
+    if len(said) == 2 and said[0] in HOLDERS and said[1].isdigit():
+        return f"an ilc-pin {said[0].replace('-', ' ')} (process {said[1]})"
+    return "an ilc-pin command"
+
+
+HOLDERS = ("run", "export", "sweep", "trials-start", "trials-tell", "trials-status")
+"""What may hold a folder's lock, as its lock file names it (see :func:`holder_of`)."""
+
+
 class FolderLock:
     """An exclusive, non-blocking lock on a file, removed when released.
 
+    The file names its holder and process (``export 1234``), so that a
+    refused command can say what holds the folder (:func:`holder_of`).
+
     Args:
         path: The lock file (created).
+        what: The holder, one of :data:`HOLDERS`.
     """
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, what: str = "run"):
         self.path = path
+        self.what = what
         self._fd: int | None = None
         self._fallback = None
 
@@ -104,6 +134,9 @@ class FolderLock:
                 held = os.fstat(fd)
                 if (here.st_dev, here.st_ino) == (held.st_dev, held.st_ino):
                     self._fd = fd
+                    with contextlib.suppress(OSError):  # a full disk: the lock holds all the same
+                        os.ftruncate(fd, 0)
+                        os.write(fd, f"{self.what} {os.getpid()}\n".encode("ascii"))
                     return True
             except FileNotFoundError:
                 pass
@@ -124,13 +157,17 @@ class FolderLock:
 
 
 @contextlib.contextmanager
-def locked_folder(folder: Path, busy: str, advice: str = "") -> Iterator[FolderLock]:
+def locked_folder(
+    folder: Path, busy: Callable[[str], str], advice: str = "", what: str = "run"
+) -> Iterator[FolderLock]:
     """``folder``, created if new and locked until the block ends; removed if left empty.
 
     Args:
         folder: The folder a command writes (a run's, an export's).
-        busy: The refusal when another process holds it.
+        busy: The refusal when another process holds it, given what holds it
+            (:func:`holder_of`).
         advice: Appended to the one line of a folder that cannot be created.
+        what: What takes the lock (:data:`HOLDERS`).
 
     Raises:
         ResultsError: ``busy``: another process holds the folder.
@@ -139,12 +176,12 @@ def locked_folder(folder: Path, busy: str, advice: str = "") -> Iterator[FolderL
     created = not folder.exists()
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        lock = FolderLock(folder / LOCK)
+        lock = FolderLock(folder / LOCK, what)
         taken = lock.acquire()
     except OSError as e:
         raise StorageError(f"cannot write into {folder}: {e.strerror or e}{advice}") from e
     if not taken:
-        raise ResultsError(busy)
+        raise ResultsError(busy(holder_of(folder / LOCK)))
     try:
         yield lock
     finally:

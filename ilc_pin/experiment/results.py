@@ -49,6 +49,7 @@ from .folders import (
     check_inside,
     check_not_in_records,
     held_elsewhere,
+    holder_of,
     locked_folder,
 )
 from .limits import MAX_SUMMARY_BYTES
@@ -88,13 +89,12 @@ NEXT_TRIAL = Path("next") / "trial.json"
 _held: dict[Path, FolderLock] = {}
 
 _BEING_WRITTEN = (
-    "{folder} is being written by another ilc-pin run; wait for it to finish, or choose "
-    "another --out folder"
+    "{folder} is being written by {holder}; wait for it to finish, or choose another --out folder"
 )
 
 
 @contextlib.contextmanager
-def claim_folder(folder: str | Path, resume: bool = False) -> Iterator[Path]:
+def claim_folder(folder: str | Path, resume: bool = False, what: str = "run") -> Iterator[Path]:
     """Hold ``folder`` for one run: created or checked, then locked until the block ends.
 
     Without ``resume`` the folder must be new or empty; with it, it must hold
@@ -113,8 +113,11 @@ def claim_folder(folder: str | Path, resume: bool = False) -> Iterator[Path]:
         yield folder
         return
     check_folder(folder, resume)
-    busy = _BEING_WRITTEN.format(folder=folder)
-    with locked_folder(folder, busy, "; choose another --out folder") as lock:
+
+    def busy(holder: str) -> str:
+        return _BEING_WRITTEN.format(folder=folder, holder=holder)
+
+    with locked_folder(folder, busy, "; choose another --out folder", what) as lock:
         _held[folder] = lock
         try:
             check_folder(folder, resume)  # again, now that no other run can start here
@@ -129,7 +132,8 @@ def check_folder(folder: str | Path, resume: bool = False) -> None:
     if folder.exists() and not folder.is_dir():
         raise ResultsError(f"{folder} is a file, not a folder; choose a folder for the results")
     if folder.absolute() not in _held and held_elsewhere(folder / LOCK):
-        raise ResultsError(_BEING_WRITTEN.format(folder=folder))  # before its half-written files
+        holder = holder_of(folder / LOCK)  # before its half-written files are judged
+        raise ResultsError(_BEING_WRITTEN.format(folder=folder, holder=holder))
     check_not_in_records(folder)  # nor a run of a stopped sweep, resumed or new
     has_summary = (folder / "summary.json").is_file()
     if resume:
