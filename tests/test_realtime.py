@@ -11,6 +11,8 @@ from __future__ import annotations
 import gc
 import json
 import os
+import subprocess
+import sys
 import time
 from pathlib import Path
 from types import SimpleNamespace
@@ -375,3 +377,25 @@ def test_a_torque_rate_violation_at_the_stand_in_robot_fails_the_trial_with_its_
     assert "torque rate" in rollout.reason and "exceeds the limit 50 N·m/s" in rollout.reason
     assert rollout.reason.startswith("tick ") and "\n" not in rollout.reason
     assert np.array_equal(controller.psi, psi)  # a failed trial leaves the estimate as it was
+
+
+def test_a_prepared_controller_starts_without_loading_anything() -> None:
+    """In a fresh process, start after prepare imports no module (a first start imported SciPy's
+    LAPACK, 0.2-0.4 s in which the stand-in robot's arm fell under zero torque)."""
+    code = """
+import sys
+import numpy as np
+from ilc_pin.experiment.scenario import Scenario
+from ilc_pin.experiment.setup import build
+setup = build(Scenario.load("panda-wall"))
+controller = setup.controller()
+controller.prepare()
+before = set(sys.modules)
+controller.start(setup.q0, np.zeros(controller.n), None)
+print(sorted(set(sys.modules) - before))
+"""
+    for _ in range(2):  # the second with the compiled functions in the cache, loaded by prepare
+        done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                              timeout=600)  # fmt: skip
+        assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]", done.stdout

@@ -68,6 +68,15 @@ class Compiled(Protocol):
         """Take over the state compiled ticks left."""
 
 
+def warm_up_excitation(r: int) -> None:
+    """Load and call once what the excitation check of a run uses (SciPy's LAPACK, BLAS).
+
+    The first call in a process imports SciPy's LAPACK (0.2-0.4 s); later ones cost microseconds.
+    """
+    cholesky_factor()
+    excited(np.eye(max(int(r), 1)), 0.5)
+
+
 class CompiledRun:
     """The ticks of one run of ``controller.step``.
 
@@ -102,7 +111,7 @@ class CompiledRun:
         self.rows = np.zeros((2 * ticks + 2, n * r + n))  # the window samples of the open block
         self.sample = np.zeros(n * r + n)  # the regression output of the last tick
         self.buffered = 0
-        cholesky_factor()  # SciPy's LAPACK loaded before the pin, so that the pin covers it
+        warm_up_excitation(r)  # SciPy's LAPACK loaded before the pin, so that the pin covers it
         self.blas = PinnedBlas()  # one BLAS thread for the run (released by hand_back)
         block_sums(self.rows, n, r)  # first calls of BLAS and LAPACK here, not at a tick
         excited(np.eye(r), 0.5)

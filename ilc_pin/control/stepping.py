@@ -18,7 +18,7 @@ from ..errors import IlcPinError, InputError
 from ..trajectory import checked_samples
 from .inputs import checked_start
 from .law import hold_function, update_function
-from .realtime import CompiledRun
+from .realtime import CompiledRun, warm_up_excitation
 
 
 class RealTimeStepping:
@@ -43,9 +43,13 @@ class RealTimeStepping:
         The compiled updates with and without the regression filters and the
         hold, for this arm's structure: a first use builds them (seconds to
         a minute, once per arm; the cache keeps them), later ones load them.
-        :meth:`start` calls it; call it yourself to pay for it earlier.
+        :meth:`start` calls it; call it yourself to pay for it earlier, as
+        :func:`~ilc_pin.hardware.run_trial` does before the robot starts. It
+        also loads what a first start would (SciPy's LAPACK for the excitation
+        check, 0.2-0.4 s in a fresh process): start then takes milliseconds.
         """
         self.compiled_functions()
+        warm_up_excitation(self.r)
 
     @property
     def compiled_run(self) -> CompiledRun | None:
