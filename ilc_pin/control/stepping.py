@@ -30,6 +30,7 @@ class RealTimeStepping:
     _tau_held: np.ndarray
     n: int
     m: int
+    r: int
     dt: float
     reg: Any
     damping: Any
