@@ -43,6 +43,8 @@ class FakeController:
     dt = 1.0 / RATE
     estimate_radius = 1.0
     excitation = None
+    joint_limits = (np.full(2, -1.0), np.full(2, 1.0))
+    joint_names = ["j1", "j2"]
 
     def __init__(self, gravity: str = "command"):
         self.gains = SimpleNamespace(rate=RATE, gravity=gravity)
@@ -94,6 +96,8 @@ class FakeRobot:
     Args:
         paced: Block in read until the next period (as libfranka does).
         nan_at: Tick (writes so far) whose q is NaN.
+        leave_at: Tick (writes so far) from which the first joint is at ``left`` (1.5, past its
+            limit 1).
         stale_at: Ticks (writes so far) whose reads repeat the previous time stamp.
         fail_write_at: Write number at which the robot refuses (and stays refusing).
         fail_read_at: Tick whose read raises an OSError (once).
@@ -104,10 +108,10 @@ class FakeRobot:
     adds_gravity = False
 
     def __init__(self, paced=False, nan_at=None, stale_at=(), fail_write_at=None,
-                 fail_read_at=None, wrench_frame=None):  # fmt: skip
+                 fail_read_at=None, wrench_frame=None, leave_at=None):  # fmt: skip
         self.paced = paced
         self.wrench_frame = wrench_frame
-        self.nan_at, self.stale_at = nan_at, set(stale_at)
+        self.nan_at, self.stale_at, self.leave_at, self.left = nan_at, set(stale_at), leave_at, 1.5
         self.fail_write_at, self.fail_read_at = fail_write_at, fail_read_at
         self.q, self.dq = np.array([0.1, -0.2]), np.zeros(2)
         self.reads = 0
@@ -123,6 +127,8 @@ class FakeRobot:
             t = self.t_last
         self.t_last = t
         q = np.full(2, np.nan) if len(self.writes) == self.nan_at else self.q.copy()
+        if self.leave_at is not None and len(self.writes) >= self.leave_at:
+            q[0] = self.left
         force = None if self.wrench_frame else np.array([1.0, 2.0])
         wrench = np.arange(6.0) if self.wrench_frame else None
         return Measurement(t, q, self.dq.copy(), wrench=wrench, force=force)
@@ -229,6 +235,22 @@ def test_a_nan_measurement_fails_the_trial_at_its_tick_after_holding_the_robot()
     assert len(rollout.t) == 51 and np.isnan(rollout.q[-1]).all()
     assert np.array_equal(rollout.tau[-1], HOLD)
     assert np.array_equal(controller.psi, np.zeros(3))  # a failed trial leaves the estimate
+
+
+def test_a_joint_past_its_limits_fails_the_trial_as_in_a_simulated_one() -> None:
+    """The stand-in robot's arm once ran on to q ≈ 1e45 rad before a NaN stopped the loop."""
+    robot = FakeRobot(leave_at=50)
+    rollout, controller = trial(robot)
+    assert rollout.failed and len(controller.periods) == 50  # never stepped past the limit
+    assert "tick 50 (t = 0.050 s): joint 'j1' left its limits: q = 1.5000 not in [-1.0000, " in (
+        rollout.reason
+    )
+    assert "the robot was held and stopped" in rollout.reason
+    assert np.array_equal(robot.writes[50], HOLD) and robot.calls == ["start", "stop"]
+    grazing = FakeRobot(leave_at=50)
+    grazing.left = 1.0015  # within the grace of 0.1 % of the range (2 mrad), as simulated
+    rollout, _ = trial(grazing)
+    assert not rollout.failed, rollout.reason
 
 
 def test_a_robot_that_refuses_a_torque_fails_the_trial_and_is_stopped() -> None:

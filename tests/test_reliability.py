@@ -274,7 +274,9 @@ def test_non_finite_force_samples_are_flagged_and_the_trial_is_degraded() -> Non
     rollout = _trial(setup, controller, theta, 4.0, sensor=_DropoutSensor(range(1500, 1520)))
     assert rollout.status == "degraded" and rollout.failed
     assert np.flatnonzero(rollout.sensor_fault).tolist() == list(range(1500, 1520))
-    assert "20 non-finite samples (first at t = 1.500 s)" in rollout.reason
+    assert "20 faulty samples, not finite or of 1e6 N or more (first at t = 1.500 s)" in (
+        rollout.reason
+    )
     assert np.all(np.isfinite(rollout.tau)) and len(rollout.t) == 4001  # ran to its end
     # the torque stayed a feedback: the path is close to a clean run's
     clean = _trial(setup, setup.controller(), theta, 4.0)
@@ -283,6 +285,33 @@ def test_non_finite_force_samples_are_flagged_and_the_trial_is_degraded() -> Non
     assert np.array_equal(controller.psi, before)
     runner = TrialRunner(setup, "arm")
     assert not runner.outcome(theta, rollout).feasible
+
+
+def test_an_absurd_force_sample_is_a_sensor_fault_as_a_nan_is() -> None:
+    """One tick of 1e200 N (finite) overflowed the estimate: every later torque sat at the limits.
+
+    Now it is held as a NaN sample is, by the compiled step and the reference tick alike.
+    """
+    setup = build(Scenario.load("panda-wall"))
+    q0, n, m = setup.q0, setup.arm.nv, setup.arm.task_dim
+    x_r = setup.arm.task_position(q0) - setup.origin  # held where it starts (task coordinates)
+    taus = {}
+    for label, sample in (("nan", np.nan), ("absurd", 1e200), ("limit", 1e6)):
+        stepped, ticked = setup.controller(), setup.controller()
+        stepped.start(q0, np.zeros(n), None)
+        ticked.reset(q0, np.zeros(n), 0.0)
+        out_step, out_tick = [], []
+        for k in range(200):
+            f = np.full(m, sample if k == 100 else 0.0)
+            out_step.append(stepped.step(q0, np.zeros(n), f, x_r=x_r))
+            out_tick.append(ticked.tick(k * ticked.dt, q0, np.zeros(n), f, x_r))
+        assert np.all(np.isfinite(stepped.psi)) and np.all(np.isfinite(ticked.psi)), label
+        taus[label] = (np.array(out_step), np.array(out_tick))
+    for k in (0, 1):
+        assert np.array_equal(taus["nan"][k], taus["absurd"][k])
+        assert np.array_equal(taus["nan"][k], taus["limit"][k])
+    assert np.all(np.abs(taus["nan"][0][-1]) < 0.5 * setup.arm.effort_limit)  # at no limit
+    assert np.allclose(taus["nan"][0], taus["nan"][1], rtol=1e-9, atol=1e-9)
 
 
 def test_saturation_is_counted_in_the_summary(tmp_path: Path) -> None:

@@ -343,8 +343,8 @@ const double *ilc_psi(const void *state);   /* the estimate (base parameters) */
 
 0 is success; 1 (`ILC_NOT_FINITE`) a `q`, `dq` or `x_r` with an entry that is not finite,
 2 (`ILC_NOT_STARTED`) a step before `ilc_start`: on a nonzero return the state is unchanged.
-A non-finite `f_ext` is a sensor fault, not an error: the tick uses the last finite force and
-skips the adaptation (as ilc-pin's `controller.step`).
+An `f_ext` with an entry that is not finite or of 1e6 N (N·m) or more is a sensor fault, not an
+error: the tick uses the last good force and skips the adaptation (as ilc-pin's `controller.step`).
 
 `ilc_start` is `controller.start(q, dq)` with the estimate and the excitation data kept: the
 filters, the window and the torque (0) start afresh, the rest posture is `q`. `ilc_step` is

@@ -40,6 +40,7 @@ from .inputs import (
     tick_inputs,
 )
 from .law import (
+    MAX_FORCE,
     Damping,
     gain_vector,
     tick_evaluator,
@@ -98,6 +99,8 @@ class AdaptiveImpedanceController(ReadableState, RealTimeStepping):
         self.impedance = impedance
         self.dt = 1.0 / g.rate
         self.effort_limit = np.where(arm.effort_limit > 0, arm.effort_limit, np.inf)
+        self.joint_limits = (arm.lower_limit.copy(), arm.upper_limit.copy())  # for a robot's loop
+        self.joint_names = list(arm.joint_names)
         self.rate_limit = g.rate_limits(self.n)
         self.robot_gravity = g.gravity == "robot"
         self.psi_gravity = (
@@ -345,8 +348,11 @@ def controller_gains(
 
 
 def _held_force(f_ext: np.ndarray, last_force: np.ndarray) -> tuple[bool, np.ndarray]:
-    """``(sensor fault, force used)``: a sample that is not finite is a fault; hold the last."""
-    fault = not bool(np.all(np.isfinite(f_ext)))
+    """``(sensor fault, force used)``: a faulty sample (not finite, or absurd) holds the last.
+
+    Absurd is of :data:`~.law.MAX_FORCE` or more, as in the compiled update.
+    """
+    fault = not bool(np.all(np.abs(f_ext) < MAX_FORCE))
     return fault, last_force if fault else f_ext  # the estimate skips a faulty sample
 
 

@@ -32,7 +32,7 @@ from ..symbolic.regressors import Regressors
 from .impedance import TargetImpedance
 from .layouts import UPDATE_OUTPUTS, parameter_layout, state_layout
 
-TICK_VERSION = "8"
+TICK_VERSION = "9"
 """Bumped whenever :func:`build_tick` or :func:`build_update` changes, so caches are rebuilt."""
 
 
@@ -212,7 +212,7 @@ def build_update(
     psi = ca.if_else(
         projected, P["psi0"] + d * (P["radius"] / ca.fmax(size, P["radius"])), psi_next
     )
-    finite_force = all_finite(f)
+    finite_force = all_within(f, MAX_FORCE)  # a sample that is not finite or absurd: a fault
     f_used = ca.if_else(finite_force, f, S["last_force"])
     tick = build_tick(reg, n, m, damping)
     tau_law, eps, s, _, Y, Y_p, Y_b, J, x, dx, _, _ = tick(
@@ -294,6 +294,20 @@ def implicit_propagation(P: dict, S: dict, dt: ca.SX, r: int) -> ca.SX:
     left, right = ca.reshape(P["implicit_left"], r, r), ca.reshape(P["implicit_right"], r, r)
     v = S["psi"] + dt * (S["psi_rate"] + P["implicit_b"])
     return ca.mtimes(left, ca.mtimes(right, v) / (1 + dt * P["implicit_lambda"]))
+
+
+MAX_FORCE = 1e6
+"""The largest force sample [N] (or moment [N·m]) a tick uses: a reading of a million newtons
+(100 tonnes) is no force an arm's sensor measures but a fault, held as a NaN is. One tick of
+1e150 N, used, overflowed the estimate's update and left every joint at its effort limit."""
+
+
+def all_within(v: ca.SX, bound: float) -> ca.SX:
+    """1 if every entry of ``v`` is below ``bound`` in size (a NaN is not), else 0."""
+    within = ca.SX(1)
+    for i in range(v.numel()):
+        within = ca.logic_and(within, ca.fabs(v[i]) < bound)
+    return within
 
 
 def all_finite(v: ca.SX) -> ca.SX:

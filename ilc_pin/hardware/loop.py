@@ -51,7 +51,7 @@ from ..control.controller import AdaptiveImpedanceController
 from ..control.state import ControllerState
 from ..errors import IlcPinError, InputError
 from ..model.arm import Arm
-from ..sim.checks import conclude_trial
+from ..sim.checks import LEFT_LIMITS, conclude_trial, limit_band
 from ..sim.rollout import Rollout, Trajectory, excitation_fields
 from ..sim.trial import trial_size
 from ..threads import realtime_thread
@@ -91,7 +91,9 @@ def run_trial(
     zero for a robot with no sensor), steps the controller with the measured
     period and the reference of the tick (``x_r(k / rate)``), and writes the
     torque. A read whose time stamp did not advance is not stepped: the last
-    torque is written again.
+    torque is written again. A joint measured past its limits (by the grace
+    of :func:`~ilc_pin.sim.checks.limit_band`, as a simulated trial) fails the
+    trial: the robot is held and stopped.
 
     Args:
         robot: The robot; it is started here and always stopped.
@@ -250,6 +252,7 @@ class Loop:
         sample: Tick ``k``'s measurement (None before it is read).
         good: The last measurement the controller stepped on (None before).
         tau: The last torque the controller gave [N·m], (n,).
+        band: The joint limits widened by their grace: where the trial fails.
     """
 
     robot: Robot
@@ -265,6 +268,10 @@ class Loop:
     sample: Measurement | None = None
     good: Measurement | None = None
     tau: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    band: tuple[np.ndarray, np.ndarray] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.band = limit_band(*self.controller.joint_limits)  # where a trial fails
 
     def run(self, first: Measurement, keep_estimate: bool) -> str:
         """Every tick after the robot's start; ``""`` at the end, else why the loop stopped.
@@ -305,6 +312,8 @@ class Loop:
             if stale:  # nothing new to step on: the last torque again
                 robot.write(self.tau)
                 force = record.arrays["f_measured"][k - 1]
+            elif left := self._left_limits(sample.q):  # as a simulated trial stops there
+                return left
             else:
                 force = self.force(sample)
                 self.tau = controller.step(sample.q, sample.dq, force, x_r=self.x_r[k], dt=period)
@@ -313,6 +322,19 @@ class Loop:
             record.add(k, sample.t - self.t0, sample, force, self.x_r[k], self.tau, controller)
             release = self._written(k, release, clock())
         return ""
+
+    def _left_limits(self, q: np.ndarray) -> str:
+        """Why ``q`` is past the joint limits of a simulated trial (:func:`.limit_band`); or ""."""
+        lower, upper = self.band
+        if np.all(q >= lower) and np.all(q <= upper):
+            return ""
+        outside = np.flatnonzero((q < lower) | (q > upper))
+        if not outside.size:  # not finite: the controller's step refuses it
+            return ""
+        j = int(outside[0])
+        lo, hi = self.controller.joint_limits[0][j], self.controller.joint_limits[1][j]
+        name = self.controller.joint_names[j]
+        return f"joint {name!r} {LEFT_LIMITS}: q = {q[j]:.4f} not in [{lo:.4f}, {hi:.4f}]"
 
     def _poll(
         self, sample: Measurement, last: float, release: float, periods: float
@@ -363,7 +385,7 @@ class Loop:
         controller, robot = self.controller, self.robot
         sample, held = self.sample, 0
         release = time.perf_counter()
-        tau = np.full(controller.n, np.nan)
+        tau = first = np.full(controller.n, np.nan)
         for _ in range(max(1, round(seconds * controller.gains.rate))):
             try:
                 if held:
@@ -377,12 +399,13 @@ class Loop:
                 robot.write(tau)
             except (IlcPinError, OSError):
                 break
+            first = np.array(tau) if not held else first
             held += 1
             release += controller.dt
         if self.sample is not None and self.record.rows == self.k:
             nan = np.full(controller.m, np.nan)
             self.record.add(self.k, self.sample.t - self.t0, self.sample, nan, self.x_r[self.k],
-                            tau if held else np.full(controller.n, np.nan), controller)  # fmt: skip
+                            first, controller)  # fmt: skip
         return held > 0
 
     def rollout(

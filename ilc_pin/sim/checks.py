@@ -4,7 +4,7 @@ A trial stops early, as ``failed``, at the first tick whose state or torque
 is not finite, whose joints left their limits by more than
 :data:`LIMIT_GRACE` of their range, or whose configuration is singular
 (manipulability ``√det(J Jᵀ)`` below a threshold). A trial that
-ran to its end is ``degraded`` when the force sensor gave non-finite samples,
+ran to its end is ``degraded`` when the force sensor gave faulty samples (not finite, or absurd),
 the estimate reached its bound, or the torque was held at the effort limits
 for more than :data:`SATURATED_SHARE` of its ticks. A trial that does not
 count leaves the controller as it found it.
@@ -157,8 +157,8 @@ def conclude_trial(
         problems = []
         if faults.any():
             problems.append(
-                f"the force sensor gave {int(faults.sum())} non-finite samples "
-                f"(first at t = {float(t[faults][0]):.3f} s)"
+                f"the force sensor gave {int(faults.sum())} faulty samples, not finite or of "
+                f"1e6 N or more (first at t = {float(t[faults][0]):.3f} s)"
             )
         if controller.projected:
             problems.append(

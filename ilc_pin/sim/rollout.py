@@ -50,14 +50,15 @@ class Rollout:
         s: Sliding variable ``s = q̇ − q̇_r`` of the controller, (K, n).
         psi: Base-parameter estimate Ψ̂_b, (K, r).
         saturated: Whether the torque hit an effort limit, (K,).
-        sensor_fault: Whether the force sensor gave a non-finite sample, (K,).
+        sensor_fault: Whether the force sensor gave a faulty sample (not finite, or of 1e6 N or
+            more), (K,).
         lyapunov: ``[½ sᵀ M s, ½ Ψ̃ᵀ Γ Ψ̃]`` with the true M and Ψ, (K, 2),
             NaN unless the trial recorded it (see :mod:`ilc_pin.sim.lyapunov`).
         Q_e, r_e: The controller's frozen excitation data at the end, (r, r)
             and (r,), or empty before excitation.
         plant: ``"arm"`` or ``"ideal"``.
         status: ``"ok"``; ``"failed"`` (it stopped early); or ``"degraded"``
-            (it ran to its end, but the force sensor gave non-finite samples
+            (it ran to its end, but the force sensor gave faulty samples
             or the estimate hit its bound). Only ``"ok"`` trials count for
             learning.
         reason: Why a trial failed or is degraded.
