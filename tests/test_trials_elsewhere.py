@@ -142,13 +142,32 @@ def bad_logs(good: Path, folder: Path) -> dict[str, tuple[Path, list[str]]]:
     nan[len(nan) // 2, 2] = np.nan
     ms = table.copy()
     ms[:, 0] *= 1000
+    huge = table.copy()
+    huge[len(huge) // 2, 3] = 1e300  # f_1: overflowed V, and a trial was spent on it
+    spike = table.copy()
+    spike[len(spike) // 3, 4] = -2e6  # f_2: no sensor's reading
+    holed = np.delete(table, np.s_[100:200], axis=0)  # 0.2 s without a sample
     return {
+        "two samples": (write("two_rows.csv", text[0], table[[0, -1]]), []),
+        "a gap": (write("gap.csv", text[0], holed), []),
+        "1e300 N": (write("huge.csv", text[0], huge), []),
+        "2e6 N": (write("spike.csv", text[0], spike), []),
         "NaN": (write("nan.csv", text[0], nan), []),
         "missing column": (write("missing.csv", "t,x_1,x_2,f_1", table[:, :4]), []),
         "ms for s": (write("ms.csv", text[0], ms), []),
         "wrong trial (option)": (good, ["--trial", "2"]),
         "wrong trial (log)": (write("two.csv", text[0], table, "# trial: 2"), []),
     }
+
+
+SAID = {
+    "two samples": "4 s between samples 1 and 2",
+    "a gap": "at most 20 control periods (0.02 s) between samples",
+    "1e300 N": "f is 1e+300 N at sample",
+    "2e6 N": "f is 2e+06 N at sample",
+    "ms for s": "milliseconds for seconds?",
+}
+"""What the refusal of some of :func:`bad_logs` says."""
 
 
 def test_bad_logs_are_refused_in_one_line_and_change_nothing(
@@ -165,6 +184,7 @@ def test_bad_logs_are_refused_in_one_line_and_change_nothing(
         assert main(["trials", "tell", str(run), str(log), *options]) == 2, what
         err = capsys.readouterr().err.strip()
         assert err.startswith("ilc-pin: error: ") and "\n" not in err, (what, err)
+        assert SAID.get(what, "") in err, (what, err)
         assert {name: (run / name).read_bytes() for name in files} == before, what
         assert not list((run / "trials").iterdir()), what
     assert main(["trials", "tell", str(run), str(good), "--trial", "1", "--no-plots"]) == 0

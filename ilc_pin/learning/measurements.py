@@ -23,6 +23,15 @@ DURATION_TOLERANCE = 0.1
 """A log may last this fraction of the trial more or less (it is cut, or its last sample held)."""
 START_TOLERANCE = 0.25
 """A log's first position may be this fraction of the task's extent from the start point."""
+MAX_GAP = 20
+"""The most control periods between two samples of a log (20 ms at 1 kHz: a 50 Hz log).
+
+Two samples 4 s apart were once accepted as a trial, resampled from 0.25 Hz, at V = 78
+against the trial's 15.3."""
+MEASURABLE = {"x": (1e3, "m"), "f": (1e6, "N"), "q": (1e3, "rad"), "dq": (1e4, "rad/s")}
+"""The largest size of each logged quantity a robot measures (the force bound is the
+controller's :data:`~ilc_pin.control.law.MAX_FORCE`): a sample beyond it is a fault or
+another unit, refused (a force of 1e300 N overflowed V, and a trial was spent on it)."""
 
 
 def measured_rollout(
@@ -55,7 +64,8 @@ def measured_rollout(
 
     Raises:
         InputError: One line: arrays of the wrong shape, a sample that is not
-            finite, times that do not increase, a duration more than
+            finite or beyond :data:`MEASURABLE`, times that do not increase or
+            more than :data:`MAX_GAP` periods apart, a duration more than
             :data:`DURATION_TOLERANCE` off the trial's, or a first position
             far from the start point.
     """
@@ -76,6 +86,16 @@ def measured_rollout(
         if bad.any():
             k = int(np.argmax(bad))
             raise InputError(f"the log's {name} is not finite at sample {k + 1} (t = {t[k]:.4g})")
+        if name in MEASURABLE:
+            bound, unit = MEASURABLE[name]
+            beyond = np.abs(values).max(axis=1) >= bound
+            if beyond.any():
+                k = int(np.argmax(beyond))
+                raise InputError(
+                    f"the log's {name} is {np.abs(values[k]).max():.3g} {unit} at sample {k + 1} "
+                    f"(t = {t[k]:.4g}), beyond what a robot measures ({bound:g} {unit}): a "
+                    "sensor fault, or a column in other units"
+                )
     period = np.diff(t)
     if np.any(period <= 0):
         k = int(np.argmax(period <= 0))
@@ -87,6 +107,13 @@ def measured_rollout(
         raise InputError(
             f"the log lasts {span:.6g} s but the trial {duration:g} s{hint}; a log may be at "
             f"most {100 * DURATION_TOLERANCE:g} % shorter or longer"
+        )
+    if period.max() > MAX_GAP / rate * (1 + 1e-9):
+        k = int(np.argmax(period))
+        raise InputError(
+            f"the log has {period[k]:.4g} s between samples {k + 1} and {k + 2} (t = "
+            f"{t[k]:.4g} s); a log may have at most {MAX_GAP} control periods "
+            f"({MAX_GAP / rate:g} s) between samples: log at the control rate, {rate:g} Hz"
         )
     extent = float(np.abs(task(np.array([duration])) - task(np.zeros(1))).max())
     if np.abs(x[0]).max() > max(START_TOLERANCE * extent, 1e-3):
