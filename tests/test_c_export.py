@@ -199,6 +199,20 @@ def test_the_two_link_export_reproduces_step_through_the_freeze_and_a_second_tri
     assert np.abs(b - b_py).max() <= 1e-13 * np.abs(b_py).max()
 
 
+def test_misuse_of_the_c_api_is_a_return_code_never_a_nan_torque_or_a_crash(tmp_path) -> None:
+    """A stray state (0xff bytes) was stepped into a NaN torque with 0 returned; NULLs crashed."""
+    setup = build(Scenario.load("paper-s1-ks100"))
+    folder = tmp_path / "two_link"
+    export_c(setup.controller(), folder, name=setup.scenario.name)
+    program = harness(folder, HARNESS.with_name("misuse.c"))
+    said = subprocess.run([str(program), *map(str, setup.q0)], capture_output=True, text=True,
+                          check=True).stdout.split()  # fmt: skip
+    not_started, not_initialised, null = "2", "3", "4"
+    assert said[:4] == [not_started, not_initialised] * 2  # zeroed bytes, then stray ones
+    assert said[4:11] == [null] * 7 and said[11] == "1"  # init, start, step × 5; ilc_psi(NULL)
+    assert said[12:] == ["0", "1"]  # a NULL f_ext: no sensor, the torque of a zero force
+
+
 def test_the_robot_gravity_mode_is_exported(tmp_path: Path) -> None:
     """With ``gravity = "robot"`` the command leaves out g(q); the plant gets it added."""
     setup = build(Scenario.load("paper-s1-ks100"))

@@ -342,9 +342,12 @@ const double *ilc_psi(const void *state);   /* the estimate (base parameters) */
 ```
 
 0 is success; 1 (`ILC_NOT_FINITE`) a `q`, `dq` or `x_r` with an entry that is not finite,
-2 (`ILC_NOT_STARTED`) a step before `ilc_start`: on a nonzero return the state is unchanged.
-An `f_ext` with an entry that is not finite or of 1e6 N (N·m) or more is a sensor fault, not an
-error: the tick uses the last good force and skips the adaptation (as ilc-pin's `controller.step`).
+2 (`ILC_NOT_STARTED`) a step before `ilc_start` (or on bytes `ilc_init` did not write),
+3 (`ILC_NOT_INITIALISED`) `ilc_start` on bytes `ilc_init` did not write, 4 (`ILC_NULL`) a
+NULL `state`, `q`, `dq`, `x_r` or `tau`: on a nonzero return the state is unchanged and `tau`
+is not written. An `f_ext` with an entry that is not finite or of 1e6 N (N·m) or more is a
+sensor fault, not an error: the tick uses the last good force and skips the adaptation (as
+ilc-pin's `controller.step`). A NULL `f_ext` is a robot without a force sensor: zero force.
 
 `ilc_start` is `controller.start(q, dq)` with the estimate and the excitation data kept: the
 filters, the window and the torque (0) start afresh, the rest posture is `q`. `ilc_step` is
@@ -364,7 +367,8 @@ tick that costs more, O(r³)), the effort and torque-rate limits. Gravity mode {
 ## The state ({size} bytes, doubles)
 
 Counters first (stored as doubles): 0 the slot of the last tick, 1 ticks since the start,
-2 regression (1 before T_e), 3 started, 4 the next check time [s], 5 samples of the open block,
+2 regression (1 before T_e), 3 1437013 once initialised and 2874026 once started (values
+stray bytes do not hold), 4 the next check time [s], 5 samples of the open block,
 6 the window's oldest block, 7 blocks in the window, 8 its samples, 9 T_e [s] (-1 before).
 Then two slots of the controller state ({full} doubles each, used in turn; after T_e only the
 first {lean} are read), the parameters ({nparams}), the open block's sums (r×r, r), the

@@ -32,6 +32,8 @@ extern "C" {
 #define ILC_OK 0
 #define ILC_NOT_FINITE 1          /* q, dq or x_r not finite: the state is unchanged */
 #define ILC_NOT_STARTED 2         /* ilc_step before ilc_start: the state is unchanged */
+#define ILC_NOT_INITIALISED 3     /* ilc_start on bytes ilc_init did not write: unchanged */
+#define ILC_NULL 4                /* a NULL state, q, dq, x_r or tau: nothing is written */
 
 size_t ilc_state_size(void);
 int ilc_init(void *state);
@@ -72,7 +74,7 @@ $defines
 #define H_SLOT 0          /* which slot holds the state of the last tick (0 or 1) */
 #define H_TICKS 1         /* ticks since ilc_start */
 #define H_REGRESSION 2    /* 1 before T_e: the regression filters and the window run */
-#define H_STARTED 3       /* 1 once ilc_start ran */
+#define H_STARTED 3       /* INITIALISED after ilc_init, STARTED once ilc_start ran */
 #define H_NEXT_CHECK 4    /* time of the next excitation check [s] */
 #define H_BLOCK_COUNT 5   /* window samples in the open block */
 #define H_WIN_HEAD 6      /* ring index of the oldest block of the window */
@@ -80,6 +82,10 @@ $defines
 #define H_WIN_COUNT 8     /* window samples in the window */
 #define H_T_E 9           /* trial time at which excitation was reached [s], -1 before */
 #define HEADER_SIZE 10
+/* what H_STARTED holds: values no zeroed or stray bytes hold, so that a state ilc_init did not
+ * write is refused instead of stepped into a NaN torque */
+#define INITIALISED 1437013.0
+#define STARTED 2874026.0
 #define SLOT0 HEADER_SIZE
 #define SLOT1 (SLOT0 + STATE_FULL)
 #define PARAMS (SLOT1 + STATE_FULL)
@@ -117,11 +123,13 @@ static double *slot(double *z, int p) { return z + (p ? SLOT1 : SLOT0); }
 
 int ilc_init(void *state) {
     double *z = (double *)state;
+    if (!z) return ILC_NULL;
     memset(z, 0, sizeof(double) * STATE_DOUBLES);
     memcpy(z + PARAMS, EXPORTED_PARAMS, sizeof EXPORTED_PARAMS);
     memcpy(z + SLOT0 + S_PSI, EXPORTED_PSI, sizeof EXPORTED_PSI);
     z[H_REGRESSION] = EXPORTED_REGRESSION;
     z[H_T_E] = EXPORTED_T_E;
+    z[H_STARTED] = INITIALISED;
     return ILC_OK;
 }
 
@@ -131,6 +139,8 @@ int ilc_start(void *state, const double *q, const double *dq) {
     const double *arg[3];
     double *res[3];
     int iw[1];
+    if (!z || !q || !dq) return ILC_NULL;
+    if (z[H_STARTED] != INITIALISED && z[H_STARTED] != STARTED) return ILC_NOT_INITIALISED;
     if (!finite(q, NQ) || !finite(dq, NQ)) return ILC_NOT_FINITE;
     memcpy(psi, slot(z, (int)z[H_SLOT]) + S_PSI, sizeof psi); /* the estimate carries over */
     arg[0] = q; arg[1] = dq; arg[2] = params;
@@ -147,7 +157,7 @@ int ilc_start(void *state, const double *q, const double *dq) {
     z[H_SLOT] = 0.0;
     z[H_TICKS] = 0.0;
     z[H_REGRESSION] = z[H_T_E] < 0.0 ? 1.0 : 0.0;
-    z[H_STARTED] = 1.0;
+    z[H_STARTED] = STARTED;
     z[H_NEXT_CHECK] = CHECK_PERIOD;
     z[H_BLOCK_COUNT] = z[H_WIN_HEAD] = z[H_WIN_BLOCKS] = z[H_WIN_COUNT] = 0.0;
     return ILC_OK;
@@ -156,19 +166,27 @@ int ilc_start(void *state, const double *q, const double *dq) {
 $window
 int ilc_step(void *state, const double *q, const double *dq,
              const double *f_ext, const double *x_r, double *tau) {
-    double *z = (double *)state, *scratch = z + SCRATCH;
-    double *command = scratch + RB * RB, *sample = command + NQ;
-    double *record = sample + NQ * RB + NQ, *work = z + WORK;
-    double t, period, ok;
+    double *z = (double *)state, *scratch, *command, *sample, *record, *work;
+    double t, period, ok, ticks;
     const double *arg[8];
     double *res[5];
-    int iw[1], p = (int)z[H_SLOT], regression = z[H_REGRESSION] != 0.0;
-    double ticks = z[H_TICKS];
-    if (z[H_STARTED] == 0.0) return ILC_NOT_STARTED;
+    int iw[1], p, regression;
+    if (!z || !q || !dq || !x_r || !tau) return ILC_NULL;
+    if (z[H_STARTED] != STARTED) return ILC_NOT_STARTED;
+    scratch = z + SCRATCH;
+    command = scratch + RB * RB;
+    sample = command + NQ;
+    record = sample + NQ * RB + NQ;
+    work = z + WORK;
+    p = (int)z[H_SLOT];
+    regression = z[H_REGRESSION] != 0.0;
+    ticks = z[H_TICKS];
     if (!finite(q, NQ) || !finite(dq, NQ) || !finite(x_r, MT)) return ILC_NOT_FINITE;
     period = ticks > 0.0 ? DT : 0.0; /* the first tick propagates nothing */
     t = ticks * DT;
-    arg[0] = &t; arg[1] = &period; arg[2] = q; arg[3] = dq; arg[4] = f_ext; arg[5] = x_r;
+    static const double no_force[MT] = {0.0};
+    arg[0] = &t; arg[1] = &period; arg[2] = q; arg[3] = dq; arg[4] = f_ext ? f_ext : no_force;
+    arg[5] = x_r;
     arg[6] = slot(z, p); arg[7] = z + PARAMS;
     res[0] = slot(z, 1 - p); res[1] = command; res[2] = record; res[3] = &ok; res[4] = sample;
     (regression ? ilc_update_regression : ilc_update_lean)(arg, res, iw, work, 0);
@@ -184,6 +202,7 @@ int ilc_step(void *state, const double *q, const double *dq,
 
 const double *ilc_psi(const void *state) {
     const double *z = (const double *)state;
+    if (!z) return NULL;
     return z + (z[H_SLOT] != 0.0 ? SLOT1 : SLOT0) + S_PSI;
 }
 """
