@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -403,5 +404,13 @@ def test_an_interrupted_tell_is_repaired_by_status(
     assert main(["trials", "status", str(run)]) == 0
     assert "rewritten" in capsys.readouterr().out
     assert json.loads((run / "next" / "trial.json").read_text())["trial"] == 2
+    wanted = {name: (run / "next" / name).read_bytes() for name in ("trial.json", "reference.csv")}
+    for deleted in ("next/reference.csv", "next/trial.json", "next"):  # by hand
+        shutil.rmtree(run / deleted) if deleted == "next" else (run / deleted).unlink()
+        assert main(["trials", "tell", str(run), str(tmp_path / "one.csv")]) == 2
+        assert "missing; ilc-pin trials status" in capsys.readouterr().err, deleted
+        assert main(["trials", "status", str(run)]) == 0
+        assert "missing; rewritten" in capsys.readouterr().out, deleted
+        assert {n: (run / "next" / n).read_bytes() for n in wanted} == wanted, deleted
     robot.run(run, tmp_path / "two.csv")
     assert main(["trials", "tell", str(run), str(tmp_path / "two.csv"), "--no-plots"]) == 0

@@ -94,6 +94,7 @@ def _tell(args: argparse.Namespace) -> int:
 def _status(args: argparse.Namespace) -> int:
     from ..experiment.elsewhere import (
         REFERENCE,
+        next_missing,
         open_run,
         read_next,
         read_trials_summary,
@@ -111,7 +112,12 @@ def _status(args: argparse.Namespace) -> int:
         print("\n".join(best_trial_lines(summary, 1.0)[:1]))
     with claim_folder(folder, resume=True, what="trials-status"):  # a stale next/ is rewritten
         run = open_run(folder)
-        if stale(run, read_next(folder)):
+        missing = next_missing(run)
+        if missing:
+            write_next(run)
+            names = ", ".join(str(p.relative_to(folder)) for p in missing)
+            print(f"{folder}: {names} missing; rewritten")
+        elif stale(run, read_next(folder)):
             write_next(run)
             print(f"{folder / 'next'} was of a recorded trial (a tell was interrupted); rewritten")
     trial = read_next(folder)

@@ -155,12 +155,23 @@ def read_trials_summary(folder: Path) -> dict:
     """
     summary = read_summary(folder)
     verify_folder(folder, summary)
-    if not (folder / NEXT_TRIAL).is_file():
+    told = any(row.get("engine") == "measured" for row in summary["trials"])
+    if not (told or (folder / "next").is_dir()):
         raise ResultsError(
-            f"{folder} is a run of simulated trials (no {NEXT_TRIAL}); start one whose trials "
-            "happen elsewhere with ilc-pin trials start SCENARIO --out RUN"
+            f"{folder} is a run of simulated trials (no {NEXT_TRIAL}, and no trial was told)"
+            "; start one whose trials happen elsewhere with ilc-pin trials start SCENARIO "
+            "--out RUN (if next/ was deleted from one, start it again)"
         )
     return summary
+
+
+def next_missing(run: TrialsRun) -> list[Path]:
+    """The files of ``next/`` the run needs but lacks (deleted by hand).
+
+    ``ilc-pin trials status`` writes them again (:func:`write_next`).
+    """
+    needed = [NEXT_TRIAL] if run.theta is None else [NEXT_TRIAL, REFERENCE]
+    return [run.folder / p for p in needed if not (run.folder / p).is_file()]
 
 
 def open_run(folder: str | Path) -> TrialsRun:
@@ -203,6 +214,13 @@ def pending(run: TrialsRun) -> dict:
             the learner now proposes.
     """
     path = run.folder / NEXT_TRIAL
+    missing = next_missing(run)
+    if missing:
+        names = ", ".join(str(p.relative_to(run.folder)) for p in missing)
+        raise ResultsError(
+            f"{run.folder}: {names} missing; ilc-pin trials status {run.folder} writes "
+            f"{'it' if len(missing) == 1 else 'them'} again"
+        )
     trial = _read_json(path)
     if run.theta is None:
         raise ResultsError(f"{run.folder}: the run is finished ({len(run.outcomes)} trials)")
