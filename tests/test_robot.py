@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import textwrap
 from pathlib import Path
 
@@ -49,6 +50,41 @@ def test_panda_fingers_are_locked_and_default_frame_is_last() -> None:
     assert set(arm.locked_joints) == {"panda_finger_joint1", "panda_finger_joint2"}
     assert arm.package_dirs and (arm.package_dirs[0] / "example-robot-data").is_dir()
     assert "panda" in example_robot_index() and "ur5" in example_robot_index()
+
+
+def _flange_with_two_frames(tmp_path: Path, first: str, second: str) -> Path:
+    """The two-link arm whose last link carries two fixed frames at the same depth."""
+    shipped = Path(__file__).resolve().parent.parent / "urdf" / "two_link_planar.urdf"
+    extra = "".join(
+        f'<link name="{name}"/><joint name="{name}_fix" type="fixed"><parent link="link2"/>'
+        f'<child link="{name}"/><origin xyz="{x} {y} 0"/></joint>'
+        for name, x, y in ((first, 0.4, -0.1), (second, 0.5, 0.0))
+    )
+    text = shipped.read_text()
+    text = text.replace('name="ee"', 'name="plate"').replace('link="ee"', 'link="plate"')
+    return write(tmp_path, text.replace("</robot>", extra + "</robot>"))
+
+
+def test_a_tie_at_the_chains_end_is_broken_by_a_tool_name_or_said() -> None:
+    """An Elfin's link6 carries elfin_dummy_gripper (off the flange) before elfin_end_link, the
+    vendor's end effector, at the same depth: the first was picked in silence."""
+    import tempfile
+    import warnings
+
+    with tempfile.TemporaryDirectory() as name:
+        tmp = Path(name)
+        urdf = _flange_with_two_frames(tmp, "dummy_gripper", "arm_end_link")
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # an end named so is a tool point: no doubt to say
+            assert ilc_pin.Arm.from_urdf(urdf, task="xy").ee_frame == "arm_end_link"
+        urdf = _flange_with_two_frames(tmp, "bracket_a", "bracket_b")
+        said = r"3 frames at the same depth \((\w+), \w+, \w+\); the end effector is the first, '\1"
+        with pytest.warns(UserWarning, match=said) as heard:
+            arm = ilc_pin.Arm.from_urdf(urdf, task="xy")
+        assert f"the first, {arm.ee_frame!r}: give the tool point with --ee-frame" in str(
+            heard[0].message
+        )
+        assert {"plate", "bracket_a", "bracket_b"} <= set(re.findall(r"\w+", str(heard[0].message)))
 
 
 def test_user_can_lock_more_joints() -> None:

@@ -56,9 +56,12 @@ FRAME_PREFERENCE = (pin.BODY, pin.FIXED_JOINT, pin.OP_FRAME, pin.JOINT, pin.SENS
 GRIPPER_PARTS = re.compile(r"finger|gripper|jaw|knuckle|claw|thumb|hand|palm", re.IGNORECASE)
 TOOL_POINTS = tuple(
     re.compile(pattern, re.IGNORECASE)
-    for pattern in ("tcp", "grasp", "tool", "end_?effector", "eef", "(^|[/_])ee([/_]|$)", "flange")
-)
-"""Names of tool points, the most telling first (a UR's ``tool0`` before its ``ee_link``)."""
+    for pattern in ("tcp", "grasp", "tool", "end_?effector", "eef", "(^|[/_])ee([/_]|$)", "flange",
+                    "(^|[/_])end([/_]|$)")
+)  # fmt: skip
+"""Names of tool points, the most telling first (a UR's ``tool0`` before its ``ee_link``; an
+Elfin's ``elfin_end_link``, the vendor's end effector, before the ``elfin_dummy_gripper`` beside
+it, at the same depth but off the flange's axis)."""
 SENSORS = re.compile(
     r"camera|optical|depth|color|imu|laser|lidar|sonar|range|accelerometer|kinect|realsense",
     re.IGNORECASE,
@@ -184,7 +187,16 @@ def _deepest_fixed_frame(model: pin.Model, joint: int) -> str:
     tools = [i for i in bodies if _tool_rank(frames[i].name) < len(TOOL_POINTS)]
     if tools:  # the deepest tool point, the most telling name among equals
         return frames[max(tools, key=lambda i: (depth_of[i], -_tool_rank(frames[i].name), -i))].name
-    return frames[max(bodies, key=lambda i: (depth_of[i], -i))].name  # the first of the deepest
+    deepest = max(depth_of[i] for i in bodies)
+    tied = [frames[i].name for i in sorted(bodies) if depth_of[i] == deepest]
+    if len(tied) > 1:  # the model's order decides: say so
+        warnings.warn(
+            f"the chain ends in {len(tied)} frames at the same depth ({', '.join(tied)}); the "
+            f"end effector is the first, {tied[0]!r}: give the tool point with --ee-frame "
+            "([arm] ee_frame) if it is another",
+            stacklevel=2,
+        )
+    return tied[0]  # the first of the deepest
 
 
 def _tool_rank(name: str) -> int:
