@@ -284,7 +284,8 @@ def test_the_safety_rule_shrinks_a_risky_step_towards_the_best() -> None:
         return np.column_stack([5.0 - 495.0 * norm**2, 5 * norm])
 
     theta, predicted = SafetyRule(overestimates_the_best).check(np.array([0.1, 0.0]), best, nowhere)
-    assert theta is not None and predicted.value == 0.0  # 1 + (0.05 − 5) < 0: no V is negative
+    assert theta is not None and predicted.value == pytest.approx(0.01, rel=1e-12)
+    # 1 + (0.05 − 5) < 0, and no V is: anchored by the ratio instead, 0.05 × 1 / 5 (it was 0)
 
 
 def test_the_python_api_runs_a_loop_of_its_own() -> None:

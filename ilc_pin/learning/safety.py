@@ -108,14 +108,21 @@ class SafetyRule:
         noisy force sensor adds its noise to every predicted force: at
         σ = 0.1 N per sample it predicted V = 1.13 for a trial that measured
         0.44) then neither blocks every step nor lets a bad one through. A
-        model that overestimates the best trial can shift a prediction below
-        0, which no V can be: the anchored V is held at 0 or above.
+        model that overestimates the best trial by more than a proposal's
+        predicted V would shift it below 0, which no V can be (it was held at
+        0, printed beside a predicted force of 7.8 N): such a prediction is
+        anchored by the ratio instead, V × (measured / predicted at the best).
         """
         steps = np.array([*SHRINKS, 0.0])[:, None] * (theta - best.theta)[None, :]
         predicted = self.forecast(best.theta + steps, environment)
-        anchor = best.value - predicted[-1, 0]  # the model's error where it was measured
+        at_best = predicted[-1, 0]
+        anchor = best.value - at_best  # the model's error where it was measured
+        raw = predicted[:-1, 0].copy()
         predicted = predicted[:-1] + [[anchor if np.isfinite(anchor) else 0.0, 0.0]]
-        predicted[:, 0] = np.maximum(predicted[:, 0], 0.0)  # V is a sum of squares
+        if np.isfinite(at_best) and at_best > 0:  # V is a sum of squares: never below 0
+            below = predicted[:, 0] <= 0.0
+            predicted[below, 0] = raw[below] * (best.value / at_best)
+        predicted[:, 0] = np.maximum(predicted[:, 0], 0.0)
         steps = steps[:-1]
         broken = [self._broken(value, peak, best.value) for value, peak in predicted]
         for k, why in enumerate(broken):
