@@ -363,13 +363,14 @@ def _learned_impedance(outcome: TrialOutcome) -> dict[str, dict]:
 def _measured(outcome: TrialOutcome) -> dict:
     """The row's ``predicted`` (V, peak force, shrink, note) and ``resampled``, where known.
 
-    The learner's prediction of the trial with, beside it, the measured
-    ``max_force`` (the largest ``|f_ext|`` [N]); for a trial run elsewhere,
-    how its log was resampled. Neither for a trial without them.
+    The learner's prediction of the trial and, for every trial with a record,
+    the measured ``max_force`` (the largest ``|f_ext|`` [N], set beside the
+    prediction; trial 1 has none, but its force was measured all the same);
+    for a trial run elsewhere, how its log was resampled.
     """
     meta = outcome.rollout.meta if outcome.rollout is not None else {}
     found: dict = {k: meta[k] for k in ("predicted", "resampled") if k in meta}
-    if "predicted" in found and outcome.rollout is not None:  # measured, to set beside it
+    if outcome.rollout is not None:
         force = np.linalg.norm(outcome.rollout.f_ext, axis=1)
         found["max_force"] = _finite(float(force.max(initial=0.0)))
     return found
