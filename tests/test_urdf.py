@@ -130,6 +130,15 @@ def test_non_physical_inertia_is_refused_naming_the_joint(tmp_path: Path) -> Non
     assert "'j3'" in message and "<inertial>" in message
 
 
+def test_every_body_that_breaks_the_triangle_inequality_is_named_in_one_line(tmp_path) -> None:
+    """An xarm5's URDF had three such links, and each was said by a run of its own."""
+    text = arm_urdf().replace('iyy="0.02"', 'iyy="0.2"')  # l1's and l2's
+    message = refusal(tmp_path, text, ilc_pin.ParameterError)
+    assert "the body moved by joint 'j1'" in message and "link 'l1'" in message
+    assert "so are the bodies moved by joint 'j2' (link 'l2')" in message
+    assert message.endswith("fix the <inertial> of the links they carry")
+
+
 def test_a_joint_that_moves_nothing_is_refused_and_can_be_locked(tmp_path: Path) -> None:
     text = arm_urdf(tip_inertial=False)
     message = refusal(tmp_path, text, ilc_pin.ParameterError, ee_frame="tool")
@@ -634,10 +643,10 @@ def test_a_file_that_cannot_be_read_is_one_line(tmp_path: Path, monkeypatch) -> 
     assert not is_urdf_path("x" * 300)  # a robot name then, never an OSError
     path = tmp_path / "arm.urdf"
 
-    def denied(self: Path) -> bytes:
-        raise PermissionError(errno.EACCES, "Permission denied", str(self))
+    def denied(path: Path, limit: int) -> bytes:
+        raise PermissionError(errno.EACCES, "Permission denied", str(path))
 
-    monkeypatch.setattr(Path, "read_bytes", denied)
+    monkeypatch.setattr("ilc_pin.model.loading.read_regular", denied)
     with pytest.raises(ilc_pin.URDFError, match="no permission to read the file"):
         ilc_pin.Arm.from_urdf(path)
 

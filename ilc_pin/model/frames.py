@@ -57,7 +57,7 @@ GRIPPER_PARTS = re.compile(r"finger|gripper|jaw|knuckle|claw|thumb|hand|palm", r
 TOOL_POINTS = tuple(
     re.compile(pattern, re.IGNORECASE)
     for pattern in ("tcp", "grasp", "tool", "end_?effector", "eef", "(^|[/_])ee([/_]|$)", "flange",
-                    "(^|[/_])end([/_]|$)")
+                    "(^|[/_])end_link$")
 )  # fmt: skip
 """Names of tool points, the most telling first (a UR's ``tool0`` before its ``ee_link``; an
 Elfin's ``elfin_end_link``, the vendor's end effector, before the ``elfin_dummy_gripper`` beside
@@ -405,6 +405,7 @@ def check_chain_inertia(
     def line(joint: str) -> int | None:
         return facts.line(joint) if facts is not None else None
 
+    refused: list[tuple[int, str, list[str]]] = []  # every body, said at once (not one a run)
     for j in range(1, model.njoints):
         block = model.inertias[j].toDynamicParameters()
         try:
@@ -417,17 +418,31 @@ def check_chain_inertia(
                     f"the body moved by joint {model.names[j]!r} has an inertia too large to "
                     "compute with"
                 )
-            culprits = [
-                f"link {link!r}: {problem}"
-                for link, (problem, _) in (facts.unphysical.items() if facts else ())
+            links = [
+                link
+                for link in (facts.unphysical if facts else ())
                 if facts is not None and facts.carrier(link, chain) == model.names[j]
             ]
-            among = f" ({'; '.join(culprits)})" if culprits else ""
-            raise located(
-                ParameterError(f"{reason}{among}; fix the <inertial> of the links it carries"),
-                path,
-                line(model.names[j]),
-            ) from None
+            refused.append((j, reason, links))
+    if refused:
+        j, reason, links = refused[0]
+        problems = facts.unphysical if facts is not None else {}
+        among = "; ".join(f"link {link!r}: {problems[link][0]}" for link in links)
+        more = ""
+        if len(refused) > 1:
+            others = ", ".join(
+                f"{model.names[k]!r}" + (f" (link {', '.join(map(repr, ls))})" if ls else "")
+                for k, _, ls in refused[1:]
+            )
+            more = f"; so are the bodies moved by joint {others}"
+        raise located(
+            ParameterError(
+                f"{reason}{f' ({among})' if among else ''}{more}; fix the <inertial> of the "
+                f"links {'they carry' if more else 'it carries'}"
+            ),
+            path,
+            line(model.names[j]),
+        ) from None
     if all(model.inertias[j].mass <= 0 for j in range(1, model.njoints)):
         raise located(
             ParameterError(
