@@ -48,9 +48,9 @@ import pinocchio as pin
 
 from ..atomic import read_regular
 from ..errors import ParameterError, RobotNotFound, URDFError
+from .chain_inertia import check_chain_inertia
 from .effort import check_plausible_effort, estimate_missing_effort
 from .frames import (
-    check_chain_inertia,
     check_chain_joints,
     default_ee_frame,
     frame_index,
