@@ -51,7 +51,7 @@ dimensions, ``r`` base parameters):
   (:func:`ilc_pin.symbolic.regressors.base_functions`): ``Y_base = Y[:, independent]``;
 * torque ``τ = Y Ψ̂ − Jᵀ f − Jᵀ K₁ J s − K_N s``, ``s = q̇ − q̇_r``, with
   ``K₁ = k₁ Λ̂₀(q)`` and ``K_N = k_N M̂₀(q)`` when the gains leave them out,
-  saturated at the effort limits;
+  saturated at the effort limits (the gradient term of eq. 34 pauses on a saturated tick);
 * composite learning (eq. 29–35, docs/method.md §6): the filters ``W_p, W_b, y``
   (trapezoidal inputs, the held torque zero-order hold), the sliding window
   ``Q = ∫ WᵀW``, ``r = ∫ Wᵀ y``, the excitation check ``λ_min(Q) ≥ λ̄`` at
@@ -277,8 +277,8 @@ class BaselineStep:
         if dt > 0:
             self._propagate(dt)
         f = np.asarray(f_ext, dtype=float)
-        self.sensor_fault = not bool(np.all(np.isfinite(f)))
-        if self.sensor_fault:  # hold the last finite force; the estimate skips this sample
+        self.sensor_fault = not bool(np.all(np.abs(f) < 1e6))  # not finite, or absurd (law.py)
+        if self.sensor_fault:  # hold the last good force; the estimate skips this sample
             f = self._last_force
         self._last_force = f
         x_r = np.asarray(x_r, dtype=float)
@@ -338,10 +338,11 @@ class BaselineStep:
         tau = Y @ self.psi - J.T @ f - task - null
         tau_ext = J.T @ f
         self._update_regression(t, dt, Y_p, Y_b, tau_ext)
-        self._psi_rate = np.zeros(self.r) if self.sensor_fault else -self.adaptation * (Y.T @ s)
         self._x_a_input = self.G_prime @ x_r + self.F_prime @ f
         tau_sat = np.clip(tau, -self.effort_limit, self.effort_limit)
         self.saturated = bool(np.any(tau_sat != tau))
+        paused = self.sensor_fault or self.saturated  # eq. (34) while the law's torque is applied
+        self._psi_rate = np.zeros(self.r) if paused else -self.adaptation * (Y.T @ s)
         self.tau = tau_sat
         self.eps, self.s, self.x, self.xdot = eps, s, x, dx
         self._previous = (Y_p, Y_b, tau_ext)

@@ -263,13 +263,39 @@ def test_saturation_is_applied_and_recorded(paper_impedance) -> None:
     assert np.abs(run.tau).max() <= 20.0 + 1e-12
 
 
+def test_the_estimate_does_not_adapt_on_ticks_clipped_at_the_effort_limits(paper_impedance):
+    """Eq. (34) assumes the law's torque is applied; a clipped one is not, and the error it
+    leaves is no parameter error (a Doosan M0609 at placeholder 30 N·m limits drove its estimate
+    from 53 % to 2136 % off over four trials). Before T_e, Ψ̂ moves only by eq. (34)."""
+    arm = ilc_pin.Arm.from_robot("two_link_planar", "ee", "xy", gravity=PAPER_GRAVITY)
+    for limit, clipped in ((10.0, True), (150.0, False)):  # 10 N·m: below gravity at q(0)
+        arm.model.effortLimit[:] = limit
+        ticked, stepped = (two_link_controller(arm, paper_impedance, 0.5) for _ in range(2))
+        ticked.reset(Q0, np.zeros(2), 0.0)
+        stepped.start(Q0, np.zeros(2), None)
+        psis, saturated = [ticked.psi.copy()], []
+        for k in range(300):  # held at q(0): the law pulls towards the task, gravity down
+            x_r = paper_task(k * ticked.dt)
+            tau = ticked.tick(k * ticked.dt, Q0, np.zeros(2), np.zeros(2), x_r)
+            assert np.allclose(stepped.step(Q0, np.zeros(2), np.zeros(2), x_r=x_r), tau,
+                               rtol=1e-9, atol=1e-9)  # fmt: skip
+            assert np.allclose(stepped.psi, ticked.psi, rtol=1e-9, atol=1e-12)
+            saturated.append(ticked.saturated)
+            psis.append(ticked.psi.copy())
+        assert ticked.excitation is None  # before T_e: eq. (34) alone moves the estimate
+        # the rate of a clipped tick k moves nothing over the period after it (k + 1 → k + 2)
+        frozen = [np.array_equal(psis[k + 2], psis[k + 1]) for k in range(299) if saturated[k]]
+        assert (sum(saturated) > 250 and all(frozen)) if clipped else not any(saturated)
+        assert clipped or not np.array_equal(psis[-1], psis[0])  # unclipped ticks adapt
+
+
 def test_failed_trial_keeps_partial_record_and_restores_estimate(two_link, paper_impedance):
     """A reference far out of reach (θ₀ = [5, 3] of the paper) fails; nothing leaks.
 
-    With the estimate unbounded the arm leaves its joint limits; with the
-    default bound it runs to the end, degraded because the estimate hit the bound.
-    The bounded run is 2 s long: the out-of-reach reference makes the arm's motion
-    chaotic, and by 3.9 s it can leave the joint limits by a rounding-level margin.
+    With the estimate unbounded or bounded the arm leaves its joint limits. (The
+    bounded run used to reach the estimate's bound and run on, degraded: its
+    estimate diverged on the ticks its torque was clipped, 24 % of them, on
+    which it no longer adapts.)
     """
     ctrl = two_link_controller(
         two_link, paper_impedance, scale=0.5, adaptation=10.0, estimate_radius=1e12
@@ -287,8 +313,8 @@ def test_failed_trial_keeps_partial_record_and_restores_estimate(two_link, paper
     assert not good.failed and np.all(np.isfinite(good.psi))
     bounded = two_link_controller(two_link, paper_impedance, scale=0.5, adaptation=10.0)
     run = simulate(two_link, bounded, NoEnvironment(2), out_of_reach, 2.0, Q0)
-    assert run.status == "degraded" and "the adaptation diverged" in run.reason
-    assert len(run.t) == 2001 and np.array_equal(bounded.psi, bounded.psi_initial)
+    assert run.failed and "joint 'joint2' left its limits" in run.reason
+    assert run.saturated.mean() > 0.2 and np.array_equal(bounded.psi, bounded.psi_initial)
 
 
 def test_the_tick_is_compiled_only_for_a_controller_ticked_many_times(tmp_path, monkeypatch):

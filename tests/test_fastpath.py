@@ -91,9 +91,16 @@ def test_noise_bias_friction_and_heavier_links_match_the_reference() -> None:
 
 
 def test_a_failing_trial_fails_at_the_same_tick_with_the_same_message() -> None:
-    """θ₀ = [5, 3] with an unbounded estimate: the arm leaves its joint limits near t = 1 s."""
+    """θ₀ = [5, 3] with an unbounded estimate: the arm leaves its joint limits at t = 0.73 s.
+
+    With effort limits of 10⁴ N·m, clipped on few ticks: at the paper's 150 N·m a tick whose
+    law's torque is within round-off of the limit adapts in one engine and not the other
+    (eq. 34 pauses on a clipped tick), and the two chaotic paths part before they fail.
+    """
     setup = build(
-        Scenario.load("paper-s1-ks100").with_overrides(**{"controller.estimate_radius": 1e12})
+        Scenario.load("paper-s1-ks100").with_overrides(
+            **{"controller.estimate_radius": 1e12, "arm.effort_limit": 1e4}
+        )
     )
     a = trials(setup, setup.theta0, "python", 1, record_lyapunov=False)[0]
     b = trials(setup, setup.theta0, "compiled", 1, record_lyapunov=False)[0]
@@ -336,7 +343,7 @@ def test_a_trial_whose_torque_is_clipped_over_a_tenth_of_its_ticks_keeps_no_esti
 def test_an_arm_too_weak_for_its_task_stops_the_run_after_trial_1_in_both_engines(
     tmp_path,
 ) -> None:
-    """The paper's arm with 45 and 12 N·m (it holds 39 N·m at q0): clipped on 99.9 % of trial 1."""
+    """The paper's arm with 45 and 12 N·m (it holds 39 N·m at q0): clipped on 97 % of trial 1."""
     from ilc_pin.experiment.run import run
 
     scenario = Scenario.load("paper-s1-ks100").with_overrides(
@@ -345,9 +352,8 @@ def test_an_arm_too_weak_for_its_task_stops_the_run_after_trial_1_in_both_engine
     setup = build(scenario)
     a = trials(setup, setup.theta0, "python", 1)[0]
     b = trials(setup, setup.theta0, "compiled", 1)[0]
-    for r in (a, b):
-        assert r.status == "degraded" and r.saturated.mean() > 0.99
-        assert "held at the effort limits" in r.reason
+    assert_same_trial(a, b)  # held at the limits, it falls until it stretches out, singular
+    assert a.failed and a.saturated.mean() > 0.97 and "singular configuration" in a.reason
     summary = run(scenario, tmp_path / "run", workers=1).summary
     assert summary["trials_used"] == 1 and summary["best"] is None
     stopped = summary["stopped"]

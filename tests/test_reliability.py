@@ -361,14 +361,23 @@ def test_out_of_reach_reference_fails_the_trial_and_the_learner_backs_off() -> N
 
 
 def test_diverging_adaptation_stays_in_its_bound() -> None:
+    """A huge adaptation gain on a noisy force, with effort limits the torque never reaches (on a
+    clipped tick the estimate does not adapt, and the default limits left it inside its bound)."""
     setup = build(
         Scenario.load("paper-s1-ks100").with_overrides(
-            **{"controller.adaptation": 1e4, "sensor.noise_std": 2.0, "sensor.seed": 1}
-        )
+            **{
+                "controller.adaptation": 1e4,
+                "sensor.noise_std": 2.0,
+                "sensor.seed": 1,
+                "arm.effort_limit": 1e5,
+                "controller.estimate_radius": 1.0,
+            }
+        )  # fmt: skip
     )
     controller = setup.controller()
     rollout = _trial(setup, controller, setup.neutral_theta(), 2.0, sensor=setup.sensor)
     psi0 = controller.psi_initial
+    assert not rollout.saturated.any()
     assert rollout.meta["projected"] > 0 and rollout.status == "degraded"
     assert "the adaptation diverged" in rollout.reason
     assert np.all(np.isfinite(rollout.x)) and np.all(np.isfinite(rollout.tau))

@@ -282,8 +282,6 @@ class AdaptiveImpedanceController(ReadableState, RealTimeStepping):
             q, dq, f_ext, x_r, self.x_a, self.origin, self._psi, self.q_rest, self.gain_vector
         )
         self.learning.update(t, dt, Y_p, Y_b, J.T @ f_ext, self._tau_held)
-        # eq. (34) without K₂ e_p (see _propagate)
-        self.psi_rate = np.zeros(self.r) if self._sensor_fault else -self.adaptation * (Y.T @ s)
         self.x_a_input = self.impedance.G_prime @ x_r + self.impedance.F_prime @ f_ext
         gravity = self.gravity_torque(q)
         step = self.rate_limit * self.dt  # per command, at the nominal period (law.limited_torque)
@@ -292,6 +290,9 @@ class AdaptiveImpedanceController(ReadableState, RealTimeStepping):
         self._tau_held = self._tau + gravity
         self._saturated = bool(np.any(self._tau != rated))
         self._rate_limited = bool(np.any(rated != tau - gravity))
+        # eq. (34) without K₂ e_p (see _propagate), while the law's torque is applied (law.py)
+        paused = self._sensor_fault or self._saturated
+        self.psi_rate = np.zeros(self.r) if paused else -self.adaptation * (Y.T @ s)
         self._eps, self._s, self._x, self._xdot = eps, s, x, dx
         self.q_last, self.dq_last = q, dq
         self._t = t

@@ -32,7 +32,7 @@ from ..symbolic.regressors import Regressors
 from .impedance import TargetImpedance
 from .layouts import UPDATE_OUTPUTS, parameter_layout, state_layout
 
-TICK_VERSION = "9"
+TICK_VERSION = "10"
 """Bumped whenever :func:`build_tick` or :func:`build_update` changes, so caches are rebuilt."""
 
 
@@ -219,10 +219,14 @@ def build_update(
         q, dq, f_used, x_r, x_a, P["origin"], psi, P["q_rest"], P["gains"]
     )
     tau_ext = ca.mtimes(J.T, f_used)
-    psi_rate = ca.if_else(finite_force, -P["adaptation"] * ca.mtimes(Y.T, s), ca.SX.zeros(r))
     x_a_input = ca.mtimes(square(P["G_prime"], m), x_r) + ca.mtimes(square(P["F_prime"], m), f_used)
     gravity = robot_gravity_torque(reg, q, P["psi_gravity"]) if robot_gravity else ca.SX.zeros(n)
     command, saturated, rate_limited = limited_torque(tau_law - gravity, S["command"], P)
+    # eq. (34) while the law's torque is applied: a command clipped at the effort limits is not,
+    # and the error it leaves is no parameter error (placeholder limits drove an estimate to
+    # 2000 % off over trials); a faulty force sample is skipped too
+    adapting = ca.logic_and(finite_force, ca.logic_not(saturated))
+    psi_rate = ca.if_else(adapting, -P["adaptation"] * ca.mtimes(Y.T, s), ca.SX.zeros(r))
     applied = command + gravity  # what the joints get once the robot adds its gravity
     nxt = dict(
         x_a=x_a, x_a_input=x_a_input, psi=psi, psi_rate=psi_rate, tau=applied, command=command,
