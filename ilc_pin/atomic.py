@@ -156,7 +156,8 @@ def read_regular(path: str | Path, limit: int) -> bytes:
 
     The file is opened without waiting (a pipe's open waits for a writer;
     ``/proc/kmsg`` blocks its reader), so a file that would block raises
-    ``EAGAIN`` instead of hanging, and one that never ends is read to its size.
+    ``EAGAIN`` instead of hanging; one that states a size of 0 but is not
+    empty (``/proc/self/status``) is refused rather than read as empty.
 
     Raises:
         OSError: It cannot be read, is not a regular file (``EINVAL``) or is
@@ -169,6 +170,11 @@ def read_regular(path: str | Path, limit: int) -> bytes:
             raise OSError(errno.EINVAL, "not a regular file (a pipe, a device or a socket)", path)
         if info.st_size > limit:
             raise OSError(errno.EFBIG, f"larger than {limit} bytes", str(path))
+        if info.st_size == 0 and os.read(f.fileno(), 1):  # /proc/kmsg: EAGAIN, not a wait
+            raise OSError(
+                errno.EINVAL, "its size is not known (a /proc or /sys file): copy it to a file",
+                str(path),
+            )  # fmt: skip
         return f.read(info.st_size)
 
 

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import pytest
 
+import ilc_pin
 from ilc_pin.app.cli import main
 from ilc_pin.app.streams import MIN_ADDRESS_SPACE, Stdout, printable
 from ilc_pin.app.sweep import Sweep
@@ -102,10 +103,49 @@ for read in (lambda: Arm.load("/proc/kmsg", "ee", "xy"), lambda: read_toml("/pro
         print(type(e).__name__, e)
 """
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    said = done.stdout.splitlines()
-    assert said[0].startswith("URDFError /proc/kmsg: the file is empty"), said
-    assert said[1] == "{}"  # read to its size, 0: an empty scenario, as an empty file is
-    assert said[2].endswith("kmsg.csv: an empty log (no header)"), said
+    said = done.stdout.splitlines()  # kmsg blocks when no message waits, else it has some
+    for line in said:
+        assert "its size is not known (a /proc or /sys file)" in line or any(
+            empty in line for empty in ("the file is empty", "{}", "an empty log")
+        ), said
+    assert said[0].startswith("URDFError /proc/kmsg") and "kmsg.csv" in said[2], said
+
+
+def test_a_file_whose_size_is_not_known_is_refused_not_read_as_empty(tmp_path: Path) -> None:
+    """/proc/self/status states a size of 0 but holds text: it was read as an empty URDF."""
+    from ilc_pin.errors import ConfigError, URDFError
+    from ilc_pin.experiment.files import read_toml
+
+    with pytest.raises(URDFError, match=r"size is not known \(a /proc or /sys file\)"):
+        ilc_pin.Arm.from_urdf("/proc/self/status")
+    with pytest.raises(ConfigError, match=r"size is not known.*file\)$"):
+        read_toml("/proc/self/status")
+    (tmp_path / "empty.toml").touch()  # a file that is empty is one
+    assert read_toml(tmp_path / "empty.toml") == {}
+
+
+def test_a_lock_file_planted_as_a_pipe_a_link_or_a_folder_is_named_never_waited_on(
+    tmp_path: Path, capsys
+) -> None:
+    """A FIFO in the lock's place hung every command into the folder (its open waited)."""
+    from ilc_pin.errors import StorageError
+    from ilc_pin.experiment.folders import held_elsewhere
+
+    folder = _run(tmp_path / "run")
+    lock = folder / LOCK
+    link = lambda p: p.symlink_to(tmp_path)  # noqa: E731
+    for plant, kind in ((os.mkfifo, "a pipe, a device or a socket"), (link, "a symbolic link"),
+                        (os.mkdir, "a folder")):  # fmt: skip
+        plant(lock)
+        assert not held_elsewhere(lock)  # returned at once: not a lock held
+        with pytest.raises(StorageError, match=f"is {kind}, not ilc-pin's lock file"):
+            FolderLock(lock).acquire()
+        done = subprocess.run([sys.executable, "-m", "ilc_pin", "run", "--resume", str(folder),
+                               "--trials", "3", *IDEAL[2:]], capture_output=True, text=True,
+                              timeout=120)  # fmt: skip
+        assert done.returncode == 2 and f"is {kind}, not ilc-pin's lock file" in done.stderr
+        lock.rmdir() if kind == "a folder" else lock.unlink()
+    assert json.loads((folder / "summary.json").read_text())["trials_used"] == 2
 
 
 def test_a_log_that_is_a_pipe_is_named_as_one(tmp_path: Path) -> None:

@@ -72,6 +72,8 @@ class FakeController:
         self.started = {"q": q.copy(), "reference": reference, "duration": duration, **reset}
 
     def step(self, q, dq, f_ext, x_r=None, dt=None) -> np.ndarray:
+        if np.shape(q) != (self.n,):
+            raise InputError(f"q (joint positions) must have shape ({self.n},)")
         if not np.all(np.isfinite(q)):
             raise InputError("q (joint positions) is not finite")
         if len(self.periods) == self.interrupt_at:
@@ -128,7 +130,8 @@ class FakeRobot:
         self.t_last = t
         q = np.full(2, np.nan) if len(self.writes) == self.nan_at else self.q.copy()
         if self.leave_at is not None and len(self.writes) >= self.leave_at:
-            q[0] = self.left
+            q = np.array(self.left, dtype=float) if np.ndim(self.left) else q
+            q[0] = q[0] if np.ndim(self.left) else self.left
         force = None if self.wrench_frame else np.array([1.0, 2.0])
         wrench = np.arange(6.0) if self.wrench_frame else None
         return Measurement(t, q, self.dq.copy(), wrench=wrench, force=force)
@@ -242,11 +245,17 @@ def test_a_joint_past_its_limits_fails_the_trial_as_in_a_simulated_one() -> None
     robot = FakeRobot(leave_at=50)
     rollout, controller = trial(robot)
     assert rollout.failed and len(controller.periods) == 50  # never stepped past the limit
-    assert "tick 50 (t = 0.050 s): joint 'j1' left its limits: q = 1.5000 not in [-1.0000, " in (
+    assert "tick 50 (t = 0.050 s): joint 'j1' left its limits: q = 1.5 not in [-1, 1]" in (
         rollout.reason
     )
     assert "the robot was held and stopped" in rollout.reason
     assert np.array_equal(robot.writes[50], HOLD) and robot.calls == ["start", "stop"]
+    for q in ([0.1, -0.2, 0.3], [np.inf, 0.0]):  # another arm's measurement, an inf: refused
+        odd = FakeRobot(leave_at=50)  # by the step, in its words, and the hold uses the last
+        odd.left = q  # good measurement
+        rollout, _ = trial(odd)
+        assert rollout.failed and "left its limits" not in rollout.reason, rollout.reason
+        assert np.array_equal(odd.writes[50], HOLD)
     grazing = FakeRobot(leave_at=50)
     grazing.left = 1.0015  # within the grace of 0.1 % of the range (2 mrad), as simulated
     rollout, _ = trial(grazing)

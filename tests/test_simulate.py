@@ -141,4 +141,4 @@ def test_a_joint_grazing_its_limit_within_the_grace_does_not_fail_the_trial() ->
             assert problem is not None
             name = "j1" if q[0] else "j2"
             assert f"joint {name!r} left its limits" in problem[1]
-            assert "[-1.5000, 1.5000]" in problem[1] or "[-inf, 0.5000]" in problem[1]
+            assert "[-1.5, 1.5]" in problem[1] or "[-inf, 0.5]" in problem[1]

@@ -163,9 +163,9 @@ def bad_logs(good: Path, folder: Path) -> dict[str, tuple[Path, list[str]]]:
 
 SAID = {
     "two samples": "4 s between samples 1 and 2",
-    "a gap": "at most 20 control periods (0.02 s) between samples",
+    "a gap": "at most 0.025 s between samples (40 Hz)",
     "1e300 N": "f is 1e+300 N at sample",
-    "2e6 N": "f is 2e+06 N at sample",
+    "2e6 N": "f is -2e+06 N at sample",  # signed, as logged
     "ms for s": "milliseconds for seconds?",
 }
 """What the refusal of some of :func:`bad_logs` says."""
@@ -189,6 +189,15 @@ def test_bad_logs_are_refused_in_one_line_and_change_nothing(
         assert {name: (run / name).read_bytes() for name in files} == before, what
         assert not list((run / "trials").iterdir()), what
     assert main(["trials", "tell", str(run), str(good), "--trial", "1", "--no-plots"]) == 0
+    late = tmp_path / "late.csv"  # one more sample 0.2 s past the end: cut, not a gap
+    table = np.loadtxt(good, delimiter=",", skiprows=1)
+    extra = table[-1].copy()
+    extra[0] += 0.2
+    np.savetxt(late, np.vstack([table, extra]), delimiter=",", header=good.read_text().split()[0],
+               comments="")  # fmt: skip
+    from ilc_pin.experiment.elsewhere import open_run
+
+    assert read_log(late, open_run(run).setup).t[-1] == pytest.approx(table[-1, 0] + 0.2)
     told = {name: (run / name).read_bytes() for name in files}
     capsys.readouterr()
     assert main(["trials", "tell", str(run), str(good), "--no-plots"]) == 2  # a retried tell
@@ -415,3 +424,20 @@ def test_an_interrupted_tell_is_repaired_by_status(
         assert {n: (run / "next" / n).read_bytes() for n in wanted} == wanted, deleted
     robot.run(run, tmp_path / "two.csv")
     assert main(["trials", "tell", str(run), str(tmp_path / "two.csv"), "--no-plots"]) == 0
+
+
+def test_a_run_without_a_told_trial_whose_next_was_deleted_is_still_one_of_trials_elsewhere(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Its status said it was a run of simulated trials, and run --resume ran 20 into it."""
+    run = tmp_path / "run"
+    assert main(["trials", "start", "paper-s1-ks100", "--out", str(run)]) == 0
+    wanted = {name: (run / "next" / name).read_bytes() for name in ("trial.json", "reference.csv")}
+    shutil.rmtree(run / "next")
+    capsys.readouterr()
+    assert main(["run", "--resume", str(run)]) == 2
+    assert "holds trials run elsewhere" in capsys.readouterr().err
+    assert main(["trials", "status", str(run)]) == 0
+    assert "missing; rewritten" in capsys.readouterr().out
+    assert {n: (run / "next" / n).read_bytes() for n in wanted} == wanted
+    assert json.loads((run / "summary.json").read_text())["trials_used"] == 0

@@ -313,10 +313,15 @@ class CompiledRun:
         return f"the tick at t = {t:.6g} s was refused: its inputs are not finite"
 
     def hold(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-        """The safe command at ``(q, q̇)`` (the last finite ones if these are not); a copy."""
+        """The safe command at ``(q, q̇)``, or at the last good ones (not finite, wrong shape).
+
+        Returns a copy.
+        """
         state = self.states[self.p]
         S = self.slices
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+        q, dq = np.asarray(q, dtype=float), np.asarray(dq, dtype=float)
+        shaped = q.shape == self.hold_q.shape and dq.shape == self.hold_dq.shape
+        if not (shaped and np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
             q, dq = state[S["q_last"]], state[S["dq_last"]]
         self.hold_q[:] = q
         self.hold_dq[:] = dq

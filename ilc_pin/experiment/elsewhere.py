@@ -44,6 +44,7 @@ from .results import (
     load_trials,
     read_summary,
     save_trial,
+    trials_elsewhere,
     verify_folder,
     write_summary,
 )
@@ -138,7 +139,8 @@ def start(scenario: Scenario, folder: str | Path) -> TrialsRun:
     setup = build(scenario)
     with claim_folder(folder, what="trials-start") as held:
         inputs = input_hashes(scenario)
-        write_summary(held / "summary.json", scenario, [], arm=setup.choices(), inputs=inputs)
+        write_summary(held / "summary.json", scenario, [], arm=setup.choices(), inputs=inputs,
+                      elsewhere=True)  # fmt: skip
         (held / "trials").mkdir(exist_ok=True)
         run = TrialsRun(held, setup, trial_learner(setup), [], [], inputs=inputs)
         run.propose()
@@ -155,12 +157,10 @@ def read_trials_summary(folder: Path) -> dict:
     """
     summary = read_summary(folder)
     verify_folder(folder, summary)
-    told = any(row.get("engine") == "measured" for row in summary["trials"])
-    if not (told or (folder / "next").is_dir()):
+    if not trials_elsewhere(folder, summary):
         raise ResultsError(
-            f"{folder} is a run of simulated trials (no {NEXT_TRIAL}, and no trial was told)"
-            "; start one whose trials happen elsewhere with ilc-pin trials start SCENARIO "
-            "--out RUN (if next/ was deleted from one, start it again)"
+            f"{folder} is a run of simulated trials (no {NEXT_TRIAL}); start one whose "
+            "trials happen elsewhere with ilc-pin trials start SCENARIO --out RUN"
         )
     return summary
 
@@ -296,13 +296,14 @@ def tell(run: TrialsRun, log: TrialLog, trial: int | None = None) -> TrialOutcom
         run.inputs,
         run.setup.choices(),
     )
-    write_summary(path, scenario, run.outcomes, files=files, arm=arm, inputs=inputs)
+    write_summary(path, scenario, run.outcomes, files=files, arm=arm, inputs=inputs, elsewhere=True)
     run.learner.tell([outcome])
     run.propose()
     if run.theta is None:
         write_summary(
-            path, scenario, run.outcomes, finished=True, files=files, arm=arm, inputs=inputs
-        )
+            path, scenario, run.outcomes, finished=True, files=files, arm=arm, inputs=inputs,
+            elsewhere=True,
+        )  # fmt: skip
     write_next(run)
     return outcome
 

@@ -114,9 +114,8 @@ def read_toml(path: Path, kind: str = "TOML") -> dict[str, Any]:
                 f"{path} is larger than {_bytes(MAX_FILE_BYTES)}, the most a {kind} file may be; "
                 "is it the right file?"
             ) from None
-        raise ConfigError(
-            f"{path}: cannot read it ({e.strerror or e}); check its permissions"
-        ) from e
+        advice = "" if e.errno == errno.EINVAL else "; check its permissions"
+        raise ConfigError(f"{path}: cannot read it ({e.strerror or e}){advice}") from e
     encoding = next((name for bom, name in BYTE_ORDER_MARKS if raw.startswith(bom)), "utf-8")
     try:
         text = raw.decode(encoding)  # a byte-order mark (as some editors write) is no TOML

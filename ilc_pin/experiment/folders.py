@@ -47,11 +47,14 @@ def held_elsewhere(path: Path) -> bool:
     """
     if fcntl is None:  # pragma: no cover - filelock's file stays after its run
         return False
+    flags = os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
     try:
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0))
+        fd = os.open(path, flags)  # a FIFO planted in its place does not wait for a writer
     except OSError:  # no lock file (or a link planted in its place): no holder
         return False
     try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            return False  # no lock: the claim refuses it, naming it
         fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
     except BlockingIOError:
         return True
@@ -110,8 +113,19 @@ class FolderLock:
         file is the one at the path.
 
         Raises:
+            StorageError: Something else than a regular file is in its place (a link, a
+                folder, a pipe planted there): never taken for the lock.
             OSError: The file cannot be created (permissions, read-only, full).
         """
+        with contextlib.suppress(FileNotFoundError):
+            mode = os.lstat(self.path).st_mode
+            if not stat.S_ISREG(mode):
+                kind = ("a symbolic link" if stat.S_ISLNK(mode) else "a folder"
+                        if stat.S_ISDIR(mode) else "a pipe, a device or a socket")  # fmt: skip
+                raise StorageError(
+                    f"{self.path} is {kind}, not ilc-pin's lock file (a run's lock is a "
+                    "regular file): remove it, then run the command again"
+                )
         if fcntl is None:  # pragma: no cover
             from filelock import FileLock, Timeout
 

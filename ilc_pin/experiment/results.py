@@ -325,6 +325,16 @@ def _shape_problem(summary: dict) -> str:
     return ""
 
 
+def trials_elsewhere(folder: Path, summary: dict) -> bool:
+    """Whether the run in ``folder`` is one of trials run elsewhere (``ilc-pin trials``).
+
+    Its summary says so (``"elsewhere"``, since this version), or a trial was
+    told, or it has ``next/``: so a run whose ``next/`` was deleted is still known.
+    """
+    told = any(isinstance(r, dict) and r.get("engine") == "measured" for r in summary["trials"])
+    return summary.get("elsewhere") is True or told or (Path(folder) / "next").exists()
+
+
 def _finite(value: float | None) -> float | None:
     """``value`` as a float, or None when it is missing or not finite (strict JSON)."""
     return float(value) if value is not None and np.isfinite(value) else None
@@ -385,6 +395,7 @@ def write_summary(
     stopped: str = "",
     arm: dict | None = None,
     inputs: dict[str, str] | None = None,
+    elsewhere: bool = False,
 ) -> dict:
     """Write ``summary.json`` for the trials so far; returns it.
 
@@ -399,6 +410,8 @@ def write_summary(
             kept as ``"arm"``.
         inputs: SHA-256 of each input file (:mod:`~ilc_pin.experiment.inputs`), kept
             as ``inputs``.
+        elsewhere: The run's trials happen elsewhere (``ilc-pin trials``): kept as
+            ``"elsewhere": true`` (see :func:`trials_elsewhere`).
 
     Raises:
         StorageError: It could not be written (the previous summary is kept).
@@ -438,6 +451,7 @@ def write_summary(
         "stopped": stopped,
         "trials_used": len(outcomes),
         **({"arm": arm} if arm is not None else {}),
+        **({"elsewhere": True} if elsewhere else {}),
         "trials": trials,
         "best": None
         if best is None

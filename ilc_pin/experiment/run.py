@@ -29,12 +29,12 @@ from .feasibility import trial_screen
 from .folders import check_inside
 from .inputs import check_inputs, input_hashes, without_budget
 from .results import (
-    NEXT_TRIAL,
     check_folder,
     claim_folder,
     load_trials,
     read_summary,
     save_trial,
+    trials_elsewhere,
     verify_folder,
     write_summary,
 )
@@ -146,7 +146,7 @@ def check_resume(folder: Path, scenario: Scenario | None = None) -> dict:
         check_inside(folder, folder / inside / "x")
     summary = read_summary(folder)
     verify_folder(folder, summary)
-    if (folder / NEXT_TRIAL).exists():
+    if trials_elsewhere(folder, summary):
         raise ResultsError(
             f"{folder} holds trials run elsewhere (ilc-pin trials); continue it with "
             f"ilc-pin trials tell {folder} LOG"

@@ -326,15 +326,15 @@ class Loop:
     def _left_limits(self, q: np.ndarray) -> str:
         """Why ``q`` is past the joint limits of a simulated trial (:func:`.limit_band`); or ""."""
         lower, upper = self.band
+        q = np.asarray(q)
+        if q.shape != lower.shape or not np.all(np.isfinite(q)):
+            return ""  # the controller's step refuses it, in its own words
         if np.all(q >= lower) and np.all(q <= upper):
             return ""
-        outside = np.flatnonzero((q < lower) | (q > upper))
-        if not outside.size:  # not finite: the controller's step refuses it
-            return ""
-        j = int(outside[0])
+        j = int(np.flatnonzero((q < lower) | (q > upper))[0])
         lo, hi = self.controller.joint_limits[0][j], self.controller.joint_limits[1][j]
         name = self.controller.joint_names[j]
-        return f"joint {name!r} {LEFT_LIMITS}: q = {q[j]:.4f} not in [{lo:.4f}, {hi:.4f}]"
+        return f"joint {name!r} {LEFT_LIMITS}: q = {q[j]:.6g} not in [{lo:.6g}, {hi:.6g}]"
 
     def _poll(
         self, sample: Measurement, last: float, release: float, periods: float
@@ -392,7 +392,8 @@ class Loop:
                     if not robot.paced:
                         _wait(release)
                     sample = robot.read()
-                at = sample if sample is not None and _finite(sample) else self.good or sample
+                usable = sample is not None and _finite(sample, controller.n)
+                at = sample if usable else self.good or sample
                 if at is None:
                     break
                 tau = controller.hold(at.q, at.dq)
@@ -404,7 +405,11 @@ class Loop:
             release += controller.dt
         if self.sample is not None and self.record.rows == self.k:
             nan = np.full(controller.m, np.nan)
-            self.record.add(self.k, self.sample.t - self.t0, self.sample, nan, self.x_r[self.k],
+            row = self.sample
+            if np.shape(row.q) != (controller.n,) or np.shape(row.dq) != (controller.n,):
+                unknown = np.full(controller.n, np.nan)  # another arm's measurement: not kept
+                row = Measurement(row.t, unknown, unknown)
+            self.record.add(self.k, row.t - self.t0, row, nan, self.x_r[self.k],
                             first, controller)  # fmt: skip
         return held > 0
 
@@ -457,9 +462,12 @@ class Loop:
         )
 
 
-def _finite(sample: Measurement) -> bool:
-    """Whether a measurement's joint positions and velocities are all finite."""
-    return bool(np.isfinite(sample.q).all() and np.isfinite(sample.dq).all())
+def _finite(sample: Measurement, n: int | None = None) -> bool:
+    """Whether a measurement's joint positions and velocities are all finite (and ``n`` each)."""
+    q, dq = np.asarray(sample.q), np.asarray(sample.dq)
+    if n is not None and (q.shape != (n,) or dq.shape != (n,)):
+        return False
+    return bool(np.isfinite(q).all() and np.isfinite(dq).all())
 
 
 def _wait(release: float) -> None:

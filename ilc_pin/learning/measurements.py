@@ -23,8 +23,9 @@ DURATION_TOLERANCE = 0.1
 """A log may last this fraction of the trial more or less (it is cut, or its last sample held)."""
 START_TOLERANCE = 0.25
 """A log's first position may be this fraction of the task's extent from the start point."""
-MAX_GAP = 20
-"""The most control periods between two samples of a log (20 ms at 1 kHz: a 50 Hz log).
+MAX_GAP = 0.025
+"""The longest time [s] between two samples of a log within the trial: a log at 40 Hz or more,
+whatever the control rate (a 100 Hz log with 20 % jitter passes at 250 Hz and at 2 kHz).
 
 Two samples 4 s apart were once accepted as a trial, resampled from 0.25 Hz, at V = 78
 against the trial's 15.3."""
@@ -65,7 +66,7 @@ def measured_rollout(
     Raises:
         InputError: One line: arrays of the wrong shape, a sample that is not
             finite or beyond :data:`MEASURABLE`, times that do not increase or
-            more than :data:`MAX_GAP` periods apart, a duration more than
+            more than :data:`MAX_GAP` apart within the trial, a duration more than
             :data:`DURATION_TOLERANCE` off the trial's, or a first position
             far from the start point.
     """
@@ -91,8 +92,9 @@ def measured_rollout(
             beyond = np.abs(values).max(axis=1) >= bound
             if beyond.any():
                 k = int(np.argmax(beyond))
+                value = values[k][int(np.argmax(np.abs(values[k])))]
                 raise InputError(
-                    f"the log's {name} is {np.abs(values[k]).max():.3g} {unit} at sample {k + 1} "
+                    f"the log's {name} is {value:.3g} {unit} at sample {k + 1} "
                     f"(t = {t[k]:.4g}), beyond what a robot measures ({bound:g} {unit}): a "
                     "sensor fault, or a column in other units"
                 )
@@ -108,12 +110,13 @@ def measured_rollout(
             f"the log lasts {span:.6g} s but the trial {duration:g} s{hint}; a log may be at "
             f"most {100 * DURATION_TOLERANCE:g} % shorter or longer"
         )
-    if period.max() > MAX_GAP / rate * (1 + 1e-9):
-        k = int(np.argmax(period))
+    within = period[t[:-1] < duration]  # what follows the trial's end is cut anyway
+    if within.size and within.max() > MAX_GAP * (1 + 1e-9):
+        k = int(np.argmax(within))
         raise InputError(
-            f"the log has {period[k]:.4g} s between samples {k + 1} and {k + 2} (t = "
-            f"{t[k]:.4g} s); a log may have at most {MAX_GAP} control periods "
-            f"({MAX_GAP / rate:g} s) between samples: log at the control rate, {rate:g} Hz"
+            f"the log has {within[k]:.4g} s between samples {k + 1} and {k + 2} (t = "
+            f"{t[k]:.4g} s); a log may have at most {MAX_GAP:g} s between samples (40 Hz): "
+            f"log at the control rate, {rate:g} Hz"
         )
     extent = float(np.abs(task(np.array([duration])) - task(np.zeros(1))).max())
     if np.abs(x[0]).max() > max(START_TOLERANCE * extent, 1e-3):

@@ -347,6 +347,8 @@ def read_urdf(path: Path) -> str:
         raw = read_regular(path, MAX_URDF_BYTES)  # /proc/kmsg: EAGAIN, not a hang
     except OSError as e:
         reason = _OS_REASONS.get(e.errno or 0, f"cannot be read ({e.strerror or e}): check it")
+        if e.errno == errno.EINVAL:  # not a file of its own size (read_regular)
+            reason = f"cannot be read: {e.strerror}"
         if e.errno == errno.ENAMETOOLONG:
             reason = (
                 f"the path is too long for the file system ({len(where)} characters; a name "

@@ -106,8 +106,8 @@ def first_problem(
         lo, hi = limits[0][j], limits[1][j]
         return (
             k,
-            f"joint {joint_names[j]!r} {LEFT_LIMITS}: q = {q[k, j]:.4f} not in "
-            f"[{lo:.4f}, {hi:.4f}]",
+            f"joint {joint_names[j]!r} {LEFT_LIMITS}: q = {q[k, j]:.6g} not in "
+            f"[{lo:.6g}, {hi:.6g}]",
         )
     return k, f"{SINGULAR}: manipulability √det(J Jᵀ) = {w[k]:.2e}"
 
