@@ -140,10 +140,14 @@ def test_a_lock_file_planted_as_a_pipe_a_link_or_a_folder_is_named_never_waited_
         assert not held_elsewhere(lock)  # returned at once: not a lock held
         with pytest.raises(StorageError, match=f"is {kind}, not ilc-pin's lock file"):
             FolderLock(lock).acquire()
-        done = subprocess.run([sys.executable, "-m", "ilc_pin", "run", "--resume", str(folder),
-                               "--trials", "3", *IDEAL[2:]], capture_output=True, text=True,
-                              timeout=120)  # fmt: skip
-        assert done.returncode == 2 and f"is {kind}, not ilc-pin's lock file" in done.stderr
+        argv = ["run", "--resume", str(folder), "--trials", "3", *IDEAL[2:]]
+        if plant is os.mkfifo:  # in a process of its own: a hang fails the test, not the suite
+            done = subprocess.run([sys.executable, "-m", "ilc_pin", *argv], capture_output=True,
+                                  text=True, timeout=120)  # fmt: skip
+            code, said = done.returncode, done.stderr
+        else:
+            code, said = main(argv), _err_line(capsys)
+        assert code == 2 and f"is {kind}, not ilc-pin's lock file" in said
         lock.rmdir() if kind == "a folder" else lock.unlink()
     assert json.loads((folder / "summary.json").read_text())["trials_used"] == 2
 
