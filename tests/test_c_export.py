@@ -213,7 +213,8 @@ def test_misuse_of_the_c_api_is_a_return_code_never_a_nan_torque_or_a_crash(tmp_
     said = subprocess.run([str(program), *map(str, setup.q0)], capture_output=True, text=True,
                           check=True).stdout.split()  # fmt: skip
     not_started, not_initialised, null = "2", "3", "4"
-    assert said[:4] == [not_started, not_initialised] * 2  # zeroed bytes, then stray ones
+    assert said[:4] == [not_started, not_initialised, not_started, "13"]  # zeroed, then stray
+    # bytes (13: ilc_start refused them, and ilc_psi gives NULL for them, not a garbage pointer)
     assert said[4:11] == [null] * 7 and said[11] == "1"  # init, start, step × 5; ilc_psi(NULL)
     assert said[12:] == ["0", "1"]  # a NULL f_ext: no sensor, the torque of a zero force
 

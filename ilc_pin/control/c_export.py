@@ -338,7 +338,8 @@ int ilc_start(void *state, const double *q, const double *dq);   /* a trial star
 int ilc_step(void *state, const double *q, const double *dq,
              const double *f_ext, const double *x_r, double *tau);   /* one tick */
 int ilc_nq(void); int ilc_task_dim(void);
-const double *ilc_psi(const void *state);   /* the estimate (base parameters) */
+const double *ilc_psi(const void *state);   /* the estimate (base parameters); NULL if the
+                                                state is NULL or ilc_init never wrote it */
 ```
 
 0 is success; 1 (`ILC_NOT_FINITE`) a `q`, `dq` or `x_r` with an entry that is not finite,

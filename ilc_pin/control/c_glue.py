@@ -202,7 +202,7 @@ int ilc_step(void *state, const double *q, const double *dq,
 
 const double *ilc_psi(const void *state) {
     const double *z = (const double *)state;
-    if (!z) return NULL;
+    if (!z || (z[H_STARTED] != INITIALISED && z[H_STARTED] != STARTED)) return NULL;
     return z + (z[H_SLOT] != 0.0 ? SLOT1 : SLOT0) + S_PSI;
 }
 """

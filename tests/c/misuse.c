@@ -1,7 +1,8 @@
 /* Misuse of the C export's API (tests/test_c_export.py): each case's return code, on one line.
  *
  * misuse Q0...: q0 (ILC_NQ joint positions); prints, space-separated: ilc_step and ilc_start on
- * zeroed bytes, ilc_step and ilc_start on stray bytes (0xff), ilc_init(NULL), ilc_start with a
+ * zeroed bytes, ilc_step and ilc_start on stray bytes (0xff; ilc_start's code plus 10 if
+ * ilc_psi then gives NULL), ilc_init(NULL), ilc_start with a
  * NULL q, ilc_step with a NULL state, q, dq, x_r and tau, ilc_psi(NULL) == NULL (1), then the
  * step with a NULL f_ext and whether its torque is the step's with a zero force (1). */
 #include <stdio.h>
@@ -24,7 +25,7 @@ int main(int argc, char **argv) {
     printf("%d %d ", i, ilc_start(z, q, dq));
     memset(z, 0xff, ilc_state_size());
     i = ilc_step(z, q, dq, f, x_r, tau);
-    printf("%d %d ", i, ilc_start(z, q, dq));
+    printf("%d %d ", i, ilc_start(z, q, dq) + 10 * (ilc_psi(z) == NULL));
     printf("%d ", ilc_init(NULL));
     if (ilc_init(z) != 0) return 3;
     printf("%d ", ilc_start(z, NULL, dq));
