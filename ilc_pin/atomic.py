@@ -21,7 +21,7 @@ import tempfile
 import zipfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 from .errors import InputError, StorageError
 
@@ -137,18 +137,31 @@ def file_hash(path: str | Path, limit: int | None = None) -> str:
             larger than ``limit`` (``EFBIG``).
     """
     digest = hashlib.sha256()
+    with _regular_file(path, limit) as (f, left):
+        while left > 0 and (block := f.read(min(left, 1 << 20))):
+            digest.update(block)
+            left -= len(block)
+    return digest.hexdigest()
+
+
+@contextlib.contextmanager
+def _regular_file(path: str | Path, limit: int | None) -> Iterator[tuple[BinaryIO, int]]:
+    """The open file at ``path`` and the size it states, if it is a regular file within ``limit``.
+
+    Opened without waiting: a pipe's open does not wait for a writer.
+
+    Raises:
+        OSError: It cannot be opened, is not a regular file (``EINVAL``) or is
+            larger than ``limit`` bytes (``EFBIG``).
+    """
     flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
-    with os.fdopen(os.open(path, flags), "rb") as f:  # a pipe's open does not wait for a writer
+    with os.fdopen(os.open(path, flags), "rb") as f:
         info = os.fstat(f.fileno())
         if not stat.S_ISREG(info.st_mode):
             raise OSError(errno.EINVAL, "not a regular file (a pipe, a device or a socket)", path)
         if limit is not None and info.st_size > limit:
             raise OSError(errno.EFBIG, f"larger than {limit} bytes", str(path))
-        left = info.st_size
-        while left > 0 and (block := f.read(min(left, 1 << 20))):
-            digest.update(block)
-            left -= len(block)
-    return digest.hexdigest()
+        yield f, info.st_size
 
 
 def read_regular(path: str | Path, limit: int) -> bytes:
@@ -163,19 +176,13 @@ def read_regular(path: str | Path, limit: int) -> bytes:
         OSError: It cannot be read, is not a regular file (``EINVAL``) or is
             larger than ``limit`` bytes (``EFBIG``).
     """
-    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
-    with os.fdopen(os.open(path, flags), "rb") as f:
-        info = os.fstat(f.fileno())
-        if not stat.S_ISREG(info.st_mode):
-            raise OSError(errno.EINVAL, "not a regular file (a pipe, a device or a socket)", path)
-        if info.st_size > limit:
-            raise OSError(errno.EFBIG, f"larger than {limit} bytes", str(path))
-        if info.st_size == 0 and os.read(f.fileno(), 1):  # /proc/kmsg: EAGAIN, not a wait
+    with _regular_file(path, limit) as (f, size):
+        if size == 0 and os.read(f.fileno(), 1):  # /proc/kmsg: EAGAIN, not a wait
             raise OSError(
                 errno.EINVAL, "its size is not known (a /proc or /sys file): copy it to a file",
                 str(path),
             )  # fmt: skip
-        return f.read(info.st_size)
+        return f.read(size)
 
 
 def npz_bytes(path: str | Path) -> int:
