@@ -81,6 +81,7 @@ import scipy.linalg
 from ilc_pin.arrays import as_matrix, positive_definite
 from ilc_pin.control.controller import AdaptiveImpedanceController
 from ilc_pin.control.excitation import Excitation
+from ilc_pin.control.law import MAX_FORCE
 from ilc_pin.environments import Environment
 from ilc_pin.errors import IlcPinError, TaskError
 from ilc_pin.experiment.setup import build
@@ -277,7 +278,7 @@ class BaselineStep:
         if dt > 0:
             self._propagate(dt)
         f = np.asarray(f_ext, dtype=float)
-        self.sensor_fault = not bool(np.all(np.abs(f) < 1e6))  # not finite, or absurd (law.py)
+        self.sensor_fault = not bool(np.all(np.abs(f) < MAX_FORCE))  # not finite, or absurd
         if self.sensor_fault:  # hold the last good force; the estimate skips this sample
             f = self._last_force
         self._last_force = f

@@ -316,10 +316,7 @@ def all_within(v: ca.SX, bound: float) -> ca.SX:
 
 def all_finite(v: ca.SX) -> ca.SX:
     """1 if every entry of ``v`` is finite (neither NaN nor ±inf), else 0."""
-    finite = ca.SX(1)
-    for i in range(v.numel()):
-        finite = ca.logic_and(finite, ca.fabs(v[i]) < ca.inf)
-    return finite
+    return all_within(v, ca.inf)
 
 
 def robot_gravity_torque(reg: Regressors, q: ca.SX, psi_gravity: ca.SX) -> ca.SX:

@@ -16,6 +16,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ..control.law import MAX_FORCE
 from ..errors import InputError
 from ..sim.rollout import Rollout
 
@@ -29,7 +30,7 @@ whatever the control rate (a 100 Hz log with 20 % jitter passes at 250 Hz and at
 
 Two samples 4 s apart were once accepted as a trial, resampled from 0.25 Hz, at V = 78
 against the trial's 15.3."""
-MEASURABLE = {"x": (1e3, "m"), "f": (1e6, "N"), "q": (1e3, "rad"), "dq": (1e4, "rad/s")}
+MEASURABLE = {"x": (1e3, "m"), "f": (MAX_FORCE, "N"), "q": (1e3, "rad"), "dq": (1e4, "rad/s")}
 """The largest size of each logged quantity a robot measures (the force bound is the
 controller's :data:`~ilc_pin.control.law.MAX_FORCE`): a sample beyond it is a fault or
 another unit, refused (a force of 1e300 N overflowed V, and a trial was spent on it)."""
