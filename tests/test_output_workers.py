@@ -3,15 +3,22 @@
 from __future__ import annotations
 
 import itertools
+import os
+import pickle
 import shutil
 import uuid
+import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
 from PIL import Image
 
-from ilc_pin.app.output_workers import COST, drawn_beside, shares
+from ilc_pin import Arm
+from ilc_pin.app import output_workers
+from ilc_pin.app.arm_geometry import ArmGeometry
+from ilc_pin.app.figures_time import estimation_frame
+from ilc_pin.app.output_workers import COST, drawn_beside
 from ilc_pin.app.outputs import JOBS, write_outputs
 from ilc_pin.experiment.run import RunResult, run
 from ilc_pin.experiment.scenario import Scenario
@@ -27,13 +34,32 @@ def test_figure_names_are_the_outputs_written() -> None:
     assert set(COST) == set(JOBS)
 
 
-@pytest.mark.parametrize("workers", [1, 2, 3])
-def test_shares_hand_out_every_output_once_and_balance_the_cost(workers: int) -> None:
-    split = shares(list(JOBS), workers)
-    assert sorted(j for share in split for j in share) == sorted(JOBS)
-    loads = [sum(COST[j] for j in share) for share in split]
-    assert len(split) == workers
-    assert max(loads) - min(loads) <= max(COST.values())  # no share above another by a whole job
+def test_processes_forked_from_one_queue_take_every_job_once() -> None:
+    """Three processes (this one and two forks) race for seven jobs: each job is taken once."""
+    queue = output_workers._Queue(list(JOBS))
+    pipes = []
+    for _ in range(2):
+        read, write = os.pipe()
+        pid = os.fork()
+        if pid == 0:  # pragma: no cover - the child's coverage is not collected
+            os.close(read)
+            taken = []
+            while (job := queue.take()) is not None:
+                taken.append(job)
+            os.write(write, pickle.dumps(taken))
+            os._exit(0)
+        os.close(write)
+        pipes.append((pid, read))
+    mine = []
+    while (job := queue.take()) is not None:
+        mine.append(job)
+    taken = [mine]
+    for pid, read in pipes:
+        with os.fdopen(read, "rb") as f:
+            taken.append(pickle.loads(f.read()))
+        os.waitpid(pid, 0)
+    assert sorted(j for t in taken for j in t) == sorted(JOBS)
+    assert queue.take() is None
 
 
 def numbered_uuids(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -81,7 +107,7 @@ def test_workers_write_what_the_run_process_writes(
     numbered_uuids(monkeypatch)
     with drawn_beside(result.setup) as outputs:
         (worker,) = outputs.workers  # this machine has the cores
-        assert len(worker.shares) == 2
+        assert worker.jobs == list(JOBS)
         folder = tmp_path / "run"
         shutil.copytree(result.folder, folder)
         written = outputs.write(RunResult(folder, result.history, result.summary, result.setup))
@@ -103,3 +129,54 @@ def test_a_dead_worker_costs_time_not_files(
         written = outputs.write(RunResult(folder, result.history, result.summary, result.setup))
     assert written == [folder / "viewer.html"]  # written here instead
     assert written[0].read_bytes() == (reference / "viewer.html").read_bytes()
+
+
+def test_a_helper_that_dies_in_the_middle_costs_time_not_files(
+    finished: tuple[RunResult, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The process that takes ``force.png`` dies there: the run's process writes what it lost."""
+    result, reference = finished
+    numbered_uuids(monkeypatch)
+    write_share = output_workers._write_share
+
+    def dies_at_force(result: RunResult, share: list[str]):
+        if share == ["force.png"]:
+            os._exit(1)
+        return write_share(result, share)
+
+    monkeypatch.setattr(output_workers, "_write_share", dies_at_force)  # the forks inherit it
+    with drawn_beside(result.setup) as outputs:
+        folder = tmp_path / "run"
+        shutil.copytree(result.folder, folder)
+        written = outputs.write(RunResult(folder, result.history, result.summary, result.setup))
+    _same_outputs(folder, reference, written)
+
+
+def test_the_work_done_before_the_trials_end_is_the_work_done_after(tmp_path: Path) -> None:
+    """The arm's geometry and the plant's base parameters, made once per arm and setup.
+
+    A second use gives the same object, and warns again what loading warned
+    (a mesh that is not there: a skeleton is drawn instead).
+    """
+    urdf = tmp_path / "arm.urdf"
+    shipped = Path(__file__).resolve().parents[1] / "urdf" / "two_link_planar.urdf"
+    mesh = '<visual><geometry><mesh filename="missing.stl"/></geometry></visual>'
+    text = shipped.read_text().replace('<link name="link1">', f'<link name="link1">{mesh}', 1)
+    urdf.write_text(text)
+    arm = Arm.from_urdf(urdf, "ee", "xy")
+    heard = []
+    for _ in range(2):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            heard.append((ArmGeometry.of(arm), [str(w.message) for w in caught]))
+    (first, said), (second, said_again) = heard
+    assert second is first and first.skeleton
+    assert len(said) == 1 and "drawing a skeleton" in said[0] and said_again == said
+
+    setup = build(Scenario.load("paper-s1-ks100"))
+    truth, adaptation = estimation_frame(setup)
+    controller = setup.controller()
+    assert np.array_equal(truth, controller.reg.base.project(setup.true_arm.inertial_parameters()))
+    assert np.array_equal(adaptation, controller.adaptation)
+    setup.controller = None  # a second call makes no controller
+    assert estimation_frame(setup)[0] is truth

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import warnings
+import weakref
 from pathlib import Path
 
 import coal
@@ -30,6 +31,24 @@ class ArmGeometry:
         visual: Its visual geometry.
         skeleton: True if the URDF visuals were not usable.
     """
+
+    @classmethod
+    def of(cls, arm: Arm) -> ArmGeometry:
+        """The arm's geometry, loaded once per arm; what loading it warned is warned at each use.
+
+        Loading a URDF's meshes is most of a page's cost (0.5 s of the
+        Panda's 0.7 s), and the same for every page of the arm: the output
+        process loads it while the trials run (:mod:`ilc_pin.app.output_workers`).
+        """
+        if arm not in _LOADED:
+            with warnings.catch_warnings(record=True) as heard:
+                warnings.simplefilter("always")
+                geometry = cls(arm)
+            _LOADED[arm] = (geometry, [w.message for w in heard])
+        geometry, messages = _LOADED[arm]
+        for message in messages:
+            warnings.warn(message, stacklevel=3)
+        return geometry
 
     def __init__(self, arm: Arm):
         self.arm = arm
@@ -93,6 +112,11 @@ class ArmGeometry:
             T[:3, :3] = T[:3, :3] @ np.diag(obj.meshScale)  # as Pinocchio's viewer scales meshes
             out.append((obj.name, T))
         return out
+
+
+_LOADED: weakref.WeakKeyDictionary[Arm, tuple[ArmGeometry, list[Warning | str]]]
+_LOADED = weakref.WeakKeyDictionary()
+"""The geometry :meth:`ArmGeometry.of` loaded for each arm alive, and what loading it warned."""
 
 
 def _large_mesh(arm: Arm) -> Path | None:

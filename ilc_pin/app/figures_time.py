@@ -15,6 +15,7 @@
 
 from __future__ import annotations
 
+import weakref
 from typing import Any
 
 import numpy as np
@@ -204,8 +205,7 @@ def estimates_figure(setup: Setup, trials: Trials, number: int) -> Figure:
     reach 10⁵; the axis shows ±:data:`FRACTION_FRAME` then, and the title
     says how many leave it.
     """
-    controller = setup.controller()
-    truth = controller.reg.base.project(setup.true_arm.inertial_parameters())
+    truth, adaptation = estimation_frame(setup)
     arm = [n for n, r in trials if r.plant == "arm" and r.psi.ndim == 2 and r.psi.shape[1] > 0]
     shown = sorted({arm[0], number}) if arm else [number]
     start = trials.rollout(shown[0]).psi[0] - truth  # the error when the first trial began
@@ -218,7 +218,7 @@ def estimates_figure(setup: Setup, trials: Trials, number: int) -> Figure:
     axes = fig.subplots(2, len(shown), sharex="col", squeeze=False)
     for ax in axes[0, 1:]:  # one fraction scale across; L keeps each trial's own decades
         ax.sharey(axes[0, 0])
-    gamma = 1.0 / np.asarray(controller.adaptation, dtype=float)  # Γ, per base parameter
+    gamma = 1.0 / adaptation  # Γ, per base parameter
     initial = float(np.sqrt(np.sum(gamma * start**2))) or 1.0
     outside: set[int] = set()  # the parameters whose fraction leaves ±FRACTION_FRAME
     for column, trial in enumerate(shown):
@@ -239,7 +239,7 @@ def estimates_figure(setup: Setup, trials: Trials, number: int) -> Figure:
         ax.set_ylabel(r"$\tilde\Psi_{b,i}(t) \,/\, \tilde\Psi_{b,i}$(start of trial 1) [–]")
         ax.set_title(_trial_label(trials, trial), fontsize=10, y=1.0)
         ax.grid(True, alpha=0.25)
-        _draw_lyapunov(axes[1, column], setup, rollout, truth, controller.adaptation)
+        _draw_lyapunov(axes[1, column], setup, rollout, truth, adaptation)
         axes[1, column].title.set_fontsize(9)
         axes[1, column].set_xlabel("t [s]")
     legends = [axes[0, -1].legend(fontsize=8, loc="center left", bbox_to_anchor=(1.0, 0.5))]
@@ -258,6 +258,26 @@ def estimates_figure(setup: Setup, trials: Trials, number: int) -> Figure:
     fig.suptitle("\n".join(lines), fontsize=11)
     place(fig, top=0.4 + 0.2 * len(lines), gap=0.45, beside=legends)
     return fig
+
+
+_FRAMES: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+""":func:`estimation_frame` of each setup alive, by its ``id``."""
+
+
+def estimation_frame(setup: Setup) -> tuple[np.ndarray, np.ndarray]:
+    """The plant's base parameters Ψ_b and the adaptation gain of each, once per setup.
+
+    They need a controller, whose compiled functions take 0.08 s to load: the
+    output process makes them while the trials run
+    (:mod:`ilc_pin.app.output_workers`).
+    """
+    key = id(setup)
+    if key not in _FRAMES:
+        controller = setup.controller()
+        truth = controller.reg.base.project(setup.true_arm.inertial_parameters())
+        _FRAMES[key] = (truth, np.asarray(controller.adaptation, dtype=float))
+        weakref.finalize(setup, _FRAMES.pop, key, None)
+    return _FRAMES[key]
 
 
 def _positive(values: np.ndarray) -> np.ndarray:

@@ -3,20 +3,24 @@
 Written after the trials in the run's own process, the outputs would cost
 about as much again as the learning (``bench/bench_speed.py`` measures
 where: importing matplotlib and meshcat, a figure's first draw, which loads
-fonts, and the figures' drawing, most of it). :func:`drawn_beside` forks, when
-the run starts, one process that imports what the outputs need and draws a
-warm-up figure on the core beside the trials. When the run ends it gets the
-run's history (one copy through a pipe), forks a helper that shares it, and
-the two write their halves of :data:`~ilc_pin.app.outputs.JOBS`, split by
-their measured cost (:data:`COST`), while the run's process waits. (Figures
-drawn ahead while the trials came, and a second warm process, were tried:
-on this shared two-core machine both cost the trials more than they saved.)
+fonts, loading the arm's meshes, and the figures' drawing, most of it).
+:func:`drawn_beside` forks, when the run starts, one process that, on the
+core beside the trials, imports what the outputs need, draws a warm-up
+figure and does the outputs' work that needs no trial
+(:func:`~ilc_pin.app.outputs.prepare_jobs`: the arm's meshes, the plant's
+base parameters). When the run ends it gets the run's history (one copy
+through a pipe) and forks a helper that shares it; the two take the jobs of
+:data:`~ilc_pin.app.outputs.JOBS` from one queue, costliest first
+(:data:`COST`), each the next when it is done, while the run's process
+waits. (Figures drawn ahead while the trials came, and a second warm
+process, were tried: on this shared two-core machine both cost the trials
+more than they saved.)
 
 Nothing changes in what is written: the same functions write the same
 files (:func:`~ilc_pin.app.figures.write_figures`,
-:func:`~ilc_pin.app.viewer.write_html`). What the process could not write
-(it died, or raised) is written in the run's process by
-:func:`~ilc_pin.app.outputs.write_jobs`, so its failure costs time, never a
+:func:`~ilc_pin.app.viewer.write_html`). What the processes could not write
+(one died, or raised) is written in the run's process by
+:func:`~ilc_pin.app.outputs.write_jobs`, so a failure costs time, never a
 file. On one core, or where ``fork`` is not available, everything is
 written in the run's process as before.
 """
@@ -24,6 +28,7 @@ written in the run's process as before.
 from __future__ import annotations
 
 import contextlib
+import gc
 import multiprocessing
 import os
 import signal
@@ -37,45 +42,31 @@ from typing import Any
 from ..errors import IlcPinError
 from ..experiment.run import RunResult
 from ..experiment.setup import Setup
-from .outputs import JOBS, VIEWER, jobs_for, write_jobs
+from .outputs import JOBS, VIEWER, jobs_for, prepare_jobs, write_jobs
 
 COST = {
-    "estimates.png": 0.4,
-    "force.png": 0.25,
-    "trajectories.png": 0.23,
-    "impedance_error.png": 0.18,
+    "estimates.png": 0.41,
+    "trajectories.png": 0.38,
+    "force.png": 0.21,
+    "impedance_error.png": 0.21,
+    VIEWER: 0.18,
+    "axes.png": 0.14,
     "learning.png": 0.12,
-    "axes.png": 0.11,
-    VIEWER: 0.1,
 }
-"""Seconds each of :data:`~ilc_pin.app.outputs.JOBS` takes on a warm process (paper-s1-ks100,
-20 trials, ``bench/bench_speed.py``): only their ratios matter."""
+"""Seconds each of :data:`~ilc_pin.app.outputs.JOBS` takes on a warm process, the mean of
+paper-s1-ks100 (20 trials) and panda-wall (8 trials): the processes take the jobs costliest
+first, so that the last ones taken are short."""
 WORKERS = 2
 """Processes that share the outputs when the run ends (the run's own process waits)."""
 
 
-def shares(jobs: Sequence[str], workers: int) -> list[list[str]]:
-    """``jobs`` split into ``workers`` lists of about equal :data:`COST` (longest first)."""
-    split: list[list[str]] = [[] for _ in range(workers)]
-    loads = [0.0] * workers
-    for job in sorted(jobs, key=lambda j: -COST[j]):
-        k = loads.index(min(loads))
-        split[k].append(job)
-        loads[k] += COST[job]
-    return [s for s in split if s]
-
-
 @dataclass
 class _Worker:
-    """The forked process, the outputs it writes (in shares) and its end of the pipe."""
+    """The forked process, the outputs it writes and its end of the pipe."""
 
-    shares: list[list[str]]
+    jobs: list[str]
     process: Any
     connection: Connection
-
-    @property
-    def jobs(self) -> list[str]:
-        return [job for share in self.shares for job in share]
 
 
 @dataclass
@@ -141,49 +132,86 @@ def drawn_beside(setup: Setup, plots: bool = True, viewer: bool = True) -> Itera
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     if jobs and (cores or 1) > 1 and "fork" in multiprocessing.get_all_start_methods():
         context = multiprocessing.get_context("fork")
-        split = shares(jobs, WORKERS)
         mine, theirs = context.Pipe()
-        process = context.Process(target=_serve, args=(theirs, setup, split), daemon=True)
+        process = context.Process(target=_serve, args=(theirs, setup, jobs), daemon=True)
         process.start()
         theirs.close()
-        outputs.workers.append(_Worker(split, process, mine))
+        outputs.workers.append(_Worker(jobs, process, mine))
     try:
         yield outputs
     finally:
         outputs.close()
 
 
-def _serve(connection: Connection, setup: Setup, split: list[list[str]]) -> None:
-    """The worker: get ready, wait for the run's history, write the shares (one forked), answer.
+def _serve(connection: Connection, setup: Setup, jobs: list[str]) -> None:
+    """The worker: get ready, wait for the run's history, write the jobs with a forked helper.
 
-    The answer is ``(paths written, warnings, jobs not written)``.
+    The two take the jobs from one queue, the costliest first, each the next
+    when it is done. The answer is ``(paths written, warnings, jobs not written)``;
+    a job a helper took and did not answer for (it died) is not written.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the run's; it stops us
-    missing = _warm_up([job for share in split for job in share])
+    missing = _warm_up(setup, jobs)
     try:
         folder, history = connection.recv()
     except (EOFError, OSError):  # the run ended without outputs
         return
     result = RunResult(folder, history, {}, setup)
+    queue = _Queue(sorted(jobs, key=lambda job: -COST[job]))
     helpers = []
-    for share in split[1:]:  # each in a child sharing the history
+    for _ in range(WORKERS - 1):  # each in a child sharing the history
         theirs, mine = multiprocessing.Pipe(duplex=False)
         pid = os.fork()
         if pid == 0:
             connection.close()
             theirs.close()
-            mine.send(_write_share(result, share))
+            mine.send(_write_taken(result, queue))
             os._exit(0)
         mine.close()
-        helpers.append((pid, theirs, share))
-    answers = [_write_share(result, split[0])]
-    for pid, theirs, share in helpers:
-        answer = _receive(theirs)
+        helpers.append((pid, theirs))
+    answers = [_write_taken(result, queue)]
+    for pid, theirs in helpers:
+        answers.append(_receive(theirs))
         os.waitpid(pid, 0)
-        answers.append(answer if answer is not None else ([], [], share))
-    written = [p for a in answers for p in a[0]]
-    notes = [n for a in answers for n in a[1]] or ([missing] if missing else [])
-    connection.send((written, list(dict.fromkeys(notes)), [j for a in answers for j in a[2]]))
+    answered = [a for a in answers if a is not None]
+    done = {job for a in answered for job in a[3]}
+    written = [p for a in answered for p in a[0]]
+    notes = [n for a in answered for n in a[1]] or ([missing] if missing else [])
+    failed = [j for a in answered for j in a[2]] + [j for j in jobs if j not in done]
+    connection.send((written, list(dict.fromkeys(notes)), failed))
+
+
+class _Queue:
+    """Jobs that processes forked from this one take in turn, each job once."""
+
+    def __init__(self, jobs: list[str]):
+        self.jobs = jobs
+        self._next = multiprocessing.RawValue("i", 0)  # shared memory: forks see one counter
+        self._lock = multiprocessing.Lock()
+
+    def take(self) -> str | None:
+        """The next job no process has taken, or None."""
+        with self._lock:
+            k = self._next.value
+            self._next.value = k + 1
+        return self.jobs[k] if k < len(self.jobs) else None
+
+
+def _write_taken(
+    result: RunResult, queue: _Queue
+) -> tuple[list[Path], list[str], list[str], list[str]]:
+    """Write jobs from ``queue`` until none is left: ``(paths, warnings, not written, taken)``."""
+    paths: list[Path] = []
+    notes: list[str] = []
+    failed: list[str] = []
+    taken: list[str] = []
+    while (job := queue.take()) is not None:
+        written, heard, lost = _write_share(result, [job])
+        paths += written
+        notes += heard
+        failed += lost
+        taken.append(job)
+    return paths, notes, failed, taken
 
 
 def _write_share(result: RunResult, share: list[str]) -> tuple[list[Path], list[str], list[str]]:
@@ -197,8 +225,15 @@ def _write_share(result: RunResult, share: list[str]) -> tuple[list[Path], list[
         return [], [f"an output process failed ({type(e).__name__}: {e}); written here"], share
 
 
-def _warm_up(jobs: Sequence[str]) -> str:
-    """Import what ``jobs`` need and draw a small figure (fonts, mathtext); why not, or ``""``."""
+def _warm_up(setup: Setup, jobs: Sequence[str]) -> str:
+    """Import what ``jobs`` need, draw a small figure, prepare the jobs; why not, or ``""``.
+
+    The figure loads the fonts and mathtext; preparing does the jobs' work that
+    needs no trial (:func:`~ilc_pin.app.outputs.prepare_jobs`).
+    What this process holds then is left out of the garbage collector's passes
+    (``gc.freeze``): the figures' many small objects would have it walk the
+    imported packages again and again, 5 % of their time.
+    """
     try:
         if any(j != VIEWER for j in jobs):
             from .figures_common import new_figure
@@ -214,4 +249,7 @@ def _warm_up(jobs: Sequence[str]) -> str:
             from . import viewer  # noqa: F401
     except IlcPinError as e:
         return str(e)
+    prepare_jobs(setup, jobs)
+    gc.collect()
+    gc.freeze()
     return ""

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from ..errors import IlcPinError
 from ..experiment.run import RunResult
+from ..experiment.setup import Setup
 
 VIEWER = "viewer.html"
 JOBS = ("trajectories.png", "axes.png", "force.png", "impedance_error.png",
@@ -32,6 +33,29 @@ def jobs_for(plots: bool, viewer: bool) -> list[str]:
 def write_outputs(result: RunResult, plots: bool = True, viewer: bool = True) -> list[Path]:
     """Write a finished run's figures and ``viewer.html`` into its folder; returns their paths."""
     return write_jobs(result, jobs_for(plots, viewer))
+
+
+def prepare_jobs(setup: Setup, jobs: Sequence[str]) -> None:
+    """Do the part of ``jobs`` that needs no trial, so that writing them later costs less.
+
+    The arm's meshes for the viewer page, the plant's base parameters for
+    ``estimates.png``: each is kept for the setup (and the warnings it heard
+    are given again when it is used). Nothing here is needed: what fails is
+    done again, and fails in its place, when the job is written.
+    """
+    try:
+        if "estimates.png" in jobs and setup.scenario.learning.plant == "arm":
+            from .figures_time import estimation_frame
+
+            estimation_frame(setup)
+        if VIEWER in jobs:
+            from .arm_geometry import ArmGeometry
+
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # heard, and kept, for when the page is written
+                ArmGeometry.of(setup.arm)
+    except Exception:  # noqa: BLE001, S110 - the job itself raises it where it is reported
+        pass
 
 
 def write_jobs(result: RunResult, jobs: Sequence[str]) -> list[Path]:

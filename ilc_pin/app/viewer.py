@@ -178,7 +178,7 @@ class RunScene:
         self.vis = vis
         self.arm = setup.arm
         self.space = TaskSpace(setup)
-        self.geometry = ArmGeometry(self.arm)
+        self.geometry = ArmGeometry.of(self.arm)
         self._arrow_scale = ForceArrowScale(0.0, 1.0)
         self._draw_arm()
         self._draw_environment(setup.environment)
