@@ -385,3 +385,34 @@ def test_a_trial_without_its_sliding_variable_says_why_l_is_missing(arm_run: Run
     lyapunov = labelled(fig)[-1]
     assert not lyapunov.get_lines()
     assert any("did not record" in t.get_text() for t in lyapunov.texts)
+
+
+def test_figures_drawn_on_axes_made_ahead_are_the_figures_made_then(
+    arm_run: RunResult, tmp_path: Path
+) -> None:
+    """The output process makes and draws the likely axes while the trials run: same pixels.
+
+    Both a planar arm run and a spatial ideal one (three rows; a 4-row
+    ``force.png`` grid is made and not asked for), each drawn once on axes
+    made ahead and once on new ones, in this process.
+    """
+    from ilc_pin.app import figures_common
+    from ilc_pin.app.figures import grids_ahead
+
+    spatial = Scenario.load("panda-wall").with_overrides(
+        **{"learning.trials": 2, "learning.plant": "ideal"}
+    )
+    for result in (arm_run, run(spatial, tmp_path / "panda")):
+        grids = grids_ahead(result.setup, ARM_FIGURES)
+        assert len(grids) == (6 if result.setup.scenario.learning.plant == "arm" else 4)
+        folders = {kind: tmp_path / result.setup.scenario.name / kind for kind in ("new", "ahead")}
+        for folder in folders.values():
+            folder.mkdir(parents=True)
+        fresh = write_figures(folders["new"], result.setup, result.history)
+        figures_common.make_ahead(grids)
+        ahead = write_figures(folders["ahead"], result.setup, result.history)
+        used = len(grids) - sum(len(v) for v in figures_common._AHEAD.values())
+        figures_common._AHEAD.clear()
+        assert used == len(grids) - 1  # all but the force grid of the rows that did not act
+        for a, b in zip(fresh, ahead, strict=True):
+            assert a.read_bytes() == b.read_bytes(), a.name

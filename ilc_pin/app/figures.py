@@ -28,10 +28,12 @@ from ..learning.outcome import LearningHistory
 from ..trajectory import Bezier, QuinticBlend
 from .figures_common import (
     Figure,
+    Grid,
     Trials,
     coordinates,
     integer_ticks,
     log_scale,
+    new_axes,
     new_figure,
     number_style,
     place,
@@ -40,7 +42,16 @@ from .figures_common import (
     unit,
 )
 from .figures_space import trajectories_figure
-from .figures_time import axes_figure, estimates_figure, force_figure, impedance_figure
+from .figures_time import (
+    axes_figure,
+    axes_grid,
+    estimates_figure,
+    estimates_grid,
+    force_figure,
+    force_grid,
+    impedance_figure,
+    impedance_grid,
+)
 
 UNITS = {
     "environment.stiffness": "N/m",
@@ -121,11 +132,40 @@ def estimated_trial(trials: Trials) -> int | None:
     return trials.best if trials.best in arm else arm[-1]
 
 
+def grids_ahead(setup: Setup, names: Collection[str]) -> list[Grid]:
+    """The grids the figures ``names`` of a run of ``setup`` will likely ask for.
+
+    ``force.png`` has a row per force component that acts in some trial: all
+    of them, or one (a wall's normal force), are made. The trajectories'
+    size follows the paths, and is not guessed.
+    """
+    arm = setup.scenario.learning.plant == "arm"
+    grids = []
+    if "learning.png" in names:
+        grids.append(learning_grid(setup))
+    if "axes.png" in names:
+        grids.append(axes_grid(setup))
+    if "force.png" in names:
+        grids += [force_grid(rows) for rows in sorted({min(setup.arm.task_dim, 3) + 1, 2})]
+    if arm and "impedance_error.png" in names:
+        grids.append(impedance_grid(setup))
+    if arm and "estimates.png" in names:
+        grids.append(estimates_grid(2))
+    return grids
+
+
+def learning_grid(setup: Setup) -> Grid:
+    """The grid of ``learning.png``: V, θ, and the learned impedance if there is one."""
+    if setup.search is None:
+        return Grid(9.0, 6.4, 2, 1)
+    return Grid(9.0, 8.8, 3, 1)
+
+
 def learning_figure(setup: Setup, history: LearningHistory, trials: Trials) -> Figure:
     """V and its parts (log scale), θ and a learned impedance, against the trial number."""
     search = setup.search
-    fig = new_figure(9.0, 6.4 if search is None else 8.8, layout=None)
-    top, bottom, *rest = fig.subplots(2 if search is None else 3, 1, sharex=True)
+    fig, grid = new_axes(learning_grid(setup))
+    top, bottom, *rest = grid[:, 0]
     count = len(history.outcomes)
     numbers = np.arange(1, count + 1)
     values = history.values

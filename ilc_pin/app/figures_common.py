@@ -41,8 +41,9 @@ try:
 except ImportError as e:  # the app skips the figures with a warning (app.outputs)
     raise IlcPinError("figures need matplotlib: pip install 'ilc-pin[plots]'") from e
 
-__all__ = ["Figure", "Line2D", "Trials", "colormaps", "coordinates", "log_scale", "new_figure",
-           "number_style", "place", "save", "subscript"]  # fmt: skip
+__all__ = ["Figure", "Grid", "Line2D", "Trials", "colormaps", "coordinates", "log_scale",
+           "make_ahead", "new_axes", "new_figure", "number_style", "place", "save",
+           "subscript"]  # fmt: skip
 
 OUTLIER_FACTOR = 3.0
 """A trial farther from the task than this × the typical distance does not frame the views.
@@ -97,6 +98,54 @@ def new_figure(
     fig = Figure(figsize=(width, height), dpi=DPI, layout=layout)
     FigureCanvasAgg(fig)
     return fig
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A figure of ``width`` × ``height`` [in] with ``rows`` × ``columns`` subplots.
+
+    The subplots are placed by :func:`place`; ``sharex`` is matplotlib's
+    (``True``, ``"col"`` or ``False``).
+    """
+
+    width: float
+    height: float
+    rows: int
+    columns: int
+    sharex: bool | Literal["col"] = True
+
+
+_AHEAD: dict[Grid, list[tuple[Figure, np.ndarray]]] = {}
+"""The figures :func:`make_ahead` made and :func:`new_axes` has not handed out yet."""
+
+
+def new_axes(grid: Grid) -> tuple[Figure, np.ndarray]:
+    """A figure of ``grid`` and its subplots (2-D, rows × columns); one made ahead if there is.
+
+    A figure made ahead (:func:`make_ahead`) has its axes, ticks and tick
+    labels made and measured already, about a fifth of what a figure costs;
+    drawn on, it is the same as a new one, pixel for pixel.
+    """
+    made = _AHEAD.get(grid)
+    if made:
+        return made.pop()
+    fig = new_figure(grid.width, grid.height, layout=None)
+    return fig, fig.subplots(grid.rows, grid.columns, sharex=grid.sharex, squeeze=False)
+
+
+def make_ahead(grids: Sequence[Grid]) -> None:
+    """Make a figure of each of ``grids`` and draw it once, for :func:`new_axes` to hand out.
+
+    The output process does it while the trials run, for the grids the
+    figures will likely ask for (:func:`ilc_pin.app.figures.grids_ahead`); a
+    grid not asked for costs that process's idle time, nothing else.
+    """
+    for grid in grids:
+        with number_style():  # as the figures are made (the axes read it when made)
+            fig = new_figure(grid.width, grid.height, layout=None)
+            axes = fig.subplots(grid.rows, grid.columns, sharex=grid.sharex, squeeze=False)
+            fig.canvas.draw()
+        _AHEAD.setdefault(grid, []).append((fig, axes))
 
 
 @contextlib.contextmanager

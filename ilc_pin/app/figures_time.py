@@ -26,13 +26,14 @@ from ..sim.metrics import impedance_residual, start_burst_end
 from ..sim.rollout import Rollout
 from .figures_common import (
     Figure,
+    Grid,
     Trials,
     colormaps,
     coordinates,
     fitted_limits,
     listed,
     log_scale,
-    new_figure,
+    new_axes,
     note,
     place,
     shade,
@@ -43,11 +44,33 @@ FEW_PARAMETERS = 10
 """Up to this many base parameters, ``estimates.png`` names each estimate in its legend."""
 
 
+def axes_grid(setup: Setup) -> Grid:
+    """The grid of ``axes.png``: one row per task coordinate."""
+    rows = len(coordinates(setup.arm.task_dim))
+    return Grid(10.0, 1.2 + 1.9 * rows, rows, 1)
+
+
+def force_grid(rows: int) -> Grid:
+    """The grid of ``force.png``: one row per acting force component, and one for ``|f_ext|``."""
+    return Grid(8.0, 1.2 + 1.9 * rows, rows, 1)
+
+
+def impedance_grid(setup: Setup) -> Grid:
+    """The grid of ``impedance_error.png``: ε and the residual of each task coordinate."""
+    rows = len(coordinates(setup.arm.task_dim))
+    return Grid(11.0, 1.4 + 1.8 * rows, rows, 2)
+
+
+def estimates_grid(columns: int) -> Grid:
+    """The grid of ``estimates.png``: the estimates and L of each trial shown (one or two)."""
+    return Grid(5.5 + 4.5 * columns, 7.5, 2, columns, sharex="col")
+
+
 def axes_figure(setup: Setup, trials: Trials) -> Figure:
     """``x`` (solid), ``x_r`` (dashed) and ``x_t`` per task coordinate, first and best trial."""
     names = coordinates(setup.arm.task_dim)
-    fig = new_figure(10.0, 1.2 + 1.9 * len(names), layout=None)
-    axes = fig.subplots(len(names), 1, sharex=True, squeeze=False)[:, 0]
+    fig, grid = new_axes(axes_grid(setup))
+    axes = grid[:, 0]
     shown = trials.highlighted()
     for row, (ax, (name, orientation)) in enumerate(zip(axes, names, strict=True)):
         for number in shown:
@@ -93,8 +116,8 @@ def force_figure(setup: Setup, trials: Trials) -> Figure:
         n: [r.f_ext[:, k] for k in acting] + [np.linalg.norm(r.f_ext[:, :p], axis=1)]
         for n, r in trials
     }
-    fig = new_figure(8.0, 1.2 + 1.9 * len(labels), layout=None)
-    axes = fig.subplots(len(labels), 1, sharex=True, squeeze=False)[:, 0]
+    fig, grid = new_axes(force_grid(len(labels)))
+    axes = grid[:, 0]
     starts = {n: _after_burst(trials.rollout(n)) for n in trials.framing}
     burst = max(starts.values(), default=0.0)
     clipped: set[int] = set()
@@ -152,8 +175,7 @@ def _beyond(values: np.ndarray, limits: tuple[float, float]) -> bool:
 def impedance_figure(setup: Setup, trials: Trials) -> Figure:
     """ε per axis and the impedance residual, first and best trial, saturation shaded."""
     names = coordinates(setup.arm.task_dim)
-    fig = new_figure(11.0, 1.4 + 1.8 * len(names), layout=None)
-    axes = fig.subplots(len(names), 2, sharex=True, squeeze=False)
+    fig, axes = new_axes(impedance_grid(setup))
     shown = [n for n in trials.highlighted() if trials.rollout(n).plant == "arm"]
     eps = {n: trials.rollout(n).eps for n in shown}
     residuals = {n: impedance_residual(trials.rollout(n), setup.impedance) for n in shown}
@@ -214,8 +236,7 @@ def estimates_figure(setup: Setup, trials: Trials, number: int) -> Figure:
     r = len(truth)
     few = r <= FEW_PARAMETERS
     colours = _parameter_colours(r)
-    fig = new_figure(5.5 + 4.5 * len(shown), 7.5, layout=None)
-    axes = fig.subplots(2, len(shown), sharex="col", squeeze=False)
+    fig, axes = new_axes(estimates_grid(len(shown)))
     for ax in axes[0, 1:]:  # one fraction scale across; L keeps each trial's own decades
         ax.sharey(axes[0, 0])
     gamma = 1.0 / adaptation  # Γ, per base parameter

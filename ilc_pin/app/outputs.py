@@ -38,12 +38,19 @@ def write_outputs(result: RunResult, plots: bool = True, viewer: bool = True) ->
 def prepare_jobs(setup: Setup, jobs: Sequence[str]) -> None:
     """Do the part of ``jobs`` that needs no trial, so that writing them later costs less.
 
-    The arm's meshes for the viewer page, the plant's base parameters for
-    ``estimates.png``: each is kept for the setup (and the warnings it heard
+    The figures' axes, made and drawn once (their ticks), the arm's meshes
+    for the viewer page, the plant's base parameters for ``estimates.png``:
+    each is kept for the setup (and the warnings it heard
     are given again when it is used). Nothing here is needed: what fails is
     done again, and fails in its place, when the job is written.
     """
     try:
+        figures = [job for job in jobs if job != VIEWER]
+        if figures:
+            from .figures import grids_ahead
+            from .figures_common import make_ahead
+
+            make_ahead(grids_ahead(setup, figures))
         if "estimates.png" in jobs and setup.scenario.learning.plant == "arm":
             from .figures_time import estimation_frame
 
