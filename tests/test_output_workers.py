@@ -180,3 +180,18 @@ def test_the_work_done_before_the_trials_end_is_the_work_done_after(tmp_path: Pa
     assert np.array_equal(adaptation, controller.adaptation)
     setup.controller = None  # a second call makes no controller
     assert estimation_frame(setup)[0] is truth
+
+
+def test_trials_the_output_process_cannot_read_are_drawn_by_the_run_process(
+    finished: tuple[RunResult, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """It reads the trials from their files: one gone, the run's process writes every output."""
+    result, reference = finished
+    numbered_uuids(monkeypatch)
+    with drawn_beside(result.setup) as outputs:
+        folder = tmp_path / "run"
+        shutil.copytree(result.folder, folder)
+        (folder / "trials" / "002.npz").unlink()
+        with pytest.warns(UserWarning, match="could not read the trials"):
+            written = outputs.write(RunResult(folder, result.history, result.summary, result.setup))
+    _same_outputs(folder, reference, written)

@@ -8,8 +8,9 @@ fonts, loading the arm's meshes, and the figures' drawing, most of it).
 core beside the trials, imports what the outputs need, draws a warm-up
 figure and does the outputs' work that needs no trial
 (:func:`~ilc_pin.app.outputs.prepare_jobs`: the arm's meshes, the plant's
-base parameters). When the run ends it gets the run's history (one copy
-through a pipe) and forks a helper that shares it; the two take the jobs of
+base parameters). When the run ends it gets the run's history through a
+pipe, without the trials' records, which it reads from the files the run
+saved, and forks a helper that shares it; the two take the jobs of
 :data:`~ilc_pin.app.outputs.JOBS` from one queue, costliest first
 (:data:`COST`), each the next when it is done, while the run's process
 waits. (Figures drawn ahead while the trials came, and a second warm
@@ -28,6 +29,7 @@ written in the run's process as before.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import gc
 import multiprocessing
 import os
@@ -40,8 +42,11 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import IlcPinError
+from ..experiment.results import trial_path
 from ..experiment.run import RunResult
 from ..experiment.setup import Setup
+from ..learning.outcome import LearningHistory
+from ..sim.rollout import Rollout
 from .outputs import JOBS, VIEWER, jobs_for, prepare_jobs, write_jobs
 
 COST = {
@@ -86,7 +91,7 @@ class Outputs:
         for worker in self.workers:
             answer = None
             with contextlib.suppress(OSError, ValueError):
-                worker.connection.send((result.folder, result.history))
+                worker.connection.send((result.folder, *_without_rollouts(result.history)))
                 answer = _receive(worker.connection)
             if answer is None:  # it died: all of it here
                 left += worker.jobs
@@ -153,8 +158,13 @@ def _serve(connection: Connection, setup: Setup, jobs: list[str]) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the run's; it stops us
     missing = _warm_up(setup, jobs)
     try:
-        folder, history = connection.recv()
+        folder, history, saved = connection.recv()
     except (EOFError, OSError):  # the run ended without outputs
+        return
+    try:
+        history = _with_rollouts(folder, history, saved)
+    except (IlcPinError, OSError) as e:  # the run's process writes them all
+        connection.send(([], [f"the output process could not read the trials ({e})"], jobs))
         return
     result = RunResult(folder, history, {}, setup)
     queue = _Queue(sorted(jobs, key=lambda job: -COST[job]))
@@ -179,6 +189,27 @@ def _serve(connection: Connection, setup: Setup, jobs: list[str]) -> None:
     notes = [n for a in answered for n in a[1]] or ([missing] if missing else [])
     failed = [j for a in answered for j in a[2]] + [j for j in jobs if j not in done]
     connection.send((written, list(dict.fromkeys(notes)), failed))
+
+
+def _without_rollouts(history: LearningHistory) -> tuple[LearningHistory, list[int]]:
+    """``history`` without its trials' rollouts, and the indices of those that had one.
+
+    The run saved each as ``trials/NNN.npz`` before it reported the trial:
+    the output process reads them there (2 ms a trial) instead of a copy of
+    them all through the pipe (22 MB, 0.09 s for paper-s1's 20 trials).
+    """
+    saved = [k for k, o in enumerate(history.outcomes) if o.rollout is not None]
+    outcomes = [dataclasses.replace(o, rollout=None) for o in history.outcomes]
+    return dataclasses.replace(history, outcomes=outcomes), saved
+
+
+def _with_rollouts(folder: Path, history: LearningHistory, saved: list[int]) -> LearningHistory:
+    """``history`` with the rollouts of trials ``saved`` read back from ``folder``."""
+    outcomes = list(history.outcomes)
+    for k in saved:
+        rollout = Rollout.load(trial_path(folder, k + 1))
+        outcomes[k] = dataclasses.replace(outcomes[k], rollout=rollout)
+    return dataclasses.replace(history, outcomes=outcomes)
 
 
 class _Queue:
