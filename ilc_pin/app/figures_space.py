@@ -14,6 +14,7 @@ leave the frame are named in a note.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -40,7 +41,8 @@ def trajectories_figure(setup: Setup, trials: Trials) -> Figure:
     p = min(setup.arm.task_dim, 3)
     task = setup.task.sample(np.linspace(0.0, setup.task.duration, 400))
     lower, upper = frame(setup, trials, task[:, :p])
-    fig, views, spare = _layout(lower, upper, p)
+    layout = _Layout.of(lower, upper, p)
+    fig, views, spare = layout.figure()
     for ax, (i, j) in views:
         draw_environment(ax, setup.environment, (i, j), lower, upper)
         for number, rollout in trials:
@@ -60,8 +62,10 @@ def trajectories_figure(setup: Setup, trials: Trials) -> Figure:
     outside = _leaving(trials, lower, upper, p)
     handles = _legend_handles(axes, trials)
     if spare is None:
-        fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 3),
-                   fontsize=8, frameon=False)  # fmt: skip
+        legend = fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 3),
+                            fontsize=8, frameon=False, bbox_to_anchor=(0.5, 0.0))  # fmt: skip
+        renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+        layout.below(fig, legend.get_window_extent(renderer).height / fig.dpi)
         if outside:
             note(axes[0], outside)
     else:
@@ -69,35 +73,111 @@ def trajectories_figure(setup: Setup, trials: Trials) -> Figure:
         spare.legend(handles=handles, loc="upper left", fontsize=8, frameon=False)
         if outside:
             note(spare, outside)
-    trials.colorbar(fig, axes + ([spare] if spare is not None else []))
+    trials.colorbar(fig, axes, cax=layout.colorbar)
     fig.suptitle(f"{setup.scenario.name}: end-effector paths x (solid) and references "
-                 "xᵣ (thin dashed)", fontsize=11)  # fmt: skip
+                 "xᵣ (thin dashed)", fontsize=11, y=1 - 0.12 / fig.get_figheight(),
+                 va="top")  # fmt: skip
     return fig
 
 
-def _layout(lower: np.ndarray, upper: np.ndarray, p: int) -> tuple[Figure, list, Any]:
-    """The figure, its views ``(axes, (i, j))`` at the frame's aspect, and a spare cell.
+SCALE = {2: (5.6, 6.0), 3: (8.0, 7.0)}
+"""The largest width and height of the views [in], planar and spatial."""
+
+MARGINS = {"left": 0.85, "bottom": 0.55, "top": 0.45, "gap": 0.8, "row_gap": 0.5}
+"""Room beside the views [in]: the y tick labels and label (``left``, and ``gap`` between
+the spatial views' columns), the x ones (``bottom``, ``row_gap``) and the title (``top``)."""
+
+COLOURBAR = (0.2, 0.22, 0.8)
+"""The colourbar's gap from the views, its width and the room for its labels [in]."""
+
+
+@dataclass
+class _Layout:
+    """Where the views of ``trajectories.png`` go, in inches, at one scale [in/m] for all.
 
     A planar task has one x–y view. A spatial one has the three projections
     of a technical drawing, which share their scale and axes: x–z (front)
     above x–y (top), y–z (side) beside x–z; the spare fourth cell holds the
-    legend.
+    legend. Each view's box has its frame's aspect, so that equal axes fill
+    it; the colourbar runs along their right. Placed by hand, not by
+    matplotlib's constrained layout, which measured every tick and text of
+    the figure twice more (a third of its cost).
+
+    Attributes:
+        p: Task coordinates shown (2 or 3).
+        boxes: Each view's box ``(left, bottom, width, height)`` [in], and the
+            spare cell's and the colourbar's, by name (``"xy"``, ``"colorbar"``…).
+        size: The figure's width and height [in], without the room below.
+        axes: The axes of each box once :meth:`figure` made them.
     """
-    span = upper - lower
-    if p == 2:
-        scale = min(5.6 / span[0], 6.0 / span[1])  # [in/m]: at most 5.6 in wide, 6 in tall
-        fig = new_figure(scale * span[0] + 2.1, scale * span[1] + 1.6)
-        return fig, [(fig.add_subplot(), (0, 1))], None
-    width, height = span[0] + span[1], span[2] + span[1]
-    scale = min(8.0 / width, 7.0 / height)
-    fig = new_figure(scale * width + 2.6, scale * height + 1.4)
-    grid = fig.add_gridspec(2, 2, width_ratios=[span[0], span[1]],
-                            height_ratios=[span[2], span[1]])  # fmt: skip
-    front = fig.add_subplot(grid[0, 0])
-    side = fig.add_subplot(grid[0, 1], sharey=front)
-    top = fig.add_subplot(grid[1, 0], sharex=front)
-    views = [(front, (0, 2)), (side, (1, 2)), (top, (0, 1))]
-    return fig, views, fig.add_subplot(grid[1, 1])
+
+    p: int
+    boxes: dict[str, tuple[float, float, float, float]]
+    size: tuple[float, float]
+    axes: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def colorbar(self) -> Any:
+        """The colourbar's axes."""
+        return self.axes["colorbar"]
+
+    @classmethod
+    def of(cls, lower: np.ndarray, upper: np.ndarray, p: int) -> _Layout:
+        """The layout of a frame from ``lower`` to ``upper`` [m] of ``p`` coordinates."""
+        span = upper - lower
+        m = MARGINS
+        gap, bar, labels = COLOURBAR
+        if p == 2:
+            most_wide, most_tall = SCALE[2]
+            scale = min(most_wide / span[0], most_tall / span[1])
+            w, h = scale * span[0], scale * span[1]
+            boxes = {"xy": (m["left"], m["bottom"], w, h)}
+            right = m["left"] + w
+            bottom, top = m["bottom"], m["bottom"] + h
+        else:
+            most_wide, most_tall = SCALE[3]
+            scale = min(most_wide / (span[0] + span[1]), most_tall / (span[2] + span[1]))
+            wx, wy, hz, hy = (scale * span[k] for k in (0, 1, 2, 1))
+            x1, y0 = m["left"] + wx + m["gap"], m["bottom"]
+            y1 = y0 + hy + m["row_gap"]
+            boxes = {
+                "xz": (m["left"], y1, wx, hz),
+                "yz": (x1, y1, wy, hz),
+                "xy": (m["left"], y0, wx, hy),
+                "spare": (x1, y0, wy, hy),
+            }
+            right = x1 + wy
+            bottom, top = y0, y1 + hz
+        boxes["colorbar"] = (right + gap, bottom, bar, top - bottom)
+        return cls(p, boxes, (right + gap + bar + labels, top + m["top"]))
+
+    def figure(self) -> tuple[Figure, list, Any]:
+        """The figure, its views ``(axes, (i, j))`` and the spare cell's axes (None if planar)."""
+        fig = new_figure(*self.size, layout=None)
+        if self.p == 2:
+            views = [(fig.add_axes((0, 0, 1, 1)), (0, 1))]
+            spare = None
+        else:
+            front = fig.add_axes((0, 0, 1, 1))
+            side = fig.add_axes((0, 0, 1, 1), sharey=front)
+            top = fig.add_axes((0, 0, 1, 1), sharex=front)
+            views = [(front, (0, 2)), (side, (1, 2)), (top, (0, 1))]
+            spare = fig.add_axes((0, 0, 1, 1))
+        self.axes["colorbar"] = fig.add_axes((0, 0, 1, 1), label="<colorbar>")  # as matplotlib's
+        self.axes["spare"] = spare
+        self.axes.update({AXIS_NAMES[i] + AXIS_NAMES[j]: ax for ax, (i, j) in views})
+        self.below(fig, 0.0)
+        return fig, views, spare
+
+    def below(self, fig: Figure, height: float) -> None:
+        """Make room for ``height`` [in] at the figure's foot (a legend), and place every box."""
+        width, base = self.size
+        total = base + height
+        fig.set_size_inches(width, total)
+        for name, (x, y, w, h) in self.boxes.items():
+            ax = self.axes.get(name)
+            if ax is not None:
+                ax.set_position((x / width, (y + height) / total, w / width, h / total))
 
 
 def frame(setup: Setup, trials: Trials, task: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
