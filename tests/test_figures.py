@@ -390,7 +390,7 @@ def test_a_trial_without_its_sliding_variable_says_why_l_is_missing(arm_run: Run
 def test_figures_drawn_on_axes_made_ahead_are_the_figures_made_then(
     arm_run: RunResult, tmp_path: Path
 ) -> None:
-    """The output process makes and draws the likely axes while the trials run: same pixels.
+    """The output process makes the likely axes while the trials run: the same pixels.
 
     Both a planar arm run and a spatial ideal one (three rows; a 4-row
     ``force.png`` grid is made and not asked for), each drawn once on axes

@@ -122,30 +122,34 @@ _AHEAD: dict[Grid, list[tuple[Figure, np.ndarray]]] = {}
 def new_axes(grid: Grid) -> tuple[Figure, np.ndarray]:
     """A figure of ``grid`` and its subplots (2-D, rows × columns); one made ahead if there is.
 
-    A figure made ahead (:func:`make_ahead`) has its axes, ticks and tick
-    labels made and measured already, about a fifth of what a figure costs;
-    drawn on, it is the same as a new one, pixel for pixel.
+    Making a figure's axes (each with its spines, axis lines and first
+    ticks) is about a seventh of what the figures against time cost; one
+    made ahead (:func:`make_ahead`) and drawn on is the same as a new one,
+    pixel for pixel.
     """
     made = _AHEAD.get(grid)
     if made:
         return made.pop()
-    fig = new_figure(grid.width, grid.height, layout=None)
-    return fig, fig.subplots(grid.rows, grid.columns, sharex=grid.sharex, squeeze=False)
+    return _made(grid)
 
 
 def make_ahead(grids: Sequence[Grid]) -> None:
-    """Make a figure of each of ``grids`` and draw it once, for :func:`new_axes` to hand out.
+    """Make a figure of each of ``grids`` and its axes now, for :func:`new_axes` to hand out.
 
     The output process does it while the trials run, for the grids the
     figures will likely ask for (:func:`ilc_pin.app.figures.grids_ahead`); a
-    grid not asked for costs that process's idle time, nothing else.
+    grid not asked for costs that process's idle time, nothing else. The
+    figures are not drawn: a first draw there (the ticks, their labels)
+    took three times what it saved when the figures were drawn.
     """
     for grid in grids:
-        with number_style():  # as the figures are made (the axes read it when made)
-            fig = new_figure(grid.width, grid.height, layout=None)
-            axes = fig.subplots(grid.rows, grid.columns, sharex=grid.sharex, squeeze=False)
-            fig.canvas.draw()
-        _AHEAD.setdefault(grid, []).append((fig, axes))
+        _AHEAD.setdefault(grid, []).append(_made(grid))
+
+
+def _made(grid: Grid) -> tuple[Figure, np.ndarray]:
+    with number_style():  # as the figures are made (the axes read it when made)
+        fig = new_figure(grid.width, grid.height, layout=None)
+        return fig, fig.subplots(grid.rows, grid.columns, sharex=grid.sharex, squeeze=False)
 
 
 @contextlib.contextmanager

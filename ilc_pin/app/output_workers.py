@@ -281,6 +281,5 @@ def _warm_up(setup: Setup, jobs: Sequence[str]) -> str:
     except IlcPinError as e:
         return str(e)
     prepare_jobs(setup, jobs)
-    gc.collect()
     gc.freeze()
     return ""

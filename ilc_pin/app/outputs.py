@@ -38,7 +38,7 @@ def write_outputs(result: RunResult, plots: bool = True, viewer: bool = True) ->
 def prepare_jobs(setup: Setup, jobs: Sequence[str]) -> None:
     """Do the part of ``jobs`` that needs no trial, so that writing them later costs less.
 
-    The figures' axes, made and drawn once (their ticks), the arm's meshes
+    The figures' axes (:func:`~.figures_common.make_ahead`), the arm's meshes
     for the viewer page, the plant's base parameters for ``estimates.png``:
     each is kept for the setup (and the warnings it heard
     are given again when it is used). Nothing here is needed: what fails is
