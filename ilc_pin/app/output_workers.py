@@ -34,6 +34,8 @@ import gc
 import multiprocessing
 import os
 import signal
+import sys
+import threading
 import warnings
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -156,11 +158,15 @@ def _serve(connection: Connection, setup: Setup, jobs: list[str]) -> None:
     a job a helper took and did not answer for (it died) is not written.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the run's; it stops us
-    missing = _warm_up(setup, jobs)
+    ready: list[str] = []
+    warming = threading.Thread(target=lambda: ready.append(_warm_up(setup, jobs)), daemon=True)
+    warming.start()
     try:
         folder, history, saved = connection.recv()
     except (EOFError, OSError):  # the run ended without outputs
         return
+    warming.join()  # done by now, as a rule; it goes on at full speed if not
+    missing = ready[0] if ready else ""
     try:
         history = _with_rollouts(folder, history, saved)
     except (IlcPinError, OSError) as e:  # the run's process writes them all
@@ -261,10 +267,19 @@ def _warm_up(setup: Setup, jobs: Sequence[str]) -> str:
 
     The figure loads the fonts and mathtext; preparing does the jobs' work that
     needs no trial (:func:`~ilc_pin.app.outputs.prepare_jobs`).
+
+    It runs in a thread of the lowest priority (nice 19, Linux), while the
+    run's trials and the learner's two prediction threads take 1.5 of the
+    two cores: it has the time they leave and takes none of theirs. The
+    process's main thread, which draws when the run ends, keeps its priority.
+
     What this process holds then is left out of the garbage collector's passes
     (``gc.freeze``): the figures' many small objects would have it walk the
     imported packages again and again, 5 % of their time.
     """
+    if sys.platform.startswith("linux"):  # a thread's own nice value, on Linux only
+        with contextlib.suppress(OSError):
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
     try:
         if any(j != VIEWER for j in jobs):
             from .figures_common import new_figure
