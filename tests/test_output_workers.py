@@ -195,3 +195,25 @@ def test_trials_the_output_process_cannot_read_are_drawn_by_the_run_process(
         with pytest.warns(UserWarning, match="could not read the trials"):
             written = outputs.write(RunResult(folder, result.history, result.summary, result.setup))
     _same_outputs(folder, reference, written)
+
+
+def test_a_trial_read_while_the_run_went_on_is_read_again_if_its_file_was_replaced(
+    finished: tuple[RunResult, Path], tmp_path: Path
+) -> None:
+    """A resumed folder may hold another run's trial 2 until this run saves its own over it."""
+    result, _ = finished
+    folder = tmp_path / "run"
+    shutil.copytree(result.folder, folder)
+    first, second = (folder / "trials" / f"00{k}.npz" for k in (1, 2))
+    stale = tmp_path / "stale.npz"
+    shutil.copyfile(first, stale)
+    os.replace(stale, second)  # trial 2's file holds trial 1 when it is first read
+    trials = output_workers._Trials(folder)
+    trials.new()
+    assert sorted(trials.rollouts) == [0, 1]
+    assert np.array_equal(trials.rollout(1).x, result.history.outcomes[0].rollout.x)
+    fresh = tmp_path / "fresh.npz"
+    result.history.outcomes[1].rollout.save(fresh)
+    os.replace(fresh, second)  # the run saves its trial 2
+    assert np.array_equal(trials.rollout(1).x, result.history.outcomes[1].rollout.x)
+    assert trials.rollout(0) is trials.rollouts[0][1]  # unchanged: the one read before

@@ -83,7 +83,7 @@ def _run(args: argparse.Namespace) -> int:
     with claim_folder(folder, resume=bool(args.resume)):  # held until the figures are written
         with contextlib.ExitStack() as stack:
             outputs = stack.enter_context(
-                drawn_beside(setup, plots=not args.no_plots, viewer=not args.no_viewer_html)
+                drawn_beside(setup, not args.no_plots, not args.no_viewer_html, folder)
             )  # made ready while the trials run
             bar, on_trial = _progress(trials)
             stack.callback(bar.close)

@@ -126,13 +126,17 @@ def _receive(connection: Connection) -> Any:
 
 
 @contextlib.contextmanager
-def drawn_beside(setup: Setup, plots: bool = True, viewer: bool = True) -> Iterator[Outputs]:
+def drawn_beside(
+    setup: Setup, plots: bool = True, viewer: bool = True, folder: Path | None = None
+) -> Iterator[Outputs]:
     """A worker for a run's outputs, started now; ``.write(result)`` when the run ends.
 
     Args:
         setup: The run's built scenario (the worker inherits it).
         plots: Write the figures.
         viewer: Write ``viewer.html``.
+        folder: The run's folder: the worker reads each trial there as the run
+            saves it (none: all of them when the run ends).
     """
     jobs = jobs_for(plots, viewer)
     outputs = Outputs(jobs)
@@ -140,7 +144,7 @@ def drawn_beside(setup: Setup, plots: bool = True, viewer: bool = True) -> Itera
     if jobs and (cores or 1) > 1 and "fork" in multiprocessing.get_all_start_methods():
         context = multiprocessing.get_context("fork")
         mine, theirs = context.Pipe()
-        process = context.Process(target=_serve, args=(theirs, setup, jobs), daemon=True)
+        process = context.Process(target=_serve, args=(theirs, setup, jobs, folder), daemon=True)
         process.start()
         theirs.close()
         outputs.workers.append(_Worker(jobs, process, mine))
@@ -150,8 +154,10 @@ def drawn_beside(setup: Setup, plots: bool = True, viewer: bool = True) -> Itera
         outputs.close()
 
 
-def _serve(connection: Connection, setup: Setup, jobs: list[str]) -> None:
+def _serve(connection: Connection, setup: Setup, jobs: list[str], folder: Path | None) -> None:
     """The worker: get ready, wait for the run's history, write the jobs with a forked helper.
+
+    While it waits it reads the trials the run saves in ``folder``.
 
     The two take the jobs from one queue, the costliest first, each the next
     when it is done. The answer is ``(paths written, warnings, jobs not written)``;
@@ -161,14 +167,17 @@ def _serve(connection: Connection, setup: Setup, jobs: list[str]) -> None:
     ready: list[str] = []
     warming = threading.Thread(target=lambda: ready.append(_warm_up(setup, jobs)), daemon=True)
     warming.start()
+    read = _Trials(folder)
     try:
+        while not connection.poll(0.05):
+            read.new()
         folder, history, saved = connection.recv()
     except (EOFError, OSError):  # the run ended without outputs
         return
     warming.join()  # done by now, as a rule; it goes on at full speed if not
     missing = ready[0] if ready else ""
     try:
-        history = _with_rollouts(folder, history, saved)
+        history = _with_rollouts(history, saved, _Trials(folder, read.rollouts))
     except (IlcPinError, OSError) as e:  # the run's process writes them all
         connection.send(([], [f"the output process could not read the trials ({e})"], jobs))
         return
@@ -209,12 +218,52 @@ def _without_rollouts(history: LearningHistory) -> tuple[LearningHistory, list[i
     return dataclasses.replace(history, outcomes=outcomes), saved
 
 
-def _with_rollouts(folder: Path, history: LearningHistory, saved: list[int]) -> LearningHistory:
-    """``history`` with the rollouts of trials ``saved`` read back from ``folder``."""
+@dataclass
+class _Trials:
+    """The trials of a run's folder, read as they are saved (``trials/NNN.npz``).
+
+    Each is kept with its file's identity when it was read (inode, size,
+    time): a file replaced since (a folder that held another run's trials,
+    resumed) is read again.
+    """
+
+    folder: Path | None
+    rollouts: dict[int, tuple[tuple[int, int, int], Rollout]] = field(default_factory=dict)
+
+    def new(self) -> None:
+        """Read the trials saved since the last call (what cannot be read waits for the end)."""
+        if self.folder is None:
+            return
+        k = len(self.rollouts)
+        while True:
+            path = trial_path(self.folder, k + 1)
+            try:
+                identity = _identity(path)
+                self.rollouts[k] = (identity, Rollout.load(path))
+            except (IlcPinError, OSError):
+                return
+            k += 1
+
+    def rollout(self, k: int) -> Rollout:
+        """Trial ``k`` (from 0), as read before if its file is the one read then."""
+        path = trial_path(self.folder or Path(), k + 1)
+        identity = _identity(path)
+        if k in self.rollouts and self.rollouts[k][0] == identity:
+            return self.rollouts[k][1]
+        return Rollout.load(path)
+
+
+def _identity(path: Path) -> tuple[int, int, int]:
+    """What tells a file from the one that replaced it: inode, size and time [ns]."""
+    status = path.stat()
+    return status.st_ino, status.st_size, status.st_mtime_ns
+
+
+def _with_rollouts(history: LearningHistory, saved: list[int], trials: _Trials) -> LearningHistory:
+    """``history`` with the rollouts of trials ``saved`` read back from their files."""
     outcomes = list(history.outcomes)
     for k in saved:
-        rollout = Rollout.load(trial_path(folder, k + 1))
-        outcomes[k] = dataclasses.replace(outcomes[k], rollout=rollout)
+        outcomes[k] = dataclasses.replace(outcomes[k], rollout=trials.rollout(k))
     return dataclasses.replace(history, outcomes=outcomes)
 
 
