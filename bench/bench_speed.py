@@ -1,7 +1,8 @@
 """Benchmark: what a run's outputs, a MuJoCo run and the start-up cost, side by side in one run.
 
-Three ratios and a time, each the median of ``--repeats`` rounds whose
-commands run one after another (so a busy machine slows them alike):
+Three ratios and a time, each the median of ``--repeats`` rounds (5) whose
+commands run one after another (so a busy machine slows them alike); the
+outputs' ratio also per round, least to most, for how much the machine moved:
 
 * **outputs**: ``ilc-pin run paper-s1-ks100 --trials 20 --workers 1`` as a
   user types it (the figures and ``viewer.html``), with ``--no-viewer-html``,
@@ -95,7 +96,7 @@ def profile(tmp: Path) -> list[tuple[str, float]]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--profile-only", action="store_true")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="ilc-pin-bench-") as name:
@@ -125,8 +126,10 @@ def main() -> None:
     print(f"\nmedians of {args.repeats} rounds, each command after the other:")
     print(f"ilc-pin run paper-s1-ks100 --trials {TRIALS} --workers 1")
     for label in OUTPUTS:
+        rounds = [a / b for a, b in zip(outputs[label], outputs["no outputs"], strict=True)]
         print(
-            f"  {label:<36} {median[label]:6.2f} s  {median[label] / base:5.2f}×  (target ≤ 1.3×)"
+            f"  {label:<36} {median[label]:6.2f} s  {median[label] / base:5.2f}×  (target ≤ 1.3×; "
+            f"rounds {min(rounds):.2f}–{max(rounds):.2f}×)"
         )
     ratio = median["mujoco"] / median["compiled"]
     print("ilc-pin run panda-wall --trials 8 --workers 1 --no-plots --no-viewer-html")
