@@ -223,11 +223,17 @@ def test_a_wild_trial_is_clipped_and_named_and_a_failed_one_dotted(arm_run: RunR
     assert any(t.startswith("best: trial") for t in legend)
 
 
-def test_a_spatial_task_has_three_views(tmp_path: Path) -> None:
+@pytest.fixture(scope="module")
+def spatial_run(tmp_path_factory: pytest.TempPathFactory) -> RunResult:
+    """Two trials of the Panda's wall task (xyz) on the ideal plant."""
     scenario = Scenario.load("panda-wall").with_overrides(
         **{"learning.trials": 2, "learning.plant": "ideal"}
     )
-    result = run(scenario, tmp_path / "panda")
+    return run(scenario, tmp_path_factory.mktemp("figures") / "panda")
+
+
+def test_a_spatial_task_has_three_views(spatial_run: RunResult, tmp_path: Path) -> None:
+    result = spatial_run
     trials = Trials.from_history(result.history)
     fig = trajectories_figure(result.setup, trials)
     views = labelled(fig)
@@ -240,7 +246,7 @@ def test_a_spatial_task_has_three_views(tmp_path: Path) -> None:
     assert [ax.get_ylabel() for ax in labelled(axes)] == ["x [m]", "y [m]", "z [m]"]
     for drawn in (fig, axes, force_figure(result.setup, trials)):
         assert_laid_out(drawn)
-    names = [p.name for p in write_figures(tmp_path / "panda", result.setup, result.history)]
+    names = [p.name for p in write_figures(tmp_path, result.setup, result.history)]
     assert names == ["trajectories.png", "axes.png", "force.png", "learning.png"]  # ideal plant
 
 
@@ -388,31 +394,29 @@ def test_a_trial_without_its_sliding_variable_says_why_l_is_missing(arm_run: Run
 
 
 def test_figures_drawn_on_axes_made_ahead_are_the_figures_made_then(
-    arm_run: RunResult, tmp_path: Path
+    arm_run: RunResult, spatial_run: RunResult, tmp_path: Path
 ) -> None:
     """The output process makes the likely axes while the trials run: the same pixels.
 
-    Both a planar arm run and a spatial ideal one (three rows; a 4-row
-    ``force.png`` grid is made and not asked for), each drawn once on axes
-    made ahead and once on new ones, in this process.
+    Every figure on a grid of a planar arm run, and those with rows per task
+    coordinate of a spatial ideal one (three rows; a 4-row ``force.png`` grid
+    is made and not asked for), each drawn once on axes made ahead and once
+    on new ones, in this process.
     """
     from ilc_pin.app import figures_common
     from ilc_pin.app.figures import grids_ahead
 
-    spatial = Scenario.load("panda-wall").with_overrides(
-        **{"learning.trials": 2, "learning.plant": "ideal"}
-    )
-    for result in (arm_run, run(spatial, tmp_path / "panda")):
-        grids = grids_ahead(result.setup, ARM_FIGURES)
-        assert len(grids) == (6 if result.setup.scenario.learning.plant == "arm" else 4)
+    for result, names in ((arm_run, ARM_FIGURES[1:]), (spatial_run, ["axes.png", "force.png"])):
+        grids = grids_ahead(result.setup, names)
         folders = {kind: tmp_path / result.setup.scenario.name / kind for kind in ("new", "ahead")}
         for folder in folders.values():
             folder.mkdir(parents=True)
-        fresh = write_figures(folders["new"], result.setup, result.history)
+        fresh = write_figures(folders["new"], result.setup, result.history, only=names)
         figures_common.make_ahead(grids)
-        ahead = write_figures(folders["ahead"], result.setup, result.history)
-        used = len(grids) - sum(len(v) for v in figures_common._AHEAD.values())
+        ahead = write_figures(folders["ahead"], result.setup, result.history, only=names)
+        unused = sum(len(v) for v in figures_common._AHEAD.values())
         figures_common._AHEAD.clear()
-        assert used == len(grids) - 1  # all but the force grid of the rows that did not act
+        assert [p.name for p in ahead] == names
+        assert unused == 1  # the force grid of the row count that did not act
         for a, b in zip(fresh, ahead, strict=True):
             assert a.read_bytes() == b.read_bytes(), a.name
