@@ -8,6 +8,7 @@ import pickle
 import shutil
 import uuid
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +19,7 @@ from ilc_pin import Arm
 from ilc_pin.app import output_workers
 from ilc_pin.app.arm_geometry import ArmGeometry
 from ilc_pin.app.figures_time import estimation_frame
-from ilc_pin.app.output_workers import COST, drawn_beside
+from ilc_pin.app.output_workers import COST, Outputs, drawn_beside
 from ilc_pin.app.outputs import JOBS, write_outputs
 from ilc_pin.experiment.run import RunResult, run
 from ilc_pin.experiment.scenario import Scenario
@@ -88,7 +89,7 @@ def finished(tmp_path_factory: pytest.TempPathFactory) -> tuple[RunResult, Path]
     return result, reference
 
 
-def _same_outputs(folder: Path, reference: Path, written: list[Path]) -> None:
+def _same_outputs(folder: Path, written: list[Path], reference: Path) -> None:
     names = [p.name for p in written]
     assert names == list(JOBS)  # the arm plant has every figure
     for name in names:
@@ -100,19 +101,37 @@ def _same_outputs(folder: Path, reference: Path, written: list[Path]) -> None:
             assert (folder / name).read_bytes() == (reference / name).read_bytes()
 
 
+def written_beside(
+    result: RunResult,
+    tmp_path: Path,
+    inside: Callable[[Outputs, Path], None] = lambda outputs, folder: None,
+    plots: bool = True,
+) -> tuple[Path, list[Path]]:
+    """A copy of the run's folder, and the outputs written into it by a worker made ready first.
+
+    ``inside`` is called with the worker and the copy before the outputs are written.
+    """
+    with drawn_beside(result.setup, plots=plots) as outputs:
+        folder = tmp_path / "run"
+        shutil.copytree(result.folder, folder)
+        inside(outputs, folder)
+        written = outputs.write(RunResult(folder, result.history, result.summary, result.setup))
+    assert all(not w.process.is_alive() for w in outputs.workers)
+    return folder, written
+
+
 def test_workers_write_what_the_run_process_writes(
     finished: tuple[RunResult, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     result, reference = finished
     numbered_uuids(monkeypatch)
-    with drawn_beside(result.setup) as outputs:
+
+    def has_every_job(outputs: Outputs, folder: Path) -> None:
         (worker,) = outputs.workers  # this machine has the cores
         assert worker.jobs == list(JOBS)
-        folder = tmp_path / "run"
-        shutil.copytree(result.folder, folder)
-        written = outputs.write(RunResult(folder, result.history, result.summary, result.setup))
-    _same_outputs(folder, reference, written)
-    assert all(not w.process.is_alive() for w in outputs.workers)
+
+    folder, written = written_beside(result, tmp_path, has_every_job)
+    _same_outputs(folder, written, reference)
 
 
 def test_a_dead_worker_costs_time_not_files(
@@ -120,13 +139,13 @@ def test_a_dead_worker_costs_time_not_files(
 ) -> None:
     result, reference = finished
     numbered_uuids(monkeypatch)
-    with drawn_beside(result.setup, plots=False) as outputs:
+
+    def killed(outputs: Outputs, folder: Path) -> None:
         (victim,) = outputs.workers
         victim.process.kill()
         victim.process.join()
-        folder = tmp_path / "run"
-        shutil.copytree(result.folder, folder)
-        written = outputs.write(RunResult(folder, result.history, result.summary, result.setup))
+
+    folder, written = written_beside(result, tmp_path, killed, plots=False)
     assert written == [folder / "viewer.html"]  # written here instead
     assert written[0].read_bytes() == (reference / "viewer.html").read_bytes()
 
@@ -145,11 +164,7 @@ def test_a_helper_that_dies_in_the_middle_costs_time_not_files(
         return write_share(result, share)
 
     monkeypatch.setattr(output_workers, "_write_share", dies_at_force)  # the forks inherit it
-    with drawn_beside(result.setup) as outputs:
-        folder = tmp_path / "run"
-        shutil.copytree(result.folder, folder)
-        written = outputs.write(RunResult(folder, result.history, result.summary, result.setup))
-    _same_outputs(folder, reference, written)
+    _same_outputs(*written_beside(result, tmp_path), reference)
 
 
 def test_the_work_done_before_the_trials_end_is_the_work_done_after(tmp_path: Path) -> None:
@@ -188,13 +203,11 @@ def test_trials_the_output_process_cannot_read_are_drawn_by_the_run_process(
     """It reads the trials from their files: one gone, the run's process writes every output."""
     result, reference = finished
     numbered_uuids(monkeypatch)
-    with drawn_beside(result.setup) as outputs:
-        folder = tmp_path / "run"
-        shutil.copytree(result.folder, folder)
-        (folder / "trials" / "002.npz").unlink()
-        with pytest.warns(UserWarning, match="could not read the trials"):
-            written = outputs.write(RunResult(folder, result.history, result.summary, result.setup))
-    _same_outputs(folder, reference, written)
+    with pytest.warns(UserWarning, match="could not read the trials"):
+        folder, written = written_beside(
+            result, tmp_path, lambda outputs, folder: (folder / "trials" / "002.npz").unlink()
+        )
+    _same_outputs(folder, written, reference)
 
 
 def test_a_trial_read_while_the_run_went_on_is_read_again_if_its_file_was_replaced(
