@@ -137,7 +137,7 @@ def file_hash(path: str | Path, limit: int | None = None) -> str:
             larger than ``limit`` (``EFBIG``).
     """
     digest = hashlib.sha256()
-    with _regular_file(path, limit) as (f, left):
+    with open_regular(path, limit) as (f, left):
         while left > 0 and (block := f.read(min(left, 1 << 20))):
             digest.update(block)
             left -= len(block)
@@ -145,7 +145,7 @@ def file_hash(path: str | Path, limit: int | None = None) -> str:
 
 
 @contextlib.contextmanager
-def _regular_file(path: str | Path, limit: int | None) -> Iterator[tuple[BinaryIO, int]]:
+def open_regular(path: str | Path, limit: int | None = None) -> Iterator[tuple[BinaryIO, int]]:
     """The open file at ``path`` and the size it states, if it is a regular file within ``limit``.
 
     Opened without waiting: a pipe's open does not wait for a writer.
@@ -158,7 +158,8 @@ def _regular_file(path: str | Path, limit: int | None) -> Iterator[tuple[BinaryI
     with os.fdopen(os.open(path, flags), "rb") as f:
         info = os.fstat(f.fileno())
         if not stat.S_ISREG(info.st_mode):
-            raise OSError(errno.EINVAL, "not a regular file (a pipe, a device or a socket)", path)
+            what = "not a regular file (a pipe, a device or a socket)"
+            raise OSError(errno.EINVAL, what, str(path))
         if limit is not None and info.st_size > limit:
             raise OSError(errno.EFBIG, f"larger than {limit} bytes", str(path))
         yield f, info.st_size
@@ -176,7 +177,7 @@ def read_regular(path: str | Path, limit: int) -> bytes:
         OSError: It cannot be read, is not a regular file (``EINVAL``) or is
             larger than ``limit`` bytes (``EFBIG``).
     """
-    with _regular_file(path, limit) as (f, size):
+    with open_regular(path, limit) as (f, size):
         if size == 0 and os.read(f.fileno(), 1):  # /proc/kmsg: EAGAIN, not a wait
             raise OSError(
                 errno.EINVAL, "its size is not known (a /proc or /sys file): copy it to a file",
@@ -185,8 +186,8 @@ def read_regular(path: str | Path, limit: int) -> bytes:
         return f.read(size)
 
 
-def npz_bytes(path: str | Path) -> int:
-    """The bytes the arrays of an ``.npz`` file take once read (its members uncompressed).
+def npz_bytes(path: str | Path | BinaryIO) -> int:
+    """The bytes the arrays of an ``.npz`` file (or one open) take once read (uncompressed).
 
     A file that is not a zip file raises ``zipfile.BadZipFile``.
 

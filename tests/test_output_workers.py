@@ -6,6 +6,8 @@ import itertools
 import os
 import pickle
 import shutil
+import subprocess
+import sys
 import uuid
 import warnings
 from collections.abc import Callable
@@ -230,3 +232,34 @@ def test_a_trial_read_while_the_run_went_on_is_read_again_if_its_file_was_replac
     os.replace(fresh, second)  # the run saves its trial 2
     assert np.array_equal(trials.rollout(1).x, result.history.outcomes[1].rollout.x)
     assert trials.rollout(0) is trials.rollouts[0][1]  # unchanged: the one read before
+
+
+def test_a_pipe_where_a_trial_file_goes_is_refused_not_waited_on(
+    finished: tuple[RunResult, Path], tmp_path: Path
+) -> None:
+    """The output process reads trial files while the run goes on: a pipe there must not hang it.
+
+    Run in a child with a time limit, so that a reader that waits fails the test.
+    """
+    result, _ = finished
+    folder = tmp_path / "run"
+    shutil.copytree(result.folder, folder)
+    pipe = folder / "trials" / "002.npz"
+    pipe.unlink()
+    os.mkfifo(pipe)
+    code = (
+        "import sys; from pathlib import Path; from ilc_pin.app.output_workers import _Trials\n"
+        "from ilc_pin.errors import IlcPinError\n"
+        "trials = _Trials(Path(sys.argv[1])); trials.new(); print(sorted(trials.rollouts))\n"
+        "try:\n    trials.rollout(1)\nexcept IlcPinError as e:\n    print(e)\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code, str(folder)], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr
+    read, refused = done.stdout.splitlines()
+    assert read == "[0]"
+    assert refused == (
+        f"{pipe}: not a rollout file written by Rollout.save ([Errno 22] not a regular file "
+        f"(a pipe, a device or a socket): '{pipe}')"
+    )

@@ -165,7 +165,14 @@ def _serve(connection: Connection, setup: Setup, jobs: list[str], folder: Path |
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the run's; it stops us
     ready: list[str] = []
-    warming = threading.Thread(target=lambda: ready.append(_warm_up(setup, jobs)), daemon=True)
+
+    def warm() -> None:
+        try:
+            ready.append(_warm_up(setup, jobs))
+        except Exception:  # noqa: BLE001 - the jobs do it again, and report what fails there
+            ready.append("")
+
+    warming = threading.Thread(target=warm, daemon=True)
     warming.start()
     read = _Trials(folder)
     try:

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ..atomic import atomic_path, checked_path, npz_bytes
+from ..atomic import atomic_path, checked_path, npz_bytes, open_regular
 from ..control.excitation import Excitation
 from ..control.state import ControllerState
 from ..cost import Cost, CostParts
@@ -128,19 +128,24 @@ class Rollout:
 
     @classmethod
     def load(cls, path: str | Path) -> Rollout:
-        """Read a rollout written by :meth:`save` (at most :data:`MAX_ROLLOUT_BYTES` of arrays)."""
+        """Read a rollout written by :meth:`save` (at most :data:`MAX_ROLLOUT_BYTES` of arrays).
+
+        A pipe or a device in its place is refused, not waited on.
+        """
         path = checked_path(path, "a rollout file")
         try:
-            size = npz_bytes(path)
-            if size > MAX_ROLLOUT_BYTES:
-                raise IlcPinError(
-                    f"{path} holds {size / 2**30:.1f} GiB of arrays, more than the "
-                    f"{MAX_ROLLOUT_BYTES // 2**30} GiB of the longest trial ilc-pin runs; it is "
-                    "no trial of a run: rerun the trial"
-                )
-            with np.load(path, allow_pickle=False) as data:
-                header = json.loads(str(data["header"]))
-                arrays = {k: data[k] for k in data.files if k != "header"}
+            with open_regular(path) as (f, _):
+                size = npz_bytes(f)
+                if size > MAX_ROLLOUT_BYTES:
+                    raise IlcPinError(
+                        f"{path} holds {size / 2**30:.1f} GiB of arrays, more than the "
+                        f"{MAX_ROLLOUT_BYTES // 2**30} GiB of the longest trial ilc-pin runs; it "
+                        "is no trial of a run: rerun the trial"
+                    )
+                f.seek(0)
+                with np.load(f, allow_pickle=False) as data:
+                    header = json.loads(str(data["header"]))
+                    arrays = {k: data[k] for k in data.files if k != "header"}
         except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as e:
             raise IlcPinError(f"{path}: not a rollout file written by Rollout.save ({e})") from e
         try:
