@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import contextlib
 import warnings
-import weakref
 from pathlib import Path
 
 import coal
@@ -17,6 +16,7 @@ import pinocchio as pin
 from ..experiment.inputs import mesh_files
 from ..experiment.limits import MAX_MESH_BYTES
 from ..model.arm import Arm
+from .kept import kept
 
 
 class ArmGeometry:
@@ -40,12 +40,14 @@ class ArmGeometry:
         Panda's 0.7 s), and the same for every page of the arm: the output
         process loads it while the trials run (:mod:`ilc_pin.app.output_workers`).
         """
-        if arm not in _LOADED:
+
+        def load() -> tuple[ArmGeometry, list[Warning | str]]:
             with warnings.catch_warnings(record=True) as heard:
                 warnings.simplefilter("always")
                 geometry = cls(arm)
-            _LOADED[arm] = (geometry, [w.message for w in heard])
-        geometry, messages = _LOADED[arm]
+            return geometry, [w.message for w in heard]
+
+        geometry, messages = kept(_LOADED, arm, load)
         for message in messages:
             warnings.warn(message, stacklevel=3)
         return geometry
@@ -114,8 +116,7 @@ class ArmGeometry:
         return out
 
 
-_LOADED: weakref.WeakKeyDictionary[Arm, tuple[ArmGeometry, list[Warning | str]]]
-_LOADED = weakref.WeakKeyDictionary()
+_LOADED: dict[int, tuple[ArmGeometry, list[Warning | str]]] = {}
 """The geometry :meth:`ArmGeometry.of` loaded for each arm alive, and what loading it warned."""
 
 

@@ -15,7 +15,6 @@
 
 from __future__ import annotations
 
-import weakref
 from typing import Any
 
 import numpy as np
@@ -39,6 +38,7 @@ from .figures_common import (
     shade,
     unit,
 )
+from .kept import kept
 
 FEW_PARAMETERS = 10
 """Up to this many base parameters, ``estimates.png`` names each estimate in its legend."""
@@ -292,13 +292,13 @@ def estimation_frame(setup: Setup) -> tuple[np.ndarray, np.ndarray]:
     output process makes them while the trials run
     (:mod:`ilc_pin.app.output_workers`).
     """
-    key = id(setup)
-    if key not in _FRAMES:
+
+    def make() -> tuple[np.ndarray, np.ndarray]:
         controller = setup.controller()
         truth = controller.reg.base.project(setup.true_arm.inertial_parameters())
-        _FRAMES[key] = (truth, np.asarray(controller.adaptation, dtype=float))
-        weakref.finalize(setup, _FRAMES.pop, key, None)
-    return _FRAMES[key]
+        return truth, np.asarray(controller.adaptation, dtype=float)
+
+    return kept(_FRAMES, setup, make)
 
 
 def _positive(values: np.ndarray) -> np.ndarray:
