@@ -140,7 +140,8 @@ def make_ahead(grids: Sequence[Grid]) -> None:
     figures will likely ask for (:func:`ilc_pin.app.figures.grids_ahead`); a
     grid not asked for costs that process's idle time, nothing else. The
     figures are not drawn: a first draw there (the ticks, their labels)
-    took three times what it saved when the figures were drawn.
+    took 0.46 s of CPU while the trials ran to save 0.19 s when paper-s1's
+    figures were drawn, and the axes alone 0.10 s to save 0.15 s.
     """
     for grid in grids:
         _AHEAD.setdefault(grid, []).append(_made(grid))
