@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import checked_path, npz_bytes, read_regular, size_of
+from ..atomic import checked_path, npz_bytes, open_regular, read_regular, size_of
 from ..errors import InputError
 from .limits import MAX_LOG_BYTES
 from .setup import Setup
@@ -72,7 +72,7 @@ def read_log(path: str | Path, setup: Setup, **bag_topics: str) -> TrialLog:
         raise InputError(f"{path}: {what or 'no such log file'}")
     suffix = path.suffix.lower()
     try:
-        size = npz_bytes(path) if suffix == ".npz" else size_of(path)
+        size = _npz_bytes(path) if suffix == ".npz" else size_of(path)
     except (OSError, zipfile.BadZipFile) as e:
         raise InputError(f"{path}: not a readable log ({e})") from None
     if size > MAX_LOG_BYTES:
@@ -127,10 +127,16 @@ def _csv(path: Path) -> tuple[dict[str, np.ndarray], int | None]:
     return {name: values[:, j] for j, name in enumerate(names)}, trial
 
 
+def _npz_bytes(path: Path) -> int:
+    """The arrays' bytes of an NPZ log, read from the file opened without waiting."""
+    with open_regular(path) as (f, _):
+        return npz_bytes(f)
+
+
 def _npz(path: Path) -> tuple[dict[str, np.ndarray], int | None]:
     """The arrays of an NPZ log, each (K,) or (K, columns), and its ``trial``."""
     try:
-        with np.load(path, allow_pickle=False) as data:
+        with open_regular(path) as (f, _), np.load(f, allow_pickle=False) as data:
             arrays = {k: np.asarray(data[k]) for k in data.files}
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
         raise InputError(f"{path}: not a readable NPZ file ({e})") from None
