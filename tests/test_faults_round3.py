@@ -132,6 +132,7 @@ def test_a_lock_file_planted_as_a_pipe_a_link_or_a_folder_is_named_never_waited_
     from ilc_pin.experiment.folders import held_elsewhere
 
     folder = _run(tmp_path / "run")
+    capsys.readouterr()  # the run's own notes (a first build of the ideal plant's code)
     lock = folder / LOCK
     link = lambda p: p.symlink_to(tmp_path)  # noqa: E731
     for plant, kind in ((os.mkfifo, "a pipe, a device or a socket"), (link, "a symbolic link"),
@@ -186,6 +187,7 @@ def test_a_mesh_that_never_ends_is_not_read_for_the_runs_inputs(tmp_path: Path) 
 
 def test_a_trial_file_that_is_a_pipe_is_one_line_for_view_and_resume(tmp_path: Path, capsys):
     folder = _run(tmp_path / "run")
+    capsys.readouterr()  # the run's own notes (a first build of the ideal plant's code)
     trial = folder / "trials" / "001.npz"
     trial.unlink()
     os.mkfifo(trial)
@@ -200,6 +202,7 @@ def test_records_of_runs_and_sweeps_are_never_an_output_folder(tmp_path: Path, c
     """export --c, sweep --out and run --out inside trials/, next/, a stopped sweep's runs/, or
     through a link to one of them: refused in one line, nothing written."""
     folder = _run(tmp_path / "run")
+    capsys.readouterr()  # the run's own notes (a first build of the ideal plant's code)
     sweep = tmp_path / "sweep"
     sweep.mkdir()
     (sweep / "sweep.json").write_text(json.dumps(Sweep.load("paper-s1").definition))
