@@ -436,3 +436,33 @@ def _trials_recorded(folder: Path) -> int:
         return len(json.loads((folder / "summary.json").read_text())["trials"])
     except (OSError, ValueError):
         return 0
+
+
+def test_a_sigterm_while_a_c_call_s_arguments_are_converted_is_a_termination(
+    monkeypatch: pytest.MonkeyPatch, capsys
+) -> None:
+    """ctypes turns what a signal raises in ``from_param`` into an ``ArgumentError``.
+
+    A SIGTERM that landed there (a compiled trial loop's NumPy arguments) was
+    reported as "internal error: ArgumentError: argument 1: Terminated…", exit 3.
+    """
+    import ctypes
+    import os
+
+    from ilc_pin.app import cli
+
+    class Signalled:
+        @classmethod
+        def from_param(cls, value: int) -> int:
+            os.kill(os.getpid(), signal.SIGTERM)
+            for _ in range(10**6):  # the handler runs between these bytecodes
+                pass
+            return value
+
+    call = ctypes.CDLL(None).abs
+    call.argtypes = [Signalled]
+    monkeypatch.setattr(cli, "_run", lambda args: call(1))
+    assert cli.main(["run", "--plant", "ideal", "--trials", "1"]) == 128 + signal.SIGTERM
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        "ilc-pin: terminated (finished trials are kept; --resume continues)"
+    )

@@ -445,13 +445,7 @@ def _main(argv: Sequence[str] | None) -> int:
     except KeyboardInterrupt as e:
         if args.debug:
             raise
-        kept = {
-            "run": " (finished trials are kept; --resume continues)",
-            "sweep": " (finished runs are kept; rerun the sweep into its folder to go on)",
-        }
-        how = "terminated" if isinstance(e, streams.Terminated) else "interrupted"
-        streams.say(f"ilc-pin: {how}{kept.get(args.command, '')}")
-        return 128 + e.signum if isinstance(e, streams.Terminated) else 130
+        return _stopped(args, e.signum if isinstance(e, streams.Terminated) else None)
     except BrokenPipeError:  # the reader left (e.g. `ilc-pin scenarios | head -1`): quietly
         streams.quiet_stdout()
         return 141  # 128 + SIGPIPE, like any other Unix tool whose reader left
@@ -478,11 +472,24 @@ def _main(argv: Sequence[str] | None) -> int:
     except Exception as e:  # noqa: BLE001 - a bug of ours: one line, the traceback on --debug
         if args.debug:
             raise
+        if (signum := streams.terminated_by()) is not None:  # SIGTERM in a ctypes call's arguments
+            return _stopped(args, signum)
         streams.say(
             f"ilc-pin: internal error: {type(e).__name__}: {e} (this is a bug in ilc-pin; "
             "rerun with --debug for the traceback and report it)"
         )
         return 3
+
+
+def _stopped(args: argparse.Namespace, signum: int | None) -> int:
+    """Say that the command was stopped by ``signum`` (None: Ctrl-C) and what is kept; its code."""
+    kept = {
+        "run": " (finished trials are kept; --resume continues)",
+        "sweep": " (finished runs are kept; rerun the sweep into its folder to go on)",
+    }
+    how = "interrupted" if signum is None else "terminated"
+    streams.say(f"ilc-pin: {how}{kept.get(args.command, '')}")
+    return 130 if signum is None else 128 + signum
 
 
 if __name__ == "__main__":

@@ -55,8 +55,10 @@ def terminating_signals_raise() -> Iterator[None]:
     if threading.current_thread() is not threading.main_thread():
         yield
         return
+    _RECEIVED.clear()
 
     def terminate(signum: int, frame: object) -> None:
+        _RECEIVED.append(signum)
         raise Terminated(signum)
 
     chosen = [s for s in (signal.SIGTERM, signal.SIGHUP) if signal.getsignal(s) is signal.SIG_DFL]
@@ -66,6 +68,21 @@ def terminating_signals_raise() -> Iterator[None]:
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
+
+
+_RECEIVED: list[int] = []
+"""The signals :func:`terminating_signals_raise` turned into :class:`Terminated`, in order."""
+
+
+def terminated_by() -> int | None:
+    """The signal that raised :class:`Terminated` in the last block, or None.
+
+    An exception raised while a C function's arguments are converted
+    (``ctypes``) comes out as ``ctypes.ArgumentError``, its type lost: a
+    SIGTERM that arrives then is a failure of the command's code to the
+    caller, unless the caller asks here.
+    """
+    return _RECEIVED[0] if _RECEIVED else None
 
 
 MIN_ADDRESS_SPACE = 768 * 2**20
