@@ -144,13 +144,28 @@ def make_ahead(grids: Sequence[Grid]) -> None:
     figures were drawn, and the axes alone 0.10 s to save 0.15 s.
     """
     for grid in grids:
-        _AHEAD.setdefault(grid, []).append(_made(grid))
+        _AHEAD.setdefault(grid, []).append(_made(grid, ticks=TICKS_AHEAD))
 
 
-def _made(grid: Grid) -> tuple[Figure, np.ndarray]:
+TICKS_AHEAD = 12
+"""Major ticks :func:`make_ahead` makes on each axis: the figures' longest axes draw 11.
+
+An axis makes its ticks when it is first drawn, one object of two lines,
+a grid line and two texts for each, copied from its first: that was a
+third of the figures' drawing. Made ahead, they are styled as the figure
+styles its axes (``grid``, ``tick_params``), as the first tick is; an axis
+that needs more makes the rest when drawn, one that needs fewer leaves the
+others undrawn."""
+
+
+def _made(grid: Grid, ticks: int = 0) -> tuple[Figure, np.ndarray]:
     with number_style():  # as the figures are made (the axes read it when made)
         fig = new_figure(grid.width, grid.height, layout=None)
-        return fig, fig.subplots(grid.rows, grid.columns, sharex=grid.sharex, squeeze=False)
+        axes = fig.subplots(grid.rows, grid.columns, sharex=grid.sharex, squeeze=False)
+        for ax in axes.flat:
+            ax.xaxis.get_major_ticks(ticks)
+            ax.yaxis.get_major_ticks(ticks)
+        return fig, axes
 
 
 @contextlib.contextmanager
