@@ -393,30 +393,41 @@ def test_a_trial_without_its_sliding_variable_says_why_l_is_missing(arm_run: Run
     assert any("did not record" in t.get_text() for t in lyapunov.texts)
 
 
-def test_figures_drawn_on_axes_made_ahead_are_the_figures_made_then(
+def test_figures_prepared_while_the_trials_run_are_the_figures_made_then(
     arm_run: RunResult, spatial_run: RunResult, tmp_path: Path
 ) -> None:
-    """The output process makes the likely axes while the trials run: the same pixels.
+    """The output process makes the likely axes and parses the formulas ahead: the same pixels.
 
-    Every figure on a grid of a planar arm run, and those with rows per task
-    coordinate of a spatial ideal one (three rows; a 4-row ``force.png`` grid
-    is made and not asked for), each drawn once on axes made ahead and once
-    on new ones, in this process.
+    Every figure of a planar arm run, and the trajectories' three views and
+    the figures with rows per task coordinate of a spatial ideal one (three
+    rows; a 4-row ``force.png`` grid is made and not asked for), each drawn
+    once as they are made then, and once on axes made ahead (with their
+    ticks) with their formulas parsed ahead, in this process: the second
+    drawing parses no formula.
     """
-    from ilc_pin.app import figures_common
-    from ilc_pin.app.figures import grids_ahead
+    from matplotlib.mathtext import MathTextParser
 
-    for result, names in ((arm_run, ARM_FIGURES[1:]), (spatial_run, ["axes.png", "force.png"])):
-        grids = grids_ahead(result.setup, names)
+    from ilc_pin.app import figures_common
+    from ilc_pin.app.figures import prepare
+
+    parsed = MathTextParser._parse_cached
+    spatial = ["trajectories.png", "axes.png", "force.png"]
+    for result, names in ((arm_run, ARM_FIGURES), (spatial_run, spatial)):
         folders = {kind: tmp_path / result.setup.scenario.name / kind for kind in ("new", "ahead")}
         for folder in folders.values():
             folder.mkdir(parents=True)
+        parsed.cache_clear()
         fresh = write_figures(folders["new"], result.setup, result.history, only=names)
-        figures_common.make_ahead(grids)
+        parsed.cache_clear()
+        prepare(result.setup, names)
+        before = parsed.cache_info()
         ahead = write_figures(folders["ahead"], result.setup, result.history, only=names)
+        after = parsed.cache_info()
         unused = sum(len(v) for v in figures_common._AHEAD.values())
         figures_common._AHEAD.clear()
         assert [p.name for p in ahead] == names
         assert unused == 1  # the force grid of the row count that did not act
+        assert after.misses == before.misses  # every formula was parsed ahead
+        assert after.hits > before.hits  # and the figures wrote some
         for a, b in zip(fresh, ahead, strict=True):
             assert a.read_bytes() == b.read_bytes(), a.name

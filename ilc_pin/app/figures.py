@@ -29,26 +29,31 @@ from ..trajectory import Bezier, QuinticBlend
 from .figures_common import (
     Figure,
     Grid,
+    Shape,
     Trials,
     coordinates,
     integer_ticks,
     log_scale,
+    make_ahead,
     new_axes,
     new_figure,
     number_style,
+    parse_ahead,
     place,
     save,
     subscript,
     unit,
 )
-from .figures_space import trajectories_figure
+from .figures_space import Views, trajectories_figure
 from .figures_time import (
     axes_figure,
     axes_grid,
     estimates_figure,
     estimates_grid,
+    estimation_frame,
     force_figure,
     force_grid,
+    formulas,
     impedance_figure,
     impedance_grid,
 )
@@ -132,26 +137,43 @@ def estimated_trial(trials: Trials) -> int | None:
     return trials.best if trials.best in arm else arm[-1]
 
 
-def grids_ahead(setup: Setup, names: Collection[str]) -> list[Grid]:
-    """The grids the figures ``names`` of a run of ``setup`` will likely ask for.
+def prepare(setup: Setup, names: Collection[str]) -> None:
+    """Do the part of the figures ``names`` of a run of ``setup`` that needs no trial.
+
+    Their likely axes, with their ticks (:func:`shapes_ahead`), the plant's
+    base parameters for ``estimates.png``, and the formulas they write
+    (:func:`~.figures_time.formulas`), parsed: the output process does it
+    while the trials run (:mod:`ilc_pin.app.output_workers`).
+    """
+    make_ahead(shapes_ahead(setup, names))
+    if setup.scenario.learning.plant != "arm":
+        names = [name for name in names if name not in ("impedance_error.png", "estimates.png")]
+    parameters = len(estimation_frame(setup)[0]) if "estimates.png" in names else 0
+    parse_ahead(formulas(setup, names, parameters))
+
+
+def shapes_ahead(setup: Setup, names: Collection[str]) -> list[Shape]:
+    """The shapes of axes the figures ``names`` of a run of ``setup`` will likely ask for.
 
     ``force.png`` has a row per force component that acts in some trial: all
     of them, or one (a wall's normal force), are made. The trajectories'
-    size follows the paths, and is not guessed.
+    views are made unplaced; their sizes follow the paths.
     """
     arm = setup.scenario.learning.plant == "arm"
-    grids = []
+    shapes: list[Shape] = []
+    if "trajectories.png" in names:
+        shapes.append(Views(min(setup.arm.task_dim, 3)))
     if "learning.png" in names:
-        grids.append(learning_grid(setup))
+        shapes.append(learning_grid(setup))
     if "axes.png" in names:
-        grids.append(axes_grid(setup))
+        shapes.append(axes_grid(setup))
     if "force.png" in names:
-        grids += [force_grid(rows) for rows in sorted({min(setup.arm.task_dim, 3) + 1, 2})]
+        shapes += [force_grid(rows) for rows in sorted({min(setup.arm.task_dim, 3) + 1, 2})]
     if arm and "impedance_error.png" in names:
-        grids.append(impedance_grid(setup))
+        shapes.append(impedance_grid(setup))
     if arm and "estimates.png" in names:
-        grids.append(estimates_grid(2))
-    return grids
+        shapes.append(estimates_grid(2))
+    return shapes
 
 
 def learning_grid(setup: Setup) -> Grid:

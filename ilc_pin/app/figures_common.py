@@ -17,10 +17,10 @@ from __future__ import annotations
 import contextlib
 import functools
 import re
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, Protocol
 
 import numpy as np
 
@@ -31,19 +31,21 @@ from ..sim.rollout import Rollout
 
 try:
     import matplotlib.patheffects as path_effects
-    from matplotlib import colormaps, rc_context
+    from matplotlib import colormaps, rc_context, rcParams
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import BoundaryNorm, ListedColormap
     from matplotlib.figure import Figure
+    from matplotlib.font_manager import FontProperties
     from matplotlib.lines import Line2D
+    from matplotlib.mathtext import MathTextParser
     from matplotlib.ticker import LogFormatterSciNotation, LogLocator
 except ImportError as e:  # the app skips the figures with a warning (app.outputs)
     raise IlcPinError("figures need matplotlib: pip install 'ilc-pin[plots]'") from e
 
-__all__ = ["Figure", "Grid", "Line2D", "Trials", "colormaps", "coordinates", "log_scale",
-           "make_ahead", "new_axes", "new_figure", "number_style", "place", "save",
-           "subscript"]  # fmt: skip
+__all__ = ["Figure", "Grid", "Line2D", "Shape", "Trials", "colormaps", "coordinates",
+           "log_scale", "make_ahead", "new_axes", "new_figure", "number_style", "parse_ahead",
+           "place", "rcParams", "save", "subscript", "with_ticks"]  # fmt: skip
 
 OUTLIER_FACTOR = 3.0
 """A trial farther from the task than this × the typical distance does not frame the views.
@@ -96,8 +98,50 @@ def new_figure(
     renderer and its text metrics.
     """
     fig = Figure(figsize=(width, height), dpi=DPI, layout=layout)
-    FigureCanvasAgg(fig)
+    _Canvas(fig)
     return fig
+
+
+MATHTEXT = MathTextParser("path")
+"""The mathtext parser of every figure's renderer in this process.
+
+matplotlib gives each renderer a parser of its own, and its cache of
+parsed formulas is per parser: every figure parsed its formulas anew, about
+10 ms each (a third of ``estimates.png``). Shared, a formula parsed once,
+or ahead (:func:`parse_ahead`), is laid out and drawn from the cache; its
+glyphs and boxes are the same."""
+
+
+class _Canvas(FigureCanvasAgg):
+    """matplotlib's Agg canvas, whose renderers parse mathtext with :data:`MATHTEXT`."""
+
+    def get_renderer(self) -> Any:
+        renderer = super().get_renderer()
+        renderer.mathtext_parser = MATHTEXT
+        return renderer
+
+
+def parse_ahead(formulas: Iterable[tuple[str, float | str]]) -> None:
+    """Parse each ``(text, font size)`` of ``formulas`` into :data:`MATHTEXT`'s cache now.
+
+    The size is in points, or one of matplotlib's names (``"medium"``), as a
+    text artist of that size gives it; the font is the default one, as the
+    figures' texts have it.
+    """
+    for text, size in formulas:
+        MATHTEXT.parse(text, DPI, FontProperties(size=size))
+
+
+class Shape(Protocol):
+    """What a figure's axes are made from, and made ahead by (:func:`make_ahead`).
+
+    A :class:`Grid`, or the views of ``trajectories.png``
+    (:class:`~ilc_pin.app.figures_space.Views`). Equal shapes make the same axes.
+    """
+
+    def make(self, ticks: int = 0) -> tuple[Figure, Any]:
+        """A new figure and its axes, each axis with ``ticks`` major ticks made."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -114,37 +158,45 @@ class Grid:
     columns: int
     sharex: bool | Literal["col"] = True
 
+    def make(self, ticks: int = 0) -> tuple[Figure, np.ndarray]:
+        """The figure and its subplots (2-D, rows × columns), ``ticks`` made on each axis."""
+        with number_style():  # as the figures are made (the axes read it when made)
+            fig = new_figure(self.width, self.height, layout=None)
+            axes = fig.subplots(self.rows, self.columns, sharex=self.sharex, squeeze=False)
+            with_ticks(axes.flat, ticks)
+        return fig, axes
 
-_AHEAD: dict[Grid, list[tuple[Figure, np.ndarray]]] = {}
+
+_AHEAD: dict[Shape, list[tuple[Figure, Any]]] = {}
 """The figures :func:`make_ahead` made and :func:`new_axes` has not handed out yet."""
 
 
-def new_axes(grid: Grid) -> tuple[Figure, np.ndarray]:
-    """A figure of ``grid`` and its subplots (2-D, rows × columns); one made ahead if there is.
+def new_axes(shape: Shape) -> tuple[Figure, Any]:
+    """A figure of ``shape`` and its axes (a grid's: rows × columns); one made ahead if there is.
 
-    Making a figure's axes (each with its spines, axis lines and first
-    ticks) is about a seventh of what the figures against time cost; one
-    made ahead (:func:`make_ahead`) and drawn on is the same as a new one,
-    pixel for pixel.
+    Making a figure's axes, with their spines, axis lines and ticks, is a
+    good part of its cost (:data:`TICKS_AHEAD`); one made ahead
+    (:func:`make_ahead`) and drawn on is the same as a new one, pixel for
+    pixel.
     """
-    made = _AHEAD.get(grid)
+    made = _AHEAD.get(shape)
     if made:
         return made.pop()
-    return _made(grid)
+    return shape.make()
 
 
-def make_ahead(grids: Sequence[Grid]) -> None:
-    """Make a figure of each of ``grids`` and its axes now, for :func:`new_axes` to hand out.
+def make_ahead(shapes: Sequence[Shape]) -> None:
+    """Make a figure of each of ``shapes`` and its axes now, for :func:`new_axes` to hand out.
 
-    The output process does it while the trials run, for the grids the
-    figures will likely ask for (:func:`ilc_pin.app.figures.grids_ahead`); a
-    grid not asked for costs that process's idle time, nothing else. The
+    The output process does it while the trials run, for the shapes the
+    figures will likely ask for (:func:`ilc_pin.app.figures.shapes_ahead`);
+    one not asked for costs that process's idle time, nothing else. The
     figures are not drawn: a first draw there (the ticks, their labels)
     took 0.46 s of CPU while the trials ran to save 0.19 s when paper-s1's
     figures were drawn, and the axes alone 0.10 s to save 0.15 s.
     """
-    for grid in grids:
-        _AHEAD.setdefault(grid, []).append(_made(grid, ticks=TICKS_AHEAD))
+    for shape in shapes:
+        _AHEAD.setdefault(shape, []).append(shape.make(ticks=TICKS_AHEAD))
 
 
 TICKS_AHEAD = 12
@@ -158,14 +210,11 @@ that needs more makes the rest when drawn, one that needs fewer leaves the
 others undrawn."""
 
 
-def _made(grid: Grid, ticks: int = 0) -> tuple[Figure, np.ndarray]:
-    with number_style():  # as the figures are made (the axes read it when made)
-        fig = new_figure(grid.width, grid.height, layout=None)
-        axes = fig.subplots(grid.rows, grid.columns, sharex=grid.sharex, squeeze=False)
-        for ax in axes.flat:
-            ax.xaxis.get_major_ticks(ticks)
-            ax.yaxis.get_major_ticks(ticks)
-        return fig, axes
+def with_ticks(axes: Iterable[Any], ticks: int) -> None:
+    """Make ``ticks`` major ticks on both axes of each of ``axes`` now (see :data:`TICKS_AHEAD`)."""
+    for ax in axes:
+        ax.xaxis.get_major_ticks(ticks)
+        ax.yaxis.get_major_ticks(ticks)
 
 
 @contextlib.contextmanager

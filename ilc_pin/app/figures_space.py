@@ -22,7 +22,17 @@ import numpy as np
 from ..environments.base import Environment
 from ..environments.shapes import Ball, Box, Plane
 from ..experiment.setup import Setup
-from .figures_common import Figure, Line2D, Trials, listed, new_figure, note
+from .figures_common import (
+    Figure,
+    Line2D,
+    Trials,
+    listed,
+    new_axes,
+    new_figure,
+    note,
+    number_style,
+    with_ticks,
+)
 
 NEAR = 2.5
 """A shape or the best reference widens the frame only up to this × the paths' extent."""
@@ -91,6 +101,38 @@ COLOURBAR = (0.2, 0.22, 0.8)
 """The colourbar's gap from the views, its width and the room for its labels [in]."""
 
 
+VIEWS = {2: [(0, 1)], 3: [(0, 2), (1, 2), (0, 1)]}
+"""The task coordinates ``(i, j)`` of each view: x–y; or x–z (front), y–z (side), x–y (top)."""
+
+
+@dataclass(frozen=True)
+class Views:
+    """The axes of ``trajectories.png`` for ``p`` task coordinates (a ``Shape``).
+
+    The views by their coordinates' names (``"xy"``…), the spatial figure's
+    spare cell (``"spare"``) and the colourbar's (``"colorbar"``), all
+    unplaced, on a figure the layout sizes (:meth:`_Layout.below`). The
+    spatial views share the front view's axes: the side its z, the top its x.
+    """
+
+    p: int
+
+    def make(self, ticks: int = 0) -> tuple[Figure, dict[str, Any]]:
+        """The figure and its axes by name, ``ticks`` major ticks made on each axis."""
+        with number_style():  # as the figures are made (the axes read it when made)
+            fig = new_figure(*SCALE[self.p], layout=None)
+            if self.p == 2:
+                axes = {"xy": fig.add_axes((0, 0, 1, 1))}
+            else:
+                front = fig.add_axes((0, 0, 1, 1))
+                side = fig.add_axes((0, 0, 1, 1), sharey=front)
+                top = fig.add_axes((0, 0, 1, 1), sharex=front)
+                axes = {"xz": front, "yz": side, "xy": top, "spare": fig.add_axes((0, 0, 1, 1))}
+            axes["colorbar"] = fig.add_axes((0, 0, 1, 1), label="<colorbar>")  # as matplotlib's
+            with_ticks(axes.values(), ticks)
+        return fig, axes
+
+
 @dataclass
 class _Layout:
     """Where the views of ``trajectories.png`` go, in inches, at one scale [in/m] for all.
@@ -153,21 +195,10 @@ class _Layout:
 
     def figure(self) -> tuple[Figure, list, Any]:
         """The figure, its views ``(axes, (i, j))`` and the spare cell's axes (None if planar)."""
-        fig = new_figure(*self.size, layout=None)
-        if self.p == 2:
-            views = [(fig.add_axes((0, 0, 1, 1)), (0, 1))]
-            spare = None
-        else:
-            front = fig.add_axes((0, 0, 1, 1))
-            side = fig.add_axes((0, 0, 1, 1), sharey=front)
-            top = fig.add_axes((0, 0, 1, 1), sharex=front)
-            views = [(front, (0, 2)), (side, (1, 2)), (top, (0, 1))]
-            spare = fig.add_axes((0, 0, 1, 1))
-        self.axes["colorbar"] = fig.add_axes((0, 0, 1, 1), label="<colorbar>")  # as matplotlib's
-        self.axes["spare"] = spare
-        self.axes.update({AXIS_NAMES[i] + AXIS_NAMES[j]: ax for ax, (i, j) in views})
+        fig, self.axes = new_axes(Views(self.p))
+        views = [(self.axes[AXIS_NAMES[i] + AXIS_NAMES[j]], (i, j)) for i, j in VIEWS[self.p]]
         self.below(fig, 0.0)
-        return fig, views, spare
+        return fig, views, self.axes.get("spare")
 
     def below(self, fig: Figure, height: float) -> None:
         """Make room for ``height`` [in] at the figure's foot (a legend), and place every box."""

@@ -15,6 +15,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from typing import Any
 
 import numpy as np
@@ -35,6 +36,7 @@ from .figures_common import (
     new_axes,
     note,
     place,
+    rcParams,
     shade,
     unit,
 )
@@ -42,6 +44,53 @@ from .kept import kept
 
 FEW_PARAMETERS = 10
 """Up to this many base parameters, ``estimates.png`` names each estimate in its legend."""
+
+
+FORCE_NORM_LABEL = "|$f_{ext}$| [N]"
+RESIDUAL_TITLE = "residual $M_D$ẍ + $C_D$ẋ + $G_D$(x − $x_r$) − $f_{ext}$ (eq. 6)"
+ERROR_LABEL = r"$\|\hat\Psi_b - \Psi_b\|_\Gamma$ (all)"
+FRACTION_LABEL = r"$\tilde\Psi_{b,i}(t) \,/\, \tilde\Psi_{b,i}$(start of trial 1) [–]"
+KINETIC = r"$\frac{1}{2} s^T M s$"
+ESTIMATE = r"$\frac{1}{2} \tilde\Psi^T \Gamma \tilde\Psi$"
+LYAPUNOV_TITLE = f"Lyapunov function $L$ = {KINETIC} + {ESTIMATE} (true $M$ and $\\Psi_b$)"
+LYAPUNOV_TITLE_SIZE = 9
+LEGEND_SIZE = 8
+"""The formulas these figures write (mathtext), and the sizes [pt] of the texts that hold
+them where they are not matplotlib's defaults: :func:`formulas` lists them for parsing
+ahead."""
+
+
+def _force_label(name: str) -> str:
+    return f"$f_{name}$ [N]"
+
+
+def _estimate_label(i: int) -> str:
+    return f"$\\hat\\Psi_{{b,{i + 1}}}$"
+
+
+def formulas(setup: Setup, names: Collection[str], parameters: int) -> list[tuple[str, Any]]:
+    """The formulas the figures ``names`` of a run of ``setup`` write, each with its size.
+
+    ``parameters`` is the number of base parameters (``estimates.png`` names
+    each estimate if there are few). Each size is the text's, in points or
+    by matplotlib's name (a label's, a title's), for
+    :func:`~ilc_pin.app.figures_common.parse_ahead`.
+    """
+    label, title = rcParams["axes.labelsize"], rcParams["axes.titlesize"]
+    texts: list[tuple[str, Any]] = []
+    if "force.png" in names:
+        components = coordinates(min(setup.arm.task_dim, 3))
+        texts += [(_force_label(name), label) for name, _ in components]
+        texts.append((FORCE_NORM_LABEL, label))
+    if "impedance_error.png" in names:
+        texts.append((RESIDUAL_TITLE, title))
+    if "estimates.png" in names:
+        few = parameters <= FEW_PARAMETERS
+        texts += [(_estimate_label(i), LEGEND_SIZE) for i in range(parameters if few else 0)]
+        texts += [(ERROR_LABEL, LEGEND_SIZE), (FRACTION_LABEL, label)]
+        texts += [(LYAPUNOV_TITLE, LYAPUNOV_TITLE_SIZE), (KINETIC, LEGEND_SIZE)]
+        texts.append((ESTIMATE, LEGEND_SIZE))
+    return texts
 
 
 def axes_grid(setup: Setup) -> Grid:
@@ -111,7 +160,7 @@ def force_figure(setup: Setup, trials: Trials) -> Figure:
     names = coordinates(min(setup.arm.task_dim, 3))
     p = len(names)
     acting = [k for k in range(p) if any(np.any(r.f_ext[:, k] != 0.0) for _, r in trials)]
-    labels = [f"$f_{names[k][0]}$ [N]" for k in acting] + ["|$f_{ext}$| [N]"]
+    labels = [_force_label(names[k][0]) for k in acting] + [FORCE_NORM_LABEL]
     series = {
         n: [r.f_ext[:, k] for k in acting] + [np.linalg.norm(r.f_ext[:, :p], axis=1)]
         for n, r in trials
@@ -196,7 +245,7 @@ def impedance_figure(setup: Setup, trials: Trials) -> Figure:
             ax.set_ylabel(f"{what} {name} [{unit(orientation, kind)}]")
             ax.grid(True, alpha=0.25)
     axes[0, 0].set_title("impedance error ε = ẋ + Ξx − xₐ", y=1.0)
-    axes[0, 1].set_title("residual $M_D$ẍ + $C_D$ẋ + $G_D$(x − $x_r$) − $f_{ext}$ (eq. 6)", y=1.0)
+    axes[0, 1].set_title(RESIDUAL_TITLE, y=1.0)
     legend = fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="lower center",
                         ncol=4, fontsize=8, frameon=False)  # fmt: skip
     saturated = [n for n in shown if trials.rollout(n).saturated.any()]
@@ -250,20 +299,20 @@ def estimates_figure(setup: Setup, trials: Trials, number: int) -> Figure:
             far = np.nanmax(np.abs(error[:, wrong] / start[wrong]), axis=0, initial=0.0)
         outside.update(int(i) for i in wrong[far > FRACTION_FRAME])
         for i in wrong:
-            label = f"$\\hat\\Psi_{{b,{i + 1}}}$" if few else None
+            label = _estimate_label(int(i)) if few else None
             ax.plot(rollout.t, error[:, i] / start[i], color=colours[i],
                     lw=1.2 if few else 0.6, alpha=0.85, label=label)  # fmt: skip
         weighted = np.sqrt(np.einsum("ki,ki->k", error, error * gamma)) / initial
-        ax.plot(rollout.t, weighted, color="black", lw=2.2,
-                label=r"$\|\hat\Psi_b - \Psi_b\|_\Gamma$ (all)")  # fmt: skip
+        ax.plot(rollout.t, weighted, color="black", lw=2.2, label=ERROR_LABEL)
         ax.axhline(0.0, color="0.4", ls="--", lw=0.8)
-        ax.set_ylabel(r"$\tilde\Psi_{b,i}(t) \,/\, \tilde\Psi_{b,i}$(start of trial 1) [–]")
+        ax.set_ylabel(FRACTION_LABEL)
         ax.set_title(_trial_label(trials, trial), fontsize=10, y=1.0)
         ax.grid(True, alpha=0.25)
         _draw_lyapunov(axes[1, column], setup, rollout, truth, adaptation)
-        axes[1, column].title.set_fontsize(9)
+        axes[1, column].title.set_fontsize(LYAPUNOV_TITLE_SIZE)
         axes[1, column].set_xlabel("t [s]")
-    legends = [axes[0, -1].legend(fontsize=8, loc="center left", bbox_to_anchor=(1.0, 0.5))]
+    legends = [axes[0, -1].legend(fontsize=LEGEND_SIZE, loc="center left",
+                                  bbox_to_anchor=(1.0, 0.5))]  # fmt: skip
     legends += _lyapunov_legend(axes[1, -1])
     left = r - len(wrong)
     lines = [f"{setup.scenario.name}: how the estimates of the {r} base parameters adapt "
@@ -326,10 +375,8 @@ def _draw_lyapunov(
     ax: Any, setup: Setup, rollout: Rollout, truth: np.ndarray, adaptation: Any
 ) -> None:
     terms = lyapunov_of(setup, rollout, truth, adaptation)
-    kinetic = r"$\frac{1}{2} s^T M s$"
-    estimate = r"$\frac{1}{2} \tilde\Psi^T \Gamma \tilde\Psi$"
     ax.set_ylabel("L [J]")
-    ax.set_title(f"Lyapunov function $L$ = {kinetic} + {estimate} (true $M$ and $\\Psi_b$)", y=1.0)
+    ax.set_title(LYAPUNOV_TITLE, y=1.0)
     ax.grid(True, which="both", alpha=0.25)
     log_scale(ax)
     if terms is None:
@@ -337,8 +384,8 @@ def _draw_lyapunov(
         return
     total = terms.sum(axis=1)
     ax.plot(rollout.t, _positive(total), color="black", lw=3.0, alpha=0.6, label="L")
-    ax.plot(rollout.t, _positive(terms[:, 0]), color="tab:blue", lw=1.1, label=kinetic)
-    ax.plot(rollout.t, _positive(terms[:, 1]), color="tab:orange", lw=1.1, label=estimate)
+    ax.plot(rollout.t, _positive(terms[:, 0]), color="tab:blue", lw=1.1, label=KINETIC)
+    ax.plot(rollout.t, _positive(terms[:, 1]), color="tab:orange", lw=1.1, label=ESTIMATE)
     values = _positive(terms)
     if np.isfinite(values).any():  # down to the smallest term, at most 6 decades below L
         top = float(np.nanmax(_positive(total)))
@@ -349,4 +396,4 @@ def _lyapunov_legend(ax: Any) -> list[Any]:
     """The legend of an L panel, beside it (none if it has no lines)."""
     if not ax.get_legend_handles_labels()[0]:
         return []
-    return [ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.0, 0.5))]
+    return [ax.legend(fontsize=LEGEND_SIZE, loc="center left", bbox_to_anchor=(1.0, 0.5))]

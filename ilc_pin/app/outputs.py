@@ -38,23 +38,18 @@ def write_outputs(result: RunResult, plots: bool = True, viewer: bool = True) ->
 def prepare_jobs(setup: Setup, jobs: Sequence[str]) -> None:
     """Do the part of ``jobs`` that needs no trial, so that writing them later costs less.
 
-    The figures' axes (:func:`~.figures_common.make_ahead`), the arm's meshes
-    for the viewer page, the plant's base parameters for ``estimates.png``:
-    each is kept for the setup (and the warnings it heard
-    are given again when it is used). Nothing here is needed: what fails is
+    The figures' axes and formulas, and the plant's base parameters for
+    ``estimates.png`` (:func:`~.figures.prepare`), the arm's meshes for the
+    viewer page: each is kept for the setup (and the warnings it heard are
+    given again when it is used). Nothing here is needed: what fails is
     done again, and fails in its place, when the job is written.
     """
     try:
         figures = [job for job in jobs if job != VIEWER]
         if figures:
-            from .figures import grids_ahead
-            from .figures_common import make_ahead
+            from .figures import prepare
 
-            make_ahead(grids_ahead(setup, figures))
-        if "estimates.png" in jobs and setup.scenario.learning.plant == "arm":
-            from .figures_time import estimation_frame
-
-            estimation_frame(setup)
+            prepare(setup, figures)
         if VIEWER in jobs:
             from .arm_geometry import ArmGeometry
 
