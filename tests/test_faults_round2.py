@@ -27,7 +27,8 @@ import pytest
 import ilc_pin
 from ilc_pin.app.arm_geometry import ArmGeometry
 from ilc_pin.app.cli import main
-from ilc_pin.app.figures_common import new_figure, save
+from ilc_pin.app.figures_canvas import new_figure
+from ilc_pin.app.figures_common import save
 from ilc_pin.app.sweep import Sweep
 from ilc_pin.app.sweep_runs import run_sweep
 from ilc_pin.atomic import write_text

@@ -407,7 +407,7 @@ def test_figures_prepared_while_the_trials_run_are_the_figures_made_then(
     """
     from matplotlib.mathtext import MathTextParser
 
-    from ilc_pin.app import figures_common
+    from ilc_pin.app import figures_canvas
     from ilc_pin.app.figures import prepare
 
     parsed = MathTextParser._parse_cached
@@ -423,8 +423,8 @@ def test_figures_prepared_while_the_trials_run_are_the_figures_made_then(
         before = parsed.cache_info()
         ahead = write_figures(folders["ahead"], result.setup, result.history, only=names)
         after = parsed.cache_info()
-        unused = sum(len(v) for v in figures_common._AHEAD.values())
-        figures_common._AHEAD.clear()
+        unused = sum(len(v) for v in figures_canvas._AHEAD.values())
+        figures_canvas._AHEAD.clear()
         assert [p.name for p in ahead] == names
         assert unused == 1  # the force grid of the row count that did not act
         assert after.misses == before.misses  # every formula was parsed ahead

@@ -26,19 +26,21 @@ import numpy as np
 from ..experiment.setup import Setup
 from ..learning.outcome import LearningHistory
 from ..trajectory import Bezier, QuinticBlend
-from .figures_common import (
-    Figure,
+from .figures_canvas import (
     Grid,
     Shape,
-    Trials,
-    coordinates,
-    integer_ticks,
-    log_scale,
     make_ahead,
     new_axes,
     new_figure,
     number_style,
     parse_ahead,
+)
+from .figures_common import (
+    Figure,
+    Trials,
+    coordinates,
+    integer_ticks,
+    log_scale,
     place,
     save,
     subscript,
@@ -179,8 +181,8 @@ def shapes_ahead(setup: Setup, names: Collection[str]) -> list[Shape]:
 def learning_grid(setup: Setup) -> Grid:
     """The grid of ``learning.png``: V, θ, and the learned impedance if there is one."""
     if setup.search is None:
-        return Grid(9.0, 6.4, 2, 1)
-    return Grid(9.0, 8.8, 3, 1)
+        return Grid(9.0, 6.4, 2, 1, log_rows=(0,))
+    return Grid(9.0, 8.8, 3, 1, log_rows=(0, 2))
 
 
 def learning_figure(setup: Setup, history: LearningHistory, trials: Trials) -> Figure:

@@ -14,13 +14,12 @@ nothing global changes in the caller's process, and nothing needs closing.
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import re
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Protocol
+from typing import Any
 
 import numpy as np
 
@@ -28,24 +27,21 @@ from ..atomic import atomic_path
 from ..errors import IlcPinError
 from ..learning.outcome import LearningHistory, best_index
 from ..sim.rollout import Rollout
+from .figures_canvas import DPI
 
 try:
     import matplotlib.patheffects as path_effects
-    from matplotlib import colormaps, rc_context, rcParams
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib import colormaps, rcParams
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import BoundaryNorm, ListedColormap
     from matplotlib.figure import Figure
-    from matplotlib.font_manager import FontProperties
     from matplotlib.lines import Line2D
-    from matplotlib.mathtext import MathTextParser
     from matplotlib.ticker import LogFormatterSciNotation, LogLocator
 except ImportError as e:  # the app skips the figures with a warning (app.outputs)
     raise IlcPinError("figures need matplotlib: pip install 'ilc-pin[plots]'") from e
 
-__all__ = ["Figure", "Grid", "Line2D", "Shape", "Trials", "colormaps", "coordinates",
-           "log_scale", "make_ahead", "new_axes", "new_figure", "number_style", "parse_ahead",
-           "place", "rcParams", "save", "subscript", "with_ticks"]  # fmt: skip
+__all__ = ["Figure", "Line2D", "Trials", "colormaps", "coordinates", "log_scale", "place",
+           "rcParams", "save", "subscript"]  # fmt: skip
 
 OUTLIER_FACTOR = 3.0
 """A trial farther from the task than this × the typical distance does not frame the views.
@@ -53,17 +49,8 @@ OUTLIER_FACTOR = 3.0
 The typical distance is the median trial's, or the best trial's if smaller.
 """
 
-DPI = 110
-"""Resolution of the PNG files [dots per inch]."""
-
 PNG_COMPRESSION = 1
 """zlib level of the PNG files: 1 writes them 3× faster than PIL's default 6, 10 % larger."""
-
-FORMATTER_LIMITS = (-3, 4)
-"""Tick labels of axes whose numbers are below 10⁻³ or from 10⁴ up share a power of ten,
-written once at the axis's end (``1e5``), so that no label is wider than the margins
-:func:`place` leaves: matplotlib's default writes up to six digits (``-750000``), and a
-Doosan M1013's 10⁵-sized errors had its labels cut off at the page's edge."""
 
 POSITION_NAMES = ("x", "y", "z")
 ORIENTATION_NAMES = ("rx", "ry", "rz")
@@ -83,150 +70,6 @@ def unit(orientation: bool, kind: str) -> str:
         "force": ("N", "N·m"),
     }
     return table[kind][1 if orientation else 0]
-
-
-def new_figure(
-    width: float, height: float, layout: Literal["constrained"] | None = "constrained"
-) -> Figure:
-    """An empty figure of that size [in], drawn by Agg at ``DPI`` dots per inch.
-
-    ``layout="constrained"`` lets matplotlib fit the axes to their labels,
-    which costs two extra passes over every tick and text at the drawing;
-    ``None`` leaves the placing to :func:`place` (the figures against time).
-    The figure has its Agg canvas from the start, at the resolution it is
-    saved at, so that measuring (:func:`place`) and drawing share one
-    renderer and its text metrics.
-    """
-    fig = Figure(figsize=(width, height), dpi=DPI, layout=layout)
-    _Canvas(fig)
-    return fig
-
-
-MATHTEXT = MathTextParser("path")
-"""The mathtext parser of every figure's renderer in this process.
-
-matplotlib gives each renderer a parser of its own, and its cache of
-parsed formulas is per parser: every figure parsed its formulas anew, about
-10 ms each (a third of ``estimates.png``). Shared, a formula parsed once,
-or ahead (:func:`parse_ahead`), is laid out and drawn from the cache; its
-glyphs and boxes are the same."""
-
-
-class _Canvas(FigureCanvasAgg):
-    """matplotlib's Agg canvas, whose renderers parse mathtext with :data:`MATHTEXT`."""
-
-    def get_renderer(self) -> Any:
-        renderer = super().get_renderer()
-        renderer.mathtext_parser = MATHTEXT
-        return renderer
-
-
-def parse_ahead(formulas: Iterable[tuple[str, float | str]]) -> None:
-    """Parse each ``(text, font size)`` of ``formulas`` into :data:`MATHTEXT`'s cache now.
-
-    The size is in points, or one of matplotlib's names (``"medium"``), as a
-    text artist of that size gives it; the font is the default one, as the
-    figures' texts have it.
-    """
-    for text, size in formulas:
-        MATHTEXT.parse(text, DPI, FontProperties(size=size))
-
-
-class Shape(Protocol):
-    """What a figure's axes are made from, and made ahead by (:func:`make_ahead`).
-
-    A :class:`Grid`, or the views of ``trajectories.png``
-    (:class:`~ilc_pin.app.figures_space.Views`). Equal shapes make the same axes.
-    """
-
-    def make(self, ticks: int = 0) -> tuple[Figure, Any]:
-        """A new figure and its axes, each axis with ``ticks`` major ticks made."""
-        ...
-
-
-@dataclass(frozen=True)
-class Grid:
-    """A figure of ``width`` × ``height`` [in] with ``rows`` × ``columns`` subplots.
-
-    The subplots are placed by :func:`place`; ``sharex`` is matplotlib's
-    (``True``, ``"col"`` or ``False``).
-    """
-
-    width: float
-    height: float
-    rows: int
-    columns: int
-    sharex: bool | Literal["col"] = True
-
-    def make(self, ticks: int = 0) -> tuple[Figure, np.ndarray]:
-        """The figure and its subplots (2-D, rows × columns), ``ticks`` made on each axis."""
-        with number_style():  # as the figures are made (the axes read it when made)
-            fig = new_figure(self.width, self.height, layout=None)
-            axes = fig.subplots(self.rows, self.columns, sharex=self.sharex, squeeze=False)
-            with_ticks(axes.flat, ticks)
-        return fig, axes
-
-
-_AHEAD: dict[Shape, list[tuple[Figure, Any]]] = {}
-"""The figures :func:`make_ahead` made and :func:`new_axes` has not handed out yet."""
-
-
-def new_axes(shape: Shape) -> tuple[Figure, Any]:
-    """A figure of ``shape`` and its axes (a grid's: rows × columns); one made ahead if there is.
-
-    Making a figure's axes, with their spines, axis lines and ticks, is a
-    good part of its cost (:data:`TICKS_AHEAD`); one made ahead
-    (:func:`make_ahead`) and drawn on is the same as a new one, pixel for
-    pixel.
-    """
-    made = _AHEAD.get(shape)
-    if made:
-        return made.pop()
-    return shape.make()
-
-
-def make_ahead(shapes: Sequence[Shape]) -> None:
-    """Make a figure of each of ``shapes`` and its axes now, for :func:`new_axes` to hand out.
-
-    The output process does it while the trials run, for the shapes the
-    figures will likely ask for (:func:`ilc_pin.app.figures.shapes_ahead`);
-    one not asked for costs that process's idle time, nothing else. The
-    figures are not drawn: a first draw there (the ticks, their labels)
-    took 0.46 s of CPU while the trials ran to save 0.19 s when paper-s1's
-    figures were drawn, and the axes alone 0.10 s to save 0.15 s.
-    """
-    for shape in shapes:
-        _AHEAD.setdefault(shape, []).append(shape.make(ticks=TICKS_AHEAD))
-
-
-TICKS_AHEAD = 12
-"""Major ticks :func:`make_ahead` makes on each axis: the figures' longest axes draw 11.
-
-An axis makes its ticks when it is first drawn, one object of two lines,
-a grid line and two texts for each, copied from its first: that was a
-third of the figures' drawing. Made ahead, they are styled as the figure
-styles its axes (``grid``, ``tick_params``), as the first tick is; an axis
-that needs more makes the rest when drawn, one that needs fewer leaves the
-others undrawn."""
-
-
-def with_ticks(axes: Iterable[Any], ticks: int) -> None:
-    """Make ``ticks`` major ticks on both axes of each of ``axes`` now (see :data:`TICKS_AHEAD`)."""
-    for ax in axes:
-        ax.xaxis.get_major_ticks(ticks)
-        ax.yaxis.get_major_ticks(ticks)
-
-
-@contextlib.contextmanager
-def number_style() -> Iterator[None]:
-    """The tick-label style of every figure, for the figures made inside the block.
-
-    Numbers from 10⁴ up or below 10⁻³ share a power of ten (``FORMATTER_LIMITS``).
-    Axes read it when they are made, so it holds when they are drawn later;
-    matplotlib's own settings are back as they were after the block.
-    """
-    with rc_context({"axes.formatter.limits": FORMATTER_LIMITS}):
-        yield
 
 
 def place(

@@ -22,17 +22,8 @@ import numpy as np
 from ..environments.base import Environment
 from ..environments.shapes import Ball, Box, Plane
 from ..experiment.setup import Setup
-from .figures_common import (
-    Figure,
-    Line2D,
-    Trials,
-    listed,
-    new_axes,
-    new_figure,
-    note,
-    number_style,
-    with_ticks,
-)
+from .figures_canvas import new_axes, new_figure, number_style, with_ticks
+from .figures_common import Figure, Line2D, Trials, listed, note
 
 NEAR = 2.5
 """A shape or the best reference widens the frame only up to this × the paths' extent."""
@@ -111,7 +102,7 @@ class Views:
 
     The views by their coordinates' names (``"xy"``…), the spatial figure's
     spare cell (``"spare"``) and the colourbar's (``"colorbar"``), all
-    unplaced, on a figure the layout sizes (:meth:`_Layout.below`). The
+    unplaced, on a figure the layout sizes when it places them. The
     spatial views share the front view's axes: the side its z, the top its x.
     """
 

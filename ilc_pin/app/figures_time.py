@@ -24,16 +24,15 @@ from ..experiment.setup import Setup
 from ..sim.lyapunov import lyapunov_terms
 from ..sim.metrics import impedance_residual, start_burst_end
 from ..sim.rollout import Rollout
+from .figures_canvas import Grid, new_axes
 from .figures_common import (
     Figure,
-    Grid,
     Trials,
     colormaps,
     coordinates,
     fitted_limits,
     listed,
     log_scale,
-    new_axes,
     note,
     place,
     rcParams,
@@ -74,7 +73,7 @@ def formulas(setup: Setup, names: Collection[str], parameters: int) -> list[tupl
     ``parameters`` is the number of base parameters (``estimates.png`` names
     each estimate if there are few). Each size is the text's, in points or
     by matplotlib's name (a label's, a title's), for
-    :func:`~ilc_pin.app.figures_common.parse_ahead`.
+    :func:`~ilc_pin.app.figures_canvas.parse_ahead`.
     """
     label, title = rcParams["axes.labelsize"], rcParams["axes.titlesize"]
     texts: list[tuple[str, Any]] = []
@@ -112,7 +111,7 @@ def impedance_grid(setup: Setup) -> Grid:
 
 def estimates_grid(columns: int) -> Grid:
     """The grid of ``estimates.png``: the estimates and L of each trial shown (one or two)."""
-    return Grid(5.5 + 4.5 * columns, 7.5, 2, columns, sharex="col")
+    return Grid(5.5 + 4.5 * columns, 7.5, 2, columns, sharex="col", log_rows=(1,))
 
 
 def axes_figure(setup: Setup, trials: Trials) -> Figure:

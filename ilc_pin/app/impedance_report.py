@@ -81,7 +81,8 @@ def impedance_figure(
     the end of both searches is seen; the first trials lie above it.
     """
     from .figures import V_LABEL
-    from .figures_common import integer_ticks, new_figure, save
+    from .figures_canvas import new_figure
+    from .figures_common import integer_ticks, save
 
     columns = min(len(cases), 3)
     rows = -(-len(cases) // columns)

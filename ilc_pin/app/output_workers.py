@@ -338,7 +338,7 @@ def _warm_up(setup: Setup, jobs: Sequence[str]) -> str:
             os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
     try:
         if any(j != VIEWER for j in jobs):
-            from .figures_common import new_figure
+            from .figures_canvas import new_figure
 
             fig = new_figure(2.0, 1.5, layout=None)  # the fonts, not constrained layout's passes
             ax = fig.add_subplot()
