@@ -23,7 +23,6 @@ try:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from matplotlib.font_manager import FontProperties
-    from matplotlib.mathtext import MathTextParser
 except ImportError as e:  # the app skips the figures with a warning (app.outputs)
     raise IlcPinError("figures need matplotlib: pip install 'ilc-pin[plots]'") from e
 
@@ -67,34 +66,40 @@ def new_figure(
     return fig
 
 
-MATHTEXT = MathTextParser("path")
-"""The mathtext parser of every figure's renderer in this process.
+_MATHTEXT: list[Any] = []
+"""The mathtext parser every figure's renderer in this process shares: the first renderer's.
 
 matplotlib gives each renderer a parser of its own, and its cache of
 parsed formulas is per parser: every figure parsed its formulas anew, about
 10 ms each (a third of ``estimates.png``). Shared, a formula parsed once,
 or ahead (:func:`parse_ahead`), is laid out and drawn from the cache; its
-glyphs and boxes are the same."""
+glyphs and boxes are the same. The first renderer's parser is the one
+kept, so that it is of the kind the installed matplotlib's Agg renderer
+uses."""
 
 
 class _Canvas(FigureCanvasAgg):
-    """matplotlib's Agg canvas, whose renderers parse mathtext with :data:`MATHTEXT`."""
+    """matplotlib's Agg canvas, whose renderers share one mathtext parser (:data:`_MATHTEXT`)."""
 
-    def get_renderer(self) -> Any:
-        renderer = super().get_renderer()
-        renderer.mathtext_parser = MATHTEXT
+    def get_renderer(self, *args: Any, **kwargs: Any) -> Any:
+        renderer = super().get_renderer(*args, **kwargs)
+        if not _MATHTEXT:
+            _MATHTEXT.append(renderer.mathtext_parser)
+        renderer.mathtext_parser = _MATHTEXT[0]
         return renderer
 
 
 def parse_ahead(formulas: Iterable[tuple[str, float | str]]) -> None:
-    """Parse each ``(text, font size)`` of ``formulas`` into :data:`MATHTEXT`'s cache now.
+    """Parse each ``(text, font size)`` of ``formulas`` into the shared parser's cache now.
 
     The size is in points, or one of matplotlib's names (``"medium"``), as a
     text artist of that size gives it; the font is the default one, as the
     figures' texts have it.
     """
+    if not _MATHTEXT:
+        _Canvas(Figure(figsize=(1.0, 1.0), dpi=DPI)).get_renderer()
     for text, size in formulas:
-        MATHTEXT.parse(text, DPI, FontProperties(size=size))
+        _MATHTEXT[0].parse(text, DPI, FontProperties(size=size))
 
 
 class Shape(Protocol):
