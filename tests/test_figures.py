@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import os
 import re
 from pathlib import Path
 
@@ -431,3 +432,42 @@ def test_figures_prepared_while_the_trials_run_are_the_figures_made_then(
         assert after.hits > before.hits  # and the figures wrote some
         for a, b in zip(fresh, ahead, strict=True):
             assert a.read_bytes() == b.read_bytes(), a.name
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="the output processes are forked")
+def test_a_forked_process_parses_its_formulas_again_with_fonts_of_its_own() -> None:
+    """A formula parsed before a fork is parsed again in the child, not drawn from the parent's.
+
+    A parsed formula holds the open font files it was parsed with; a child
+    drawing from the parent's would read those files at the offset the two
+    share, and the output processes draw side by side (a glyph read while
+    the other process moved the offset came out wrong: FreeType's "too many
+    hints"). The child's drawing parses the formula once, as a new process
+    would, and the parent's cache is left as it was.
+    """
+    from matplotlib.mathtext import MathTextParser
+
+    from ilc_pin.app.figures_canvas import new_figure, parse_ahead
+
+    formula = r"$\hat\Psi_{b,7} + \frac{1}{2} s^T M s$"
+    parse_ahead([(formula, 10)])
+    parsed = MathTextParser._parse_cached
+    reader, writer = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: draw the formula, say how many parses that took
+        try:
+            before = parsed.cache_info().misses
+            fig = new_figure(4.0, 1.0, layout=None)
+            fig.text(0.05, 0.5, formula, fontsize=10)
+            fig.savefig(io.BytesIO(), format="png")
+            os.write(writer, str(parsed.cache_info().misses - before).encode())
+        finally:
+            os._exit(0)
+    os.close(writer)
+    answer = os.read(reader, 100)
+    os.close(reader)
+    os.waitpid(pid, 0)
+    assert answer == b"1"
+    before = parsed.cache_info().misses
+    parse_ahead([(formula, 10)])  # the parent's is still there
+    assert parsed.cache_info().misses == before

@@ -145,7 +145,9 @@ def prepare(setup: Setup, names: Collection[str]) -> None:
     Their likely axes, with their ticks (:func:`shapes_ahead`), the plant's
     base parameters for ``estimates.png``, and the formulas they write
     (:func:`~.figures_time.formulas`), parsed: the output process does it
-    while the trials run (:mod:`ilc_pin.app.output_workers`).
+    while the trials run (:mod:`ilc_pin.app.output_workers`). The parsed
+    formulas serve this process only: a process forked from it parses again
+    those it draws.
     """
     make_ahead(shapes_ahead(setup, names))
     if setup.scenario.learning.plant != "arm":

@@ -10,6 +10,7 @@ same, pixel for pixel, as figures made then.
 from __future__ import annotations
 
 import contextlib
+import os
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal, Protocol
@@ -76,6 +77,14 @@ or ahead (:func:`parse_ahead`), is laid out and drawn from the cache; its
 glyphs and boxes are the same. The first renderer's parser is the one
 kept, so that it is of the kind the installed matplotlib's Agg renderer
 uses."""
+
+
+# A forked child starts a parser of its own, as matplotlib forgets its open fonts there:
+# the formulas parsed before the fork hold the parent's open font files, whose offset the
+# two processes would share, and a glyph one read while the other moved it came out wrong
+# (FreeType's "too many hints", once in 17 runs of two processes drawing side by side).
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_MATHTEXT.clear)
 
 
 class _Canvas(FigureCanvasAgg):

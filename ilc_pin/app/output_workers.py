@@ -52,13 +52,13 @@ from ..sim.rollout import Rollout
 from .outputs import JOBS, VIEWER, jobs_for, prepare_jobs, write_jobs
 
 COST = {
-    "estimates.png": 0.41,
-    "trajectories.png": 0.38,
-    "force.png": 0.21,
-    "impedance_error.png": 0.21,
+    "estimates.png": 0.24,
+    "trajectories.png": 0.20,
     VIEWER: 0.18,
-    "axes.png": 0.14,
-    "learning.png": 0.12,
+    "force.png": 0.16,
+    "impedance_error.png": 0.14,
+    "axes.png": 0.11,
+    "learning.png": 0.10,
 }
 """Seconds each of :data:`~ilc_pin.app.outputs.JOBS` takes on a warm process, the mean of
 paper-s1-ks100 (20 trials) and panda-wall (8 trials): the processes take the jobs costliest
@@ -160,7 +160,11 @@ def _serve(connection: Connection, setup: Setup, jobs: list[str], folder: Path |
     While it waits it reads the trials the run saves in ``folder``.
 
     The two take the jobs from one queue, the costliest first, each the next
-    when it is done. The answer is ``(paths written, warnings, jobs not written)``;
+    when it is done; this process takes the first before it forks, since the
+    formulas it parsed ahead are its own (a forked process parses again the
+    ones it draws, :mod:`~ilc_pin.app.figures_canvas`), and the costliest,
+    ``estimates.png``, has the most. The answer is ``(paths written,
+    warnings, jobs not written)``;
     a job a helper took and did not answer for (it died) is not written.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the run's; it stops us
@@ -190,6 +194,7 @@ def _serve(connection: Connection, setup: Setup, jobs: list[str], folder: Path |
         return
     result = RunResult(folder, history, {}, setup)
     queue = _Queue(sorted(jobs, key=lambda job: -COST[job]))
+    first = queue.take()  # the costliest, ours: it has the most formulas, parsed here ahead
     helpers = []
     for _ in range(WORKERS - 1):  # each in a child sharing the history
         theirs, mine = multiprocessing.Pipe(duplex=False)
@@ -201,16 +206,16 @@ def _serve(connection: Connection, setup: Setup, jobs: list[str], folder: Path |
             os._exit(0)
         mine.close()
         helpers.append((pid, theirs))
-    answers = [_write_taken(result, queue)]
-    for pid, theirs in helpers:
-        answers.append(_receive(theirs))
-        os.waitpid(pid, 0)
+    answers = [_write_taken(result, queue, first)]
+    answers += [_receive(theirs) for _, theirs in helpers]
     answered = [a for a in answers if a is not None]
     done = {job for a in answered for job in a[3]}
     written = [p for a in answered for p in a[0]]
     notes = [n for a in answered for n in a[1]] or ([missing] if missing else [])
     failed = [j for a in answered for j in a[2]] + [j for j in jobs if j not in done]
     connection.send((written, list(dict.fromkeys(notes)), failed))
+    for pid, _ in helpers:  # after the answer: a helper's exit takes the kernel 10 ms
+        os.waitpid(pid, 0)
 
 
 def _without_rollouts(history: LearningHistory) -> tuple[LearningHistory, list[int]]:
@@ -291,19 +296,24 @@ class _Queue:
 
 
 def _write_taken(
-    result: RunResult, queue: _Queue
+    result: RunResult, queue: _Queue, first: str | None = None
 ) -> tuple[list[Path], list[str], list[str], list[str]]:
-    """Write jobs from ``queue`` until none is left: ``(paths, warnings, not written, taken)``."""
+    """Write ``first``, then jobs from ``queue`` until none is left.
+
+    Returns ``(paths, warnings, not written, taken)``.
+    """
     paths: list[Path] = []
     notes: list[str] = []
     failed: list[str] = []
     taken: list[str] = []
-    while (job := queue.take()) is not None:
+    job = first if first is not None else queue.take()
+    while job is not None:
         written, heard, lost = _write_share(result, [job])
         paths += written
         notes += heard
         failed += lost
         taken.append(job)
+        job = queue.take()
     return paths, notes, failed, taken
 
 
