@@ -8,6 +8,7 @@ import pickle
 import shutil
 import subprocess
 import sys
+import threading
 import uuid
 import warnings
 from collections.abc import Callable
@@ -150,6 +151,37 @@ def test_a_dead_worker_costs_time_not_files(
     folder, written = written_beside(result, tmp_path, killed, plots=False)
     assert written == [folder / "viewer.html"]  # written here instead
     assert written[0].read_bytes() == (reference / "viewer.html").read_bytes()
+
+
+def test_a_warm_up_that_gets_no_core_is_given_up_and_the_run_process_writes_everything(
+    finished: tuple[RunResult, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The warm-up runs at the lowest priority, which it cannot leave: starved when the run ends
+    (other processes hold the cores), it would hold the outputs for minutes. A warm-up that
+    gets no CPU at all is given up within a few tenths of a second: the run's process writes
+    every output, the same files, and says nothing (nothing failed)."""
+    result, reference = finished
+    numbered_uuids(monkeypatch)
+
+    def starved(setup, jobs) -> str:  # the forked process's warm-up: never gets a core
+        threading.Event().wait(60.0)
+        return ""
+
+    written_here: list[list[str]] = []
+    write_jobs = output_workers.write_jobs
+
+    def recorded(result: RunResult, jobs):
+        written_here.append(list(jobs))  # in this process only: a fork records in its copy
+        return write_jobs(result, jobs)
+
+    monkeypatch.setattr(output_workers, "_warm_up", starved)
+    monkeypatch.setattr(output_workers, "write_jobs", recorded)
+    with warnings.catch_warnings(record=True) as heard:
+        warnings.simplefilter("always")
+        folder, written = written_beside(result, tmp_path)
+    assert written_here == [list(JOBS)]
+    assert not [str(w.message) for w in heard if "output process" in str(w.message)]
+    _same_outputs(folder, written, reference)
 
 
 def test_a_helper_that_dies_in_the_middle_costs_time_not_files(

@@ -36,6 +36,7 @@ import os
 import signal
 import sys
 import threading
+import time
 import warnings
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -157,7 +158,10 @@ def drawn_beside(
 def _serve(connection: Connection, setup: Setup, jobs: list[str], folder: Path | None) -> None:
     """The worker: get ready, wait for the run's history, write the jobs with a forked helper.
 
-    While it waits it reads the trials the run saves in ``folder``.
+    While it waits it reads the trials the run saves in ``folder``, in the
+    warm-up's thread of the lowest priority once the warm-up is done: read
+    at the process's own priority, about 4 ms a trial, they took the cores from
+    the learner's two prediction threads, which wait for each other.
 
     The two take the jobs from one queue, the costliest first, each the next
     when it is done; this process takes the first before it forks, since the
@@ -169,23 +173,27 @@ def _serve(connection: Connection, setup: Setup, jobs: list[str], folder: Path |
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the run's; it stops us
     ready: list[str] = []
+    read = _Trials(folder)
+    ended = threading.Event()
 
     def warm() -> None:
         try:
             ready.append(_warm_up(setup, jobs))
         except Exception:  # noqa: BLE001 - the jobs do it again, and report what fails there
             ready.append("")
+        while not ended.wait(0.05):
+            read.new()
 
     warming = threading.Thread(target=warm, daemon=True)
     warming.start()
-    read = _Trials(folder)
     try:
-        while not connection.poll(0.05):
-            read.new()
         folder, history, saved = connection.recv()
     except (EOFError, OSError):  # the run ended without outputs
         return
-    warming.join()  # done by now, as a rule; it goes on at full speed if not
+    ended.set()
+    if not _ready(warming):  # other processes hold the cores: the run's process writes them
+        connection.send(([], [], jobs))
+        return
     missing = ready[0] if ready else ""
     try:
         history = _with_rollouts(history, saved, _Trials(folder, read.rollouts))
@@ -328,24 +336,62 @@ def _write_share(result: RunResult, share: list[str]) -> tuple[list[Path], list[
         return [], [f"an output process failed ({type(e).__name__}: {e}); written here"], share
 
 
+STALLED = 0.1
+"""Seconds over which a warm-up still going when the run ends must get half a core; three
+such in a row, and it is given up (a disk read it waits on is not taken for other load)."""
+
+
+def _ready(warming: threading.Thread) -> bool:
+    """Whether the warm-up is done, waited for while it gets the cores.
+
+    It runs at the lowest priority (:func:`_warm_up`), which a thread cannot
+    leave: with the trials over it has the cores, unless other processes
+    hold them, and then it would take minutes. It is given up when it got
+    less than half a core over three :data:`STALLED` periods in a row.
+    """
+    try:
+        clock = time.pthread_getcpuclockid(warming.ident or 0)
+    except (AttributeError, OSError):  # no thread clocks here: wait as before
+        warming.join()
+        return True
+    starved = 0
+    while warming.is_alive():
+        try:
+            start = time.clock_gettime(clock)
+            warming.join(STALLED)
+            got = time.clock_gettime(clock) - start
+        except OSError:  # the thread ended in between
+            got = STALLED
+        starved = starved + 1 if got < STALLED / 2 else 0
+        if warming.is_alive() and starved == 3:
+            return False
+    return True
+
+
 def _warm_up(setup: Setup, jobs: Sequence[str]) -> str:
     """Import what ``jobs`` need, draw a small figure, prepare the jobs; why not, or ``""``.
 
     The figure loads the fonts and mathtext; preparing does the jobs' work that
     needs no trial (:func:`~ilc_pin.app.outputs.prepare_jobs`).
 
-    It runs in a thread of the lowest priority (nice 19, Linux), while the
-    run's trials and the learner's two prediction threads take 1.5 of the
-    two cores: it has the time they leave and takes none of theirs. The
-    process's main thread, which draws when the run ends, keeps its priority.
+    It runs in a thread of the lowest priority (``SCHED_IDLE``, and nice 19
+    where that is refused; Linux), while the run's trials and the learner's
+    two prediction threads take 1.5 of the two cores: it has the time they
+    leave. At nice 19 alone it took 0.3 s of them (their run-queue wait
+    went from 0.35 s to 1.1 s of a 2.3 s run): a prediction thread that woke
+    waited for the warm-up's slice, and the other one for it. The process's
+    main thread, which draws when the run ends, keeps its priority.
 
     What this process holds then is left out of the garbage collector's passes
     (``gc.freeze``): the figures' many small objects would have it walk the
     imported packages again and again, 5 % of their time.
     """
-    if sys.platform.startswith("linux"):  # a thread's own nice value, on Linux only
+    if sys.platform.startswith("linux"):  # a thread's own policy and nice value, on Linux only
+        me = threading.get_native_id()
         with contextlib.suppress(OSError):
-            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
+            os.setpriority(os.PRIO_PROCESS, me, 19)
+        with contextlib.suppress(OSError, AttributeError):
+            os.sched_setscheduler(me, os.SCHED_IDLE, os.sched_param(0))
     try:
         if any(j != VIEWER for j in jobs):
             from .figures_canvas import new_figure
