@@ -26,6 +26,7 @@ from ilc_pin.app.figures_space import trajectories_figure  # noqa: E402
 from ilc_pin.app.figures_time import (  # noqa: E402
     axes_figure,
     estimates_figure,
+    estimates_grid,
     force_figure,
     impedance_figure,
 )
@@ -471,3 +472,31 @@ def test_a_forked_process_parses_its_formulas_again_with_fonts_of_its_own() -> N
     before = parsed.cache_info().misses
     parse_ahead([(formula, 10)])  # the parent's is still there
     assert parsed.cache_info().misses == before
+
+
+def test_a_preparation_stopped_when_the_run_ends_leaves_the_rest_to_the_figures(
+    arm_run: RunResult, tmp_path: Path
+) -> None:
+    """The output process stops preparing when the run ends: the costliest figure's part first.
+
+    Stopped after its first step, only ``estimates.png``'s axes are made
+    (the figure the output process draws itself); the figures drawn then are
+    the same bytes as figures prepared in full.
+    """
+    from ilc_pin.app import figures_canvas
+    from ilc_pin.app.figures import prepare
+
+    figures_canvas._AHEAD.clear()
+    steps = iter([True])
+    prepare(arm_run.setup, ARM_FIGURES, lambda: next(steps, False))
+    made = {shape: len(figs) for shape, figs in figures_canvas._AHEAD.items()}
+    assert made == {estimates_grid(2): 1}
+    for kind in ("stopped", "full"):
+        (tmp_path / kind).mkdir()
+    stopped = write_figures(tmp_path / "stopped", arm_run.setup, arm_run.history)
+    figures_canvas._AHEAD.clear()
+    prepare(arm_run.setup, ARM_FIGURES)
+    full = write_figures(tmp_path / "full", arm_run.setup, arm_run.history)
+    figures_canvas._AHEAD.clear()
+    for a, b in zip(stopped, full, strict=True):
+        assert a.read_bytes() == b.read_bytes(), a.name

@@ -163,7 +163,7 @@ def test_a_warm_up_that_gets_no_core_is_given_up_and_the_run_process_writes_ever
     result, reference = finished
     numbered_uuids(monkeypatch)
 
-    def starved(setup, jobs) -> str:  # the forked process's warm-up: never gets a core
+    def starved(setup, jobs, wanted) -> str:  # the forked process's warm-up: never gets a core
         threading.Event().wait(60.0)
         return ""
 

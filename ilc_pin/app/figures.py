@@ -139,21 +139,32 @@ def estimated_trial(trials: Trials) -> int | None:
     return trials.best if trials.best in arm else arm[-1]
 
 
-def prepare(setup: Setup, names: Collection[str]) -> None:
+PREPARED_FIRST = ("estimates.png", "trajectories.png", "force.png", "impedance_error.png",
+                  "axes.png", "learning.png")  # fmt: skip
+"""The order :func:`prepare` takes the figures in: the costliest first (the output process
+draws ``estimates.png`` itself), so that what is left undone when the run ends is cheap."""
+
+
+def prepare(
+    setup: Setup, names: Collection[str], wanted: Callable[[], bool] = lambda: True
+) -> None:
     """Do the part of the figures ``names`` of a run of ``setup`` that needs no trial.
 
     Their likely axes, with their ticks (:func:`shapes_ahead`), the plant's
     base parameters for ``estimates.png``, and the formulas they write
     (:func:`~.figures_time.formulas`), parsed: the output process does it
-    while the trials run (:mod:`ilc_pin.app.output_workers`). The parsed
-    formulas serve this process only: a process forked from it parses again
-    those it draws.
+    while the trials run (:mod:`ilc_pin.app.output_workers`), figure by
+    figure (:data:`PREPARED_FIRST`), and stops when ``wanted()`` turns false
+    (the run has ended: what is left is done as the figures are drawn). The
+    parsed formulas serve this process only: a process forked from it parses
+    again those it draws.
     """
-    make_ahead(shapes_ahead(setup, names))
     if setup.scenario.learning.plant != "arm":
         names = [name for name in names if name not in ("impedance_error.png", "estimates.png")]
     parameters = len(estimation_frame(setup)[0]) if "estimates.png" in names else 0
-    parse_ahead(formulas(setup, names, parameters))
+    for name in (name for name in PREPARED_FIRST if name in names):
+        make_ahead(shapes_ahead(setup, [name]), wanted)
+        parse_ahead(formulas(setup, [name], parameters), wanted)
 
 
 def shapes_ahead(setup: Setup, names: Collection[str]) -> list[Shape]:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import os
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal, Protocol
 
@@ -98,16 +98,20 @@ class _Canvas(FigureCanvasAgg):
         return renderer
 
 
-def parse_ahead(formulas: Iterable[tuple[str, float | str]]) -> None:
+def parse_ahead(
+    formulas: Iterable[tuple[str, float | str]], wanted: Callable[[], bool] = lambda: True
+) -> None:
     """Parse each ``(text, font size)`` of ``formulas`` into the shared parser's cache now.
 
     The size is in points, or one of matplotlib's names (``"medium"``), as a
     text artist of that size gives it; the font is the default one, as the
-    figures' texts have it.
+    figures' texts have it. It stops when ``wanted()`` turns false.
     """
     if not _MATHTEXT:
         _Canvas(Figure(figsize=(1.0, 1.0), dpi=DPI)).get_renderer()
     for text, size in formulas:
+        if not wanted():
+            return
         _MATHTEXT[0].parse(text, DPI, FontProperties(size=size))
 
 
@@ -170,7 +174,7 @@ def new_axes(shape: Shape) -> tuple[Figure, Any]:
     return shape.make()
 
 
-def make_ahead(shapes: Sequence[Shape]) -> None:
+def make_ahead(shapes: Sequence[Shape], wanted: Callable[[], bool] = lambda: True) -> None:
     """Make a figure of each of ``shapes`` and its axes now, for :func:`new_axes` to hand out.
 
     The output process does it while the trials run, for the shapes the
@@ -178,9 +182,12 @@ def make_ahead(shapes: Sequence[Shape]) -> None:
     one not asked for costs that process's idle time, nothing else. The
     figures are not drawn: a first draw there (the ticks, their labels)
     took 0.46 s of CPU while the trials ran to save 0.19 s when paper-s1's
-    figures were drawn, and the axes alone 0.10 s to save 0.15 s.
+    figures were drawn, and the axes alone 0.10 s to save 0.15 s. It stops
+    when ``wanted()`` turns false.
     """
     for shape in shapes:
+        if not wanted():
+            return
         _AHEAD.setdefault(shape, []).append(shape.make(ticks=TICKS_AHEAD))
 
 

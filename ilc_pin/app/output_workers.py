@@ -38,7 +38,7 @@ import sys
 import threading
 import time
 import warnings
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
 from pathlib import Path
@@ -178,7 +178,7 @@ def _serve(connection: Connection, setup: Setup, jobs: list[str], folder: Path |
 
     def warm() -> None:
         try:
-            ready.append(_warm_up(setup, jobs))
+            ready.append(_warm_up(setup, jobs, lambda: not ended.is_set()))
         except Exception:  # noqa: BLE001 - the jobs do it again, and report what fails there
             ready.append("")
         while not ended.wait(0.05):
@@ -368,11 +368,14 @@ def _ready(warming: threading.Thread) -> bool:
     return True
 
 
-def _warm_up(setup: Setup, jobs: Sequence[str]) -> str:
+def _warm_up(setup: Setup, jobs: Sequence[str], wanted: Callable[[], bool]) -> str:
     """Import what ``jobs`` need, draw a small figure, prepare the jobs; why not, or ``""``.
 
     The figure loads the fonts and mathtext; preparing does the jobs' work that
-    needs no trial (:func:`~ilc_pin.app.outputs.prepare_jobs`).
+    needs no trial (:func:`~ilc_pin.app.outputs.prepare_jobs`), the costliest
+    first, until ``wanted()`` turns false: the run has ended, and the figures
+    do the rest as they are drawn, in two processes, instead of this thread
+    alone before the helper is forked.
 
     It runs in a thread of the lowest priority (``SCHED_IDLE``, and nice 19
     where that is refused; Linux), while the run's trials and the learner's
@@ -407,6 +410,6 @@ def _warm_up(setup: Setup, jobs: Sequence[str]) -> str:
             from . import viewer  # noqa: F401
     except IlcPinError as e:
         return str(e)
-    prepare_jobs(setup, jobs)
+    prepare_jobs(setup, jobs, wanted)
     gc.freeze()
     return ""

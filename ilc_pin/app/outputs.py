@@ -11,7 +11,7 @@ is skipped with a warning naming the extra to install, never a failed run.
 from __future__ import annotations
 
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from ..errors import IlcPinError
@@ -35,22 +35,25 @@ def write_outputs(result: RunResult, plots: bool = True, viewer: bool = True) ->
     return write_jobs(result, jobs_for(plots, viewer))
 
 
-def prepare_jobs(setup: Setup, jobs: Sequence[str]) -> None:
+def prepare_jobs(
+    setup: Setup, jobs: Sequence[str], wanted: Callable[[], bool] = lambda: True
+) -> None:
     """Do the part of ``jobs`` that needs no trial, so that writing them later costs less.
 
     The figures' axes and formulas, and the plant's base parameters for
     ``estimates.png`` (:func:`~.figures.prepare`), the arm's meshes for the
     viewer page: each is kept for the setup (and the warnings it heard are
     given again when it is used). Nothing here is needed: what fails is
-    done again, and fails in its place, when the job is written.
+    done again, and fails in its place, when the job is written; what is
+    left when ``wanted()`` turns false (the run has ended) is done then too.
     """
     try:
         figures = [job for job in jobs if job != VIEWER]
         if figures:
             from .figures import prepare
 
-            prepare(setup, figures)
-        if VIEWER in jobs:
+            prepare(setup, figures, wanted)
+        if VIEWER in jobs and wanted():
             from .arm_geometry import ArmGeometry
 
             with warnings.catch_warnings():
