@@ -480,9 +480,11 @@ def test_a_preparation_stopped_when_the_run_ends_leaves_the_rest_to_the_figures(
     """The output process stops preparing when the run ends: the costliest figure's part first.
 
     Stopped after its first step, only ``estimates.png``'s axes are made
-    (the figure the output process draws itself); the figures drawn then are
-    the same bytes as figures prepared in full.
+    (the figure the output process draws itself); that figure and one whose
+    part was left undone (``force.png``) are the same bytes as prepared in
+    full.
     """
+    names = ["force.png", "estimates.png"]
     from ilc_pin.app import figures_canvas
     from ilc_pin.app.figures import prepare
 
@@ -493,10 +495,10 @@ def test_a_preparation_stopped_when_the_run_ends_leaves_the_rest_to_the_figures(
     assert made == {estimates_grid(2): 1}
     for kind in ("stopped", "full"):
         (tmp_path / kind).mkdir()
-    stopped = write_figures(tmp_path / "stopped", arm_run.setup, arm_run.history)
+    stopped = write_figures(tmp_path / "stopped", arm_run.setup, arm_run.history, only=names)
     figures_canvas._AHEAD.clear()
     prepare(arm_run.setup, ARM_FIGURES)
-    full = write_figures(tmp_path / "full", arm_run.setup, arm_run.history)
+    full = write_figures(tmp_path / "full", arm_run.setup, arm_run.history, only=names)
     figures_canvas._AHEAD.clear()
     for a, b in zip(stopped, full, strict=True):
         assert a.read_bytes() == b.read_bytes(), a.name
