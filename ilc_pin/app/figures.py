@@ -172,9 +172,9 @@ def shapes_ahead(setup: Setup, names: Collection[str]) -> list[Shape]:
 
     ``force.png`` has a row per force component that acts in some trial: all
     of them, or one (a wall's normal force), are made. The trajectories'
-    views are made unplaced; their sizes follow the paths.
+    views are made unplaced; their sizes follow the paths. The figures an
+    ideal plant has no data for are left out of ``names`` by :func:`prepare`.
     """
-    arm = setup.scenario.learning.plant == "arm"
     shapes: list[Shape] = []
     if "trajectories.png" in names:
         shapes.append(Views(min(setup.arm.task_dim, 3)))
@@ -184,9 +184,9 @@ def shapes_ahead(setup: Setup, names: Collection[str]) -> list[Shape]:
         shapes.append(axes_grid(setup))
     if "force.png" in names:
         shapes += [force_grid(rows) for rows in sorted({min(setup.arm.task_dim, 3) + 1, 2})]
-    if arm and "impedance_error.png" in names:
+    if "impedance_error.png" in names:
         shapes.append(impedance_grid(setup))
-    if arm and "estimates.png" in names:
+    if "estimates.png" in names:
         shapes.append(estimates_grid(2))
     return shapes
 
