@@ -27,7 +27,7 @@ from ..atomic import atomic_path
 from ..errors import IlcPinError
 from ..learning.outcome import LearningHistory, best_index
 from ..sim.rollout import Rollout
-from .figures_canvas import DPI
+from .png import png_bytes
 
 try:
     import matplotlib.patheffects as path_effects
@@ -48,9 +48,6 @@ OUTLIER_FACTOR = 3.0
 
 The typical distance is the median trial's, or the best trial's if smaller.
 """
-
-PNG_COMPRESSION = 1
-"""zlib level of the PNG files: 1 writes them 3× faster than PIL's default 6, 10 % larger."""
 
 POSITION_NAMES = ("x", "y", "z")
 ORIENTATION_NAMES = ("rx", "ry", "rz")
@@ -156,9 +153,16 @@ def log_scale(ax: Any, axis: str = "y") -> None:
 
 
 def save(fig: Figure, path: Path) -> Path:
-    """Write a figure as PNG, atomically (a link in its place is replaced, not written through)."""
+    """Write a figure as PNG, atomically (a link in its place is replaced, not written through).
+
+    It is drawn at its own resolution (:data:`~.figures_canvas.DPI`, as every figure is
+    made) and its pixels encoded by :func:`~.png.png_bytes`, what ``savefig`` would draw.
+    """
+    canvas: Any = fig.canvas  # Agg's (figures_canvas.new_figure): it has the pixels
+    canvas.draw()
+    data = png_bytes(np.asarray(canvas.buffer_rgba()), fig.dpi)
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=DPI, format="png", pil_kwargs={"compress_level": PNG_COMPRESSION})
+        tmp.write_bytes(data)
     return path
 
 
