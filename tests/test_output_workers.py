@@ -27,6 +27,7 @@ from ilc_pin.app.outputs import JOBS, write_outputs
 from ilc_pin.experiment.run import RunResult, run
 from ilc_pin.experiment.scenario import Scenario
 from ilc_pin.experiment.setup import build
+from ilc_pin.sim.rollout import Rollout
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
@@ -109,13 +110,15 @@ def written_beside(
     tmp_path: Path,
     inside: Callable[[Outputs, Path], None] = lambda outputs, folder: None,
     plots: bool = True,
+    reads: bool = False,
 ) -> tuple[Path, list[Path]]:
     """A copy of the run's folder, and the outputs written into it by a worker made ready first.
 
-    ``inside`` is called with the worker and the copy before the outputs are written.
+    ``inside`` is called with the worker and the copy before the outputs are written; with
+    ``reads``, the worker reads the trials in the copy as they are saved there.
     """
-    with drawn_beside(result.setup, plots=plots) as outputs:
-        folder = tmp_path / "run"
+    folder = tmp_path / "run"
+    with drawn_beside(result.setup, plots=plots, folder=folder if reads else None) as outputs:
         shutil.copytree(result.folder, folder)
         inside(outputs, folder)
         written = outputs.write(RunResult(folder, result.history, result.summary, result.setup))
@@ -181,6 +184,39 @@ def test_a_warm_up_that_gets_no_core_is_given_up_and_the_run_process_writes_ever
         folder, written = written_beside(result, tmp_path)
     assert written_here == [list(JOBS)]
     assert not [str(w.message) for w in heard if "output process" in str(w.message)]
+    _same_outputs(folder, written, reference)
+
+
+def test_trials_saved_while_the_warm_up_goes_on_are_read_between_its_steps(
+    finished: tuple[RunResult, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A warm-up still going when the run ends would leave every trial to be read then."""
+    result, reference = finished
+    numbered_uuids(monkeypatch)
+    log, copied = tmp_path / "log", tmp_path / "copied"
+    load = Rollout.load.__func__  # type: ignore[attr-defined]
+
+    def logged(cls, path):  # the forked process inherits it: it logs what it reads, and when
+        with open(log, "a") as f:
+            f.write(f"read {Path(path).name}\n")
+        return load(cls, path)
+
+    def slow(setup, jobs, wanted) -> str:  # one step once both trials are saved, then a wait
+        while not copied.exists():
+            threading.Event().wait(0.01)
+        wanted()
+        with open(log, "a") as f:
+            f.write("next step\n")
+        while wanted():
+            threading.Event().wait(0.01)
+        return ""
+
+    monkeypatch.setattr(Rollout, "load", classmethod(logged))
+    monkeypatch.setattr(output_workers, "_warm_up", slow)
+    folder, written = written_beside(
+        result, tmp_path, lambda outputs, folder: copied.touch(), reads=True
+    )
+    assert log.read_text().splitlines() == ["read 001.npz", "read 002.npz", "next step"]
     _same_outputs(folder, written, reference)
 
 

@@ -159,7 +159,9 @@ def _serve(connection: Connection, setup: Setup, jobs: list[str], folder: Path |
     """The worker: get ready, wait for the run's history, write the jobs with a forked helper.
 
     While it waits it reads the trials the run saves in ``folder``, in the
-    warm-up's thread of the lowest priority once the warm-up is done: read
+    warm-up's thread of the lowest priority, between the warm-up's steps and
+    then every 50 ms (a warm-up still going when the run ended had left them
+    all to be read then, 0.04–0.07 s of paper-s1's 20): read
     at the process's own priority, about 4 ms a trial, they took the cores from
     the learner's two prediction threads, which wait for each other.
 
@@ -176,9 +178,13 @@ def _serve(connection: Connection, setup: Setup, jobs: list[str], folder: Path |
     read = _Trials(folder)
     ended = threading.Event()
 
+    def going() -> bool:  # between the warm-up's steps: the trials saved since, read
+        read.new()
+        return not ended.is_set()
+
     def warm() -> None:
         try:
-            ready.append(_warm_up(setup, jobs, lambda: not ended.is_set()))
+            ready.append(_warm_up(setup, jobs, going))
         except Exception:  # noqa: BLE001 - the jobs do it again, and report what fails there
             ready.append("")
         while not ended.wait(0.05):
