@@ -10,6 +10,7 @@ same, pixel for pixel, as figures made then.
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
@@ -23,7 +24,7 @@ try:
     from matplotlib import rc_context
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-    from matplotlib.font_manager import FontProperties
+    from matplotlib.font_manager import FontProperties, fontManager, get_font
 except ImportError as e:  # the app skips the figures with a warning (app.outputs)
     raise IlcPinError("figures need matplotlib: pip install 'ilc-pin[plots]'") from e
 
@@ -88,14 +89,50 @@ if hasattr(os, "register_at_fork"):
 
 
 class _Canvas(FigureCanvasAgg):
-    """matplotlib's Agg canvas, whose renderers share one mathtext parser (:data:`_MATHTEXT`)."""
+    """matplotlib's Agg canvas, whose renderers share one mathtext parser and line heights.
+
+    The parser is :data:`_MATHTEXT`; each font's heights are found once (:func:`font_heights`).
+    """
 
     def get_renderer(self, *args: Any, **kwargs: Any) -> Any:
         renderer = super().get_renderer(*args, **kwargs)
         if not _MATHTEXT:
             _MATHTEXT.append(renderer.mathtext_parser)
         renderer.mathtext_parser = _MATHTEXT[0]
+        renderer._get_font_height_metrics = functools.partial(font_heights, dpi=renderer.dpi)
         return renderer
+
+
+_HEIGHTS: dict[tuple[Any, float], tuple[float, float, float] | tuple[None, None, None]] = {}
+""":func:`font_heights` of each font and resolution asked for in this process."""
+
+
+def font_heights(prop: Any, dpi: float) -> tuple[float, float, float] | tuple[None, None, None]:
+    """The ascent, descent and line gap [px] every line of text in font ``prop`` is given.
+
+    matplotlib (3.11) lays a text out with its font's typographic heights,
+    from the font's ``OS/2`` table, else its ``hhea`` one, scaled from font
+    units to pixels at ``dpi``, and asks a renderer for them first. Found
+    anew for every layout, they were a tenth of the figures' drawing (a
+    font lookup and three tables each time: 755 layouts for paper-s1's
+    figures); here once per font and resolution, the same numbers. ``None``
+    (a font with neither table) lets matplotlib measure the text instead.
+    """
+    key = (prop.copy(), dpi)  # a font's hash is its state: a copy keeps the key's
+    if key not in _HEIGHTS:
+        font: Any = get_font(fontManager._find_fonts_by_props(prop))  # its tables by name
+        _HEIGHTS[key] = (None, None, None)
+        for table_name, gap, ascent, descent in (
+            ("OS/2", "sTypoLineGap", "sTypoAscender", "sTypoDescender"),
+            ("hhea", "lineGap", "ascent", "descent"),
+        ):
+            table = font.get_sfnt_table(table_name)
+            if table is not None:  # matplotlib's very sum, for the same last bits
+                units_per_em = font.get_sfnt_table("head")["unitsPerEm"]
+                scale = 1 / units_per_em * prop.get_size_in_points() * dpi / 72
+                _HEIGHTS[key] = (table[ascent] * scale, -table[descent] * scale, table[gap] * scale)
+                break
+    return _HEIGHTS[key]
 
 
 def parse_ahead(
