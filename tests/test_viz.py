@@ -33,7 +33,7 @@ from ilc_pin import Arm
 from ilc_pin.app.cli import main
 from ilc_pin.app.outputs import write_outputs
 from ilc_pin.app.scene_layout import frame_scene, joint_positions
-from ilc_pin.app.static_scene import SceneRecorder
+from ilc_pin.app.static_scene import SceneRecorder, packed
 from ilc_pin.app.viewer import ArmGeometry, RunScene, meshcat_server, replay, write_html
 from ilc_pin.experiment.results import load_results
 from ilc_pin.experiment.run import run
@@ -236,6 +236,31 @@ def test_each_trial_is_its_own_scene_node_numbered_from_one(paper_run: Path) -> 
     assert "/meshcat/trials/trial 1/reference" in drawn
     assert not any("trial 0" in path or "trial 3" in path for path in drawn)
     assert "trial 1 (the best) animated" in (paper_run / "viewer.html").read_text()
+
+
+def test_commands_are_packed_into_the_bytes_meshcat_packs(paper_run: Path) -> None:
+    """msgpack's C packer gives umsgpack's bytes for every command of a replay, arrays included."""
+    scenario, _, rollouts = load_results(paper_run)
+    commands: list = []
+
+    class Kept:
+        def send(self, command) -> None:  # noqa: ANN001
+            commands.append(command.lower())
+
+    replay(build(scenario), meshcat.Visualizer(window=Kept()), rollouts, 1)
+    kinds = {c["type"] for c in commands}
+    assert {"set_object", "set_transform", "set_property", "set_animation"} <= kinds
+
+    def arrays(value) -> int:  # noqa: ANN001 - the typed arrays a lowered command holds
+        if isinstance(value, umsgpack.Ext):
+            return 1
+        if isinstance(value, dict):
+            return sum(arrays(v) for v in value.values())
+        return sum(arrays(v) for v in value) if isinstance(value, (list, tuple)) else 0
+
+    assert sum(arrays(c) for c in commands) >= 2 * len(rollouts)  # each path and reference
+    for command in commands:
+        assert packed(command) == umsgpack.packb(command), command["path"]
 
 
 def test_the_recorded_page_is_the_page_of_meshcats_server(paper_run: Path, tmp_path: Path) -> None:

@@ -20,6 +20,30 @@ import umsgpack
 from meshcat.servers.tree import SceneTree, find_node, walk
 from meshcat.servers.zmqserver import VIEWER_ROOT, create_command
 
+try:
+    import msgpack
+except ImportError:  # the viewer extra installs it; umsgpack packs alone then
+    msgpack = None
+
+
+def _extension(value: Any) -> Any:
+    """Meshcat's typed arrays (``umsgpack.Ext``) as msgpack's extension type, the same bytes."""
+    if isinstance(value, umsgpack.Ext):
+        return msgpack.ExtType(value.type, value.data)
+    raise TypeError(f"a Meshcat command cannot hold a {type(value).__name__}")
+
+
+def packed(data: Any) -> bytes:
+    """``data`` (a lowered Meshcat command) in MessagePack, the bytes ``umsgpack.packb`` gives.
+
+    Both write each value in its shortest form, floats as 64-bit and text
+    as ``str`` (not ``bin``); a test packs every command of a run's page both ways.
+    """
+    if msgpack is None:
+        return umsgpack.packb(data)
+    return msgpack.packb(data, use_bin_type=True, default=_extension)
+
+
 PAGE = """
                 <!DOCTYPE html>
                 <html>
@@ -60,16 +84,16 @@ class SceneRecorder:
         data = command.lower()
         kind = data["type"]
         path = [part for part in data["path"].split("/") if part]
-        packed = umsgpack.packb(data)
+        packed_data = packed(data)
         if kind == "set_transform":
-            find_node(self.tree, path).transform = packed
+            find_node(self.tree, path).transform = packed_data
         elif kind == "set_object":
             node = find_node(self.tree, path)
-            node.object, node.properties = packed, []
+            node.object, node.properties = packed_data, []
         elif kind == "set_property":
-            find_node(self.tree, path).properties.append(packed)
+            find_node(self.tree, path).properties.append(packed_data)
         elif kind == "set_animation":
-            find_node(self.tree, path).animation = packed
+            find_node(self.tree, path).animation = packed_data
         elif kind == "delete":
             if not path:
                 self.tree = SceneTree()
