@@ -34,7 +34,14 @@ from ilc_pin.app.cli import main
 from ilc_pin.app.outputs import write_outputs
 from ilc_pin.app.scene_layout import frame_scene, joint_positions
 from ilc_pin.app.static_scene import SceneRecorder, packed
-from ilc_pin.app.viewer import ArmGeometry, RunScene, meshcat_server, replay, write_html
+from ilc_pin.app.viewer import (
+    ArmGeometry,
+    RunScene,
+    meshcat_server,
+    quaternion,
+    replay,
+    write_html,
+)
 from ilc_pin.experiment.results import load_results
 from ilc_pin.experiment.run import run
 from ilc_pin.experiment.scenario import Scenario
@@ -330,6 +337,28 @@ def test_three_d_tasks_keep_an_oblique_view() -> None:
     framing = frame_scene(build(Scenario.load("panda-wall")))
     down = np.degrees(np.arccos(-framing.view_direction[2]))
     assert 25.0 < down < 70.0
+
+
+def test_keyed_rotations_are_meshcats_quaternions() -> None:
+    """The closed form gives Meshcat's eigenvector quaternion: random rotations and half turns."""
+    from meshcat.animation import js_quaternion
+
+    rng = np.random.default_rng(3)
+    rotations = [pin.Quaternion(q / np.linalg.norm(q)).matrix() for q in rng.normal(size=(50, 4))]
+    rotations += [pin.AngleAxis(np.pi, axis).matrix() for axis in np.eye(3)]  # w = 0
+    rotations.append(np.eye(3))
+    for rotation in rotations:
+        ours, theirs = np.array(quaternion(rotation)), np.array(js_quaternion(np.block(
+            [[rotation, np.zeros((3, 1))], [np.zeros((1, 3)), np.ones((1, 1))]]
+        )))  # fmt: skip
+        assert ours[3] >= 0.0 and np.linalg.norm(ours) == pytest.approx(1.0, abs=1e-14)
+        if abs(ours[3]) > 1e-9:
+            np.testing.assert_allclose(ours, theirs, atol=1e-14)
+        else:  # a half turn: q and −q are the same rotation, either may come
+            np.testing.assert_allclose(ours, theirs * np.sign(ours @ theirs), atol=1e-14)
+        np.testing.assert_allclose(
+            pin.Quaternion(ours[3], *ours[:3]).matrix(), rotation, atol=1e-14
+        )
 
 
 def test_force_arrow_is_keyed_visible_exactly_while_there_is_a_force(paper_run: Path) -> None:

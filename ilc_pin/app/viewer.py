@@ -401,17 +401,25 @@ def _key(node: AnimationFrameVisualizer, T: np.ndarray, rotates: bool, scales: b
     """Key a node's transform ``T`` in an animation frame: its position, and as asked.
 
     Meshcat's own ``set_transform`` keys position and rotation and no scale;
-    the rotation is taken from ``T`` without its scale.
+    the rotation is taken from ``T`` without its scale (:func:`quaternion`).
     """
     factors = np.linalg.norm(T[:3, :3], axis=0)
+    node.set_property("position", "vector3", T[:3, 3].tolist())
     if rotates:
-        rigid = T.copy()
-        rigid[:3, :3] = T[:3, :3] / factors
-        node.set_transform(rigid)
-    else:
-        node.set_property("position", "vector3", T[:3, 3].tolist())
+        node.set_property("quaternion", "quaternion", quaternion(T[:3, :3] / factors))
     if scales:
         node.set_property("scale", "vector3", factors.tolist())
+
+
+def quaternion(rotation: np.ndarray) -> list[float]:
+    """A rotation matrix's unit quaternion ``[x, y, z, w]``, ``w ≥ 0``, as Meshcat keys it.
+
+    Meshcat finds it as the eigenvector of a 4 × 4 matrix (an eigensolver per
+    key, a tenth of the Panda's page); Pinocchio's closed form gives the
+    same quaternion to rounding, for the rotation matrices it is given here.
+    """
+    q = pin.Quaternion(rotation).coeffs()
+    return (q if q[3] >= 0.0 else -q).tolist()
 
 
 def write_html(
