@@ -1,6 +1,6 @@
 """Benchmark: what a run's outputs, a MuJoCo run and the start-up cost, side by side in one run.
 
-Three ratios and a time, each the median of ``--repeats`` rounds (5) whose
+Three ratios and a time, each the median of ``--repeats`` rounds (9) whose
 commands run one after another (so a busy machine slows them alike); the
 outputs' ratio also per round, least to most, for how much the machine moved:
 
@@ -96,7 +96,7 @@ def profile(tmp: Path) -> list[tuple[str, float]]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--repeats", type=int, default=9)
     parser.add_argument("--profile-only", action="store_true")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="ilc-pin-bench-") as name:
