@@ -1,5 +1,5 @@
 # Quick start: `make run` and `make test` on a fresh clone. Both create .venv when missing.
-# `make run` installs what a run needs: the core, [plots] and [viewer] (59 packages, 1.6 GB,
+# `make run` installs what a run needs: the core, [plots] and [viewer] (60 packages, 1.6 GB,
 # most of it Pinocchio's and CasADi's libraries); `make test` adds [dev] and [docs] (the
 # linters, pytest, Sphinx, MuJoCo, Dask: 126 packages, 1.9 GB).
 PYTHON ?= python3
