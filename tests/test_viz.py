@@ -30,6 +30,7 @@ import umsgpack
 from PIL import Image, ImageSequence
 
 from ilc_pin import Arm
+from ilc_pin.app import static_scene
 from ilc_pin.app.cli import main
 from ilc_pin.app.outputs import write_outputs
 from ilc_pin.app.scene_layout import frame_scene, joint_positions
@@ -270,8 +271,13 @@ def test_commands_are_packed_into_the_bytes_meshcat_packs(paper_run: Path) -> No
         assert packed(command) == umsgpack.packb(command), command["path"]
 
 
-def test_the_recorded_page_is_the_page_of_meshcats_server(paper_run: Path, tmp_path: Path) -> None:
+@pytest.mark.parametrize("packer", ["msgpack", "umsgpack alone"])
+def test_the_recorded_page_is_the_page_of_meshcats_server(
+    paper_run: Path, tmp_path: Path, packer: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """``viewer.html`` is recorded without a server: the server's page, byte for byte.
+
+    The recorder packs with msgpack, and with umsgpack where msgpack is not installed.
 
     One replay sends each command to meshcat's own server (a subprocess) and
     to the in-process recorder alike (the geometries' UUIDs are then the
@@ -279,6 +285,8 @@ def test_the_recorded_page_is_the_page_of_meshcats_server(paper_run: Path, tmp_p
     then set anew, and a deleted node, exercise the tree's rules beyond the
     replay.
     """
+    if packer != "msgpack":
+        monkeypatch.setattr(static_scene, "msgpack", None)
     scenario, _, rollouts = load_results(paper_run)
     setup = build(scenario)
     recorder = SceneRecorder()
