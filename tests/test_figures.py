@@ -30,6 +30,7 @@ from ilc_pin.app.figures_time import (  # noqa: E402
     force_figure,
     impedance_figure,
 )
+from ilc_pin.app.output_workers import COST  # noqa: E402
 from ilc_pin.experiment.run import RunResult, run  # noqa: E402
 from ilc_pin.experiment.scenario import Scenario  # noqa: E402
 from ilc_pin.learning.outcome import LearningHistory, TrialOutcome  # noqa: E402
@@ -490,14 +491,15 @@ def test_a_preparation_stopped_when_the_run_ends_leaves_the_rest_to_the_figures(
 
     figures_canvas._AHEAD.clear()
     steps = iter([True])
-    prepare(arm_run.setup, ARM_FIGURES, lambda: next(steps, False))
+    costliest_first = sorted(ARM_FIGURES, key=lambda name: -COST[name])  # the warm-up's order
+    prepare(arm_run.setup, costliest_first, lambda: next(steps, False))
     made = {shape: len(figs) for shape, figs in figures_canvas._AHEAD.items()}
     assert made == {estimates_grid(2): 1}
     for kind in ("stopped", "full"):
         (tmp_path / kind).mkdir()
     stopped = write_figures(tmp_path / "stopped", arm_run.setup, arm_run.history, only=names)
     figures_canvas._AHEAD.clear()
-    prepare(arm_run.setup, ARM_FIGURES)
+    prepare(arm_run.setup, costliest_first)
     full = write_figures(tmp_path / "full", arm_run.setup, arm_run.history, only=names)
     figures_canvas._AHEAD.clear()
     for a, b in zip(stopped, full, strict=True):

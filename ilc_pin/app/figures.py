@@ -139,12 +139,6 @@ def estimated_trial(trials: Trials) -> int | None:
     return trials.best if trials.best in arm else arm[-1]
 
 
-PREPARED_FIRST = ("estimates.png", "trajectories.png", "force.png", "impedance_error.png",
-                  "axes.png", "learning.png")  # fmt: skip
-"""The order :func:`prepare` takes the figures in: the costliest first (the output process
-draws ``estimates.png`` itself), so that what is left undone when the run ends is cheap."""
-
-
 def prepare(
     setup: Setup, names: Collection[str], wanted: Callable[[], bool] = lambda: True
 ) -> None:
@@ -154,7 +148,9 @@ def prepare(
     base parameters for ``estimates.png``, and the formulas they write
     (:func:`~.figures_time.formulas`), parsed: the output process does it
     while the trials run (:mod:`ilc_pin.app.output_workers`), figure by
-    figure (:data:`PREPARED_FIRST`), and stops when ``wanted()`` turns false
+    figure in the order of ``names`` (it gives them the costliest first,
+    :data:`~ilc_pin.app.output_workers.COST`, so that what is left undone
+    is cheap), and stops when ``wanted()`` turns false
     (the run has ended: what is left is done as the figures are drawn). The
     parsed formulas serve this process only: a process forked from it parses
     again those it draws.
@@ -162,7 +158,7 @@ def prepare(
     if setup.scenario.learning.plant != "arm":
         names = [name for name in names if name not in ("impedance_error.png", "estimates.png")]
     parameters = len(estimation_frame(setup)[0]) if "estimates.png" in names else 0
-    for name in (name for name in PREPARED_FIRST if name in names):
+    for name in names:
         make_ahead(shapes_ahead(setup, [name]), wanted)
         parse_ahead(formulas(setup, [name], parameters), wanted)
 

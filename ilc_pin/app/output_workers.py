@@ -63,7 +63,7 @@ COST = {
 }
 """Seconds each of :data:`~ilc_pin.app.outputs.JOBS` takes on a warm process, the mean of
 paper-s1-ks100 (20 trials) and panda-wall (8 trials): the processes take the jobs costliest
-first, so that the last ones taken are short."""
+first, so that the last ones taken are short, and the warm-up prepares them in that order."""
 WORKERS = 2
 """Processes that share the outputs when the run ends (the run's own process waits)."""
 
@@ -416,6 +416,6 @@ def _warm_up(setup: Setup, jobs: Sequence[str], wanted: Callable[[], bool]) -> s
             from . import viewer  # noqa: F401
     except IlcPinError as e:
         return str(e)
-    prepare_jobs(setup, jobs, wanted)
+    prepare_jobs(setup, sorted(jobs, key=lambda job: -COST[job]), wanted)
     gc.freeze()
     return ""
