@@ -41,9 +41,10 @@ def prepare_jobs(
     """Do the part of ``jobs`` that needs no trial, so that writing them later costs less.
 
     The figures' axes and formulas, and the plant's base parameters for
-    ``estimates.png`` (:func:`~.figures.prepare`, in the order of ``jobs``), then
-    the arm's meshes for the viewer page: each is kept for the setup (and the warnings it heard are
-    given again when it is used). Nothing here is needed: what fails is
+    ``estimates.png`` (:func:`~.figures.prepare`, in the order of ``jobs``),
+    then the arm's meshes for the viewer page: each is kept for the setup
+    (and the warnings it heard are given again when it is used). Nothing
+    here is needed: what fails is
     done again, and fails in its place, when the job is written; what is
     left when ``wanted()`` turns false (the run has ended) is done then too.
     """
