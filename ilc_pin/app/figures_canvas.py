@@ -10,7 +10,6 @@ same, pixel for pixel, as figures made then.
 from __future__ import annotations
 
 import contextlib
-import functools
 import os
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
@@ -24,9 +23,11 @@ try:
     from matplotlib import rc_context
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-    from matplotlib.font_manager import FontProperties, fontManager, get_font
+    from matplotlib.font_manager import FontProperties
 except ImportError as e:  # the app skips the figures with a warning (app.outputs)
     raise IlcPinError("figures need matplotlib: pip install 'ilc-pin[plots]'") from e
+
+from .figures_drawing import batch_axes, keep_text  # noqa: E402 - after matplotlib's check
 
 DPI = 110
 """Resolution of the PNG files [dots per inch]."""
@@ -89,9 +90,11 @@ if hasattr(os, "register_at_fork"):
 
 
 class _Canvas(FigureCanvasAgg):
-    """matplotlib's Agg canvas, whose renderers share one mathtext parser and line heights.
+    """matplotlib's Agg canvas, drawing the same pixels with less done twice.
 
-    The parser is :data:`_MATHTEXT`; each font's heights are found once (:func:`font_heights`).
+    Its renderers share one mathtext parser (:data:`_MATHTEXT`) and the
+    process's kept text sizes and layouts (:func:`~.figures_drawing.keep_text`);
+    its axes draw their ticks in batches (:func:`~.figures_drawing.draw_axis`).
     """
 
     def get_renderer(self, *args: Any, **kwargs: Any) -> Any:
@@ -99,40 +102,12 @@ class _Canvas(FigureCanvasAgg):
         if not _MATHTEXT:
             _MATHTEXT.append(renderer.mathtext_parser)
         renderer.mathtext_parser = _MATHTEXT[0]
-        renderer._get_font_height_metrics = functools.partial(font_heights, dpi=renderer.dpi)
+        keep_text(renderer)
         return renderer
 
-
-_HEIGHTS: dict[tuple[Any, float], tuple[float, float, float] | tuple[None, None, None]] = {}
-""":func:`font_heights` of each font and resolution asked for in this process."""
-
-
-def font_heights(prop: Any, dpi: float) -> tuple[float, float, float] | tuple[None, None, None]:
-    """The ascent, descent and line gap [px] every line of text in font ``prop`` is given.
-
-    matplotlib (3.11) lays a text out with its font's typographic heights,
-    from the font's ``OS/2`` table, else its ``hhea`` one, scaled from font
-    units to pixels at ``dpi``, and asks a renderer for them first. Found
-    anew for every layout, they were a tenth of the figures' drawing (a
-    font lookup and three tables each time: 755 layouts for paper-s1's
-    figures); here once per font and resolution, the same numbers. ``None``
-    (a font with neither table) lets matplotlib measure the text instead.
-    """
-    key = (prop.copy(), dpi)  # a font's hash is its state: a copy keeps the key's
-    if key not in _HEIGHTS:
-        font: Any = get_font(fontManager._find_fonts_by_props(prop))  # its tables by name
-        _HEIGHTS[key] = (None, None, None)
-        for table_name, gap, ascent, descent in (
-            ("OS/2", "sTypoLineGap", "sTypoAscender", "sTypoDescender"),
-            ("hhea", "lineGap", "ascent", "descent"),
-        ):
-            table = font.get_sfnt_table(table_name)
-            if table is not None:  # matplotlib's very sum, for the same last bits
-                units_per_em = font.get_sfnt_table("head")["unitsPerEm"]
-                scale = 1 / units_per_em * prop.get_size_in_points() * dpi / 72
-                _HEIGHTS[key] = (table[ascent] * scale, -table[descent] * scale, table[gap] * scale)
-                break
-    return _HEIGHTS[key]
+    def draw(self) -> None:
+        batch_axes(self.figure)
+        super().draw()
 
 
 def parse_ahead(
