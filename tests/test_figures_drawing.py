@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 pytest.importorskip("matplotlib")
+from matplotlib.axis import YAxis  # noqa: E402
 from matplotlib.backends.backend_agg import FigureCanvasAgg, RendererAgg  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.font_manager import FontProperties  # noqa: E402
@@ -203,3 +204,55 @@ def test_a_tick_styled_apart_is_drawn_in_its_own_style() -> None:
     np.testing.assert_array_equal(pixels, _pixels(theirs))
     red = (pixels[..., 0] > 200) & (pixels[..., 1] < 60) & (pixels[..., 2] < 60)
     assert 3 <= red.sum() <= 40  # one short mark
+
+
+def _moved_in_the_drawing(fig: Figure) -> None:
+    """Axes that a layout engine resizes and an equal aspect re-limits as the figure is drawn."""
+    left, right = fig.subplots(2, 1)
+    t = np.linspace(0.0, 2 * np.pi, 100)
+    left.plot(3 * np.cos(t), np.sin(t))
+    left.set_aspect("equal", adjustable="datalim")
+    left.set_ylabel("y [m]")
+    right.plot(np.linspace(0.0, 7.3, 100), 1e4 * np.sin(t))
+    right.set_xlabel("t [s]")
+    right.set_ylabel("f [N]", fontsize=70)  # the layout narrows the axes: fewer x ticks
+
+
+def test_ticks_found_once_follow_a_layout_engine_and_an_equal_aspect() -> None:
+    ours = new_figure(5.0, 6.0)  # constrained layout: the axes move before they are drawn
+    theirs = Figure(figsize=(5.0, 6.0), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(theirs)
+    for fig in (ours, theirs):
+        _moved_in_the_drawing(fig)
+        fig.canvas.draw()  # type: ignore[attr-defined]
+    np.testing.assert_array_equal(_pixels(ours), _pixels(theirs))
+    unplaced = Figure(figsize=(5.0, 6.0), dpi=DPI)
+    FigureCanvasAgg(unplaced)
+    _moved_in_the_drawing(unplaced)
+    unplaced.canvas.draw()  # type: ignore[attr-defined]
+    assert len(ours.axes[1].get_xticks()) < len(unplaced.axes[1].get_xticks())
+    assert ours.axes[0].get_ylim() == theirs.axes[0].get_ylim()  # the aspect's new limits
+    assert ours.axes[0].get_ylim() != pytest.approx((-1.1, 1.1), abs=0.05)  # moved from the data's
+
+
+def test_an_axis_finds_its_ticks_once_in_a_drawing(monkeypatch: pytest.MonkeyPatch) -> None:
+    calls = {"ours": 0, "theirs": 0}
+    counting = ["ours"]
+    update_ticks = YAxis._update_ticks
+
+    def counted(axis: YAxis) -> list:
+        calls[counting[0]] += 1
+        return update_ticks(axis)
+
+    monkeypatch.setattr(YAxis, "_update_ticks", counted)
+    ours, theirs = _both(4.0, 6.0)
+    for name, fig in (("ours", ours), ("theirs", theirs)):
+        counting[0] = name
+        axes = fig.subplots(3, 1, sharey=True)  # each y label placed beside all three's ticks
+        for k, ax in enumerate(axes):
+            ax.plot([0, 1], [0, k + 1])
+            ax.set_ylabel(f"y{k} [m]")
+        fig.canvas.draw()  # type: ignore[attr-defined]
+    np.testing.assert_array_equal(_pixels(ours), _pixels(theirs))
+    assert calls["ours"] == 3  # once for each y axis
+    assert calls["theirs"] >= 2 * 3  # matplotlib: at each axis's draw and each label placed

@@ -27,7 +27,7 @@ try:
 except ImportError as e:  # the app skips the figures with a warning (app.outputs)
     raise IlcPinError("figures need matplotlib: pip install 'ilc-pin[plots]'") from e
 
-from .figures_drawing import batch_axes, keep_text  # noqa: E402 - after matplotlib's check
+from .figures_drawing import batch_axes, keep_text, ticks_once  # noqa: E402 - after matplotlib's check
 
 DPI = 110
 """Resolution of the PNG files [dots per inch]."""
@@ -94,7 +94,8 @@ class _Canvas(FigureCanvasAgg):
 
     Its renderers share one mathtext parser (:data:`_MATHTEXT`) and the
     process's kept text sizes and layouts (:func:`~.figures_drawing.keep_text`);
-    its axes draw their ticks in batches (:func:`~.figures_drawing.draw_axis`).
+    its axes draw their ticks in batches (:func:`~.figures_drawing.draw_axis`), each
+    found once per drawing (:func:`~.figures_drawing.ticks_once`).
     """
 
     def get_renderer(self, *args: Any, **kwargs: Any) -> Any:
@@ -107,7 +108,8 @@ class _Canvas(FigureCanvasAgg):
 
     def draw(self) -> None:
         batch_axes(self.figure)
-        super().draw()
+        with ticks_once(self.figure):
+            super().draw()
 
 
 def parse_ahead(

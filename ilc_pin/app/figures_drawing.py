@@ -9,9 +9,12 @@ a moment before. The canvas of :mod:`~.figures_canvas` keeps those answers:
   which matplotlib keeps per renderer, that is per figure, and lays out
   anew at every draw: tick labels such as ``0.5`` recur across a run's
   figures, and laying out a short text takes 60–150 µs;
-* and it draws each axis's grid lines and tick marks in one call per style
+* it draws each axis's grid lines and tick marks in one call per style
   (:func:`draw_axis`) instead of two lines and a grid line per tick, each
-  a line artist with its own graphics context and transforms.
+  a line artist with its own graphics context and transforms;
+* and while a figure is drawn, each axis finds its ticks once for each of
+  its limits and sizes (:func:`ticks_once`): matplotlib finds them again
+  for each axis label placed beside shared axes' tick labels.
 
 Each is checked against matplotlib's own canvas, pixel for pixel
 (``tests/test_figures_drawing.py``).
@@ -19,9 +22,10 @@ Each is checked against matplotlib's own canvas, pixel for pixel
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -157,6 +161,45 @@ def batch_axes(figure: Any) -> None:
         for axis in (ax.xaxis, ax.yaxis):
             if type(axis) in (XAxis, YAxis) and "draw" not in vars(axis):
                 axis.draw = functools.partial(draw_axis, axis)
+
+
+@contextlib.contextmanager
+def ticks_once(figure: Any) -> Iterator[None]:
+    """Inside the block, each x and y axis of ``figure`` finds its ticks once per limits and size.
+
+    matplotlib's ``Axis._update_ticks`` places every tick (its lines, its
+    labels' positions and texts) from the axis's limits, its length on the
+    page and its locator, and is called again for every axis label placed
+    beside the tick labels of the axes it shares or is aligned with. Here
+    the ticks it gave are given again while the axis's limits and its axes'
+    box are those it gave them for; a layout engine or an equal aspect
+    that moves them in the drawing finds them anew.
+    """
+    axes = [axis for ax in figure.axes for axis in (ax.xaxis, ax.yaxis)]
+    for axis in axes:
+        axis._update_ticks = _TicksOnce(axis)
+    try:
+        yield
+    finally:
+        for axis in axes:
+            vars(axis).pop("_update_ticks", None)
+
+
+class _TicksOnce:
+    """An axis's ``_update_ticks``, which gives its ticks again for the same limits and box."""
+
+    def __init__(self, axis: Any) -> None:
+        self.axis = axis
+        self.found_for: tuple[Any, ...] | None = None
+        self.ticks: list[Any] = []
+
+    def __call__(self) -> list[Any]:
+        axis = self.axis
+        now = (tuple(axis.get_view_interval()), axis.axes.bbox.bounds)
+        if now != self.found_for:
+            self.ticks = type(axis)._update_ticks(axis)
+            self.found_for = now
+        return self.ticks
 
 
 def draw_axis(axis: Any, renderer: Any) -> None:
