@@ -314,6 +314,30 @@ def test_the_recorded_page_is_the_page_of_meshcats_server(
     assert [p for _, p in paths if p.startswith("/meshcat/trials/trial 2")]
 
 
+def test_the_page_is_written_in_pieces_that_make_the_recorded_page_and_its_legend(
+    paper_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    scenario, _, rollouts = load_results(paper_run)
+    setup = build(scenario)
+    recorders: list[SceneRecorder] = []
+
+    def recorder() -> SceneRecorder:
+        recorders.append(SceneRecorder())
+        return recorders[-1]
+
+    monkeypatch.setattr("ilc_pin.app.viewer.SceneRecorder", recorder)
+    written = write_html(setup, rollouts, tmp_path / "page.html").read_text()
+    whole = recorders[0].get_scene()  # the page as one text, as meshcat's server writes it
+    legend = re.search(r'<div id="ilc-pin-legend"[^>]*>[^<]*</div>\n', written)
+    assert legend is not None and "trial" in legend.group()
+    assert written == whole.replace("</body>", legend.group() + "</body>", 1)
+    assert written.count("</body>") == 1 and written.index(legend.group()) > written.index("viewer")
+    pieces = list(recorders[0].page())
+    script = (Path(static_scene.VIEWER_ROOT) / "main.min.js").read_bytes()
+    assert b"".join(pieces).decode() == whole
+    assert max(pieces, key=len) == script  # the rest command by command: never the whole page
+
+
 def test_planar_camera_looks_straight_down_onto_the_task_plane(paper_run: Path) -> None:
     scenario, _, rollouts = load_results(paper_run)
     setup = build(scenario)

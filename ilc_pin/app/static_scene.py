@@ -8,11 +8,17 @@ Starting, feeding and stopping that server took 0.3 s of the 0.5 s that
 :class:`meshcat.Visualizer` that keeps the same tree itself, by the server's
 rules (meshcat.servers.zmqserver, ``handle_zmq``), and builds the same page
 from it, byte for byte, without a server: ``meshcat.Visualizer(window=
-SceneRecorder())``.
+SceneRecorder())``. :meth:`SceneRecorder.page` gives that page in pieces
+to write one after the other: a Panda's page is 16 MB, and building it
+as one text (each command added to the ones before, the page formatted,
+a legend put in, the whole encoded) touched some 100 MB of fresh memory,
+whose page faults were half the page's time.
 """
 
 from __future__ import annotations
 
+import base64
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -73,6 +79,16 @@ PAGE = """
 """The page meshcat's server writes for ``get_scene`` (meshcat 0.3), with the same whitespace."""
 
 
+def _around(text: str, mark: str) -> tuple[str, str]:
+    before, after = text.split(mark)
+    return before, after
+
+
+_EMPTY_COMMAND = create_command(b"")
+_COMMAND = _around(_EMPTY_COMMAND, "base64,")[0] + "base64,", _around(_EMPTY_COMMAND, "base64,")[1]
+"""meshcat's command for the page (``create_command``) up to its base64 data, and after it."""
+
+
 class SceneRecorder:
     """A Meshcat window that records the scene instead of sending it to a server."""
 
@@ -103,14 +119,24 @@ class SceneRecorder:
             raise ValueError(f"a static scene cannot record a {kind!r} command")
 
     def get_scene(self) -> str:
-        """The self-contained page of the scene (what ``Visualizer.static_html`` returns).
+        """The self-contained page of the scene (what ``Visualizer.static_html`` returns)."""
+        return b"".join(self.page()).decode("utf-8")
+
+    def page(self, before_end: str = "") -> Iterator[bytes]:
+        """The page of :meth:`get_scene` in UTF-8 pieces, ``before_end`` put before ``</body>``.
 
         The viewer's JavaScript, then every recorded command in the tree's
-        order: each node's object, its properties, transform and animation.
+        order: each node's object, its properties, transform and animation,
+        each as meshcat's server writes it (``create_command``).
         """
-        commands = ""
+        start, rest = _around(PAGE.replace("{{", "{").replace("}}", "}"), "{mainminjs}")
+        middle, end = _around(rest, "{commands}")
+        yield start.encode()
+        yield (Path(VIEWER_ROOT) / "main.min.js").read_text().encode()
+        yield middle.encode()
+        command_start, command_end = (part.encode() for part in _COMMAND)
         for node in walk(self.tree):
-            recorded = [node.object, *node.properties, node.transform, node.animation]
-            commands += "".join(create_command(data) for data in recorded if data is not None)
-        viewer = (Path(VIEWER_ROOT) / "main.min.js").read_text()
-        return PAGE.format(mainminjs=viewer, commands=commands)
+            for data in (node.object, *node.properties, node.transform, node.animation):
+                if data is not None:
+                    yield command_start + base64.b64encode(data) + command_end
+        yield end.replace("</body>", before_end + "</body>", 1).encode()

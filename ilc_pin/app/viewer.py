@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from ..atomic import write_text
+from ..atomic import atomic_path
 from ..environments.base import Environment
 from ..environments.shapes import Ball, Box, Plane
 from ..errors import ViewerError
@@ -439,12 +439,13 @@ def write_html(
     if not rollouts:
         raise ViewerError("no trials to show")
     chosen = pick_trial(setup, rollouts, trial)
-    vis = meshcat.Visualizer(window=SceneRecorder())  # the page without a server
-    replay(setup, vis, rollouts, chosen)
-    page = vis.static_html()
+    recorder = SceneRecorder()
+    replay(setup, meshcat.Visualizer(window=recorder), rollouts, chosen)  # no server
     caption = html.escape(legend(setup, rollouts, chosen))
-    overlay = f'<div id="ilc-pin-legend" style="{LEGEND_STYLE}">{caption}</div>\n</body>'
-    return write_text(Path(path), page.replace("</body>", overlay, 1))
+    overlay = f'<div id="ilc-pin-legend" style="{LEGEND_STYLE}">{caption}</div>\n'
+    with atomic_path(path) as tmp, open(tmp, "wb") as file:
+        file.writelines(recorder.page(before_end=overlay))  # never the whole page at once
+    return Path(path)
 
 
 def legend(setup: Setup, rollouts: Sequence[Rollout], animated: int) -> str:
