@@ -208,7 +208,7 @@ def draw_axis(axis: Any, renderer: Any) -> None:
     matplotlib draws each tick in turn: its grid line, its two tick marks,
     its two labels. Here the grid lines of every tick go in one call, then
     each side's tick marks, then the labels (lines of equal style together,
-    :func:`_draw_lines`). An axis's grid lines, its marks and its labels
+    ``_draw_lines``). An axis's grid lines, its marks and its labels
     do not overlap one another, so the order changes no pixel. An axis label
     without text, or an offset text without an offset (``1e5``), is not
     placed, since it is not drawn; an axis rasterized or filtered is drawn
