@@ -188,7 +188,10 @@ def test_a_trial_runs_every_tick_at_the_rate(paced: bool) -> None:
     assert 0 <= rollout.meta["deadline_misses"] < 250 and 0 <= rollout.meta["late_reads"] < 250
     gaps = np.diff(robot.write_times)
     assert abs(np.median(gaps) - 1e-3) < 1e-4
-    assert np.sum(gaps) == pytest.approx(0.5, abs=0.02)  # no catching up, no drift
+    elapsed = np.array(robot.write_times) - robot.write_times[0]
+    assert np.all(elapsed >= np.arange(501) / RATE - 5e-4)  # no tick released before its slot
+    if rollout.meta["deadline_misses"] == 0:  # every tick in its slot (a loaded machine misses)
+        assert elapsed[-1] == pytest.approx(0.5, abs=1.1e-3)  # in the schedule's phase: no drift
     assert 0 < rollout.meta["loop_time_p999"] <= rollout.meta["loop_time_max"]
     assert controller.periods[0] is None  # the first step has no period before it
     assert abs(np.median(controller.periods[1:]) - 1e-3) < 1e-4  # the robot's, measured
