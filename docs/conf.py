@@ -81,7 +81,6 @@ _EXTERNAL = (
 nitpick_ignore_regex = [
     ("py:.*", r"(" + "|".join(_EXTERNAL) + r")(\..*)?"),
     ("py:class", r"ilc_pin(\.\w+)*\.(T|E|V|Key|State)"),  # TypeVars
-    ("py:class", r"Path"),  # pathlib's, bare where a signature imports its other names late
 ]
 
 html_title = f"ilc-pin {release}"

@@ -118,8 +118,7 @@ def written_beside(
     ``reads``, the worker reads the trials in the copy as they are saved there.
     """
     folder = tmp_path / "run"
-    with drawn_beside(plots=plots) as outputs:
-        outputs.prepare(result.setup, folder if reads else None)
+    with drawn_beside(result.setup, plots=plots, folder=folder if reads else None) as outputs:
         shutil.copytree(result.folder, folder)
         inside(outputs, folder)
         written = outputs.write(RunResult(folder, result.history, result.summary, result.setup))
@@ -139,47 +138,6 @@ def test_workers_write_what_the_run_process_writes(
 
     folder, written = written_beside(result, tmp_path, has_every_job)
     _same_outputs(folder, written, reference)
-
-
-def test_the_worker_prepares_the_setup_it_is_sent(
-    finished: tuple[RunResult, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    result, reference = finished
-    numbered_uuids(monkeypatch)
-    seen = tmp_path / "prepared"
-    prepare = output_workers.prepare_jobs
-
-    def recorded(setup, jobs, wanted):  # noqa: ANN001, ANN202 - in the forked worker
-        seen.write_text(f"{type(setup).__name__} {setup.scenario.name} {','.join(jobs)}")
-        return prepare(setup, jobs, wanted)
-
-    monkeypatch.setattr(output_workers, "prepare_jobs", recorded)
-    folder, written = written_beside(result, tmp_path)
-    _same_outputs(folder, written, reference)
-    kind, name, jobs = seen.read_text().split()
-    assert (kind, name) == ("Setup", result.setup.scenario.name)  # the setup, sent pickled
-    assert jobs.split(",") == sorted(JOBS, key=lambda job: -COST[job])
-
-
-@pytest.mark.parametrize("sent", ["nothing", "a setup that cannot be pickled"])
-def test_a_worker_without_a_setup_leaves_the_outputs_to_the_run_process(
-    sent: str, finished: tuple[RunResult, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    result, reference = finished
-    numbered_uuids(monkeypatch)
-
-    class Unpicklable:
-        def __reduce__(self):  # noqa: ANN204
-            raise TypeError("cannot pickle this setup")
-
-    folder = tmp_path / "run"
-    with drawn_beside() as outputs:
-        if sent != "nothing":
-            outputs.prepare(Unpicklable(), folder)  # type: ignore[arg-type]
-        shutil.copytree(result.folder, folder)
-        written = outputs.write(RunResult(folder, result.history, result.summary, result.setup))
-    assert all(not w.process.is_alive() for w in outputs.workers)
-    _same_outputs(folder, written, reference)  # every one, written here
 
 
 def test_a_dead_worker_costs_time_not_files(

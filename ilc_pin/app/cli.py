@@ -55,52 +55,49 @@ def _default_folder(name: str) -> Path:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from ..experiment.results import check_folder, claim_folder
+    from ..experiment.run import check_resume, run, trial_workers
+    from ..experiment.setup import build
+    from ..sim.engines import wall_clock
     from .output_workers import drawn_beside
+    from .run_report import arm_lines, print_run
 
-    with contextlib.ExitStack() as stack:  # the outputs' worker first: it imports matplotlib
-        # and meshcat while this process imports the run's (during the trials: 7-10 % slower)
-        outputs = stack.enter_context(drawn_beside(not args.no_plots, not args.no_viewer_html))
-        from ..experiment.results import check_folder, claim_folder
-        from ..experiment.run import check_resume, run, trial_workers
-        from ..experiment.setup import build
-        from ..sim.engines import wall_clock
-        from .run_report import arm_lines, print_run
-
-        if args.resume:
-            folder = Path(args.resume)
-            scenario = resumed_scenario(args, check_resume(folder))  # before any progress bar
-        else:
-            scenario = scenario_from_args(args)
-            folder = Path(args.out) if args.out else _default_folder(scenario.name)
-            if args.realtime and scenario.learning.plant != "arm":
-                raise ConfigError(
-                    "--realtime runs the arm plant as a robot; leave out --plant ideal"
-                )
-        trial_workers(scenario, args.workers)  # refused before the build's time is spent
-        trials = scenario.learning.trials
-        timed = " in real time" if wall_clock(scenario.plant.engine) else ""
-        print(
-            f"scenario {scenario.name}: {scenario.learning.learner} learner, "
-            f"{trials} trials on the {scenario.learning.plant} plant{timed} → {folder}"
-        )
-        check_folder(folder, resume=bool(args.resume))
-        setup = build(scenario)  # a bad scenario is one error line, before any progress bar
-        print("\n".join(arm_lines(setup.choices())))
-        stack.enter_context(claim_folder(folder, resume=bool(args.resume)))  # to the figures' end
-        outputs.prepare(setup, folder)  # made ready while the trials run
-        bar, on_trial = _progress(trials)
-        stack.callback(bar.close)
-        if args.view:
-            on_trial = _live_view(stack, setup, trials, on_trial)
-        result = run(
-            scenario,
-            folder,
-            resume=bool(args.resume),
-            on_trial=on_trial,
-            setup=setup,
-            workers=args.workers,
-        )
-        written = outputs.write(result)
+    if args.resume:
+        folder = Path(args.resume)
+        scenario = resumed_scenario(args, check_resume(folder))  # before any progress bar
+    else:
+        scenario = scenario_from_args(args)
+        folder = Path(args.out) if args.out else _default_folder(scenario.name)
+        if args.realtime and scenario.learning.plant != "arm":
+            raise ConfigError("--realtime runs the arm plant as a robot; leave out --plant ideal")
+    trial_workers(scenario, args.workers)  # refused before the build's time is spent
+    trials = scenario.learning.trials
+    timed = " in real time" if wall_clock(scenario.plant.engine) else ""
+    print(
+        f"scenario {scenario.name}: {scenario.learning.learner} learner, "
+        f"{trials} trials on the {scenario.learning.plant} plant{timed} → {folder}"
+    )
+    check_folder(folder, resume=bool(args.resume))
+    setup = build(scenario)  # a bad scenario is one error line, before any progress bar
+    print("\n".join(arm_lines(setup.choices())))
+    with claim_folder(folder, resume=bool(args.resume)):  # held until the figures are written
+        with contextlib.ExitStack() as stack:
+            outputs = stack.enter_context(
+                drawn_beside(setup, not args.no_plots, not args.no_viewer_html, folder)
+            )  # made ready while the trials run
+            bar, on_trial = _progress(trials)
+            stack.callback(bar.close)
+            if args.view:
+                on_trial = _live_view(stack, setup, trials, on_trial)
+            result = run(
+                scenario,
+                folder,
+                resume=bool(args.resume),
+                on_trial=on_trial,
+                setup=setup,
+                workers=args.workers,
+            )
+            written = outputs.write(result)
     return print_run(result, written)
 
 

@@ -4,13 +4,11 @@ Written after the trials in the run's own process, the outputs would cost
 about as much again as the learning (``bench/bench_speed.py`` measures
 where: importing matplotlib and meshcat, a figure's first draw, which loads
 fonts, loading the arm's meshes, and the figures' drawing, most of it).
-:func:`drawn_beside` forks, as the command starts, one process that
-imports what the outputs need on the core the command's own start-up
-leaves idle (imported during the trials, matplotlib and meshcat made
-them 7-10 % slower, at the lowest priority), is sent the run's setup
-(:meth:`Outputs.prepare`), draws a warm-up figure and does the outputs'
-work that needs no trial (:func:`~ilc_pin.app.outputs.prepare_jobs`: the
-arm's meshes, the plant's base parameters). When the run ends it gets the run's history through a
+:func:`drawn_beside` forks, when the run starts, one process that, on the
+core beside the trials, imports what the outputs need, draws a warm-up
+figure and does the outputs' work that needs no trial
+(:func:`~ilc_pin.app.outputs.prepare_jobs`: the arm's meshes, the plant's
+base parameters). When the run ends it gets the run's history through a
 pipe, without the trials' records, which it reads from the files the run
 saved, and forks a helper that shares it; the two take the jobs of
 :data:`~ilc_pin.app.outputs.JOBS` from one queue, costliest first
@@ -44,16 +42,15 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from ..errors import IlcPinError
+from ..experiment.results import trial_path
+from ..experiment.run import RunResult
+from ..experiment.setup import Setup
+from ..learning.outcome import LearningHistory
+from ..sim.rollout import Rollout
 from .outputs import JOBS, VIEWER, jobs_for, prepare_jobs, write_jobs
-
-if TYPE_CHECKING:  # imported where used: the worker is forked before the run's imports
-    from ..experiment.run import RunResult
-    from ..experiment.setup import Setup
-    from ..learning.outcome import LearningHistory
-    from ..sim.rollout import Rollout
 
 COST = {
     "estimates.png": 0.24,
@@ -86,37 +83,12 @@ class Outputs:
 
     jobs: list[str]
     workers: list[_Worker] = field(default_factory=list)
-    prepared: bool = False
-
-    def prepare(self, setup: Setup, folder: Path | None = None) -> None:
-        """Send the worker the run's setup, to get its outputs ready while the trials run.
-
-        Args:
-            setup: The run's built scenario (pickled: 76 kB for paper-s1, 273 kB for
-                the Panda).
-            folder: The run's folder: the worker reads each trial there as the run
-                saves it (none: all of them when the run ends).
-        """
-        for worker in self.workers:
-            try:
-                worker.connection.send((setup, folder))
-            except (OSError, ValueError):  # it died: the run's process writes the outputs
-                pass
-            except Exception:  # noqa: BLE001 - a setup that cannot be pickled: written here
-                with contextlib.suppress(OSError, ValueError):
-                    worker.connection.send(None)
-        self.prepared = True
 
     def write(self, result: RunResult) -> list[Path]:
         """Write the finished run's outputs; returns their paths, in the order written.
 
         What the worker did not write is written here.
         """
-        if not self.prepared:  # the worker waits for a setup first: none, it writes nothing
-            for worker in self.workers:
-                with contextlib.suppress(OSError, ValueError):
-                    worker.connection.send(None)
-            self.prepared = True
         written: list[Path] = []
         left = list(self.jobs) if not self.workers else []
         for worker in self.workers:
@@ -155,16 +127,17 @@ def _receive(connection: Connection) -> Any:
 
 
 @contextlib.contextmanager
-def drawn_beside(plots: bool = True, viewer: bool = True) -> Iterator[Outputs]:
-    """A worker for a run's outputs, started now: ``.prepare(setup)``, then ``.write(result)``.
-
-    ``prepare`` once the run is built, ``write`` when it ends. Started
-    before the run's own imports, the worker imports matplotlib and meshcat
-    while they are done, on the other core.
+def drawn_beside(
+    setup: Setup, plots: bool = True, viewer: bool = True, folder: Path | None = None
+) -> Iterator[Outputs]:
+    """A worker for a run's outputs, started now; ``.write(result)`` when the run ends.
 
     Args:
+        setup: The run's built scenario (the worker inherits it).
         plots: Write the figures.
         viewer: Write ``viewer.html``.
+        folder: The run's folder: the worker reads each trial there as the run
+            saves it (none: all of them when the run ends).
     """
     jobs = jobs_for(plots, viewer)
     outputs = Outputs(jobs)
@@ -172,7 +145,7 @@ def drawn_beside(plots: bool = True, viewer: bool = True) -> Iterator[Outputs]:
     if jobs and (cores or 1) > 1 and "fork" in multiprocessing.get_all_start_methods():
         context = multiprocessing.get_context("fork")
         mine, theirs = context.Pipe()
-        process = context.Process(target=_serve, args=(theirs, jobs), daemon=True)
+        process = context.Process(target=_serve, args=(theirs, setup, jobs, folder), daemon=True)
         process.start()
         theirs.close()
         outputs.workers.append(_Worker(jobs, process, mine))
@@ -182,18 +155,15 @@ def drawn_beside(plots: bool = True, viewer: bool = True) -> Iterator[Outputs]:
         outputs.close()
 
 
-def _serve(connection: Connection, jobs: list[str]) -> None:
+def _serve(connection: Connection, setup: Setup, jobs: list[str], folder: Path | None) -> None:
     """The worker: get ready, wait for the run's history, write the jobs with a forked helper.
 
-    Its warm-up thread imports the outputs' packages at once, then waits for
-    the run's setup and its folder (:meth:`Outputs.prepare`; none: the run's
-    process writes the outputs). While it waits for the end it reads the
-    trials the run saves in the folder, in the warm-up's thread of the
-    lowest priority, between the warm-up's steps and then every 50 ms (a
-    warm-up still going when the run ended had left them all to be read
-    then, 0.04–0.07 s of paper-s1's 20): read at the process's own
-    priority, about 4 ms a trial, they took the cores from the learner's two
-    prediction threads, which wait for each other.
+    While it waits it reads the trials the run saves in ``folder``, in the
+    warm-up's thread of the lowest priority, between the warm-up's steps and
+    then every 50 ms (a warm-up still going when the run ended had left them
+    all to be read then, 0.04–0.07 s of paper-s1's 20): read
+    at the process's own priority, about 4 ms a trial, they took the cores from
+    the learner's two prediction threads, which wait for each other.
 
     The two take the jobs from one queue, the costliest first, each the next
     when it is done; this process takes the first before it forks, since the
@@ -205,9 +175,7 @@ def _serve(connection: Connection, jobs: list[str]) -> None:
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the run's; it stops us
     ready: list[str] = []
-    read = _Trials(None)
-    built: list[Any] = []  # the run's (setup, folder), once sent
-    sent = threading.Event()
+    read = _Trials(folder)
     ended = threading.Event()
 
     def going() -> bool:  # between the warm-up's steps: the trials saved since, read
@@ -215,14 +183,8 @@ def _serve(connection: Connection, jobs: list[str]) -> None:
         return not ended.is_set()
 
     def warm() -> None:
-        _lowest_priority()
         try:
-            imported = _import(jobs)
-            sent.wait()
-            if built and built[0] is not None:
-                ready.append(imported or _warm_up(built[0][0], jobs, going))
-            else:
-                ready.append(imported)
+            ready.append(_warm_up(setup, jobs, going))
         except Exception:  # noqa: BLE001 - the jobs do it again, and report what fails there
             ready.append("")
         while not ended.wait(0.05):
@@ -231,17 +193,11 @@ def _serve(connection: Connection, jobs: list[str]) -> None:
     warming = threading.Thread(target=warm, daemon=True)
     warming.start()
     try:
-        built.append(connection.recv())  # (setup, folder), or None: not to be prepared
-        if built[0] is not None:
-            read.folder = built[0][1]
-        sent.set()
         folder, history, saved = connection.recv()
     except (EOFError, OSError):  # the run ended without outputs
         return
-    finally:
-        sent.set()
     ended.set()
-    if not built[0] or not _ready(warming):  # no setup, or other processes hold the cores
+    if not _ready(warming):  # other processes hold the cores: the run's process writes them
         connection.send(([], [], jobs))
         return
     missing = ready[0] if ready else ""
@@ -250,9 +206,7 @@ def _serve(connection: Connection, jobs: list[str]) -> None:
     except (IlcPinError, OSError) as e:  # the run's process writes them all
         connection.send(([], [f"the output process could not read the trials ({e})"], jobs))
         return
-    from ..experiment.run import RunResult
-
-    result = RunResult(folder, history, {}, built[0][0])
+    result = RunResult(folder, history, {}, setup)
     queue = _Queue(sorted(jobs, key=lambda job: -COST[job]))
     first = queue.take()  # the costliest, ours: it has the most formulas, parsed here ahead
     helpers = []
@@ -306,9 +260,6 @@ class _Trials:
         """Read the trials saved since the last call (what cannot be read waits for the end)."""
         if self.folder is None:
             return
-        from ..experiment.results import trial_path
-        from ..sim.rollout import Rollout
-
         k = len(self.rollouts)
         while True:
             path = trial_path(self.folder, k + 1)
@@ -321,9 +272,6 @@ class _Trials:
 
     def rollout(self, k: int) -> Rollout:
         """Trial ``k`` (from 0), as read before if its file is the one read then."""
-        from ..experiment.results import trial_path
-        from ..sim.rollout import Rollout
-
         path = trial_path(self.folder or Path(), k + 1)
         identity = _identity(path)
         if k in self.rollouts and self.rollouts[k][0] == identity:
@@ -426,28 +374,6 @@ def _ready(warming: threading.Thread) -> bool:
     return True
 
 
-def _lowest_priority() -> None:
-    """Give the calling thread the lowest priority there is (see :func:`_warm_up`)."""
-    if sys.platform.startswith("linux"):  # a thread's own policy and nice value, on Linux only
-        me = threading.get_native_id()
-        with contextlib.suppress(OSError):
-            os.setpriority(os.PRIO_PROCESS, me, 19)
-        with contextlib.suppress(OSError, AttributeError):
-            os.sched_setscheduler(me, os.SCHED_IDLE, os.sched_param(0))
-
-
-def _import(jobs: Sequence[str]) -> str:
-    """Import the packages ``jobs`` need (matplotlib, meshcat); why not, or ``""``."""
-    try:
-        if any(j != VIEWER for j in jobs):
-            from . import figures  # noqa: F401
-        if VIEWER in jobs:
-            from . import viewer  # noqa: F401
-    except IlcPinError as e:
-        return str(e)
-    return ""
-
-
 def _warm_up(setup: Setup, jobs: Sequence[str], wanted: Callable[[], bool]) -> str:
     """Import what ``jobs`` need, draw a small figure, prepare the jobs; why not, or ``""``.
 
@@ -469,20 +395,27 @@ def _warm_up(setup: Setup, jobs: Sequence[str], wanted: Callable[[], bool]) -> s
     (``gc.freeze``): the figures' many small objects would have it walk the
     imported packages again and again, 5 % of their time.
     """
-    _lowest_priority()
-    missing = _import(jobs)
-    if missing:
-        return missing
-    if any(j != VIEWER for j in jobs):
-        from .figures_canvas import new_figure
+    if sys.platform.startswith("linux"):  # a thread's own policy and nice value, on Linux only
+        me = threading.get_native_id()
+        with contextlib.suppress(OSError):
+            os.setpriority(os.PRIO_PROCESS, me, 19)
+        with contextlib.suppress(OSError, AttributeError):
+            os.sched_setscheduler(me, os.SCHED_IDLE, os.sched_param(0))
+    try:
+        if any(j != VIEWER for j in jobs):
+            from .figures_canvas import new_figure
 
-        fig = new_figure(2.0, 1.5, layout=None)  # the fonts, not constrained layout's passes
-        ax = fig.add_subplot()
-        ax.plot([0.0, 1.0], [0.0, 1.0], label="x")
-        ax.set_xlabel(r"$\|x - x_t\|$ [m]")
-        ax.set_title("trial 1 · V = 0.3")
-        ax.legend()
-        fig.canvas.draw()
+            fig = new_figure(2.0, 1.5, layout=None)  # the fonts, not constrained layout's passes
+            ax = fig.add_subplot()
+            ax.plot([0.0, 1.0], [0.0, 1.0], label="x")
+            ax.set_xlabel(r"$\|x - x_t\|$ [m]")
+            ax.set_title("trial 1 · V = 0.3")
+            ax.legend()
+            fig.canvas.draw()
+        if VIEWER in jobs:
+            from . import viewer  # noqa: F401
+    except IlcPinError as e:
+        return str(e)
     prepare_jobs(setup, sorted(jobs, key=lambda job: -COST[job]), wanted)
     gc.freeze()
     return ""

@@ -13,13 +13,10 @@ from __future__ import annotations
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from ..errors import IlcPinError
-
-if TYPE_CHECKING:  # imported where used: a process forked before the run's imports loads this
-    from ..experiment.run import RunResult
-    from ..experiment.setup import Setup
+from ..experiment.run import RunResult
+from ..experiment.setup import Setup
 
 VIEWER = "viewer.html"
 JOBS = ("trajectories.png", "axes.png", "force.png", "impedance_error.png",
