@@ -16,6 +16,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import stat
 import tempfile
 import zipfile
@@ -43,6 +44,20 @@ def current_umask() -> int:
 def file_mode() -> int:
     """The mode of a new file under the umask, as ``open`` gives it: ``0666 & ~umask``."""
     return 0o666 & ~current_umask()
+
+
+_TEMPORARY = re.compile(r"\.[^/]+\.[a-z0-9_]{8}\.tmp")
+"""The name :func:`atomic_path` gives a file while it is written (``mkstemp``'s eight random
+letters between the file's own name and ``.tmp``)."""
+
+
+def left_by_a_killed_write(name: str) -> bool:
+    """Whether ``name`` is a temporary file of :func:`atomic_path` whose writer was killed.
+
+    A process killed while it wrote (``SIGKILL``, a power cut) leaves it
+    behind, hidden; the file it was writing is as it was before.
+    """
+    return _TEMPORARY.fullmatch(name) is not None
 
 
 @contextlib.contextmanager

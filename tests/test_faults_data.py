@@ -16,6 +16,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -107,6 +108,24 @@ def test_a_folder_that_is_not_a_results_folder_is_never_written(tmp_path: Path, 
         assert (folder / name).read_bytes() == data
         assert (folder / name).stat().st_mtime_ns == stamps[name]
     assert sorted(p.name for p in folder.iterdir()) == ["notes.txt", "trials"]
+
+
+def test_a_folder_left_by_a_run_killed_at_its_first_write_is_taken_again(tmp_path: Path) -> None:
+    """A sweep killed while a run wrote its first summary left only that file's temporary."""
+    folder = tmp_path / "killed"
+    folder.mkdir()
+    fd, name = tempfile.mkstemp(dir=folder, prefix=".summary.json.", suffix=".tmp")  # as left
+    os.write(fd, b'{"scenario": {"na')
+    os.close(fd)
+    done = subprocess.run(_cli_run(tmp_path, folder), capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert json.loads((folder / "summary.json").read_text())["trials"]  # the run, whole
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / ".notes.tmp").write_text("someone's")  # not a temporary file of ours: refused
+    refused = subprocess.run(_cli_run(tmp_path, other), capture_output=True, text=True)
+    assert refused.returncode == 2 and "holds no ilc-pin run (.notes.tmp)" in refused.stderr
+    assert (other / ".notes.tmp").read_text() == "someone's"
 
 
 def test_out_that_is_a_file_is_one_line(tmp_path: Path, capsys) -> None:

@@ -38,7 +38,7 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-from ..atomic import checked_path, file_hash, strict, write_json
+from ..atomic import checked_path, file_hash, left_by_a_killed_write, strict, write_json
 from ..errors import ResultsError, StorageError
 from ..learning.outcome import TrialOutcome, best_index
 from ..sim.rollout import Rollout
@@ -146,7 +146,9 @@ def check_folder(folder: str | Path, resume: bool = False) -> None:
             "another --out folder"
         )
     try:
-        foreign = sorted(p.name for p in folder.iterdir() if p.name != LOCK)
+        names = [p.name for p in folder.iterdir() if p.name != LOCK]
+        # a run killed while it wrote its first file left only that file's temporary
+        foreign = sorted(name for name in names if not left_by_a_killed_write(name))
     except FileNotFoundError:
         return
     except OSError as e:
