@@ -11,7 +11,7 @@ from it, byte for byte, without a server: ``meshcat.Visualizer(window=
 SceneRecorder())``. :meth:`SceneRecorder.page` gives that page in pieces
 to write one after the other: a Panda's page is 16 MB, and building it
 as one text (each command added to the ones before, the page formatted,
-a legend put in, the whole encoded) touched some 100 MB of fresh memory,
+a legend put in, the whole encoded) touched some 150 MB of fresh memory,
 whose page faults were half the page's time.
 """
 
@@ -84,8 +84,8 @@ def _around(text: str, mark: str) -> tuple[str, str]:
     return before, after
 
 
-_EMPTY_COMMAND = create_command(b"")
-_COMMAND = _around(_EMPTY_COMMAND, "base64,")[0] + "base64,", _around(_EMPTY_COMMAND, "base64,")[1]
+_BEFORE_DATA, _DATA, _AFTER_DATA = create_command(b"").partition("base64,")
+_COMMAND = (_BEFORE_DATA + _DATA, _AFTER_DATA)
 """meshcat's command for the page (``create_command``) up to its base64 data, and after it."""
 
 
