@@ -46,9 +46,10 @@ def file_mode() -> int:
     return 0o666 & ~current_umask()
 
 
-_TEMPORARY = re.compile(r"\.[^/]+\.[a-z0-9_]{8}\.tmp")
-"""The name :func:`atomic_path` gives a file while it is written (``mkstemp``'s eight random
-letters between the file's own name and ``.tmp``)."""
+_TEMPORARY_SUFFIX = ".tmp"
+_TEMPORARY = re.compile(r"\.[^/]+\.[a-z0-9_]{8}" + re.escape(_TEMPORARY_SUFFIX))
+"""The name :func:`atomic_path` gives a file while it is written: ``.``, the file's own name,
+``mkstemp``'s eight random letters and :data:`_TEMPORARY_SUFFIX`."""
 
 
 def left_by_a_killed_write(name: str) -> bool:
@@ -88,7 +89,7 @@ def atomic_path(
     path = Path(path)
     if path.is_dir():
         raise StorageError(f"{path} is a folder; give the name of a file to write")
-    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=_TEMPORARY_SUFFIX)
     os.close(fd)
     tmp = Path(name)
     try:
